@@ -1,1 +1,5 @@
-//! placeholder: filled in by its issue.
+//! wipcar-sim-ecu: the WIP-car's dynamics and its ECUs emulated on a CAN bus, driven by scenario
+//! files, with fault injection; also the offline study (controller against the model, no bus)
+//! and the paper's figures.
+
+pub mod dynamics;

@@ -1,0 +1,1 @@
+//! MAVLink telemetry, parameters and commands for ground-station software (issue 5).
