@@ -3,3 +3,4 @@
 //! and the paper's figures.
 
 pub mod dynamics;
+pub mod scenario;
