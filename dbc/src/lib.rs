@@ -1,8 +1,59 @@
 //! wipcar-dbc: load a DBC file, compile it into checked codecs, and protect frames end to end
 //! (AUTOSAR E2E Profile 1 style counter + CRC-8/SAE-J1850).
 //!
-//! The DBC is the single source of truth for every frame id, scaling, length and cycle time.
+//! The DBC is the single source of truth for every frame id, scaling, length and cycle time:
+//! a vehicle with other ids or scalings swaps the DBC file, not the code.
+//!
+//! # Use
+//! Look names up once at start-up, keep the codecs and indices, and decode into a buffer
+//! allocated once:
+//! ```
+//! use std::time::Duration;
+//! use wipcar_dbc::{Database, E2eCheck, E2eConfig, E2eReceiver, E2eSender, E2eState};
+//! # fn main() -> Result<(), wipcar_dbc::Error> {
+//! let db = Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/wipcar.dbc"))?;
+//! let codec = db.message("WHEEL_L_CMD")?.clone();
+//! let torque = codec.signal_index("TORQUE_REQ")?;
+//! let mode = codec.signal_index("MODE")?;
+//! let torque_mode = codec.signal(mode).and_then(|s| s.value_of("TORQUE")).expect("in the DBC");
+//!
+//! // Sender (gateway): encode physical values, then fill COUNTER and CHECKSUM.
+//! let mut tx = E2eSender::new(&codec)?;
+//! let mut values = codec.initial_values();
+//! values[mode] = torque_mode;
+//! values[torque] = 12.5;
+//! let mut frame = codec.encode(&values)?;
+//! tx.protect(&mut frame)?;
+//!
+//! // Receiver (motor): check E2E, then decode.
+//! let mut rx = E2eReceiver::new(&codec, E2eConfig::default())?;
+//! let mut out = vec![0.0; codec.signal_count()];
+//! assert_eq!(rx.check(&frame, Duration::from_millis(2)), E2eCheck::Ok);
+//! codec.decode(&frame, &mut out)?;
+//! assert!((out[torque] - 12.5).abs() < 1e-9);
+//! assert_eq!(rx.state(), E2eState::Init); // Valid after the next good frame
+//! # Ok(()) }
+//! ```
+//!
+//! # Supported DBC features
+//! Intel and Motorola byte order, signed and unsigned integers, IEEE float and double
+//! (`SIG_VALTYPE_`), factor and offset, ranges (`[0|0]` = no limit, as in cantools), value
+//! tables (`VAL_`), comments, standard and extended ids, classic CAN lengths (0..=8 bytes),
+//! simple multiplexing (one `M` multiplexor, `mN` signals). Extended multiplexing
+//! (`SG_MUL_VAL_`, `mNM`) and CAN FD lengths are refused with an error naming the line.
+//!
+//! # E2E
+//! See the [`e2e`] module for the exact scheme and the receiver's state machine.
 
+pub mod codec;
+pub mod database;
+pub mod e2e;
+pub mod error;
 pub mod frame;
+mod load;
 
+pub use codec::{ByteOrder, MessageCodec, Multiplex, SignalCodec, ValueKind};
+pub use database::Database;
+pub use e2e::{E2eCheck, E2eConfig, E2eLayout, E2eReceiver, E2eSender, E2eState, E2eStats};
+pub use error::{DecodeError, EncodeError, Error, LoadError, LookupError};
 pub use frame::{CanFrame, CanId, FrameError};

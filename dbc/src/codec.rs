@@ -1,0 +1,623 @@
+//! Compiled per-message codecs: bit extraction and insertion, scaling, range checks.
+//!
+//! A [`MessageCodec`] is built once from the DBC (see [`crate::Database`]) and is cheap to clone
+//! (it shares its compiled tables behind an `Arc`). Decoding writes physical values into a
+//! caller-provided `&mut [f64]` (one slot per signal, in DBC order) and allocates nothing;
+//! errors carry the message name as a shared `Arc<str>`.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use crate::error::{DecodeError, EncodeError, LookupError};
+use crate::frame::{CanFrame, CanId};
+
+/// Bit numbering and byte order of a signal, as in the DBC's `@1` / `@0`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ByteOrder {
+    /// `@1`: little endian; the start bit is the least significant bit.
+    Intel,
+    /// `@0`: big endian; the start bit is the most significant bit (DBC "sawtooth" numbering).
+    Motorola,
+}
+
+/// How a signal's raw bits are interpreted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ValueKind {
+    /// `+`: unsigned integer.
+    Unsigned,
+    /// `-`: two's complement signed integer.
+    Signed,
+    /// `SIG_VALTYPE_ ... : 1`: IEEE 754 single precision (32 bits).
+    Float32,
+    /// `SIG_VALTYPE_ ... : 2`: IEEE 754 double precision (64 bits).
+    Float64,
+}
+
+/// A signal's role in simple multiplexing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Multiplex {
+    /// Always present.
+    Plain,
+    /// `M`: the multiplexor (switch) of the message.
+    Multiplexor,
+    /// `mN`: present only while the multiplexor's raw value is N.
+    Multiplexed(u64),
+}
+
+/// The compiled description of one signal. Read-only; obtained from
+/// [`MessageCodec::signals`] or [`MessageCodec::signal`].
+#[derive(Debug, Clone)]
+pub struct SignalCodec {
+    pub(crate) name: Arc<str>,
+    pub(crate) start_bit: u16,
+    pub(crate) len: u8,
+    pub(crate) byte_order: ByteOrder,
+    pub(crate) kind: ValueKind,
+    pub(crate) factor: f64,
+    pub(crate) offset: f64,
+    pub(crate) min: Option<f64>,
+    pub(crate) max: Option<f64>,
+    pub(crate) unit: String,
+    pub(crate) multiplex: Multiplex,
+    pub(crate) values: Vec<(i64, String)>,
+    pub(crate) comment: Option<String>,
+    pub(crate) receivers: Vec<String>,
+    /// Shift of the least significant bit in the 64-bit word of this signal's byte order.
+    pub(crate) shift: u8,
+    /// `len` ones.
+    pub(crate) mask: u64,
+}
+
+/// Reads the 8 data bytes as the two words the signals are extracted from.
+#[inline]
+fn words(data: &[u8; 8]) -> (u64, u64) {
+    (u64::from_le_bytes(*data), u64::from_be_bytes(*data))
+}
+
+impl SignalCodec {
+    /// The signal's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// The DBC start bit (LSB for Intel, MSB in sawtooth numbering for Motorola).
+    pub fn start_bit(&self) -> u16 {
+        self.start_bit
+    }
+    /// Length in bits (1..=64).
+    pub fn bit_len(&self) -> u8 {
+        self.len
+    }
+    /// Byte order.
+    pub fn byte_order(&self) -> ByteOrder {
+        self.byte_order
+    }
+    /// Raw value interpretation.
+    pub fn kind(&self) -> ValueKind {
+        self.kind
+    }
+    /// Scale factor: physical = raw * factor + offset.
+    pub fn factor(&self) -> f64 {
+        self.factor
+    }
+    /// Offset: physical = raw * factor + offset.
+    pub fn offset(&self) -> f64 {
+        self.offset
+    }
+    /// DBC minimum, `None` when the DBC range is `[0|0]` (no limit, as in cantools).
+    pub fn minimum(&self) -> Option<f64> {
+        self.min
+    }
+    /// DBC maximum, `None` when the DBC range is `[0|0]` (no limit, as in cantools).
+    pub fn maximum(&self) -> Option<f64> {
+        self.max
+    }
+    /// Unit string (may be empty).
+    pub fn unit(&self) -> &str {
+        &self.unit
+    }
+    /// Multiplexing role.
+    pub fn multiplex(&self) -> Multiplex {
+        self.multiplex
+    }
+    /// Value table (`VAL_`): raw value and its name, in DBC order.
+    pub fn value_table(&self) -> &[(i64, String)] {
+        &self.values
+    }
+    /// The name of a raw value in the value table.
+    pub fn value_name(&self, raw: i64) -> Option<&str> {
+        self.values
+            .iter()
+            .find(|(v, _)| *v == raw)
+            .map(|(_, n)| n.as_str())
+    }
+    /// The physical value of a value-table entry by name (e.g. `"ARMED"` -> 2.0), to look up
+    /// once at start-up and compare decoded values against.
+    pub fn value_of(&self, name: &str) -> Option<f64> {
+        self.values
+            .iter()
+            .find(|(_, n)| n == name)
+            .map(|(v, _)| *v as f64 * self.factor + self.offset)
+    }
+    /// The DBC comment (`CM_ SG_`).
+    pub fn comment(&self) -> Option<&str> {
+        self.comment.as_deref()
+    }
+    /// Receiving nodes.
+    pub fn receivers(&self) -> &[String] {
+        &self.receivers
+    }
+
+    /// The smallest and largest physical values the signal's bits can carry (before the DBC
+    /// range is applied). For float signals this is the float type's finite range.
+    pub fn representable_range(&self) -> (f64, f64) {
+        let (lo, hi) = match self.kind {
+            ValueKind::Unsigned => (0.0, self.mask as f64),
+            ValueKind::Signed => {
+                let half = (1u128 << (self.len - 1)) as f64;
+                (-half, half - 1.0)
+            }
+            ValueKind::Float32 => (f64::from(f32::MIN), f64::from(f32::MAX)),
+            ValueKind::Float64 => (f64::MIN, f64::MAX),
+        };
+        let a = lo * self.factor + self.offset;
+        let b = hi * self.factor + self.offset;
+        if a <= b { (a, b) } else { (b, a) }
+    }
+
+    /// Extracts the raw bits from the two words of [`words`].
+    #[inline]
+    pub(crate) fn extract(&self, le: u64, be: u64) -> u64 {
+        let w = match self.byte_order {
+            ByteOrder::Intel => le,
+            ByteOrder::Motorola => be,
+        };
+        (w >> self.shift) & self.mask
+    }
+
+    /// Writes raw bits into the frame bytes.
+    #[inline]
+    pub(crate) fn insert(&self, data: &mut [u8; 8], raw: u64) {
+        let m = self.mask << self.shift;
+        let v = (raw & self.mask) << self.shift;
+        match self.byte_order {
+            ByteOrder::Intel => {
+                let w = u64::from_le_bytes(*data);
+                *data = ((w & !m) | v).to_le_bytes();
+            }
+            ByteOrder::Motorola => {
+                let w = u64::from_be_bytes(*data);
+                *data = ((w & !m) | v).to_be_bytes();
+            }
+        }
+    }
+
+    /// Bits this signal occupies, as a mask over the little-endian word (bit i = byte i/8,
+    /// bit i%8), whatever its byte order.
+    pub(crate) fn le_bit_mask(&self) -> u64 {
+        let m = self.mask << self.shift;
+        match self.byte_order {
+            ByteOrder::Intel => m,
+            ByteOrder::Motorola => m.swap_bytes(),
+        }
+    }
+
+    /// Raw bits -> physical value.
+    #[inline]
+    pub(crate) fn to_physical(&self, raw: u64) -> f64 {
+        let v = match self.kind {
+            ValueKind::Unsigned => raw as f64,
+            ValueKind::Signed => {
+                let s = 64 - u32::from(self.len);
+                ((raw << s) as i64 >> s) as f64
+            }
+            ValueKind::Float32 => f64::from(f32::from_bits(raw as u32)),
+            ValueKind::Float64 => f64::from_bits(raw),
+        };
+        v * self.factor + self.offset
+    }
+
+    /// The integer raw value as i64 (for value tables and multiplexor values).
+    #[inline]
+    pub(crate) fn raw_as_i64(&self, raw: u64) -> i64 {
+        match self.kind {
+            ValueKind::Signed => {
+                let s = 64 - u32::from(self.len);
+                (raw << s) as i64 >> s
+            }
+            _ => raw as i64,
+        }
+    }
+
+    /// Physical value -> raw bits, with the DBC range and the bit-width checks.
+    pub(crate) fn to_raw(&self, message: &Arc<str>, value: f64) -> Result<u64, EncodeError> {
+        if !value.is_finite() {
+            return Err(EncodeError::NotFinite {
+                message: message.clone(),
+                signal: self.name.clone(),
+                value,
+            });
+        }
+        let scaled = (value - self.offset) / self.factor;
+        let out_of_range = |min: f64, max: f64| EncodeError::OutOfRange {
+            message: message.clone(),
+            signal: self.name.clone(),
+            value,
+            min,
+            max,
+        };
+        let raw = match self.kind {
+            ValueKind::Unsigned | ValueKind::Signed => {
+                let r = scaled.round_ties_even();
+                let (lo, hi) = match self.kind {
+                    ValueKind::Unsigned => (0.0, self.mask as f64),
+                    _ => {
+                        let half = (1u128 << (self.len - 1)) as f64;
+                        (-half, half - 1.0)
+                    }
+                };
+                if !(lo..=hi).contains(&r) {
+                    let (a, b) = self.representable_range();
+                    return Err(out_of_range(a, b));
+                }
+                let raw = match self.kind {
+                    ValueKind::Signed => (r as i64) as u64 & self.mask,
+                    _ => r as u64,
+                };
+                // A value-table entry is accepted even outside the DBC range (as cantools does).
+                let in_table = self.values.iter().any(|(v, _)| *v == self.raw_as_i64(raw));
+                if !in_table {
+                    self.check_dbc_range(value, out_of_range)?;
+                }
+                raw
+            }
+            ValueKind::Float32 => {
+                self.check_dbc_range(value, out_of_range)?;
+                if scaled.abs() > f64::from(f32::MAX) {
+                    let (a, b) = self.representable_range();
+                    return Err(out_of_range(a, b));
+                }
+                u64::from((scaled as f32).to_bits())
+            }
+            ValueKind::Float64 => {
+                self.check_dbc_range(value, out_of_range)?;
+                if !scaled.is_finite() {
+                    let (a, b) = self.representable_range();
+                    return Err(out_of_range(a, b));
+                }
+                scaled.to_bits()
+            }
+        };
+        Ok(raw)
+    }
+
+    /// The DBC range check, with cantools' tolerance of one millionth of the factor.
+    fn check_dbc_range(
+        &self,
+        value: f64,
+        err: impl Fn(f64, f64) -> EncodeError,
+    ) -> Result<(), EncodeError> {
+        let tol = self.factor.abs() * 1e-6;
+        let min = self.min.unwrap_or(f64::NEG_INFINITY);
+        let max = self.max.unwrap_or(f64::INFINITY);
+        if value < min - tol || value > max + tol {
+            return Err(err(min, max));
+        }
+        Ok(())
+    }
+}
+
+/// Everything the codec of one message knows, shared by its clones.
+#[derive(Debug)]
+pub(crate) struct MessageInner {
+    pub(crate) name: Arc<str>,
+    pub(crate) id: CanId,
+    pub(crate) len: usize,
+    pub(crate) transmitter: Option<String>,
+    pub(crate) comment: Option<String>,
+    pub(crate) cycle_time: Option<Duration>,
+    pub(crate) e2e_data_id: Option<u16>,
+    pub(crate) signals: Vec<SignalCodec>,
+    /// Index of the multiplexor signal, if any.
+    pub(crate) multiplexor: Option<usize>,
+    pub(crate) decode_errors: AtomicU64,
+}
+
+/// The compiled codec of one message. Cheap to clone; clones share the decode-error counter.
+///
+/// ```
+/// # fn main() -> Result<(), wipcar_dbc::Error> {
+/// let db = wipcar_dbc::Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/wipcar.dbc"))?;
+/// let tilt = db.message("IMU_TILT")?;          // once, at start-up
+/// let i_tilt = tilt.signal_index("TILT")?;     // once, at start-up
+/// let mut values = vec![0.0; tilt.signal_count()];
+/// values[i_tilt] = 0.05;
+/// let frame = tilt.encode(&values)?;
+/// let mut out = vec![0.0; tilt.signal_count()]; // once; decode allocates nothing
+/// tilt.decode(&frame, &mut out)?;
+/// assert!((out[i_tilt] - 0.05).abs() < 1e-9);
+/// # Ok(()) }
+/// ```
+#[derive(Debug, Clone)]
+pub struct MessageCodec {
+    pub(crate) inner: Arc<MessageInner>,
+}
+
+impl MessageCodec {
+    /// The message's name.
+    pub fn name(&self) -> &str {
+        &self.inner.name
+    }
+    /// The message's name as the shared string that errors carry.
+    pub fn name_arc(&self) -> &Arc<str> {
+        &self.inner.name
+    }
+    /// The frame id.
+    pub fn id(&self) -> CanId {
+        self.inner.id
+    }
+    /// The frame length in bytes from the DBC (the only length `decode` accepts).
+    pub fn len(&self) -> usize {
+        self.inner.len
+    }
+    /// True for a 0-byte message.
+    pub fn is_empty(&self) -> bool {
+        self.inner.len == 0
+    }
+    /// The sending node, if the DBC names one.
+    pub fn transmitter(&self) -> Option<&str> {
+        self.inner.transmitter.as_deref()
+    }
+    /// The DBC comment (`CM_ BO_`).
+    pub fn comment(&self) -> Option<&str> {
+        self.inner.comment.as_deref()
+    }
+    /// The cycle time from the `GenMsgCycleTime` attribute [ms]; `None` when absent or 0.
+    pub fn cycle_time(&self) -> Option<Duration> {
+        self.inner.cycle_time
+    }
+    /// The E2E Data ID from the `E2EDataID` attribute; `None` when the message has none.
+    pub fn e2e_data_id(&self) -> Option<u16> {
+        self.inner.e2e_data_id
+    }
+    /// All signals, in DBC order; value slices of `decode` / `encode` use the same order.
+    pub fn signals(&self) -> &[SignalCodec] {
+        &self.inner.signals
+    }
+    /// Number of signals (the length `decode` and `encode` need).
+    pub fn signal_count(&self) -> usize {
+        self.inner.signals.len()
+    }
+    /// One signal by index.
+    pub fn signal(&self, index: usize) -> Option<&SignalCodec> {
+        self.inner.signals.get(index)
+    }
+    /// The index of a signal by name. Look it up once at start-up and keep the index.
+    pub fn signal_index(&self, name: &str) -> Result<usize, LookupError> {
+        self.inner
+            .signals
+            .iter()
+            .position(|s| &*s.name == name)
+            .ok_or_else(|| LookupError::UnknownSignal {
+                message: self.name().to_owned(),
+                signal: name.to_owned(),
+            })
+    }
+    /// The index of the multiplexor signal, if the message is multiplexed.
+    pub fn multiplexor(&self) -> Option<usize> {
+        self.inner.multiplexor
+    }
+    /// Frames refused by `decode`/`decode_signal` so far (wrong length or id), over all clones.
+    pub fn decode_errors(&self) -> u64 {
+        self.inner.decode_errors.load(Ordering::Relaxed)
+    }
+
+    fn fail(&self, e: DecodeError) -> DecodeError {
+        self.inner.decode_errors.fetch_add(1, Ordering::Relaxed);
+        e
+    }
+
+    /// Checks id and length; returns the zero-padded data bytes.
+    #[inline]
+    fn check_frame(&self, frame: &CanFrame) -> Result<[u8; 8], DecodeError> {
+        if frame.id() != self.inner.id {
+            return Err(self.fail(DecodeError::WrongId {
+                message: self.inner.name.clone(),
+                expected: self.inner.id,
+                actual: frame.id(),
+            }));
+        }
+        if frame.len() != self.inner.len {
+            return Err(self.fail(DecodeError::Length {
+                message: self.inner.name.clone(),
+                expected: self.inner.len,
+                actual: frame.len(),
+            }));
+        }
+        let mut data = [0u8; 8];
+        data[..frame.len()].copy_from_slice(frame.data());
+        Ok(data)
+    }
+
+    /// Decodes every signal into `out[i]` (physical value of signal i, DBC order). `out` must
+    /// hold at least [`signal_count`](Self::signal_count) values; extra slots are untouched.
+    ///
+    /// In a multiplexed message the signals not selected by the multiplexor are not decoded
+    /// and set to NaN (test with [`signal_is_active`](Self::signal_is_active)).
+    ///
+    /// A frame whose id or length differs from the DBC is refused and counted
+    /// ([`decode_errors`](Self::decode_errors)); `out` is then left unchanged. Never panics,
+    /// never allocates.
+    pub fn decode(&self, frame: &CanFrame, out: &mut [f64]) -> Result<(), DecodeError> {
+        let n = self.inner.signals.len();
+        if out.len() < n {
+            return Err(DecodeError::BufferTooSmall {
+                message: self.inner.name.clone(),
+                expected: n,
+                actual: out.len(),
+            });
+        }
+        let data = self.check_frame(frame)?;
+        let (le, be) = words(&data);
+        let signals = &self.inner.signals;
+        match self.inner.multiplexor {
+            None => {
+                for (s, o) in signals.iter().zip(out.iter_mut()) {
+                    *o = s.to_physical(s.extract(le, be));
+                }
+            }
+            Some(m) => {
+                let ms = &signals[m];
+                let sel = ms.raw_as_i64(ms.extract(le, be));
+                for (s, o) in signals.iter().zip(out.iter_mut()) {
+                    *o = match s.multiplex {
+                        Multiplex::Multiplexed(v) if v as i64 != sel => f64::NAN,
+                        _ => s.to_physical(s.extract(le, be)),
+                    };
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Decodes one signal (checks the frame like `decode`). Returns NaN for a multiplexed
+    /// signal the frame's multiplexor does not select.
+    pub fn decode_signal(&self, frame: &CanFrame, index: usize) -> Result<f64, DecodeError> {
+        let Some(s) = self.inner.signals.get(index) else {
+            return Err(DecodeError::NoSuchSignal {
+                message: self.inner.name.clone(),
+                index,
+                count: self.inner.signals.len(),
+            });
+        };
+        let data = self.check_frame(frame)?;
+        let (le, be) = words(&data);
+        if let (Multiplex::Multiplexed(v), Some(m)) = (s.multiplex, self.inner.multiplexor) {
+            let ms = &self.inner.signals[m];
+            if ms.raw_as_i64(ms.extract(le, be)) != v as i64 {
+                return Ok(f64::NAN);
+            }
+        }
+        Ok(s.to_physical(s.extract(le, be)))
+    }
+
+    /// Decodes one signal's raw integer bits (no scaling; float signals give their IEEE bits).
+    pub fn decode_raw(&self, frame: &CanFrame, index: usize) -> Result<u64, DecodeError> {
+        let Some(s) = self.inner.signals.get(index) else {
+            return Err(DecodeError::NoSuchSignal {
+                message: self.inner.name.clone(),
+                index,
+                count: self.inner.signals.len(),
+            });
+        };
+        let data = self.check_frame(frame)?;
+        let (le, be) = words(&data);
+        Ok(s.extract(le, be))
+    }
+
+    /// True if signal `index` is present in a frame whose decoded values are `decoded` (always
+    /// true for plain signals and the multiplexor; for `mN` signals, true when the decoded
+    /// multiplexor's raw value is N).
+    pub fn signal_is_active(&self, index: usize, decoded: &[f64]) -> bool {
+        let Some(s) = self.inner.signals.get(index) else {
+            return false;
+        };
+        match (s.multiplex, self.inner.multiplexor) {
+            (Multiplex::Multiplexed(v), Some(m)) => {
+                let ms = &self.inner.signals[m];
+                decoded.get(m).is_some_and(|&phys| {
+                    let raw = ((phys - ms.offset) / ms.factor).round_ties_even();
+                    raw == v as f64
+                })
+            }
+            _ => true,
+        }
+    }
+
+    /// Values that encode: for each signal 0 if the DBC range allows it, else the range's
+    /// bound nearest to 0. A convenient start for building frames (allocates; start-up only).
+    pub fn initial_values(&self) -> Vec<f64> {
+        self.inner
+            .signals
+            .iter()
+            .map(|s| {
+                let lo = s.min.unwrap_or(f64::NEG_INFINITY);
+                let hi = s.max.unwrap_or(f64::INFINITY);
+                let (rlo, rhi) = s.representable_range();
+                0.0f64.clamp(lo.max(rlo), hi.min(rhi))
+            })
+            .collect()
+    }
+
+    /// Encodes physical values (DBC order, at least [`signal_count`](Self::signal_count) of
+    /// them) into a frame of the DBC's id and length; unused bits are 0.
+    ///
+    /// Every encoded value is checked against its DBC range (`[0|0]` = no limit; a
+    /// value-table entry is accepted as cantools does) and against what its bits can carry;
+    /// the error names the message and the signal. In a multiplexed message, only the
+    /// signals the multiplexor value selects are encoded (the others' values are ignored).
+    /// E2E fields are encoded like any signal: use [`crate::E2eSender::protect`] afterwards.
+    pub fn encode(&self, values: &[f64]) -> Result<CanFrame, EncodeError> {
+        let mut frame = CanFrame::new(self.inner.id, &[0u8; 8][..self.inner.len])
+            .map_err(|_| self.mismatch(self.inner.id, self.inner.len))?;
+        self.encode_into(values, &mut frame)?;
+        Ok(frame)
+    }
+
+    /// Like [`encode`](Self::encode), into an existing frame (rebuilt with this message's id
+    /// and length).
+    pub fn encode_into(&self, values: &[f64], frame: &mut CanFrame) -> Result<(), EncodeError> {
+        let signals = &self.inner.signals;
+        let name = &self.inner.name;
+        if values.len() < signals.len() {
+            return Err(EncodeError::ValueCount {
+                message: name.clone(),
+                expected: signals.len(),
+                actual: values.len(),
+            });
+        }
+        let mut data = [0u8; 8];
+        let sel = match self.inner.multiplexor {
+            None => None,
+            Some(m) => {
+                let ms = &signals[m];
+                let raw = ms.to_raw(name, values[m])?;
+                let sel = ms.raw_as_i64(raw);
+                let known = signals
+                    .iter()
+                    .any(|s| matches!(s.multiplex, Multiplex::Multiplexed(v) if v as i64 == sel));
+                let has_muxed = signals
+                    .iter()
+                    .any(|s| matches!(s.multiplex, Multiplex::Multiplexed(_)));
+                if has_muxed && !known {
+                    return Err(EncodeError::UnknownMultiplex {
+                        message: name.clone(),
+                        signal: ms.name.clone(),
+                        value: raw,
+                    });
+                }
+                Some(sel)
+            }
+        };
+        for (s, &v) in signals.iter().zip(values) {
+            if let (Multiplex::Multiplexed(k), Some(sel)) = (s.multiplex, sel)
+                && k as i64 != sel
+            {
+                continue;
+            }
+            let raw = s.to_raw(name, v)?;
+            s.insert(&mut data, raw);
+        }
+        *frame = CanFrame::new(self.inner.id, &data[..self.inner.len])
+            .map_err(|_| self.mismatch(self.inner.id, self.inner.len))?;
+        Ok(())
+    }
+
+    fn mismatch(&self, id: CanId, len: usize) -> EncodeError {
+        EncodeError::FrameMismatch {
+            message: self.inner.name.clone(),
+            id,
+            len,
+        }
+    }
+}

@@ -1,0 +1,548 @@
+//! DBC text -> [`Database`]: parse with can-dbc, validate, compile every signal's bit layout.
+//!
+//! can-dbc reports syntax errors with a position; the semantic checks here (signal outside its
+//! frame, overlapping signals, unsupported features, dangling `VAL_` ...) find the line of the
+//! offending definition in the text themselves.
+
+use std::collections::{HashMap, HashSet};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::Arc;
+use std::sync::atomic::AtomicU64;
+use std::time::Duration;
+
+use can_dbc::{
+    AttributeValue, ByteOrder as DbcByteOrder, Comment, Dbc, DbcError, Message, MessageId,
+    MultiplexIndicator, NumericValue, SignalExtendedValueType, ValueDescription, ValueType,
+};
+
+use crate::codec::{ByteOrder, MessageCodec, MessageInner, Multiplex, SignalCodec, ValueKind};
+use crate::database::Database;
+use crate::e2e::DATA_ID_ATTRIBUTE;
+use crate::error::LoadError;
+use crate::frame::CanId;
+
+/// The cycle-time attribute.
+const CYCLE_ATTRIBUTE: &str = "GenMsgCycleTime";
+/// The pseudo-message DBC editors use to hold signals of no message.
+const INDEPENDENT_SIGNALS: &str = "VECTOR__INDEPENDENT_SIG_MSG";
+
+/// Lines of the definitions in the source text, to name them in errors.
+#[derive(Default)]
+struct SourceIndex<'a> {
+    lines: Vec<&'a str>,
+    /// Message name -> (line, id token as written).
+    messages: HashMap<&'a str, (usize, &'a str)>,
+    /// (message name, signal name) -> line.
+    signals: HashMap<(&'a str, &'a str), usize>,
+    /// (keyword, id token, name) -> line, for `VAL_`, `SIG_VALTYPE_`, `SG_MUL_VAL_`.
+    refs: HashMap<(&'a str, &'a str, &'a str), usize>,
+}
+
+impl<'a> SourceIndex<'a> {
+    fn new(text: &'a str) -> Self {
+        let mut idx = SourceIndex {
+            lines: text.lines().collect(),
+            ..Default::default()
+        };
+        let mut current: Option<&'a str> = None;
+        for (n, raw) in idx.lines.iter().enumerate() {
+            let line = n + 1;
+            let mut tok = raw.split_whitespace();
+            match tok.next() {
+                Some("BO_") => {
+                    let id = tok.next().unwrap_or("");
+                    let name = tok.next().unwrap_or("").trim_end_matches(':');
+                    idx.messages.entry(name).or_insert((line, id));
+                    current = Some(name);
+                }
+                Some("SG_") => {
+                    if let (Some(m), Some(s)) = (current, tok.next()) {
+                        idx.signals.entry((m, s)).or_insert(line);
+                    }
+                }
+                Some(kw @ ("VAL_" | "SIG_VALTYPE_" | "SG_MUL_VAL_")) => {
+                    current = None;
+                    let id = tok.next().unwrap_or("");
+                    let name = tok.next().unwrap_or("");
+                    idx.refs.entry((kw, id, name)).or_insert(line);
+                }
+                Some(_) => current = None,
+                None => {}
+            }
+        }
+        idx
+    }
+
+    fn message_line(&self, name: &str) -> Option<usize> {
+        self.messages.get(name).map(|(l, _)| *l)
+    }
+
+    fn signal_line(&self, message: &str, signal: &str) -> Option<usize> {
+        self.signals
+            .get(&(message, signal))
+            .copied()
+            .or_else(|| self.message_line(message))
+    }
+
+    fn ref_line(&self, kw: &str, id: MessageId, name: &str) -> Option<usize> {
+        self.refs
+            .get(&(kw, id.raw().to_string().as_str(), name))
+            .copied()
+    }
+
+    /// First line containing `token` (for can-dbc errors that only quote the text).
+    fn token_line(&self, token: &str) -> Option<usize> {
+        if token.is_empty() {
+            return None;
+        }
+        self.lines
+            .iter()
+            .position(|l| l.contains(token))
+            .map(|n| n + 1)
+    }
+}
+
+/// Builds a [`LoadError::Invalid`].
+fn invalid(origin: &str, line: Option<usize>, reason: String) -> LoadError {
+    LoadError::Invalid {
+        origin: origin.to_owned(),
+        line,
+        reason,
+    }
+}
+
+/// Turns can-dbc's error into one naming the line.
+fn parse_error(e: &DbcError, origin: &str, idx: &SourceIndex) -> LoadError {
+    if let DbcError::Pest(p) = e {
+        // pest's Display: " --> L:C", the source line, a caret, "= expected ...".
+        let text = p.to_string();
+        let pos = text
+            .lines()
+            .find_map(|l| l.trim().strip_prefix("--> "))
+            .and_then(|lc| {
+                let (l, c) = lc.split_once(':')?;
+                Some((l.trim().parse().ok()?, c.trim().parse().ok()?))
+            });
+        let what = text
+            .lines()
+            .find_map(|l| l.trim().strip_prefix("= "))
+            .unwrap_or("unexpected text")
+            .to_owned();
+        let (line, column): (usize, usize) = pos.unwrap_or((0, 0));
+        let found = idx
+            .lines
+            .get(line.saturating_sub(1))
+            .map(|l| l.trim())
+            .unwrap_or("");
+        let shown: String = found.chars().take(80).collect();
+        return LoadError::Syntax {
+            origin: origin.to_owned(),
+            line,
+            column,
+            reason: format!("{what} in `{shown}`"),
+        };
+    }
+    let token = match e {
+        DbcError::InvalidFloat(s)
+        | DbcError::InvalidInt(s)
+        | DbcError::InvalidUint(s)
+        | DbcError::InvalidNumericValue(s)
+        | DbcError::UnknownMultiplexIndicator(s) => s.clone(),
+        DbcError::MessageIdOutOfRange(v) => v.to_string(),
+        _ => String::new(),
+    };
+    invalid(origin, idx.token_line(&token), e.to_string())
+}
+
+fn num(v: &NumericValue) -> f64 {
+    match *v {
+        NumericValue::Uint(u) => u as f64,
+        NumericValue::Int(i) => i as f64,
+        NumericValue::Double(d) => d,
+    }
+}
+
+fn attr_number(v: &AttributeValue) -> Option<f64> {
+    match v {
+        AttributeValue::Uint(u) => Some(*u as f64),
+        AttributeValue::Int(i) => Some(*i as f64),
+        AttributeValue::Double(d) => Some(*d),
+        AttributeValue::String(_) => None,
+    }
+}
+
+/// Compiles DBC text into a database; `origin` names the text in errors.
+pub(crate) fn compile(text: &str, origin: &str) -> Result<Database, LoadError> {
+    let idx = SourceIndex::new(text);
+    // can-dbc is not expected to panic, but a DBC loader must never take the process down.
+    let parsed = catch_unwind(AssertUnwindSafe(|| Dbc::try_from(text))).map_err(|_| {
+        invalid(
+            origin,
+            None,
+            "the can-dbc parser failed on this text (internal panic)".to_owned(),
+        )
+    })?;
+    let dbc = parsed.map_err(|e| parse_error(&e, origin, &idx))?;
+    build(&dbc, origin, &idx)
+}
+
+fn build(dbc: &Dbc, origin: &str, idx: &SourceIndex) -> Result<Database, LoadError> {
+    // Extended multiplexing (SG_MUL_VAL_) is not supported: refuse rather than mis-decode.
+    if let Some(x) = dbc.extended_multiplex.first() {
+        let line = idx.ref_line("SG_MUL_VAL_", x.message_id, &x.signal_name);
+        return Err(invalid(
+            origin,
+            line,
+            format!(
+                "extended multiplexing (SG_MUL_VAL_) of signal {} is not supported",
+                x.signal_name
+            ),
+        ));
+    }
+
+    let messages: Vec<&Message> = dbc
+        .messages
+        .iter()
+        .filter(|m| m.name != INDEPENDENT_SIGNALS)
+        .collect();
+
+    // Dangling references that would change decoding are errors.
+    for vd in &dbc.value_descriptions {
+        if let ValueDescription::Signal {
+            message_id, name, ..
+        } = vd
+            && dbc.signal_by_name(*message_id, name).is_none()
+        {
+            return Err(invalid(
+                origin,
+                idx.ref_line("VAL_", *message_id, name),
+                format!(
+                    "VAL_ for signal {name} of message id {}, which the DBC does not define",
+                    message_id.raw()
+                ),
+            ));
+        }
+    }
+    for vt in &dbc.signal_extended_value_type_list {
+        if dbc.signal_by_name(vt.message_id, &vt.signal_name).is_none() {
+            return Err(invalid(
+                origin,
+                idx.ref_line("SIG_VALTYPE_", vt.message_id, &vt.signal_name),
+                format!(
+                    "SIG_VALTYPE_ for signal {} of message id {}, which the DBC does not define",
+                    vt.signal_name,
+                    vt.message_id.raw()
+                ),
+            ));
+        }
+    }
+    for c in &dbc.comments {
+        let dangling = match c {
+            Comment::Message { id, .. } => !messages.iter().any(|m| m.id == *id),
+            Comment::Signal {
+                message_id, name, ..
+            } => dbc.signal_by_name(*message_id, name).is_none(),
+            _ => false,
+        };
+        if dangling {
+            tracing::warn!(origin, comment = ?c, "DBC comment for an undefined message or signal ignored");
+        }
+    }
+
+    let mut codecs = Vec::with_capacity(messages.len());
+    let mut by_name = HashMap::new();
+    let mut by_id = HashMap::new();
+    for m in messages {
+        let line = idx.message_line(&m.name);
+        let codec = build_message(dbc, m, origin, idx)?;
+        if by_name.insert(m.name.clone(), codecs.len()).is_some() {
+            return Err(invalid(
+                origin,
+                line,
+                format!("message name {} defined twice", m.name),
+            ));
+        }
+        if let Some(other) = by_id.insert(codec.id(), codecs.len()) {
+            let other: &MessageCodec = &codecs[other];
+            return Err(invalid(
+                origin,
+                line,
+                format!(
+                    "message {} has id {}, already used by message {}",
+                    m.name,
+                    codec.id(),
+                    other.name()
+                ),
+            ));
+        }
+        codecs.push(codec);
+    }
+
+    let comment = dbc.comments.iter().find_map(|c| match c {
+        Comment::Plain { comment } => Some(comment.clone()),
+        _ => None,
+    });
+    Ok(Database {
+        origin: Arc::from(origin),
+        version: dbc.version.0.clone(),
+        comment,
+        nodes: dbc.nodes.iter().map(|n| n.0.clone()).collect(),
+        messages: codecs,
+        by_name,
+        by_id,
+        unknown_ids: Arc::new(AtomicU64::new(0)),
+    })
+}
+
+fn build_message(
+    dbc: &Dbc,
+    m: &Message,
+    origin: &str,
+    idx: &SourceIndex,
+) -> Result<MessageCodec, LoadError> {
+    let line = idx.message_line(&m.name);
+    let err = |reason: String| invalid(origin, line, format!("message {}: {reason}", m.name));
+
+    // can-dbc truncates standard ids to 16 bits: compare with the text.
+    if let Some((_, tok)) = idx.messages.get(m.name.as_str())
+        && let Ok(written) = tok.parse::<u64>()
+        && written != u64::from(m.id.raw())
+    {
+        return Err(err(format!(
+            "id {written} is out of range (standard ids are 0..=2047, extended ids are written with bit 31 set)"
+        )));
+    }
+    let id = match m.id {
+        MessageId::Standard(v) if v <= 0x7FF => CanId::Standard(v),
+        MessageId::Standard(v) => {
+            return Err(err(format!(
+                "standard id {v} is out of range 0..=2047 (write extended ids with bit 31 set)"
+            )));
+        }
+        MessageId::Extended(v) => CanId::Extended(v & 0x1FFF_FFFF),
+    };
+    if m.size > 8 {
+        return Err(err(format!(
+            "length {} bytes: only classic CAN frames (at most 8 bytes) are supported",
+            m.size
+        )));
+    }
+    let len = m.size as usize;
+    let name: Arc<str> = Arc::from(m.name.as_str());
+
+    let mut signals: Vec<SignalCodec> = Vec::with_capacity(m.signals.len());
+    let mut seen = HashSet::new();
+    let mut multiplexor = None;
+    for s in &m.signals {
+        let sline = idx.signal_line(&m.name, &s.name);
+        let serr = |reason: String| {
+            invalid(
+                origin,
+                sline,
+                format!("message {}, signal {}: {reason}", m.name, s.name),
+            )
+        };
+        if !seen.insert(s.name.as_str()) {
+            return Err(serr("defined twice in the message".to_owned()));
+        }
+        if s.size == 0 || s.size > 64 {
+            return Err(serr(format!("length {} bits is not 1..=64", s.size)));
+        }
+        let size = s.size as u8;
+        let kind = match dbc.extended_value_type_for_signal(m.id, &s.name) {
+            Some(SignalExtendedValueType::IEEEfloat32Bit) => ValueKind::Float32,
+            Some(SignalExtendedValueType::IEEEdouble64bit) => ValueKind::Float64,
+            Some(SignalExtendedValueType::SignedOrUnsignedInteger) | None => match s.value_type {
+                ValueType::Signed => ValueKind::Signed,
+                ValueType::Unsigned => ValueKind::Unsigned,
+            },
+        };
+        match kind {
+            ValueKind::Float32 if size != 32 => {
+                return Err(serr(format!(
+                    "IEEE float signal must be 32 bits, not {size}"
+                )));
+            }
+            ValueKind::Float64 if size != 64 => {
+                return Err(serr(format!(
+                    "IEEE double signal must be 64 bits, not {size}"
+                )));
+            }
+            _ => {}
+        }
+        let frame_bits = 8 * len as u64;
+        let (byte_order, shift) = match s.byte_order {
+            DbcByteOrder::LittleEndian => {
+                if s.start_bit + s.size > frame_bits {
+                    return Err(serr(format!(
+                        "bits {}..{} (Intel) do not fit the {len}-byte frame",
+                        s.start_bit,
+                        s.start_bit + s.size - 1
+                    )));
+                }
+                (ByteOrder::Intel, s.start_bit as u8)
+            }
+            DbcByteOrder::BigEndian => {
+                // Position counted from the first byte's most significant bit.
+                let msb = (s.start_bit / 8) * 8 + 7 - (s.start_bit % 8);
+                let lsb = msb + s.size - 1;
+                if s.start_bit >= 64 || lsb >= frame_bits {
+                    return Err(serr(format!(
+                        "start bit {} with {} bits (Motorola) does not fit the {len}-byte frame",
+                        s.start_bit, s.size
+                    )));
+                }
+                (ByteOrder::Motorola, (63 - lsb) as u8)
+            }
+        };
+        if !s.factor.is_finite() || s.factor == 0.0 {
+            return Err(serr(format!(
+                "factor {} must be finite and non-zero",
+                s.factor
+            )));
+        }
+        if !s.offset.is_finite() {
+            return Err(serr(format!("offset {} must be finite", s.offset)));
+        }
+        let (min, max) = (num(&s.min), num(&s.max));
+        if !min.is_finite() || !max.is_finite() {
+            return Err(serr(format!("range [{min}|{max}] must be finite")));
+        }
+        let (min, max) = if min == 0.0 && max == 0.0 {
+            (None, None)
+        } else if min > max {
+            return Err(serr(format!("range [{min}|{max}]: minimum above maximum")));
+        } else {
+            (Some(min), Some(max))
+        };
+        let multiplex = match s.multiplexer_indicator {
+            MultiplexIndicator::Plain => Multiplex::Plain,
+            MultiplexIndicator::Multiplexor => {
+                if multiplexor.is_some() {
+                    return Err(serr(
+                        "a second multiplexor (M) in the message: only simple multiplexing is supported"
+                            .to_owned(),
+                    ));
+                }
+                if matches!(kind, ValueKind::Float32 | ValueKind::Float64) {
+                    return Err(serr("a multiplexor cannot be a float signal".to_owned()));
+                }
+                multiplexor = Some(signals.len());
+                Multiplex::Multiplexor
+            }
+            MultiplexIndicator::MultiplexedSignal(v) => Multiplex::Multiplexed(v),
+            MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => {
+                return Err(serr(
+                    "nested multiplexing (mNM) is not supported, only simple multiplexing"
+                        .to_owned(),
+                ));
+            }
+        };
+        let values = dbc
+            .value_descriptions_for_signal(m.id, &s.name)
+            .map(|v| {
+                v.iter()
+                    .map(|d| (d.id, d.description.clone()))
+                    .collect::<Vec<_>>()
+            })
+            .unwrap_or_default();
+        let mask = if size == 64 {
+            u64::MAX
+        } else {
+            (1u64 << size) - 1
+        };
+        signals.push(SignalCodec {
+            name: Arc::from(s.name.as_str()),
+            start_bit: s.start_bit as u16,
+            len: size,
+            byte_order,
+            kind,
+            factor: s.factor,
+            offset: s.offset,
+            min,
+            max,
+            unit: s.unit.clone(),
+            multiplex,
+            values,
+            comment: dbc.signal_comment(m.id, &s.name).map(str::to_owned),
+            receivers: s.receivers.clone(),
+            shift,
+            mask,
+        });
+    }
+    if multiplexor.is_none()
+        && let Some(s) = signals
+            .iter()
+            .find(|s| matches!(s.multiplex, Multiplex::Multiplexed(_)))
+    {
+        return Err(invalid(
+            origin,
+            idx.signal_line(&m.name, &s.name),
+            format!(
+                "message {}, signal {}: multiplexed (m) but the message has no multiplexor (M)",
+                m.name, s.name
+            ),
+        ));
+    }
+    // Signals that can be present together must not share bits.
+    for (i, a) in signals.iter().enumerate() {
+        for b in &signals[..i] {
+            let together = match (a.multiplex, b.multiplex) {
+                (Multiplex::Multiplexed(x), Multiplex::Multiplexed(y)) => x == y,
+                _ => true,
+            };
+            if together && a.le_bit_mask() & b.le_bit_mask() != 0 {
+                return Err(invalid(
+                    origin,
+                    idx.signal_line(&m.name, &a.name),
+                    format!(
+                        "message {}: signal {} overlaps signal {}",
+                        m.name, a.name, b.name
+                    ),
+                ));
+            }
+        }
+    }
+
+    let cycle_time = match dbc.resolved_message_attribute(m.id, CYCLE_ATTRIBUTE) {
+        None => None,
+        Some(v) => {
+            let ms = attr_number(v)
+                .filter(|ms| ms.is_finite() && (0.0..=1.0e9).contains(ms))
+                .ok_or_else(|| {
+                    err(format!(
+                        "{CYCLE_ATTRIBUTE} = {v:?} is not a number of milliseconds"
+                    ))
+                })?;
+            (ms > 0.0).then(|| Duration::from_micros((ms * 1000.0).round() as u64))
+        }
+    };
+    let e2e_data_id = match dbc.message_attribute(m.id, DATA_ID_ATTRIBUTE) {
+        None => None,
+        Some(v) => {
+            let n = attr_number(v)
+                .filter(|n| n.fract() == 0.0 && (0.0..=65535.0).contains(n))
+                .ok_or_else(|| {
+                    err(format!(
+                        "{DATA_ID_ATTRIBUTE} = {v:?} is not an integer 0..=65535"
+                    ))
+                })?;
+            Some(n as u16)
+        }
+    };
+
+    Ok(MessageCodec {
+        inner: Arc::new(MessageInner {
+            name,
+            id,
+            len,
+            transmitter: m.transmitter.clone(),
+            comment: dbc.message_comment(m.id).map(str::to_owned),
+            cycle_time,
+            e2e_data_id,
+            signals,
+            multiplexor,
+            decode_errors: AtomicU64::new(0),
+        }),
+    })
+}
