@@ -372,7 +372,7 @@ impl MessageCodec {
     pub fn comment(&self) -> Option<&str> {
         self.inner.comment.as_deref()
     }
-    /// The cycle time from the `GenMsgCycleTime` attribute [ms]; `None` when absent or 0.
+    /// The cycle time from the `GenMsgCycleTime` attribute (ms); `None` when absent or 0.
     pub fn cycle_time(&self) -> Option<Duration> {
         self.inner.cycle_time
     }
