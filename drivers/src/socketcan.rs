@@ -1,0 +1,303 @@
+//! SocketCAN transport (Linux `vcan0`, `can0`, ...), on the socketcan crate.
+//!
+//! The socket is `socketcan::tokio::CanSocket` (a raw CAN socket in a tokio `AsyncFd`).
+//!
+//! - Kernel id filters (`CAN_RAW_FILTER`) from [`IdFilter`]s.
+//! - All error classes enabled (`CAN_RAW_ERR_FILTER`); error frames are not handed out as
+//!   frames but decoded into the [`BusStatus`] by [`BusStateTracker`].
+//! - Kernel receive timestamps (`SO_TIMESTAMPNS`, wall clock) on `recv`, mapped onto the
+//!   injected clock: `t = clock_at_open + (kernel_ts - wall_clock_at_open)`. Use a real clock
+//!   ([`MonotonicClock`](crate::MonotonicClock)) with this transport. The non-blocking
+//!   `try_recv` cannot get the kernel timestamp (the crate's tokio socket reads it only in its
+//!   async read), so frames taken with `try_recv` are stamped with the clock when read.
+//! - Not seen by this transport: frames dropped by the kernel when the socket buffer is full
+//!   (`SO_RXQ_OVFL` is not exposed by the crate); controller overflows reported by error
+//!   frames are counted.
+
+use std::io;
+use std::sync::Mutex;
+use std::time::{Duration, SystemTime};
+
+use socketcan::{EmbeddedFrame, SocketOptions};
+use wipcar_dbc::{CanFrame, CanId};
+
+use crate::Error;
+use crate::bus::CanBus;
+use crate::clock::SharedClock;
+use crate::frame::{IdFilter, RxFrame};
+use crate::state::{BusStateTracker, BusStatus};
+
+/// How long `send` retries when the interface's transmit queue is full (`ENOBUFS`).
+const ENOBUFS_RETRY_FOR: Duration = Duration::from_secs(1);
+const ENOBUFS_BACKOFF: Duration = Duration::from_micros(200);
+
+/// A raw CAN socket bound to one interface.
+#[derive(Debug)]
+pub struct SocketCanBus {
+    sock: socketcan::tokio::CanSocket,
+    iface: String,
+    clock: SharedClock,
+    wall_at_open: SystemTime,
+    clock_at_open: Duration,
+    tracker: Mutex<BusStateTracker>,
+}
+
+/// Convert to the socketcan crate's frame.
+pub fn to_socketcan(frame: &CanFrame) -> Result<socketcan::CanFrame, Error> {
+    let id: socketcan::Id = match frame.id() {
+        CanId::Standard(raw) => socketcan::StandardId::new(raw)
+            .map(socketcan::Id::Standard)
+            .ok_or(wipcar_dbc::FrameError::IdOutOfRange {
+                id: u32::from(raw),
+                extended: false,
+            })?,
+        CanId::Extended(raw) => socketcan::ExtendedId::new(raw)
+            .map(socketcan::Id::Extended)
+            .ok_or(wipcar_dbc::FrameError::IdOutOfRange {
+                id: raw,
+                extended: true,
+            })?,
+    };
+    socketcan::CanDataFrame::new(id, frame.data())
+        .map(socketcan::CanFrame::Data)
+        .ok_or(Error::Frame(wipcar_dbc::FrameError::TooLong {
+            len: frame.len(),
+        }))
+}
+
+/// Convert a socketcan data frame to the shared frame type.
+pub fn from_socketcan(frame: &socketcan::CanDataFrame) -> Result<CanFrame, Error> {
+    let id = match frame.id() {
+        socketcan::Id::Standard(s) => CanId::Standard(s.as_raw()),
+        socketcan::Id::Extended(e) => CanId::Extended(e.as_raw()),
+    };
+    Ok(CanFrame::new(id, frame.data())?)
+}
+
+impl SocketCanBus {
+    /// Open `iface`, not receiving own frames.
+    pub fn open(iface: &str, clock: SharedClock) -> Result<Self, Error> {
+        SocketCanBus::open_with(iface, clock, false)
+    }
+
+    /// Open `iface`; `receive_own` also delivers the frames this socket sends.
+    /// Must be called inside a tokio runtime (the socket registers with its reactor).
+    pub fn open_with(iface: &str, clock: SharedClock, receive_own: bool) -> Result<Self, Error> {
+        let ctx = |what: &str| format!("SocketCAN {iface}: {what}");
+        let sock =
+            socketcan::tokio::CanSocket::open(iface).map_err(|e| Error::io(ctx("open"), e))?;
+        sock.set_error_filter_accept_all()
+            .map_err(|e| Error::io(ctx("enable error frames"), e))?;
+        sock.set_recv_timestamp(true)
+            .map_err(|e| Error::io(ctx("enable SO_TIMESTAMPNS"), e))?;
+        sock.set_recv_own_msgs(receive_own)
+            .map_err(|e| Error::io(ctx("set CAN_RAW_RECV_OWN_MSGS"), e))?;
+        let clock_at_open = clock.now();
+        Ok(SocketCanBus {
+            sock,
+            iface: iface.to_string(),
+            clock,
+            wall_at_open: SystemTime::now(),
+            clock_at_open,
+            tracker: Mutex::new(BusStateTracker::new()),
+        })
+    }
+
+    /// The interface name.
+    pub fn iface(&self) -> &str {
+        &self.iface
+    }
+
+    /// The error class mask set on the socket (read back from the kernel).
+    pub fn error_filter(&self) -> Result<u32, Error> {
+        self.sock
+            .error_filter()
+            .map_err(|e| Error::io(format!("SocketCAN {}: read error filter", self.iface), e))
+    }
+
+    fn map_time(&self, kernel: SystemTime) -> Duration {
+        match kernel.duration_since(self.wall_at_open) {
+            Ok(after) => self.clock_at_open.saturating_add(after),
+            Err(before) => self.clock_at_open.saturating_sub(before.duration()),
+        }
+    }
+
+    fn tracker(&self) -> std::sync::MutexGuard<'_, BusStateTracker> {
+        self.tracker.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Turn one kernel read into a frame for the caller, or `None` for an error/remote frame
+    /// (consumed into the bus state).
+    fn accept(&self, raw: socketcan::CanFrame, ts: SystemTime) -> Result<Option<RxFrame>, Error> {
+        self.accept_at(raw, self.map_time(ts))
+    }
+
+    fn accept_now(&self, raw: socketcan::CanFrame) -> Result<Option<RxFrame>, Error> {
+        self.accept_at(raw, self.clock.now())
+    }
+
+    fn accept_at(
+        &self,
+        raw: socketcan::CanFrame,
+        timestamp: Duration,
+    ) -> Result<Option<RxFrame>, Error> {
+        match raw {
+            socketcan::CanFrame::Data(d) => {
+                let frame = from_socketcan(&d)?;
+                let mut t = self.tracker();
+                let s = t.status_mut();
+                s.rx_frames = s.rx_frames.saturating_add(1);
+                Ok(Some(RxFrame { frame, timestamp }))
+            }
+            socketcan::CanFrame::Error(e) => {
+                let mut data = [0u8; 8];
+                let n = e.data().len().min(8);
+                data[..n].copy_from_slice(&e.data()[..n]);
+                let class = e.error_bits();
+                self.tracker().apply_error_frame(class, &data);
+                tracing::warn!(iface = %self.iface, class = format_args!("{class:#x}"), data = ?data, "CAN error frame");
+                Ok(None)
+            }
+            socketcan::CanFrame::Remote(_) => {
+                tracing::debug!(iface = %self.iface, "remote frame ignored");
+                Ok(None)
+            }
+        }
+    }
+
+    fn count_tx(&self) {
+        let mut t = self.tracker();
+        let s = t.status_mut();
+        s.tx_frames = s.tx_frames.saturating_add(1);
+    }
+}
+
+fn is_enobufs(e: &io::Error) -> bool {
+    e.raw_os_error() == Some(libc_enobufs())
+}
+
+const fn libc_enobufs() -> i32 {
+    // ENOBUFS on Linux (asm-generic/errno.h).
+    105
+}
+
+impl CanBus for SocketCanBus {
+    async fn send(&self, frame: CanFrame) -> Result<(), Error> {
+        let raw = to_socketcan(&frame)?;
+        let mut waited = Duration::ZERO;
+        loop {
+            let res = self.sock.write_frame(raw).await;
+            match res {
+                Ok(()) => {
+                    self.count_tx();
+                    return Ok(());
+                }
+                // The interface queue is full: the kernel does not signal writability for this,
+                // so back off briefly and retry (bounded).
+                Err(e) if is_enobufs(&e) && waited < ENOBUFS_RETRY_FOR => {
+                    tokio::time::sleep(ENOBUFS_BACKOFF).await;
+                    waited += ENOBUFS_BACKOFF;
+                }
+                Err(e) => return Err(Error::io(format!("SocketCAN {}: send", self.iface), e)),
+            }
+        }
+    }
+
+    fn try_send(&self, frame: CanFrame) -> Result<(), Error> {
+        let raw = to_socketcan(&frame)?;
+        match self.sock.try_write_frame(raw) {
+            Ok(()) => {
+                self.count_tx();
+                Ok(())
+            }
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock || is_enobufs(&e) => {
+                Err(Error::TxQueueFull)
+            }
+            Err(e) => Err(Error::io(format!("SocketCAN {}: send", self.iface), e)),
+        }
+    }
+
+    async fn recv(&self) -> Result<RxFrame, Error> {
+        loop {
+            let (raw, ts) = self
+                .sock
+                .read_frame_with_timestamp()
+                .await
+                .map_err(|e| Error::io(format!("SocketCAN {}: receive", self.iface), e))?;
+            if let Some(rx) = self.accept(raw, ts)? {
+                return Ok(rx);
+            }
+        }
+    }
+
+    fn try_recv(&self) -> Result<Option<RxFrame>, Error> {
+        loop {
+            match self.sock.try_read_frame() {
+                Ok(raw) => {
+                    if let Some(rx) = self.accept_now(raw)? {
+                        return Ok(Some(rx));
+                    }
+                }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(None),
+                Err(e) => {
+                    return Err(Error::io(format!("SocketCAN {}: receive", self.iface), e));
+                }
+            }
+        }
+    }
+
+    fn set_filters(&self, filters: &[IdFilter]) -> Result<(), Error> {
+        let kernel: Vec<socketcan::CanFilter> = filters
+            .iter()
+            .map(|f| socketcan::CanFilter::new(f.id, f.mask))
+            .collect();
+        let res = if kernel.is_empty() {
+            self.sock.set_filter_drop_all()
+        } else {
+            self.sock.set_filters(&kernel)
+        };
+        res.map_err(|e| Error::io(format!("SocketCAN {}: set filters", self.iface), e))
+    }
+
+    fn status(&self) -> BusStatus {
+        self.tracker().status()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn frames_convert_both_ways() {
+        for id in [
+            CanId::Standard(0x7FF),
+            CanId::Standard(0),
+            CanId::Extended(0x1FFF_FFFF),
+        ] {
+            let f = CanFrame::new(id, &[1, 2, 3]).unwrap();
+            let s = to_socketcan(&f).unwrap();
+            let socketcan::CanFrame::Data(d) = s else {
+                panic!("data frame expected")
+            };
+            assert_eq!(from_socketcan(&d).unwrap(), f);
+        }
+    }
+
+    #[test]
+    fn opening_without_af_can_is_a_clear_error() {
+        // On this host the kernel has no CAN: the error must name the interface and the step.
+        // (On a host with vcan, a missing interface fails the same way.)
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let e = SocketCanBus::open("wipcarnone0", crate::MonotonicClock::shared())
+                .expect_err("no such interface");
+            let msg = e.to_string();
+            assert!(msg.contains("SocketCAN wipcarnone0: open"), "{msg}");
+        });
+    }
+}
