@@ -1,0 +1,535 @@
+//! The paper's neural-adaptive implicit controller (Sec. III), made fit for a sampled loop.
+//!
+//! Per channel (heading: output theta, input tau1; tilt: output alpha, input tau2 through the
+//! coupling), with e = y - y_d and the filtered error r = e_dot + Lambda e:
+//!
+//! ```text
+//! compensator   eta_dot = -a_c eta + r,        nu_dc = -k_c eta           (eq. 17, first order)
+//! network       nu_nn   = W^T S(Z)                                       (eq. 20)
+//! training      rho     = B^T P X = r + (P12/P11) eta,   X = [r, eta]     (eq. 22)
+//! robust        nu_rb   = K rho / (|rho| + delta)        (eq. 23, X/||X|| smoothed)
+//! control       u       = -k_P r + nu_dc - nu_nn - nu_rb                 (eq. 15)
+//! adaptation    W_dot   = Proj(W, Gamma S(Z) rho)        (Lavretsky-Gibson, ||W|| <= w_max)
+//! ```
+//!
+//! P solves `A^T P + P A = -Q` for the augmented error dynamics `A = [[-k_P, -k_c], [1, -a_c]]`
+//! (unit nominal inertia) and is scaled to P11 = 1, so that Gamma keeps the paper's meaning of a
+//! gain on `S r`. The control direction is assumed known (as the paper assumes the relative
+//! degree): u = tau1 on the heading row, u = -tau2 on the tilt (a forward push tilts the body
+//! back). No model parameter enters, only the input map's geometry.
+
+use crate::error::{ConfigError, non_negative, positive};
+use crate::lyapunov::solve_lyapunov;
+use crate::rbf::{GridAxis, RbfGrid};
+use crate::types::{Geometry, Internals, Measurement, Reference, WheelTorques};
+use crate::{Controller, HeadingFilter};
+use serde::{Deserialize, Serialize};
+
+/// The gains and network of one channel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptiveChannelConfig {
+    /// k_P, proportional gain on r (N m per rad/s on the heading, N per rad/s on the tilt).
+    pub kp: f64,
+    /// Lambda, rad/s.
+    pub lambda: f64,
+    /// Gamma, the adaptation gain.
+    pub gamma: f64,
+    /// Initial value of every weight (the paper: 0.1).
+    pub w0: f64,
+    /// Projection bound on ||W|| (the weights never leave this ball).
+    pub w_max: f64,
+    /// Projection tolerance epsilon in (0, 1]: the projection starts acting at
+    /// ||W|| = w_max / sqrt(1 + epsilon).
+    pub projection_epsilon: f64,
+    /// a_c, pole of the first-order compensator, 1/s (> 0).
+    pub compensator_pole: f64,
+    /// k_c, compensator output gain (0 switches the compensator off).
+    pub compensator_gain: f64,
+    /// K, the robust term's magnitude (0 switches it off).
+    pub robust_gain: f64,
+    /// delta, the boundary layer that smooths rho/|rho| (> 0).
+    pub robust_width: f64,
+    /// Diagonal of Q in the Lyapunov equation.
+    pub q: [f64; 2],
+    /// The network's input axes (ranges and node counts).
+    pub axes: Vec<GridAxis>,
+    /// Gaussian width as a multiple of the grid spacing.
+    pub width_scale: f64,
+}
+
+impl AdaptiveChannelConfig {
+    fn validate(&self, channel: &str) -> Result<(), ConfigError> {
+        positive(&format!("{channel}.kp"), self.kp)?;
+        positive(&format!("{channel}.lambda"), self.lambda)?;
+        non_negative(&format!("{channel}.gamma"), self.gamma)?;
+        positive(&format!("{channel}.w_max"), self.w_max)?;
+        positive(
+            &format!("{channel}.projection_epsilon"),
+            self.projection_epsilon,
+        )?;
+        if self.projection_epsilon > 1.0 {
+            return Err(ConfigError::Invalid {
+                name: format!("{channel}.projection_epsilon"),
+                reason: "must be <= 1",
+                value: self.projection_epsilon,
+            });
+        }
+        positive(
+            &format!("{channel}.compensator_pole"),
+            self.compensator_pole,
+        )?;
+        non_negative(
+            &format!("{channel}.compensator_gain"),
+            self.compensator_gain,
+        )?;
+        non_negative(&format!("{channel}.robust_gain"), self.robust_gain)?;
+        positive(&format!("{channel}.robust_width"), self.robust_width)?;
+        positive(&format!("{channel}.q[0]"), self.q[0])?;
+        positive(&format!("{channel}.q[1]"), self.q[1])?;
+        if !self.w0.is_finite() {
+            return Err(ConfigError::Invalid {
+                name: format!("{channel}.w0"),
+                reason: "must be finite",
+                value: self.w0,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The heading network's axes: Z1 = [theta_r_ddot, theta_r_dot, alpha, alpha_dot] on [-1, 1]^4
+/// (the paper's input and ranges) with 2 x 4 x 2 x 2 = 32 nodes: four centres on the reference
+/// rate, the input that actually spans its range in a turn, two on the others.
+pub fn heading_axes() -> Vec<GridAxis> {
+    vec![
+        GridAxis::new(-1.0, 1.0, 2),
+        GridAxis::new(-1.0, 1.0, 4),
+        GridAxis::new(-1.0, 1.0, 2),
+        GridAxis::new(-1.0, 1.0, 2),
+    ]
+}
+
+/// The tilt network's axes: Z3 = [alpha_r_ddot, alpha_r_dot, r3, v, alpha, alpha_dot] over the
+/// paper's ranges [-1,1] x [-0.1,0.1] x [-1,1] x [-3,3] x [-1,1] x [-1,1], 3^6 = 729 nodes.
+pub fn tilt_axes() -> Vec<GridAxis> {
+    vec![
+        GridAxis::new(-1.0, 1.0, 3),
+        GridAxis::new(-0.1, 0.1, 3),
+        GridAxis::new(-1.0, 1.0, 3),
+        GridAxis::new(-3.0, 3.0, 3),
+        GridAxis::new(-1.0, 1.0, 3),
+        GridAxis::new(-1.0, 1.0, 3),
+    ]
+}
+
+/// Configuration of [`NeuralAdaptive`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NeuralAdaptiveConfig {
+    /// The input map's geometry.
+    pub geometry: Geometry,
+    /// Per-wheel torque limit, N m (the motors' rating).
+    pub torque_limit: f64,
+    /// Heading channel (tau1).
+    pub heading: AdaptiveChannelConfig,
+    /// Tilt channel (tau2).
+    pub tilt: AdaptiveChannelConfig,
+    /// Time constant of the heading complementary filter, s (0 = use the raw heading).
+    pub heading_filter_s: f64,
+}
+
+impl NeuralAdaptiveConfig {
+    /// The paper's Sec. IV gains as printed: k1P = 200, Lambda1 = 5, k2P = 6000, Lambda2 = 10,
+    /// gamma = 3000 (heading) and 3500 (tilt), W(0) = 0.1. These are continuous-time gains: in the
+    /// sampled loop with one period of delay they diverge (see `docs/controller.md`).
+    pub fn paper() -> Self {
+        let mut c = NeuralAdaptiveConfig::default();
+        c.heading.kp = 200.0;
+        c.heading.lambda = 5.0;
+        c.heading.gamma = 3000.0;
+        c.tilt.kp = 6000.0;
+        c.tilt.lambda = 10.0;
+        c.tilt.gamma = 3500.0;
+        c.heading.w0 = 0.1;
+        c.tilt.w0 = 0.1;
+        c
+    }
+}
+
+impl Default for NeuralAdaptiveConfig {
+    /// Defaults for the loop the gateway runs (500 Hz, one period of bus delay, 5 ms motor lag,
+    /// 200 N m saturation): the paper's structure, heading gains and Lambdas, a tilt gain of 1000
+    /// (closed-loop tilt pole about -140 rad/s instead of -840), adaptation gains 10x lower than
+    /// the paper's.
+    fn default() -> Self {
+        NeuralAdaptiveConfig {
+            geometry: Geometry::default(),
+            torque_limit: 200.0,
+            heading: AdaptiveChannelConfig {
+                kp: 200.0,
+                lambda: 5.0,
+                gamma: 300.0,
+                w0: 0.1,
+                w_max: 100.0,
+                projection_epsilon: 0.1,
+                compensator_pole: 0.5,
+                compensator_gain: 50.0,
+                robust_gain: 1.0,
+                robust_width: 0.05,
+                q: [1.0, 1.0],
+                axes: heading_axes(),
+                width_scale: 1.0,
+            },
+            tilt: AdaptiveChannelConfig {
+                kp: 1000.0,
+                lambda: 10.0,
+                gamma: 350.0,
+                w0: 0.1,
+                w_max: 400.0,
+                projection_epsilon: 0.1,
+                compensator_pole: 0.5,
+                compensator_gain: 200.0,
+                robust_gain: 2.0,
+                robust_width: 0.05,
+                q: [1.0, 1.0],
+                axes: tilt_axes(),
+                width_scale: 1.0,
+            },
+            heading_filter_s: 0.5,
+        }
+    }
+}
+
+/// One adaptive channel's state.
+#[derive(Debug, Clone)]
+struct AdaptiveChannel {
+    cfg: AdaptiveChannelConfig,
+    grid: RbfGrid,
+    weights: Vec<f64>,
+    weight_norm_sq: f64,
+    /// P12 / P11.
+    p12: f64,
+    eta: f64,
+    last: ChannelSignals,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct ChannelSignals {
+    nn: f64,
+    robust: f64,
+}
+
+/// The channel's errors and the reference's "r" signals (y_r_dot, y_r_ddot).
+#[derive(Debug, Clone, Copy)]
+struct Errors {
+    r: f64,
+    yr_dot: f64,
+    yr_ddot: f64,
+}
+
+fn errors(y: f64, y_dot: f64, yd: f64, yd_dot: f64, yd_ddot: f64, lambda: f64) -> Errors {
+    let e = y - yd;
+    let e_dot = y_dot - yd_dot;
+    Errors {
+        r: e_dot + lambda * e,
+        yr_dot: yd_dot - lambda * e,
+        yr_ddot: yd_ddot - lambda * e_dot,
+    }
+}
+
+impl AdaptiveChannel {
+    fn new(cfg: AdaptiveChannelConfig, channel: &'static str) -> Result<Self, ConfigError> {
+        cfg.validate(channel)?;
+        let grid = RbfGrid::new(&cfg.axes, cfg.width_scale)?;
+        let a = [-cfg.kp, -cfg.compensator_gain, 1.0, -cfg.compensator_pole];
+        let q = [cfg.q[0], 0.0, 0.0, cfg.q[1]];
+        let p = solve_lyapunov(&a, &q, 2).ok_or(ConfigError::NotHurwitz { channel })?;
+        let weights = vec![cfg.w0; grid.len()];
+        let mut ch = AdaptiveChannel {
+            p12: p[1] / p[0],
+            grid,
+            weight_norm_sq: 0.0,
+            weights,
+            eta: 0.0,
+            last: ChannelSignals::default(),
+            cfg,
+        };
+        ch.reset();
+        Ok(ch)
+    }
+
+    fn reset(&mut self) {
+        self.weights.fill(self.cfg.w0);
+        self.weight_norm_sq = self.weights.iter().map(|w| w * w).sum();
+        self.eta = 0.0;
+        self.last = ChannelSignals::default();
+    }
+
+    /// One step: returns u (control units); `z` is the network input.
+    fn step(&mut self, r: f64, z: &[f64], dt: f64) -> f64 {
+        let c = &self.cfg;
+        let s = self.grid.evaluate(z);
+        let nn: f64 = self.weights.iter().zip(s).map(|(w, s)| w * s).sum();
+        let rho = r + self.p12 * self.eta;
+        let robust = c.robust_gain * rho / (rho.abs() + c.robust_width);
+        let u = -c.kp * r - c.compensator_gain * self.eta - nn - robust;
+
+        // Projection operator (Lavretsky & Gibson, arXiv:1112.4232) on y = Gamma S rho with the
+        // convex f(W) = ((1 + eps) ||W||^2 - w_max^2) / (eps w_max^2):
+        // Proj(W, y) = y - f (grad f grad f^T / |grad f|^2) y when f > 0 and y . grad f > 0.
+        // Here W . y = Gamma rho (W . S) = Gamma rho nn, so the update is one pass.
+        let g = c.gamma * rho;
+        let w_dot_y = g * nn;
+        let wmax2 = c.w_max * c.w_max;
+        let eps = c.projection_epsilon;
+        let f = ((1.0 + eps) * self.weight_norm_sq - wmax2) / (eps * wmax2);
+        let shrink = if f > 0.0 && w_dot_y > 0.0 && self.weight_norm_sq > 0.0 {
+            f.min(1.0) * w_dot_y / self.weight_norm_sq
+        } else {
+            0.0
+        };
+        let a = 1.0 - dt * shrink;
+        let b = dt * g;
+        let mut norm_sq = 0.0;
+        for (w, s) in self.weights.iter_mut().zip(s) {
+            *w = a * *w + b * s;
+            norm_sq += *w * *w;
+        }
+        // The projection keeps the continuous-time flow inside the ball; a finite step can still
+        // poke out by O(dt^2): pull it back onto the bound.
+        if norm_sq > wmax2 {
+            let k = c.w_max / norm_sq.sqrt();
+            for w in self.weights.iter_mut() {
+                *w *= k;
+            }
+            norm_sq = wmax2;
+        }
+        self.weight_norm_sq = norm_sq;
+
+        // Compensator, exact discretisation of eta_dot = -a_c eta + r over dt.
+        let decay = (-c.compensator_pole * dt).exp();
+        self.eta = decay * self.eta + (1.0 - decay) / c.compensator_pole * r;
+        self.last = ChannelSignals { nn, robust };
+        u
+    }
+}
+
+/// The neural-adaptive implicit controller (see the module docs and `docs/controller.md`).
+#[derive(Debug, Clone)]
+pub struct NeuralAdaptive {
+    geometry: Geometry,
+    torque_limit: f64,
+    heading: AdaptiveChannel,
+    tilt: AdaptiveChannel,
+    filter: HeadingFilter,
+    internals: Internals,
+}
+
+impl NeuralAdaptive {
+    /// Builds the controller (allocates the networks; `step` never allocates).
+    pub fn new(cfg: NeuralAdaptiveConfig) -> Result<Self, ConfigError> {
+        positive("torque_limit", cfg.torque_limit)?;
+        positive("geometry.wheel_radius", cfg.geometry.wheel_radius)?;
+        positive("geometry.track_width", cfg.geometry.track_width)?;
+        non_negative("heading_filter_s", cfg.heading_filter_s)?;
+        Ok(NeuralAdaptive {
+            geometry: cfg.geometry,
+            torque_limit: cfg.torque_limit,
+            heading: AdaptiveChannel::new(cfg.heading, "heading")?,
+            tilt: AdaptiveChannel::new(cfg.tilt, "tilt")?,
+            filter: HeadingFilter::new(cfg.heading_filter_s),
+            internals: Internals::default(),
+        })
+    }
+
+    /// The heading network's weights.
+    pub fn heading_weights(&self) -> &[f64] {
+        &self.heading.weights
+    }
+
+    /// The tilt network's weights.
+    pub fn tilt_weights(&self) -> &[f64] {
+        &self.tilt.weights
+    }
+
+    /// P12/P11 of the heading and tilt channels' Lyapunov solutions (scaled to P11 = 1).
+    pub fn lyapunov_mix(&self) -> (f64, f64) {
+        (self.heading.p12, self.tilt.p12)
+    }
+}
+
+impl Controller for NeuralAdaptive {
+    fn step(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> WheelTorques {
+        let heading = self.filter.update(meas.heading, meas.heading_rate, dt);
+        let h = errors(
+            heading,
+            meas.heading_rate,
+            reference.heading,
+            reference.heading_rate,
+            reference.heading_accel,
+            self.heading.cfg.lambda,
+        );
+        let t = errors(
+            meas.tilt,
+            meas.tilt_rate,
+            reference.tilt,
+            reference.tilt_rate,
+            reference.tilt_accel,
+            self.tilt.cfg.lambda,
+        );
+        let z1 = [h.yr_ddot, h.yr_dot, meas.tilt, meas.tilt_rate];
+        let z3 = [
+            t.yr_ddot,
+            t.yr_dot,
+            t.r,
+            meas.speed,
+            meas.tilt,
+            meas.tilt_rate,
+        ];
+        let tau1 = self.heading.step(h.r, &z1, dt);
+        let tau2 = -self.tilt.step(t.r, &z3, dt);
+        let raw = self.geometry.wheel_torques(tau1, tau2);
+        let out = raw.clamped(self.torque_limit);
+        self.internals = Internals {
+            filtered_error_heading: h.r,
+            filtered_error_tilt: t.r,
+            network_output_heading: self.heading.last.nn,
+            network_output_tilt: self.tilt.last.nn,
+            weight_norm_heading: self.heading.weight_norm_sq.sqrt(),
+            weight_norm_tilt: self.tilt.weight_norm_sq.sqrt(),
+            robust_heading: self.heading.last.robust,
+            robust_tilt: self.tilt.last.robust,
+            tau_heading: tau1,
+            tau_forward: tau2,
+            saturated: out != raw,
+        };
+        out
+    }
+
+    fn reset(&mut self) {
+        self.heading.reset();
+        self.tilt.reset();
+        self.filter.reset();
+        self.internals = Internals::default();
+    }
+
+    fn internals(&self) -> Internals {
+        self.internals
+    }
+
+    fn name(&self) -> &'static str {
+        "neural-adaptive"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn network_sizes_are_the_papers() {
+        let c = NeuralAdaptive::new(NeuralAdaptiveConfig::default()).unwrap();
+        assert_eq!(c.heading_weights().len(), 32);
+        assert_eq!(c.tilt_weights().len(), 729);
+        assert!(c.heading_weights().iter().all(|&w| w == 0.1));
+    }
+
+    #[test]
+    fn lyapunov_mix_matches_the_closed_form() {
+        // For A = [[-k, -kc], [1, -a]], Q = I the 2x2 equation solves by hand; check P12/P11
+        // against nalgebra's solution through the residual instead of a formula.
+        let cfg = NeuralAdaptiveConfig::default();
+        let c = NeuralAdaptive::new(cfg.clone()).unwrap();
+        let (mix, _) = c.lyapunov_mix();
+        let ch = &cfg.heading;
+        let a = [-ch.kp, -ch.compensator_gain, 1.0, -ch.compensator_pole];
+        let p = solve_lyapunov(&a, &[1.0, 0.0, 0.0, 1.0], 2).unwrap();
+        assert!((mix - p[1] / p[0]).abs() < 1e-12);
+        // P A + A^T P = -Q holds for that P.
+        let r00 = 2.0 * (p[0] * a[0] + p[1] * a[2]);
+        let r01 = p[0] * a[1] + p[1] * a[3] + a[0] * p[1] + a[2] * p[3];
+        let r11 = 2.0 * (p[2] * a[1] + p[3] * a[3]);
+        assert!((r00 + 1.0).abs() < 1e-9 && r01.abs() < 1e-9 && (r11 + 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn weights_stay_in_the_projection_ball_under_persistent_error() {
+        let mut cfg = NeuralAdaptiveConfig::default();
+        cfg.tilt.w_max = 5.0;
+        cfg.heading.w_max = 2.0;
+        let mut c = NeuralAdaptive::new(cfg).unwrap();
+        let meas = Measurement {
+            heading: 0.5,
+            tilt: 0.05,
+            ..Measurement::default()
+        };
+        let mut grew = false;
+        for _ in 0..20_000 {
+            c.step(&meas, &Reference::default(), 0.002);
+            let i = c.internals();
+            assert!(i.weight_norm_tilt <= 5.0 + 1e-9, "{}", i.weight_norm_tilt);
+            assert!(
+                i.weight_norm_heading <= 2.0 + 1e-9,
+                "{}",
+                i.weight_norm_heading
+            );
+            grew |= i.weight_norm_tilt > 4.5;
+        }
+        assert!(
+            grew,
+            "a persistent error must drive the weights to the bound"
+        );
+    }
+
+    #[test]
+    fn reset_restores_the_initial_weights() {
+        let mut c = NeuralAdaptive::new(NeuralAdaptiveConfig::default()).unwrap();
+        let meas = Measurement {
+            tilt: 0.1,
+            ..Measurement::default()
+        };
+        for _ in 0..100 {
+            c.step(&meas, &Reference::default(), 0.002);
+        }
+        assert!(c.tilt_weights().iter().any(|&w| w != 0.1));
+        c.reset();
+        assert!(c.tilt_weights().iter().all(|&w| w == 0.1));
+        assert_eq!(c.internals(), Internals::default());
+    }
+
+    #[test]
+    fn forward_lean_is_corrected_by_a_forward_push() {
+        // Leaning forward (alpha > 0) the wheels must drive forward to get under the body.
+        let mut c = NeuralAdaptive::new(NeuralAdaptiveConfig::default()).unwrap();
+        let out = c.step(
+            &Measurement {
+                tilt: 0.05,
+                ..Measurement::default()
+            },
+            &Reference::default(),
+            0.002,
+        );
+        assert!(out.left > 0.0 && out.right > 0.0, "{out:?}");
+        // Heading behind the reference (a left turn wanted): right wheel pushes harder.
+        let mut c = NeuralAdaptive::new(NeuralAdaptiveConfig::default()).unwrap();
+        let out = c.step(
+            &Measurement::default(),
+            &Reference {
+                heading: 0.1,
+                ..Reference::default()
+            },
+            0.002,
+        );
+        assert!(out.right > out.left, "{out:?}");
+    }
+
+    #[test]
+    fn bad_gains_are_named() {
+        let mut cfg = NeuralAdaptiveConfig::default();
+        cfg.tilt.lambda = -1.0;
+        let e = NeuralAdaptive::new(cfg).unwrap_err();
+        assert!(e.to_string().contains("tilt.lambda"), "{e}");
+    }
+}

@@ -1,0 +1,163 @@
+//! `Pd`: the neural-adaptive controller's filtered-error feedback with the networks, the
+//! compensator and the robust term switched off: what the adaptation buys.
+
+use crate::error::{ConfigError, non_negative, positive};
+use crate::types::{Geometry, Internals, Measurement, Reference, WheelTorques};
+use crate::{Controller, HeadingFilter};
+use serde::{Deserialize, Serialize};
+
+/// Configuration of [`Pd`]: `tau1 = -k1 r1`, `tau2 = +k2 r3`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PdConfig {
+    /// The input map's geometry.
+    pub geometry: Geometry,
+    /// Per-wheel torque limit, N m.
+    pub torque_limit: f64,
+    /// k1P, N m per rad/s.
+    pub heading_kp: f64,
+    /// Lambda1, rad/s.
+    pub heading_lambda: f64,
+    /// k2P, N per rad/s.
+    pub tilt_kp: f64,
+    /// Lambda2, rad/s.
+    pub tilt_lambda: f64,
+    /// Heading complementary filter time constant, s (0 = raw heading).
+    pub heading_filter_s: f64,
+}
+
+impl Default for PdConfig {
+    /// The same gains as [`crate::NeuralAdaptiveConfig::default`].
+    fn default() -> Self {
+        PdConfig {
+            geometry: Geometry::default(),
+            torque_limit: 200.0,
+            heading_kp: 200.0,
+            heading_lambda: 5.0,
+            tilt_kp: 1000.0,
+            tilt_lambda: 10.0,
+            heading_filter_s: 0.5,
+        }
+    }
+}
+
+impl PdConfig {
+    /// The paper's gains (k1P = 200, Lambda1 = 5, k2P = 6000, Lambda2 = 10).
+    pub fn paper() -> Self {
+        PdConfig {
+            tilt_kp: 6000.0,
+            ..PdConfig::default()
+        }
+    }
+}
+
+/// Filtered-error PD on heading and tilt.
+#[derive(Debug, Clone)]
+pub struct Pd {
+    cfg: PdConfig,
+    filter: HeadingFilter,
+    internals: Internals,
+}
+
+impl Pd {
+    /// Builds the controller, checking the gains.
+    pub fn new(cfg: PdConfig) -> Result<Self, ConfigError> {
+        positive("torque_limit", cfg.torque_limit)?;
+        positive("heading_kp", cfg.heading_kp)?;
+        positive("heading_lambda", cfg.heading_lambda)?;
+        positive("tilt_kp", cfg.tilt_kp)?;
+        positive("tilt_lambda", cfg.tilt_lambda)?;
+        positive("geometry.wheel_radius", cfg.geometry.wheel_radius)?;
+        positive("geometry.track_width", cfg.geometry.track_width)?;
+        non_negative("heading_filter_s", cfg.heading_filter_s)?;
+        Ok(Pd {
+            filter: HeadingFilter::new(cfg.heading_filter_s),
+            cfg,
+            internals: Internals::default(),
+        })
+    }
+}
+
+impl Controller for Pd {
+    fn step(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> WheelTorques {
+        let c = &self.cfg;
+        let heading = self.filter.update(meas.heading, meas.heading_rate, dt);
+        let r1 = (meas.heading_rate - reference.heading_rate)
+            + c.heading_lambda * (heading - reference.heading);
+        let r3 =
+            (meas.tilt_rate - reference.tilt_rate) + c.tilt_lambda * (meas.tilt - reference.tilt);
+        let tau1 = -c.heading_kp * r1;
+        let tau2 = c.tilt_kp * r3;
+        let raw = c.geometry.wheel_torques(tau1, tau2);
+        let out = raw.clamped(c.torque_limit);
+        self.internals = Internals {
+            filtered_error_heading: r1,
+            filtered_error_tilt: r3,
+            tau_heading: tau1,
+            tau_forward: tau2,
+            saturated: out != raw,
+            ..Internals::default()
+        };
+        out
+    }
+
+    fn reset(&mut self) {
+        self.filter.reset();
+        self.internals = Internals::default();
+    }
+
+    fn internals(&self) -> Internals {
+        self.internals
+    }
+
+    fn name(&self) -> &'static str {
+        "pd"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn pd_law_by_hand() {
+        let mut c = Pd::new(PdConfig {
+            heading_filter_s: 0.0,
+            ..PdConfig::default()
+        })
+        .unwrap();
+        let out = c.step(
+            &Measurement {
+                heading: 0.01,
+                tilt: 0.002,
+                tilt_rate: 0.01,
+                ..Measurement::default()
+            },
+            &Reference::default(),
+            0.002,
+        );
+        // r1 = 5 * 0.01 = 0.05 -> tau1 = -10; r3 = 0.01 + 10 * 0.002 = 0.03 -> tau2 = 30.
+        // wheels: r (tau2/2 -+ tau1/d) = 0.5 (15 -+ -20) -> left 17.5, right -2.5.
+        assert!(
+            (out.left - 17.5).abs() < 1e-12 && (out.right + 2.5).abs() < 1e-12,
+            "{out:?}"
+        );
+        assert!((c.internals().filtered_error_tilt - 0.03).abs() < 1e-15);
+    }
+
+    #[test]
+    fn torques_are_clamped() {
+        let mut c = Pd::new(PdConfig::default()).unwrap();
+        let out = c.step(
+            &Measurement {
+                tilt: 1.0,
+                ..Measurement::default()
+            },
+            &Reference::default(),
+            0.002,
+        );
+        assert_eq!(out.max_abs(), 200.0);
+        assert!(c.internals().saturated);
+    }
+}
