@@ -165,6 +165,35 @@ impl SignalCodec {
         if a <= b { (a, b) } else { (b, a) }
     }
 
+    /// The encodable physical value nearest to 0.
+    fn nearest_to_zero(&self) -> f64 {
+        let lo = self.min.unwrap_or(f64::NEG_INFINITY);
+        let hi = self.max.unwrap_or(f64::INFINITY);
+        match self.kind {
+            ValueKind::Float32 | ValueKind::Float64 => 0.0f64.clamp(lo, hi),
+            ValueKind::Unsigned | ValueKind::Signed => {
+                // Raw interval allowed by the bits and the DBC range (with cantools' tolerance).
+                let (mut rlo, mut rhi) = match self.kind {
+                    ValueKind::Unsigned => (0.0, self.mask as f64),
+                    _ => {
+                        let half = (1u128 << (self.len - 1)) as f64;
+                        (-half, half - 1.0)
+                    }
+                };
+                let tol = 1e-6;
+                let a = (lo - self.offset) / self.factor;
+                let b = (hi - self.offset) / self.factor;
+                let (a, b) = if a <= b { (a, b) } else { (b, a) };
+                rlo = rlo.max((a - tol).ceil());
+                rhi = rhi.min((b + tol).floor());
+                let raw = (-self.offset / self.factor)
+                    .round_ties_even()
+                    .clamp(rlo, rhi);
+                raw * self.factor + self.offset
+            }
+        }
+    }
+
     /// Extracts the raw bits from the two words of [`words`].
     #[inline]
     pub(crate) fn extract(&self, le: u64, be: u64) -> u64 {
@@ -534,17 +563,25 @@ impl MessageCodec {
         }
     }
 
-    /// Values that encode: for each signal 0 if the DBC range allows it, else the range's
-    /// bound nearest to 0. A convenient start for building frames (allocates; start-up only).
+    /// Values that encode: for each signal the encodable value nearest to 0 (0 itself when
+    /// the DBC range and the scaling allow it). A convenient start for building frames
+    /// (allocates; start-up only). A multiplexor gets its first `mN` value.
     pub fn initial_values(&self) -> Vec<f64> {
+        let first_mux = self
+            .inner
+            .signals
+            .iter()
+            .filter_map(|s| match s.multiplex {
+                Multiplex::Multiplexed(v) => Some(v),
+                _ => None,
+            })
+            .min();
         self.inner
             .signals
             .iter()
-            .map(|s| {
-                let lo = s.min.unwrap_or(f64::NEG_INFINITY);
-                let hi = s.max.unwrap_or(f64::INFINITY);
-                let (rlo, rhi) = s.representable_range();
-                0.0f64.clamp(lo.max(rlo), hi.min(rhi))
+            .map(|s| match (s.multiplex, first_mux) {
+                (Multiplex::Multiplexor, Some(v)) => v as f64 * s.factor + s.offset,
+                _ => s.nearest_to_zero(),
             })
             .collect()
     }
