@@ -2,6 +2,8 @@
 //! signal's bit layout, scaling, range, unit and value table; comments everywhere. Plus golden
 //! frames computed by hand.
 #![allow(clippy::unwrap_used)]
+// 6.2832 is the DBC's literal range bound, not an approximation of TAU.
+#![allow(clippy::approx_constant)]
 
 mod common;
 
