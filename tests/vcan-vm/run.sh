@@ -39,6 +39,9 @@ while [ $# -gt 0 ]; do
     *) echo "vcan-vm: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
+case " $TESTS " in *" latency "*)
+  case " $TESTS " in *" bench "*) ;; *) echo "vcan-vm: --tests latency needs bench too (the gateway's latency comes from the bench's bus log)" >&2; exit 2 ;; esac ;;
+esac
 for t in $TESTS; do
   case " $ALL_TESTS " in *" $t "*) ;; *) echo "vcan-vm: unknown test '$t' (known: $ALL_TESTS)" >&2; exit 2 ;; esac
 done
@@ -149,8 +152,8 @@ for line in open(sys.argv[1]):
         continue
     if m.get("reason") == "compiler-artifact" and m.get("executable"):
         t = m["target"]
-        if kind == "test" and m["profile"].get("test") and "lib" in t["kind"]:
-            print(m["executable"])
+        if kind == "test" and m["profile"].get("test"):
+            print(t["name"], m["executable"])
         elif kind == "bin" and "bin" in t["kind"]:
             print(t["name"], m["executable"])
 EOF
@@ -173,9 +176,10 @@ fi
 DRIVERS_TEST=""
 case " $TESTS " in *" drivers "*)
   stamp "cargo test -p wipcar-drivers --features vcan-tests --release --no-run"
+  # Every test executable of the package (unit tests and tests/*.rs) goes into the guest.
   if DRIVERS_TEST="$(cargo_exe "$OUT/build-drivers.log" test test -p wipcar-drivers \
         --features vcan-tests --release --no-run --locked)" && [ -n "$DRIVERS_TEST" ]; then
-    DRIVERS_TEST="$(echo "$DRIVERS_TEST" | head -n1)"
+    :
   else
     DRIVERS_TEST=""
     BUILDLOG[drivers]="$OUT/build-drivers.log"
@@ -220,15 +224,27 @@ if [ -n "$GUEST_TESTS" ]; then
   copy_elf /usr/sbin/ip /usr/sbin/ip
   for tool in candump cansend cangen; do copy_elf "$(command -v $tool)" "/usr/bin/$tool"; done
   for name in "${!BIN[@]}"; do copy_elf "${BIN[$name]}" "/wipcar/bin/$name"; done
-  [ -n "$DRIVERS_TEST" ] && copy_elf "$DRIVERS_TEST" /wipcar/bin/wipcar-drivers-vcan-tests
+  if [ -n "$DRIVERS_TEST" ]; then
+    while read -r name path; do
+      copy_elf "$path" "/wipcar/bin/drivers-test-$name"
+      echo "$name" >>"$ROOTFS/wipcar/drivers-tests.list"
+    done <<<"$DRIVERS_TEST"
+  fi
   cp "$HERE/guest/init" "$ROOTFS/init"; chmod +x "$ROOTFS/init"
   cp "$HERE"/guest/tests/*.sh "$ROOTFS/wipcar/tests/"
-  # The project's data files at their repository paths (the guest runs from /wipcar).
-  for d in dbc scenarios gateway/examples config; do
-    [ -d "$ROOT/$d" ] || continue
-    mkdir -p "$ROOTFS/wipcar/$d"
-    find "$ROOT/$d" -maxdepth 1 -type f \( -name '*.dbc' -o -name '*.toml' \) -exec cp {} "$ROOTFS/wipcar/$d/" \;
-  done
+  # The project's data files (DBCs, scenarios, configs, fixtures) at their repository paths under
+  # /wipcar, the guest's working directory, and the same tree at the host's path $ROOT too, so a
+  # test binary that opens env!("CARGO_MANIFEST_DIR")/.. files finds them.
+  { git -C "$ROOT" ls-files --cached --others --exclude-standard 2>/dev/null \
+      || find "$ROOT" \( -name target -o -name out -o -name .venv -o -name .git -o -name .cache \) -prune \
+           -o -type f -printf '%P\n'; } \
+    | grep -E '\.(dbc|toml|log|json|csv|txt|asc)$' | grep -v -E '(^|/)(Cargo\.toml|Cargo\.lock)$' \
+    | while read -r f; do
+        [ -f "$ROOT/$f" ] && [ "$(stat -c %s "$ROOT/$f")" -lt 1048576 ] || continue
+        mkdir -p "$ROOTFS/wipcar/$(dirname "$f")"; cp "$ROOT/$f" "$ROOTFS/wipcar/$f"
+      done
+  mkdir -p "$ROOTFS$(dirname "$ROOT")"
+  [ "$ROOT" = /wipcar ] || ln -s /wipcar "$ROOTFS$ROOT"
   echo "$GUEST_TESTS" >"$ROOTFS/wipcar/tests.list"
   ( cd "$ROOTFS" && find . | cpio -o -H newc --quiet ) >"$STAGE/initramfs.cpio"
   stamp "initramfs: $(du -m "$STAGE/initramfs.cpio" | cut -f1) MiB"

@@ -10,14 +10,7 @@ fail() { echo "probe: FAIL: $*"; exit 1; }
 grep -q 'vcan' "$out/link.txt" || fail "vcan0 is not of type vcan"
 grep -q 'UP' "$out/link.txt" || fail "vcan0 is not up"
 
-# wait_for FILE PATTERN TRIES: poll (10 ms steps) until FILE has a line matching PATTERN.
-wait_for() {
-  i=0
-  while ! grep -q "$2" "$1" 2>/dev/null; do
-    i=$((i + 1)); [ "$i" -gt "$3" ] && return 1
-    usleep 10000
-  done
-}
+. tests/lib.sh
 
 # 1. can-utils only. candump has no ready signal: resend until it has seen the frame. The same
 # candump then records step 2, so it is known to be listening before the echo starts.

@@ -1,0 +1,312 @@
+#!/usr/bin/env python3
+"""Host-side checks of the vcan VM guest's result files (tests/vcan-vm/run.sh calls this).
+
+For each part named on the command line it prints one verdict line `CHECK <part> ok ...` or
+`CHECK <part> <reason>` (to stdout and the report file), after the figures it measured:
+
+- bench: the gateway's summary.json is within the demo's bounds (no fall, heading RMS error and
+  max |tilt| after settle_s below 0.05 rad, no decode/E2E errors, >= 20 s run); the independent
+  candump log of the bus decodes with cantools (dbc/wipcar.dbc, strict) with no error, every
+  E2E-protected frame's CRC-8/SAE-J1850 and counter check out, every message of the DBC was seen;
+- fault: IMU silence: the gateway's summary lists the fault with a detection time and the action
+  torque_off, and in the candump log every wheel command after detection requests zero torque
+  with the motors disabled, and GW_STATE reports FAULT;
+- latency: the gateway's IMU_TILT -> last wheel command latency (bench log) and vcan_echo's request
+  -> reply latency (latency log), both from candump's kernel timestamps, and their ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import statistics
+import sys
+from pathlib import Path
+
+import cantools
+
+BOUND_HEADING_RMS = 0.05
+BOUND_TILT_MAX = 0.05
+MIN_BENCH_S = 20.0
+LINE = re.compile(r"^\((\d+\.\d+)\)\s+(\S+)\s+([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]*)\s*$")
+
+
+class CheckError(Exception):
+    """A check that failed, with the reason to print."""
+
+
+def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
+    """Parse a `candump -l` file: (timestamp s, id, data). A malformed line is an error."""
+    if not path.is_file():
+        raise CheckError(f"{path} is missing")
+    frames = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        m = LINE.match(line)
+        if not m:
+            raise CheckError(f"{path}:{n}: not a candump -l line: {line!r}")
+        frames.append((float(m.group(1)), int(m.group(3), 16), bytes.fromhex(m.group(4))))
+    if not frames:
+        raise CheckError(f"{path} holds no frame")
+    return frames
+
+
+def crc8_sae_j1850(data: bytes) -> int:
+    crc = 0xFF
+    for b in data:
+        crc ^= b
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def load_db(root: Path):
+    return cantools.database.load_file(str(root / "dbc" / "wipcar.dbc"), strict=True)
+
+
+def e2e_data_id(msg) -> int | None:
+    attrs = msg.dbc.attributes if msg.dbc is not None else {}
+    return attrs["E2EDataID"].value if "E2EDataID" in attrs else None
+
+
+def decode_log(db, frames, label: str) -> dict:
+    """Decode every frame with cantools and check E2E; returns counts, raises on any error."""
+    counts: dict[str, int] = {}
+    last_counter: dict[int, int] = {}
+    errors: list[str] = []
+    for t, fid, data in frames:
+        try:
+            msg = db.get_message_by_frame_id(fid)
+        except KeyError:
+            errors.append(f"t={t:.6f}: id {fid:#x} is not in wipcar.dbc")
+            continue
+        try:
+            msg.decode(data, decode_choices=False)
+        except Exception as e:  # noqa: BLE001 - any cantools error is a decode error here
+            errors.append(f"t={t:.6f} {msg.name}: cantools: {e}")
+            continue
+        counts[msg.name] = counts.get(msg.name, 0) + 1
+        did = e2e_data_id(msg)
+        if did is not None:
+            want = crc8_sae_j1850(bytes([did & 0xFF, did >> 8]) + data[1:])
+            if data[0] != want:
+                errors.append(f"t={t:.6f} {msg.name}: CHECKSUM {data[0]:#04x}, expected {want:#04x}")
+            counter = data[1] & 0x0F
+            if counter == 15:
+                errors.append(f"t={t:.6f} {msg.name}: COUNTER 15 is never sent")
+            prev = last_counter.get(fid)
+            if prev is not None and counter == prev:
+                errors.append(f"t={t:.6f} {msg.name}: COUNTER repeated ({counter})")
+            last_counter[fid] = counter
+    if errors:
+        more = f" (+{len(errors) - 5} more)" if len(errors) > 5 else ""
+        raise CheckError(f"{label}: {len(errors)} bad frame(s): " + "; ".join(errors[:5]) + more)
+    return counts
+
+
+def load_summary(path: Path) -> dict:
+    if not path.is_file():
+        raise CheckError(f"{path} is missing (the gateway wrote no summary)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise CheckError(f"{path}: not JSON: {e}") from e
+
+
+def get(d: dict, dotted: str, path: Path):
+    cur = d
+    for key in dotted.split("."):
+        if not isinstance(cur, dict) or key not in cur:
+            raise CheckError(f"{path}: no key {dotted}")
+        cur = cur[key]
+    return cur
+
+
+def pct(values: list[float], q: float) -> float:
+    s = sorted(values)
+    return s[min(len(s) - 1, int(math.ceil(q / 100.0 * len(s))) - 1)]
+
+
+def check_bench(root: Path, res: Path, out: list[str]) -> str:
+    d = res / "bench"
+    spath = d / "summary.json"
+    s = load_summary(spath)
+    fell = get(s, "fell", spath)
+    hr = get(s, "metrics.heading_rms_error_rad", spath)
+    tm = get(s, "metrics.tilt_max_abs_rad", spath)
+    dec = get(s, "bus.decode_errors", spath)
+    e2e = get(s, "bus.e2e_errors", spath)
+    dur = get(s, "duration_s", spath)
+    out.append(
+        f"bench summary: fell={fell} heading_rms_error_rad={hr:.4f} tilt_max_abs_rad={tm:.4f} "
+        f"decode_errors={dec} e2e_errors={e2e} duration_s={dur} "
+        f"frames_rx={s.get('bus', {}).get('frames_rx')} frames_tx={s.get('bus', {}).get('frames_tx')} "
+        f"latency_us_p50={s.get('timing', {}).get('latency_us_p50')} "
+        f"latency_us_p99={s.get('timing', {}).get('latency_us_p99')} "
+        f"overruns={s.get('timing', {}).get('overruns')}"
+    )
+    problems = []
+    if fell:
+        problems.append("the vehicle fell")
+    if not hr < BOUND_HEADING_RMS:
+        problems.append(f"heading RMS error {hr:.4f} rad >= {BOUND_HEADING_RMS}")
+    if not tm < BOUND_TILT_MAX:
+        problems.append(f"max |tilt| {tm:.4f} rad >= {BOUND_TILT_MAX}")
+    if dec != 0 or e2e != 0:
+        problems.append(f"gateway counted {dec} decode and {e2e} E2E errors")
+    if dur < MIN_BENCH_S:
+        problems.append(f"run of {dur} s < {MIN_BENCH_S} s")
+    db = load_db(root)
+    frames = read_candump(d / "candump.log")
+    span = frames[-1][0] - frames[0][0]
+    counts = decode_log(db, frames, "bench candump.log")
+    out.append(
+        f"bench candump.log: {len(frames)} frames over {span:.1f} s decode with cantools, E2E ok; "
+        + ", ".join(f"{k}={v}" for k, v in sorted(counts.items()))
+    )
+    unseen = sorted(m.name for m in db.messages if m.name not in counts)
+    if unseen:
+        problems.append(f"candump log has no {', '.join(unseen)}")
+    if span < MIN_BENCH_S:
+        problems.append(f"candump log spans {span:.1f} s < {MIN_BENCH_S} s")
+    if problems:
+        return "; ".join(problems)
+    return f"ok ({len(frames)} frames over {span:.1f} s decoded by cantools, within the demo bounds)"
+
+
+def check_fault(root: Path, res: Path, out: list[str]) -> str:
+    d = res / "fault"
+    spath = d / "summary.json"
+    s = load_summary(spath)
+    faults = get(s, "faults", spath)
+    out.append(f"fault summary: faults={json.dumps(faults)} final_state={s.get('final_state')}")
+    imu = [f for f in faults if "imu" in str(f.get("kind", "")).lower()]
+    if not imu:
+        return f"summary lists no IMU fault: {json.dumps(faults)}"
+    f0 = imu[0]
+    if f0.get("detected_t") is None or "torque_off" not in str(f0.get("action", "")):
+        return f"IMU fault not detected with torque_off: {json.dumps(f0)}"
+    db = load_db(root)
+    frames = read_candump(d / "candump.log")
+    decode_log(db, frames, "fault candump.log")
+    tilt = db.get_message_by_name("IMU_TILT")
+    cmds = {db.get_message_by_name(n).frame_id: db.get_message_by_name(n) for n in ("WHEEL_L_CMD", "WHEEL_R_CMD")}
+    gw = db.get_message_by_name("GW_STATE")
+    # The silence, seen on the bus: the longest gap between IMU_TILT frames.
+    tt = [t for t, fid, _ in frames if fid == tilt.frame_id]
+    gaps = [(b - a, a) for a, b in zip(tt, tt[1:])]
+    gap, gap_start = max(gaps)
+    out.append(f"fault candump.log: longest IMU_TILT gap {gap * 1000:.1f} ms from t={gap_start - frames[0][0]:.3f} s")
+    if gap < 0.05:
+        return f"no IMU silence on the bus (longest IMU_TILT gap {gap * 1000:.1f} ms)"
+    # First GW_STATE reporting FAULT after the silence began, and the wheel commands after it.
+    fault_t = None
+    for t, fid, data in frames:
+        if fid == gw.frame_id and t > gap_start:
+            if gw.decode(data, decode_choices=False)["SUP_STATE"] == 3:
+                fault_t = t
+                break
+    if fault_t is None:
+        return "GW_STATE never reports FAULT (3) after the IMU silence"
+    bad = []
+    first_zero = None
+    for t, fid, data in frames:
+        if fid in cmds and t > fault_t:
+            v = cmds[fid].decode(data, decode_choices=False)
+            if v["TORQUE_REQ"] != 0 or v["MODE"] != 0:
+                bad.append(f"t={t - frames[0][0]:.3f} {cmds[fid].name} TORQUE_REQ={v['TORQUE_REQ']} MODE={v['MODE']}")
+            elif first_zero is None:
+                first_zero = t
+    detect_ms = (fault_t - gap_start) * 1000
+    out.append(
+        f"fault: last IMU_TILT before the silence -> GW_STATE FAULT on the bus: {detect_ms:.1f} ms; "
+        f"wheel commands after it: {'all zero torque, disabled' if not bad else str(len(bad)) + ' not zero'}"
+    )
+    if bad:
+        return f"{len(bad)} wheel command(s) after FAULT are not zero/disabled: {'; '.join(bad[:3])}"
+    return f"ok (IMU silence detected, FAULT on the bus {detect_ms:.1f} ms after the last IMU frame, torque zeroed)"
+
+
+def gateway_latencies(db, frames) -> list[float]:
+    tilt = db.get_message_by_name("IMU_TILT").frame_id
+    cmds = {db.get_message_by_name(n).frame_id for n in ("WHEEL_L_CMD", "WHEEL_R_CMD")}
+    lat = []
+    trigger = None
+    seen: set[int] = set()
+    for t, fid, _ in frames:
+        if fid == tilt:
+            trigger, seen = t, set()
+        elif fid in cmds and trigger is not None and fid not in seen:
+            seen.add(fid)
+            if seen == cmds:
+                lat.append((t - trigger) * 1e6)
+                trigger = None
+    return lat
+
+
+def echo_latencies(frames, rx_id=0x7F0, tx_id=0x7F1) -> list[float]:
+    pending: dict[bytes, float] = {}
+    lat = []
+    for t, fid, data in frames:
+        if fid == rx_id:
+            pending[data] = t
+        elif fid == tx_id and data in pending:
+            lat.append((t - pending.pop(data)) * 1e6)
+    return lat
+
+
+def check_latency(root: Path, res: Path, out: list[str]) -> str:
+    db = load_db(root)
+    bench_log = res / "bench" / "candump.log"
+    echo_log = res / "latency" / "candump.log"
+    gw = gateway_latencies(db, read_candump(bench_log))
+    ef = read_candump(echo_log)
+    ec = echo_latencies(ef)
+    sent = sum(1 for _, fid, _ in ef if fid == 0x7F0)
+    if len(ec) < 0.99 * sent or not ec:
+        return f"vcan_echo answered {len(ec)} of {sent} requests"
+    if len(gw) < 1000:
+        return f"only {len(gw)} gateway cycles (IMU_TILT followed by both wheel commands) in {bench_log}"
+    rows = []
+    for name, v in (("gateway IMU_TILT->last wheel cmd", gw), ("vcan_echo request->reply", ec)):
+        rows.append((name, len(v), statistics.median(v), pct(v, 99), max(v)))
+    out.append("latency on vcan in the guest (candump kernel timestamps, us):")
+    out.append(f"  {'':34} {'n':>6} {'p50':>9} {'p99':>9} {'max':>9}")
+    for name, n, p50, p99, mx in rows:
+        out.append(f"  {name:34} {n:6d} {p50:9.1f} {p99:9.1f} {mx:9.1f}")
+    r50 = rows[0][2] / rows[1][2]
+    r99 = rows[0][3] / rows[1][3]
+    out.append(f"  ratio gateway/echo: p50 {r50:.2f}, p99 {r99:.2f}")
+    return f"ok (gateway/echo latency ratio p50 {r50:.2f}, p99 {r99:.2f})"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--root", type=Path, required=True)
+    ap.add_argument("--results", type=Path, required=True)
+    ap.add_argument("--report", type=Path, required=True)
+    ap.add_argument("parts", nargs="+", choices=["bench", "fault", "latency"])
+    a = ap.parse_args()
+    lines: list[str] = []
+    failed = False
+    for part in a.parts:
+        fn = {"bench": check_bench, "fault": check_fault, "latency": check_latency}[part]
+        try:
+            verdict = fn(a.root, a.results, lines)
+        except CheckError as e:
+            verdict = str(e)
+        except Exception as e:  # noqa: BLE001 - report, never crash without a verdict
+            verdict = f"check crashed: {type(e).__name__}: {e}"
+        failed |= not verdict.startswith("ok")
+        lines.append(f"CHECK {part} {verdict}")
+    text = "\n".join(lines) + "\n"
+    a.report.write_text(text)
+    sys.stdout.write("")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
