@@ -1,0 +1,302 @@
+//! E2E receiver: a table of counter/CRC sequences (repeat, jump, wrap 14 -> 0, counter 15, bad
+//! CRC, wrong length/id, Data ID masquerade, silence/timeout) with the expected check result
+//! and state after each step, with the default configuration.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::time::Duration;
+
+use wipcar_dbc::{
+    CanFrame, CanId, E2eCheck, E2eConfig, E2eLayout, E2eReceiver, E2eSender, E2eState, LookupError,
+    MessageCodec,
+};
+
+use E2eCheck::{Ok as OK, Repeated as REP, WrongCrc as CRC, WrongSequence as SEQ};
+use E2eState::{Init, Invalid, NoData, Valid};
+
+enum Step {
+    /// A frame at t [us] with this counter; `good_crc` false flips a CRC bit.
+    Frame { t: u64, counter: u8, good_crc: bool },
+    /// A frame of the right id but 7 bytes.
+    Short { t: u64 },
+    /// Time passes: `poll` at t [us].
+    Poll { t: u64 },
+}
+use Step::*;
+
+fn f(t_ms: u64, counter: u8) -> Step {
+    Frame {
+        t: t_ms * 1000,
+        counter,
+        good_crc: true,
+    }
+}
+fn bad(t_ms: u64, counter: u8) -> Step {
+    Frame {
+        t: t_ms * 1000,
+        counter,
+        good_crc: false,
+    }
+}
+
+fn frame(codec: &MessageCodec, layout: &E2eLayout, counter: u8, good_crc: bool) -> CanFrame {
+    let mut values = codec.initial_values();
+    values[codec.signal_index("TILT").unwrap()] = f64::from(counter) * 0.01;
+    let mut fr = codec.encode(&values).unwrap();
+    layout.write_counter(&mut fr, counter).unwrap();
+    layout.write_crc(&mut fr).unwrap();
+    if !good_crc {
+        fr.data_mut()[0] ^= 0x01;
+    }
+    fr
+}
+
+#[test]
+fn e2e_state_machine_table() {
+    let db = common::wipcar();
+    let codec = db.message("IMU_TILT").unwrap().clone();
+    let layout = E2eLayout::from_codec(&codec).unwrap();
+    let mut rx = E2eReceiver::new(&codec, E2eConfig::default()).unwrap();
+    assert_eq!(rx.timeout(), Duration::from_millis(10), "2 ms cycle x 5");
+    assert_eq!(rx.state(), NoData);
+
+    // (step, expected check (None for a poll), expected state, expected timed_out)
+    let table: Vec<(Step, Option<E2eCheck>, E2eState, bool)> = vec![
+        (bad(0, 0), Some(CRC), NoData, false), // garbage before any data: still NoData
+        (f(0, 0), Some(OK), Init, false),      // first frame synchronises
+        (f(2, 1), Some(OK), Valid, false),     // 2 OKs in Init -> Valid
+        (f(4, 2), Some(OK), Valid, false),
+        (f(6, 2), Some(REP), Valid, false), // repeat: neither OK nor error
+        (f(8, 3), Some(OK), Valid, false),
+        (f(10, 5), Some(SEQ), Valid, false), // jump (one lost): 1 error tolerated
+        (f(12, 6), Some(OK), Valid, false),  // resynchronised on 5
+        (bad(14, 7), Some(CRC), Invalid, false), // 2nd error in window of 3 -> Invalid
+        (f(16, 7), Some(OK), Invalid, false), // needs 3 OKs and no error in the window
+        (f(18, 8), Some(OK), Invalid, false),
+        (f(20, 9), Some(OK), Valid, false),
+        (f(22, 10), Some(OK), Valid, false),
+        (f(24, 11), Some(OK), Valid, false),
+        (f(26, 12), Some(OK), Valid, false),
+        (f(28, 13), Some(OK), Valid, false),
+        (f(30, 14), Some(OK), Valid, false),
+        (f(32, 0), Some(OK), Valid, false), // wrap 14 -> 0 is a step of 1
+        (f(34, 15), Some(SEQ), Valid, false), // 15 is never sent
+        (f(36, 1), Some(OK), Valid, false), // 15 did not move the reference (0)
+        (Short { t: 38_000 }, Some(CRC), Invalid, false), // 7 bytes: error; window [SEQ, OK, CRC]
+        (f(38, 1), Some(REP), Invalid, false), // window [OK, CRC, REP]
+        (f(40, 2), Some(OK), Invalid, false), // [CRC, REP, OK]
+        (f(42, 3), Some(OK), Invalid, false), // [REP, OK, OK]: 2 OKs < 3
+        (f(44, 4), Some(OK), Valid, false),
+        (Poll { t: 54_000 }, None, Valid, false), // silence: 10 ms since last OK, not more
+        (Poll { t: 54_001 }, None, Invalid, true), // > 10 ms: timed out
+        (bad(60, 5), Some(CRC), Invalid, true),   // bad frames do not end the timeout
+        (f(62, 9), Some(OK), Init, false),        // any counter after a timeout: resync, Init
+        (f(64, 10), Some(OK), Valid, false),
+        (f(66, 12), Some(SEQ), Valid, false),
+        (f(68, 13), Some(OK), Valid, false),
+        (f(70, 13), Some(REP), Valid, false),
+        (f(72, 13), Some(REP), Valid, false), // window [OK, REP, REP]
+        (f(74, 13), Some(REP), Invalid, false), // stuck sender: no OK in the window
+    ];
+    for (n, (step, check, state, timed_out)) in table.into_iter().enumerate() {
+        let (got, t) = match step {
+            Frame {
+                t,
+                counter,
+                good_crc,
+            } => {
+                let fr = frame(&codec, &layout, counter, good_crc);
+                (Some(rx.check(&fr, Duration::from_micros(t))), t)
+            }
+            Short { t } => {
+                let full = frame(&codec, &layout, 0, true);
+                let fr = CanFrame::new(codec.id(), &full.data()[..7]).unwrap();
+                (Some(rx.check(&fr, Duration::from_micros(t))), t)
+            }
+            Poll { t } => {
+                rx.poll(Duration::from_micros(t));
+                (None, t)
+            }
+        };
+        assert_eq!(got, check, "step {n}: check");
+        assert_eq!(rx.state(), state, "step {n}: state");
+        assert_eq!(rx.timed_out(), timed_out, "step {n}: timed_out");
+        assert_eq!(
+            rx.is_valid(Duration::from_micros(t)),
+            state == Valid,
+            "step {n}: is_valid"
+        );
+    }
+    let s = rx.stats();
+    assert_eq!(
+        (s.ok, s.repeated, s.wrong_sequence, s.wrong_crc, s.timeouts),
+        (21, 5, 3, 4, 1)
+    );
+}
+
+#[test]
+fn is_valid_sees_a_timeout_without_poll() {
+    let db = common::wipcar();
+    let codec = db.message("PEDALS").unwrap();
+    let mut rx = E2eReceiver::new(codec, E2eConfig::default()).unwrap();
+    assert_eq!(rx.timeout(), Duration::from_millis(100), "20 ms cycle x 5");
+    let mut tx = E2eSender::new(codec).unwrap();
+    for i in 0..3u64 {
+        let mut fr = codec.encode(&codec.initial_values()).unwrap();
+        tx.protect(&mut fr).unwrap();
+        assert_eq!(rx.check(&fr, Duration::from_millis(20 * i)), OK);
+    }
+    assert!(rx.is_valid(Duration::from_millis(140)));
+    assert!(!rx.is_valid(Duration::from_millis(141)));
+    assert_eq!(rx.state(), Valid, "is_valid does not change the state");
+    assert_eq!(
+        rx.age(Duration::from_millis(141)),
+        Some(Duration::from_millis(101))
+    );
+    assert_eq!(rx.poll(Duration::from_millis(141)), Invalid);
+}
+
+#[test]
+fn data_id_stops_a_frame_of_another_message() {
+    // IMU_YAW and IMU_TILT share the layout; a correctly protected IMU_YAW payload sent with
+    // IMU_TILT's id fails because the Data ID is part of the CRC.
+    let db = common::wipcar();
+    let yaw = db.message("IMU_YAW").unwrap();
+    let tilt = db.message("IMU_TILT").unwrap();
+    let mut tx = E2eSender::new(yaw).unwrap();
+    let mut rx = E2eReceiver::new(tilt, E2eConfig::default()).unwrap();
+    let mut masquerade = 0;
+    for i in 0..15u64 {
+        let mut fr = yaw.encode(&yaw.initial_values()).unwrap();
+        tx.protect(&mut fr).unwrap();
+        let as_tilt = CanFrame::new(tilt.id(), fr.data()).unwrap();
+        if rx.check(&as_tilt, Duration::from_millis(2 * i)) == CRC {
+            masquerade += 1;
+        }
+        // And a frame of the wrong id is always refused.
+        assert_eq!(rx.check(&fr, Duration::from_millis(2 * i)), CRC);
+    }
+    assert_eq!(masquerade, 15);
+    assert_eq!(rx.state(), NoData);
+}
+
+#[test]
+fn sender_counts_0_to_14_and_receiver_accepts_every_frame() {
+    let db = common::wipcar();
+    for codec in db.messages() {
+        let mut tx = E2eSender::new(codec).unwrap();
+        let mut rx = E2eReceiver::new(codec, E2eConfig::default()).unwrap();
+        let cycle = codec.cycle_time().unwrap();
+        let layout = tx.layout().clone();
+        for i in 0..100u32 {
+            let mut fr = codec.encode(&codec.initial_values()).unwrap();
+            let c = tx.protect(&mut fr).unwrap();
+            assert_eq!(u32::from(c), i % 15, "{}", codec.name());
+            assert_eq!(layout.counter(&fr), c);
+            assert_eq!(layout.checksum(&fr), layout.compute_crc(&fr));
+            assert_eq!(rx.check(&fr, cycle * i), OK, "{} frame {i}", codec.name());
+            if i >= 1 {
+                assert_eq!(rx.state(), Valid);
+            }
+        }
+        // Decoding the protected frame gives the counter as a signal too.
+        let mut fr = codec.encode(&codec.initial_values()).unwrap();
+        tx.set_next_counter(9);
+        tx.protect(&mut fr).unwrap();
+        let mut out = vec![0.0; codec.signal_count()];
+        codec.decode(&fr, &mut out).unwrap();
+        assert_eq!(out[codec.signal_index("COUNTER").unwrap()], 9.0);
+        assert_eq!(
+            out[codec.signal_index("CHECKSUM").unwrap()],
+            f64::from(fr.data()[0])
+        );
+    }
+}
+
+#[test]
+fn configuration_is_checked() {
+    let db = common::wipcar();
+    let codec = db.message("IMU_TILT").unwrap();
+    let lenient = E2eConfig {
+        max_delta_counter: 2,
+        ..E2eConfig::default()
+    };
+    let mut rx = E2eReceiver::new(codec, lenient).unwrap();
+    let layout = E2eLayout::from_codec(codec).unwrap();
+    assert_eq!(
+        rx.check(&frame(codec, &layout, 3, true), Duration::ZERO),
+        OK
+    );
+    assert_eq!(
+        rx.check(&frame(codec, &layout, 5, true), Duration::from_millis(2)),
+        OK
+    );
+    assert_eq!(
+        rx.check(&frame(codec, &layout, 8, true), Duration::from_millis(4)),
+        SEQ
+    );
+
+    let explicit = E2eConfig {
+        timeout: Some(Duration::from_millis(50)),
+        ..E2eConfig::default()
+    };
+    assert_eq!(
+        E2eReceiver::new(codec, explicit).unwrap().timeout(),
+        Duration::from_millis(50)
+    );
+    for bad in [
+        E2eConfig {
+            window_size: 0,
+            ..E2eConfig::default()
+        },
+        E2eConfig {
+            window_size: 17,
+            ..E2eConfig::default()
+        },
+        E2eConfig {
+            max_delta_counter: 0,
+            ..E2eConfig::default()
+        },
+        E2eConfig {
+            max_delta_counter: 15,
+            ..E2eConfig::default()
+        },
+        E2eConfig {
+            min_ok_invalid: 4,
+            ..E2eConfig::default()
+        },
+        E2eConfig {
+            timeout: Some(Duration::ZERO),
+            ..E2eConfig::default()
+        },
+    ] {
+        let e = E2eReceiver::new(codec, bad).unwrap_err();
+        assert!(matches!(e, LookupError::InvalidE2eConfig { .. }), "{e}");
+        assert!(e.to_string().contains("IMU_TILT"), "{e}");
+    }
+}
+
+#[test]
+fn messages_without_e2e_fields_are_refused_by_name() {
+    let (_, db) = common::fixtures().remove(0);
+    let codec = &db.messages()[0];
+    let e = E2eSender::new(codec).unwrap_err();
+    assert_eq!(
+        e,
+        LookupError::NotE2e {
+            message: codec.name().into(),
+            reason: "no CHECKSUM signal".into()
+        }
+    );
+    // A wrong frame handed to the sender is refused, not mis-protected.
+    let db = common::wipcar();
+    let mut tx = E2eSender::new(db.message("PEDALS").unwrap()).unwrap();
+    let mut other = CanFrame::new(CanId::Standard(0x201), &[0; 8]).unwrap();
+    assert!(tx.protect(&mut other).is_err());
+    assert_eq!(
+        tx.next_counter(),
+        0,
+        "a refused frame does not use a counter"
+    );
+}
