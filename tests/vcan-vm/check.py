@@ -211,18 +211,31 @@ def check_fault(root: Path, res: Path, out: list[str]) -> str:
                 break
     if fault_t is None:
         return "GW_STATE never reports FAULT (3) after the IMU silence"
-    bad = []
-    first_zero = None
+    # The fault lasts until GW_STATE first reports another state (the demo may re-arm later).
+    fault_end = math.inf
     for t, fid, data in frames:
-        if fid in cmds and t > fault_t:
+        if fid == gw.frame_id and t > fault_t:
+            if gw.decode(data, decode_choices=False)["SUP_STATE"] != 3:
+                fault_end = t
+                break
+    bad = []
+    for t, fid, data in frames:
+        if fid in cmds and fault_t < t < fault_end:
             v = cmds[fid].decode(data, decode_choices=False)
             if v["TORQUE_REQ"] != 0 or v["MODE"] != 0:
                 bad.append(f"t={t - frames[0][0]:.3f} {cmds[fid].name} TORQUE_REQ={v['TORQUE_REQ']} MODE={v['MODE']}")
-            elif first_zero is None:
-                first_zero = t
     detect_ms = (fault_t - gap_start) * 1000
+    off_ms = None
+    for t, fid, data in frames:
+        if fid in cmds and t > gap_start:
+            v = cmds[fid].decode(data, decode_choices=False)
+            if v["TORQUE_REQ"] == 0 and v["MODE"] == 0:
+                off_ms = (t - gap_start) * 1000
+                break
     out.append(
-        f"fault: last IMU_TILT before the silence -> GW_STATE FAULT on the bus: {detect_ms:.1f} ms; "
+        f"fault: last IMU_TILT before the silence -> GW_STATE FAULT on the bus: {detect_ms:.1f} ms, "
+        f"-> first zero-torque disabled wheel command: {off_ms if off_ms is None else round(off_ms, 1)} ms "
+        f"(fault lasts {'to the end' if fault_end == math.inf else f'{(fault_end - fault_t) * 1000:.0f} ms'}); "
         f"wheel commands after it: {'all zero torque, disabled' if not bad else str(len(bad)) + ' not zero'}"
     )
     if bad:
