@@ -3,4 +3,8 @@
 //! and the paper's figures.
 
 pub mod dynamics;
+pub mod motor;
+pub mod plot;
 pub mod scenario;
+pub mod study;
+pub mod vehicle;

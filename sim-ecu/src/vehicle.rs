@@ -1,0 +1,849 @@
+//! The emulated WIP-car as a steppable, deterministic library type: the plant (RK4 of
+//! [`crate::dynamics`] at its own fixed rate), the two wheel-motor ECUs, the IMU node and the
+//! pedal node, with the scenario's noise, pedal profile and faults.
+//!
+//! [`Vehicle`] does no I/O and reads no clock. A driver feeds it the frames it receives
+//! ([`Vehicle::receive`], with their timestamps) and advances it to a time
+//! ([`Vehicle::advance_to`]), which returns the frames due by then, each with its due time. The
+//! same type runs under the real-time tokio driver ([`crate::realtime`]) and the virtual-time
+//! lock-step driver ([`crate::lockstep`]); given the same inputs at the same times it produces
+//! the same frames, bit for bit.
+//!
+//! # Frames
+//! Every frame is encoded with the DBC's codecs (ids, lengths, scalings, ranges: nothing is
+//! written here) and protected with [`E2eSender`]; each message goes out every
+//! `GenMsgCycleTime`, all phases starting at t = 0. Within one time slot the order is fixed:
+//! `WHEEL_L_STATUS`, `WHEEL_R_STATUS`, `PEDALS`, `IMU_YAW`, `IMU_TILT`: the IMU_TILT frame, which
+//! triggers the gateway's control cycle, is the last of its slot, so every other measurement of
+//! that instant is already on the bus when it arrives. Each frame's content is taken from the
+//! plant at its due time. Values are saturated to the signal's DBC range (a sensor saturates).
+//!
+//! # Measurements
+//! - IMU_TILT: TILT = alpha, TILT_RATE = alpha_dot, LONG_ACCEL = v_dot (the forward acceleration
+//!   of the axle, without gravity), each with noise; IMU_STATUS = OK.
+//! - IMU_YAW: HEADING = theta + noise wrapped to [0, 2 pi), YAW_RATE = omega + noise.
+//! - WHEEL_x_STATUS: WHEEL_SPEED from v and omega (+ noise), WHEEL_POS = the wheel's angle since
+//!   t = 0, wrapped to one revolution and quantised down to the DBC's encoder step (4096 counts per
+//!   revolution in wipcar.dbc; no noise: an encoder counts exactly), MEAS_TORQUE = applied
+//!   torque, TEMPERATURE, MOTOR_STATE and the fault bits of [`crate::motor`].
+//! - PEDALS: the scenario's pedal profile.
+//!
+//! Noise: [`crate::scenario::Noise`], drawn from one ChaCha8 stream seeded by the scenario's
+//! seed, in a fixed order.
+//!
+//! # Commands
+//! `WHEEL_L_CMD` / `WHEEL_R_CMD` are E2E checked on receipt ([`E2eReceiver`]); only frames
+//! whose check is `Ok` reach the motor, at the first plant step at or after their timestamp.
+//!
+//! # Faults
+//! See [`crate::scenario::FaultKind`]. `frame_delay` holds a node's frames back by `delay_s`
+//! and keeps each message's frames in order (a transmit queue): frames due just after the window
+//! wait behind the delayed ones and leave together with the last of them.
+//!
+//! # The plant
+//! Torques and disturbances are held over each plant step (the motors' mean torque over the
+//! step). When |tilt| reaches pi/2 the body lies on the ground: the vehicle is marked fallen and
+//! its state frozen.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use wipcar_dbc::{
+    CanFrame, Database, E2eCheck, E2eConfig, E2eReceiver, E2eSender, LookupError, MessageCodec,
+};
+
+use crate::dynamics::{self, State, VehicleParams, WheelTorques};
+use crate::motor::{MotorCommand, MotorState, WheelMotor};
+use crate::scenario::{Fault, FaultKind, Node, PedalPoint, Scenario};
+
+/// DBC message names the emulated nodes send and receive (fixed by the team's design).
+pub mod names {
+    /// IMU -> gateway, tilt.
+    pub const IMU_TILT: &str = "IMU_TILT";
+    /// IMU -> gateway, heading.
+    pub const IMU_YAW: &str = "IMU_YAW";
+    /// Left motor -> gateway.
+    pub const WHEEL_L_STATUS: &str = "WHEEL_L_STATUS";
+    /// Right motor -> gateway.
+    pub const WHEEL_R_STATUS: &str = "WHEEL_R_STATUS";
+    /// Pedal node -> gateway.
+    pub const PEDALS: &str = "PEDALS";
+    /// Gateway -> left motor.
+    pub const WHEEL_L_CMD: &str = "WHEEL_L_CMD";
+    /// Gateway -> right motor.
+    pub const WHEEL_R_CMD: &str = "WHEEL_R_CMD";
+}
+
+/// The emulated vehicle could not be built or stepped.
+#[derive(Debug, thiserror::Error)]
+pub enum VehicleError {
+    /// A message, signal or E2E layout the emulation needs is missing from the DBC.
+    #[error("DBC: {0}")]
+    Lookup(#[from] LookupError),
+    /// A value-table entry the emulation needs is missing.
+    #[error("DBC: signal {message}.{signal} has no value-table entry {entry:?}")]
+    MissingValue {
+        /// The message.
+        message: String,
+        /// The signal.
+        signal: String,
+        /// The entry name.
+        entry: String,
+    },
+    /// A sent message has no usable cycle time.
+    #[error(
+        "DBC: message {message} needs a GenMsgCycleTime that is a whole multiple of the plant step ({step_us} us), got {cycle:?}"
+    )]
+    CycleTime {
+        /// The message.
+        message: String,
+        /// Its cycle time from the DBC, if any.
+        cycle: Option<Duration>,
+        /// The plant step, us.
+        step_us: u64,
+    },
+    /// The scenario's vehicle parameters are not physical.
+    #[error("scenario: vehicle.{0}: not a physical value")]
+    Params(&'static str),
+    /// Encoding or protecting a frame failed (a DBC whose layout the emulation cannot fill).
+    #[error("encoding {message}: {reason}")]
+    Encode {
+        /// The message.
+        message: String,
+        /// What went wrong.
+        reason: String,
+    },
+}
+
+/// Options beyond the scenario.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct VehicleOptions {
+    /// Overrides the scenario's seed.
+    pub seed: Option<u64>,
+    /// E2E receiver tuning for the motors' command check (default: [`E2eConfig::default`]).
+    pub e2e: Option<E2eConfig>,
+}
+
+/// A frame the vehicle puts on the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EmittedFrame {
+    /// When it is due on the bus (its slot time, plus any injected delay).
+    pub at: Duration,
+    /// The frame.
+    pub frame: CanFrame,
+    /// The node that sends it.
+    pub node: Node,
+}
+
+/// The vehicle's ground truth at its current time, for logging beside the bus traffic.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundTruth {
+    /// Time, s.
+    pub t: f64,
+    /// The true state (heading not wrapped).
+    pub state: State,
+    /// Mean wheel torques applied over the last plant step, N m.
+    pub applied: WheelTorques,
+    /// The last valid commanded torques (TORQUE_REQ, before saturation), N m.
+    pub commanded: WheelTorques,
+    /// The disturbances' generalised forces over the last plant step [N m, N, N m].
+    pub disturbance: [f64; 3],
+    /// The motors' states [left, right].
+    pub motor_state: [MotorState; 2],
+    /// The motors' winding temperatures [left, right], degC.
+    pub temperature_c: [f64; 2],
+    /// The pedal point in force.
+    pub pedals: PedalPoint,
+    /// True once |tilt| reached pi/2.
+    pub fallen: bool,
+}
+
+/// Counts for summaries and tests.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct VehicleStats {
+    /// Frames emitted (released to the bus).
+    pub frames_tx: u64,
+    /// Frames suppressed by a silence fault.
+    pub frames_silenced: u64,
+    /// Wheel commands accepted (E2E `Ok`).
+    pub commands_ok: u64,
+    /// Wheel commands refused by the E2E check (wrong CRC, repeated, wrong sequence).
+    pub commands_refused: u64,
+    /// Wheel command frames that did not decode.
+    pub commands_undecodable: u64,
+    /// Received frames of other ids (ignored).
+    pub frames_ignored: u64,
+}
+
+const SIDES: [Node; 2] = [Node::WheelLeft, Node::WheelRight];
+
+/// What a sent message carries, with its signal indices (looked up once).
+#[derive(Debug, Clone, Copy)]
+enum Payload {
+    ImuTilt {
+        status: usize,
+        tilt: usize,
+        tilt_rate: usize,
+        long_accel: usize,
+    },
+    ImuYaw {
+        status: usize,
+        heading: usize,
+        yaw_rate: usize,
+    },
+    Wheel {
+        side: usize,
+        state: usize,
+        speed: usize,
+        pos: usize,
+        torque: usize,
+        temperature: usize,
+        faults: [usize; 4],
+    },
+    Pedals {
+        status: usize,
+        accel: usize,
+        decel: usize,
+        seat: usize,
+        occupied: usize,
+        estop: usize,
+        arm: usize,
+    },
+}
+
+#[derive(Debug)]
+struct TxMessage {
+    codec: MessageCodec,
+    sender: E2eSender,
+    node: Node,
+    payload: Payload,
+    values: Vec<f64>,
+    frozen: Option<Vec<f64>>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    period_ns: u64,
+    next_ns: u64,
+    last_release_ns: u64,
+}
+
+#[derive(Debug)]
+struct RxCommand {
+    codec: MessageCodec,
+    receiver: E2eReceiver,
+    mode: usize,
+    torque: usize,
+    torque_value: f64,
+    values: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct ScheduledFault {
+    fault: Fault,
+    start_ns: u64,
+    end_ns: u64,
+    hit: bool,
+}
+
+impl ScheduledFault {
+    /// Whether the fault applies to a frame (or plant step) at `t_ns`.
+    fn applies(&self, t_ns: u64) -> bool {
+        t_ns >= self.start_ns && (t_ns < self.end_ns || (self.fault.duration == 0.0 && !self.hit))
+    }
+}
+
+/// The emulated WIP-car. See the module documentation.
+#[derive(Debug)]
+pub struct Vehicle {
+    params: VehicleParams,
+    scenario: Scenario,
+    step_ns: u64,
+    plant_ns: u64,
+    state: State,
+    encoder_offset: [f64; 2],
+    motors: [WheelMotor; 2],
+    applied: WheelTorques,
+    disturbance: [f64; 3],
+    fallen: bool,
+    tx: Vec<TxMessage>,
+    rx: [RxCommand; 2],
+    pending_cmds: Vec<(u64, usize, MotorCommand)>,
+    pending_frames: BTreeMap<(u64, u64), EmittedFrame>,
+    seq: u64,
+    faults: Vec<ScheduledFault>,
+    rng: ChaCha8Rng,
+    motor_state_value: [f64; 5],
+    stats: VehicleStats,
+}
+
+fn secs_to_ns(s: f64) -> u64 {
+    (s * 1e9).round().max(0.0) as u64
+}
+
+fn ns_to_secs(ns: u64) -> f64 {
+    ns as f64 / 1e9
+}
+
+fn idx(codec: &MessageCodec, name: &str) -> Result<usize, VehicleError> {
+    Ok(codec.signal_index(name)?)
+}
+
+fn value_of(codec: &MessageCodec, signal: usize, entry: &str) -> Result<f64, VehicleError> {
+    codec
+        .signal(signal)
+        .and_then(|s| s.value_of(entry))
+        .ok_or_else(|| VehicleError::MissingValue {
+            message: codec.name().to_string(),
+            signal: codec
+                .signal(signal)
+                .map(|s| s.name().to_string())
+                .unwrap_or_default(),
+            entry: entry.to_string(),
+        })
+}
+
+impl Vehicle {
+    /// The vehicle of a scenario, on the messages of `db`.
+    pub fn new(db: &Database, scenario: &Scenario) -> Result<Vehicle, VehicleError> {
+        Vehicle::with_options(db, scenario, VehicleOptions::default())
+    }
+
+    /// [`Vehicle::new`] with options (seed override, E2E tuning).
+    pub fn with_options(
+        db: &Database,
+        scenario: &Scenario,
+        options: VehicleOptions,
+    ) -> Result<Vehicle, VehicleError> {
+        scenario.vehicle.validate().map_err(VehicleError::Params)?;
+        let step_ns = scenario.sim.plant_step_ns();
+        let mut tx = Vec::new();
+        for (name, node) in [
+            (names::WHEEL_L_STATUS, Node::WheelLeft),
+            (names::WHEEL_R_STATUS, Node::WheelRight),
+            (names::PEDALS, Node::Pedals),
+            (names::IMU_YAW, Node::Imu),
+            (names::IMU_TILT, Node::Imu),
+        ] {
+            tx.push(Self::tx_message(db, name, node, step_ns)?);
+        }
+        let e2e = options.e2e.unwrap_or_default();
+        let rx = [
+            Self::rx_command(db, names::WHEEL_L_CMD, e2e)?,
+            Self::rx_command(db, names::WHEEL_R_CMD, e2e)?,
+        ];
+        let status = db.message(names::WHEEL_L_STATUS)?;
+        let st = idx(status, "MOTOR_STATE")?;
+        let motor_state_value = [
+            value_of(status, st, "OFF")?,
+            value_of(status, st, "READY")?,
+            value_of(status, st, "ENABLED")?,
+            value_of(status, st, "FAULT")?,
+            value_of(status, st, "WATCHDOG")?,
+        ];
+        let p = scenario.vehicle;
+        let s0 = scenario.initial;
+        let (d, r) = (p.track_width, p.wheel_radius);
+        let encoder_offset = [
+            (s0.distance - 0.5 * d * s0.heading) / r,
+            (s0.distance + 0.5 * d * s0.heading) / r,
+        ];
+        let faults = scenario
+            .fault
+            .iter()
+            .map(|f| ScheduledFault {
+                fault: *f,
+                start_ns: secs_to_ns(f.t),
+                end_ns: secs_to_ns(f.end()),
+                hit: false,
+            })
+            .collect();
+        Ok(Vehicle {
+            params: p,
+            scenario: scenario.clone(),
+            step_ns,
+            plant_ns: 0,
+            state: s0,
+            encoder_offset,
+            motors: [
+                WheelMotor::new(scenario.motors),
+                WheelMotor::new(scenario.motors),
+            ],
+            applied: WheelTorques::default(),
+            disturbance: scenario.disturbance_at(0.0),
+            fallen: false,
+            tx,
+            rx,
+            pending_cmds: Vec::new(),
+            pending_frames: BTreeMap::new(),
+            seq: 0,
+            faults,
+            rng: ChaCha8Rng::seed_from_u64(options.seed.unwrap_or(scenario.seed)),
+            motor_state_value,
+            stats: VehicleStats::default(),
+        })
+    }
+
+    fn tx_message(
+        db: &Database,
+        name: &str,
+        node: Node,
+        step_ns: u64,
+    ) -> Result<TxMessage, VehicleError> {
+        let codec = db.message(name)?.clone();
+        let sender = E2eSender::new(&codec)?;
+        let cycle = codec.cycle_time();
+        let period_ns = cycle.map(|c| c.as_nanos() as u64).unwrap_or(0);
+        if period_ns == 0 || period_ns % step_ns != 0 {
+            return Err(VehicleError::CycleTime {
+                message: name.to_string(),
+                cycle,
+                step_us: step_ns / 1000,
+            });
+        }
+        let c = &codec;
+        let payload = match name {
+            names::IMU_TILT => Payload::ImuTilt {
+                status: idx(c, "IMU_STATUS")?,
+                tilt: idx(c, "TILT")?,
+                tilt_rate: idx(c, "TILT_RATE")?,
+                long_accel: idx(c, "LONG_ACCEL")?,
+            },
+            names::IMU_YAW => Payload::ImuYaw {
+                status: idx(c, "IMU_STATUS")?,
+                heading: idx(c, "HEADING")?,
+                yaw_rate: idx(c, "YAW_RATE")?,
+            },
+            names::PEDALS => Payload::Pedals {
+                status: idx(c, "PEDAL_STATUS")?,
+                accel: idx(c, "ACCEL_PEDAL")?,
+                decel: idx(c, "DECEL_PEDAL")?,
+                seat: idx(c, "SEAT_POS")?,
+                occupied: idx(c, "SW_SEAT_OCCUPIED")?,
+                estop: idx(c, "SW_ESTOP")?,
+                arm: idx(c, "SW_ARM")?,
+            },
+            _ => Payload::Wheel {
+                side: usize::from(node == Node::WheelRight),
+                state: idx(c, "MOTOR_STATE")?,
+                speed: idx(c, "WHEEL_SPEED")?,
+                pos: idx(c, "WHEEL_POS")?,
+                torque: idx(c, "MEAS_TORQUE")?,
+                temperature: idx(c, "TEMPERATURE")?,
+                faults: [
+                    idx(c, "FAULT_OVERCURRENT")?,
+                    idx(c, "FAULT_OVERTEMP")?,
+                    idx(c, "FAULT_ENCODER")?,
+                    idx(c, "FAULT_WATCHDOG")?,
+                ],
+            },
+        };
+        let mut values = codec.initial_values();
+        // Status enums start at their OK entry.
+        let ok_entry = match payload {
+            Payload::ImuTilt { status, .. } | Payload::ImuYaw { status, .. } => {
+                Some((status, "OK"))
+            }
+            Payload::Pedals { status, .. } => Some((status, "OK")),
+            Payload::Wheel { .. } => None,
+        };
+        if let Some((i, entry)) = ok_entry {
+            values[i] = value_of(c, i, entry)?;
+        }
+        let (lo, hi): (Vec<f64>, Vec<f64>) = codec
+            .signals()
+            .iter()
+            .map(|s| {
+                let (rlo, rhi) = s.representable_range();
+                let lo = s.minimum().unwrap_or(f64::NEG_INFINITY).max(rlo);
+                let hi = s.maximum().unwrap_or(f64::INFINITY).min(rhi);
+                (lo, hi)
+            })
+            .unzip();
+        Ok(TxMessage {
+            codec,
+            sender,
+            node,
+            payload,
+            values,
+            frozen: None,
+            lo,
+            hi,
+            period_ns,
+            next_ns: 0,
+            last_release_ns: 0,
+        })
+    }
+
+    fn rx_command(db: &Database, name: &str, e2e: E2eConfig) -> Result<RxCommand, VehicleError> {
+        let codec = db.message(name)?.clone();
+        let receiver = E2eReceiver::new(&codec, e2e)?;
+        let mode = idx(&codec, "MODE")?;
+        let torque = idx(&codec, "TORQUE_REQ")?;
+        let torque_value = value_of(&codec, mode, "TORQUE")?;
+        let values = vec![0.0; codec.signal_count()];
+        Ok(RxCommand {
+            codec,
+            receiver,
+            mode,
+            torque,
+            torque_value,
+            values,
+        })
+    }
+
+    /// The scenario this vehicle runs.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The plant's time (a whole number of plant steps).
+    pub fn time(&self) -> Duration {
+        Duration::from_nanos(self.plant_ns)
+    }
+
+    /// The plant step.
+    pub fn plant_step(&self) -> Duration {
+        Duration::from_nanos(self.step_ns)
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> VehicleStats {
+        self.stats
+    }
+
+    /// When the next frame is due: the earliest of the next slot and any held-back frame.
+    pub fn next_due(&self) -> Duration {
+        let slot = self.tx.iter().map(|m| m.next_ns).min().unwrap_or(u64::MAX);
+        let held = self
+            .pending_frames
+            .keys()
+            .next()
+            .map(|k| k.0)
+            .unwrap_or(u64::MAX);
+        Duration::from_nanos(slot.min(held))
+    }
+
+    /// A frame received from the bus at time `at`. Wheel commands are E2E checked now and act
+    /// from the first plant step at or after `at`; frames of other ids are ignored.
+    pub fn receive(&mut self, frame: &CanFrame, at: Duration) {
+        let Some(side) = self.rx.iter().position(|r| r.codec.id() == frame.id()) else {
+            self.stats.frames_ignored += 1;
+            return;
+        };
+        let rx = &mut self.rx[side];
+        match rx.receiver.check(frame, at) {
+            E2eCheck::Ok => {}
+            check => {
+                tracing::debug!(message = rx.codec.name(), ?check, "wheel command refused");
+                self.stats.commands_refused += 1;
+                return;
+            }
+        }
+        if rx.codec.decode(frame, &mut rx.values).is_err() {
+            self.stats.commands_undecodable += 1;
+            return;
+        }
+        let cmd = MotorCommand {
+            torque_mode: rx.values[rx.mode] == rx.torque_value,
+            torque: rx.values[rx.torque],
+        };
+        self.stats.commands_ok += 1;
+        let at_ns = at.as_nanos() as u64;
+        self.pending_cmds.push((at_ns, side, cmd));
+    }
+
+    /// Advances to time `t` (the plant by whole steps up to t) and appends to `out` every frame
+    /// due by t, in order of due time (ties: slot order). Frames are built from the plant at
+    /// their due time.
+    pub fn advance_to(
+        &mut self,
+        t: Duration,
+        out: &mut Vec<EmittedFrame>,
+    ) -> Result<(), VehicleError> {
+        let target = t.as_nanos() as u64;
+        loop {
+            let slot = self.tx.iter().map(|m| m.next_ns).min().unwrap_or(u64::MAX);
+            if slot > target {
+                break;
+            }
+            self.integrate_to(slot);
+            for i in 0..self.tx.len() {
+                if self.tx[i].next_ns == slot {
+                    self.emit(i, slot)?;
+                    self.tx[i].next_ns += self.tx[i].period_ns;
+                }
+            }
+        }
+        self.integrate_to(target - target % self.step_ns);
+        while let Some(entry) = self.pending_frames.first_entry() {
+            if entry.key().0 > target {
+                break;
+            }
+            out.push(entry.remove());
+            self.stats.frames_tx += 1;
+        }
+        Ok(())
+    }
+
+    /// The ground truth now.
+    pub fn truth(&self) -> GroundTruth {
+        let t = ns_to_secs(self.plant_ns);
+        GroundTruth {
+            t,
+            state: self.state,
+            applied: self.applied,
+            commanded: WheelTorques {
+                left: self.motors[0].commanded(),
+                right: self.motors[1].commanded(),
+            },
+            disturbance: self.disturbance,
+            motor_state: [self.motors[0].state(), self.motors[1].state()],
+            temperature_c: [self.motors[0].temperature(), self.motors[1].temperature()],
+            pedals: self.scenario.pedals_at(t),
+            fallen: self.fallen,
+        }
+    }
+
+    fn integrate_to(&mut self, t_ns: u64) {
+        while self.plant_ns + self.step_ns <= t_ns {
+            self.step_plant();
+        }
+    }
+
+    fn step_plant(&mut self) {
+        let now = self.plant_ns;
+        // Commands due by now, in arrival order.
+        if !self.pending_cmds.is_empty() {
+            let mut i = 0;
+            while i < self.pending_cmds.len() {
+                let (at, side, cmd) = self.pending_cmds[i];
+                if at <= now {
+                    self.motors[side].command(cmd, at);
+                    self.pending_cmds.remove(i);
+                } else {
+                    i += 1;
+                }
+            }
+        }
+        for (side, node) in SIDES.iter().enumerate() {
+            let injected = self
+                .faults
+                .iter()
+                .find(|f| {
+                    f.fault.kind == FaultKind::MotorFault
+                        && f.fault.node() == *node
+                        && f.applies(now)
+                })
+                .map(|f| f.fault.bit.unwrap_or_default());
+            self.motors[side].set_injected_fault(injected);
+        }
+        let h = ns_to_secs(self.step_ns);
+        let left = self.motors[0].step(now, h);
+        let right = self.motors[1].step(now, h);
+        self.applied = WheelTorques { left, right };
+        self.disturbance = self.scenario.disturbance_at(ns_to_secs(now));
+        if !self.fallen {
+            let next =
+                dynamics::rk4_step(&self.params, &self.state, self.applied, self.disturbance, h);
+            if !next.is_finite() || next.tilt.abs() >= std::f64::consts::FRAC_PI_2 {
+                self.fallen = true;
+                self.state.tilt = std::f64::consts::FRAC_PI_2.copysign(next.tilt);
+                self.state.tilt_rate = 0.0;
+                self.state.speed = 0.0;
+                self.state.heading_rate = 0.0;
+                tracing::info!(t = ns_to_secs(now), "the simulated vehicle fell");
+            } else {
+                self.state = next;
+            }
+        }
+        self.plant_ns += self.step_ns;
+    }
+
+    fn noisy(&mut self, x: f64, floor: f64) -> f64 {
+        let n: f64 = self.rng.sample(StandardNormal);
+        x + self.scenario.noise.std_dev(x, floor) * n
+    }
+
+    /// Fills message `i`'s values from the plant at `slot` (noise drawn in a fixed order).
+    fn measure(&mut self, i: usize, slot: u64) {
+        let s = self.state;
+        let z = self.scenario.noise;
+        let payload = self.tx[i].payload;
+        match payload {
+            Payload::ImuTilt {
+                tilt,
+                tilt_rate,
+                long_accel,
+                ..
+            } => {
+                let accel = if self.fallen {
+                    0.0
+                } else {
+                    dynamics::derivatives(&self.params, &s, self.applied, self.disturbance).accel
+                };
+                let a = self.noisy(s.tilt, z.tilt_std);
+                let b = self.noisy(s.tilt_rate, z.tilt_rate_std);
+                let c = self.noisy(accel, 0.0);
+                let v = &mut self.tx[i].values;
+                v[tilt] = a;
+                v[tilt_rate] = b;
+                v[long_accel] = c;
+            }
+            Payload::ImuYaw {
+                heading, yaw_rate, ..
+            } => {
+                let a = self.noisy(s.heading, z.heading_std);
+                let b = self.noisy(s.heading_rate, z.yaw_rate_std);
+                let v = &mut self.tx[i].values;
+                v[heading] = a.rem_euclid(std::f64::consts::TAU);
+                v[yaw_rate] = b;
+            }
+            Payload::Wheel {
+                side,
+                state,
+                speed,
+                pos,
+                torque,
+                temperature,
+                faults,
+            } => {
+                let (wl, wr) = self.params.wheel_speeds(&s);
+                let w = if side == 0 { wl } else { wr };
+                let w = self.noisy(w, z.wheel_speed_std);
+                let (d, r) = (self.params.track_width, self.params.wheel_radius);
+                let sign = if side == 0 { -0.5 } else { 0.5 };
+                let angle = (s.distance + sign * d * s.heading) / r - self.encoder_offset[side];
+                let step = self.tx[i]
+                    .codec
+                    .signal(pos)
+                    .map(|sig| sig.factor())
+                    .unwrap_or(1.0);
+                let counts_per_rev = (std::f64::consts::TAU / step).round();
+                let counts = (angle.rem_euclid(std::f64::consts::TAU) / step)
+                    .floor()
+                    .rem_euclid(counts_per_rev);
+                let m = &self.motors[side];
+                let state_value = self.motor_state_value[match m.state() {
+                    MotorState::Off => 0,
+                    MotorState::Ready => 1,
+                    MotorState::Enabled => 2,
+                    MotorState::Fault => 3,
+                    MotorState::Watchdog => 4,
+                }];
+                let bits = m.faults();
+                let (applied, temp) = (m.applied(), m.temperature());
+                let v = &mut self.tx[i].values;
+                v[state] = state_value;
+                v[speed] = w;
+                v[pos] = counts * step;
+                v[torque] = applied;
+                v[temperature] = temp;
+                for (k, on) in faults.iter().zip([
+                    bits.overcurrent,
+                    bits.overtemp,
+                    bits.encoder,
+                    bits.watchdog,
+                ]) {
+                    v[*k] = f64::from(u8::from(on));
+                }
+            }
+            Payload::Pedals {
+                accel,
+                decel,
+                seat,
+                occupied,
+                estop,
+                arm,
+                ..
+            } => {
+                let p = self.scenario.pedals_at(ns_to_secs(slot));
+                let v = &mut self.tx[i].values;
+                v[accel] = p.accel;
+                v[decel] = p.decel;
+                v[seat] = p.seat;
+                v[occupied] = f64::from(u8::from(p.seat_occupied));
+                v[estop] = f64::from(u8::from(p.estop));
+                v[arm] = f64::from(u8::from(p.arm));
+            }
+        }
+        // Saturate to the DBC ranges (and keep NaN off the bus).
+        let m = &mut self.tx[i];
+        for ((v, lo), hi) in m.values.iter_mut().zip(&m.lo).zip(&m.hi) {
+            *v = if v.is_nan() { 0.0 } else { v.clamp(*lo, *hi) };
+        }
+    }
+
+    /// Builds, faults and queues message `i`'s frame for `slot`.
+    fn emit(&mut self, i: usize, slot: u64) -> Result<(), VehicleError> {
+        self.measure(i, slot);
+        let node = self.tx[i].node;
+        let mut silence = false;
+        let mut stuck = false;
+        let mut bad_crc = false;
+        let mut jump = None;
+        let mut delay_ns = 0u64;
+        for f in &mut self.faults {
+            if f.fault.node() != node || !f.applies(slot) {
+                continue;
+            }
+            match f.fault.kind {
+                FaultKind::ImuSilence | FaultKind::WheelSilence => silence = true,
+                FaultKind::StuckImu => stuck = true,
+                FaultKind::BadCrc => bad_crc = true,
+                FaultKind::CounterJump => jump = Some(f.fault.jump.unwrap_or(4)),
+                FaultKind::FrameDelay => {
+                    delay_ns = delay_ns.max(secs_to_ns(f.fault.delay_s.unwrap_or(0.0)));
+                }
+                FaultKind::MotorFault => continue,
+            }
+            f.hit = true;
+        }
+        let m = &mut self.tx[i];
+        if stuck {
+            if m.frozen.is_none() {
+                m.frozen = Some(m.values.clone());
+            }
+        } else {
+            m.frozen = None;
+        }
+        if silence {
+            self.stats.frames_silenced += 1;
+            return Ok(());
+        }
+        let values = m.frozen.as_deref().unwrap_or(&m.values);
+        let mut frame = m.codec.encode(values).map_err(|e| VehicleError::Encode {
+            message: m.codec.name().to_string(),
+            reason: e.to_string(),
+        })?;
+        if let Some(j) = jump {
+            let next = m.sender.next_counter();
+            m.sender.set_next_counter(next + j - 1);
+        }
+        m.sender
+            .protect(&mut frame)
+            .map_err(|e| VehicleError::Encode {
+                message: m.codec.name().to_string(),
+                reason: e.to_string(),
+            })?;
+        if bad_crc {
+            let b = m.sender.layout().checksum_byte();
+            if let Some(x) = frame.data_mut().get_mut(b) {
+                *x ^= 0xFF;
+            }
+        }
+        let release = (slot + delay_ns).max(m.last_release_ns);
+        m.last_release_ns = release;
+        self.seq += 1;
+        self.pending_frames.insert(
+            (release, self.seq),
+            EmittedFrame {
+                at: Duration::from_nanos(release),
+                frame,
+                node,
+            },
+        );
+        Ok(())
+    }
+}

@@ -1,0 +1,345 @@
+//! The emulated vehicle's frames: decode with wipcar.dbc, pass E2E, follow the DBC cycle times
+//! and the slot order, carry the plant's values; the motors obey (and E2E-check) commands.
+#![allow(clippy::unwrap_used)]
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use wipcar_dbc::{CanFrame, CanId, Database, E2eCheck, E2eConfig, E2eReceiver, E2eSender};
+use wipcar_sim_ecu::scenario::Scenario;
+use wipcar_sim_ecu::vehicle::{EmittedFrame, Vehicle};
+
+fn db() -> Database {
+    Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/../dbc/wipcar.dbc")).unwrap()
+}
+
+fn quiet_paper() -> Scenario {
+    let mut s = Scenario::paper().unwrap();
+    s.noise.ratio = 0.0;
+    s
+}
+
+fn run(v: &mut Vehicle, until: Duration) -> Vec<EmittedFrame> {
+    let mut out = Vec::new();
+    v.advance_to(until, &mut out).unwrap();
+    out
+}
+
+#[test]
+fn every_frame_decodes_and_passes_e2e_at_the_dbc_cycle_time() {
+    let db = db();
+    let mut v = Vehicle::new(&db, &Scenario::paper().unwrap()).unwrap();
+    let frames = run(&mut v, Duration::from_millis(1000));
+    let mut rx: HashMap<CanId, (E2eReceiver, Vec<Duration>)> = HashMap::new();
+    let mut buf = vec![0.0; db.max_signal_count()];
+    for f in &frames {
+        let codec = db.message_by_id(f.frame.id()).unwrap();
+        codec.decode(&f.frame, &mut buf).unwrap();
+        let (r, times) = rx.entry(f.frame.id()).or_insert_with(|| {
+            (
+                E2eReceiver::new(codec, E2eConfig::default()).unwrap(),
+                Vec::new(),
+            )
+        });
+        assert_eq!(
+            r.check(&f.frame, f.at),
+            E2eCheck::Ok,
+            "{} at {:?}",
+            codec.name(),
+            f.at
+        );
+        times.push(f.at);
+    }
+    let expect = [
+        ("IMU_TILT", 2),
+        ("IMU_YAW", 2),
+        ("WHEEL_L_STATUS", 2),
+        ("WHEEL_R_STATUS", 2),
+        ("PEDALS", 20),
+    ];
+    assert_eq!(
+        rx.len(),
+        expect.len(),
+        "exactly the vehicle's five messages"
+    );
+    for (name, cycle_ms) in expect {
+        let codec = db.message(name).unwrap();
+        assert_eq!(codec.cycle_time(), Some(Duration::from_millis(cycle_ms)));
+        let times = &rx[&codec.id()].1;
+        assert_eq!(
+            times.len() as u64,
+            1000 / cycle_ms + 1,
+            "{name}: t = 0 ..= 1 s"
+        );
+        for (k, t) in times.iter().enumerate() {
+            assert_eq!(
+                *t,
+                Duration::from_millis(cycle_ms * k as u64),
+                "{name} #{k}"
+            );
+        }
+    }
+    assert_eq!(v.stats().frames_tx, frames.len() as u64);
+}
+
+#[test]
+fn slot_order_ends_with_imu_yaw_then_imu_tilt() {
+    let db = db();
+    let mut v = Vehicle::new(&db, &Scenario::paper().unwrap()).unwrap();
+    let frames = run(&mut v, Duration::from_millis(40));
+    let name = |f: &EmittedFrame| db.message_by_id(f.frame.id()).unwrap().name().to_string();
+    let slot0: Vec<String> = frames.iter().filter(|f| f.at.is_zero()).map(name).collect();
+    assert_eq!(
+        slot0,
+        [
+            "WHEEL_L_STATUS",
+            "WHEEL_R_STATUS",
+            "PEDALS",
+            "IMU_YAW",
+            "IMU_TILT"
+        ]
+    );
+    let slot2: Vec<String> = frames
+        .iter()
+        .filter(|f| f.at == Duration::from_millis(2))
+        .map(name)
+        .collect();
+    assert_eq!(
+        slot2,
+        ["WHEEL_L_STATUS", "WHEEL_R_STATUS", "IMU_YAW", "IMU_TILT"]
+    );
+    // Due times never go backwards.
+    assert!(frames.windows(2).all(|w| w[0].at <= w[1].at));
+    assert_eq!(v.next_due(), Duration::from_millis(42));
+}
+
+#[test]
+fn frames_carry_the_plant_values_within_the_dbc_resolution() {
+    let db = db();
+    let s = quiet_paper();
+    let mut v = Vehicle::new(&db, &s).unwrap();
+    let tilt_c = db.message("IMU_TILT").unwrap();
+    let yaw_c = db.message("IMU_YAW").unwrap();
+    let wl_c = db.message("WHEEL_L_STATUS").unwrap();
+    let (tilt, tilt_rate) = (
+        tilt_c.signal_index("TILT").unwrap(),
+        tilt_c.signal_index("TILT_RATE").unwrap(),
+    );
+    let heading = yaw_c.signal_index("HEADING").unwrap();
+    let yaw_rate = yaw_c.signal_index("YAW_RATE").unwrap();
+    let speed = wl_c.signal_index("WHEEL_SPEED").unwrap();
+    let pos = wl_c.signal_index("WHEEL_POS").unwrap();
+    let state = wl_c.signal_index("MOTOR_STATE").unwrap();
+    let ready = wl_c.signal(state).unwrap().value_of("READY").unwrap();
+    let mut buf = vec![0.0; 16];
+    let mut checked = 0;
+    for k in 0..150u64 {
+        let t = Duration::from_millis(2 * k);
+        let frames = run(&mut v, t);
+        let truth = v.truth();
+        assert_eq!(truth.t, t.as_secs_f64());
+        let p = &s.vehicle;
+        let (wl, _) = p.wheel_speeds(&truth.state);
+        for f in frames.iter().filter(|f| f.at == t) {
+            let id = f.frame.id();
+            if id == tilt_c.id() {
+                tilt_c.decode(&f.frame, &mut buf).unwrap();
+                assert!((buf[tilt] - truth.state.tilt).abs() <= 0.5e-4 + 1e-12);
+                assert!((buf[tilt_rate] - truth.state.tilt_rate).abs() <= 0.25e-3 + 1e-12);
+                checked += 1;
+            } else if id == yaw_c.id() {
+                yaw_c.decode(&f.frame, &mut buf).unwrap();
+                let h = truth.state.heading.rem_euclid(std::f64::consts::TAU);
+                assert!(
+                    (buf[heading] - h).abs() <= 0.5e-4 + 1e-12,
+                    "{} {h}",
+                    buf[heading]
+                );
+                assert!(buf[heading] >= 0.0 && buf[heading] <= std::f64::consts::TAU + 1e-4);
+                assert!((buf[yaw_rate] - truth.state.heading_rate).abs() <= 0.25e-3 + 1e-12);
+                checked += 1;
+            } else if id == wl_c.id() {
+                wl_c.decode(&f.frame, &mut buf).unwrap();
+                assert!((buf[speed] - wl).abs() <= 0.0025 + 1e-12);
+                assert_eq!(buf[state], ready, "no command yet: READY");
+                // Encoder: angle since t = 0, wrapped, floored to 1/4096 rev.
+                let d = p.track_width;
+                let s0 = &s.initial;
+                let angle = ((truth.state.distance - 0.5 * d * truth.state.heading)
+                    - (s0.distance - 0.5 * d * s0.heading))
+                    / p.wheel_radius;
+                let step = std::f64::consts::TAU / 4096.0;
+                let expect = (angle.rem_euclid(std::f64::consts::TAU) / step).floor() * step;
+                assert!((buf[pos] - expect).abs() < 1e-9, "{} vs {expect}", buf[pos]);
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 3 * 150);
+}
+
+/// Sends one wheel command frame for the left motor.
+struct Commander {
+    codec: wipcar_dbc::MessageCodec,
+    tx: E2eSender,
+    mode: usize,
+    torque: usize,
+    torque_mode: f64,
+}
+
+impl Commander {
+    fn new(db: &Database, name: &str) -> Self {
+        let codec = db.message(name).unwrap().clone();
+        let mode = codec.signal_index("MODE").unwrap();
+        let torque_mode = codec.signal(mode).unwrap().value_of("TORQUE").unwrap();
+        Commander {
+            tx: E2eSender::new(&codec).unwrap(),
+            torque: codec.signal_index("TORQUE_REQ").unwrap(),
+            mode,
+            torque_mode,
+            codec,
+        }
+    }
+    fn frame(&mut self, enable: bool, torque: f64) -> CanFrame {
+        let mut v = self.codec.initial_values();
+        v[self.mode] = if enable { self.torque_mode } else { 0.0 };
+        v[self.torque] = torque;
+        let mut f = self.codec.encode(&v).unwrap();
+        self.tx.protect(&mut f).unwrap();
+        f
+    }
+}
+
+#[test]
+fn motors_follow_commands_saturate_and_trip_their_watchdog() {
+    let db = db();
+    let mut s = quiet_paper();
+    s.disturbance.clear();
+    let mut v = Vehicle::new(&db, &s).unwrap();
+    let mut cmd = Commander::new(&db, "WHEEL_L_CMD");
+    let status = db.message("WHEEL_L_STATUS").unwrap();
+    let (st, meas) = (
+        status.signal_index("MOTOR_STATE").unwrap(),
+        status.signal_index("MEAS_TORQUE").unwrap(),
+    );
+    let wd = status.signal_index("FAULT_WATCHDOG").unwrap();
+    let value = |n: &str| status.signal(st).unwrap().value_of(n).unwrap();
+    let mut buf = vec![0.0; 16];
+    let last_status = |frames: &[EmittedFrame], buf: &mut Vec<f64>| {
+        let f = frames
+            .iter()
+            .rev()
+            .find(|f| f.frame.id() == status.id())
+            .unwrap();
+        status.decode(&f.frame, buf).unwrap();
+    };
+    // 250 N m asked, 200 N m rated: 30 ms of commands (6 lag time constants).
+    for k in 0..=15u64 {
+        let t = Duration::from_millis(2 * k);
+        v.receive(&cmd.frame(true, 250.0), t);
+        let frames = run(&mut v, t + Duration::from_millis(1));
+        if k == 15 {
+            last_status(&frames, &mut buf);
+        }
+    }
+    assert_eq!(buf[st], value("ENABLED"));
+    assert!(
+        (buf[meas] - 200.0).abs() <= 1.0,
+        "saturated and settled: {}",
+        buf[meas]
+    );
+    assert_eq!(v.truth().commanded.left, 250.0);
+    assert!((v.truth().applied.left - 200.0).abs() < 1.0);
+    assert_eq!(v.truth().applied.right, 0.0, "the right motor got nothing");
+    // Commands stop at 30 ms: the 20 ms watchdog trips after 50 ms.
+    let frames = run(&mut v, Duration::from_millis(50));
+    last_status(&frames, &mut buf);
+    assert_eq!(
+        buf[st],
+        value("ENABLED"),
+        "still within the watchdog at 50 ms"
+    );
+    let frames = run(&mut v, Duration::from_millis(54));
+    last_status(&frames, &mut buf);
+    assert_eq!(buf[st], value("WATCHDOG"));
+    assert_eq!(buf[wd], 1.0);
+    assert_eq!(buf[meas], 0.0, "torque off");
+    // A bad-CRC command is refused; a repeated one too.
+    let mut bad = cmd.frame(false, 0.0);
+    bad.data_mut()[0] ^= 0x01;
+    let before = v.stats();
+    v.receive(&bad, Duration::from_millis(54));
+    let good = cmd.frame(false, 0.0);
+    v.receive(&good, Duration::from_millis(56));
+    v.receive(&good, Duration::from_millis(56));
+    assert_eq!(v.stats().commands_refused, before.commands_refused + 2);
+    // The good DISABLED command re-arms the watchdog'd motor to READY.
+    let frames = run(&mut v, Duration::from_millis(58));
+    last_status(&frames, &mut buf);
+    assert_eq!(buf[st], value("READY"));
+    assert_eq!(buf[wd], 0.0);
+    // Frames of other ids are ignored.
+    v.receive(
+        &CanFrame::new(CanId::Standard(0x7FF), &[0; 8]).unwrap(),
+        Duration::ZERO,
+    );
+    assert_eq!(v.stats().frames_ignored, 1);
+}
+
+#[test]
+fn forward_torque_drives_the_car_forward_and_the_body_back() {
+    // Sign convention of the brief: positive wheel torque drives the car forward.
+    let db = db();
+    let mut s = quiet_paper();
+    s.disturbance.clear();
+    s.initial = Default::default();
+    let mut v = Vehicle::new(&db, &s).unwrap();
+    let mut l = Commander::new(&db, "WHEEL_L_CMD");
+    let mut r = Commander::new(&db, "WHEEL_R_CMD");
+    for k in 0..50u64 {
+        let t = Duration::from_millis(2 * k);
+        v.receive(&l.frame(true, 20.0), t);
+        v.receive(&r.frame(true, 20.0), t);
+        run(&mut v, t + Duration::from_millis(1));
+    }
+    let truth = v.truth();
+    assert!(truth.state.speed > 0.0, "{:?}", truth.state);
+    assert!(
+        truth.state.tilt < 0.0,
+        "reaction tilts the body back: {:?}",
+        truth.state
+    );
+    assert!(
+        truth.state.heading_rate.abs() < 1e-9,
+        "equal torques: no turn"
+    );
+}
+
+#[test]
+fn the_same_seed_gives_the_same_frames_and_another_seed_does_not() {
+    let db = db();
+    let s = Scenario::paper().unwrap();
+    let collect = |seed: Option<u64>| {
+        let opts = wipcar_sim_ecu::vehicle::VehicleOptions {
+            seed,
+            ..Default::default()
+        };
+        let mut v = Vehicle::with_options(&db, &s, opts).unwrap();
+        run(&mut v, Duration::from_millis(500))
+    };
+    let a = collect(None);
+    assert_eq!(a, collect(None));
+    assert_eq!(a, collect(Some(1)), "the paper's seed is 1");
+    assert_ne!(a, collect(Some(2)));
+}
+
+#[test]
+fn an_uncontrolled_vehicle_falls_and_stays_down() {
+    let db = db();
+    let mut v = Vehicle::new(&db, &quiet_paper()).unwrap();
+    run(&mut v, Duration::from_secs(5));
+    let t = v.truth();
+    assert!(t.fallen);
+    assert_eq!(t.state.tilt, std::f64::consts::FRAC_PI_2);
+    assert!(t.state.is_finite());
+}
