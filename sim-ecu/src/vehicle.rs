@@ -569,6 +569,7 @@ impl Vehicle {
                 break;
             }
             self.integrate_to(slot);
+            self.update_motor_faults(slot);
             for i in 0..self.tx.len() {
                 if self.tx[i].next_ns == slot {
                     self.emit(i, slot)?;
@@ -612,6 +613,22 @@ impl Vehicle {
         }
     }
 
+    /// Applies the scenario's motor_fault windows at `t_ns`.
+    fn update_motor_faults(&mut self, t_ns: u64) {
+        for (side, node) in SIDES.iter().enumerate() {
+            let injected = self
+                .faults
+                .iter()
+                .find(|f| {
+                    f.fault.kind == FaultKind::MotorFault
+                        && f.fault.node() == *node
+                        && f.applies(t_ns)
+                })
+                .map(|f| f.fault.bit.unwrap_or_default());
+            self.motors[side].set_injected_fault(injected);
+        }
+    }
+
     fn step_plant(&mut self) {
         let now = self.plant_ns;
         // Commands due by now, in arrival order.
@@ -627,18 +644,7 @@ impl Vehicle {
                 }
             }
         }
-        for (side, node) in SIDES.iter().enumerate() {
-            let injected = self
-                .faults
-                .iter()
-                .find(|f| {
-                    f.fault.kind == FaultKind::MotorFault
-                        && f.fault.node() == *node
-                        && f.applies(now)
-                })
-                .map(|f| f.fault.bit.unwrap_or_default());
-            self.motors[side].set_injected_fault(injected);
-        }
+        self.update_motor_faults(now);
         let h = ns_to_secs(self.step_ns);
         let left = self.motors[0].step(now, h);
         let right = self.motors[1].step(now, h);
