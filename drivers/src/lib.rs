@@ -12,6 +12,7 @@
 //! lock-step runs, where `try_send`/`try_recv` let one thread drive everything without tokio.
 
 pub mod bus;
+pub mod candump;
 pub mod clock;
 pub mod error;
 pub mod frame;

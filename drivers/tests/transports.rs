@@ -1,0 +1,313 @@
+//! The in-process and socketcand TCP transports end to end: 100,000 frames between two
+//! handles with none lost or reordered, several clients, handshake and garbage handling.
+#![allow(clippy::unwrap_used)]
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+use wipcar_drivers::{
+    Bus, BusState, CanBus, CanFrame, CanId, Error, IdFilter, InprocBus, MonotonicClock,
+    OpenOptions, SocketcandClient, SocketcandServer, VirtualClock,
+};
+
+const N: u32 = 100_000;
+/// Frames in flight before the sender waits for the receiver to catch up (below every queue
+/// capacity, so a loss can only be a bug, never a slow scheduler).
+const WINDOW: u32 = 1000;
+
+/// Frame number `i`: id and payload both carry the sequence number, ids of both formats.
+fn numbered(i: u32) -> CanFrame {
+    let id = if i.is_multiple_of(7) {
+        CanId::Extended(i & 0x1FFF_FFFF)
+    } else {
+        CanId::Standard((i % 0x800) as u16)
+    };
+    let b = i.to_le_bytes();
+    let len = (i % 9) as usize;
+    let data = [b[0], b[1], b[2], b[3], !b[0], !b[1], 0x5A, 0xA5];
+    CanFrame::new(id, &data[..len.max(4)]).unwrap()
+}
+
+fn sequence_of(f: &CanFrame) -> u32 {
+    let d = f.data();
+    u32::from_le_bytes([d[0], d[1], d[2], d[3]])
+}
+
+/// Send N numbered frames from `tx` to `rx` in windows, check order and content, and that no
+/// loss was counted anywhere.
+async fn carry_100k<A: CanBus + 'static, B: CanBus + 'static>(tx: Arc<A>, rx: Arc<B>) {
+    let (ack_tx, mut ack_rx) = tokio::sync::mpsc::unbounded_channel::<u32>();
+    let receiver = {
+        let rx = rx.clone();
+        tokio::spawn(async move {
+            for i in 0..N {
+                let got = rx.recv().await.unwrap_or_else(|e| panic!("frame {i}: {e}"));
+                assert_eq!(got.frame, numbered(i), "frame {i} lost or reordered");
+                assert_eq!(sequence_of(&got.frame), i);
+                if (i + 1).is_multiple_of(WINDOW) {
+                    ack_tx.send(i + 1).unwrap();
+                }
+            }
+            assert_eq!(rx.try_recv().unwrap(), None, "no extra frame");
+        })
+    };
+    for i in 0..N {
+        tx.send(numbered(i)).await.unwrap();
+        if (i + 1).is_multiple_of(WINDOW) {
+            assert_eq!(ack_rx.recv().await, Some(i + 1));
+        }
+    }
+    receiver.await.unwrap();
+    let s = rx.status();
+    assert_eq!(s.rx_overflows, 0);
+    assert_eq!(s.rx_frames, u64::from(N));
+    assert_eq!(tx.status().tx_frames, u64::from(N));
+    assert_eq!(s.state, BusState::ErrorActive);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn inproc_carries_100k_frames_in_order() {
+    let bus = InprocBus::new(MonotonicClock::shared());
+    let a = Arc::new(bus.handle());
+    let b = Arc::new(bus.handle());
+    carry_100k(a.clone(), b.clone()).await;
+    assert_eq!(
+        a.try_recv().unwrap(),
+        None,
+        "the sender never sees its own frames"
+    );
+}
+
+#[test]
+fn inproc_lock_step_100k_is_deterministic() {
+    // One thread, virtual time, no runtime: the lock-step way the simulation runs.
+    let run = || {
+        let clock = VirtualClock::new();
+        let bus = InprocBus::new(clock.shared());
+        let a = bus.handle();
+        let b = bus.handle();
+        let mut stamps = Vec::with_capacity(N as usize);
+        for i in 0..N {
+            clock.advance(Duration::from_micros(250));
+            a.try_send(numbered(i)).unwrap();
+            if i % 3 == 2 {
+                while let Some(rx) = b.try_recv().unwrap() {
+                    stamps.push((sequence_of(&rx.frame), rx.timestamp));
+                }
+            }
+        }
+        while let Some(rx) = b.try_recv().unwrap() {
+            stamps.push((sequence_of(&rx.frame), rx.timestamp));
+        }
+        stamps
+    };
+    let first = run();
+    assert_eq!(first.len(), N as usize);
+    for (i, (seq, t)) in first.iter().enumerate() {
+        assert_eq!(*seq, i as u32);
+        assert_eq!(*t, Duration::from_micros(250) * (i as u32 + 1));
+    }
+    assert_eq!(first, run(), "same inputs, same frames and timestamps");
+}
+
+async fn server() -> (InprocBus, SocketcandServer, u16) {
+    let bus = InprocBus::new(MonotonicClock::shared());
+    let server = SocketcandServer::bind("127.0.0.1:0", bus.clone(), "can0")
+        .await
+        .unwrap();
+    let port = server.local_addr().port();
+    assert_ne!(port, 0);
+    (bus, server, port)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tcp_carries_100k_frames_between_two_clients() {
+    let (_bus, server, port) = server().await;
+    let clock = MonotonicClock::shared();
+    let a = Arc::new(
+        SocketcandClient::connect("127.0.0.1", port, "can0", clock.clone())
+            .await
+            .unwrap(),
+    );
+    let b = Arc::new(
+        SocketcandClient::connect("127.0.0.1", port, "can0", clock)
+            .await
+            .unwrap(),
+    );
+    assert_eq!(server.connected_clients(), 2);
+    carry_100k(a.clone(), b.clone()).await;
+    assert_eq!(a.try_recv().unwrap(), None, "no echo of own frames");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tcp_client_and_inproc_handle_share_the_bus() {
+    let (bus, _server, port) = server().await;
+    let local = bus.handle();
+    let opts = OpenOptions::default();
+    let remote = Bus::open(&format!("tcp://127.0.0.1:{port}/can0"), &opts)
+        .await
+        .unwrap();
+    let third = Bus::open(&format!("tcp://127.0.0.1:{port}"), &opts)
+        .await
+        .unwrap();
+    third
+        .set_filters(&[IdFilter::exact(CanId::Extended(0x1ABC_DEF0))])
+        .unwrap();
+
+    let f = CanFrame::new(CanId::Standard(0x120), &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap();
+    local.send(f).await.unwrap();
+    assert_eq!(remote.recv().await.unwrap().frame, f);
+
+    let g = CanFrame::new(CanId::Extended(0x1ABC_DEF0), &[]).unwrap();
+    remote.send(g).await.unwrap();
+    assert_eq!(local.recv().await.unwrap().frame, g);
+    // the filtered client skipped `f` and got `g`
+    assert_eq!(third.recv().await.unwrap().frame, g);
+    assert_eq!(third.try_recv().unwrap(), None);
+    assert_eq!(remote.try_recv().unwrap(), None);
+}
+
+#[tokio::test]
+async fn addresses_open_the_right_transport() {
+    let opts = OpenOptions::default();
+    assert!(matches!(
+        Bus::open("inproc", &opts).await,
+        Err(Error::NoInprocBus)
+    ));
+    let bus = InprocBus::new(MonotonicClock::shared());
+    let with_bus = OpenOptions {
+        inproc: Some(bus.clone()),
+        ..OpenOptions::default()
+    };
+    let a = Bus::open("inproc", &with_bus).await.unwrap();
+    assert!(matches!(a, Bus::Inproc(_)));
+    assert_eq!(bus.handle_count(), 1);
+    let e = Bus::open("tcp://127.0.0.1:1", &opts)
+        .await
+        .expect_err("nothing listens on port 1");
+    assert!(e.to_string().contains("connect 127.0.0.1:1"), "{e}");
+}
+
+async fn raw_session(port: u16) -> (TcpStream, Vec<u8>) {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).await.unwrap();
+    let mut buf = vec![0u8; 256];
+    let n = s.read(&mut buf).await.unwrap();
+    assert_eq!(&buf[..n], b"< hi >");
+    (s, buf)
+}
+
+async fn read_until(s: &mut TcpStream, want: &str) -> String {
+    let mut got = String::new();
+    let mut buf = [0u8; 512];
+    while !got.contains(want) {
+        let n = tokio::time::timeout(Duration::from_secs(10), s.read(&mut buf))
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(n > 0, "connection closed; got {got:?}, wanted {want:?}");
+        got.push_str(&String::from_utf8_lossy(&buf[..n]));
+    }
+    got
+}
+
+#[tokio::test]
+async fn server_speaks_the_protocol_and_survives_garbage() {
+    let (bus, server, port) = server().await;
+    let local = bus.handle();
+
+    // wrong bus name: error, connection closed
+    let (mut s, mut buf) = raw_session(port).await;
+    s.write_all(b"< open vcan9 >").await.unwrap();
+    let n = s.read(&mut buf).await.unwrap();
+    assert!(
+        String::from_utf8_lossy(&buf[..n]).starts_with("< error"),
+        "{:?}",
+        &buf[..n]
+    );
+    assert_eq!(
+        s.read(&mut buf).await.unwrap(),
+        0,
+        "closed after refusing the bus"
+    );
+
+    // a good session with garbage in between
+    let (mut s, _) = raw_session(port).await;
+    s.write_all(b"< open can0 >").await.unwrap();
+    read_until(&mut s, "< ok >").await;
+    s.write_all(b"< echo >").await.unwrap();
+    read_until(&mut s, "< echo >").await;
+    s.write_all(b"< rawmode >").await.unwrap();
+    read_until(&mut s, "< ok >").await;
+    s.write_all(b"\x00\xffjunk< send 12 >< send 800 1 00 >< subscribe 0 0 123 >")
+        .await
+        .unwrap();
+    let replies = read_until(&mut s, "< error unsupported command >").await;
+    assert!(replies.matches("< error").count() >= 3, "{replies}");
+    s.write_all(b"< send 1AAAAAAA 2 1 F1 >").await.unwrap();
+    let rx = local.recv().await.unwrap();
+    assert_eq!(
+        rx.frame,
+        CanFrame::new(CanId::Extended(0x1AAA_AAAA), &[1, 0xF1]).unwrap()
+    );
+    local
+        .send(CanFrame::new(CanId::Standard(0x123), &[0x11, 0x22, 0x33, 0x44]).unwrap())
+        .await
+        .unwrap();
+    let got = read_until(&mut s, " >").await;
+    let frame_msg = &got[got.find("< frame").unwrap()..];
+    assert!(frame_msg.starts_with("< frame 123 "), "{frame_msg}");
+    assert!(frame_msg.contains(" 11223344 >"), "{frame_msg}");
+    drop(s);
+
+    // the server still serves
+    let c = SocketcandClient::connect("127.0.0.1", port, "can0", MonotonicClock::shared())
+        .await
+        .unwrap();
+    local
+        .send(CanFrame::new(CanId::Standard(1), &[9]).unwrap())
+        .await
+        .unwrap();
+    assert_eq!(c.recv().await.unwrap().frame.data(), &[9]);
+    let _ = server.connected_clients();
+}
+
+#[tokio::test]
+async fn client_reports_a_lost_server_as_closed_and_bus_off() {
+    let (bus, server, port) = server().await;
+    let c = SocketcandClient::connect("127.0.0.1", port, "can0", MonotonicClock::shared())
+        .await
+        .unwrap();
+    let local = bus.handle();
+    local
+        .send(CanFrame::new(CanId::Standard(5), &[5]).unwrap())
+        .await
+        .unwrap();
+    assert_eq!(c.recv().await.unwrap().frame.data(), &[5]);
+    drop(server);
+    let e = c.recv().await.expect_err("server gone");
+    assert!(matches!(e, Error::Closed(_)), "{e}");
+    assert_eq!(c.state(), BusState::BusOff);
+    assert!(matches!(
+        c.try_send(CanFrame::new(CanId::Standard(5), &[]).unwrap()),
+        Err(Error::Closed(_))
+    ));
+}
+
+#[tokio::test]
+async fn client_rejects_a_server_that_is_not_socketcand() {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = listener.local_addr().unwrap().port();
+    tokio::spawn(async move {
+        let (mut s, _) = listener.accept().await.unwrap();
+        s.write_all(b"HTTP/1.1 400 Bad Request\r\n\r\n")
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_secs(2)).await;
+    });
+    let e = SocketcandClient::connect("127.0.0.1", port, "can0", MonotonicClock::shared())
+        .await
+        .expect_err("not socketcand");
+    assert!(e.to_string().contains("socketcand"), "{e}");
+}
