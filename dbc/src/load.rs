@@ -30,8 +30,8 @@ const INDEPENDENT_SIGNALS: &str = "VECTOR__INDEPENDENT_SIG_MSG";
 #[derive(Default)]
 struct SourceIndex<'a> {
     lines: Vec<&'a str>,
-    /// Message name -> (line, id token as written).
-    messages: HashMap<&'a str, (usize, &'a str)>,
+    /// Message name -> (line, id token as written) of each definition.
+    messages: HashMap<&'a str, Vec<(usize, &'a str)>>,
     /// (message name, signal name) -> line.
     signals: HashMap<(&'a str, &'a str), usize>,
     /// (keyword, id token, name) -> line, for `VAL_`, `SIG_VALTYPE_`, `SG_MUL_VAL_`.
@@ -52,7 +52,7 @@ impl<'a> SourceIndex<'a> {
                 Some("BO_") => {
                     let id = tok.next().unwrap_or("");
                     let name = tok.next().unwrap_or("").trim_end_matches(':');
-                    idx.messages.entry(name).or_insert((line, id));
+                    idx.messages.entry(name).or_default().push((line, id));
                     current = Some(name);
                 }
                 Some("SG_") => {
@@ -74,7 +74,18 @@ impl<'a> SourceIndex<'a> {
     }
 
     fn message_line(&self, name: &str) -> Option<usize> {
-        self.messages.get(name).map(|(l, _)| *l)
+        self.messages
+            .get(name)
+            .and_then(|v| v.first())
+            .map(|(l, _)| *l)
+    }
+
+    /// Line of the second definition of a message name, if any.
+    fn duplicate_line(&self, name: &str) -> Option<usize> {
+        self.messages
+            .get(name)
+            .and_then(|v| v.get(1))
+            .map(|(l, _)| *l)
     }
 
     fn signal_line(&self, message: &str, signal: &str) -> Option<usize> {
@@ -252,16 +263,20 @@ fn build(dbc: &Dbc, origin: &str, idx: &SourceIndex) -> Result<Database, LoadErr
     let mut codecs = Vec::with_capacity(messages.len());
     let mut by_name = HashMap::new();
     let mut by_id = HashMap::new();
-    for m in messages {
-        let line = idx.message_line(&m.name);
-        let codec = build_message(dbc, m, origin, idx)?;
-        if by_name.insert(m.name.clone(), codecs.len()).is_some() {
+    let mut names = HashSet::new();
+    for m in &messages {
+        if !names.insert(m.name.as_str()) {
             return Err(invalid(
                 origin,
-                line,
+                idx.duplicate_line(&m.name),
                 format!("message name {} defined twice", m.name),
             ));
         }
+    }
+    for m in messages {
+        let line = idx.message_line(&m.name);
+        let codec = build_message(dbc, m, origin, idx)?;
+        by_name.insert(m.name.clone(), codecs.len());
         if let Some(other) = by_id.insert(codec.id(), codecs.len()) {
             let other: &MessageCodec = &codecs[other];
             return Err(invalid(
@@ -304,7 +319,7 @@ fn build_message(
     let err = |reason: String| invalid(origin, line, format!("message {}: {reason}", m.name));
 
     // can-dbc truncates standard ids to 16 bits: compare with the text.
-    if let Some((_, tok)) = idx.messages.get(m.name.as_str())
+    if let Some((_, tok)) = idx.messages.get(m.name.as_str()).and_then(|v| v.first())
         && let Ok(written) = tok.parse::<u64>()
         && written != u64::from(m.id.raw())
     {

@@ -1,0 +1,229 @@
+//! Bad DBC input gives a clear error naming the origin, the line and the problem.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use wipcar_dbc::{Database, LoadError};
+
+const HEAD: &str = "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: TX RX\n\n";
+
+/// Loads HEAD + body (body starts on line 9) and returns the error text.
+fn err(body: &str) -> (LoadError, String) {
+    let text = format!("{HEAD}{body}");
+    let e = Database::from_str_with_origin(&text, "t.dbc").unwrap_err();
+    let s = e.to_string();
+    (e, s)
+}
+
+fn line_of(e: &LoadError) -> Option<usize> {
+    match e {
+        LoadError::Syntax { line, .. } => Some(*line),
+        LoadError::Invalid { line, .. } => *line,
+        LoadError::Io { .. } => None,
+    }
+}
+
+#[test]
+fn syntax_errors_name_line_and_column() {
+    let text = std::fs::read_to_string(common::path("wipcar.dbc")).unwrap();
+    let (n, _) = text
+        .lines()
+        .enumerate()
+        .find(|(_, l)| l.contains("SG_ TILT :"))
+        .unwrap();
+    let broken = text.replace("SG_ TILT : 16|16@1-", "SG_ TILT : 16|16@1x");
+    let e = Database::from_str_with_origin(&broken, "wipcar.dbc").unwrap_err();
+    match &e {
+        LoadError::Syntax {
+            origin,
+            line,
+            column,
+            ..
+        } => {
+            assert_eq!(origin, "wipcar.dbc");
+            assert_eq!(*line, n + 1, "{e}");
+            assert!(*column > 1, "{e}");
+        }
+        other => panic!("expected a syntax error, got {other}"),
+    }
+    assert!(
+        e.to_string().starts_with(&format!("wipcar.dbc:{}:", n + 1)),
+        "{e}"
+    );
+    assert!(e.to_string().contains("SG_ TILT"), "quotes the line: {e}");
+
+    let e = Database::from_str("BO_ twelve X: 8 TX\n").unwrap_err();
+    assert!(e.to_string().starts_with("<string>:"), "{e}");
+}
+
+#[test]
+fn semantic_errors_name_line_message_and_signal() {
+    let cases: &[(&str, usize, &[&str])] = &[
+        (
+            "BO_ 1 A: 2 TX\n SG_ S : 10|8@1+ (1,0) [0|0] \"\" RX\n",
+            10,
+            &["message A", "signal S", "do not fit the 2-byte frame"],
+        ),
+        (
+            "BO_ 1 A: 2 TX\n SG_ S : 3|16@0+ (1,0) [0|0] \"\" RX\n",
+            10,
+            &["signal S", "Motorola", "does not fit"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ T : 4|8@1+ (1,0) [0|0] \"\" RX\n",
+            11,
+            &["signal T overlaps signal S"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ T : 7|8@0+ (1,0) [0|0] \"\" RX\n",
+            11,
+            &["signal T overlaps signal S"],
+        ),
+        (
+            "BO_ 2048 A: 8 TX\n",
+            9,
+            &["message A", "2048", "out of range"],
+        ),
+        (
+            "BO_ 70000 A: 8 TX\n",
+            9,
+            &["message A", "70000", "out of range"],
+        ),
+        (
+            "BO_ 1 A: 12 TX\n",
+            9,
+            &["message A", "12 bytes", "classic CAN"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\nBO_ 1 B: 8 TX\n",
+            10,
+            &["message B has id 001, already used by message A"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\nBO_ 2 A: 8 TX\n",
+            10,
+            &["message name A defined twice"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ S : 8|8@1+ (1,0) [0|0] \"\" RX\n",
+            10,
+            &["signal S", "defined twice"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n\nVAL_ 1 NOPE 0 \"X\" ;\n",
+            12,
+            &["VAL_", "NOPE", "does not define"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n\nSIG_VALTYPE_ 1 S : 1;\n",
+            10,
+            &["signal S", "32 bits, not 8"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S : 0|16@1+ (1,0) [0|0] \"\" RX\n\nSIG_VALTYPE_ 1 Q : 1;\n",
+            12,
+            &["SIG_VALTYPE_", "Q", "does not define"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S m0 : 0|8@1+ (1,0) [0|0] \"\" RX\n",
+            10,
+            &["signal S", "no multiplexor"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ M2 M : 8|8@1+ (1,0) [0|0] \"\" RX\n",
+            11,
+            &["signal M2", "second multiplexor"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ N m1M : 8|8@1+ (1,0) [0|0] \"\" RX\n",
+            11,
+            &["signal N", "nested multiplexing"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (0,0) [0|0] \"\" RX\n",
+            10,
+            &["signal S", "factor 0"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [5|1] \"\" RX\n",
+            10,
+            &["signal S", "minimum above maximum"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S : 0|0@1+ (1,0) [0|0] \"\" RX\n",
+            10,
+            &["signal S", "0 bits"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n\nBA_DEF_ BO_ \"E2EDataID\" INT 0 100000;\nBA_ \"E2EDataID\" BO_ 1 70000;\n",
+            9,
+            &["message A", "E2EDataID", "0..=65535"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n\nBA_DEF_ BO_ \"GenMsgCycleTime\" STRING ;\nBA_ \"GenMsgCycleTime\" BO_ 1 \"fast\";\n",
+            9,
+            &["message A", "GenMsgCycleTime", "milliseconds"],
+        ),
+    ];
+    for (body, line, words) in cases {
+        let (e, s) = err(body);
+        assert_eq!(line_of(&e), Some(*line), "{s}\n--- for ---\n{body}");
+        assert!(s.starts_with(&format!("t.dbc:{line}: ")), "{s}");
+        for w in *words {
+            assert!(
+                s.contains(w),
+                "{s:?} should mention {w:?}\n--- for ---\n{body}"
+            );
+        }
+    }
+}
+
+#[test]
+fn extended_multiplexing_is_refused() {
+    let (e, s) = err(
+        "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ S m0 : 8|8@1+ (1,0) [0|0] \"\" RX\n\nSG_MUL_VAL_ 1 S M1 0-0;\n",
+    );
+    assert_eq!(line_of(&e), Some(13), "{s}");
+    assert!(s.contains("extended multiplexing"), "{s}");
+}
+
+#[test]
+fn files_are_named_and_latin1_is_read() {
+    let e = Database::from_path("/nonexistent/x.dbc").unwrap_err();
+    assert!(matches!(e, LoadError::Io { .. }));
+    assert!(
+        e.to_string()
+            .starts_with("/nonexistent/x.dbc: cannot read DBC file"),
+        "{e}"
+    );
+
+    let dir = std::env::temp_dir().join(format!("wipcar-dbc-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("latin1.dbc");
+    let mut bytes = format!("{HEAD}BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"").into_bytes();
+    bytes.push(0xB0); // degree sign in Latin-1 / CP1252: not UTF-8
+    bytes.extend_from_slice(b"C\" RX\n");
+    std::fs::write(&p, &bytes).unwrap();
+    let db = Database::from_path(&p).unwrap();
+    assert_eq!(db.message("A").unwrap().signals()[0].unit(), "\u{b0}C");
+    let bad = dir.join("bad.dbc");
+    std::fs::write(&bad, format!("{HEAD}BO_ 1 A: 99 TX\n")).unwrap();
+    let e = Database::from_path(&bad).unwrap_err();
+    assert!(
+        e.to_string().starts_with(&format!("{}:9: ", bad.display())),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn harmless_oddities_load() {
+    // Vector's pseudo-message for unattached signals is skipped; [0|0] means no limit.
+    let db = Database::from_str(&format!(
+        "{HEAD}BO_ 3221225472 VECTOR__INDEPENDENT_SIG_MSG: 0 Vector__XXX\n SG_ Orphan : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\nBO_ 5 B: 0 TX\n"
+    ))
+    .unwrap();
+    assert_eq!(db.messages().len(), 1);
+    assert!(db.message("VECTOR__INDEPENDENT_SIG_MSG").is_err());
+    assert_eq!(db.message("B").unwrap().len(), 0);
+}
