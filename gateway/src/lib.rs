@@ -7,12 +7,16 @@
 //! - [`speed_ref`]: pedals to a bounded speed reference;
 //! - [`limits`]: torque saturation and slew;
 //! - [`stats`]: latency and jitter histograms;
-//! - [`record`]: run.csv and summary.json.
+//! - [`record`]: run.csv and summary.json;
+//! - [`watchdog`]: systemd notifications (READY, WATCHDOG);
+//! - [`realtime`]: optional mlockall / SCHED_FIFO / CPU pinning.
 
 pub mod config;
 pub mod limits;
 pub mod mavlink;
+pub mod realtime;
 pub mod record;
 pub mod speed_ref;
 pub mod stats;
 pub mod supervisor;
+pub mod watchdog;
