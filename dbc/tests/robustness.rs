@@ -202,7 +202,7 @@ proptest! {
 
     #[test]
     fn arbitrary_frames_never_panic_decode_or_e2e(frames in frames(), t in any::<u64>()) {
-        for (_, db) in common::all_databases() {
+        for (_, db) in common::cached() {
             let mut out = vec![0.0; db.max_signal_count()];
             let mut receivers: Vec<Option<E2eReceiver>> = db
                 .messages()
@@ -243,7 +243,7 @@ proptest! {
 
     #[test]
     fn arbitrary_values_never_panic_encode(values in prop::collection::vec(any::<f64>(), 0..16)) {
-        for (_, db) in common::all_databases() {
+        for (_, db) in common::cached() {
             for m in db.messages() {
                 if let Ok(f) = m.encode(&values) {
                     prop_assert_eq!(f.len(), m.len());

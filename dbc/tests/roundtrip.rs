@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{all_databases, physical, pick_raw, tolerance};
+use common::{physical, pick_raw, tolerance};
 use proptest::prelude::*;
 use wipcar_dbc::{MessageCodec, Multiplex, ValueKind};
 
@@ -105,7 +105,7 @@ fn check_roundtrip(codec: &MessageCodec, values: &[f64]) -> Result<(), TestCaseE
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
 
     /// Every message of every DBC: arbitrary in-range values survive encode -> decode.
     #[test]
@@ -115,7 +115,7 @@ proptest! {
             prop_oneof![Just(0.0f64), Just(-1.5f64), -1.0e6f64..1.0e6, any::<f64>().prop_filter("finite", |f| f.is_finite())], 16),
         mux_pick in 0usize..8,
     ) {
-        for (name, db) in all_databases() {
+        for (name, db) in common::cached() {
             for codec in db.messages() {
                 prop_assert!(codec.signal_count() <= 16, "{name}: raise the vector sizes");
                 let values = values_for(codec, &xs, &floats, mux_pick);
@@ -128,7 +128,7 @@ proptest! {
     /// no signal disturbs another's bits.
     #[test]
     fn signals_do_not_disturb_each_other(x in any::<u64>()) {
-        for (_, db) in all_databases() {
+        for (_, db) in common::cached() {
             for codec in db.messages() {
                 for (i, s) in codec.signals().iter().enumerate() {
                     if matches!(s.kind(), ValueKind::Float32 | ValueKind::Float64) { continue; }

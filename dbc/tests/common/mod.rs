@@ -75,3 +75,10 @@ pub fn physical(s: &SignalCodec, raw: i128) -> f64 {
 pub fn tolerance(s: &SignalCodec, v: f64) -> f64 {
     s.factor().abs() * 1e-6 + v.abs() * 1e-12
 }
+
+/// [`all_databases`] loaded once per test binary (for property tests that run many cases;
+/// the decode-error counters are shared, so do not assert on them).
+pub fn cached() -> &'static [(&'static str, Database)] {
+    static DBS: std::sync::OnceLock<Vec<(&'static str, Database)>> = std::sync::OnceLock::new();
+    DBS.get_or_init(all_databases)
+}
