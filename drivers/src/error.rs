@@ -60,6 +60,23 @@ pub enum Error {
         /// What is wrong with the line.
         reason: String,
     },
+    /// A DBC message or signal named in the mapping is missing, or similar look-up failure.
+    #[error(transparent)]
+    Lookup(#[from] wipcar_dbc::LookupError),
+    /// A value could not be encoded (out of range: the error names the signal).
+    #[error(transparent)]
+    Encode(#[from] wipcar_dbc::EncodeError),
+    /// A frame could not be decoded.
+    #[error(transparent)]
+    Decode(#[from] wipcar_dbc::DecodeError),
+    /// The DBC does not fit what a node driver needs.
+    #[error("DBC message {message}: {reason}")]
+    Mapping {
+        /// The message.
+        message: String,
+        /// What is missing.
+        reason: String,
+    },
     /// A virtual clock was asked to go backwards.
     #[error("virtual clock cannot go back from {now:?} to {requested:?}")]
     ClockBackwards {

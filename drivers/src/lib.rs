@@ -17,6 +17,7 @@ pub mod clock;
 pub mod error;
 pub mod frame;
 pub mod inproc;
+pub mod nodes;
 mod queue;
 pub mod socketcan;
 pub mod socketcand;
