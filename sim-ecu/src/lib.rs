@@ -3,8 +3,9 @@
 //! and the paper's figures.
 
 pub mod dynamics;
+pub mod lockstep;
 pub mod motor;
-pub mod plot;
+pub mod realtime;
 pub mod scenario;
-pub mod study;
+pub mod truth;
 pub mod vehicle;

@@ -1,0 +1,173 @@
+//! The real-time driver: runs a [`Vehicle`] against the wall clock on any [`CanBus`]
+//! (SocketCAN, socketcand TCP, in-process).
+//!
+//! The timing loop runs on its own blocking thread (`tokio::task::spawn_blocking`): it sleeps
+//! to just before the next due frame and spins the last few tens of microseconds, so frames
+//! leave at their slot times with the accuracy of the OS's sleep, not that of tokio's
+//! millisecond timer wheel. Each wake-up reads every frame the bus has received (commands act
+//! from their receive timestamps), advances the vehicle to now and sends what is due. Sends
+//! use `try_send` and fall back to the async `send` (through the runtime handle) when a
+//! transport's queue is full, so no frame is dropped here.
+//!
+//! Time zero of the vehicle is the start of [`run`]; receive timestamps of the bus's clock are
+//! mapped onto it.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use wipcar_drivers::{CanBus, Clock, Error as BusError, SharedClock};
+
+use crate::truth::TruthWriter;
+use crate::vehicle::{EmittedFrame, Vehicle, VehicleError};
+
+/// The real-time driver failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RealtimeError {
+    /// The vehicle could not build a frame.
+    #[error(transparent)]
+    Vehicle(#[from] VehicleError),
+    /// The bus failed.
+    #[error("bus: {0}")]
+    Bus(#[from] BusError),
+    /// Writing the truth log failed.
+    #[error("truth log: {0}")]
+    Truth(#[from] std::io::Error),
+    /// The driver thread ended abnormally.
+    #[error("driver thread: {0}")]
+    Thread(String),
+}
+
+/// Options of a real-time run.
+#[derive(Debug, Clone)]
+pub struct RealtimeOptions {
+    /// Stop at this vehicle time (None: run until `stop` is set).
+    pub duration: Option<Duration>,
+    /// Set to stop the run (checked at every wake-up, at least every `max_sleep`).
+    pub stop: Arc<AtomicBool>,
+    /// How long before a due time the thread stops sleeping and spins (default 80 us).
+    pub spin: Duration,
+    /// Longest sleep, so that a stop request is seen promptly (default 10 ms).
+    pub max_sleep: Duration,
+}
+
+impl Default for RealtimeOptions {
+    fn default() -> Self {
+        RealtimeOptions {
+            duration: None,
+            stop: Arc::new(AtomicBool::new(false)),
+            spin: Duration::from_micros(80),
+            max_sleep: Duration::from_millis(10),
+        }
+    }
+}
+
+/// What a real-time run did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RealtimeReport {
+    /// Vehicle time at the end.
+    pub end: Duration,
+    /// Frames sent.
+    pub frames_tx: u64,
+    /// Frames received (all ids).
+    pub frames_rx: u64,
+    /// Frames lost by the bus handle before they were read.
+    pub frames_lost: u64,
+    /// Largest lateness of a frame behind its due time, us.
+    pub max_late_us: f64,
+    /// Frames sent more than 100 us late.
+    pub late_frames: u64,
+    /// Truth rows written.
+    pub truth_rows: u64,
+}
+
+/// Runs `vehicle` on `bus` in real time until `options.duration` or `options.stop`.
+/// `clock` is the clock the bus stamps received frames with. Must be called inside a tokio
+/// runtime (the loop runs on a blocking thread of it). Returns the vehicle with the report.
+pub async fn run<B: CanBus + 'static>(
+    vehicle: Vehicle,
+    bus: Arc<B>,
+    clock: SharedClock,
+    truth: Option<TruthWriter<Box<dyn std::io::Write + Send>>>,
+    options: RealtimeOptions,
+) -> Result<(Vehicle, RealtimeReport), RealtimeError> {
+    let handle = tokio::runtime::Handle::current();
+    tokio::task::spawn_blocking(move || run_blocking(vehicle, bus, clock, truth, options, handle))
+        .await
+        .map_err(|e| RealtimeError::Thread(e.to_string()))?
+}
+
+fn run_blocking<B: CanBus>(
+    mut vehicle: Vehicle,
+    bus: Arc<B>,
+    clock: SharedClock,
+    mut truth: Option<TruthWriter<Box<dyn std::io::Write + Send>>>,
+    options: RealtimeOptions,
+    handle: tokio::runtime::Handle,
+) -> Result<(Vehicle, RealtimeReport), RealtimeError> {
+    let start = Instant::now();
+    let clock0 = clock.now();
+    let mut report = RealtimeReport::default();
+    let mut out: Vec<EmittedFrame> = Vec::with_capacity(16);
+    let end = options.duration;
+    loop {
+        if options.stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let due = vehicle.next_due();
+        if end.is_some_and(|e| due > e) {
+            break;
+        }
+        // Sleep (bounded, so stop requests are seen), then spin to the due time.
+        let now = start.elapsed();
+        if due > now + options.spin {
+            std::thread::sleep((due - now - options.spin).min(options.max_sleep));
+            continue;
+        }
+        while start.elapsed() < due {
+            std::hint::spin_loop();
+        }
+        // Commands first, stamped on the vehicle's time base.
+        loop {
+            match bus.try_recv() {
+                Ok(Some(rx)) => {
+                    report.frames_rx += 1;
+                    vehicle.receive(&rx.frame, rx.timestamp.saturating_sub(clock0));
+                }
+                Ok(None) => break,
+                Err(BusError::RxOverflow { dropped }) => {
+                    report.frames_lost += dropped;
+                    tracing::warn!(dropped, "sim-ecu: bus handle lost frames");
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
+        out.clear();
+        let now = start.elapsed();
+        vehicle.advance_to(now, &mut out)?;
+        for f in &out {
+            let late = now.saturating_sub(f.at).as_secs_f64() * 1e6;
+            report.max_late_us = report.max_late_us.max(late);
+            if late > 100.0 {
+                report.late_frames += 1;
+            }
+            match bus.try_send(f.frame) {
+                Ok(()) => {}
+                Err(BusError::TxQueueFull) => handle.block_on(bus.send(f.frame))?,
+                Err(e) => return Err(e.into()),
+            }
+            report.frames_tx += 1;
+        }
+        if let Some(w) = &mut truth
+            && !out.is_empty()
+        {
+            w.write(&vehicle.truth())?;
+        }
+    }
+    if let Some(w) = &mut truth {
+        w.flush()?;
+        report.truth_rows = w.rows();
+    }
+    report.end = vehicle.time();
+    Ok((vehicle, report))
+}
