@@ -165,6 +165,17 @@ impl SignalCodec {
         if a <= b { (a, b) } else { (b, a) }
     }
 
+    /// Integer raw values the bits carry: `lo <= raw < end` (both exact powers of two).
+    fn raw_bounds(&self) -> (f64, f64) {
+        match self.kind {
+            ValueKind::Signed => {
+                let half = (1u128 << (self.len - 1)) as f64;
+                (-half, half)
+            }
+            _ => (0.0, (1u128 << self.len) as f64),
+        }
+    }
+
     /// The encodable physical value nearest to 0.
     fn nearest_to_zero(&self) -> f64 {
         let lo = self.min.unwrap_or(f64::NEG_INFINITY);
@@ -173,13 +184,9 @@ impl SignalCodec {
             ValueKind::Float32 | ValueKind::Float64 => 0.0f64.clamp(lo, hi),
             ValueKind::Unsigned | ValueKind::Signed => {
                 // Raw interval allowed by the bits and the DBC range (with cantools' tolerance).
-                let (mut rlo, mut rhi) = match self.kind {
-                    ValueKind::Unsigned => (0.0, self.mask as f64),
-                    _ => {
-                        let half = (1u128 << (self.len - 1)) as f64;
-                        (-half, half - 1.0)
-                    }
-                };
+                let (mut rlo, end) = self.raw_bounds();
+                // The largest integer below `end` that f64 holds (end - 1 unless 64 bits).
+                let mut rhi = (end - 1.0).min(end.next_down());
                 let tol = 1e-6;
                 let a = (lo - self.offset) / self.factor;
                 let b = (hi - self.offset) / self.factor;
@@ -278,30 +285,25 @@ impl SignalCodec {
         let raw = match self.kind {
             ValueKind::Unsigned | ValueKind::Signed => {
                 let r = scaled.round_ties_even();
-                let (lo, hi) = match self.kind {
-                    ValueKind::Unsigned => (0.0, self.mask as f64),
-                    _ => {
-                        let half = (1u128 << (self.len - 1)) as f64;
-                        (-half, half - 1.0)
-                    }
-                };
-                if !(lo..=hi).contains(&r) {
-                    let (a, b) = self.representable_range();
-                    return Err(out_of_range(a, b));
-                }
+                let (lo, end) = self.raw_bounds();
+                let fits = r >= lo && r < end;
                 let raw = match self.kind {
                     ValueKind::Signed => (r as i64) as u64 & self.mask,
                     _ => r as u64,
                 };
                 // A value-table entry is accepted even outside the DBC range (as cantools does).
-                let in_table = self.values.iter().any(|(v, _)| *v == self.raw_as_i64(raw));
+                let in_table = fits && self.values.iter().any(|(v, _)| *v == self.raw_as_i64(raw));
                 if !in_table {
-                    self.check_dbc_range(value, out_of_range)?;
+                    self.check_dbc_range(value, &out_of_range)?;
+                }
+                if !fits {
+                    let (a, b) = self.representable_range();
+                    return Err(out_of_range(a, b));
                 }
                 raw
             }
             ValueKind::Float32 => {
-                self.check_dbc_range(value, out_of_range)?;
+                self.check_dbc_range(value, &out_of_range)?;
                 if scaled.abs() > f64::from(f32::MAX) {
                     let (a, b) = self.representable_range();
                     return Err(out_of_range(a, b));
@@ -309,7 +311,7 @@ impl SignalCodec {
                 u64::from((scaled as f32).to_bits())
             }
             ValueKind::Float64 => {
-                self.check_dbc_range(value, out_of_range)?;
+                self.check_dbc_range(value, &out_of_range)?;
                 if !scaled.is_finite() {
                     let (a, b) = self.representable_range();
                     return Err(out_of_range(a, b));
@@ -324,7 +326,7 @@ impl SignalCodec {
     fn check_dbc_range(
         &self,
         value: f64,
-        err: impl Fn(f64, f64) -> EncodeError,
+        err: &impl Fn(f64, f64) -> EncodeError,
     ) -> Result<(), EncodeError> {
         let tol = self.factor.abs() * 1e-6;
         let min = self.min.unwrap_or(f64::NEG_INFINITY);
