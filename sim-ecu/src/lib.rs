@@ -5,7 +5,9 @@
 pub mod dynamics;
 pub mod lockstep;
 pub mod motor;
+pub mod plot;
 pub mod realtime;
 pub mod scenario;
+pub mod study;
 pub mod truth;
 pub mod vehicle;
