@@ -1,3 +1,356 @@
-//! The `wipcar-sim-ecu` binary (the real-time driver lands in a later commit).
+//! `wipcar-sim-ecu`: the WIP-car emulated on a CAN bus (wheel-motor ECUs, IMU, pedals), driven
+//! by a scenario file, in real time on SocketCAN or socketcand TCP, or in virtual time alone.
+//!
+//! ```text
+//! wipcar-sim-ecu [--scenario FILE] [--bus vcan0 | tcp://HOST:PORT | tcp-connect://HOST:PORT[/BUS]]
+//!                [--dbc dbc/wipcar.dbc] [--seed N] [--duration S] [--out DIR] [--fast] [--no-wait]
+//! ```
+//! `--bus tcp://HOST:PORT` (or `tcp-listen://`) SERVES the socketcand protocol on that address
+//! (port 0 = any free port) and prints `listening tcp://HOST:PORT` on stdout once bound; the run
+//! starts when the first client connects (unless `--no-wait`). `tcp-connect://` joins an existing
+//! socketcand server as a client. See docs/sim-ecu.md.
 
-fn main() {}
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use wipcar_dbc::Database;
+use wipcar_drivers::candump::Recorder;
+use wipcar_drivers::{
+    Bus, CanBus, InprocBus, MonotonicClock, OpenOptions, SharedClock, SocketcandServer,
+    VirtualClock,
+};
+use wipcar_sim_ecu::lockstep::LockstepSim;
+use wipcar_sim_ecu::realtime::{self, RealtimeOptions};
+use wipcar_sim_ecu::scenario::Scenario;
+use wipcar_sim_ecu::truth::TruthWriter;
+use wipcar_sim_ecu::vehicle::{Vehicle, VehicleOptions};
+
+/// The WIP-car's ECUs (two wheel motors, IMU, pedals) emulated on a CAN bus.
+#[derive(Debug, Parser)]
+#[command(name = "wipcar-sim-ecu", version)]
+struct Args {
+    /// Scenario file (TOML); default: the paper's scenario (scenarios/paper.toml, built in).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// vcan0 / can0 (SocketCAN), tcp://HOST:PORT or tcp-listen://HOST:PORT (serve socketcand
+    /// there), tcp-connect://HOST:PORT[/BUS] (join a socketcand server).
+    #[arg(long, default_value = "tcp://127.0.0.1:0")]
+    bus: String,
+    /// The CAN database.
+    #[arg(long, default_value = "dbc/wipcar.dbc")]
+    dbc: PathBuf,
+    /// Seed of the measurement noise (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run length in seconds (default: the scenario's duration_s; 0 = until SIGINT/SIGTERM).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Write truth.csv (ground truth) and can.log (candump -l of the bus) into DIR.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Virtual time, the vehicle alone on an in-process bus, as fast as possible (no peer:
+    /// nobody commands the motors). For recordings and checks.
+    #[arg(long)]
+    fast: bool,
+    /// socketcand bus name served or joined.
+    #[arg(long, default_value = "can0")]
+    bus_name: String,
+    /// When serving, start at once instead of waiting for the first client.
+    #[arg(long)]
+    no_wait: bool,
+}
+
+#[derive(Debug, PartialEq)]
+enum Transport {
+    SocketCan(String),
+    Listen(String),
+    Connect(String),
+}
+
+fn transport(bus: &str, bus_name: &str) -> Result<Transport> {
+    if let Some(addr) = bus
+        .strip_prefix("tcp-listen://")
+        .or_else(|| bus.strip_prefix("tcp://"))
+    {
+        if addr.rsplit_once(':').is_none() {
+            bail!("--bus {bus}: expected tcp://HOST:PORT (port 0 = any free port)");
+        }
+        return Ok(Transport::Listen(addr.to_string()));
+    }
+    if let Some(rest) = bus.strip_prefix("tcp-connect://") {
+        let addr = if rest.contains('/') {
+            format!("tcp://{rest}")
+        } else {
+            format!("tcp://{rest}/{bus_name}")
+        };
+        return Ok(Transport::Connect(addr));
+    }
+    if bus == "inproc" {
+        bail!(
+            "--bus inproc: an in-process bus needs its peer in this process (use --fast, or the library's LockstepSim)"
+        );
+    }
+    if bus.contains("://") {
+        bail!("--bus {bus}: unknown scheme (vcan0, tcp://HOST:PORT, tcp-connect://HOST:PORT)");
+    }
+    Ok(Transport::SocketCan(bus.to_string()))
+}
+
+fn create_out(dir: &Path) -> Result<(BufWriter<File>, Box<dyn Write + Send>)> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("--out {}: cannot create", dir.display()))?;
+    let open = |name: &str| {
+        let p = dir.join(name);
+        File::create(&p).with_context(|| format!("{}: cannot create", p.display()))
+    };
+    let can = BufWriter::new(open("can.log")?);
+    let truth: Box<dyn Write + Send> = Box::new(BufWriter::new(open("truth.csv")?));
+    Ok((can, truth))
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let args = Args::parse();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("wipcar-sim-ecu: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: Args) -> Result<()> {
+    let scenario = match &args.scenario {
+        Some(p) => Scenario::from_path(p)?,
+        None => Scenario::paper()?,
+    };
+    let db =
+        Database::from_path(&args.dbc).with_context(|| format!("--dbc {}", args.dbc.display()))?;
+    let options = VehicleOptions {
+        seed: args.seed,
+        ..Default::default()
+    };
+    let vehicle = Vehicle::with_options(&db, &scenario, options)?;
+    let duration = match args.duration {
+        Some(d) if !(d.is_finite() && d >= 0.0) => bail!("--duration {d}: must be >= 0"),
+        Some(0.0) => None,
+        Some(d) => Some(Duration::from_secs_f64(d)),
+        None => Some(Duration::from_secs_f64(scenario.duration_s)),
+    };
+    let transport = transport(&args.bus, &args.bus_name)?;
+    let out = match &args.out {
+        Some(dir) => Some(create_out(dir)?),
+        None => None,
+    };
+    if args.fast {
+        let Some(end) = duration else {
+            bail!("--fast needs a finite --duration");
+        };
+        return run_fast(vehicle, end, out);
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("tokio runtime")?;
+    rt.block_on(run_realtime(vehicle, transport, &args, duration, out))
+}
+
+fn run_fast(
+    vehicle: Vehicle,
+    end: Duration,
+    out: Option<(BufWriter<File>, Box<dyn Write + Send>)>,
+) -> Result<()> {
+    let clock = VirtualClock::new();
+    let bus = InprocBus::new(clock.shared());
+    let mut sim = LockstepSim::new(vehicle, bus.handle(), clock);
+    let mut recorder = None;
+    if let Some((can, truth)) = out {
+        sim = sim.with_truth_log(truth)?;
+        recorder = Some(Recorder::new(bus.handle(), can, "vcan0"));
+    }
+    loop {
+        let t = sim.next_due();
+        if t > end {
+            break;
+        }
+        sim.step_to(t)?;
+        if let Some(r) = &mut recorder {
+            r.record_available()?;
+        }
+    }
+    sim.step_to(end)?;
+    sim.flush()?;
+    if let Some(r) = &mut recorder {
+        r.record_available()?;
+    }
+    let truth = sim.truth();
+    println!(
+        "done t={:.3}s frames_tx={} fell={}",
+        truth.t,
+        sim.stats().frames_tx,
+        truth.fallen
+    );
+    Ok(())
+}
+
+async fn run_realtime(
+    vehicle: Vehicle,
+    transport: Transport,
+    args: &Args,
+    duration: Option<Duration>,
+    out: Option<(BufWriter<File>, Box<dyn Write + Send>)>,
+) -> Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    spawn_signal_handler(stop.clone())?;
+    let clock: SharedClock = MonotonicClock::shared();
+    let (can, truth) = match out {
+        Some((c, t)) => (Some(c), Some(TruthWriter::new(t)?)),
+        None => (None, None),
+    };
+    let opts = RealtimeOptions {
+        duration,
+        stop: stop.clone(),
+        ..Default::default()
+    };
+    let open = OpenOptions {
+        clock: clock.clone(),
+        ..Default::default()
+    };
+    let (vehicle_bus, recorder_bus, server) = match &transport {
+        Transport::Listen(addr) => {
+            let inproc = InprocBus::new(clock.clone());
+            let server = SocketcandServer::bind(addr, inproc.clone(), &args.bus_name).await?;
+            println!("listening tcp://{}", server.local_addr());
+            std::io::stdout().flush().context("stdout")?;
+            let rec = can.as_ref().map(|_| Bus::Inproc(inproc.handle()));
+            (Bus::Inproc(inproc.handle()), rec, Some(server))
+        }
+        Transport::SocketCan(iface) => {
+            let b = Bus::open(iface, &open)
+                .await
+                .with_context(|| format!("--bus {iface}"))?;
+            let rec = match &can {
+                Some(_) => Some(Bus::open(iface, &open).await?),
+                None => None,
+            };
+            (b, rec, None)
+        }
+        Transport::Connect(addr) => {
+            let b = Bus::open(addr, &open)
+                .await
+                .with_context(|| format!("--bus {addr}"))?;
+            let rec = match &can {
+                Some(_) => Some(Bus::open(addr, &open).await?),
+                None => None,
+            };
+            (b, rec, None)
+        }
+    };
+    if let Some(server) = &server
+        && !args.no_wait
+    {
+        while server.connected_clients() == 0 {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        tracing::info!("first client connected: starting");
+    }
+    let recorder = match (recorder_bus, can) {
+        (Some(b), Some(c)) => Some(spawn_recorder(Recorder::new(b, c, "vcan0"), stop.clone())),
+        _ => None,
+    };
+    let result = realtime::run(vehicle, Arc::new(vehicle_bus), clock, truth, opts).await;
+    stop.store(true, Ordering::Relaxed);
+    if let Some(task) = recorder {
+        task.await.context("recorder task")??;
+    }
+    let (vehicle, report) = result?;
+    drop(server);
+    let truth = vehicle.truth();
+    println!(
+        "done t={:.3}s frames_tx={} frames_rx={} lost={} max_late_us={:.0} fell={}",
+        truth.t,
+        report.frames_tx,
+        report.frames_rx,
+        report.frames_lost,
+        report.max_late_us,
+        truth.fallen
+    );
+    Ok(())
+}
+
+fn spawn_recorder<B: CanBus + 'static, W: Write + Send + 'static>(
+    mut rec: Recorder<B, W>,
+    stop: Arc<AtomicBool>,
+) -> tokio::task::JoinHandle<Result<()>> {
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_millis(10));
+        while !stop.load(Ordering::Relaxed) {
+            tick.tick().await;
+            rec.record_available()?;
+        }
+        // Let the last frames arrive, then write them.
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        rec.record_available()?;
+        Ok(())
+    })
+}
+
+fn spawn_signal_handler(stop: Arc<AtomicBool>) -> Result<()> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut term = signal(SignalKind::terminate()).context("SIGTERM handler")?;
+    let mut int = signal(SignalKind::interrupt()).context("SIGINT handler")?;
+    tokio::spawn(async move {
+        tokio::select! {
+            _ = term.recv() => {}
+            _ = int.recv() => {}
+        }
+        tracing::info!("signal: stopping");
+        stop.store(true, Ordering::Relaxed);
+    });
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn bus_addresses() {
+        let t = |s: &str| transport(s, "can0").map_err(|e| e.to_string());
+        assert_eq!(t("vcan0"), Ok(Transport::SocketCan("vcan0".into())));
+        assert_eq!(
+            t("tcp://127.0.0.1:0"),
+            Ok(Transport::Listen("127.0.0.1:0".into()))
+        );
+        assert_eq!(
+            t("tcp-listen://[::1]:5"),
+            Ok(Transport::Listen("[::1]:5".into()))
+        );
+        assert_eq!(
+            t("tcp-connect://127.0.0.1:29536"),
+            Ok(Transport::Connect("tcp://127.0.0.1:29536/can0".into()))
+        );
+        assert!(t("inproc").unwrap_err().contains("--fast"));
+        assert!(t("udp://x:1").unwrap_err().contains("unknown scheme"));
+        assert!(t("tcp://nohost").unwrap_err().contains("HOST:PORT"));
+    }
+}

@@ -30,12 +30,12 @@ pub const PAPER_TOML: &str = include_str!("../../scenarios/paper.toml");
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read: {reason}")]
     Read {
         /// The file, as given.
         file: String,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The operating system's reason.
+        reason: String,
     },
     /// The file is not valid TOML, has an unknown or missing key, or a value of the wrong type or
     /// out of its physical range.
@@ -563,9 +563,9 @@ impl Scenario {
     pub fn from_path(path: impl AsRef<Path>) -> Result<Scenario, ScenarioError> {
         let path = path.as_ref();
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Read {
             file: file.clone(),
-            source,
+            reason: e.to_string(),
         })?;
         Scenario::from_toml(&text, &file)
     }

@@ -1,0 +1,157 @@
+//! The binary in real time on the socketcand TCP bus, seen by a client: a 10 s run where every
+//! frame decodes with the DBC and passes E2E with no frame lost, every message's mean period is
+//! within 5 % of its GenMsgCycleTime (measured from the client's receive timestamps), commands
+//! sent over TCP reach the motors, and SIGTERM ends the process cleanly.
+#![allow(clippy::unwrap_used)]
+
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use wipcar_dbc::{CanId, Database, E2eCheck, E2eConfig, E2eReceiver, E2eSender};
+use wipcar_drivers::{CanBus, MonotonicClock, SocketcandClient};
+
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ten_seconds_on_tcp_keep_the_dbc_cycle_times() {
+    let db = Database::from_path(format!("{ROOT}/dbc/wipcar.dbc")).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_wipcar-sim-ecu"))
+        .current_dir(ROOT)
+        .args(["--bus", "tcp://127.0.0.1:0", "--duration", "60"])
+        .args(["--scenario", "scenarios/paper.toml"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    stdout.read_line(&mut line).unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening tcp://")
+        .unwrap_or_else(|| panic!("first line: {line:?}"))
+        .to_string();
+    let (host, port) = addr.rsplit_once(':').unwrap();
+    let client = SocketcandClient::connect(
+        host,
+        port.parse().unwrap(),
+        "can0",
+        MonotonicClock::shared(),
+    )
+    .await
+    .unwrap();
+
+    let cmd_codecs: Vec<_> = ["WHEEL_L_CMD", "WHEEL_R_CMD"]
+        .iter()
+        .map(|n| {
+            let c = db.message(n).unwrap().clone();
+            (E2eSender::new(&c).unwrap(), c)
+        })
+        .collect();
+    let mut cmds = cmd_codecs;
+    let tilt_id = db.message("IMU_TILT").unwrap().id();
+    let status = db.message("WHEEL_L_STATUS").unwrap();
+    let st = status.signal_index("MOTOR_STATE").unwrap();
+    let enabled = status.signal(st).unwrap().value_of("ENABLED").unwrap();
+
+    let mut rx: HashMap<CanId, (E2eReceiver, Vec<Duration>)> = HashMap::new();
+    let mut buf = vec![0.0; db.max_signal_count()];
+    let mut first: Option<Duration> = None;
+    let mut saw_enabled = false;
+    let wall = Instant::now();
+    loop {
+        let f = tokio::time::timeout(Duration::from_secs(5), client.recv())
+            .await
+            .expect("frames keep coming")
+            .unwrap();
+        let t0 = *first.get_or_insert(f.timestamp);
+        if f.timestamp - t0 > Duration::from_secs(10) {
+            break;
+        }
+        assert!(
+            wall.elapsed() < Duration::from_secs(20),
+            "real time, not slower"
+        );
+        let codec = db.message_by_id(f.frame.id()).unwrap();
+        codec.decode(&f.frame, &mut buf).unwrap();
+        let (r, times) = rx.entry(f.frame.id()).or_insert_with(|| {
+            (
+                E2eReceiver::new(codec, E2eConfig::default()).unwrap(),
+                Vec::new(),
+            )
+        });
+        assert_eq!(
+            r.check(&f.frame, f.timestamp),
+            E2eCheck::Ok,
+            "{} lost or bad",
+            codec.name()
+        );
+        times.push(f.timestamp);
+        if f.frame.id() == status.id() && buf[st] == enabled {
+            saw_enabled = true;
+        }
+        // Command both motors (0 N m, enabled) on every IMU_TILT, as a gateway would.
+        if f.frame.id() == tilt_id {
+            for (tx, c) in &mut cmds {
+                let mode = c.signal_index("MODE").unwrap();
+                let mut v = c.initial_values();
+                v[mode] = c.signal(mode).unwrap().value_of("TORQUE").unwrap();
+                let mut frame = c.encode(&v).unwrap();
+                tx.protect(&mut frame).unwrap();
+                client.send(frame).await.unwrap();
+            }
+        }
+    }
+    assert!(saw_enabled, "commands over TCP enabled the left motor");
+    assert_eq!(
+        rx.len(),
+        5,
+        "IMU_TILT, IMU_YAW, both wheel statuses, PEDALS"
+    );
+    for (id, (_, times)) in &rx {
+        let codec = db.message_by_id(*id).unwrap();
+        let cycle = codec.cycle_time().unwrap().as_secs_f64();
+        let n = times.len();
+        let span = (times[n - 1] - times[0]).as_secs_f64();
+        let mean = span / (n - 1) as f64;
+        let mut periods: Vec<f64> = times
+            .windows(2)
+            .map(|w| (w[1] - w[0]).as_secs_f64())
+            .collect();
+        periods.sort_by(f64::total_cmp);
+        let p = |q: f64| periods[((periods.len() - 1) as f64 * q) as usize] * 1e3;
+        eprintln!(
+            "{}: {n} frames, mean period {:.4} ms (DBC {:.0} ms), p1 {:.3} p50 {:.3} p99 {:.3} ms",
+            codec.name(),
+            mean * 1e3,
+            cycle * 1e3,
+            p(0.01),
+            p(0.5),
+            p(0.99)
+        );
+        assert!(
+            (mean - cycle).abs() <= 0.05 * cycle,
+            "{}: mean {mean}",
+            codec.name()
+        );
+        let expect = (10.0 / cycle) as usize;
+        assert!(
+            n.abs_diff(expect) <= 2,
+            "{}: {n} frames in 10 s, {expect} due",
+            codec.name()
+        );
+    }
+
+    // Clean shutdown on SIGTERM: exit status 0 and the closing summary line.
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?}");
+    let mut rest = String::new();
+    while stdout.read_line(&mut rest).unwrap() > 0 {}
+    assert!(rest.contains("done t="), "{rest:?}");
+}
