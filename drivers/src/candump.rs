@@ -460,7 +460,10 @@ impl Replayer {
         Ok(sent)
     }
 
-    /// Play everything onto `bus` (real time, tokio), then return the stats.
+    /// Play everything onto `bus` (real time, tokio), then return the stats. With
+    /// [`Timing::Original`] each frame goes out at its logged offset from the first one, or up
+    /// to one tokio timer tick (1 ms) later; for exact timing use [`send_due`](Self::send_due)
+    /// in virtual time.
     pub async fn run(mut self, bus: &impl CanBus, timing: Timing) -> Result<LogStats, Error> {
         let start = tokio::time::Instant::now();
         while let Some(due) = self.next_due() {

@@ -103,6 +103,15 @@ impl SocketCanBus {
         })
     }
 
+    /// Set the socket's receive buffer (`SO_RCVBUF`, bytes; the kernel doubles it and caps it
+    /// at `net.core.rmem_max`). A bigger buffer rides out longer reader stalls without loss.
+    pub fn set_recv_buffer(&self, bytes: usize) -> Result<(), Error> {
+        let val = i32::try_from(bytes).unwrap_or(i32::MAX);
+        self.sock
+            .set_socket_option_int(SOL_SOCKET, SO_RCVBUF, val)
+            .map_err(|e| Error::io(format!("SocketCAN {}: set SO_RCVBUF", self.iface), e))
+    }
+
     /// The interface name.
     pub fn iface(&self) -> &str {
         &self.iface
@@ -175,6 +184,10 @@ impl SocketCanBus {
 fn is_enobufs(e: &io::Error) -> bool {
     e.raw_os_error() == Some(libc_enobufs())
 }
+
+// Linux socket option numbers (asm-generic/socket.h), to avoid a libc dependency.
+const SOL_SOCKET: i32 = 1;
+const SO_RCVBUF: i32 = 8;
 
 const fn libc_enobufs() -> i32 {
     // ENOBUFS on Linux (asm-generic/errno.h).

@@ -1,0 +1,245 @@
+//! SocketCAN on a real vcan interface. Built only with `--features vcan-tests`; needs `vcan0`
+//! up (or the interface named by `$WIPCAR_VCAN`): in the QEMU guest of tests/vcan-vm, or on a
+//! Linux host after `sudo scripts/vcan-setup.sh`. Run:
+//! `cargo test -p wipcar-drivers --features vcan-tests --release --test vcan`.
+//!
+//! Each test uses its own id block and kernel filters, so the tests can share one interface
+//! even when run in parallel.
+#![cfg(feature = "vcan-tests")]
+#![allow(clippy::unwrap_used)]
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use socketcan::SocketOptions;
+use wipcar_drivers::{
+    Bus, BusState, CanBus, CanFrame, CanId, Clock, IdFilter, MonotonicClock, OpenOptions,
+    SharedClock, SocketCanBus,
+};
+
+fn iface() -> String {
+    std::env::var("WIPCAR_VCAN").unwrap_or_else(|_| "vcan0".to_string())
+}
+
+fn open(clock: &SharedClock, base: u16) -> SocketCanBus {
+    let b = SocketCanBus::open(&iface(), clock.clone())
+        .unwrap_or_else(|e| panic!("{e} (is {} up? sudo scripts/vcan-setup.sh)", iface()));
+    b.set_filters(&[IdFilter::masked(CanId::Standard(base), 0x700)])
+        .unwrap();
+    b
+}
+
+fn std_frame(id: u16, data: &[u8]) -> CanFrame {
+    CanFrame::new(CanId::Standard(id), data).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vcan_send_receive_with_kernel_timestamps() {
+    let clock = MonotonicClock::shared();
+    let a = open(&clock, 0x100);
+    let b = open(&clock, 0x100);
+    let before = clock.now();
+    let f = std_frame(0x123, &[1, 2, 3, 4, 5, 6, 7, 8]);
+    a.send(f).await.unwrap();
+    let rx = tokio::time::timeout(Duration::from_secs(5), b.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    let after = clock.now();
+    assert_eq!(rx.frame, f);
+    // the kernel timestamp, mapped onto the clock, lies within the send/receive window
+    // (slack for the wall-clock/monotonic mapping)
+    let slack = Duration::from_millis(50);
+    assert!(
+        rx.timestamp + slack >= before && rx.timestamp <= after + slack,
+        "{:?} not in [{before:?}, {after:?}]",
+        rx.timestamp
+    );
+    assert_eq!(a.try_recv().unwrap(), None, "no own frames unless asked");
+    assert_eq!(b.status().rx_frames, 1);
+    assert_eq!(a.status().tx_frames, 1);
+
+    // timestamps do not decrease over a run of frames
+    for i in 0..200u16 {
+        a.send(std_frame(0x100 + (i % 0x100), &i.to_le_bytes()))
+            .await
+            .unwrap();
+    }
+    let mut last = Duration::ZERO;
+    for i in 0..200u16 {
+        let rx = b.recv().await.unwrap();
+        assert_eq!(rx.frame.data(), &i.to_le_bytes());
+        assert!(rx.timestamp >= last, "timestamp went back at frame {i}");
+        last = rx.timestamp;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vcan_receive_own_only_when_asked() {
+    let clock = MonotonicClock::shared();
+    let own = SocketCanBus::open_with(&iface(), clock.clone(), true).unwrap();
+    own.set_filters(&[IdFilter::masked(CanId::Standard(0x200), 0x700)])
+        .unwrap();
+    let f = std_frame(0x2AA, &[0xAA]);
+    own.send(f).await.unwrap();
+    let rx = tokio::time::timeout(Duration::from_secs(5), own.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(rx.frame, f);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vcan_kernel_filters_select_frames() {
+    let clock = MonotonicClock::shared();
+    let tx = open(&clock, 0x300);
+    let all = SocketCanBus::open(&iface(), clock.clone()).unwrap();
+    all.set_filters(&[
+        IdFilter::masked(CanId::Standard(0x300), 0x700),
+        IdFilter::exact(CanId::Extended(0x1300_0001)),
+    ])
+    .unwrap();
+    let only = SocketCanBus::open(&iface(), clock.clone()).unwrap();
+    only.set_filters(&[
+        IdFilter::exact(CanId::Standard(0x323)),
+        IdFilter::exact(CanId::Extended(0x1300_0001)),
+    ])
+    .unwrap();
+    let none = SocketCanBus::open(&iface(), clock.clone()).unwrap();
+    none.set_filters(&[]).unwrap();
+
+    let sent = [
+        std_frame(0x300, &[0]),
+        std_frame(0x323, &[1]),
+        CanFrame::new(CanId::Extended(0x323), &[2]).unwrap(), // same number, other format
+        CanFrame::new(CanId::Extended(0x1300_0001), &[3]).unwrap(),
+        std_frame(0x3FF, &[4]), // sentinel
+    ];
+    for f in sent {
+        tx.send(f).await.unwrap();
+    }
+    // `all` sees everything of its block, in order; once it has the sentinel, the kernel has
+    // delivered every frame to every socket.
+    for want in [sent[0], sent[1], sent[3], sent[4]] {
+        assert_eq!(all.recv().await.unwrap().frame, want);
+    }
+    assert_eq!(only.try_recv().unwrap().map(|r| r.frame), Some(sent[1]));
+    assert_eq!(only.try_recv().unwrap().map(|r| r.frame), Some(sent[3]));
+    assert_eq!(
+        only.try_recv().unwrap(),
+        None,
+        "the extended 0x323 and the others were filtered"
+    );
+    assert_eq!(
+        none.try_recv().unwrap(),
+        None,
+        "an empty filter set receives nothing"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vcan_error_frames_drive_the_bus_state() {
+    let clock = MonotonicClock::shared();
+    let bus = open(&clock, 0x400);
+    assert_eq!(
+        bus.error_filter().unwrap(),
+        0x1FFF_FFFF,
+        "all error classes enabled"
+    );
+    assert_eq!(bus.state(), BusState::ErrorActive);
+    // vcan has no controller: inject error frames the way can-utils' canerrsim does.
+    let raw = socketcan::tokio::CanSocket::open(&iface()).unwrap();
+    let err = |class: u32, data: [u8; 8]| {
+        socketcan::CanFrame::Error(socketcan::CanErrorFrame::new_error(class, &data).unwrap())
+    };
+    let sentinel = |b: u8| {
+        socketcan::CanFrame::Data(
+            <socketcan::CanDataFrame as socketcan::EmbeddedFrame>::new(
+                socketcan::StandardId::new(0x4FF).unwrap(),
+                &[b],
+            )
+            .unwrap(),
+        )
+    };
+    // controller problem: TX passive, counters 135/0
+    raw.write_frame(err(0x004 | 0x200, [0, 0x20, 0, 0, 0, 0, 135, 0]))
+        .await
+        .unwrap();
+    raw.write_frame(sentinel(1)).await.unwrap();
+    assert_eq!(bus.recv().await.unwrap().frame.data(), &[1]);
+    let s = bus.status();
+    assert_eq!(s.state, BusState::ErrorPassive);
+    assert_eq!(s.tx_error_counter, 135);
+    assert_eq!(s.error_frames, 1);
+    // bus off
+    raw.write_frame(err(0x040, [0; 8])).await.unwrap();
+    raw.write_frame(sentinel(2)).await.unwrap();
+    assert_eq!(bus.recv().await.unwrap().frame.data(), &[2]);
+    assert_eq!(bus.state(), BusState::BusOff);
+    assert_eq!(bus.status().bus_off_events, 1);
+    // restarted
+    raw.write_frame(err(0x100, [0; 8])).await.unwrap();
+    raw.write_frame(sentinel(3)).await.unwrap();
+    assert_eq!(bus.recv().await.unwrap().frame.data(), &[3]);
+    assert_eq!(bus.state(), BusState::ErrorActive);
+    let _ = raw.error_filter();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vcan_two_sockets_carry_100k_frames_none_lost() {
+    const N: u32 = 100_000;
+    const WINDOW: u32 = 100; // well below what a default socket buffer holds
+    let clock = MonotonicClock::shared();
+    let tx = Arc::new(open(&clock, 0x500));
+    let rx = Arc::new(open(&clock, 0x500));
+    rx.set_recv_buffer(1 << 20).unwrap();
+    let (ack_tx, mut ack_rx) = tokio::sync::mpsc::unbounded_channel::<u32>();
+    let reader = {
+        let rx = rx.clone();
+        tokio::spawn(async move {
+            for i in 0..N {
+                let got = tokio::time::timeout(Duration::from_secs(10), rx.recv())
+                    .await
+                    .unwrap_or_else(|_| panic!("frame {i} never came (lost?)"))
+                    .unwrap();
+                assert_eq!(
+                    got.frame.data(),
+                    &i.to_le_bytes(),
+                    "frame {i} lost or reordered"
+                );
+                if (i + 1).is_multiple_of(WINDOW) {
+                    ack_tx.send(i + 1).unwrap();
+                }
+            }
+        })
+    };
+    for i in 0..N {
+        tx.send(std_frame(0x500 + (i % 0x100) as u16, &i.to_le_bytes()))
+            .await
+            .unwrap();
+        if (i + 1).is_multiple_of(WINDOW) {
+            assert_eq!(ack_rx.recv().await, Some(i + 1));
+        }
+    }
+    reader.await.unwrap();
+    assert_eq!(rx.status().rx_frames, u64::from(N));
+    assert_eq!(rx.try_recv().unwrap(), None);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vcan_bus_opens_from_the_interface_name() {
+    let opts = OpenOptions::default();
+    let a = Bus::open(&iface(), &opts).await.unwrap();
+    let b = Bus::open(&iface(), &opts).await.unwrap();
+    assert!(matches!(a, Bus::SocketCan(_)));
+    b.set_filters(&[IdFilter::masked(CanId::Standard(0x600), 0x700)])
+        .unwrap();
+    a.set_filters(&[]).unwrap();
+    let f = std_frame(0x601, &[6]);
+    a.send(f).await.unwrap();
+    assert_eq!(b.recv().await.unwrap().frame, f);
+    let e = Bus::open("wipcarnone9", &opts)
+        .await
+        .expect_err("no such interface");
+    assert!(e.to_string().contains("wipcarnone9"), "{e}");
+}
