@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Stage 50, wipcar-sim-ecu: recordings of the simulated vehicle checked by independent tools.
+# Runs the binary in virtual time (--fast) on the paper's scenario and on every fault scenario,
+# then python-can parses each candump log, cantools decodes every frame with wipcar.dbc, and a
+# Python CRC-8/SAE-J1850 checks the E2E fields and the faults' frames
+# (tests/python/sim_candump_decode.py). The Rust tests of the crate (frames, faults, determinism,
+# the 10 s real-time TCP run) run in the nextest step.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+PY=${WIPCAR_PYTHON:-.venv/bin/python}
+"$PY" -c 'import can, cantools' || { echo "50-sim: python-can/cantools missing in $PY" >&2; exit 1; }
+cargo build -p wipcar-sim-ecu --bin wipcar-sim-ecu --locked --quiet
+TARGET=${CARGO_TARGET_DIR:-target}
+SIM="$TARGET/debug/wipcar-sim-ecu"
+[ -x "$SIM" ] || { echo "50-sim: $SIM was not built" >&2; exit 1; }
+OUT=$(mktemp -d)
+trap 'rm -rf "$OUT"' EXIT
+runs=()
+for s in scenarios/paper.toml scenarios/faults-*.toml; do
+  name=$(basename "$s" .toml)
+  "$SIM" --fast --scenario "$s" --out "$OUT/$name" >/dev/null
+  runs+=("$OUT/$name")
+done
+[ "${#runs[@]}" -ge 8 ] || { echo "50-sim: expected the paper and 7 fault scenarios, got ${#runs[@]}" >&2; exit 1; }
+timeout 600 "$PY" tests/python/sim_candump_decode.py dbc/wipcar.dbc "${runs[@]}"
