@@ -672,7 +672,7 @@ pub fn sweep(
 
 /// The sweep as a markdown table: one row per case, one column per controller, each cell `ok`
 /// (up and within bounds), `out` (up, outside the bounds) or `FELL`, with the heading RMS error
-/// and max |tilt| after settling.
+/// and max |tilt| after settling in mrad.
 pub fn sweep_table(outcomes: &[SweepOutcome]) -> String {
     let mut s = String::from("| payload kg | com m | dist x | noise % |");
     for c in SWEEP_CONTROLLERS {
@@ -704,8 +704,9 @@ pub fn sweep_table(outcomes: &[SweepOutcome]) -> String {
                 s += " FELL |";
             } else {
                 s += &format!(
-                    " {verdict} {:.3}/{:.3} |",
-                    o.heading_rms_error_rad, o.tilt_max_abs_rad
+                    " {verdict} {:.1}/{:.2} |",
+                    o.heading_rms_error_rad * 1e3,
+                    o.tilt_max_abs_rad * 1e3
                 );
             }
         }

@@ -214,7 +214,7 @@ fn sweep_cmd(s: &Scenario, out: &std::path::Path, full: bool) -> Result<()> {
         "Robustness sweep on scenario `{}` ({} s, 500 Hz, one period of delay, motor lag {} s, \
          saturation {} N m), no retuning. Cell: `ok` = up and within bounds (heading RMS error \
          < 0.05 rad and max |tilt| < 0.05 rad after {} s), `out` = up but outside, `FELL`; then \
-         heading RMS error / max |tilt| after settling (rad).\n\n",
+         heading RMS error / max |tilt| after settling (mrad).\n\n",
         s.name, s.duration_s, lc.motor_lag_s, lc.rated_torque, s.settle_s
     );
     text += &sweep_table(&outcomes);
