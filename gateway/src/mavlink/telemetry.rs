@@ -1,0 +1,315 @@
+//! Telemetry messages built from a [`TelemetrySnapshot`].
+//!
+//! Conventions: MAVLink angles are NED (yaw positive clockwise seen from above, compass
+//! heading), the vehicle's heading `theta` is positive counter-clockwise; so ATTITUDE.yaw =
+//! wrap(-theta) and yawspeed = -omega, and LOCAL_POSITION_NED has x = odometry forward (north =
+//! the heading at start), y = -odometry left (east). ATTITUDE.pitch is the tilt `alpha` as the
+//! controller sees it and pitchspeed its rate; roll is 0.
+
+use std::f64::consts::{PI, TAU};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use mavlink::dialects::common::*;
+
+use super::interface::{NodeHealth, SupervisorState, TelemetrySnapshot};
+
+/// What the service adds to the snapshot for SYS_STATUS.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LinkHealth {
+    /// Telemetry frames dropped on slow or dead links, per 10 000 sent (MAVLink's unit).
+    pub drop_rate: u16,
+    /// Received frames that failed to decode or were refused.
+    pub errors: u16,
+}
+
+fn ms(t: Duration) -> u32 {
+    t.as_millis() as u32
+}
+
+/// `theta` (counter-clockwise) to NED yaw in (-pi, pi].
+pub fn ned_yaw(theta: f64) -> f64 {
+    let y = (-theta).rem_euclid(TAU);
+    if y > PI { y - TAU } else { y }
+}
+
+/// HEARTBEAT: ground rover, generic autopilot, armed flag and system_status from the state;
+/// custom_mode = the supervisor state's DBC code.
+pub fn heartbeat(s: &TelemetrySnapshot, remote_driving: bool) -> MavMessage {
+    let mut mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        | MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
+    if s.state == SupervisorState::Armed {
+        mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    if remote_driving {
+        mode |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
+    }
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: u32::from(s.state.code()),
+        mavtype: MavType::MAV_TYPE_GROUND_ROVER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        base_mode: mode,
+        system_status: system_status(s.state),
+        mavlink_version: 3,
+    })
+}
+
+/// MAV_STATE for a supervisor state.
+pub fn system_status(state: SupervisorState) -> MavState {
+    match state {
+        SupervisorState::Init => MavState::MAV_STATE_BOOT,
+        SupervisorState::Standby => MavState::MAV_STATE_STANDBY,
+        SupervisorState::Armed => MavState::MAV_STATE_ACTIVE,
+        SupervisorState::Fault => MavState::MAV_STATE_CRITICAL,
+        SupervisorState::EStop => MavState::MAV_STATE_EMERGENCY,
+    }
+}
+
+/// SYS_STATUS: IMU = gyro + accelerometer + AHRS, wheels = motor outputs, pedals = RC receiver
+/// (the manual input), controller = rate/attitude/yaw control, pre-arm check = arming checks.
+/// present = configured, enabled = seen (control: armed), healthy = fresh and E2E-valid.
+pub fn sys_status(s: &TelemetrySnapshot, link: LinkHealth) -> MavMessage {
+    type F = MavSysStatusSensor;
+    let imu = F::MAV_SYS_STATUS_SENSOR_3D_GYRO
+        | F::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+        | F::MAV_SYS_STATUS_AHRS;
+    let motors = F::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
+    let pedals = F::MAV_SYS_STATUS_SENSOR_RC_RECEIVER;
+    let control = F::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+        | F::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+        | F::MAV_SYS_STATUS_SENSOR_YAW_POSITION;
+    let prearm = F::MAV_SYS_STATUS_PREARM_CHECK;
+    let present = imu | motors | pedals | control | prearm;
+    let n = &s.nodes;
+    let both = |f: fn(NodeHealth) -> bool| f(n.wheel_left) && f(n.wheel_right);
+    let mut enabled = prearm;
+    let mut health = F::empty();
+    if n.imu.seen {
+        enabled |= imu;
+    }
+    if n.imu.healthy() {
+        health |= imu;
+    }
+    if both(|h| h.seen) {
+        enabled |= motors;
+    }
+    if both(NodeHealth::healthy) && !s.bus_off {
+        health |= motors;
+    }
+    if n.pedals.seen {
+        enabled |= pedals;
+    }
+    if n.pedals.healthy() {
+        health |= pedals;
+    }
+    if s.state == SupervisorState::Armed {
+        enabled |= control;
+    }
+    if !matches!(s.state, SupervisorState::Fault | SupervisorState::EStop) {
+        health |= control;
+    }
+    if s.arming_checks_ok {
+        health |= prearm;
+    }
+    MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+        onboard_control_sensors_present: present,
+        onboard_control_sensors_enabled: enabled,
+        onboard_control_sensors_health: health,
+        load: (s.loop_stats.load.clamp(0.0, 1.0) * 1000.0) as u16,
+        voltage_battery: u16::MAX,
+        current_battery: -1,
+        drop_rate_comm: link.drop_rate,
+        errors_comm: link.errors,
+        errors_count1: s.loop_stats.overruns.min(u64::from(u16::MAX)) as u16,
+        errors_count2: 0,
+        errors_count3: 0,
+        errors_count4: 0,
+        battery_remaining: -1,
+    })
+}
+
+/// ATTITUDE: pitch = tilt, yaw = NED heading, rates.
+pub fn attitude(s: &TelemetrySnapshot) -> MavMessage {
+    MavMessage::ATTITUDE(ATTITUDE_DATA {
+        time_boot_ms: ms(s.time),
+        roll: 0.0,
+        pitch: s.tilt as f32,
+        yaw: ned_yaw(s.heading) as f32,
+        rollspeed: 0.0,
+        pitchspeed: s.tilt_rate as f32,
+        yawspeed: (-s.yaw_rate) as f32,
+    })
+}
+
+/// VFR_HUD: ground speed |v|, compass heading in degrees, throttle = acceleration pedal %.
+pub fn vfr_hud(s: &TelemetrySnapshot) -> MavMessage {
+    let deg = ned_yaw(s.heading).to_degrees().rem_euclid(360.0).round() as i16 % 360;
+    MavMessage::VFR_HUD(VFR_HUD_DATA {
+        airspeed: 0.0,
+        groundspeed: s.speed.abs() as f32,
+        alt: 0.0,
+        climb: 0.0,
+        heading: deg,
+        throttle: (s.accel_pedal.clamp(0.0, 1.0) * 100.0).round() as u16,
+    })
+}
+
+/// LOCAL_POSITION_NED from odometry.
+pub fn local_position(s: &TelemetrySnapshot) -> MavMessage {
+    let (sin, cos) = s.heading.sin_cos();
+    MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+        time_boot_ms: ms(s.time),
+        x: s.odom_x as f32,
+        y: (-s.odom_y) as f32,
+        z: 0.0,
+        vx: (s.speed * cos) as f32,
+        vy: (-s.speed * sin) as f32,
+        vz: 0.0,
+    })
+}
+
+/// ACTUATOR_OUTPUT_STATUS: actuator[0] = left torque, [1] = right torque, N m.
+pub fn actuator_output(s: &TelemetrySnapshot) -> MavMessage {
+    let mut actuator = [0.0f32; 32];
+    actuator[0] = s.torque_left as f32;
+    actuator[1] = s.torque_right as f32;
+    MavMessage::ACTUATOR_OUTPUT_STATUS(ACTUATOR_OUTPUT_STATUS_DATA {
+        time_usec: s.time.as_micros() as u64,
+        active: 2,
+        actuator,
+    })
+}
+
+/// The NAMED_VALUE_FLOAT names, in the order [`named_values`] sends them.
+pub const NAMED_VALUES: [&str; 8] = [
+    "err_head",
+    "err_tilt",
+    "err_speed",
+    "wn_head",
+    "wn_tilt",
+    "loop_load",
+    "speed_ref",
+    "head_ref",
+];
+
+/// NAMED_VALUE_FLOAT for the controller's internals (names of [`NAMED_VALUES`], at most 10
+/// characters).
+pub fn named_values(s: &TelemetrySnapshot) -> [MavMessage; 8] {
+    let c = &s.controller;
+    let v = [
+        c.heading_error,
+        c.tilt_error,
+        c.speed_error,
+        c.weight_norm_heading,
+        c.weight_norm_tilt,
+        s.loop_stats.load,
+        s.speed_ref,
+        s.heading_ref,
+    ];
+    std::array::from_fn(|i| {
+        MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
+            time_boot_ms: ms(s.time),
+            value: v[i] as f32,
+            name: NAMED_VALUES[i].into(),
+        })
+    })
+}
+
+/// SYSTEM_TIME: wall clock and gateway time.
+pub fn system_time(s: &TelemetrySnapshot) -> MavMessage {
+    let unix = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64);
+    MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+        time_unix_usec: unix,
+        time_boot_ms: ms(s.time),
+    })
+}
+
+/// AUTOPILOT_VERSION (on request): MAVLink 2, float parameters, COMMAND_INT, local-NED
+/// setpoints, flight termination; version = the crate's.
+pub fn autopilot_version(system_id: u8) -> MavMessage {
+    type C = MavProtocolCapability;
+    let v = |s: &str| s.parse::<u32>().unwrap_or(0);
+    let (major, minor, patch) = (
+        v(env!("CARGO_PKG_VERSION_MAJOR")),
+        v(env!("CARGO_PKG_VERSION_MINOR")),
+        v(env!("CARGO_PKG_VERSION_PATCH")),
+    );
+    // MAVLink packs versions as major<<24 | minor<<16 | patch<<8 | type (255 = release).
+    let version = (major << 24) | (minor << 16) | (patch << 8) | 255;
+    MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+        capabilities: C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+            | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | C::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | C::MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION,
+        uid: 0x5749_5043_4152_0000 | u64::from(system_id), // "WIPCAR" + system id
+        flight_sw_version: version,
+        middleware_sw_version: version,
+        os_sw_version: 0,
+        board_version: 0,
+        vendor_id: 0,
+        product_id: 0,
+        flight_custom_version: [0; 8],
+        middleware_custom_version: [0; 8],
+        os_custom_version: [0; 8],
+    })
+}
+
+/// STATUSTEXT (text cut to 50 bytes at a character boundary).
+pub fn status_text(severity: MavSeverity, text: &str) -> MavMessage {
+    let mut end = text.len().min(50);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: text[..end].into(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn yaw_is_ned() {
+        assert!((ned_yaw(0.3) + 0.3).abs() < 1e-12);
+        assert!((ned_yaw(-0.3) - 0.3).abs() < 1e-12);
+        assert!((ned_yaw(TAU + 0.1) + 0.1).abs() < 1e-9);
+        assert!(ned_yaw(-PI) <= PI && ned_yaw(-PI) > -PI);
+    }
+
+    #[test]
+    fn heartbeat_flags() {
+        let mut s = TelemetrySnapshot::default();
+        let MavMessage::HEARTBEAT(h) = heartbeat(&s, false) else {
+            panic!("heartbeat")
+        };
+        assert!(
+            !h.base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+        );
+        assert_eq!(h.system_status, MavState::MAV_STATE_BOOT);
+        s.state = SupervisorState::Armed;
+        let MavMessage::HEARTBEAT(h) = heartbeat(&s, true) else {
+            panic!("heartbeat")
+        };
+        assert!(
+            h.base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+        );
+        assert_eq!(h.mavtype, MavType::MAV_TYPE_GROUND_ROVER);
+        assert_eq!(h.custom_mode, 2);
+    }
+
+    #[test]
+    fn statustext_cut_on_char_boundary() {
+        let t = "é".repeat(40);
+        let MavMessage::STATUSTEXT(s) = status_text(MavSeverity::MAV_SEVERITY_INFO, &t) else {
+            panic!("statustext")
+        };
+        assert_eq!(s.text.to_str().map(str::len), Ok(50));
+    }
+}
