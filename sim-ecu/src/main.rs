@@ -4,11 +4,14 @@
 //! ```text
 //! wipcar-sim-ecu [--scenario FILE] [--bus vcan0 | tcp://HOST:PORT | tcp-connect://HOST:PORT[/BUS]]
 //!                [--dbc dbc/wipcar.dbc] [--seed N] [--duration S] [--out DIR] [--fast] [--no-wait]
+//!                [--no-hold]
 //! ```
 //! `--bus tcp://HOST:PORT` (or `tcp-listen://`) SERVES the socketcand protocol on that address
 //! (port 0 = any free port) and prints `listening tcp://HOST:PORT` on stdout once bound; the run
 //! starts when the first client connects (unless `--no-wait`). `tcp-connect://` joins an existing
-//! socketcand server as a client. See docs/sim-ecu.md.
+//! socketcand server as a client. In real time the vehicle waits on its stand (plant and
+//! scenario clock frozen, frames flowing) until the first valid TORQUE command, unless
+//! `--no-hold`. See docs/sim-ecu.md.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -65,6 +68,10 @@ struct Args {
     /// When serving, start at once instead of waiting for the first client.
     #[arg(long)]
     no_wait: bool,
+    /// In real time, start the plant and the scenario clock at once instead of holding the
+    /// vehicle on its stand until the gateway enables a motor (see docs/sim-ecu.md).
+    #[arg(long)]
+    no_hold: bool,
 }
 
 #[derive(Debug, PartialEq)]
@@ -142,6 +149,7 @@ fn run(args: Args) -> Result<()> {
         Database::from_path(&args.dbc).with_context(|| format!("--dbc {}", args.dbc.display()))?;
     let options = VehicleOptions {
         seed: args.seed,
+        hold_until_enabled: !args.fast && !args.no_hold,
         ..Default::default()
     };
     let vehicle = Vehicle::with_options(&db, &scenario, options)?;

@@ -5,7 +5,9 @@
 //! `t, true_heading, true_distance, true_tilt, true_heading_rate, true_speed, true_tilt_rate,
 //! cmd_torque_left, cmd_torque_right, applied_torque_left, applied_torque_right,
 //! disturbance_heading, disturbance_forward, disturbance_tilt, motor_state_left,
-//! motor_state_right, temperature_left, temperature_right, accel_pedal, decel_pedal, fallen`.
+//! motor_state_right, temperature_left, temperature_right, accel_pedal, decel_pedal, fallen,
+//! bus_t, held`. `t` is the scenario's time, `bus_t` the frames' (they differ only when the
+//! vehicle was held on its stand, see [`crate::vehicle::VehicleOptions::hold_until_enabled`]).
 //! Floats are written in Rust's shortest round-trip form, so equal runs give equal files.
 
 use std::io::Write;
@@ -16,7 +18,7 @@ use crate::vehicle::GroundTruth;
 pub const HEADER: &str = "t,true_heading,true_distance,true_tilt,true_heading_rate,true_speed,\
 true_tilt_rate,cmd_torque_left,cmd_torque_right,applied_torque_left,applied_torque_right,\
 disturbance_heading,disturbance_forward,disturbance_tilt,motor_state_left,motor_state_right,\
-temperature_left,temperature_right,accel_pedal,decel_pedal,fallen";
+temperature_left,temperature_right,accel_pedal,decel_pedal,fallen,bus_t,held";
 
 /// Writes ground-truth rows as CSV.
 #[derive(Debug)]
@@ -46,7 +48,7 @@ impl<W: Write> TruthWriter<W> {
         // Writing to a String cannot fail.
         let _ = writeln!(
             self.line,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             g.t,
             s.heading,
             s.distance,
@@ -68,6 +70,8 @@ impl<W: Write> TruthWriter<W> {
             g.pedals.accel,
             g.pedals.decel,
             u8::from(g.fallen),
+            g.bus_t,
+            u8::from(g.held),
         );
         self.out.write_all(self.line.as_bytes())?;
         self.rows += 1;

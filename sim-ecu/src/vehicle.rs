@@ -125,6 +125,11 @@ pub struct VehicleOptions {
     pub seed: Option<u64>,
     /// E2E receiver tuning for the motors' command check (default: [`E2eConfig::default`]).
     pub e2e: Option<E2eConfig>,
+    /// Hold the vehicle on its stand until a motor is enabled: the plant is frozen at the
+    /// initial state and the scenario's clock (disturbances, faults, pedals) stands at 0 until
+    /// the first valid TORQUE command; frames go out as usual meanwhile. For real-time runs
+    /// where the gateway starts after the vehicle. Off by default (lock-step runs start together).
+    pub hold_until_enabled: bool,
 }
 
 /// A frame the vehicle puts on the bus.
@@ -141,8 +146,13 @@ pub struct EmittedFrame {
 /// The vehicle's ground truth at its current time, for logging beside the bus traffic.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GroundTruth {
-    /// Time, s.
+    /// Scenario time, s (the bus time minus the time spent on the stand, see
+    /// [`VehicleOptions::hold_until_enabled`]).
     pub t: f64,
+    /// Bus time (the frames' time base), s.
+    pub bus_t: f64,
+    /// Still held on the stand.
+    pub held: bool,
     /// The true state (heading not wrapped).
     pub state: State,
     /// Mean wheel torques applied over the last plant step, N m.
@@ -261,6 +271,9 @@ pub struct Vehicle {
     scenario: Scenario,
     step_ns: u64,
     plant_ns: u64,
+    /// Bus time at which the scenario's clock started (0 unless held on the stand).
+    offset_ns: u64,
+    holding: bool,
     state: State,
     encoder_offset: [f64; 2],
     motors: [WheelMotor; 2],
@@ -364,6 +377,8 @@ impl Vehicle {
             scenario: scenario.clone(),
             step_ns,
             plant_ns: 0,
+            offset_ns: 0,
+            holding: options.hold_until_enabled,
             state: s0,
             encoder_offset,
             motors: [
@@ -569,7 +584,7 @@ impl Vehicle {
                 break;
             }
             self.integrate_to(slot);
-            self.update_motor_faults(slot);
+            self.update_motor_faults(self.scenario_ns(slot));
             for i in 0..self.tx.len() {
                 if self.tx[i].next_ns == slot {
                     self.emit(i, slot)?;
@@ -590,9 +605,11 @@ impl Vehicle {
 
     /// The ground truth now.
     pub fn truth(&self) -> GroundTruth {
-        let t = ns_to_secs(self.plant_ns);
+        let t = ns_to_secs(self.scenario_ns(self.plant_ns));
         GroundTruth {
             t,
+            bus_t: ns_to_secs(self.plant_ns),
+            held: self.holding,
             state: self.state,
             applied: self.applied,
             commanded: WheelTorques {
@@ -613,8 +630,16 @@ impl Vehicle {
         }
     }
 
-    /// Applies the scenario's motor_fault windows at `t_ns`.
+    /// Scenario time of a bus time.
+    fn scenario_ns(&self, bus_ns: u64) -> u64 {
+        bus_ns.saturating_sub(self.offset_ns)
+    }
+
+    /// Applies the scenario's motor_fault windows at scenario time `t_ns`.
     fn update_motor_faults(&mut self, t_ns: u64) {
+        if self.holding {
+            return;
+        }
         for (side, node) in SIDES.iter().enumerate() {
             let injected = self
                 .faults
@@ -644,12 +669,30 @@ impl Vehicle {
                 }
             }
         }
-        self.update_motor_faults(now);
+        if self.holding && self.motors.iter().any(|m| m.state() == MotorState::Enabled) {
+            self.holding = false;
+            self.offset_ns = now;
+            tracing::info!(
+                bus_t = ns_to_secs(now),
+                "released from the stand: scenario time starts"
+            );
+        }
+        if self.holding {
+            // On the stand: motors run (watchdog, state), the plant and the scenario clock stand.
+            let h = ns_to_secs(self.step_ns);
+            self.motors[0].step(now, h);
+            self.motors[1].step(now, h);
+            self.plant_ns += self.step_ns;
+            self.offset_ns = self.plant_ns;
+            return;
+        }
+        let ts = self.scenario_ns(now);
+        self.update_motor_faults(ts);
         let h = ns_to_secs(self.step_ns);
         let left = self.motors[0].step(now, h);
         let right = self.motors[1].step(now, h);
         self.applied = WheelTorques { left, right };
-        self.disturbance = self.scenario.disturbance_at(ns_to_secs(now));
+        self.disturbance = self.scenario.disturbance_at(ns_to_secs(ts));
         if !self.fallen {
             let next =
                 dynamics::rk4_step(&self.params, &self.state, self.applied, self.disturbance, h);
@@ -764,7 +807,7 @@ impl Vehicle {
                 arm,
                 ..
             } => {
-                let p = self.scenario.pedals_at(ns_to_secs(slot));
+                let p = self.scenario.pedals_at(ns_to_secs(self.scenario_ns(slot)));
                 let v = &mut self.tx[i].values;
                 v[accel] = p.accel;
                 v[decel] = p.decel;
@@ -785,13 +828,15 @@ impl Vehicle {
     fn emit(&mut self, i: usize, slot: u64) -> Result<(), VehicleError> {
         self.measure(i, slot);
         let node = self.tx[i].node;
+        let scenario_slot = self.scenario_ns(slot);
+        let holding = self.holding;
         let mut silence = false;
         let mut stuck = false;
         let mut bad_crc = false;
         let mut jump = None;
         let mut delay_ns = 0u64;
         for f in &mut self.faults {
-            if f.fault.node() != node || !f.applies(slot) {
+            if holding || f.fault.node() != node || !f.applies(scenario_slot) {
                 continue;
             }
             match f.fault.kind {

@@ -343,3 +343,28 @@ fn an_uncontrolled_vehicle_falls_and_stays_down() {
     assert_eq!(t.state.tilt, std::f64::consts::FRAC_PI_2);
     assert!(t.state.is_finite());
 }
+
+#[test]
+fn a_held_vehicle_waits_on_its_stand_until_a_motor_is_enabled() {
+    let db = db();
+    let s = Scenario::paper().unwrap();
+    let opts = wipcar_sim_ecu::vehicle::VehicleOptions {
+        hold_until_enabled: true,
+        ..Default::default()
+    };
+    let mut v = Vehicle::with_options(&db, &s, opts).unwrap();
+    let frames = run(&mut v, Duration::from_millis(100));
+    assert_eq!(frames.len(), 51 * 4 + 6, "frames go out while held");
+    let t = v.truth();
+    assert!(t.held);
+    assert_eq!(t.t, 0.0, "the scenario clock stands");
+    assert_eq!(t.bus_t, 0.1);
+    assert_eq!(t.state, s.initial, "the plant stands");
+    let mut l = Commander::new(&db, "WHEEL_L_CMD");
+    v.receive(&l.frame(true, 0.0), Duration::from_millis(100));
+    run(&mut v, Duration::from_millis(200));
+    let t = v.truth();
+    assert!(!t.held);
+    assert!((t.t - 0.1).abs() < 1e-12, "{}", t.t);
+    assert_ne!(t.state, s.initial, "the plant moves once released");
+}
