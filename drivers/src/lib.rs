@@ -9,7 +9,25 @@
 //! (`"inproc"`, `"vcan0"`, `"tcp://127.0.0.1:29536"`).
 //!
 //! Time is injected through [`Clock`]: [`MonotonicClock`] for real time, [`VirtualClock`] for
-//! lock-step runs, where `try_send`/`try_recv` let one thread drive everything without tokio.
+//! lock-step runs, where `try_send`/`try_recv` let one thread drive everything without tokio:
+//!
+//! ```
+//! use std::time::Duration;
+//! use wipcar_drivers::{CanBus, CanFrame, CanId, InprocBus, VirtualClock};
+//!
+//! let clock = VirtualClock::new();
+//! let bus = InprocBus::new(clock.shared());
+//! let (ecu, gateway) = (bus.handle(), bus.handle());
+//! clock.advance(Duration::from_millis(2));
+//! ecu.try_send(CanFrame::new(CanId::Standard(0x80), &[0; 8])?)?;
+//! let rx = gateway.try_recv()?.expect("delivered at once");
+//! assert_eq!(rx.timestamp, Duration::from_millis(2));
+//! assert_eq!(ecu.try_recv()?, None); // no echo of its own frame
+//! # Ok::<(), wipcar_drivers::Error>(())
+//! ```
+//!
+//! See `docs/transports.md` for the design, [`nodes`] for the typed node drivers on the DBC and
+//! [`candump`] for logs.
 
 pub mod bus;
 pub mod candump;

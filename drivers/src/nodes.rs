@@ -469,11 +469,11 @@ fn handled(c: Option<E2eCheck>) -> Handled {
 pub struct ImuTilt {
     /// IMU status.
     pub status: ImuStatus,
-    /// Tilt angle [rad].
+    /// Tilt angle \[rad\].
     pub tilt: f64,
-    /// Tilt rate [rad/s].
+    /// Tilt rate \[rad/s\].
     pub tilt_rate: f64,
-    /// Longitudinal acceleration [m/s^2].
+    /// Longitudinal acceleration \[m/s^2\].
     pub long_accel: f64,
 }
 
@@ -482,9 +482,9 @@ pub struct ImuTilt {
 pub struct ImuYaw {
     /// IMU status.
     pub status: ImuStatus,
-    /// Heading, wrapped to [0, 2 pi) [rad] (unwrap on the receiving side).
+    /// Heading, wrapped to [0, 2 pi) \[rad\] (unwrap on the receiving side).
     pub heading: f64,
-    /// Yaw rate [rad/s].
+    /// Yaw rate \[rad/s\].
     pub yaw_rate: f64,
 }
 
@@ -615,13 +615,13 @@ impl WheelFaults {
 pub struct WheelStatus {
     /// Motor state.
     pub state: MotorState,
-    /// Wheel angular speed [rad/s].
+    /// Wheel angular speed \[rad/s\].
     pub speed: f64,
-    /// Encoder angle, wrapped every revolution [rad] (unwrap on the receiving side).
+    /// Encoder angle, wrapped every revolution \[rad\] (unwrap on the receiving side).
     pub position: f64,
-    /// Measured torque [N m].
+    /// Measured torque \[N m\].
     pub measured_torque: f64,
-    /// Temperature [degC].
+    /// Temperature \[degC\].
     pub temperature: f64,
     /// Fault bits.
     pub faults: WheelFaults,
@@ -727,7 +727,7 @@ pub struct Pedals {
     pub accel: f64,
     /// Deceleration pedal 0..1.
     pub decel: f64,
-    /// Seat position [m].
+    /// Seat position \[m\].
     pub seat_pos: f64,
     /// Seat occupied.
     pub seat_occupied: bool,
@@ -812,9 +812,9 @@ pub struct GatewayState {
     pub fault_code: u8,
     /// E-stop active.
     pub estop: bool,
-    /// Speed reference [m/s].
+    /// Speed reference \[m/s\].
     pub speed_ref: f64,
-    /// Heading reference [rad], in [0, 2 pi).
+    /// Heading reference \[rad\], in [0, 2 pi).
     pub heading_ref: f64,
 }
 
