@@ -3,7 +3,8 @@
 # Runs the binary in virtual time (--fast) on the paper's scenario and on every fault scenario,
 # then python-can parses each candump log, cantools decodes every frame with wipcar.dbc, and a
 # Python CRC-8/SAE-J1850 checks the E2E fields and the faults' frames
-# (tests/python/sim_candump_decode.py). The Rust tests of the crate (frames, faults, determinism,
+# (tests/python/sim_candump_decode.py); then python-can joins the real-time binary over socketcand
+# (tests/python/sim_socketcand_client.py). The Rust tests of the crate (frames, faults, determinism,
 # the 10 s real-time TCP run) run in the nextest step.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -23,3 +24,6 @@ for s in scenarios/paper.toml scenarios/faults-*.toml; do
 done
 [ "${#runs[@]}" -ge 8 ] || { echo "50-sim: expected the paper and 7 fault scenarios, got ${#runs[@]}" >&2; exit 1; }
 timeout 600 "$PY" tests/python/sim_candump_decode.py dbc/wipcar.dbc "${runs[@]}"
+# python-can's socketcand client joins the real-time binary, decodes its frames and commands a
+# motor with an independent (Python) E2E implementation.
+timeout 120 "$PY" tests/python/sim_socketcand_client.py "$SIM" dbc/wipcar.dbc scenarios/paper.toml
