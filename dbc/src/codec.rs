@@ -71,8 +71,58 @@ pub struct SignalCodec {
 
 /// Reads the 8 data bytes as the two words the signals are extracted from.
 #[inline]
-fn words(data: &[u8; 8]) -> (u64, u64) {
+pub(crate) fn words(data: &[u8; 8]) -> (u64, u64) {
     (u64::from_le_bytes(*data), u64::from_be_bytes(*data))
+}
+
+/// The part of a signal the decode loop needs, packed (about 48 bytes) so a message's
+/// layouts sit in one or two cache lines.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BitLayout {
+    mask: u64,
+    factor: f64,
+    offset: f64,
+    shift: u8,
+    len: u8,
+    order: ByteOrder,
+    kind: ValueKind,
+    mux: Multiplex,
+}
+
+impl BitLayout {
+    #[inline]
+    fn extract(&self, le: u64, be: u64) -> u64 {
+        let w = match self.order {
+            ByteOrder::Intel => le,
+            ByteOrder::Motorola => be,
+        };
+        (w >> self.shift) & self.mask
+    }
+
+    #[inline]
+    fn signed(&self, raw: u64) -> i64 {
+        let s = 64 - u32::from(self.len);
+        (raw << s) as i64 >> s
+    }
+
+    #[inline]
+    fn physical(&self, raw: u64) -> f64 {
+        let v = match self.kind {
+            ValueKind::Unsigned => raw as f64,
+            ValueKind::Signed => self.signed(raw) as f64,
+            ValueKind::Float32 => f64::from(f32::from_bits(raw as u32)),
+            ValueKind::Float64 => f64::from_bits(raw),
+        };
+        v * self.factor + self.offset
+    }
+
+    #[inline]
+    fn raw_as_i64(&self, raw: u64) -> i64 {
+        match self.kind {
+            ValueKind::Signed => self.signed(raw),
+            _ => raw as i64,
+        }
+    }
 }
 
 impl SignalCodec {
@@ -193,22 +243,38 @@ impl SignalCodec {
                 let (a, b) = if a <= b { (a, b) } else { (b, a) };
                 rlo = rlo.max((a - tol).ceil());
                 rhi = rhi.min((b + tol).floor());
+                if rlo > rhi {
+                    // The DBC range and the bits have nothing in common: nothing encodes;
+                    // give the DBC's bound so that `encode` names the problem.
+                    return if lo.is_finite() { lo } else { self.offset };
+                }
                 let raw = (-self.offset / self.factor)
                     .round_ties_even()
-                    .clamp(rlo, rhi);
+                    .max(rlo)
+                    .min(rhi);
                 raw * self.factor + self.offset
             }
+        }
+    }
+
+    /// The packed layout the decode loop uses.
+    pub(crate) fn layout(&self) -> BitLayout {
+        BitLayout {
+            mask: self.mask,
+            factor: self.factor,
+            offset: self.offset,
+            shift: self.shift,
+            len: self.len,
+            order: self.byte_order,
+            kind: self.kind,
+            mux: self.multiplex,
         }
     }
 
     /// Extracts the raw bits from the two words of [`words`].
     #[inline]
     pub(crate) fn extract(&self, le: u64, be: u64) -> u64 {
-        let w = match self.byte_order {
-            ByteOrder::Intel => le,
-            ByteOrder::Motorola => be,
-        };
-        (w >> self.shift) & self.mask
+        self.layout().extract(le, be)
     }
 
     /// Writes raw bits into the frame bytes.
@@ -241,28 +307,13 @@ impl SignalCodec {
     /// Raw bits -> physical value.
     #[inline]
     pub(crate) fn to_physical(&self, raw: u64) -> f64 {
-        let v = match self.kind {
-            ValueKind::Unsigned => raw as f64,
-            ValueKind::Signed => {
-                let s = 64 - u32::from(self.len);
-                ((raw << s) as i64 >> s) as f64
-            }
-            ValueKind::Float32 => f64::from(f32::from_bits(raw as u32)),
-            ValueKind::Float64 => f64::from_bits(raw),
-        };
-        v * self.factor + self.offset
+        self.layout().physical(raw)
     }
 
     /// The integer raw value as i64 (for value tables and multiplexor values).
     #[inline]
     pub(crate) fn raw_as_i64(&self, raw: u64) -> i64 {
-        match self.kind {
-            ValueKind::Signed => {
-                let s = 64 - u32::from(self.len);
-                (raw << s) as i64 >> s
-            }
-            _ => raw as i64,
-        }
+        self.layout().raw_as_i64(raw)
     }
 
     /// Physical value -> raw bits, with the DBC range and the bit-width checks.
@@ -349,6 +400,8 @@ pub(crate) struct MessageInner {
     pub(crate) cycle_time: Option<Duration>,
     pub(crate) e2e_data_id: Option<u16>,
     pub(crate) signals: Vec<SignalCodec>,
+    /// `signals[i].layout()`, packed for the decode loop.
+    pub(crate) layouts: Box<[BitLayout]>,
     /// Index of the multiplexor signal, if any.
     pub(crate) multiplexor: Option<usize>,
     pub(crate) decode_errors: AtomicU64,
@@ -450,7 +503,7 @@ impl MessageCodec {
 
     /// Checks id and length; returns the zero-padded data bytes.
     #[inline]
-    fn check_frame(&self, frame: &CanFrame) -> Result<[u8; 8], DecodeError> {
+    fn check_frame<'f>(&self, frame: &'f CanFrame) -> Result<&'f [u8; 8], DecodeError> {
         if frame.id() != self.inner.id {
             return Err(self.fail(DecodeError::WrongId {
                 message: self.inner.name.clone(),
@@ -465,9 +518,7 @@ impl MessageCodec {
                 actual: frame.len(),
             }));
         }
-        let mut data = [0u8; 8];
-        data[..frame.len()].copy_from_slice(frame.data());
-        Ok(data)
+        Ok(frame.padded_data())
     }
 
     /// Decodes every signal into `out[i]` (physical value of signal i, DBC order). `out` must
@@ -488,22 +539,21 @@ impl MessageCodec {
                 actual: out.len(),
             });
         }
-        let data = self.check_frame(frame)?;
-        let (le, be) = words(&data);
-        let signals = &self.inner.signals;
+        let (le, be) = words(self.check_frame(frame)?);
+        let layouts = &self.inner.layouts;
         match self.inner.multiplexor {
             None => {
-                for (s, o) in signals.iter().zip(out.iter_mut()) {
-                    *o = s.to_physical(s.extract(le, be));
+                for (s, o) in layouts.iter().zip(out.iter_mut()) {
+                    *o = s.physical(s.extract(le, be));
                 }
             }
             Some(m) => {
-                let ms = &signals[m];
+                let ms = &layouts[m];
                 let sel = ms.raw_as_i64(ms.extract(le, be));
-                for (s, o) in signals.iter().zip(out.iter_mut()) {
-                    *o = match s.multiplex {
+                for (s, o) in layouts.iter().zip(out.iter_mut()) {
+                    *o = match s.mux {
                         Multiplex::Multiplexed(v) if v as i64 != sel => f64::NAN,
-                        _ => s.to_physical(s.extract(le, be)),
+                        _ => s.physical(s.extract(le, be)),
                     };
                 }
             }
@@ -521,8 +571,7 @@ impl MessageCodec {
                 count: self.inner.signals.len(),
             });
         };
-        let data = self.check_frame(frame)?;
-        let (le, be) = words(&data);
+        let (le, be) = words(self.check_frame(frame)?);
         if let (Multiplex::Multiplexed(v), Some(m)) = (s.multiplex, self.inner.multiplexor) {
             let ms = &self.inner.signals[m];
             if ms.raw_as_i64(ms.extract(le, be)) != v as i64 {
@@ -541,8 +590,7 @@ impl MessageCodec {
                 count: self.inner.signals.len(),
             });
         };
-        let data = self.check_frame(frame)?;
-        let (le, be) = words(&data);
+        let (le, be) = words(self.check_frame(frame)?);
         Ok(s.extract(le, be))
     }
 

@@ -137,14 +137,16 @@ impl E2eLayout {
 
     /// The CRC the frame should carry (over Data ID and every byte but the CHECKSUM byte).
     /// For a frame that does not [`match`](Self::matches), the CRC over its bytes as they are.
+    #[inline]
     pub fn compute_crc(&self, frame: &CanFrame) -> u8 {
-        let data = frame.data();
+        let data = frame.padded_data();
+        let len = frame.len();
         let mut d = E2E_CRC.digest();
         d.update(&self.data_id_bytes);
-        let cb = self.checksum_byte.min(data.len());
+        let cb = self.checksum_byte.min(len);
         d.update(&data[..cb]);
-        if cb < data.len() {
-            d.update(&data[cb + 1..]);
+        if cb < len {
+            d.update(&data[cb + 1..len]);
         }
         d.finalize()
     }
@@ -155,10 +157,9 @@ impl E2eLayout {
     }
 
     /// The COUNTER as received (0..=15; 0 if the frame is too short).
+    #[inline]
     pub fn counter(&self, frame: &CanFrame) -> u8 {
-        let mut data = [0u8; 8];
-        data[..frame.len()].copy_from_slice(frame.data());
-        let (le, be) = (u64::from_le_bytes(data), u64::from_be_bytes(data));
+        let (le, be) = crate::codec::words(frame.padded_data());
         self.counter.extract(le, be) as u8
     }
 
@@ -178,8 +179,7 @@ impl E2eLayout {
     /// CHECKSUM. Refuses a frame of another id or length.
     pub fn write_counter(&self, frame: &mut CanFrame, counter: u8) -> Result<(), EncodeError> {
         self.check_frame(frame)?;
-        let mut data = [0u8; 8];
-        data[..frame.len()].copy_from_slice(frame.data());
+        let mut data = *frame.padded_data();
         self.counter.insert(&mut data, u64::from(counter));
         let len = frame.len();
         frame.data_mut().copy_from_slice(&data[..len]);
@@ -446,7 +446,10 @@ impl E2eReceiver {
             W_ERROR => self.err_count += 1,
             _ => {}
         }
-        self.pos = (self.pos + 1) % size;
+        self.pos += 1;
+        if self.pos == size {
+            self.pos = 0;
+        }
     }
 
     fn evaluate(&mut self) {

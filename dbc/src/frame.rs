@@ -100,6 +100,13 @@ impl CanFrame {
         &self.data[..usize::from(self.len)]
     }
 
+    /// All 8 data bytes; the bytes past `len()` are always 0 (frames are built zero-padded
+    /// and only the first `len()` bytes can be changed). Lets decoders read whole words
+    /// without copying.
+    pub fn padded_data(&self) -> &[u8; 8] {
+        &self.data
+    }
+
     /// The payload bytes, mutable (exactly `len()` of them).
     pub fn data_mut(&mut self) -> &mut [u8] {
         &mut self.data[..usize::from(self.len)]

@@ -546,6 +546,7 @@ fn build_message(
         }
     };
 
+    let layouts = signals.iter().map(SignalCodec::layout).collect();
     Ok(MessageCodec {
         inner: Arc::new(MessageInner {
             name,
@@ -556,6 +557,7 @@ fn build_message(
             cycle_time,
             e2e_data_id,
             signals,
+            layouts,
             multiplexor,
             decode_errors: AtomicU64::new(0),
         }),

@@ -210,3 +210,22 @@ fn standard_and_extended_ids_with_the_same_number_are_distinct() {
         CanId::Extended(0x18DA_F115)
     );
 }
+
+#[test]
+fn a_range_the_bits_cannot_reach_loads_but_nothing_encodes() {
+    // Found by the mutation fuzzer: initial_values used to panic here.
+    let db = wipcar_dbc::Database::from_str(
+        "VERSION \"\"\nNS_ :\nBS_:\nBU_: A\nBO_ 1 M: 1 A\n SG_ S : 0|8@1+ (1,0) [-300|-100] \"\" A\n",
+    )
+    .unwrap();
+    let m = db.message("M").unwrap();
+    let v = m.initial_values();
+    let e = m.encode(&v).unwrap_err();
+    assert!(e.to_string().contains("signal S = -300"), "{e}");
+    let f = CanFrame::new(m.id(), &[200]).unwrap();
+    assert_eq!(
+        m.decode_signal(&f, 0).unwrap(),
+        200.0,
+        "decoding still works"
+    );
+}

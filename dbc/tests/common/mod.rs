@@ -66,9 +66,18 @@ pub fn pick_raw(s: &SignalCodec, x: u64) -> i128 {
     }
 }
 
-/// Physical value of an integer raw value.
+/// Physical value of an integer raw value. Above 53 bits, f64 cannot hold every integer: the
+/// raw value is rounded to the nearest double that still fits the bits.
 pub fn physical(s: &SignalCodec, raw: i128) -> f64 {
-    raw as f64 * s.factor() + s.offset()
+    let (lo, hi) = raw_range(s);
+    let mut r = raw as f64;
+    while r as i128 > hi {
+        r = r.next_down();
+    }
+    while (r as i128) < lo {
+        r = r.next_up();
+    }
+    r * s.factor() + s.offset()
 }
 
 /// Tolerance for comparing physical values that went through f64 scaling.
