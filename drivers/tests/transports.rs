@@ -311,3 +311,57 @@ async fn client_rejects_a_server_that_is_not_socketcand() {
         .expect_err("not socketcand");
     assert!(e.to_string().contains("socketcand"), "{e}");
 }
+
+#[test]
+fn every_handle_sees_one_order_even_with_concurrent_senders() {
+    let bus = InprocBus::with_capacity(MonotonicClock::shared(), 50_000);
+    let r1 = bus.handle();
+    let r2 = bus.handle();
+    let senders: Vec<_> = (0..2u16)
+        .map(|k| {
+            let h = bus.handle();
+            std::thread::spawn(move || {
+                for i in 0..10_000u16 {
+                    h.try_send(CanFrame::new(CanId::Standard(k), &i.to_le_bytes()).unwrap())
+                        .unwrap();
+                }
+            })
+        })
+        .collect();
+    for s in senders {
+        s.join().unwrap();
+    }
+    let drain = |h: &wipcar_drivers::InprocHandle| {
+        std::iter::from_fn(|| h.try_recv().unwrap()).collect::<Vec<_>>()
+    };
+    let (a, b) = (drain(&r1), drain(&r2));
+    assert_eq!(a.len(), 20_000);
+    assert_eq!(
+        a, b,
+        "same frames, same order, same timestamps on both handles"
+    );
+    assert!(a.windows(2).all(|w| w[0].timestamp <= w[1].timestamp));
+    for k in 0..2u16 {
+        let seq: Vec<u16> = a
+            .iter()
+            .filter(|r| r.frame.id() == CanId::Standard(k))
+            .map(|r| u16::from_le_bytes([r.frame.data()[0], r.frame.data()[1]]))
+            .collect();
+        assert_eq!(seq, (0..10_000).collect::<Vec<_>>(), "sender {k} in order");
+    }
+}
+
+#[tokio::test]
+async fn receive_own_is_an_open_option() {
+    let bus = InprocBus::new(MonotonicClock::shared());
+    let opts = OpenOptions {
+        inproc: Some(bus.clone()),
+        receive_own: true,
+        ..OpenOptions::default()
+    };
+    let me = Bus::open("inproc", &opts).await.unwrap();
+    let f = CanFrame::new(CanId::Standard(0x42), &[4, 2]).unwrap();
+    me.send(f).await.unwrap();
+    assert_eq!(me.recv().await.unwrap().frame, f);
+    assert_eq!(me.status().tx_frames, 1);
+}
