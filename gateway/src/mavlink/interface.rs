@@ -264,7 +264,7 @@ struct Slot {
 pub struct TelemetryTap {
     slot: Arc<Slot>,
     events: SyncSender<SupervisorEvent>,
-    last: Option<(SupervisorState, FaultCode)>,
+    last: (SupervisorState, FaultCode),
 }
 
 /// The MAVLink service's end of the telemetry channel.
@@ -300,7 +300,7 @@ pub fn telemetry_channel() -> (TelemetryTap, TelemetryFeed) {
         TelemetryTap {
             slot: slot.clone(),
             events: tx,
-            last: None,
+            last: (SupervisorState::Init, FaultCode::None),
         },
         TelemetryFeed { slot, events: rx },
     )
@@ -308,12 +308,12 @@ pub fn telemetry_channel() -> (TelemetryTap, TelemetryFeed) {
 
 impl TelemetryTap {
     /// Publish one cycle's snapshot. Never waits; detects state/fault changes and queues a
-    /// [`SupervisorEvent`] for each (the first snapshot counts as a change from `Init`).
+    /// [`SupervisorEvent`] for each (the tap starts from `Init` without a fault).
     pub fn publish(&mut self, snap: &TelemetrySnapshot) {
         let now = (snap.state, snap.fault);
-        if self.last != Some(now) {
-            let from = self.last.map_or(SupervisorState::Init, |l| l.0);
-            self.last = Some(now);
+        if self.last != now {
+            let from = self.last.0;
+            self.last = now;
             let ev = SupervisorEvent {
                 time: snap.time,
                 from,
@@ -552,10 +552,11 @@ mod tests {
         s.fault = FaultCode::TiltLimit;
         tap.publish(&s);
         let evs: Vec<_> = std::iter::from_fn(|| feed.next_event()).collect();
-        assert_eq!(evs.len(), 3);
-        assert_eq!(evs[2].from, SupervisorState::Armed);
-        assert_eq!(evs[2].to, SupervisorState::Fault);
-        assert_eq!(evs[2].fault, FaultCode::TiltLimit);
+        assert_eq!(evs.len(), 2, "Init -> Init is no change: {evs:?}");
+        assert_eq!(evs[0].to, SupervisorState::Armed);
+        assert_eq!(evs[1].from, SupervisorState::Armed);
+        assert_eq!(evs[1].to, SupervisorState::Fault);
+        assert_eq!(evs[1].fault, FaultCode::TiltLimit);
         let (seq, latest) = feed.latest();
         assert_eq!(seq, 4);
         assert_eq!(latest.fault, FaultCode::TiltLimit);
