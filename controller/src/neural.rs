@@ -270,7 +270,7 @@ impl AdaptiveChannel {
     fn step(&mut self, r: f64, z: &[f64], dt: f64) -> f64 {
         let c = &self.cfg;
         let s = self.grid.evaluate(z);
-        let nn: f64 = self.weights.iter().zip(s).map(|(w, s)| w * s).sum();
+        let nn = dot(&self.weights, s);
         let rho = r + self.p12 * self.eta;
         let robust = c.robust_gain * rho / (rho.abs() + c.robust_width);
         let u = -c.kp * r - c.compensator_gain * self.eta - nn - robust;
@@ -291,11 +291,7 @@ impl AdaptiveChannel {
         };
         let a = 1.0 - dt * shrink;
         let b = dt * g;
-        let mut norm_sq = 0.0;
-        for (w, s) in self.weights.iter_mut().zip(s) {
-            *w = a * *w + b * s;
-            norm_sq += *w * *w;
-        }
+        let mut norm_sq = axpby_norm_sq(&mut self.weights, s, a, b);
         // The projection keeps the continuous-time flow inside the ball; a finite step can still
         // poke out by O(dt^2): pull it back onto the bound.
         if norm_sq > wmax2 {
@@ -313,6 +309,45 @@ impl AdaptiveChannel {
         self.last = ChannelSignals { nn, robust };
         u
     }
+}
+
+/// `w . s`, with four independent accumulators (a single running sum is one long dependency
+/// chain of additions; four let the compiler use SIMD lanes).
+fn dot(w: &[f64], s: &[f64]) -> f64 {
+    let mut acc = [0.0; 4];
+    let (wc, sc) = (w.chunks_exact(4), s.chunks_exact(4));
+    let tail: f64 = wc
+        .remainder()
+        .iter()
+        .zip(sc.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (wc, sc) in wc.zip(sc) {
+        for j in 0..4 {
+            acc[j] += wc[j] * sc[j];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// `w = a w + b s` in place; returns the new `||w||^2` (four accumulators, see [`dot`]).
+fn axpby_norm_sq(w: &mut [f64], s: &[f64], a: f64, b: f64) -> f64 {
+    let mut acc = [0.0; 4];
+    let n4 = w.len() / 4 * 4;
+    let (head, tail) = w.split_at_mut(n4);
+    for (wc, sc) in head.chunks_exact_mut(4).zip(s.chunks_exact(4)) {
+        for j in 0..4 {
+            let x = a * wc[j] + b * sc[j];
+            wc[j] = x;
+            acc[j] += x * x;
+        }
+    }
+    let mut rest = 0.0;
+    for (x, sj) in tail.iter_mut().zip(&s[n4..]) {
+        *x = a * *x + b * sj;
+        rest += *x * *x;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
 /// The neural-adaptive implicit controller (see the module docs and `docs/controller.md`).
@@ -531,5 +566,29 @@ mod tests {
         cfg.tilt.lambda = -1.0;
         let e = NeuralAdaptive::new(cfg).unwrap_err();
         assert!(e.to_string().contains("tilt.lambda"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod kernel_tests {
+    use super::{axpby_norm_sq, dot};
+
+    #[test]
+    fn unrolled_kernels_match_the_plain_loops() {
+        for n in [0usize, 1, 3, 4, 7, 32, 729] {
+            let w: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+            let s: Vec<f64> = (0..n).map(|i| (i as f64 * 0.11).cos()).collect();
+            let plain: f64 = w.iter().zip(&s).map(|(a, b)| a * b).sum();
+            assert!(
+                (dot(&w, &s) - plain).abs() < 1e-12 * (1.0 + plain.abs()),
+                "n {n}"
+            );
+            let mut w2 = w.clone();
+            let norm = axpby_norm_sq(&mut w2, &s, 0.9, 0.3);
+            let expect: Vec<f64> = w.iter().zip(&s).map(|(a, b)| 0.9 * a + 0.3 * b).collect();
+            assert_eq!(w2, expect);
+            let en: f64 = expect.iter().map(|x| x * x).sum();
+            assert!((norm - en).abs() < 1e-12 * (1.0 + en), "n {n}");
+        }
     }
 }
