@@ -39,8 +39,6 @@ fn bench(c: &mut Criterion) {
     let db = Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/wipcar.dbc"))
         .expect("wipcar.dbc loads");
     let mut group = c.benchmark_group("dbc_decode_e2e");
-    group.warm_up_time(Duration::from_millis(500));
-    group.measurement_time(Duration::from_secs(2));
     group.throughput(Throughput::Elements(1));
     let mut all = Vec::new();
     for codec in db.messages() {
@@ -95,5 +93,12 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
+criterion_group! {
+    name = benches;
+    // Short by default (9 benchmarks); the command line (`-- --measurement-time 5`) overrides.
+    config = Criterion::default()
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(2));
+    targets = bench
+}
 criterion_main!(benches);

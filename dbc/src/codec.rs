@@ -85,8 +85,19 @@ pub(crate) struct BitLayout {
     shift: u8,
     len: u8,
     order: ByteOrder,
-    kind: ValueKind,
+    kind: RawKind,
     mux: Multiplex,
+}
+
+/// [`ValueKind`] with unsigned split by width: below 64 bits the raw value converts to f64
+/// through i64 (one instruction on x86-64; u64 -> f64 takes several).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RawKind {
+    Unsigned63,
+    Unsigned64,
+    Signed,
+    Float32,
+    Float64,
 }
 
 impl BitLayout {
@@ -108,10 +119,11 @@ impl BitLayout {
     #[inline]
     fn physical(&self, raw: u64) -> f64 {
         let v = match self.kind {
-            ValueKind::Unsigned => raw as f64,
-            ValueKind::Signed => self.signed(raw) as f64,
-            ValueKind::Float32 => f64::from(f32::from_bits(raw as u32)),
-            ValueKind::Float64 => f64::from_bits(raw),
+            RawKind::Unsigned63 => raw as i64 as f64,
+            RawKind::Unsigned64 => raw as f64,
+            RawKind::Signed => self.signed(raw) as f64,
+            RawKind::Float32 => f64::from(f32::from_bits(raw as u32)),
+            RawKind::Float64 => f64::from_bits(raw),
         };
         v * self.factor + self.offset
     }
@@ -119,7 +131,7 @@ impl BitLayout {
     #[inline]
     fn raw_as_i64(&self, raw: u64) -> i64 {
         match self.kind {
-            ValueKind::Signed => self.signed(raw),
+            RawKind::Signed => self.signed(raw),
             _ => raw as i64,
         }
     }
@@ -266,7 +278,13 @@ impl SignalCodec {
             shift: self.shift,
             len: self.len,
             order: self.byte_order,
-            kind: self.kind,
+            kind: match self.kind {
+                ValueKind::Unsigned if self.len < 64 => RawKind::Unsigned63,
+                ValueKind::Unsigned => RawKind::Unsigned64,
+                ValueKind::Signed => RawKind::Signed,
+                ValueKind::Float32 => RawKind::Float32,
+                ValueKind::Float64 => RawKind::Float64,
+            },
             mux: self.multiplex,
         }
     }

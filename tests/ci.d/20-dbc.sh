@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Stage 20, wipcar-dbc: cross-check against cantools (every message of dbc/wipcar.dbc and of the
+# fixtures: same bytes, same values, random payloads, range limits, E2E CRC), then the speed
+# bench in check mode (criterion --test runs each benchmark once; the cantools timing script in
+# --quick mode). Figures are not asserted here: bash bench/dbc.sh measures them.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+PY=${WIPCAR_PYTHON:?20-dbc: WIPCAR_PYTHON is not set (tests/run-all.sh sets it to the venv python)}
+"$PY" -c 'import cantools' || { echo "20-dbc: cantools missing in $PY" >&2; exit 1; }
+"$PY" -c "import cantools; cantools.database.load_file('dbc/wipcar.dbc', strict=True)"
+cargo build -p wipcar-dbc --example dbc_json --locked --quiet
+TARGET=$(cargo metadata --format-version 1 --no-deps --locked | "$PY" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
+BIN="$TARGET/debug/examples/dbc_json"
+[ -x "$BIN" ] || { echo "20-dbc: $BIN was not built" >&2; exit 1; }
+timeout 600 "$PY" tests/python/dbc_crosscheck.py --bin "$BIN" --cases 100
+cargo bench -p wipcar-dbc --bench decode --locked --quiet -- --test
+"$PY" tests/python/dbc_bench.py --quick
