@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Stage 70, MAVLink: real ground-station clients against the MAVLink service of wipcar-gateway,
+# driven by the fake-vehicle harness (gateway/examples/mavlink_fake_vehicle.rs: a 500 Hz
+# loop-like thread, a toy supervisor, the real service and links).
+# - tests/python/mavlink_gcs.py (pymavlink): heartbeat fields, parameter list/set/read/refusals/
+#   persistence, arm accepted / denied with reason, estop, UNSUPPORTED, message interval changed
+#   and measured, REQUEST_DATA_STREAM, two tcpin clients, serial over a pty, signed link,
+#   telemetry.tlog read back by mavlogdump.py;
+# - tests/python/mavlink_mavproxy.py: MAVProxy headless connects, goes online, downloads and
+#   saves every parameter with no error line.
+# The Rust property test (garbage on every endpoint) runs in the nextest step
+# (gateway/tests/mavlink_fuzz.rs). Speed: bash bench/mavlink.sh (not run here).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+PY=${WIPCAR_PYTHON:?70-mavlink: WIPCAR_PYTHON is not set (tests/run-all.sh sets it to the venv python)}
+"$PY" -c 'import pymavlink, MAVProxy' || { echo "70-mavlink: pymavlink/MAVProxy missing in $PY" >&2; exit 1; }
+[ -x "$(dirname "$PY")/mavproxy.py" ] || { echo "70-mavlink: mavproxy.py missing next to $PY" >&2; exit 1; }
+[ -x "$(dirname "$PY")/mavlogdump.py" ] || { echo "70-mavlink: mavlogdump.py missing next to $PY" >&2; exit 1; }
+cargo build -p wipcar-gateway --example mavlink_fake_vehicle --locked --quiet
+TARGET=$(cargo metadata --format-version 1 --no-deps --locked | "$PY" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
+BIN="$TARGET/debug/examples/mavlink_fake_vehicle"
+[ -x "$BIN" ] || { echo "70-mavlink: $BIN was not built" >&2; exit 1; }
+WORK=$(mktemp -d "${TMPDIR:-/tmp}/wipcar-mavlink.XXXXXX")
+trap 'rm -rf "$WORK"' EXIT
+timeout 300 "$PY" tests/python/mavlink_gcs.py "$BIN" "$WORK/gcs"
+timeout 180 "$PY" tests/python/mavlink_mavproxy.py "$BIN" "$WORK/mavproxy"
