@@ -59,6 +59,10 @@ pub struct GatewayConfig {
     /// The controller and its gains.
     #[serde(default)]
     pub controller: ControllerConfig,
+    /// The vehicle's geometry and model (`[vehicle]`, the scenario's keys; wheel radius and track
+    /// width are used by every controller, the rest by computed torque only).
+    #[serde(default)]
+    pub vehicle: wipcar_controller::ModelParams,
     /// Loop timing and references.
     #[serde(default)]
     pub control: ControlConfig,
@@ -320,41 +324,36 @@ impl SignalMapping {
     }
 }
 
-/// Which control law.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControllerKind {
-    /// The paper's neural-adaptive implicit controller.
-    #[default]
-    NeuralAdaptive,
-    /// Filtered-error PD (the networks switched off).
-    Pd,
-    /// Feedback linearisation with the exact model.
-    ComputedTorque,
-}
+pub use wipcar_controller::ControllerKind;
 
-impl ControllerKind {
-    /// The name used on the command line, in config files and in summary.json.
-    pub fn name(self) -> &'static str {
-        match self {
-            ControllerKind::NeuralAdaptive => "neural-adaptive",
-            ControllerKind::Pd => "pd",
-            ControllerKind::ComputedTorque => "computed-torque",
-        }
-    }
+fn default_kind() -> ControllerKind {
+    ControllerKind::NeuralAdaptive
 }
 
 /// `[controller]`: the control law and its gains.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerConfig {
     /// `neural-adaptive`, `pd` or `computed-torque`.
-    #[serde(default)]
+    #[serde(default = "default_kind")]
     pub kind: ControllerKind,
     /// Gains: the keys of the controller crate's gain struct for this kind (its defaults are
     /// the tuned defaults for the sampled 500 Hz loop; unknown keys are errors).
     #[serde(default)]
     pub gains: toml::Table,
+    /// The outer speed loop (pedals' speed reference -> tilt reference).
+    #[serde(default)]
+    pub speed_loop: wipcar_controller::SpeedLoopConfig,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        ControllerConfig {
+            kind: default_kind(),
+            gains: toml::Table::new(),
+            speed_loop: wipcar_controller::SpeedLoopConfig::default(),
+        }
+    }
 }
 
 /// `[control]`: timing and references.
@@ -528,6 +527,7 @@ impl GatewayConfig {
                 mapping: SignalMapping::default(),
             },
             controller: ControllerConfig::default(),
+            vehicle: wipcar_controller::ModelParams::default(),
             control: ControlConfig::default(),
             limits: LimitsConfig::default(),
             timeouts: TimeoutsConfig::default(),

@@ -8,12 +8,22 @@
 //! - [`limits`]: torque saturation and slew;
 //! - [`stats`]: latency and jitter histograms;
 //! - [`record`]: run.csv and summary.json;
+//! - [`inputs`] / [`outputs`]: the node frames, by the DBC and the signal mapping;
+//! - [`core`]: the control-loop core (steppable, allocation-free per cycle);
+//! - [`controllers`]: the configured control law;
+//! - [`lockstep`]: virtual time, in lock step with the simulated vehicle;
 //! - [`watchdog`]: systemd notifications (READY, WATCHDOG);
 //! - [`realtime`]: optional mlockall / SCHED_FIFO / CPU pinning.
 
 pub mod config;
+pub mod controllers;
+pub mod core;
+pub mod demo;
+pub mod inputs;
 pub mod limits;
+pub mod lockstep;
 pub mod mavlink;
+pub mod outputs;
 pub mod realtime;
 pub mod record;
 pub mod speed_ref;

@@ -264,6 +264,7 @@ pub struct FaultEntry {
 pub struct MetricsAccumulator {
     settle_s: f64,
     fall_tilt: f64,
+    v_ref_default: f64,
     n: u64,
     heading_sq: f64,
     heading_max: f64,
@@ -277,21 +278,25 @@ pub struct MetricsAccumulator {
 }
 
 impl MetricsAccumulator {
-    /// Errors and maxima over t >= `settle_s`; `fell` once |tilt| > `fall_tilt`.
-    pub fn new(settle_s: f64, fall_tilt: f64) -> Self {
+    /// Errors and maxima over t >= `settle_s`; `fell` once |tilt| > `fall_tilt`. The speed
+    /// error is against each row's `ref_speed`, or `v_ref_default` where that is NaN (no speed
+    /// reference: the offline study's convention, the initial speed).
+    pub fn new(settle_s: f64, fall_tilt: f64, v_ref_default: f64) -> Self {
         MetricsAccumulator {
             settle_s,
             fall_tilt,
+            v_ref_default,
             ..Self::default()
         }
     }
 
-    /// Adds one cycle. Uses the ground truth when there is one (the demo), else the
-    /// measurements (a vehicle).
+    /// Adds one cycle. Uses the ground truth when there is one (the demo: true state, applied
+    /// torques), else the measurements and commands (a vehicle). Same definitions as the offline
+    /// study: heading error = heading - theta_d, tilt error = tilt - alpha_d.
     pub fn add(&mut self, r: &CycleRow) {
-        let (heading, tilt, speed) = match &r.truth {
-            Some(tr) => (tr.heading, tr.tilt, tr.speed),
-            None => (r.meas_heading, r.meas_tilt, r.meas_speed),
+        let (heading, tilt, speed, torque) = match &r.truth {
+            Some(tr) => (tr.heading, tr.tilt, tr.speed, tr.applied_torque),
+            None => (r.meas_heading, r.meas_tilt, r.meas_speed, r.cmd_torque),
         };
         if tilt.abs() > self.fall_tilt || !tilt.is_finite() {
             self.fell = true;
@@ -300,18 +305,21 @@ impl MetricsAccumulator {
             return;
         }
         self.n += 1;
-        let he = r.ref_heading - heading;
+        let he = heading - r.ref_heading;
         self.heading_sq += he * he;
         self.heading_max = self.heading_max.max(he.abs());
-        self.tilt_sq += tilt * tilt;
-        self.tilt_max = self.tilt_max.max(tilt.abs());
+        let te = tilt - r.ref_tilt;
+        self.tilt_sq += te * te;
+        self.tilt_max = self.tilt_max.max(te.abs());
         self.speed_max = self.speed_max.max(speed.abs());
-        let se = r.ref_speed - speed;
+        let v_ref = if r.ref_speed.is_nan() {
+            self.v_ref_default
+        } else {
+            r.ref_speed
+        };
+        let se = speed - v_ref;
         self.speed_sq += se * se;
-        self.torque_max = self
-            .torque_max
-            .max(r.cmd_torque[0].abs())
-            .max(r.cmd_torque[1].abs());
+        self.torque_max = self.torque_max.max(torque[0].abs()).max(torque[1].abs());
         self.weight_max = self
             .weight_max
             .max(r.weight_norm_heading)
@@ -325,7 +333,19 @@ impl MetricsAccumulator {
 
     /// The metrics so far.
     pub fn metrics(&self) -> Metrics {
-        let n = self.n.max(1) as f64;
+        if self.n == 0 {
+            // Nothing after settle_s (fell or stopped early): infinite error, as the study says.
+            return Metrics {
+                settle_s: self.settle_s,
+                heading_rms_error_rad: f64::INFINITY,
+                heading_max_abs_error_rad: f64::INFINITY,
+                tilt_rms_rad: f64::INFINITY,
+                tilt_max_abs_rad: f64::INFINITY,
+                speed_rms_error_mps: f64::INFINITY,
+                ..Metrics::default()
+            };
+        }
+        let n = self.n as f64;
         Metrics {
             settle_s: self.settle_s,
             heading_rms_error_rad: (self.heading_sq / n).sqrt(),
@@ -470,7 +490,7 @@ mod tests {
 
     #[test]
     fn metrics_only_after_settle_and_fell_any_time() {
-        let mut acc = MetricsAccumulator::new(5.0, 0.6);
+        let mut acc = MetricsAccumulator::new(5.0, 0.6, 0.0);
         let mut row = |t: f64, heading_err: f64, tilt: f64| CycleRow {
             t,
             ref_heading: 1.0,
@@ -489,5 +509,7 @@ mod tests {
         assert!((m.tilt_max_abs_rad - 0.02).abs() < 1e-12);
         assert!((m.torque_max_abs_nm - 12.0).abs() < 1e-12);
         assert_eq!(m.settle_s, 5.0);
+        let empty = MetricsAccumulator::new(5.0, 0.6, 0.0).metrics();
+        assert!(empty.heading_rms_error_rad.is_infinite());
     }
 }

@@ -62,6 +62,16 @@ impl SpeedRef {
         } else {
             self.target(accel_pedal, decel_pedal)
         };
+        self.step_toward(target, dt)
+    }
+
+    /// Advances by `dt` seconds toward `target` (clamped to the speed limits).
+    pub fn step_toward(&mut self, target: f64, dt: f64) -> f64 {
+        let target = if target.is_finite() {
+            target.clamp(-self.limits.max_reverse, self.limits.max_forward)
+        } else {
+            0.0
+        };
         let dt = dt.max(0.0);
         let delta = target - self.v;
         // Moving away from zero (|v| grows) is bounded by accel, toward zero by decel.
@@ -159,5 +169,11 @@ mod tests {
         assert!((v + 0.005).abs() < 1e-12, "{v}");
         s.reset(f64::INFINITY);
         assert_eq!(s.value(), 0.0);
+        // A fixed target is clamped to the limits and approached at the accel bound.
+        assert!((s.step_toward(10.0, 0.1) - 0.05).abs() < 1e-12);
+        for _ in 0..1000 {
+            s.step_toward(10.0, 0.1);
+        }
+        assert_eq!(s.value(), 3.0);
     }
 }

@@ -1,0 +1,553 @@
+//! The control-loop core: synchronous, steppable, allocation-free per cycle.
+//!
+//! A driver feeds it every received frame ([`ControlCore::on_frame`]); an accepted `IMU_TILT`
+//! frame (the last frame of the IMU's 2 ms slot, so the heading, wheel and pedal values of that
+//! instant are already in) asks for a cycle now. If no such frame arrives by
+//! [`ControlCore::deadline`] (the nominal next cycle plus `deadline_slack` of a period), the
+//! driver runs the cycle at the deadline anyway, and then every period on absolute deadlines
+//! while the IMU stays silent: the cycle sees the IMU's age pass its timeout and the supervisor
+//! zeroes the torque within one period of the timeout. Why this choice (and not a free-running
+//! timer) is in `docs/gateway.md`.
+//!
+//! One cycle ([`ControlCore::cycle`]): read the latest valid values of every node, let the
+//! supervisor decide, step the pedals' speed reference and the outer speed loop, run the
+//! controller (Armed only), apply the torque limits, send both wheel commands (E2E), then
+//! GW_STATE at its own cycle time (and at once on a state change); record latency, jitter and
+//! overruns. The same core runs in real time (a control thread, see [`crate::runtime`]) and in
+//! virtual time in lock step with the simulated vehicle ([`crate::lockstep`]).
+
+use std::time::Duration;
+
+use wipcar_controller::{Controller, Internals, Measurement, Reference, SpeedLoop};
+use wipcar_dbc::{CanFrame, Database};
+use wipcar_drivers::{Clock, MonotonicClock};
+
+use crate::config::GatewayConfig;
+use crate::inputs::{FrameKind, InputCounters, InputSnapshot, Inputs, MappingError};
+use crate::limits::{TorqueLimiter, TorqueLimits};
+use crate::outputs::{EncodeFailed, Outputs};
+use crate::record::CycleRow;
+use crate::speed_ref::{SpeedRef, SpeedRefLimits};
+use crate::stats::CycleTiming;
+use crate::supervisor::{
+    Decision, FaultCode, FaultRecord, Refusal, Request, SupState, Supervisor, SupervisorConfig,
+};
+
+/// Where the speed reference comes from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SpeedSource {
+    /// The pedals, through the bounded speed reference and the outer speed loop (a vehicle).
+    Pedals,
+    /// A fixed speed through the outer loop (a scenario's `reference.speed`).
+    Fixed(f64),
+    /// No outer loop: the tilt reference is `tilt_ref` (the paper's setting: velocity is
+    /// internal dynamics).
+    Off {
+        /// alpha_d, rad.
+        tilt_ref: f64,
+    },
+}
+
+/// theta_d(t) = offset + rate t + amplitude sin(frequency t) (the scenario's form).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HeadingRef {
+    /// rad.
+    pub offset: f64,
+    /// rad/s.
+    pub rate: f64,
+    /// rad.
+    pub amplitude: f64,
+    /// rad/s.
+    pub frequency: f64,
+}
+
+impl HeadingRef {
+    /// (theta_d, its rate, its acceleration) at t seconds.
+    pub fn at(&self, t: f64) -> (f64, f64, f64) {
+        let (s, c) = (self.frequency * t).sin_cos();
+        (
+            self.offset + self.rate * t + self.amplitude * s,
+            self.rate + self.amplitude * self.frequency * c,
+            -self.amplitude * self.frequency * self.frequency * s,
+        )
+    }
+}
+
+/// A ground-station setpoint in force (when remote driving is allowed).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RemoteDrive {
+    /// Speed, m/s.
+    pub speed: f64,
+    /// Absolute heading, rad, or a turn rate.
+    pub heading: RemoteHeading,
+}
+
+/// Remote heading command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RemoteHeading {
+    /// Hold this heading, rad.
+    Absolute(f64),
+    /// Turn at this rate, rad/s.
+    Rate(f64),
+}
+
+/// Everything the core needs besides the DBC and the controller.
+#[derive(Debug, Clone)]
+pub struct CoreOptions {
+    /// Speed reference source.
+    pub speed_source: SpeedSource,
+    /// Heading reference.
+    pub heading_ref: HeadingRef,
+    /// Wheel radius, m (wheel speeds -> forward speed).
+    pub wheel_radius: f64,
+    /// The outer speed loop.
+    pub speed_loop: wipcar_controller::SpeedLoopConfig,
+}
+
+/// Why the core could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum CoreError {
+    /// DBC and mapping disagree.
+    #[error(transparent)]
+    Mapping(#[from] MappingError),
+    /// The speed loop's configuration is invalid.
+    #[error("controller.speed_loop: {0}")]
+    SpeedLoop(String),
+}
+
+/// What one cycle did (for logs, telemetry and tests).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleReport {
+    /// The row for run.csv (without ground truth).
+    pub row: CycleRow,
+    /// The supervisor's decision.
+    pub decision: Decision,
+    /// What was read.
+    pub inputs: InputSnapshot,
+    /// The controller's internals (zeros when not armed).
+    pub internals: Internals,
+    /// Whether an IMU frame triggered it (else the fallback deadline).
+    pub triggered: bool,
+    /// The cycle overran its period.
+    pub overran: bool,
+    /// Frames this cycle could not send (transmit queue full, bus error).
+    pub tx_failed: u32,
+}
+
+/// Capacity of the fault log (kept without allocation while it lasts; later faults are
+/// counted, the log keeps the first ones).
+pub const FAULT_LOG_CAPACITY: usize = 256;
+
+/// The control-loop core.
+pub struct ControlCore {
+    inputs: Inputs,
+    outputs: Outputs,
+    sup: Supervisor,
+    ctrl: Box<dyn Controller + Send>,
+    speed_loop: SpeedLoop,
+    speed_ref: SpeedRef,
+    limiter: TorqueLimiter,
+    timing: CycleTiming,
+    perf: MonotonicClock,
+    period: Duration,
+    slack: Duration,
+    opts: CoreOptions,
+    auto_arm: bool,
+    next_deadline: Option<Duration>,
+    last_state_tx: Option<Duration>,
+    last_state: SupState,
+    arm_switch_last: bool,
+    remote: Option<RemoteDrive>,
+    remote_heading: f64,
+    allow_remote: bool,
+    link_lost: bool,
+    faults: Vec<FaultRecord>,
+    faults_dropped: u64,
+    frames_tx: u64,
+    tx_errors: u64,
+    bus_off: bool,
+    consecutive_overruns: u32,
+    overrun_fault_count: u32,
+    last_health: crate::supervisor::Health,
+    last: Option<CycleReport>,
+}
+
+impl ControlCore {
+    /// Builds the core from the configuration, the loaded DBC, a controller and the options.
+    pub fn new(
+        cfg: &GatewayConfig,
+        db: &Database,
+        ctrl: Box<dyn Controller + Send>,
+        opts: CoreOptions,
+    ) -> Result<Self, CoreError> {
+        let inputs = Inputs::new(db, &cfg.dbc.mapping, cfg.timeouts, opts.wheel_radius)?;
+        let outputs = Outputs::new(db, &cfg.dbc.mapping)?;
+        let period = cfg.period();
+        let l = &cfg.limits;
+        Ok(ControlCore {
+            inputs,
+            outputs,
+            sup: Supervisor::new(SupervisorConfig {
+                fall_tilt_rad: l.fall_tilt_rad,
+                tilt_window_rad: cfg.arming.tilt_window_rad,
+                recovery_hold: Duration::from_secs_f64(cfg.arming.recovery_hold_s),
+                require_seat_occupied: cfg.arming.require_seat_occupied,
+            }),
+            ctrl,
+            speed_loop: SpeedLoop::new(opts.speed_loop)
+                .map_err(|e| CoreError::SpeedLoop(e.to_string()))?,
+            speed_ref: SpeedRef::new(SpeedRefLimits {
+                max_forward: l.speed_mps,
+                max_reverse: l.reverse_speed_mps,
+                accel: l.accel_mps2,
+                decel: l.decel_mps2,
+            }),
+            limiter: TorqueLimiter::new(TorqueLimits {
+                max: l.torque_nm,
+                slew: l.torque_slew_nm_per_s,
+            }),
+            timing: CycleTiming::new(period),
+            perf: MonotonicClock::new(),
+            period,
+            slack: period.mul_f64(cfg.control.deadline_slack),
+            opts,
+            auto_arm: cfg.arming.auto_arm,
+            next_deadline: None,
+            last_state_tx: None,
+            last_state: SupState::Init,
+            arm_switch_last: false,
+            remote: None,
+            remote_heading: 0.0,
+            allow_remote: cfg.telemetry.allow_remote_driving,
+            link_lost: false,
+            faults: Vec::with_capacity(FAULT_LOG_CAPACITY),
+            faults_dropped: 0,
+            frames_tx: 0,
+            tx_errors: 0,
+            bus_off: false,
+            consecutive_overruns: 0,
+            overrun_fault_count: cfg.control.overrun_fault_count,
+            last_health: crate::supervisor::Health::default(),
+            last: None,
+        })
+    }
+
+    /// The ids the core receives (for acceptance filters).
+    pub fn rx_ids(&self) -> [wipcar_dbc::CanId; 5] {
+        self.inputs.ids()
+    }
+
+    /// The nominal period.
+    pub fn period(&self) -> Duration {
+        self.period
+    }
+
+    /// Feeds one received frame; returns true when it asks for a cycle now.
+    pub fn on_frame(&mut self, frame: &CanFrame, at: Duration) -> bool {
+        let href = self.opts.heading_ref.at(at.as_secs_f64()).0;
+        self.inputs.on_frame(frame, at, href) == FrameKind::Trigger
+    }
+
+    /// When the fallback timer must run a cycle if no trigger frame came (None before the
+    /// first cycle: the driver starts with `start`).
+    pub fn deadline(&self) -> Option<Duration> {
+        self.next_deadline
+    }
+
+    /// Starts the deadline chain at `t` (the first fallback cycle is due one period plus the
+    /// slack later).
+    pub fn start(&mut self, t: Duration) {
+        self.next_deadline = Some(t + self.period + self.slack);
+    }
+
+    /// Tells the core the bus went bus-off (or recovered).
+    pub fn set_bus_off(&mut self, off: bool) {
+        self.bus_off = off;
+    }
+
+    /// Sets or clears a remote-driving setpoint (ignored unless remote driving is allowed).
+    pub fn set_remote(&mut self, sp: Option<RemoteDrive>) {
+        if !self.allow_remote {
+            return;
+        }
+        if let Some(RemoteDrive {
+            heading: RemoteHeading::Rate(_),
+            ..
+        }) = sp
+            && self.remote.is_none()
+        {
+            self.remote_heading = self.last.map_or(0.0, |r| r.row.meas_heading);
+        }
+        self.remote = sp;
+    }
+
+    /// Ground link lost (speed reference to zero while balancing) or back.
+    pub fn set_link_lost(&mut self, lost: bool) {
+        self.link_lost = lost;
+    }
+
+    /// A supervisor request (arm switch, ground station, signal), judged on the last cycle's
+    /// health. An accepted e-stop is recorded as a fault.
+    pub fn request(&mut self, now: Duration, req: Request) -> Result<SupState, Refusal> {
+        let (res, rec) = self.sup.request(now, req, &self.last_health);
+        if let Some(r) = rec {
+            self.log_fault(r);
+        }
+        res
+    }
+
+    /// Why arming would be refused now, if it would.
+    pub fn arm_check(&self) -> Result<(), Refusal> {
+        self.sup.arm_check(&self.last_health)
+    }
+
+    fn log_fault(&mut self, r: FaultRecord) {
+        if self.faults.len() < self.faults.capacity() {
+            self.faults.push(r);
+        } else {
+            self.faults_dropped += 1;
+        }
+    }
+
+    /// Runs one cycle at `now`; `trigger_at` is the arrival time of the IMU frame that asked
+    /// for it (None: the fallback deadline). Frames go to `sink`, which returns false when a
+    /// frame could not be queued.
+    pub fn cycle(
+        &mut self,
+        now: Duration,
+        trigger_at: Option<Duration>,
+        sink: &mut dyn FnMut(CanFrame) -> bool,
+    ) -> CycleReport {
+        let perf_start = self.perf.now();
+        let t = now.as_secs_f64();
+        let dt = self.period.as_secs_f64();
+
+        let mut snap = self.inputs.snapshot(now);
+        snap.health.bus_off = self.bus_off;
+        snap.health.overrun_fault =
+            self.overrun_fault_count > 0 && self.consecutive_overruns >= self.overrun_fault_count;
+        self.last_health = snap.health;
+
+        // Arm switch (rising edge) and the demo's one-shot auto-arm.
+        let arm_switch = snap.pedals.arm;
+        if (arm_switch && !self.arm_switch_last) || (self.auto_arm && self.sup.state() == SupState::Standby)
+        {
+            let (res, _) = self.sup.request(now, Request::Arm, &snap.health);
+            if res.is_ok() {
+                self.auto_arm = false;
+            }
+        }
+        self.arm_switch_last = arm_switch;
+
+        let decision = self.sup.update(now, &snap.health);
+        if let Some(r) = decision.new_fault {
+            self.log_fault(r);
+        }
+        let armed = decision.motors_enabled;
+        if armed && self.last_state != SupState::Armed {
+            // A fresh start for every arming: no adapted weights or integrators from before.
+            self.ctrl.reset();
+            self.speed_loop.reset();
+            self.speed_ref.reset(0.0);
+        }
+
+        // References.
+        let (mut h, mut hd, mut hdd) = self.opts.heading_ref.at(t);
+        let mut speed_target = match self.opts.speed_source {
+            SpeedSource::Fixed(v) => Some(v),
+            SpeedSource::Pedals => None,
+            SpeedSource::Off { .. } => None,
+        };
+        if let Some(rd) = self.remote {
+            speed_target = Some(rd.speed);
+            match rd.heading {
+                RemoteHeading::Absolute(a) => {
+                    (h, hd, hdd) = (a, 0.0, 0.0);
+                    self.remote_heading = a;
+                }
+                RemoteHeading::Rate(r) => {
+                    self.remote_heading += r * dt;
+                    (h, hd, hdd) = (self.remote_heading, r, 0.0);
+                }
+            }
+        }
+        let to_zero = decision.speed_to_zero || self.link_lost || !armed;
+        let v_ref = match (self.opts.speed_source, speed_target) {
+            (SpeedSource::Off { .. }, None) => f64::NAN,
+            (_, Some(v)) if !to_zero => self.speed_ref.step_toward(v, dt),
+            _ => self.speed_ref.step(snap.pedals.accel, snap.pedals.decel, to_zero, dt),
+        };
+        let mut reference = Reference {
+            heading: h,
+            heading_rate: hd,
+            heading_accel: hdd,
+            ..Reference::default()
+        };
+        match self.opts.speed_source {
+            SpeedSource::Off { tilt_ref } if speed_target.is_none() => reference.tilt = tilt_ref,
+            _ if armed => {
+                reference = self.speed_loop.step(v_ref, snap.meas.speed, reference, dt);
+            }
+            _ => {}
+        }
+
+        // Control.
+        let (cmd, internals) = if armed {
+            let meas: Measurement = snap.meas;
+            let tq = self.ctrl.step(&meas, &reference, dt);
+            (self.limiter.apply([tq.left, tq.right], dt), self.ctrl.internals())
+        } else {
+            (self.limiter.off(), Internals::default())
+        };
+
+        // Outputs: both wheels, then GW_STATE at its cycle (or on a change).
+        let mut tx_failed = 0u32;
+        let mut send = |f: Result<CanFrame, EncodeFailed>, sink: &mut dyn FnMut(CanFrame) -> bool| match f {
+            Ok(frame) => {
+                if sink(frame) {
+                    true
+                } else {
+                    tx_failed += 1;
+                    false
+                }
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot encode a frame");
+                tx_failed += 1;
+                false
+            }
+        };
+        let mut sent = 0u64;
+        sent += u64::from(send(self.outputs.wheel(0, armed, cmd[0]), sink));
+        sent += u64::from(send(self.outputs.wheel(1, armed, cmd[1]), sink));
+        let perf_end = self.perf.now();
+        let state_due = self
+            .last_state_tx
+            .is_none_or(|last| now.saturating_sub(last) + Duration::from_micros(100) >= self.outputs.state_cycle())
+            || decision.state != self.last_state;
+        if state_due {
+            let hr = if h.is_finite() { h } else { 0.0 };
+            let vr = if v_ref.is_finite() { v_ref } else { 0.0 };
+            sent += u64::from(send(
+                self.outputs.state(decision.state, decision.fault_code, vr, hr),
+                sink,
+            ));
+            self.last_state_tx = Some(now);
+        }
+        self.frames_tx += sent;
+        self.tx_errors += u64::from(tx_failed);
+        self.last_state = decision.state;
+
+        // Timing: queueing delay on the bus clock + compute time on the performance clock.
+        let queued = trigger_at.map_or(Duration::ZERO, |a| now.saturating_sub(a));
+        let latency = queued + perf_end.saturating_sub(perf_start);
+        let overran = self.timing.record(now, latency);
+        if overran {
+            self.consecutive_overruns = self.consecutive_overruns.saturating_add(1);
+        } else {
+            self.consecutive_overruns = 0;
+        }
+        self.next_deadline = Some(match trigger_at {
+            Some(a) => a + self.period + self.slack,
+            None => self.next_deadline.map_or(now, |d| d.max(now)) + self.period,
+        });
+
+        let row = CycleRow {
+            t,
+            state: decision.state.name(),
+            ref_heading: reference.heading,
+            ref_tilt: reference.tilt,
+            ref_speed: v_ref,
+            meas_heading: snap.meas.heading,
+            meas_tilt: snap.meas.tilt,
+            meas_heading_rate: snap.meas.heading_rate,
+            meas_tilt_rate: snap.meas.tilt_rate,
+            meas_speed: snap.meas.speed,
+            truth: None,
+            cmd_torque: cmd,
+            weight_norm_heading: internals.weight_norm_heading,
+            weight_norm_tilt: internals.weight_norm_tilt,
+            cycle_latency_us: latency.as_secs_f64() * 1e6,
+        };
+        let report = CycleReport {
+            row,
+            decision,
+            inputs: snap,
+            internals,
+            triggered: trigger_at.is_some(),
+            overran,
+            tx_failed,
+        };
+        self.last = Some(report);
+        report
+    }
+
+    /// Writes zero torque and disabled motors (and GW_STATE in EStop) now: the shutdown path
+    /// (SIGINT / SIGTERM) and the last frames of every run.
+    pub fn shutdown_frames(&mut self, now: Duration, sink: &mut dyn FnMut(CanFrame) -> bool) -> u32 {
+        let _ = self.sup.request(now, Request::EStop, &self.last_health);
+        self.limiter.off();
+        let mut ok = 0;
+        for side in 0..2 {
+            if let Ok(f) = self.outputs.wheel(side, false, 0.0)
+                && sink(f)
+            {
+                ok += 1;
+            }
+        }
+        if let Ok(f) = self
+            .outputs
+            .state(SupState::EStop, FaultCode::EstopRequest, 0.0, 0.0)
+            && sink(f)
+        {
+            ok += 1;
+        }
+        self.frames_tx += u64::from(ok);
+        ok
+    }
+
+    /// The supervisor state.
+    pub fn state(&self) -> SupState {
+        self.sup.state()
+    }
+
+    /// The fault code in force.
+    pub fn fault_code(&self) -> FaultCode {
+        self.sup.fault_code()
+    }
+
+    /// Faults recorded so far (the first [`FAULT_LOG_CAPACITY`]).
+    pub fn faults(&self) -> &[FaultRecord] {
+        &self.faults
+    }
+
+    /// The last cycle's report.
+    pub fn last(&self) -> Option<&CycleReport> {
+        self.last.as_ref()
+    }
+
+    /// Timing statistics.
+    pub fn timing(&self) -> &CycleTiming {
+        &self.timing
+    }
+
+    /// Receive-side counters.
+    pub fn input_counters(&self) -> InputCounters {
+        self.inputs.counters()
+    }
+
+    /// Frames sent and frames that could not be sent.
+    pub fn tx_counters(&self) -> (u64, u64) {
+        (self.frames_tx, self.tx_errors)
+    }
+
+    /// The controller's name.
+    pub fn controller_name(&self) -> &'static str {
+        self.ctrl.name()
+    }
+
+    /// Counts an overrun detected by the driver (a cycle started more than a period late).
+    pub fn count_overrun(&mut self) {
+        self.timing.count_overrun();
+    }
+}

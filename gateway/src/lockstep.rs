@@ -1,0 +1,158 @@
+//! Virtual time: the gateway core and the simulated vehicle in lock step, in one thread, on the
+//! in-process bus with a [`VirtualClock`] (no tokio, no timers, no races: the same scenario and
+//! seed give the same frames, bit for bit).
+//!
+//! Each step goes to the earlier of the vehicle's next due frame and the gateway's fallback
+//! deadline. The vehicle sends what is due (the clock set to each frame's due time); the gateway
+//! reads its frames, and each accepted IMU_TILT frame runs a cycle stamped with that frame's
+//! time; when the deadline comes first, the clock is set to it and the fallback cycle runs.
+//! A recorder handle on the same bus writes can.log.
+
+use std::io::Write;
+use std::time::Duration;
+
+use wipcar_dbc::CanFrame;
+use wipcar_drivers::candump::Recorder;
+use wipcar_drivers::{CanBus, Clock, InprocBus, InprocHandle, VirtualClock};
+use wipcar_sim_ecu::lockstep::{LockstepError, LockstepSim};
+use wipcar_sim_ecu::vehicle::{GroundTruth, Vehicle};
+
+use crate::core::{ControlCore, CycleReport};
+use crate::record::Truth;
+
+/// Something went wrong in the lock-step run.
+#[derive(Debug, thiserror::Error)]
+pub enum LockstepRunError {
+    /// The simulated vehicle failed.
+    #[error("simulated vehicle: {0}")]
+    Sim(#[from] LockstepError),
+    /// The bus failed.
+    #[error("bus: {0}")]
+    Bus(#[from] wipcar_drivers::Error),
+}
+
+/// The ground truth in run.csv's form.
+pub fn truth_of(g: &GroundTruth) -> Truth {
+    Truth {
+        heading: g.state.heading,
+        distance: g.state.distance,
+        tilt: g.state.tilt,
+        heading_rate: g.state.heading_rate,
+        speed: g.state.speed,
+        tilt_rate: g.state.tilt_rate,
+        applied_torque: [g.applied.left, g.applied.right],
+        disturbance: g.disturbance,
+    }
+}
+
+/// The vehicle, the gateway core and a bus recorder in lock step.
+pub struct LockstepRun<W: Write> {
+    sim: LockstepSim<InprocHandle>,
+    gw: InprocHandle,
+    clock: VirtualClock,
+    recorder: Option<Recorder<InprocHandle, W>>,
+    started: bool,
+}
+
+impl<W: Write> LockstepRun<W> {
+    /// Puts `vehicle` and a gateway handle on a new in-process bus with a virtual clock; with
+    /// `can_log`, a recorder writes every frame in candump -l format.
+    pub fn new(vehicle: Vehicle, can_log: Option<W>) -> Self {
+        let clock = VirtualClock::new();
+        let bus = InprocBus::with_capacity(clock.shared(), 1 << 16);
+        let sim = LockstepSim::new(vehicle, bus.handle(), clock.clone());
+        let gw = bus.handle();
+        let recorder = can_log.map(|w| Recorder::new(bus.handle(), w, "can0"));
+        LockstepRun {
+            sim,
+            gw,
+            clock,
+            recorder,
+            started: false,
+        }
+    }
+
+    /// The virtual time now.
+    pub fn now(&self) -> Duration {
+        self.clock.now()
+    }
+
+    /// The vehicle's ground truth now.
+    pub fn truth(&self) -> GroundTruth {
+        self.sim.truth()
+    }
+
+    /// The simulated vehicle.
+    pub fn vehicle(&self) -> &Vehicle {
+        self.sim.vehicle()
+    }
+
+    /// Runs until virtual time `end`, calling `on_cycle` after every gateway cycle with its
+    /// report and the truth at that instant. `between` runs after every step (the demo's
+    /// MAVLink core and requests). Returns the number of cycles.
+    pub fn run_until(
+        &mut self,
+        core: &mut ControlCore,
+        end: Duration,
+        on_cycle: &mut dyn FnMut(&mut ControlCore, &CycleReport, &GroundTruth),
+    ) -> Result<u64, LockstepRunError> {
+        if !self.started {
+            core.start(self.clock.now());
+            self.started = true;
+        }
+        let gw = &self.gw;
+        let mut sink = |f: CanFrame| gw.try_send(f).is_ok();
+        let mut cycles = 0u64;
+        loop {
+            let deadline = core.deadline().unwrap_or(end);
+            let t = self.sim.next_due().min(deadline);
+            if t > end {
+                self.sim.step_to(end)?;
+                if self.clock.now() < end {
+                    self.clock.set(end)?;
+                }
+                break;
+            }
+            self.sim.step_to(t)?;
+            let mut ran = false;
+            while let Some(rx) = self.gw.try_recv()? {
+                if core.on_frame(&rx.frame, rx.timestamp) {
+                    let report = core.cycle(rx.timestamp, Some(rx.timestamp), &mut sink);
+                    on_cycle(core, &report, &self.sim.truth());
+                    cycles += 1;
+                    ran = true;
+                }
+            }
+            if !ran && core.deadline().is_some_and(|d| d <= t) && t == deadline {
+                if self.clock.now() < deadline {
+                    self.clock.set(deadline)?;
+                }
+                let report = core.cycle(deadline, None, &mut sink);
+                on_cycle(core, &report, &self.sim.truth());
+                cycles += 1;
+            }
+            if let Some(r) = &mut self.recorder {
+                r.record_available()?;
+            }
+        }
+        if let Some(r) = &mut self.recorder {
+            r.record_available()?;
+        }
+        Ok(cycles)
+    }
+
+    /// Writes the shutdown frames (zero torque, motors disabled) and records them.
+    pub fn shutdown(&mut self, core: &mut ControlCore) -> Result<u32, LockstepRunError> {
+        let gw = &self.gw;
+        let n = core.shutdown_frames(self.clock.now(), &mut |f| gw.try_send(f).is_ok());
+        if let Some(r) = &mut self.recorder {
+            r.record_available()?;
+        }
+        Ok(n)
+    }
+
+    /// Flushes and returns the can.log writer.
+    pub fn finish(self) -> Option<W> {
+        self.recorder.map(|r| r.into_inner())
+    }
+}
