@@ -163,10 +163,10 @@ need_bins=0
 for t in $TESTS; do case "$t" in probe|bench|fault|latency) need_bins=1 ;; esac; done
 declare -A BIN
 if [ "$need_bins" = 1 ]; then
-  stamp "cargo build --release (wipcar-sim-ecu, wipcar-gateway, vcan_echo)"
+  stamp "cargo build --release (wipcar-sim-ecu, wipcar-gateway, vcan_echo, vcan_log_check)"
   if lines="$(cargo_exe "$OUT/build-bins.log" bin build --release --locked \
         -p wipcar-sim-ecu --bin wipcar-sim-ecu -p wipcar-gateway --bin wipcar-gateway \
-        -p wipcar-e2e --bin vcan_echo)"; then
+        -p wipcar-e2e --bin vcan_echo --bin vcan_log_check)"; then
     while read -r name path; do BIN[$name]="$path"; done <<<"$lines"
   else
     echo "vcan-vm: release build failed: see $OUT/build-bins.log" >&2
@@ -175,10 +175,11 @@ if [ "$need_bins" = 1 ]; then
 fi
 DRIVERS_TEST=""
 case " $TESTS " in *" drivers "*)
-  stamp "cargo test -p wipcar-drivers --features vcan-tests --release --no-run"
-  # Every test executable of the package (unit tests and tests/*.rs) goes into the guest.
+  # The SocketCAN tests proper: drivers/tests/vcan.rs (the package's other tests need no kernel
+  # CAN and run on the host; some need tools the guest has not, like python).
+  stamp "cargo test -p wipcar-drivers --features vcan-tests --release --no-run --test vcan"
   if DRIVERS_TEST="$(cargo_exe "$OUT/build-drivers.log" test test -p wipcar-drivers \
-        --features vcan-tests --release --no-run --locked)" && [ -n "$DRIVERS_TEST" ]; then
+        --features vcan-tests --release --no-run --locked --test vcan)" && [ -n "$DRIVERS_TEST" ]; then
     :
   else
     DRIVERS_TEST=""
@@ -194,7 +195,7 @@ for t in $TESTS; do
     probe) have_bin vcan_echo || why="vcan_echo did not build ($OUT/build-bins.log)" ;;
     drivers) [ -n "$DRIVERS_TEST" ] || why="wipcar-drivers --features vcan-tests gave no test binary ($OUT/build-drivers.log: $(grep -m1 -E '^error' "$OUT/build-drivers.log" 2>/dev/null || echo 'no error line'))" ;;
     bench|fault)
-      for b in wipcar-sim-ecu wipcar-gateway; do have_bin "$b" || why="$why $b did not build;"; done
+      for b in wipcar-sim-ecu wipcar-gateway vcan_log_check; do have_bin "$b" || why="$why $b did not build;"; done
       scen="$(sh "$HERE/guest/tests/$t.sh" --scenario 2>/dev/null || true)"
       [ -n "$scen" ] && [ -f "$ROOT/$scen" ] || why="$why scenario file ${scen:-?} is missing;" ;;
     latency)

@@ -1,6 +1,6 @@
-# drivers: the SocketCAN transport's own tests (wipcar-drivers built with --features vcan-tests:
+# drivers: the SocketCAN transport's own tests (drivers/tests/vcan.rs, built with --features vcan-tests:
 # send/receive, kernel filters, error frames and bus state, timestamps, two sockets on one
-# interface, 100,000 frames with none lost), every test executable of the package, run from the
+# interface, 100,000 frames with none lost), run from the
 # package directory as cargo would, one test at a time (they share vcan0).
 # Usage: sh drivers.sh OUTDIR | --budget
 [ "$1" = --budget ] && { echo 120; exit 0; }

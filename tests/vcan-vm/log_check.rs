@@ -1,0 +1,174 @@
+//! `vcan_log_check`: replays a `candump -l` log through the project's own reader and decoder, in
+//! the vcan VM guest, as the independent check of the bus traffic beside cantools on the host.
+//!
+//! ```text
+//! vcan_log_check --dbc dbc/wipcar.dbc LOG [--ignore-id HEX]... [--allow-sequence-gaps]
+//! ```
+//! Every line is parsed by `wipcar_drivers::candump` (the reader the replayer uses), every data
+//! frame is decoded by `wipcar_dbc::Database::decode`, and every E2E-protected message goes
+//! through its own `E2eReceiver`. It prints the frame count per message and the E2E statistics and
+//! exits non-zero (naming the first offending line) on an unparsable line, an error or remote
+//! frame, an id not in the DBC (unless ignored), a decode error, a wrong CRC, a repeated counter,
+//! or, unless `--allow-sequence-gaps` (a fault scenario that silences a node), a counter jump.
+
+use std::collections::BTreeMap;
+use std::error::Error;
+use std::process::ExitCode;
+
+use wipcar_dbc::{CanId, Database, E2eCheck, E2eConfig, E2eReceiver};
+use wipcar_drivers::candump::{LogFrame, read_log_file};
+
+struct Options {
+    dbc: String,
+    log: String,
+    ignore: Vec<u16>,
+    allow_sequence_gaps: bool,
+}
+
+fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Options, String> {
+    let (mut dbc, mut log, mut ignore, mut allow) = (None, None, Vec::new(), false);
+    while let Some(arg) = args.next() {
+        match arg.as_str() {
+            "--dbc" => dbc = Some(args.next().ok_or("--dbc needs a path")?),
+            "--ignore-id" => {
+                let v = args.next().ok_or("--ignore-id needs a hexadecimal id")?;
+                let id = u16::from_str_radix(v.trim_start_matches("0x"), 16)
+                    .map_err(|e| format!("--ignore-id {v}: {e}"))?;
+                ignore.push(id);
+            }
+            "--allow-sequence-gaps" => allow = true,
+            other if other.starts_with('-') => return Err(format!("unknown option {other}")),
+            other if log.is_none() => log = Some(other.to_owned()),
+            other => return Err(format!("unexpected argument {other}")),
+        }
+    }
+    Ok(Options {
+        dbc: dbc.ok_or("--dbc PATH is required")?,
+        log: log.ok_or("the candump log path is required")?,
+        ignore,
+        allow_sequence_gaps: allow,
+    })
+}
+
+#[derive(Default)]
+struct Counts {
+    frames: u64,
+    ok: u64,
+    repeated: u64,
+    wrong_sequence: u64,
+    wrong_crc: u64,
+}
+
+fn run(o: &Options) -> Result<Vec<String>, Box<dyn Error>> {
+    let db = Database::from_path(&o.dbc)?;
+    let entries = read_log_file(&o.log)?;
+    let mut receivers: Vec<Option<E2eReceiver>> = db
+        .messages()
+        .iter()
+        .map(|m| E2eReceiver::new(m, E2eConfig::default()).ok())
+        .collect();
+    let mut counts: BTreeMap<usize, Counts> = BTreeMap::new();
+    let mut buf = vec![0.0; db.max_signal_count()];
+    let mut problems = Vec::new();
+    let mut ignored = 0_u64;
+    for (n, entry) in entries.iter().enumerate() {
+        let line = n + 1;
+        let frame = match entry.frame {
+            LogFrame::Data(f) => f,
+            other => {
+                problems.push(format!("{}:{line}: not a data frame: {other:?}", o.log));
+                continue;
+            }
+        };
+        if let CanId::Standard(id) = frame.id()
+            && o.ignore.contains(&id)
+        {
+            ignored += 1;
+            continue;
+        }
+        let index = match db.decode(&frame, &mut buf) {
+            Ok(i) => i,
+            Err(e) => {
+                problems.push(format!("{}:{line}: {e}", o.log));
+                continue;
+            }
+        };
+        let c = counts.entry(index).or_default();
+        c.frames += 1;
+        if let Some(rx) = receivers[index].as_mut() {
+            let check = rx.check(&frame, entry.timestamp);
+            let name = db.messages()[index].name();
+            match check {
+                E2eCheck::Ok => c.ok += 1,
+                E2eCheck::Repeated => {
+                    c.repeated += 1;
+                    problems.push(format!("{}:{line}: {name}: E2E counter repeated", o.log));
+                }
+                E2eCheck::WrongSequence => {
+                    c.wrong_sequence += 1;
+                    if !o.allow_sequence_gaps {
+                        problems.push(format!("{}:{line}: {name}: E2E counter jump", o.log));
+                    }
+                }
+                E2eCheck::WrongCrc => {
+                    c.wrong_crc += 1;
+                    problems.push(format!("{}:{line}: {name}: E2E CRC wrong", o.log));
+                }
+            }
+        }
+    }
+    println!(
+        "vcan_log_check: {} lines of {} read by wipcar_drivers::candump, decoded with {} ({} ignored ids)",
+        entries.len(),
+        o.log,
+        o.dbc,
+        ignored
+    );
+    for (index, c) in &counts {
+        let m = &db.messages()[*index];
+        if receivers[*index].is_some() {
+            println!(
+                "  {:<15} {:>7} frames  E2E ok {} repeated {} jump {} crc {}",
+                m.name(),
+                c.frames,
+                c.ok,
+                c.repeated,
+                c.wrong_sequence,
+                c.wrong_crc
+            );
+        } else {
+            println!("  {:<15} {:>7} frames  (no E2E)", m.name(), c.frames);
+        }
+    }
+    if counts.is_empty() {
+        problems.push(format!("{}: no frame of the DBC in the log", o.log));
+    }
+    Ok(problems)
+}
+
+fn main() -> ExitCode {
+    let o = match parse_args(std::env::args().skip(1)) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("vcan_log_check: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&o) {
+        Ok(problems) if problems.is_empty() => {
+            println!("vcan_log_check: ok");
+            ExitCode::SUCCESS
+        }
+        Ok(problems) => {
+            for p in problems.iter().take(10) {
+                eprintln!("vcan_log_check: {p}");
+            }
+            eprintln!("vcan_log_check: FAILED: {} problem(s)", problems.len());
+            ExitCode::FAILURE
+        }
+        Err(e) => {
+            eprintln!("vcan_log_check: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
