@@ -266,4 +266,34 @@ mod tests {
         let rx = task.await.unwrap().unwrap();
         assert_eq!(rx.frame, frame(0x200, 9));
     }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn two_tasks_on_one_handle_share_the_frames() {
+        let bus = InprocBus::new(crate::clock::MonotonicClock::shared());
+        let tx = bus.handle();
+        let rx = Arc::new(bus.handle());
+        let (done_tx, mut done_rx) = tokio::sync::mpsc::unbounded_channel();
+        for _ in 0..2 {
+            let (rx, done) = (rx.clone(), done_tx.clone());
+            tokio::spawn(async move {
+                while let Ok(f) = rx.recv().await {
+                    done.send(f.frame.data()[0]).unwrap();
+                }
+            });
+        }
+        let mut seen = [false; 200];
+        for round in 0..2u8 {
+            for i in 0..100u8 {
+                tx.send(frame(0x10, round * 100 + i)).await.unwrap();
+            }
+            for _ in 0..100 {
+                seen[usize::from(done_rx.recv().await.unwrap())] = true;
+            }
+        }
+        assert!(
+            seen.iter().all(|s| *s),
+            "every frame went to exactly one of the tasks"
+        );
+        assert_eq!(rx.status().rx_frames, 200);
+    }
 }

@@ -66,12 +66,11 @@ impl RxQueue {
             s.rx_overflows = s.rx_overflows.saturating_add(1);
             return Pushed::Overflow;
         }
-        let was_empty = q.queue.is_empty();
         q.queue.push_back(rx);
         drop(q);
-        if was_empty {
-            self.notify.notify_one();
-        }
+        // One wake-up per frame (a stored permit when nobody waits), so several tasks waiting
+        // on one handle never sleep while frames are queued.
+        self.notify.notify_one();
         Pushed::Queued
     }
 
@@ -137,6 +136,7 @@ impl RxQueue {
             q.tracker.connection_lost();
         }
         drop(q);
+        self.notify.notify_waiters();
         self.notify.notify_one();
     }
 
