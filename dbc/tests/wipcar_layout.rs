@@ -360,3 +360,42 @@ fn crc_matches_the_catalogue_and_a_bitwise_reference() {
         }
     }
 }
+
+/// The golden frames of docs/e2e.md, for firmware teams to test their implementation against.
+#[test]
+fn golden_e2e_vectors() {
+    let db = common::wipcar();
+    let cases: [(&str, &[(&str, f64)], u8, [u8; 8]); 4] = [
+        (
+            "IMU_TILT",
+            &[("TILT", 0.05), ("TILT_RATE", -1.0), ("LONG_ACCEL", 9.81)],
+            0,
+            [0xCB, 0x00, 0xF4, 0x01, 0x30, 0xF8, 0x52, 0x26],
+        ),
+        (
+            "IMU_TILT",
+            &[("TILT", 0.05), ("TILT_RATE", -1.0), ("LONG_ACCEL", 9.81)],
+            1,
+            [0x96, 0x01, 0xF4, 0x01, 0x30, 0xF8, 0x52, 0x26],
+        ),
+        (
+            "WHEEL_L_CMD",
+            &[("MODE", 1.0), ("TORQUE_REQ", 12.5)],
+            7,
+            [0xEB, 0x17, 0xE2, 0x04, 0, 0, 0, 0],
+        ),
+        ("GW_STATE", &[], 0, [0x1A, 0, 0, 0, 0, 0, 0, 0]),
+    ];
+    for (name, values, counter, bytes) in cases {
+        let m = db.message(name).unwrap();
+        let mut v = m.initial_values();
+        for (s, x) in values {
+            v[m.signal_index(s).unwrap()] = *x;
+        }
+        let mut f = m.encode(&v).unwrap();
+        let mut tx = E2eSender::new(m).unwrap();
+        tx.set_next_counter(counter);
+        tx.protect(&mut f).unwrap();
+        assert_eq!(f.data(), bytes, "{name} counter {counter}");
+    }
+}
