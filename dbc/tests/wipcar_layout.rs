@@ -361,11 +361,14 @@ fn crc_matches_the_catalogue_and_a_bitwise_reference() {
     }
 }
 
+/// (message, signal values, counter, expected frame bytes).
+type Golden = (&'static str, &'static [(&'static str, f64)], u8, [u8; 8]);
+
 /// The golden frames of docs/e2e.md, for firmware teams to test their implementation against.
 #[test]
 fn golden_e2e_vectors() {
     let db = common::wipcar();
-    let cases: [(&str, &[(&str, f64)], u8, [u8; 8]); 4] = [
+    let cases: [Golden; 4] = [
         (
             "IMU_TILT",
             &[("TILT", 0.05), ("TILT_RATE", -1.0), ("LONG_ACCEL", 9.81)],
