@@ -44,6 +44,32 @@ pub struct RbfGrid {
     factors: Vec<f64>,
     /// The basis vector S(Z) of the last evaluation.
     basis: Vec<f64>,
+    /// Axes `[..split]` form the prefix product, `[split..]` the suffix product.
+    split: usize,
+    /// Product of the prefix axes' factors.
+    prefix: Vec<f64>,
+    /// Product of the suffix axes' factors.
+    suffix: Vec<f64>,
+}
+
+/// Tensor product of the per-axis factors of `axes` into `out` (last axis fastest), expanded in
+/// place from the back; returns its length. An empty `axes` gives `[1]`.
+fn expand(out: &mut [f64], axes: &[GridAxis], factors: &[f64]) -> usize {
+    out[0] = 1.0;
+    let mut len = 1;
+    let mut offset = 0;
+    for a in axes {
+        let f = &factors[offset..offset + a.nodes];
+        for i in (0..len).rev() {
+            let b = out[i];
+            for (s, fj) in out[i * a.nodes..(i + 1) * a.nodes].iter_mut().zip(f) {
+                *s = b * fj;
+            }
+        }
+        len *= a.nodes;
+        offset += a.nodes;
+    }
+    len
 }
 
 impl RbfGrid {
@@ -97,7 +123,13 @@ impl RbfGrid {
                 value: n as f64,
             });
         }
+        let split = axes.len() / 2;
+        let na: usize = axes[..split].iter().map(|a| a.nodes).product();
+        let nb: usize = axes[split..].iter().map(|a| a.nodes).product();
         Ok(RbfGrid {
+            split,
+            prefix: vec![0.0; na.max(1)],
+            suffix: vec![0.0; nb.max(1)],
             axes: axes.to_vec(),
             factors: vec![0.0; centres.len()],
             centres,
@@ -159,21 +191,25 @@ impl RbfGrid {
             }
             offset += a.nodes;
         }
-        // Tensor product, expanded in place from the back (node index: last axis fastest).
-        self.basis[0] = 1.0;
-        let mut len = 1;
-        let mut offset = 0;
-        for a in &self.axes {
-            let f = &self.factors[offset..offset + a.nodes];
-            for i in (0..len).rev() {
-                let b = self.basis[i];
-                let row = &mut self.basis[i * a.nodes..(i + 1) * a.nodes];
-                for (s, fj) in row.iter_mut().zip(f) {
-                    *s = b * fj;
-                }
+        // Tensor product (node index: last axis fastest) as the outer product of the product over
+        // the first half of the axes and the product over the second half: two small expansions
+        // and one dense, vectorisable pass over the nodes.
+        let split = self.split;
+        let offset = self.axes[..split].iter().map(|a| a.nodes).sum::<usize>();
+        let na = expand(
+            &mut self.prefix,
+            &self.axes[..split],
+            &self.factors[..offset],
+        );
+        let nb = expand(
+            &mut self.suffix,
+            &self.axes[split..],
+            &self.factors[offset..],
+        );
+        for (row, &p) in self.basis.chunks_exact_mut(nb).zip(&self.prefix[..na]) {
+            for (s, &q) in row.iter_mut().zip(&self.suffix[..nb]) {
+                *s = p * q;
             }
-            len *= a.nodes;
-            offset += a.nodes;
         }
         &self.basis
     }

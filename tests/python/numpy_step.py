@@ -4,7 +4,7 @@ networks as a (nodes x inputs) centre matrix and one vectorised Gaussian, the Ly
 solved once through its Kronecker form, everything else as in controller/src/neural.rs
 (default configuration).
 
-  numpy_step.py --bench N        median microseconds per step over N steps
+  numpy_step.py --bench N        microseconds per step over N steps (CPU time, wall median)
   numpy_step.py --trace N        the same CSV trace as `cargo run --example step_trace -- N`
   numpy_step.py --check FILE     compare with a Rust trace (exit 1 on a mismatch)
 """
@@ -129,10 +129,13 @@ def main():
         c = NeuralAdaptive()
         pre = [inputs(k) for k in range(a.bench)]
         times = []
+        cpu0 = time.process_time()
         for m, r in pre:
             t0 = time.perf_counter()
             c.step(m, r, DT)
             times.append(time.perf_counter() - t0)
+        cpu = time.process_time() - cpu0
+        print(f"numpy_step_us_cpu {cpu / len(pre) * 1e6:.2f}")
         print(f"numpy_step_us_median {np.median(times) * 1e6:.2f}")
     elif a.trace:
         print("k,left,right,weight_norm_heading,weight_norm_tilt")
