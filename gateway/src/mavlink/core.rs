@@ -207,9 +207,12 @@ impl Core {
         out.push(Effect::Send(self.codec.encode(msg)));
     }
 
+    /// STATUSTEXT; a text longer than 50 bytes goes out as several (at most 4), cut at spaces.
     fn text(&mut self, sev: MavSeverity, text: &str, out: &mut Vec<Effect>) {
         tracing::info!(target: "wipcar_gateway::mavlink", severity = ?sev, "{text}");
-        self.send(&telemetry::status_text(sev, text), out);
+        for chunk in telemetry::split_text(text, 4) {
+            self.send(&telemetry::status_text(sev, chunk), out);
+        }
     }
 
     fn ack(&mut self, cmd: MavCmd, result: MavResult, out: &mut Vec<Effect>) {

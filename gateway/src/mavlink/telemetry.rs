@@ -269,6 +269,27 @@ pub fn status_text(severity: MavSeverity, text: &str) -> MavMessage {
     })
 }
 
+/// `text` in pieces of at most 50 bytes (STATUSTEXT's size), cut after a space when there is
+/// one in the piece, at most `max` pieces (the last one cut short).
+pub fn split_text(text: &str, max: usize) -> Vec<&str> {
+    let mut out = Vec::new();
+    let mut rest = text;
+    while !rest.is_empty() && out.len() < max {
+        if rest.len() <= 50 {
+            out.push(rest);
+            break;
+        }
+        let mut end = 50;
+        while !rest.is_char_boundary(end) {
+            end -= 1;
+        }
+        let cut = rest[..end].rfind(' ').map_or(end, |i| i + 1);
+        out.push(rest[..cut].trim_end());
+        rest = &rest[cut..];
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -302,6 +323,22 @@ mod tests {
         );
         assert_eq!(h.mavtype, MavType::MAV_TYPE_GROUND_ROVER);
         assert_eq!(h.custom_mode, 2);
+    }
+
+    #[test]
+    fn long_texts_split_at_spaces() {
+        let t = "arm/disarm: tilt 0.31 rad outside the arming window of 0.2 rad";
+        let parts = split_text(t, 4);
+        assert_eq!(
+            parts,
+            [
+                "arm/disarm: tilt 0.31 rad outside the arming",
+                "window of 0.2 rad"
+            ]
+        );
+        assert_eq!(split_text("short", 4), ["short"]);
+        assert_eq!(split_text(&"x".repeat(500), 4).len(), 4);
+        assert!(split_text(&"é".repeat(60), 4).iter().all(|p| p.len() <= 50));
     }
 
     #[test]

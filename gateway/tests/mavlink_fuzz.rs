@@ -1,0 +1,236 @@
+//! Bad input on every network endpoint of the MAVLink service: garbage bytes, truncated frames,
+//! frames of unknown ids, CRC-valid frames with random payloads (invalid enum values, short
+//! payloads, random commands). Afterwards every endpoint still answers, the service counted
+//! what it refused, and the loop-like thread never waited on the telemetry tap.
+#![allow(clippy::unwrap_used)]
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use mavlink::Message;
+use mavlink::dialects::common::{MavMessage, PARAM_REQUEST_READ_DATA};
+use proptest::prelude::*;
+use proptest::strategy::ValueTree;
+use proptest::test_runner::{Config, TestRunner};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpStream, UdpSocket};
+use wipcar_gateway::mavlink::*;
+
+/// Message ids of the dialect the service looks at, and a few it ignores.
+const KNOWN: [u32; 18] = [
+    0, 1, 2, 11, 20, 21, 23, 30, 32, 66, 69, 74, 75, 76, 77, 148, 251, 375,
+];
+
+/// A CRC-valid MAVLink 2 frame of `id` with an arbitrary payload (from a GCS: system 255).
+fn frame(id: u32, payload: &[u8], seq: u8) -> Vec<u8> {
+    let len = payload.len().min(255);
+    let mut f = vec![0xFD, len as u8, 0, 0, seq, 255, 190];
+    f.extend_from_slice(&id.to_le_bytes()[..3]);
+    f.extend_from_slice(&payload[..len]);
+    let crc = mavlink::calculate_crc(&f[1..], MavMessage::extra_crc(id));
+    f.extend_from_slice(&crc.to_le_bytes());
+    f
+}
+
+fn chunk() -> impl Strategy<Value = Vec<u8>> {
+    prop_oneof![
+        // garbage, with framing markers sprinkled in
+        prop::collection::vec(prop_oneof![Just(0xFDu8), Just(0xFEu8), any::<u8>()], 0..300),
+        // truncated valid frame
+        (
+            prop::sample::select(&KNOWN[..]),
+            prop::collection::vec(any::<u8>(), 0..60),
+            any::<u8>(),
+            any::<prop::sample::Index>()
+        )
+            .prop_map(|(id, p, s, cut)| {
+                let f = frame(id, &p, s);
+                let n = cut.index(f.len());
+                f[..n].to_vec()
+            }),
+        // unknown id, random CRC
+        (
+            20_000u32..0xFF_FFFF,
+            prop::collection::vec(any::<u8>(), 0..40),
+            any::<u16>()
+        )
+            .prop_map(|(id, p, crc)| {
+                let mut f = frame(id, &p, 0);
+                let n = f.len();
+                f[n - 2..].copy_from_slice(&crc.to_le_bytes());
+                f
+            }),
+        // unknown id with a "valid" CRC (extra 0): the parser may pass it, the dialect not
+        (
+            20_000u32..0xFF_FFFF,
+            prop::collection::vec(any::<u8>(), 0..40)
+        )
+            .prop_map(|(id, p)| frame(id, &p, 1)),
+        // CRC-valid known id, random payload (bad enums, short payloads, random commands)
+        (
+            prop::sample::select(&KNOWN[..]),
+            prop::collection::vec(any::<u8>(), 0..80),
+            any::<u8>()
+        )
+            .prop_map(|(id, p, s)| frame(id, &p, s)),
+    ]
+}
+
+fn param_request() -> Vec<u8> {
+    let mut codec = FrameCodec::new(255, None);
+    codec.encode(&MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: 0,
+        target_system: 1,
+        target_component: 1,
+        param_id: "".into(),
+    }))
+}
+
+fn has_param_value(bytes: &[u8]) -> bool {
+    let mut p = FrameParser::default();
+    p.push(bytes);
+    std::iter::from_fn(|| p.next_frame()).any(|f| f.message_id() == 22)
+}
+
+async fn udp_answers(sock: &UdpSocket, to: std::net::SocketAddr) -> bool {
+    let mut buf = vec![0u8; 65536];
+    for _ in 0..5 {
+        sock.send_to(&param_request(), to).await.unwrap();
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+        while let Ok(Ok((n, _))) = tokio::time::timeout_at(deadline, sock.recv_from(&mut buf)).await
+        {
+            if has_param_value(&buf[..n]) {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+#[test]
+fn garbage_on_every_endpoint_never_stops_the_service() {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let gcs_out = UdpSocket::bind("127.0.0.1:0").await.unwrap(); // where udpout sends
+        let table = ParamTable::new(vec![ParamSpec::new(
+            "LIM_SPEED",
+            3.0,
+            0.0,
+            5.0,
+            ArmedRule::Anytime,
+        )])
+        .unwrap();
+        let (mut tap, feed) = telemetry_channel();
+        let (cmd_tx, mut cmd_rx) = ground_channel();
+        let cfg = MavlinkConfig {
+            endpoints: vec![
+                "udpin:127.0.0.1:0".into(),
+                "tcpin:127.0.0.1:0".into(),
+                format!("udpout:{}", gcs_out.local_addr().unwrap()),
+            ],
+            allow_remote_driving: true,
+            command_timeout_s: 0.2,
+            ..MavlinkConfig::default()
+        };
+        let svc = MavlinkService::start(&cfg, table, feed, cmd_tx)
+            .await
+            .unwrap();
+        let udpin = svc.local_addrs()[0].1.unwrap();
+        let tcpin = svc.local_addrs()[1].1.unwrap();
+
+        // A loop-like thread: publishes a snapshot every 1 ms and answers every request.
+        let stop = Arc::new(AtomicBool::new(false));
+        let calls = Arc::new(AtomicU64::new(0));
+        let (stop2, calls2) = (stop.clone(), calls.clone());
+        let looper = std::thread::spawn(move || {
+            let mut snap = TelemetrySnapshot::default();
+            while !stop2.load(Ordering::Relaxed) {
+                while let Ok(cmd) = cmd_rx.try_recv() {
+                    if let GroundCommand::Request { reply, .. } = cmd {
+                        let _ = reply.send(Verdict::denied("fuzz"));
+                    }
+                }
+                snap.time += Duration::from_millis(1);
+                tap.publish(&snap);
+                calls2.fetch_add(1, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            tap.stats()
+        });
+
+        let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let mut tcp = TcpStream::connect(tcpin).await.unwrap();
+        let mut runner = TestRunner::new(Config {
+            cases: 256,
+            failure_persistence: None,
+            ..Config::default()
+        });
+        let mut sent = 0usize;
+        let strategy = prop::collection::vec(chunk(), 1..12);
+        for _ in 0..256 {
+            let chunks = strategy.new_tree(&mut runner).unwrap().current();
+            for c in &chunks {
+                udp.send_to(c, udpin).await.unwrap();
+                gcs_out
+                    .send_to(c, svc.local_addrs()[2].1.unwrap())
+                    .await
+                    .unwrap();
+                tcp.write_all(c).await.unwrap();
+                sent += c.len();
+            }
+        }
+        assert!(sent > 1000, "the fuzz sent {sent} bytes");
+
+        // Every endpoint still answers a valid request.
+        assert!(
+            udp_answers(&udp, udpin).await,
+            "udpin answers after the fuzz"
+        );
+        assert!(
+            udp_answers(&gcs_out, svc.local_addrs()[2].1.unwrap()).await,
+            "udpout answers after the fuzz"
+        );
+        tcp.write_all(&[0u8; 300]).await.unwrap(); // flush any fake long header
+        tcp.write_all(&param_request()).await.unwrap();
+        let mut got = Vec::new();
+        let mut buf = vec![0u8; 8192];
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
+        while !has_param_value(&got) {
+            match tokio::time::timeout_at(deadline, tcp.read(&mut buf)).await {
+                Ok(Ok(n)) if n > 0 => got.extend_from_slice(&buf[..n]),
+                other => panic!("tcpin stopped answering after the fuzz: {other:?}"),
+            }
+        }
+        let mut fresh = TcpStream::connect(tcpin).await.unwrap();
+        fresh.write_all(&param_request()).await.unwrap();
+        let mut got = Vec::new();
+        while !has_param_value(&got) {
+            match tokio::time::timeout_at(deadline + Duration::from_secs(2), fresh.read(&mut buf))
+                .await
+            {
+                Ok(Ok(n)) if n > 0 => got.extend_from_slice(&buf[..n]),
+                other => panic!("a new tcpin client is not served after the fuzz: {other:?}"),
+            }
+        }
+
+        let st = svc.stats();
+        assert!(st.core.rx_frames > 0, "{st:?}");
+        assert!(
+            st.core.rx_undecodable > 0,
+            "random payloads were refused and counted: {st:?}"
+        );
+        stop.store(true, Ordering::Relaxed);
+        let tap_stats = looper.join().unwrap();
+        assert_eq!(
+            tap_stats.published + tap_stats.skipped,
+            calls.load(Ordering::Relaxed),
+            "every publish returned (stored or skipped): the loop never waited"
+        );
+        svc.shutdown().await;
+    });
+}
