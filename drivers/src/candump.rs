@@ -220,24 +220,37 @@ pub fn format_line(out: &mut String, timestamp: Duration, iface: &str, frame: &C
 }
 
 /// Read a whole log, stopping at the first bad line (the error names file and line).
-pub fn read_log(reader: impl BufRead, path: impl Into<PathBuf>) -> Result<Vec<LogEntry>, Error> {
+/// Lines may end in `\n` or `\r\n`; a line that is not UTF-8 text is an error too.
+pub fn read_log(
+    mut reader: impl BufRead,
+    path: impl Into<PathBuf>,
+) -> Result<Vec<LogEntry>, Error> {
     let path = path.into();
     let mut out = Vec::new();
-    for (i, line) in reader.lines().enumerate() {
-        let line = line.map_err(|e| Error::io(format!("read {}", path.display()), e))?;
-        match parse_line(&line) {
+    let mut buf = Vec::new();
+    let mut line_no = 0usize;
+    loop {
+        buf.clear();
+        let n = reader
+            .read_until(b'\n', &mut buf)
+            .map_err(|e| Error::io(format!("read {}", path.display()), e))?;
+        if n == 0 {
+            return Ok(out);
+        }
+        line_no += 1;
+        let bad = |reason: String| Error::Candump {
+            path: path.clone(),
+            line: line_no,
+            reason,
+        };
+        let text =
+            std::str::from_utf8(&buf).map_err(|_| bad("line is not UTF-8 text".to_string()))?;
+        match parse_line(text.trim_end_matches(['\n', '\r'])) {
             Ok(Some(e)) => out.push(e),
             Ok(None) => {}
-            Err(reason) => {
-                return Err(Error::Candump {
-                    path,
-                    line: i + 1,
-                    reason,
-                });
-            }
+            Err(reason) => return Err(bad(reason)),
         }
     }
-    Ok(out)
 }
 
 /// Read a log file.
@@ -578,6 +591,12 @@ mod tests {
             let e = parse_line(line).expect_err(line);
             assert!(e.contains(why), "{line}: {e}");
         }
+        let e = read_log(
+            &b"(1.0) can0 123#00\r\n(1.0) can0 1\xff3#00\n"[..],
+            "bin.log",
+        )
+        .expect_err("not text");
+        assert_eq!(e.to_string(), "bin.log:2: line is not UTF-8 text");
         let text = "(1.0) can0 123#00\n\n(1.1) can0 123#0\n";
         let e = read_log(text.as_bytes(), "demo.log").expect_err("line 3 is bad");
         assert_eq!(

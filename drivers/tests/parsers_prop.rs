@@ -49,6 +49,14 @@ proptest! {
     }
 
     #[test]
+    fn candump_reader_never_panics_on_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..400)) {
+        match candump::read_log(&bytes[..], "bytes.log") {
+            Ok(entries) => prop_assert!(entries.len() <= bytes.iter().filter(|b| **b == b'\n').count() + 1),
+            Err(e) => prop_assert!(e.to_string().starts_with("bytes.log:"), "{}", e),
+        }
+    }
+
+    #[test]
     fn parsers_never_panic_on_text(text in "\\PC{0,120}") {
         let _ = proto::parse_server(&text);
         let _ = proto::parse_client(&text);
