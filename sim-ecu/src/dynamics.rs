@@ -30,7 +30,7 @@
 //! row; the tilt row is unactuated (the paper's B1, which neglects the motors' reaction torque on
 //! the body). The disturbance `D1` enters on the left-hand side as in the paper's eq. (5).
 //!
-//! [`rk4_step`] is a fixed-step classical Runge-Kutta step; [`energy`] is T + U, conserved with no
+//! [`rk4_step`] is a fixed-step classical Runge-Kutta step; [`VehicleParams::energy`] is T + U, conserved with no
 //! input and no disturbance (the model has no friction).
 
 use serde::{Deserialize, Serialize};

@@ -30,7 +30,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The paper's scenario with all three controllers: DIR/<controller>/{summary.json,run.csv},
+    /// The paper's scenario with all three controllers: `DIR/<controller>/{summary.json,run.csv}`,
     /// DIR/{heading,tilt,velocity,torques}.png, DIR/metrics.md.
     Paper {
         /// Scenario file (default: the embedded scenarios/paper.toml).
