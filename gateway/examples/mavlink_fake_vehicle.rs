@@ -57,6 +57,53 @@ struct Args {
     /// GCS heartbeat timeout, s.
     #[arg(long, default_value_t = 3.0)]
     gcs_timeout: f64,
+    /// Instead of running: time N ATTITUDE encodes and parses (unsigned and signed), print JSON.
+    #[arg(long)]
+    encode_bench: Option<u32>,
+}
+
+/// ns per message to encode and to parse ATTITUDE frames, unsigned and signed.
+fn encode_bench(n: u32) -> serde_json::Value {
+    use mavlink::dialects::common::{ATTITUDE_DATA, MavMessage};
+    let msg = MavMessage::ATTITUDE(ATTITUDE_DATA {
+        time_boot_ms: 1234,
+        roll: 0.01,
+        pitch: -0.02,
+        yaw: 1.5,
+        rollspeed: 0.0,
+        pitchspeed: 0.1,
+        yawspeed: -0.2,
+    });
+    let mut out = serde_json::Map::new();
+    for (label, key) in [
+        ("unsigned", None),
+        ("signed", Some(SigningKey::from_bytes([5; 32]))),
+    ] {
+        let mut codec = FrameCodec::new(1, key.as_ref());
+        let t0 = Instant::now();
+        let mut bytes = Vec::with_capacity(n as usize * 60);
+        for _ in 0..n {
+            bytes.extend_from_slice(&codec.encode(&msg));
+        }
+        let enc = t0.elapsed().as_secs_f64() * 1e9 / f64::from(n);
+        let t0 = Instant::now();
+        let mut parser = FrameParser::default();
+        let mut parsed = 0u32;
+        for chunk in bytes.chunks(4096) {
+            parser.push(chunk);
+            while let Some(f) = parser.next_frame() {
+                if frame::decode(&f).is_ok() {
+                    parsed += 1;
+                }
+            }
+        }
+        let dec = t0.elapsed().as_secs_f64() * 1e9 / f64::from(n);
+        out.insert(
+            label.into(),
+            serde_json::json!({"encode_ns": enc, "parse_decode_ns": dec, "parsed": parsed}),
+        );
+    }
+    serde_json::Value::Object(out)
 }
 
 /// The toy supervisor and vehicle state, owned by the loop thread.
@@ -365,6 +412,10 @@ async fn main() -> anyhow::Result<()> {
         )
         .init();
     let args = Args::parse();
+    if let Some(n) = args.encode_bench {
+        println!("{}", encode_bench(n.max(1)));
+        return Ok(());
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let (tap, feed) = telemetry_channel();
     let (cmd_tx, cmd_rx) = ground_channel();
