@@ -102,6 +102,9 @@ pub struct CoreOptions {
     pub wheel_radius: f64,
     /// The outer speed loop.
     pub speed_loop: wipcar_controller::SpeedLoopConfig,
+    /// The references' time starts at the first arming (a real-time run against a vehicle
+    /// held on its stand until enabled) instead of at the clock's zero.
+    pub ref_time_from_arming: bool,
 }
 
 /// Why the core could not be built.
@@ -132,6 +135,8 @@ pub struct CycleReport {
     pub overran: bool,
     /// Frames this cycle could not send (transmit queue full, bus error).
     pub tx_failed: u32,
+    /// The references' time, s (the clock's, or since the first arming).
+    pub ref_t: f64,
 }
 
 /// Capacity of the fault log (kept without allocation while it lasts; later faults are
@@ -170,6 +175,7 @@ pub struct ControlCore {
     overrun_fault_count: u32,
     last_health: crate::supervisor::Health,
     last: Option<CycleReport>,
+    ref_t0: Option<Duration>,
 }
 
 impl ControlCore {
@@ -229,6 +235,7 @@ impl ControlCore {
             overrun_fault_count: cfg.control.overrun_fault_count,
             last_health: crate::supervisor::Health::default(),
             last: None,
+            ref_t0: None,
         })
     }
 
@@ -244,7 +251,7 @@ impl ControlCore {
 
     /// Feeds one received frame; returns true when it asks for a cycle now.
     pub fn on_frame(&mut self, frame: &CanFrame, at: Duration) -> bool {
-        let href = self.opts.heading_ref.at(at.as_secs_f64()).0;
+        let href = self.opts.heading_ref.at(0.0).0;
         self.inputs.on_frame(frame, at, href) == FrameKind::Trigger
     }
 
@@ -352,7 +359,15 @@ impl ControlCore {
         }
 
         // References.
-        let (mut h, mut hd, mut hdd) = self.opts.heading_ref.at(t);
+        if armed && self.ref_t0.is_none() {
+            self.ref_t0 = Some(now);
+        }
+        let ref_t = if self.opts.ref_time_from_arming {
+            self.ref_t0.map_or(0.0, |t0| now.saturating_sub(t0).as_secs_f64())
+        } else {
+            t
+        };
+        let (mut h, mut hd, mut hdd) = self.opts.heading_ref.at(ref_t);
         let mut speed_target = match self.opts.speed_source {
             SpeedSource::Fixed(v) => Some(v),
             SpeedSource::Pedals => None,
@@ -477,6 +492,7 @@ impl ControlCore {
             triggered: trigger_at.is_some(),
             overran,
             tx_failed,
+            ref_t,
         };
         self.last = Some(report);
         report
@@ -504,6 +520,11 @@ impl ControlCore {
         }
         self.frames_tx += u64::from(ok);
         ok
+    }
+
+    /// When the vehicle was first armed (the references' time origin in real-time demos).
+    pub fn ref_origin(&self) -> Option<Duration> {
+        self.ref_t0
     }
 
     /// The supervisor state.

@@ -122,6 +122,7 @@ pub fn demo_core_options(scenario: &Scenario, cfg: &GatewayConfig) -> CoreOption
         },
         wheel_radius: cfg.vehicle.wheel_radius,
         speed_loop: cfg.controller.speed_loop,
+        ref_time_from_arming: false,
     }
 }
 

@@ -26,6 +26,7 @@ pub mod mavlink;
 pub mod outputs;
 pub mod realtime;
 pub mod record;
+pub mod runtime;
 pub mod speed_ref;
 pub mod stats;
 pub mod supervisor;

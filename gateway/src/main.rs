@@ -1,1 +1,819 @@
-fn main() {}
+//! `wipcar-gateway`: the WIP-car's CAN gateway service (`run`), its pre-flight check (`check`)
+//! and the demo (`demo`). See docs/gateway.md.
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::sync_channel;
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow, bail};
+use clap::{Parser, Subcommand};
+use wipcar_controller::ControllerKind;
+use wipcar_drivers::{Bus, BusAddr, MonotonicClock, OpenOptions, SharedClock};
+use wipcar_gateway::config::GatewayConfig;
+use wipcar_gateway::core::{ControlCore, CoreOptions, CycleReport, HeadingRef, SpeedSource};
+use wipcar_gateway::demo::{self, DemoError, FastOptions};
+use wipcar_gateway::record::{CycleRow, RunCsv, Truth};
+use wipcar_gateway::runtime::{
+    self, ControlThreadOptions, External, RuntimeCounters, frame_channel,
+};
+use wipcar_gateway::supervisor::SupState;
+use wipcar_gateway::watchdog::Notifier;
+
+/// The WIP-car's CAN gateway: control loop and safety supervisor over CAN.
+#[derive(Debug, Parser)]
+#[command(name = "wipcar-gateway", version)]
+struct Cli {
+    /// Log level (error, warn, info, debug, trace); RUST_LOG overrides it.
+    #[arg(long, global = true, default_value = "warn")]
+    log_level: String,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Run the gateway service on a vehicle.
+    Run {
+        /// The configuration file (TOML).
+        #[arg(long)]
+        config: PathBuf,
+    },
+    /// Validate the configuration, the DBC and the mapping, and that the bus exists and is up,
+    /// without sending a frame.
+    Check {
+        /// The configuration file (TOML).
+        #[arg(long)]
+        config: PathBuf,
+    },
+    /// The demo: a scenario's simulated vehicle and the gateway on one bus.
+    Demo(DemoArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct DemoArgs {
+    /// Scenario file (default: the paper's scenario, built in).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// neural-adaptive, pd or computed-torque.
+    #[arg(long, default_value = "neural-adaptive")]
+    controller: String,
+    /// Virtual time, as fast as the machine goes.
+    #[arg(long)]
+    fast: bool,
+    /// inproc, a SocketCAN interface (vcan0), or tcp://HOST:PORT (the vehicle as a second
+    /// process, wipcar-sim-ecu, serving socketcand there; port 0 = any free port).
+    #[arg(long, default_value = "inproc")]
+    bus: String,
+    /// MAVLink endpoint(s) (udpout:HOST:PORT, udpin:, tcpin:, serial:).
+    #[arg(long)]
+    mavlink: Vec<String>,
+    /// Output directory.
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+    /// Run length in seconds (default: the scenario's).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// The DBC (default: dbc/wipcar.dbc, built in).
+    #[arg(long)]
+    dbc: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log_level));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+    let res = match cli.cmd {
+        Cmd::Run { config } => cmd_run(&config),
+        Cmd::Check { config } => cmd_check(&config),
+        Cmd::Demo(a) => cmd_demo(a),
+    };
+    match res {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let msg = demo::one_line(&format!("{e:#}"));
+            eprintln!("wipcar-gateway: error: {msg}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn load_config(path: &Path) -> Result<(GatewayConfig, wipcar_dbc::Database)> {
+    let cfg = GatewayConfig::load(path)?;
+    let db = wipcar_dbc::Database::from_path(&cfg.dbc.path)
+        .map_err(|e| anyhow!("dbc.path {}: {}", cfg.dbc.path.display(), e))?;
+    wipcar_gateway::inputs::check_mapping(&db, &cfg.dbc.mapping)?;
+    Ok((cfg, db))
+}
+
+/// Whether the bus exists and is up, without sending a frame.
+fn check_bus(addr: &str) -> Result<String> {
+    let parsed: BusAddr = addr.parse().map_err(|e| anyhow!("bus.interface: {e}"))?;
+    match parsed {
+        BusAddr::Inproc => Ok("inproc (in-process bus: nothing to check)".into()),
+        BusAddr::SocketCan { iface } => {
+            let dir = Path::new("/sys/class/net").join(&iface);
+            if !dir.exists() {
+                bail!("bus.interface: no network interface {iface} (bring it up: ip link set {iface} type can bitrate 500000 && ip link set {iface} up)");
+            }
+            let flags = std::fs::read_to_string(dir.join("flags")).unwrap_or_default();
+            let flags = u32::from_str_radix(flags.trim().trim_start_matches("0x"), 16).unwrap_or(0);
+            if flags & 1 == 0 {
+                bail!("bus.interface: {iface} exists but is down (ip link set {iface} up)");
+            }
+            Ok(format!("{iface} is up"))
+        }
+        BusAddr::Socketcand { host, port, .. } => {
+            let addr = format!("{host}:{port}");
+            std::net::TcpStream::connect_timeout(
+                &addr
+                    .parse()
+                    .or_else(|_| {
+                        use std::net::ToSocketAddrs;
+                        addr.to_socket_addrs()
+                            .ok()
+                            .and_then(|mut a| a.next())
+                            .ok_or(())
+                    })
+                    .map_err(|()| anyhow!("bus.interface: cannot resolve {addr}"))?,
+                Duration::from_secs(2),
+            )
+            .map_err(|e| anyhow!("bus.interface: socketcand server {addr} unreachable: {e}"))?;
+            Ok(format!("socketcand server {addr} reachable"))
+        }
+    }
+}
+
+fn cmd_check(path: &Path) -> Result<()> {
+    let (cfg, db) = load_config(path)?;
+    let ctrl = wipcar_gateway::controllers::build(
+        cfg.controller.kind,
+        &cfg.controller.gains,
+        cfg.vehicle,
+        cfg.limits.torque_nm,
+    )?;
+    let bus = check_bus(&cfg.bus.interface)?;
+    println!("config {}: ok", path.display());
+    println!(
+        "dbc {}: ok ({} messages, mapping complete)",
+        cfg.dbc.path.display(),
+        db.messages().len()
+    );
+    println!("controller {}: ok", ctrl.name());
+    println!("bus {bus}");
+    Ok(())
+}
+
+/// Rows from the control thread to the writer thread (bounded: a full queue drops the row,
+/// counted, never a cycle).
+struct RowTap {
+    tx: std::sync::mpsc::SyncSender<(CycleRow, f64)>,
+    dropped: Arc<AtomicU64>,
+}
+
+fn status_line(r: &CycleReport, rate: f64, errors: u64) -> String {
+    format!(
+        "state {:<7} tilt {:+.4} rad  speed {:+.2} m/s  heading {:+.3} rad  loop {:.0} Hz  bus errors {}",
+        r.decision.state.name(),
+        r.row.meas_tilt,
+        r.row.meas_speed,
+        r.row.meas_heading,
+        rate,
+        errors
+    )
+}
+
+fn open_bus_blocking(rt: &tokio::runtime::Runtime, addr: &str, clock: SharedClock) -> Result<Bus> {
+    let opts = OpenOptions {
+        clock,
+        ..OpenOptions::default()
+    };
+    rt.block_on(Bus::open(addr, &opts))
+        .map_err(|e| anyhow!("bus.interface {addr}: {e}"))
+}
+
+fn signal_stop(rt: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
+    rt.spawn(async move {
+        use tokio::signal::unix::{SignalKind, signal};
+        let (Ok(mut int), Ok(mut term)) = (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) else {
+            return;
+        };
+        tokio::select! {
+            _ = int.recv() => tracing::warn!("SIGINT: stopping (torque off)"),
+            _ = term.recv() => tracing::warn!("SIGTERM: stopping (torque off)"),
+        }
+        stop.store(true, Ordering::Relaxed);
+    });
+}
+
+fn cmd_run(path: &Path) -> Result<()> {
+    let (cfg, db) = load_config(path)?;
+    wipcar_gateway::realtime::lock_memory(&cfg.realtime)?;
+    let ctrl = wipcar_gateway::controllers::build(
+        cfg.controller.kind,
+        &cfg.controller.gains,
+        cfg.vehicle,
+        cfg.limits.torque_nm,
+    )?;
+    let opts = CoreOptions {
+        speed_source: SpeedSource::Pedals,
+        heading_ref: HeadingRef {
+            offset: cfg.control.heading_ref_rad,
+            rate: cfg.control.heading_ref_rate,
+            ..HeadingRef::default()
+        },
+        wheel_radius: cfg.vehicle.wheel_radius,
+        speed_loop: cfg.controller.speed_loop,
+        ref_time_from_arming: true,
+    };
+    let core = ControlCore::new(&cfg, &db, ctrl, opts)?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let bus = Arc::new(open_bus_blocking(&rt, &cfg.bus.interface, clock.clone())?);
+    runtime::set_filters(&*bus, &core)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    signal_stop(&rt, stop.clone());
+    let notifier = Notifier::from_env()?;
+    let log_dir = cfg.log.dir.clone();
+    let outcome = run_realtime(
+        &rt,
+        core,
+        bus,
+        clock,
+        stop,
+        RealtimeRun {
+            duration_ref_s: None,
+            realtime: cfg.realtime,
+            status_period: cfg.control.status_period_s,
+            progress_total: None,
+            notifier: Some(notifier),
+            can_log: log_dir.as_ref().map(|d| d.join("can.log")),
+            keep_rows: false,
+            csv: log_dir.as_ref().map(|d| d.join("run.csv")),
+        },
+    )?;
+    eprintln!(
+        "stopped after {} cycles, final state {}",
+        outcome.core.timing().cycles(),
+        outcome.final_state
+    );
+    Ok(())
+}
+
+struct RealtimeRun {
+    /// Stop when the references' time reaches this (demo).
+    duration_ref_s: Option<f64>,
+    realtime: wipcar_gateway::config::RealtimeConfig,
+    status_period: f64,
+    progress_total: Option<f64>,
+    notifier: Option<Notifier>,
+    can_log: Option<PathBuf>,
+    keep_rows: bool,
+    csv: Option<PathBuf>,
+}
+
+struct RealtimeOutcome {
+    core: ControlCore,
+    rows: Vec<CycleRow>,
+    final_state: SupState,
+    counters: Arc<RuntimeCounters>,
+    rows_dropped: u64,
+}
+
+#[allow(clippy::too_many_lines)]
+fn run_realtime(
+    rt: &tokio::runtime::Runtime,
+    core: ControlCore,
+    bus: Arc<Bus>,
+    clock: SharedClock,
+    stop: Arc<AtomicBool>,
+    o: RealtimeRun,
+) -> Result<RealtimeOutcome> {
+    let counters = Arc::new(RuntimeCounters::default());
+    let (ftx, frx) = frame_channel();
+    let (etx, erx) = sync_channel::<External>(64);
+    let _guard = rt.enter();
+    let rx_task = runtime::spawn_rx_task(bus.clone(), ftx, counters.clone(), stop.clone());
+    let state_task = runtime::spawn_state_task(bus.clone(), etx.clone(), stop.clone());
+    // can.log from a second handle on the same bus, when the transport allows one.
+    let recorder = match &o.can_log {
+        Some(p) => {
+            if let Some(parent) = p.parent() {
+                std::fs::create_dir_all(parent)
+                    .with_context(|| format!("log.dir {}", parent.display()))?;
+            }
+            let file = std::io::BufWriter::new(
+                std::fs::File::create(p).with_context(|| format!("{}", p.display()))?,
+            );
+            let rec_bus = match &*bus {
+                Bus::Inproc(h) => Some(Bus::Inproc(h.bus().handle_with(false))),
+                _ => None,
+            };
+            rec_bus.map(|b| {
+                let stop = stop.clone();
+                let offset = wipcar_drivers::candump::Recorder::<Bus, std::io::BufWriter<std::fs::File>>::wall_clock_offset(&*clock);
+                std::thread::spawn(move || {
+                    let mut r = wipcar_drivers::candump::Recorder::new(b, file, "can0").with_offset(offset);
+                    while !stop.load(Ordering::Relaxed) {
+                        if r.record_available().is_err() {
+                            break;
+                        }
+                        std::thread::sleep(Duration::from_millis(20));
+                    }
+                    std::thread::sleep(Duration::from_millis(30));
+                    let _ = r.record_available();
+                })
+            })
+        }
+        None => None,
+    };
+
+    // Rows: the control thread try_sends, the writer thread writes run.csv / keeps them,
+    // prints the status line and feeds the watchdog while cycles keep coming.
+    let (rtx, rrx) = sync_channel::<(CycleRow, f64)>(8192);
+    let dropped = Arc::new(AtomicU64::new(0));
+    let tap = RowTap {
+        tx: rtx,
+        dropped: dropped.clone(),
+    };
+    let cycles = Arc::new(AtomicU64::new(0));
+    let last_state = Arc::new(std::sync::Mutex::new((SupState::Init, String::new())));
+    let cycles_c = cycles.clone();
+    let last_state_c = last_state.clone();
+    let stop_c = stop.clone();
+    let duration_ref = o.duration_ref_s;
+    let on_cycle = Box::new(move |core: &mut ControlCore, r: &CycleReport| {
+        cycles_c.fetch_add(1, Ordering::Relaxed);
+        if let Err(TrySendErr) = tap.tx.try_send((r.row, r.ref_t)).map_err(|_| TrySendErr) {
+            tap.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        if let Ok(mut g) = last_state_c.try_lock() {
+            let ic = core.input_counters();
+            g.0 = r.decision.state;
+            g.1 = status_line(r, core.timing().rate_hz(), ic.e2e_errors + ic.decode_errors);
+        }
+        if duration_ref.is_some_and(|d| r.ref_t >= d) {
+            stop_c.store(true, Ordering::Relaxed);
+        }
+    });
+    let csv_path = o.csv.clone();
+    let keep = o.keep_rows;
+    let writer = std::thread::spawn(move || -> Result<Vec<CycleRow>> {
+        let mut csv = match &csv_path {
+            Some(p) => {
+                if let Some(parent) = p.parent() {
+                    std::fs::create_dir_all(parent)?;
+                }
+                Some(RunCsv::new(std::io::BufWriter::new(std::fs::File::create(p)?))?)
+            }
+            None => None,
+        };
+        let mut rows = Vec::new();
+        for (row, ref_t) in rrx {
+            let mut row = row;
+            row.t = ref_t_or(row.t, ref_t, keep);
+            if let Some(w) = &mut csv {
+                w.write(&row)?;
+            }
+            if keep {
+                rows.push(row);
+            }
+        }
+        if let Some(w) = csv {
+            w.finish()?;
+        }
+        Ok(rows)
+    });
+    let control = runtime::spawn_control_thread(
+        core,
+        bus.clone(),
+        clock.clone(),
+        frx,
+        erx,
+        ControlThreadOptions {
+            duration: None,
+            stop: stop.clone(),
+            realtime: o.realtime,
+            handle: rt.handle().clone(),
+        },
+        counters.clone(),
+        on_cycle,
+    )?;
+    if let Some(n) = &o.notifier {
+        let _ = n.notify("READY=1\nSTATUS=control loop running");
+    }
+    // Status, progress and watchdog on this thread.
+    let tty = std::io::stderr().is_terminal();
+    let mut last_cycles = 0;
+    let mut last_status = std::time::Instant::now();
+    let mut last_wd = std::time::Instant::now();
+    let wd_period = o.notifier.as_ref().and_then(|n| n.watchdog_period());
+    while !control.is_finished() {
+        std::thread::sleep(Duration::from_millis(100));
+        let c = cycles.load(Ordering::Relaxed);
+        if let (Some(n), Some(p)) = (&o.notifier, wd_period)
+            && last_wd.elapsed() >= p
+            && c > last_cycles
+        {
+            let _ = n.notify("WATCHDOG=1");
+            last_wd = std::time::Instant::now();
+            last_cycles = c;
+        }
+        let line = last_state.lock().map(|g| g.1.clone()).unwrap_or_default();
+        if let Some(total) = o.progress_total {
+            if tty {
+                let done = (c as f64 / 500.0).min(total);
+                let w = 30usize;
+                let k = ((done / total) * w as f64) as usize;
+                eprint!(
+                    "\r[{}{}] {:5.1}/{:.0} s  {}",
+                    "=".repeat(k.min(w)),
+                    " ".repeat(w - k.min(w)),
+                    done,
+                    total,
+                    line
+                );
+            } else if last_status.elapsed() >= Duration::from_secs(5) {
+                eprintln!("{line}");
+                last_status = std::time::Instant::now();
+            }
+        } else if o.status_period > 0.0
+            && last_status.elapsed() >= Duration::from_secs_f64(o.status_period)
+        {
+            eprintln!("{line}");
+            last_status = std::time::Instant::now();
+        }
+    }
+    if tty && o.progress_total.is_some() {
+        eprintln!();
+    }
+    if let Some(n) = &o.notifier {
+        let _ = n.notify("STOPPING=1");
+    }
+    let core = control
+        .join()
+        .map_err(|_| anyhow!("control thread panicked"))?;
+    stop.store(true, Ordering::Relaxed);
+    let final_state = last_state.lock().map(|g| g.0).unwrap_or(SupState::Init);
+    let rows = writer
+        .join()
+        .map_err(|_| anyhow!("writer thread panicked"))??;
+    if let Some(r) = recorder {
+        let _ = r.join();
+    }
+    rt.block_on(async {
+        let _ = rx_task.await;
+        let _ = state_task.await;
+    });
+    Ok(RealtimeOutcome {
+        core,
+        rows,
+        final_state,
+        counters,
+        rows_dropped: dropped.load(Ordering::Relaxed),
+    })
+}
+
+struct TrySendErr;
+
+/// Demo rows carry the scenario time (since arming); `run` keeps the clock's.
+fn ref_t_or(t: f64, ref_t: f64, scenario_time: bool) -> f64 {
+    if scenario_time { ref_t } else { t }
+}
+
+fn parse_controller(s: &str) -> Result<ControllerKind> {
+    s.parse::<ControllerKind>()
+        .map_err(|_| anyhow!("--controller {s}: expected neural-adaptive, pd or computed-torque"))
+}
+
+fn cmd_demo(a: DemoArgs) -> Result<()> {
+    let kind = parse_controller(&a.controller)?;
+    let scenario = demo::load_scenario(a.scenario.as_deref())?;
+    let db = demo::load_dbc(a.dbc.as_deref())?;
+    if let Some(d) = a.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        bail!("--duration {d}: must be a positive number of seconds");
+    }
+    let mut cfg = demo::demo_config(&scenario, &a.bus, kind);
+    cfg.telemetry.mavlink = if a.mavlink.is_empty() {
+        vec!["udpout:127.0.0.1:14550".to_string()]
+    } else {
+        a.mavlink.clone()
+    };
+    cfg.validate(Path::new("demo"))?;
+    let duration = a.duration.unwrap_or(scenario.duration_s);
+    std::fs::create_dir_all(&a.out).with_context(|| format!("--out {}", a.out.display()))?;
+    let started = std::time::Instant::now();
+    let (summary, files) = if a.fast {
+        let r = demo::run_fast(
+            &scenario,
+            &db,
+            &cfg,
+            &FastOptions {
+                out: a.out.clone(),
+                duration_s: Some(duration),
+                figures: true,
+                can_log: true,
+                progress: None,
+            },
+            None,
+        )?;
+        (r.summary, r.files)
+    } else {
+        demo_realtime(&a, &scenario, &db, &cfg, duration)?
+    };
+    print_summary(&summary, &files, started.elapsed());
+    Ok(())
+}
+
+fn print_summary(s: &wipcar_gateway::record::Summary, files: &[PathBuf], wall: Duration) {
+    let m = &s.metrics;
+    println!();
+    println!(
+        "wipcar-gateway demo: scenario {} ({} s, seed {}), controller {}, clock {}, wall {:.2} s",
+        s.scenario,
+        s.duration_s,
+        s.seed,
+        s.controller,
+        s.timing.clock,
+        wall.as_secs_f64()
+    );
+    println!("  fell                      {}", s.fell);
+    println!("  final state               {}", s.final_state);
+    println!("  heading RMS error (t>={:.0}s) {:.4} rad", m.settle_s, m.heading_rms_error_rad);
+    println!("  heading max |error|       {:.4} rad", m.heading_max_abs_error_rad);
+    println!("  tilt RMS / max |tilt|     {:.5} / {:.5} rad", m.tilt_rms_rad, m.tilt_max_abs_rad);
+    println!("  speed max |v|             {:.3} m/s", m.speed_max_abs_mps);
+    println!("  torque max |tau|          {:.1} N m", m.torque_max_abs_nm);
+    println!("  weight norm max           {:.3}", m.weight_norm_max);
+    println!(
+        "  cycles {} at {:.1} Hz, overruns {}, latency p50/p99/max {:.1}/{:.1}/{:.1} us, jitter p99 {:.1} us",
+        s.timing.cycles,
+        s.timing.control_rate_hz,
+        s.timing.overruns,
+        s.timing.latency_us_p50,
+        s.timing.latency_us_p99,
+        s.timing.latency_us_max,
+        s.timing.jitter_us_p99
+    );
+    println!(
+        "  bus rx {} tx {} decode errors {} e2e errors {} timeouts {}",
+        s.bus.frames_rx, s.bus.frames_tx, s.bus.decode_errors, s.bus.e2e_errors, s.bus.timeouts
+    );
+    for f in &s.faults {
+        println!(
+            "  fault {} at {:.3} s: detected {} -> {}",
+            f.kind,
+            f.t,
+            f.detected_t.map_or("never".to_string(), |t| format!("at {t:.3} s")),
+            f.action
+        );
+    }
+    println!("files:");
+    for f in files {
+        println!("  {}", f.display());
+    }
+}
+
+/// Reads the simulator's truth.csv: (scenario t, truth) rows in time order.
+fn read_truth(path: &Path) -> Result<Vec<(f64, Truth)>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|x| x.trim().parse::<f64>().unwrap_or(f64::NAN))
+            .collect();
+        if v.len() < 14 {
+            bail!("{}: line {}: {} columns, expected 23", path.display(), i + 1, v.len());
+        }
+        out.push((
+            v[0],
+            Truth {
+                heading: v[1],
+                distance: v[2],
+                tilt: v[3],
+                heading_rate: v[4],
+                speed: v[5],
+                tilt_rate: v[6],
+                applied_torque: [v[9], v[10]],
+                disturbance: [v[11], v[12], v[13]],
+            },
+        ));
+    }
+    Ok(out)
+}
+
+/// Adds the truth nearest at or before each row's scenario time (rows before the release
+/// from the stand get the first truth row).
+fn merge_truth(rows: &mut [CycleRow], truth: &[(f64, Truth)]) {
+    let mut k = 0;
+    for r in rows.iter_mut() {
+        while k + 1 < truth.len() && truth[k + 1].0 <= r.t + 1e-9 {
+            k += 1;
+        }
+        r.truth = truth.get(k).map(|t| t.1);
+    }
+}
+
+fn sim_binary() -> PathBuf {
+    let exe = std::env::current_exe().ok();
+    if let Some(dir) = exe.as_ref().and_then(|e| e.parent()) {
+        let p = dir.join("wipcar-sim-ecu");
+        if p.exists() {
+            return p;
+        }
+    }
+    PathBuf::from("wipcar-sim-ecu")
+}
+
+#[allow(clippy::too_many_lines)]
+fn demo_realtime(
+    a: &DemoArgs,
+    scenario: &wipcar_sim_ecu::scenario::Scenario,
+    db: &wipcar_dbc::Database,
+    cfg: &GatewayConfig,
+    duration: f64,
+) -> Result<(wipcar_gateway::record::Summary, Vec<PathBuf>)> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let mut opts = demo::demo_core_options(scenario, cfg);
+    opts.ref_time_from_arming = true;
+    let core = demo::build_core(cfg, db, opts)?;
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let stop = Arc::new(AtomicBool::new(false));
+    signal_stop(&rt, stop.clone());
+    let sim_dir = a.out.join("sim");
+    std::fs::create_dir_all(&sim_dir)?;
+    let truth_path = sim_dir.join("truth.csv");
+    let addr: BusAddr = a.bus.parse().map_err(|e| anyhow!("--bus: {e}"))?;
+    let mut child = None;
+    let mut sim_task = None;
+    let bus = match &addr {
+        BusAddr::Inproc => {
+            let inproc = wipcar_drivers::InprocBus::new(clock.clone());
+            let vehicle = wipcar_sim_ecu::vehicle::Vehicle::with_options(
+                db,
+                scenario,
+                wipcar_sim_ecu::vehicle::VehicleOptions {
+                    hold_until_enabled: true,
+                    ..Default::default()
+                },
+            )
+            .map_err(|e| DemoError::Dbc(e.to_string()))?;
+            let truth_file: Box<dyn Write + Send> =
+                Box::new(std::io::BufWriter::new(std::fs::File::create(&truth_path)?));
+            let truth = wipcar_sim_ecu::truth::TruthWriter::new(truth_file)?;
+            let vbus = Arc::new(inproc.handle());
+            let sopts = wipcar_sim_ecu::realtime::RealtimeOptions {
+                duration: Some(Duration::from_secs_f64(duration + 0.5)),
+                stop: stop.clone(),
+                ..Default::default()
+            };
+            let c2 = clock.clone();
+            sim_task = Some(rt.spawn(async move {
+                wipcar_sim_ecu::realtime::run(vehicle, vbus, c2, Some(truth), sopts).await
+            }));
+            Arc::new(Bus::Inproc(inproc.handle()))
+        }
+        other => {
+            let sim_bus = match other {
+                BusAddr::Socketcand { host, port, .. } => format!("tcp://{host}:{port}"),
+                BusAddr::SocketCan { iface } => iface.clone(),
+                BusAddr::Inproc => unreachable!("handled above"),
+            };
+            let mut cmd = std::process::Command::new(sim_binary());
+            cmd.arg("--bus")
+                .arg(&sim_bus)
+                .arg("--duration")
+                .arg(format!("{}", duration + 0.5))
+                .arg("--out")
+                .arg(&sim_dir)
+                .stdout(std::process::Stdio::piped());
+            if let Some(s) = &a.scenario {
+                cmd.arg("--scenario").arg(s);
+            }
+            if let Some(d) = &a.dbc {
+                cmd.arg("--dbc").arg(d);
+            } else {
+                let dbc = sim_dir.join("wipcar.dbc");
+                std::fs::write(&dbc, demo::WIPCAR_DBC)?;
+                cmd.arg("--dbc").arg(&dbc);
+            }
+            let mut ch = cmd
+                .spawn()
+                .with_context(|| format!("--bus {}: cannot start {}", a.bus, sim_binary().display()))?;
+            let gw_addr = match other {
+                BusAddr::Socketcand { .. } => {
+                    let out = ch.stdout.take().ok_or_else(|| anyhow!("sim stdout"))?;
+                    let mut line = String::new();
+                    std::io::BufRead::read_line(&mut std::io::BufReader::new(out), &mut line)?;
+                    let listen = line
+                        .trim()
+                        .strip_prefix("listening ")
+                        .ok_or_else(|| anyhow!("--bus {}: wipcar-sim-ecu did not start its server ({})", a.bus, line.trim()))?
+                        .to_string();
+                    listen
+                }
+                _ => sim_bus.clone(),
+            };
+            child = Some(ch);
+            let b = open_bus_blocking(&rt, &gw_addr, clock.clone())?;
+            Arc::new(b)
+        }
+    };
+    runtime::set_filters(&*bus, &core).ok();
+    let outcome = run_realtime(
+        &rt,
+        core,
+        bus,
+        clock,
+        stop.clone(),
+        RealtimeRun {
+            duration_ref_s: Some(duration),
+            realtime: cfg.realtime,
+            status_period: 1.0,
+            progress_total: Some(duration),
+            notifier: None,
+            can_log: Some(a.out.join("can.log")),
+            keep_rows: true,
+            csv: None,
+        },
+    )?;
+    stop.store(true, Ordering::Relaxed);
+    if let Some(t) = sim_task {
+        rt.block_on(t)
+            .map_err(|e| anyhow!("simulated vehicle: {e}"))?
+            .map_err(|e| anyhow!("simulated vehicle: {e}"))?;
+    }
+    if let Some(mut ch) = child {
+        let status = ch.wait()?;
+        if !status.success() {
+            tracing::warn!(?status, "wipcar-sim-ecu exited with an error");
+        }
+        let sim_can = sim_dir.join("can.log");
+        if sim_can.exists() {
+            std::fs::copy(&sim_can, a.out.join("can.log"))?;
+        }
+    }
+    let mut rows = outcome.rows;
+    let truth = read_truth(&truth_path)?;
+    merge_truth(&mut rows, &truth);
+    let csv_path = a.out.join("run.csv");
+    let mut rec = demo::RunRecorder::new(
+        Some(&csv_path),
+        scenario.settle_s,
+        cfg.limits.fall_tilt_rad,
+        scenario.reference.speed.unwrap_or(scenario.initial.speed),
+    )?;
+    for r in &rows {
+        rec.add(r)?;
+    }
+    let metrics = rec.finish()?;
+    let core = outcome.core;
+    // The faults' times on the scenario's clock (the rows' t): time since the first arming.
+    let origin = core.ref_origin().unwrap_or_default();
+    let detected: Vec<_> = core
+        .faults()
+        .iter()
+        .filter(|d| d.cause.name() != "estop_request")
+        .map(|d| wipcar_gateway::supervisor::FaultRecord {
+            t: d.t.saturating_sub(origin),
+            ..*d
+        })
+        .collect();
+    let faults = demo::fault_entries(Some(scenario), &detected);
+    let s = demo::summary(
+        &scenario.name,
+        scenario.seed,
+        duration,
+        &core,
+        &metrics,
+        faults,
+        false,
+        outcome.final_state,
+    );
+    let dropped = outcome.counters.frames_dropped.load(Ordering::Relaxed)
+        + outcome.counters.rx_overflows.load(Ordering::Relaxed);
+    if dropped > 0 || outcome.rows_dropped > 0 {
+        tracing::warn!(dropped, rows = outcome.rows_dropped, "frames or rows dropped");
+    }
+    demo::write_summary(&a.out.join("summary.json"), &s)?;
+    let mut files = vec![a.out.join("summary.json"), csv_path, a.out.join("can.log")];
+    files.extend(demo::figures(&a.out, &format!("gateway {}", core.controller_name()))?);
+    files.push(truth_path);
+    Ok((s, files))
+}

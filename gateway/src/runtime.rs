@@ -1,0 +1,230 @@
+//! Real time: the control core on a dedicated thread, the bus I/O in tokio tasks.
+//!
+//! ```text
+//!  tokio: rx task ── bus.recv() ──▶ sync_channel(4096) ──▶ control thread: recv_timeout(deadline)
+//!         state task ── bus-off ──▶ ext channel ────────▶   core.on_frame / core.cycle
+//!                                                           bus.try_send(wheel L, wheel R, GW_STATE)
+//!                                                           on_cycle: try_send rows, try_lock telemetry
+//! ```
+//! The control thread never awaits anything and never waits for a lock: it blocks only in
+//! `recv_timeout` until the next frame or its absolute deadline, sends with the non-blocking
+//! `try_send`, and hands rows and telemetry on with `try_send`/`try_lock` (a full queue drops
+//! the row, counted, never a cycle). At the end (duration, SIGINT/SIGTERM, a closed bus) it
+//! writes zero torque + disabled motors + GW_STATE(ESTOP) with the blocking `send`, so those
+//! frames are on the bus before the process exits.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use wipcar_dbc::CanFrame;
+use wipcar_drivers::{BusState, CanBus, IdFilter, RxFrame, SharedClock};
+
+use crate::config::RealtimeConfig;
+use crate::core::{ControlCore, CycleReport, RemoteDrive};
+use crate::supervisor::{Refusal, Request, SupState};
+
+/// Depth of the frame queue between the rx task and the control thread.
+pub const FRAME_QUEUE: usize = 4096;
+
+/// Requests to the control thread from outside (signals, MAVLink, the bus-state task).
+#[derive(Debug)]
+pub enum External {
+    /// A supervisor request; the verdict goes back on the channel when given.
+    Request(Request, Option<tokio::sync::oneshot::Sender<Result<SupState, Refusal>>>),
+    /// The bus went bus-off or recovered.
+    BusOff(bool),
+    /// A remote-driving setpoint, or its release.
+    Remote(Option<RemoteDrive>),
+    /// The ground link was lost / regained.
+    LinkLost(bool),
+}
+
+/// Counters of the real-time plumbing.
+#[derive(Debug, Default)]
+pub struct RuntimeCounters {
+    /// Frames the rx task could not queue for the control thread (queue full).
+    pub frames_dropped: AtomicU64,
+    /// Receive overflows reported by the transport.
+    pub rx_overflows: AtomicU64,
+    /// Deadline cycles that started more than one period late.
+    pub late_cycles: AtomicU64,
+}
+
+/// Options of the control thread.
+pub struct ControlThreadOptions {
+    /// Stop after this long on the clock (None: until `stop`).
+    pub duration: Option<Duration>,
+    /// Set to stop (checked at least every 10 ms).
+    pub stop: Arc<AtomicBool>,
+    /// Real-time scheduling of the thread.
+    pub realtime: RealtimeConfig,
+    /// Tokio handle for the final blocking sends.
+    pub handle: tokio::runtime::Handle,
+}
+
+/// Starts the receive task: every frame of the bus into the control thread's queue.
+pub fn spawn_rx_task<B: CanBus + 'static>(
+    bus: Arc<B>,
+    frames: SyncSender<RxFrame>,
+    counters: Arc<RuntimeCounters>,
+    stop: Arc<AtomicBool>,
+) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
+            let r = tokio::time::timeout(Duration::from_millis(50), bus.recv()).await;
+            match r {
+                Err(_) => continue,
+                Ok(Ok(rx)) => match frames.try_send(rx) {
+                    Ok(()) => {}
+                    Err(TrySendError::Full(_)) => {
+                        counters.frames_dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(TrySendError::Disconnected(_)) => break,
+                },
+                Ok(Err(wipcar_drivers::Error::RxOverflow { dropped })) => {
+                    counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
+                }
+                Ok(Err(e)) => {
+                    tracing::error!(error = %e, "bus receive failed: stopping");
+                    break;
+                }
+            }
+        }
+    })
+}
+
+/// Starts the bus-state watcher: reports bus-off to the control thread (every 20 ms).
+pub fn spawn_state_task<B: CanBus + 'static>(
+    bus: Arc<B>,
+    ext: SyncSender<External>,
+    stop: Arc<AtomicBool>,
+) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        let mut off = false;
+        while !stop.load(Ordering::Relaxed) {
+            let now_off = bus.state() == BusState::BusOff;
+            if now_off != off {
+                off = now_off;
+                if off {
+                    tracing::error!("CAN bus is bus-off: torque off (fault BUS_OFF)");
+                } else {
+                    tracing::warn!("CAN bus recovered from bus-off");
+                }
+                let _ = ext.try_send(External::BusOff(off));
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+}
+
+/// Restricts the bus to the core's ids (an unrelated flood never reaches the loop).
+pub fn set_filters<B: CanBus>(bus: &B, core: &ControlCore) -> Result<(), wipcar_drivers::Error> {
+    let filters: Vec<IdFilter> = core.rx_ids().iter().map(|id| IdFilter::exact(*id)).collect();
+    bus.set_filters(&filters)
+}
+
+/// A frame channel for [`spawn_rx_task`] and [`spawn_control_thread`].
+pub fn frame_channel() -> (SyncSender<RxFrame>, Receiver<RxFrame>) {
+    sync_channel(FRAME_QUEUE)
+}
+
+/// Starts the control thread. `on_cycle` runs after every cycle on that thread and must not
+/// block (use `try_send` / `try_lock`). Returns the core when the thread ends.
+#[allow(clippy::too_many_arguments)]
+pub fn spawn_control_thread<B: CanBus + 'static>(
+    mut core: ControlCore,
+    bus: Arc<B>,
+    clock: SharedClock,
+    frames: Receiver<RxFrame>,
+    ext: Receiver<External>,
+    opts: ControlThreadOptions,
+    counters: Arc<RuntimeCounters>,
+    mut on_cycle: Box<dyn FnMut(&mut ControlCore, &CycleReport) + Send>,
+) -> std::io::Result<JoinHandle<ControlCore>> {
+    std::thread::Builder::new()
+        .name("wipcar-control".into())
+        .spawn(move || {
+            if let Err(e) = crate::realtime::setup_control_thread(&opts.realtime) {
+                tracing::error!(error = %e, "real-time set-up of the control thread failed");
+            }
+            let period = core.period();
+            let start = clock.now();
+            let end = opts.duration.map(|d| start + d);
+            core.start(start);
+            let tx_bus = bus.clone();
+            let mut sink = move |f: CanFrame| tx_bus.try_send(f).is_ok();
+            loop {
+                if opts.stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                let now = clock.now();
+                if end.is_some_and(|e| now >= e) {
+                    break;
+                }
+                while let Ok(x) = ext.try_recv() {
+                    apply_external(&mut core, now, x);
+                }
+                let deadline = core.deadline().unwrap_or(now + period);
+                let wait = deadline
+                    .saturating_sub(now)
+                    .min(Duration::from_millis(10));
+                match frames.recv_timeout(wait) {
+                    Ok(rx) => {
+                        if core.on_frame(&rx.frame, rx.timestamp) {
+                            let now = clock.now();
+                            let report = core.cycle(now, Some(rx.timestamp), &mut sink);
+                            on_cycle(&mut core, &report);
+                        }
+                    }
+                    Err(RecvTimeoutError::Timeout) => {
+                        let now = clock.now();
+                        if now >= deadline {
+                            if now.saturating_sub(deadline) > period {
+                                counters.late_cycles.fetch_add(1, Ordering::Relaxed);
+                                core.count_overrun();
+                            }
+                            let report = core.cycle(now, None, &mut sink);
+                            on_cycle(&mut core, &report);
+                        }
+                    }
+                    Err(RecvTimeoutError::Disconnected) => break,
+                }
+            }
+            // Zero torque + motors disabled + GW_STATE(ESTOP), with the blocking send: these
+            // frames are on the bus (queued to the transport) before the thread returns.
+            let handle = opts.handle.clone();
+            let now = clock.now();
+            let mut frames_out: Vec<CanFrame> = Vec::with_capacity(3);
+            core.shutdown_frames(now, &mut |f| {
+                frames_out.push(f);
+                true
+            });
+            for f in frames_out {
+                if let Err(e) = handle.block_on(bus.send(f)) {
+                    tracing::error!(error = %e, "could not send a shutdown frame");
+                }
+            }
+            tracing::info!("control thread stopped: torque zero, motors disabled");
+            core
+        })
+}
+
+fn apply_external(core: &mut ControlCore, now: Duration, x: External) {
+    match x {
+        External::Request(req, reply) => {
+            let res = core.request(now, req);
+            if let Some(r) = reply {
+                let _ = r.send(res);
+            }
+        }
+        External::BusOff(off) => core.set_bus_off(off),
+        External::Remote(sp) => core.set_remote(sp),
+        External::LinkLost(l) => core.set_link_lost(l),
+    }
+}
