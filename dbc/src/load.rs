@@ -388,11 +388,11 @@ fn build_message(
         let frame_bits = 8 * len as u64;
         let (byte_order, shift) = match s.byte_order {
             DbcByteOrder::LittleEndian => {
-                if s.start_bit + s.size > frame_bits {
+                if s.start_bit.saturating_add(s.size) > frame_bits {
                     return Err(serr(format!(
                         "bits {}..{} (Intel) do not fit the {len}-byte frame",
                         s.start_bit,
-                        s.start_bit + s.size - 1
+                        s.start_bit.saturating_add(s.size - 1)
                     )));
                 }
                 (ByteOrder::Intel, s.start_bit as u8)
@@ -400,14 +400,13 @@ fn build_message(
             DbcByteOrder::BigEndian => {
                 // Position counted from the first byte's most significant bit.
                 let msb = (s.start_bit / 8) * 8 + 7 - (s.start_bit % 8);
-                let lsb = msb + s.size - 1;
-                if s.start_bit >= 64 || lsb >= frame_bits {
+                if s.start_bit >= 64 || msb + s.size - 1 >= frame_bits {
                     return Err(serr(format!(
                         "start bit {} with {} bits (Motorola) does not fit the {len}-byte frame",
                         s.start_bit, s.size
                     )));
                 }
-                (ByteOrder::Motorola, (63 - lsb) as u8)
+                (ByteOrder::Motorola, (63 - (msb + s.size - 1)) as u8)
             }
         };
         if !s.factor.is_finite() || s.factor == 0.0 {

@@ -155,6 +155,16 @@ fn semantic_errors_name_line_message_and_signal() {
             &["signal S", "0 bits"],
         ),
         (
+            "BO_ 1 A: 8 TX\n SG_ S : 18446744073709551615|8@1+ (1,0) [0|0] \"\" RX\n",
+            10,
+            &["signal S", "(Intel) do not fit"],
+        ),
+        (
+            "BO_ 1 A: 8 TX\n SG_ S : 18446744073709551615|8@0+ (1,0) [0|0] \"\" RX\n",
+            10,
+            &["signal S", "(Motorola) does not fit"],
+        ),
+        (
             "BO_ 1 A: 8 TX\n\nBA_DEF_ BO_ \"E2EDataID\" INT 0 100000;\nBA_ \"E2EDataID\" BO_ 1 70000;\n",
             9,
             &["message A", "E2EDataID", "0..=65535"],

@@ -50,6 +50,7 @@ fn edit() -> impl Strategy<Value = Edit> {
                 Just("64".to_owned()),
                 Just("65".to_owned()),
                 Just("4294967295".to_owned()),
+                Just("18446744073709551615".to_owned()),
                 Just("99999999999999999999".to_owned()),
                 Just("1e309".to_owned()),
                 Just("2048".to_owned()),
