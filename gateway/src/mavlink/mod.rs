@@ -10,6 +10,7 @@
 //!   requests and notices out). Testable alone, drivable in virtual time.
 //! - [`service`]: the tokio driver ([`MavlinkService`]) with the [`link`]s (udpout, udpin,
 //!   tcpin with fan-out to many clients, serial) and the [`tlog`] writer.
+//! - [`bridge`]: the mapping to the gateway's supervisor and control core (ready-made glue).
 //! - [`params`], [`streams`], [`telemetry`], [`frame`], [`endpoint`]: one concept each.
 //!
 //! # Integration points (for the gateway)
@@ -53,6 +54,7 @@
 //!   MANUAL_CONTROL and SET_POSITION_TARGET_LOCAL_NED are refused and counted; only signed GCS
 //!   heartbeats keep the link alive. Reads (parameter lists, heartbeats) stay open.
 
+pub mod bridge;
 pub mod core;
 pub mod endpoint;
 pub mod frame;
