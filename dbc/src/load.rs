@@ -400,7 +400,7 @@ fn build_message(
             DbcByteOrder::BigEndian => {
                 // Position counted from the first byte's most significant bit.
                 let msb = (s.start_bit / 8) * 8 + 7 - (s.start_bit % 8);
-                if s.start_bit >= 64 || msb + s.size - 1 >= frame_bits {
+                if s.start_bit >= 64 || msb + s.size > frame_bits {
                     return Err(serr(format!(
                         "start bit {} with {} bits (Motorola) does not fit the {len}-byte frame",
                         s.start_bit, s.size
