@@ -13,7 +13,7 @@ fn positions(start: u64, len: u64, motorola: bool) -> Vec<u64> {
         let mut v = Vec::new();
         for _ in 0..len {
             v.push(p);
-            p = if p % 8 == 0 { p + 15 } else { p - 1 };
+            p = if p.is_multiple_of(8) { p + 15 } else { p - 1 };
         }
         v
     } else {
