@@ -562,3 +562,46 @@ fn build_message(
         }),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn source_index_finds_definitions() {
+        let text = "VERSION \"\"\n\nBO_ 10 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n\nBO_ 2147483659 B: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\nVAL_ 10 S 0 \"Z\" ;\n";
+        let idx = SourceIndex::new(text);
+        assert_eq!(idx.message_line("A"), Some(3));
+        assert_eq!(idx.message_line("B"), Some(6));
+        assert_eq!(idx.signal_line("A", "S"), Some(4));
+        assert_eq!(idx.signal_line("B", "S"), Some(7));
+        assert_eq!(
+            idx.signal_line("B", "NOPE"),
+            Some(6),
+            "falls back to the message"
+        );
+        assert_eq!(idx.ref_line("VAL_", MessageId::Standard(10), "S"), Some(8));
+        assert_eq!(idx.ref_line("VAL_", MessageId::Extended(11), "S"), None);
+        assert_eq!(idx.token_line("2147483659"), Some(6));
+        assert_eq!(idx.messages["B"][0].1, "2147483659");
+    }
+
+    #[test]
+    fn pest_errors_become_line_and_column() {
+        let text = "VERSION \"\"\nBO_ 1 A: 8 TX\n SG_ S : x|8@1+ (1,0) [0|0] \"\" RX\n";
+        let e = compile(text, "f.dbc").expect_err("bad start bit");
+        match e {
+            LoadError::Syntax {
+                origin,
+                line,
+                column,
+                reason,
+            } => {
+                assert_eq!((origin.as_str(), line), ("f.dbc", 3));
+                assert!(column >= 2, "column {column}");
+                assert!(reason.contains("SG_ S : x|8"), "{reason}");
+            }
+            other => panic!("expected a syntax error, got {other:?}"),
+        }
+    }
+}
