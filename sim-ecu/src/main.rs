@@ -52,7 +52,8 @@ struct Args {
     /// Seed of the measurement noise (default: the scenario's).
     #[arg(long)]
     seed: Option<u64>,
-    /// Run length in seconds (default: the scenario's duration_s; 0 = until SIGINT/SIGTERM).
+    /// Run length in seconds of scenario time, i.e. after the release from the stand (default:
+    /// the scenario's duration_s; 0 = until SIGINT/SIGTERM).
     #[arg(long)]
     duration: Option<f64>,
     /// Write truth.csv (ground truth) and can.log (candump -l of the bus) into DIR.

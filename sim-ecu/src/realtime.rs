@@ -41,7 +41,8 @@ pub enum RealtimeError {
 /// Options of a real-time run.
 #[derive(Debug, Clone)]
 pub struct RealtimeOptions {
-    /// Stop at this vehicle time (None: run until `stop` is set).
+    /// Stop at this scenario time (None: run until `stop` is set). Time on the stand
+    /// ([`crate::vehicle::VehicleOptions::hold_until_enabled`]) does not count.
     pub duration: Option<Duration>,
     /// Set to stop the run (checked at every wake-up, at least every `max_sleep`).
     pub stop: Arc<AtomicBool>,
@@ -115,7 +116,7 @@ fn run_blocking<B: CanBus>(
             break;
         }
         let due = vehicle.next_due();
-        if end.is_some_and(|e| due > e) {
+        if end.is_some_and(|e| vehicle.scenario_time_at(due) > e) {
             break;
         }
         // Sleep (bounded, so stop requests are seen), then spin to the due time.

@@ -518,6 +518,21 @@ impl Vehicle {
         Duration::from_nanos(self.plant_ns)
     }
 
+    /// The scenario time that bus time `bus` corresponds to (0 while held on the stand; equal
+    /// to `bus` unless the vehicle was held).
+    pub fn scenario_time_at(&self, bus: Duration) -> Duration {
+        if self.holding {
+            Duration::ZERO
+        } else {
+            Duration::from_nanos(self.scenario_ns(bus.as_nanos() as u64))
+        }
+    }
+
+    /// True while the vehicle waits on its stand ([`VehicleOptions::hold_until_enabled`]).
+    pub fn is_held(&self) -> bool {
+        self.holding
+    }
+
     /// The plant step.
     pub fn plant_step(&self) -> Duration {
         Duration::from_nanos(self.step_ns)

@@ -24,6 +24,15 @@ for s in scenarios/paper.toml scenarios/faults-*.toml; do
 done
 [ "${#runs[@]}" -ge 8 ] || { echo "50-sim: expected the paper and 7 fault scenarios, got ${#runs[@]}" >&2; exit 1; }
 timeout 600 "$PY" tests/python/sim_candump_decode.py dbc/wipcar.dbc "${runs[@]}"
+# Determinism of the binary: the same scenario and seed give byte-identical logs; another seed not.
+"$SIM" --fast --scenario scenarios/paper.toml --out "$OUT/paper-again" >/dev/null
+cmp "$OUT/paper/can.log" "$OUT/paper-again/can.log"
+cmp "$OUT/paper/truth.csv" "$OUT/paper-again/truth.csv"
+"$SIM" --fast --scenario scenarios/paper.toml --seed 2 --out "$OUT/paper-seed2" >/dev/null
+if cmp -s "$OUT/paper/can.log" "$OUT/paper-seed2/can.log"; then
+  echo "50-sim: --seed 2 gave the same can.log as seed 1" >&2; exit 1
+fi
+echo "50-sim: two --fast runs of paper.toml: identical can.log and truth.csv; --seed 2 differs"
 # python-can's socketcand client joins the real-time binary, decodes its frames and commands a
 # motor with an independent (Python) E2E implementation.
 timeout 120 "$PY" tests/python/sim_socketcand_client.py "$SIM" dbc/wipcar.dbc scenarios/paper.toml
