@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # Stage 30, wipcar-drivers: python-can's socketcand client against our socketcand server
 # (frames both ways, a Rust peer on the in-process bus, a burst, a candump log decoded by
-# cantools). The Rust tests of the crate run in the nextest step; the SocketCAN tests run in
-# the vcan VM stage (90).
+# cantools, a can-utils candump file replayed over tcp:// by the candump_replay example).
+# The Rust tests of the crate run in the nextest step; the SocketCAN tests run in the vcan VM
+# stage (90).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${WIPCAR_PYTHON:-.venv/bin/python}
 "$PY" -c 'import can, cantools' || { echo "30-drivers: python-can/cantools missing in $PY" >&2; exit 1; }
-cargo build -p wipcar-drivers --example socketcand_server --locked --quiet
+cargo build -p wipcar-drivers --example socketcand_server --example candump_replay --locked --quiet
 TARGET=${CARGO_TARGET_DIR:-target}
 SERVER="$TARGET/debug/examples/socketcand_server"
-[ -x "$SERVER" ] || { echo "30-drivers: $SERVER was not built" >&2; exit 1; }
-timeout 300 "$PY" tests/python/drivers_socketcand.py "$SERVER" dbc/wipcar.dbc
+REPLAY="$TARGET/debug/examples/candump_replay"
+for b in "$SERVER" "$REPLAY"; do [ -x "$b" ] || { echo "30-drivers: $b was not built" >&2; exit 1; }; done
+timeout 300 "$PY" tests/python/drivers_socketcand.py "$SERVER" dbc/wipcar.dbc "$REPLAY" \
+  drivers/tests/fixtures/can-utils.log

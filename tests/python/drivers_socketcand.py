@@ -1,6 +1,6 @@
 """python-can's socketcand client against wipcar-drivers' socketcand server.
 
-Usage: python drivers_socketcand.py SERVER_BINARY DBC_FILE
+Usage: python drivers_socketcand.py SERVER_BINARY DBC_FILE REPLAY_BINARY CANDUMP_FIXTURE
 
 Starts the server (example `socketcand_server`: 127.0.0.1, port 0, with the in-process
 responder and a candump log), reads the port it reports, then checks with two python-can
@@ -10,6 +10,8 @@ responder and a candump log), reads the port it reports, then checks with two py
   * the Rust responder on the in-process bus answers each request frame (both directions
     through the server, ordered);
   * 2,000 frames in a burst arrive complete and in order;
+  * the `candump_replay` example replays a can-utils candump file onto the server over
+    tcp:// (Bus::open + Replayer in another process) and python-can receives its frames;
   * the server's candump log is accepted by cantools' `decode` and decodes a DBC message
     encoded here by cantools to the same values.
 Prints "N passed, N failed" and exits non-zero on any failure.
@@ -56,7 +58,7 @@ def same_frame(got, want):
 
 
 def main():
-    server_bin, dbc_path = sys.argv[1], sys.argv[2]
+    server_bin, dbc_path, replay_bin, fixture = sys.argv[1:5]
     tmp = tempfile.mkdtemp(prefix="wipcar-socketcand-")
     log_path = os.path.join(tmp, "bus.log")
     server = subprocess.Popen(
@@ -125,10 +127,25 @@ def main():
         assert bytes(got.data) == data
         pedals_values = msg.decode(data, decode_choices=False)
 
+    def replay_a_can_utils_log():
+        out = subprocess.run(
+            [replay_bin, fixture, f"tcp://{host}:{port}/can0", "--fast", "--iface", "vcan0"],
+            capture_output=True, text=True, timeout=60,
+        )
+        assert out.returncode == 0, out.stderr
+        assert "sent 5 frames, skipped 3 lines" in out.stdout, out.stdout
+        want = [(0x080, False, "a3105a00f4ff0200"), (0x081, False, "5c10a60f00000000"),
+                (0x120, False, "1d2204001d000a0a"), (0x1ABCDEF0, True, "deadbeef"), (0x7FF, False, "")]
+        for bus in (a, b):
+            for wid, ext, data in want:
+                got = recv(bus, f"replayed {wid:#x}")
+                assert (got.arbitration_id, got.is_extended_id, bytes(got.data).hex()) == (wid, ext, data), got
+
     check("frames pass between two python-can clients, never echoed", a_to_b)
     check("rust responder on the in-process bus answers through the server", rust_responder_answers)
     check("2000-frame burst arrives complete and in order", burst_2000_in_order)
     check("a DBC frame encoded by cantools crosses the bus unchanged", dbc_frame_through_bus)
+    check("a can-utils candump file replays onto the server over tcp://", replay_a_can_utils_log)
 
     a.shutdown()
     b.shutdown()
@@ -138,8 +155,8 @@ def main():
     def log_decodes_in_cantools():
         with open(log_path) as f:
             lines = f.read().splitlines()
-        # every frame above: 4 + 1 + 32 + 2000 + 1
-        assert len(lines) == 4 + 1 + 32 + 2000 + 1, len(lines)
+        # every frame above: 4 + 1 + 32 + 2000 + 1 + 5 replayed
+        assert len(lines) == 4 + 1 + 32 + 2000 + 1 + 5, len(lines)
         assert lines[0].endswith(" can0 123#11223344"), lines[0]
         pedal_lines = [l for l in lines if " can0 200#" in l]
         assert len(pedal_lines) == 1, pedal_lines

@@ -29,12 +29,20 @@ pub const TX_CAPACITY: usize = 4096;
 /// How long each handshake step may take.
 pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// What the writer task is asked to do.
+#[derive(Debug)]
+enum Outgoing {
+    Frame(CanFrame),
+    /// Answer once everything queued before has been written to the socket.
+    Flush(tokio::sync::oneshot::Sender<()>),
+}
+
 /// A connection to a socketcand server (ours or the real daemon), in raw mode.
 #[derive(Debug)]
 pub struct SocketcandClient {
     peer: String,
     rx: Arc<RxQueue>,
-    tx: mpsc::Sender<CanFrame>,
+    tx: mpsc::Sender<Outgoing>,
     reader: JoinHandle<()>,
     writer: JoinHandle<()>,
 }
@@ -151,6 +159,17 @@ impl SocketcandClient {
     pub fn peer(&self) -> &str {
         &self.peer
     }
+
+    /// Wait until every frame sent so far has been written to the TCP socket.
+    pub async fn flush(&self) -> Result<(), Error> {
+        let closed = || Error::Closed(format!("socketcand {}: writer stopped", self.peer));
+        let (done, wait) = tokio::sync::oneshot::channel();
+        self.tx
+            .send(Outgoing::Flush(done))
+            .await
+            .map_err(|_| closed())?;
+        wait.await.map_err(|_| closed())
+    }
 }
 
 async fn read_loop(
@@ -198,27 +217,34 @@ async fn read_loop(
 
 async fn write_loop(
     mut write: OwnedWriteHalf,
-    mut frames: mpsc::Receiver<CanFrame>,
+    mut queue: mpsc::Receiver<Outgoing>,
     rx: Arc<RxQueue>,
     peer: String,
 ) {
     let mut text = String::with_capacity(64 * 1024);
-    while let Some(first) = frames.recv().await {
+    let mut flushes = Vec::new();
+    while let Some(first) = queue.recv().await {
         text.clear();
-        proto::write_send(&mut text, &first);
-        let mut n = 1;
-        while n < 1024 {
-            match frames.try_recv() {
-                Ok(f) => {
-                    proto::write_send(&mut text, &f);
-                    n += 1;
-                }
-                Err(_) => break,
+        let mut next = Some(first);
+        let mut n = 0;
+        while let Some(item) = next.take() {
+            match item {
+                Outgoing::Frame(f) => proto::write_send(&mut text, &f),
+                Outgoing::Flush(done) => flushes.push(done),
+            }
+            n += 1;
+            if n < 1024 {
+                next = queue.try_recv().ok();
             }
         }
-        if let Err(e) = write.write_all(text.as_bytes()).await {
+        if !text.is_empty()
+            && let Err(e) = write.write_all(text.as_bytes()).await
+        {
             rx.close(format!("socketcand {peer}: write: {e}"));
             return;
+        }
+        for done in flushes.drain(..) {
+            let _ = done.send(());
         }
     }
     let _ = write.shutdown().await;
@@ -233,7 +259,7 @@ impl CanBus for SocketcandClient {
             )));
         }
         self.tx
-            .send(frame)
+            .send(Outgoing::Frame(frame))
             .await
             .map_err(|_| Error::Closed(format!("socketcand {}: writer stopped", self.peer)))?;
         self.rx.count_tx();
@@ -247,7 +273,7 @@ impl CanBus for SocketcandClient {
                 self.peer
             )));
         }
-        match self.tx.try_send(frame) {
+        match self.tx.try_send(Outgoing::Frame(frame)) {
             Ok(()) => {
                 self.rx.count_tx();
                 Ok(())
