@@ -617,6 +617,61 @@ impl E2eReceiver {
     }
 }
 
+/// Receivers for a set of messages, with opendbc's `can_valid`: true only while every
+/// monitored message is valid. Frames are dispatched by id (a linear scan over a few ids).
+#[derive(Debug, Clone)]
+pub struct E2eMonitor {
+    ids: Vec<CanId>,
+    receivers: Vec<E2eReceiver>,
+}
+
+impl E2eMonitor {
+    /// Monitors the named messages of `db`, each with `config`.
+    pub fn new(
+        db: &crate::Database,
+        messages: &[&str],
+        config: E2eConfig,
+    ) -> Result<Self, LookupError> {
+        let mut ids = Vec::with_capacity(messages.len());
+        let mut receivers = Vec::with_capacity(messages.len());
+        for name in messages {
+            let codec = db.message(name)?;
+            ids.push(codec.id());
+            receivers.push(E2eReceiver::new(codec, config)?);
+        }
+        Ok(E2eMonitor { ids, receivers })
+    }
+
+    /// Checks a frame of a monitored message; returns its index (order of `messages`) and the
+    /// result, or `None` for an id not monitored.
+    pub fn check(&mut self, frame: &CanFrame, now: Duration) -> Option<(usize, E2eCheck)> {
+        let i = self.ids.iter().position(|id| *id == frame.id())?;
+        Some((i, self.receivers[i].check(frame, now)))
+    }
+
+    /// Applies the timeouts at `now` to every receiver.
+    pub fn poll(&mut self, now: Duration) {
+        for r in &mut self.receivers {
+            r.poll(now);
+        }
+    }
+
+    /// True when every monitored message is valid at `now` (see [`E2eReceiver::is_valid`]).
+    pub fn can_valid(&self, now: Duration) -> bool {
+        self.receivers.iter().all(|r| r.is_valid(now))
+    }
+
+    /// The receiver of message `index`.
+    pub fn receiver(&self, index: usize) -> Option<&E2eReceiver> {
+        self.receivers.get(index)
+    }
+
+    /// All receivers, in the order of `messages`.
+    pub fn receivers(&self) -> &[E2eReceiver] {
+        &self.receivers
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

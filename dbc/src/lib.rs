@@ -54,6 +54,8 @@ mod load;
 
 pub use codec::{ByteOrder, MessageCodec, Multiplex, SignalCodec, ValueKind};
 pub use database::Database;
-pub use e2e::{E2eCheck, E2eConfig, E2eLayout, E2eReceiver, E2eSender, E2eState, E2eStats};
+pub use e2e::{
+    E2eCheck, E2eConfig, E2eLayout, E2eMonitor, E2eReceiver, E2eSender, E2eState, E2eStats,
+};
 pub use error::{DecodeError, EncodeError, Error, LoadError, LookupError};
 pub use frame::{CanFrame, CanId, FrameError};

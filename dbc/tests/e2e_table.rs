@@ -300,3 +300,42 @@ fn messages_without_e2e_fields_are_refused_by_name() {
         "a refused frame does not use a counter"
     );
 }
+
+#[test]
+fn monitor_is_can_valid_only_while_every_message_is() {
+    let db = common::wipcar();
+    let names = ["IMU_TILT", "IMU_YAW", "WHEEL_L_STATUS"];
+    let mut mon = wipcar_dbc::E2eMonitor::new(&db, &names, E2eConfig::default()).unwrap();
+    let mut txs: Vec<(MessageCodec, E2eSender)> = names
+        .iter()
+        .map(|n| {
+            let c = db.message(n).unwrap().clone();
+            let s = E2eSender::new(&c).unwrap();
+            (c, s)
+        })
+        .collect();
+    let mut send = |mon: &mut wipcar_dbc::E2eMonitor, which: &[usize], t: Duration| {
+        for &i in which {
+            let (c, tx) = &mut txs[i];
+            let mut f = c.encode(&c.initial_values()).unwrap();
+            tx.protect(&mut f).unwrap();
+            assert_eq!(mon.check(&f, t), Some((i, OK)));
+        }
+    };
+    assert!(!mon.can_valid(Duration::ZERO), "nothing received yet");
+    send(&mut mon, &[0, 1, 2], Duration::from_millis(0));
+    send(&mut mon, &[0, 1, 2], Duration::from_millis(2));
+    assert!(mon.can_valid(Duration::from_millis(2)));
+    // WHEEL_L_STATUS falls silent: after 10 ms the whole set is no longer valid.
+    for k in 2..10u64 {
+        send(&mut mon, &[0, 1], Duration::from_millis(2 * k));
+    }
+    assert!(mon.can_valid(Duration::from_millis(12)));
+    assert!(!mon.can_valid(Duration::from_millis(13)));
+    mon.poll(Duration::from_millis(13));
+    assert!(mon.receiver(2).unwrap().timed_out());
+    assert_eq!(mon.receiver(0).unwrap().state(), Valid);
+    let other = CanFrame::new(CanId::Standard(0x200), &[0; 8]).unwrap();
+    assert_eq!(mon.check(&other, Duration::from_millis(14)), None);
+    assert!(wipcar_dbc::E2eMonitor::new(&db, &["NOPE"], E2eConfig::default()).is_err());
+}
