@@ -4,7 +4,10 @@
 //! Holding the body at a forward tilt alpha_d makes the car accelerate at about g tan(alpha_d), so
 //! a PI on the speed error whose output is the tilt reference drives the speed to its reference;
 //! the inner (tilt) loop stays the one that balances. Output clamped to +-`max_tilt`, slewed at
-//! most `max_tilt_rate`, with conditional integration (no wind-up while clamped).
+//! most `max_tilt_rate`, with conditional integration (no wind-up while clamped); the measured
+//! speed is low-pass filtered first (wheel-speed noise would otherwise shake the tilt reference).
+//! Defaults: kp = 0.1 rad per m/s, ki = 0.04 rad per m, so the speed loop (v_dot ~ g alpha_d) has
+//! its poles at about omega = sqrt(g ki) = 0.63 rad/s with damping g kp / (2 omega) = 0.78.
 
 use crate::error::{ConfigError, non_negative, positive};
 use crate::types::Reference;
@@ -22,15 +25,18 @@ pub struct SpeedLoopConfig {
     pub max_tilt: f64,
     /// Bound on the tilt reference's rate, rad/s.
     pub max_tilt_rate: f64,
+    /// Time constant of the first-order filter on the measured speed, s (0 = none).
+    pub speed_filter_s: f64,
 }
 
 impl Default for SpeedLoopConfig {
     fn default() -> Self {
         SpeedLoopConfig {
-            kp: 0.05,
-            ki: 0.01,
+            kp: 0.1,
+            ki: 0.04,
             max_tilt: 0.1,
             max_tilt_rate: 0.2,
+            speed_filter_s: 0.2,
         }
     }
 }
@@ -42,6 +48,7 @@ pub struct SpeedLoop {
     integral: f64,
     tilt: f64,
     tilt_rate: f64,
+    speed: Option<f64>,
 }
 
 impl SpeedLoop {
@@ -51,11 +58,13 @@ impl SpeedLoop {
         non_negative("speed.ki", cfg.ki)?;
         positive("speed.max_tilt", cfg.max_tilt)?;
         positive("speed.max_tilt_rate", cfg.max_tilt_rate)?;
+        non_negative("speed.speed_filter_s", cfg.speed_filter_s)?;
         Ok(SpeedLoop {
             cfg,
             integral: 0.0,
             tilt: 0.0,
             tilt_rate: 0.0,
+            speed: None,
         })
     }
 
@@ -69,6 +78,13 @@ impl SpeedLoop {
         dt: f64,
     ) -> Reference {
         let c = self.cfg;
+        let speed = match self.speed {
+            Some(prev) if c.speed_filter_s > 0.0 => {
+                prev + dt / (c.speed_filter_s + dt) * (speed - prev)
+            }
+            _ => speed,
+        };
+        self.speed = Some(speed);
         let err = speed_ref - speed;
         let unclamped = c.kp * err + c.ki * (self.integral + err * dt);
         // Integrate only while the output is not pushing further into its bound.
@@ -95,6 +111,7 @@ impl SpeedLoop {
         self.integral = 0.0;
         self.tilt = 0.0;
         self.tilt_rate = 0.0;
+        self.speed = None;
     }
 }
 

@@ -44,8 +44,8 @@ enum Command {
         rate: f64,
     },
     /// Robustness sweep without retuning: payload 30..120 kg, com 0.6..1.4 m, disturbance x0..3,
-    /// noise 0..10 %; one factor at a time around the paper's values, plus the corners
-    /// (`--full`: the whole 4 x 3 x 3 x 3 grid).
+    /// noise 0..10 %; one factor at a time around the paper's values, the corners, and a few
+    /// cases beyond those ranges (`--full`: the whole 4 x 3 x 3 x 3 grid).
     Sweep {
         /// Scenario file (default: the embedded scenarios/paper.toml).
         #[arg(long)]
@@ -195,6 +195,28 @@ fn sweep_cases(base: &Scenario, full: bool) -> Vec<SweepCase> {
                 });
             }
         }
+    }
+    // Beyond the brief's ranges, to show where each controller's margin ends.
+    for disturbance in [10.0, 30.0, 100.0, 300.0] {
+        cases.push(SweepCase {
+            disturbance,
+            ..nominal
+        });
+    }
+    for noise in [0.2, 0.3, 0.5] {
+        cases.push(SweepCase { noise, ..nominal });
+    }
+    for payload_mass in [200.0, 300.0] {
+        cases.push(SweepCase {
+            payload_mass,
+            ..nominal
+        });
+    }
+    for com_length in [0.3, 2.0, 3.0] {
+        cases.push(SweepCase {
+            com_length,
+            ..nominal
+        });
     }
     let mut unique: Vec<SweepCase> = Vec::new();
     for c in cases {
