@@ -38,8 +38,9 @@
 //! 4. **Start/stop.** `MavlinkService::start(&cfg, table, feed, cmd_tx).await?` inside the
 //!    tokio runtime; [`MavlinkService::warnings`] for the terminal; [`MavlinkService::stats`]
 //!    for summary.json; [`MavlinkService::shutdown`] flushes the tlog.
-//! 5. **Virtual time** (`demo --fast`): drive a [`Core`] directly — `tick(t, &snapshot, &mut
-//!    fx)` each cycle, write every [`Effect::Send`] with [`tlog::record`] at the virtual time.
+//! 5. **Virtual time** (`demo --fast`): [`offline::TlogRecorder`] — `cycle(&snapshot)` each
+//!    cycle, `write(out/telemetry.tlog)` at the end: the default streams and STATUSTEXTs at the
+//!    virtual time (it drives a [`Core`] directly, no links).
 //!
 //! `examples/mavlink_fake_vehicle.rs` is a complete, small integration (synthetic 500 Hz loop,
 //! toy supervisor) the pymavlink and MAVProxy tests run against.
@@ -60,6 +61,7 @@ pub mod endpoint;
 pub mod frame;
 pub mod interface;
 pub mod link;
+pub mod offline;
 pub mod params;
 pub mod service;
 pub mod streams;

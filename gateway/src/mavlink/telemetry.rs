@@ -168,7 +168,7 @@ pub fn local_position(s: &TelemetrySnapshot) -> MavMessage {
     })
 }
 
-/// ACTUATOR_OUTPUT_STATUS: actuator[0] = left torque, [1] = right torque, N m.
+/// ACTUATOR_OUTPUT_STATUS: `actuator[0]` = left torque, `actuator[1]` = right torque, N m.
 pub fn actuator_output(s: &TelemetrySnapshot) -> MavMessage {
     let mut actuator = [0.0f32; 32];
     actuator[0] = s.torque_left as f32;
