@@ -167,6 +167,18 @@ def check_bench(root: Path, res: Path, out: list[str]) -> str:
         f"bench candump.log: {len(frames)} frames over {span:.1f} s decode with cantools, E2E ok; "
         + ", ".join(f"{k}={v}" for k, v in sorted(counts.items()))
     )
+    # Nothing lost between the senders and the independent recorder: candump's count is the sum
+    # of what the gateway and the simulated vehicle say they sent.
+    sim_txt = (d / "sim-ecu.txt").read_text() if (d / "sim-ecu.txt").is_file() else ""
+    m = re.findall(r"frames_tx=(\d+)", sim_txt)
+    gw_tx = s.get("bus", {}).get("frames_tx")
+    if m and isinstance(gw_tx, int):
+        sent = int(m[-1]) + gw_tx
+        out.append(f"bench: sim-ecu sent {m[-1]}, gateway sent {gw_tx}, candump recorded {len(frames)}")
+        if len(frames) != sent:
+            problems.append(f"candump recorded {len(frames)} frames, the senders counted {sent}")
+    else:
+        problems.append("no frames_tx count from wipcar-sim-ecu (sim-ecu.txt) or the gateway (summary.json)")
     unseen = sorted(m.name for m in db.messages if m.name not in counts)
     if unseen:
         problems.append(f"candump log has no {', '.join(unseen)}")

@@ -259,7 +259,7 @@ if [ -n "$GUEST_TESTS" ]; then
   stamp "booting the guest (qemu-system-x86_64 -accel tcg, timeout ${TIMEOUT}s)"
   boot_start=$(date +%s)
   set +e
-  timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 -accel tcg -smp 2 -m 1024 \
+  timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 -accel tcg,thread=multi -smp 2 -m 1024 \
     -nographic -no-reboot -nodefaults \
     -kernel "$KDIR/vmlinuz" -initrd "$STAGE/initramfs.cpio" \
     -append "console=ttyS0 quiet loglevel=3 panic=-1 rdinit=/init" \

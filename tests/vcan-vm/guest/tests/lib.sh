@@ -10,10 +10,11 @@ wait_for() {
 }
 
 # start_candump DIR: can-utils' candump -l on vcan0 as an independent recorder, writing its
-# candump-<date>.log in DIR; returns once the log file exists (candump has bound its socket).
+# candump-<date>.log in DIR (-r: an 8 MiB socket buffer, so a stalled emulated CPU does not make
+# it drop frames); returns once the log file exists (candump has bound its socket).
 start_candump() {
   mkdir -p "$1/candump"
-  ( cd "$1/candump" && exec candump -l vcan0 ) &
+  ( cd "$1/candump" && exec candump -l -r 8388608 vcan0 ) &
   CANDUMP_PID=$!
   _i=0
   until ls "$1"/candump/candump-*.log >/dev/null 2>&1; do
