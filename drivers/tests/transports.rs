@@ -365,3 +365,38 @@ async fn receive_own_is_an_open_option() {
     assert_eq!(me.recv().await.unwrap().frame, f);
     assert_eq!(me.status().tx_frames, 1);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_slow_tcp_reader_is_told_about_lost_frames() {
+    let (bus, _server, port) = server().await;
+    let c = SocketcandClient::connect_with("127.0.0.1", port, "can0", MonotonicClock::shared(), 16)
+        .await
+        .unwrap();
+    let h = bus.handle();
+    for i in 0..100u8 {
+        h.send(CanFrame::new(CanId::Standard(0x77), &[i]).unwrap())
+            .await
+            .unwrap();
+    }
+    // wait for the client's reader to have handled all 100 (16 kept, 84 counted as lost)
+    tokio::time::timeout(Duration::from_secs(10), async {
+        while c.status().rx_overflows < 84 {
+            tokio::task::yield_now().await;
+        }
+    })
+    .await
+    .expect("the reader processes the frames");
+    match c.try_recv() {
+        Err(Error::RxOverflow { dropped }) => assert_eq!(dropped, 84),
+        other => panic!("loss must be reported first, got {other:?}"),
+    }
+    for i in 0..16u8 {
+        assert_eq!(
+            c.try_recv().unwrap().unwrap().frame.data(),
+            &[i],
+            "the oldest frames are kept"
+        );
+    }
+    assert_eq!(c.try_recv().unwrap(), None);
+    assert_eq!(c.status().rx_overflows, 84);
+}
