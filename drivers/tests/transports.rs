@@ -400,3 +400,31 @@ async fn a_slow_tcp_reader_is_told_about_lost_frames() {
     assert_eq!(c.try_recv().unwrap(), None);
     assert_eq!(c.status().rx_overflows, 84);
 }
+
+#[tokio::test(flavor = "current_thread")]
+async fn the_server_reports_its_own_overflow_to_the_client() {
+    // current_thread: the burst below runs without yielding, so the server's per-client queue
+    // (capacity 8) must overflow, deterministically.
+    let bus = InprocBus::with_capacity(MonotonicClock::shared(), 8);
+    let _server = SocketcandServer::bind("127.0.0.1:0", bus.clone(), "can0")
+        .await
+        .unwrap();
+    let port = _server.local_addr().port();
+    let (mut s, _) = raw_session(port).await;
+    s.write_all(b"< open can0 >< rawmode >").await.unwrap();
+    read_until(&mut s, "< ok >< ok >").await;
+    let h = bus.handle();
+    for i in 0..100u8 {
+        h.try_send(CanFrame::new(CanId::Standard(0x55), &[i]).unwrap())
+            .unwrap();
+    }
+    // the 8 frames that fit (0..=7) arrive, and the loss of the other 92 is reported as a
+    // controller-problem error frame (before them: the loss is reported at the next read)
+    let got = read_until(&mut s, " 07 >").await;
+    assert_eq!(got.matches("< frame 055 ").count(), 8, "{got}");
+    assert!(got.starts_with("< error 004 "), "{got}");
+    assert!(
+        !got.contains(" 08 >"),
+        "frames beyond the queue were dropped: {got}"
+    );
+}
