@@ -322,10 +322,13 @@ def main():
 
     pump(2.5)
     check(any(x.get_type() == "HEARTBEAT" for x in msgs), "HEARTBEAT over the serial link")
+    # garbage, a truncated frame and a fake long header first: the link must survive them
+    junk = bytes(range(256)) + b"\xfd\x09\x00\x00" + b"\xfd\xff" + bytes(300)
+    os.write(master, junk)
     os.write(master, parser.param_request_read_encode(1, 1, b"LIM_SPEED", -1).pack(parser))
     pump(1.0)
     check(any(x.get_type() == "PARAM_VALUE" and x.param_id == "LIM_SPEED" for x in msgs),
-          "PARAM_VALUE answered over the serial link")
+          "PARAM_VALUE answered over the serial link (after garbage on it)")
     v.stop()
     os.close(master)
     os.close(slave)

@@ -119,6 +119,24 @@ pub struct MavlinkStats {
     pub notices_dropped: u64,
 }
 
+/// The warnings for endpoints reachable from other machines (non-loopback address, serial
+/// radio) when no signing key is configured.
+pub fn exposure_warnings(endpoints: &[Endpoint], signed: bool) -> Vec<String> {
+    if signed {
+        return Vec::new();
+    }
+    endpoints
+        .iter()
+        .filter(|ep| !ep.is_local_only())
+        .map(|ep| {
+            format!(
+                "MAVLink endpoint {ep} is reachable from other machines without signing: \
+                 anyone there can arm and command the vehicle; configure mavlink key_file"
+            )
+        })
+        .collect()
+}
+
 /// Capacity of the ground-command queue to the gateway.
 pub const COMMAND_QUEUE: usize = 32;
 
@@ -184,16 +202,9 @@ impl MavlinkService {
             .as_deref()
             .map(SigningKey::from_file)
             .transpose()?;
-        let mut warnings = Vec::new();
-        for ep in &endpoints {
-            if key.is_none() && !ep.is_local_only() {
-                let w = format!(
-                    "MAVLink endpoint {ep} is reachable from other machines without signing: \
-                     anyone there can arm and command the vehicle; configure mavlink key_file"
-                );
-                tracing::warn!("{w}");
-                warnings.push(w);
-            }
+        let warnings = exposure_warnings(&endpoints, key.is_some());
+        for w in &warnings {
+            tracing::warn!("{w}");
         }
         let tlog = cfg
             .tlog
@@ -423,5 +434,31 @@ impl Runner {
         if let Ok(mut g) = self.stats.lock() {
             *g = s;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn public_unsigned_endpoints_warn() {
+        let eps: Vec<Endpoint> = [
+            "udpout:127.0.0.1:14550",
+            "udpin:0.0.0.0:14551",
+            "serial:/dev/ttyUSB0:57600",
+        ]
+        .iter()
+        .map(|s| Endpoint::parse(s).expect("valid"))
+        .collect();
+        let w = exposure_warnings(&eps, false);
+        assert_eq!(w.len(), 2, "{w:?}");
+        assert!(w[0].contains("udpin:0.0.0.0:14551") && w[0].contains("without signing"));
+        assert!(w[1].contains("serial:/dev/ttyUSB0"));
+        assert!(exposure_warnings(&eps, true).is_empty());
+        assert!(
+            exposure_warnings(&eps[..1], false).is_empty(),
+            "the default endpoint is local"
+        );
     }
 }
