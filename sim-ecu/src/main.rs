@@ -247,7 +247,7 @@ async fn run_realtime(
             println!("listening tcp://{}", server.local_addr());
             std::io::stdout().flush().context("stdout")?;
             let rec = can.as_ref().map(|_| Bus::Inproc(inproc.handle()));
-            (Bus::Inproc(inproc.handle()), rec, Some(server))
+            (Bus::Inproc(inproc.handle()), rec, Some(Arc::new(server)))
         }
         Transport::SocketCan(iface) => {
             let b = Bus::open(iface, &open)
@@ -280,6 +280,16 @@ async fn run_realtime(
             tokio::time::sleep(Duration::from_millis(2)).await;
         }
         tracing::info!("first client connected: starting");
+        // The run is over when the last client leaves.
+        let stop2 = stop.clone();
+        let server2 = server.clone();
+        tokio::spawn(async move {
+            while server2.connected_clients() > 0 && !stop2.load(Ordering::Relaxed) {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            tracing::info!("the last client left: stopping");
+            stop2.store(true, Ordering::Relaxed);
+        });
     }
     let recorder = match (recorder_bus, can) {
         (Some(b), Some(c)) => Some(spawn_recorder(Recorder::new(b, c, "vcan0"), stop.clone())),

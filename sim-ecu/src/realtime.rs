@@ -42,7 +42,8 @@ pub enum RealtimeError {
 #[derive(Debug, Clone)]
 pub struct RealtimeOptions {
     /// Stop at this scenario time (None: run until `stop` is set). Time on the stand
-    /// ([`crate::vehicle::VehicleOptions::hold_until_enabled`]) does not count.
+    /// ([`crate::vehicle::VehicleOptions::hold_until_enabled`]) does not count, but a vehicle
+    /// still on its stand after this long (nobody enabled a motor) stops too.
     pub duration: Option<Duration>,
     /// Set to stop the run (checked at every wake-up, at least every `max_sleep`).
     pub stop: Arc<AtomicBool>,
@@ -116,7 +117,10 @@ fn run_blocking<B: CanBus>(
             break;
         }
         let due = vehicle.next_due();
-        if end.is_some_and(|e| vehicle.scenario_time_at(due) > e) {
+        // Scenario time past the end, or still on the stand after a whole run's length (the
+        // peer never enabled a motor): done.
+        if end.is_some_and(|e| vehicle.scenario_time_at(due) > e || (vehicle.is_held() && due > e))
+        {
             break;
         }
         // Sleep (bounded, so stop requests are seen), then spin to the due time.

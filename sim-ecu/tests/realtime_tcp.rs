@@ -155,3 +155,64 @@ async fn ten_seconds_on_tcp_keep_the_dbc_cycle_times() {
     while stdout.read_line(&mut rest).unwrap() > 0 {}
     assert!(rest.contains("done t="), "{rest:?}");
 }
+
+/// Starts the binary serving on port 0 and joins it; returns the child and the client.
+async fn start(args: &[&str]) -> (std::process::Child, SocketcandClient) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_wipcar-sim-ecu"))
+        .current_dir(ROOT)
+        .args(["--bus", "tcp://127.0.0.1:0"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.as_mut().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening tcp://")
+        .unwrap()
+        .to_string();
+    let (host, port) = addr.rsplit_once(':').unwrap();
+    let client = SocketcandClient::connect(
+        host,
+        port.parse().unwrap(),
+        "can0",
+        MonotonicClock::shared(),
+    )
+    .await
+    .unwrap();
+    (child, client)
+}
+
+fn wait_exit(child: &mut std::process::Child, within: Duration) -> std::process::ExitStatus {
+    let t = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        assert!(t.elapsed() < within, "still running after {within:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_run_ends_when_the_client_leaves_or_never_enables_a_motor() {
+    // Nobody enables a motor: held on the stand for the whole --duration, then done.
+    let (mut child, client) = start(&["--duration", "1"]).await;
+    let first = tokio::time::timeout(Duration::from_secs(5), client.recv()).await;
+    assert!(first.unwrap().is_ok(), "frames flow while held");
+    let status = wait_exit(&mut child, Duration::from_secs(10));
+    assert!(status.success(), "{status:?}");
+    drop(client);
+    // The client leaves: done, long before the scenario's 30 s.
+    let (mut child, client) = start(&[]).await;
+    tokio::time::timeout(Duration::from_secs(5), client.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    drop(client);
+    let status = wait_exit(&mut child, Duration::from_secs(10));
+    assert!(status.success(), "{status:?}");
+}
