@@ -127,7 +127,8 @@ fn bad_input_is_one_line_and_non_zero() {
         &["bad-scenario.toml", "wheel_mass"],
     );
     assert_one_line_error(&["demo", "--fast", "--out", &so, "--controller", "lqr"], &["lqr"]);
-    assert_one_line_error(&["demo", "--fast", "--out", &so, "--duration", "-2"], &["--duration"]);
+    assert_one_line_error(&["demo", "--fast", "--out", &so, "--duration=-2"], &["--duration"]);
+    assert_one_line_error(&["demo", "--fast", "--out", &so, "--nonsense"], &["--nonsense"]);
     assert_one_line_error(
         &["demo", "--fast", "--out", &so, "--dbc", &s(&lacking)],
         &["TILT_RATE"],
