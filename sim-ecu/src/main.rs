@@ -208,12 +208,12 @@ fn run_fast(
         r.record_available()?;
     }
     let truth = sim.truth();
-    println!(
+    say(&format!(
         "done t={:.3}s frames_tx={} fell={}",
         truth.t,
         sim.stats().frames_tx,
         truth.fallen
-    );
+    ));
     Ok(())
 }
 
@@ -244,8 +244,7 @@ async fn run_realtime(
         Transport::Listen(addr) => {
             let inproc = InprocBus::new(clock.clone());
             let server = SocketcandServer::bind(addr, inproc.clone(), &args.bus_name).await?;
-            println!("listening tcp://{}", server.local_addr());
-            std::io::stdout().flush().context("stdout")?;
+            say(&format!("listening tcp://{}", server.local_addr()));
             let rec = can.as_ref().map(|_| Bus::Inproc(inproc.handle()));
             (Bus::Inproc(inproc.handle()), rec, Some(Arc::new(server)))
         }
@@ -303,7 +302,7 @@ async fn run_realtime(
     let (vehicle, report) = result?;
     drop(server);
     let truth = vehicle.truth();
-    println!(
+    say(&format!(
         "done t={:.3}s frames_tx={} frames_rx={} lost={} max_late_us={:.0} fell={}",
         truth.t,
         report.frames_tx,
@@ -311,8 +310,17 @@ async fn run_realtime(
         report.frames_lost,
         report.max_late_us,
         truth.fallen
-    );
+    ));
     Ok(())
+}
+
+/// One line on stdout, flushed. A reader that has gone (a parent that read only the
+/// `listening` line) is not an error of the vehicle: the line is dropped.
+fn say(line: &str) {
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = writeln!(out, "{line}").and_then(|()| out.flush()) {
+        tracing::debug!(%e, "stdout: line dropped");
+    }
 }
 
 fn spawn_recorder<B: CanBus + 'static, W: Write + Send + 'static>(

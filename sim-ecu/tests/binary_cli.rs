@@ -91,3 +91,33 @@ fn fast_runs_write_the_logs() {
     assert_eq!(truth.lines().count(), 1 + 501);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_parent_that_reads_only_the_listening_line_does_not_crash_the_vehicle() {
+    // The gateway's demo reads the first line and drops the pipe: the final `done` line must
+    // not turn into a panic (EPIPE) or a failing exit status.
+    use std::io::{BufRead, BufReader};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_wipcar-sim-ecu"))
+        .current_dir(ROOT)
+        .args([
+            "--bus",
+            "tcp://127.0.0.1:0",
+            "--no-wait",
+            "--no-hold",
+            "--duration",
+            "0.3",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert!(line.starts_with("listening tcp://127.0.0.1:"), "{line}");
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert!(out.status.success(), "{:?}: {stderr}", out.status);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
