@@ -64,7 +64,8 @@ pub struct E2eLayout {
     checksum_byte: usize,
     counter: SignalCodec,
     data_id: u16,
-    data_id_bytes: [u8; 2],
+    /// The CRC register after the two Data ID bytes (they are the same for every frame).
+    crc_after_data_id: u8,
 }
 
 impl E2eLayout {
@@ -113,7 +114,9 @@ impl E2eLayout {
             checksum_byte: (mask.trailing_zeros() / 8) as usize,
             counter: counter.clone(),
             data_id,
-            data_id_bytes: data_id.to_le_bytes(),
+            // Non-reflected width-8 CRC: finalize only applies xorout, so undo it to get the
+            // register; digest_with_initial resumes from it.
+            crc_after_data_id: E2E_CRC.checksum(&data_id.to_le_bytes()) ^ CRC_8_SAE_J1850.xorout,
         })
     }
 
@@ -141,8 +144,7 @@ impl E2eLayout {
     pub fn compute_crc(&self, frame: &CanFrame) -> u8 {
         let data = frame.padded_data();
         let len = frame.len();
-        let mut d = E2E_CRC.digest();
-        d.update(&self.data_id_bytes);
+        let mut d = E2E_CRC.digest_with_initial(self.crc_after_data_id);
         let cb = self.checksum_byte.min(len);
         d.update(&data[..cb]);
         if cb < len {
