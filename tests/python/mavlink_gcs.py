@@ -297,6 +297,17 @@ def main():
     m.mav.param_request_read_send(1, 1, b"LIM_TORQUE", -1)
     p = wait(m, "PARAM_VALUE", 5, lambda x: x.param_id == "LIM_TORQUE")
     check(p is not None and abs(p.param_value - 150.0) < 1e-3, "LIM_TORQUE 150 loaded from the parameter file")
+    p = set_param(m, "GCS_TIMEOUT", 1.0)
+    check(p is not None and abs(p.param_value - 1.0) < 1e-6, "GCS_TIMEOUT set to 1 s")
+    TEXTS.pop(id(m), None)
+    gcs_heartbeat(m)
+    t0 = time.time()
+    txt, seen = texts_until(m, "GCS link lost", timeout=4)
+    check(txt is not None and "speed to zero" in txt and "(1.0 s)" in txt and time.time() - t0 < 2.5,
+          f"GCS heartbeat timeout (1 s) reported with the zero-speed action ({txt or seen})")
+    gcs_heartbeat(m)
+    txt, seen = texts_until(m, "regained", timeout=3)
+    check(txt is not None, f"GCS link regained on the next heartbeat ({txt or seen})")
     m.close()
     v.stop()
 
