@@ -276,9 +276,12 @@ impl Default for SignalMapping {
     }
 }
 
+/// (config key, DBC message name, (signal key, DBC signal name) pairs).
+pub type MappedMessage<'a> = (&'static str, &'a str, Vec<(&'static str, &'a str)>);
+
 impl SignalMapping {
     /// Every (config key, message name, signal names) triple, for checking against a DBC.
-    pub fn messages(&self) -> Vec<(&'static str, &str, Vec<(&'static str, &str)>)> {
+    pub fn messages(&self) -> Vec<MappedMessage<'_>> {
         vec![
             (
                 "imu_tilt",
@@ -661,7 +664,10 @@ impl GatewayConfig {
         if t.imu_ms < period_ms {
             return Err(bad(
                 "timeouts.imu_ms",
-                format!("{} ms is shorter than one control period ({period_ms} ms)", t.imu_ms),
+                format!(
+                    "{} ms is shorter than one control period ({period_ms} ms)",
+                    t.imu_ms
+                ),
             ));
         }
         let a = &self.arming;
@@ -677,11 +683,20 @@ impl GatewayConfig {
         }
         non_negative("arming.recovery_hold_s", a.recovery_hold_s)?;
         for (i, ep) in self.telemetry.mavlink.iter().enumerate() {
-            let known = ["udpout:", "udpin:", "tcpin:", "tcpout:", "serial:", "udpbcast:"];
+            let known = [
+                "udpout:",
+                "udpin:",
+                "tcpin:",
+                "tcpout:",
+                "serial:",
+                "udpbcast:",
+            ];
             if !known.iter().any(|p| ep.starts_with(p)) {
                 return Err(bad(
                     &format!("telemetry.mavlink[{i}]"),
-                    format!("`{ep}` is not an endpoint (udpout:HOST:PORT, udpin:, tcpin:, serial:)"),
+                    format!(
+                        "`{ep}` is not an endpoint (udpout:HOST:PORT, udpin:, tcpin:, serial:)"
+                    ),
                 ));
             }
         }
@@ -709,10 +724,10 @@ fn toml_error(path: &Path, text: &str, e: &toml::de::Error, key: &str) -> Config
         .span()
         .map(|span| text[..span.start.min(text.len())].matches('\n').count() + 1);
     let mut key = key.to_string();
-    if key == "." || key.is_empty() {
-        if let Some(l) = line {
-            key = key_at_line(text, l).unwrap_or_else(|| ".".to_string());
-        }
+    if (key == "." || key.is_empty())
+        && let Some(l) = line
+    {
+        key = key_at_line(text, l).unwrap_or_else(|| ".".to_string());
     }
     let reason = e.message().trim().replace('\n', " ");
     ConfigError::Parse {
@@ -736,7 +751,11 @@ fn key_at_line(text: &str, line: usize) -> Option<String> {
         }
     }
     if this.starts_with('[') {
-        return Some(this.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+        return Some(
+            this.trim_matches(|c| c == '[' || c == ']')
+                .trim()
+                .to_string(),
+        );
     }
     let name = this.split('=').next()?.trim();
     if name.is_empty() {
@@ -836,16 +855,48 @@ mod tests {
     #[test]
     fn range_checks_name_the_key_and_reason() {
         let cases = [
-            ("[limits]\ntorque_nm = -1.0\n", "limits.torque_nm", "positive"),
-            ("[limits]\nfall_tilt_rad = 2.0\n", "limits.fall_tilt_rad", "pi/2"),
+            (
+                "[limits]\ntorque_nm = -1.0\n",
+                "limits.torque_nm",
+                "positive",
+            ),
+            (
+                "[limits]\nfall_tilt_rad = 2.0\n",
+                "limits.fall_tilt_rad",
+                "pi/2",
+            ),
             ("[control]\nrate_hz = 0.0\n", "control.rate_hz", "positive"),
             ("[control]\nrate_hz = 50000.0\n", "control.rate_hz", "10000"),
-            ("[control]\ndeadline_slack = 1.5\n", "control.deadline_slack", "(0, 1]"),
-            ("[timeouts]\nimu_ms = 1.0\n", "timeouts.imu_ms", "shorter than one control period"),
-            ("[arming]\ntilt_window_rad = 0.7\n", "arming.tilt_window_rad", "inside"),
-            ("[realtime]\nfifo_priority = 0\n", "realtime.fifo_priority", "1..=99"),
-            ("[telemetry]\nmavlink = [\"udp:1.2.3.4\"]\n", "telemetry.mavlink[0]", "endpoint"),
-            ("[controller]\nkind = \"lqr\"\n", "controller.kind", "unknown variant"),
+            (
+                "[control]\ndeadline_slack = 1.5\n",
+                "control.deadline_slack",
+                "(0, 1]",
+            ),
+            (
+                "[timeouts]\nimu_ms = 1.0\n",
+                "timeouts.imu_ms",
+                "shorter than one control period",
+            ),
+            (
+                "[arming]\ntilt_window_rad = 0.7\n",
+                "arming.tilt_window_rad",
+                "inside",
+            ),
+            (
+                "[realtime]\nfifo_priority = 0\n",
+                "realtime.fifo_priority",
+                "1..=99",
+            ),
+            (
+                "[telemetry]\nmavlink = [\"udp:1.2.3.4\"]\n",
+                "telemetry.mavlink[0]",
+                "endpoint",
+            ),
+            (
+                "[controller]\nkind = \"lqr\"\n",
+                "controller.kind",
+                "unknown variant",
+            ),
         ];
         for (extra, key, reason) in cases {
             let err = parse(&format!("{MINIMAL}{extra}")).unwrap_err().to_string();
@@ -867,7 +918,10 @@ mod tests {
         let missing = GatewayConfig::load(&dir.join("nope.toml"))
             .unwrap_err()
             .to_string();
-        assert!(missing.contains("nope.toml") && missing.contains("cannot read"), "{missing}");
+        assert!(
+            missing.contains("nope.toml") && missing.contains("cannot read"),
+            "{missing}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

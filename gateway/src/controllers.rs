@@ -106,12 +106,20 @@ mod tests {
         assert!(err.starts_with("controller.gains"), "{err}");
         assert!(err.contains("heading_kpp"), "{err}");
         let gains: toml::Table = toml::from_str("[tilt]\nkp = \"x\"").unwrap();
-        let err = build(ControllerKind::NeuralAdaptive, &gains, ModelParams::default(), 100.0)
-            .err()
-            .unwrap()
-            .to_string();
+        let err = build(
+            ControllerKind::NeuralAdaptive,
+            &gains,
+            ModelParams::default(),
+            100.0,
+        )
+        .err()
+        .unwrap()
+        .to_string();
         assert!(err.contains("controller.gains.tilt.kp"), "{err}");
-        for k in [ControllerKind::NeuralAdaptive, ControllerKind::ComputedTorque] {
+        for k in [
+            ControllerKind::NeuralAdaptive,
+            ControllerKind::ComputedTorque,
+        ] {
             assert!(build(k, &toml::Table::new(), ModelParams::default(), 200.0).is_ok());
         }
     }

@@ -139,6 +139,12 @@ pub struct CycleReport {
     pub ref_t: f64,
 }
 
+/// A callback run after every cycle (telemetry, logs); it must not block.
+pub type CycleHook<'a> = dyn FnMut(&mut ControlCore, &CycleReport) + 'a;
+
+/// A [`CycleHook`] that can move to the control thread.
+pub type SendCycleHook = dyn FnMut(&mut ControlCore, &CycleReport) + Send;
+
 /// Capacity of the fault log (kept without allocation while it lasts; later faults are
 /// counted, the log keeps the first ones).
 pub const FAULT_LOG_CAPACITY: usize = 256;
@@ -337,7 +343,8 @@ impl ControlCore {
 
         // Arm switch (rising edge) and the demo's one-shot auto-arm.
         let arm_switch = snap.pedals.arm;
-        if (arm_switch && !self.arm_switch_last) || (self.auto_arm && self.sup.state() == SupState::Standby)
+        if (arm_switch && !self.arm_switch_last)
+            || (self.auto_arm && self.sup.state() == SupState::Standby)
         {
             let (res, _) = self.sup.request(now, Request::Arm, &snap.health);
             if res.is_ok() {
@@ -363,7 +370,8 @@ impl ControlCore {
             self.ref_t0 = Some(now);
         }
         let ref_t = if self.opts.ref_time_from_arming {
-            self.ref_t0.map_or(0.0, |t0| now.saturating_sub(t0).as_secs_f64())
+            self.ref_t0
+                .map_or(0.0, |t0| now.saturating_sub(t0).as_secs_f64())
         } else {
             t
         };
@@ -390,7 +398,9 @@ impl ControlCore {
         let v_ref = match (self.opts.speed_source, speed_target) {
             (SpeedSource::Off { .. }, None) => f64::NAN,
             (_, Some(v)) if !to_zero => self.speed_ref.step_toward(v, dt),
-            _ => self.speed_ref.step(snap.pedals.accel, snap.pedals.decel, to_zero, dt),
+            _ => self
+                .speed_ref
+                .step(snap.pedals.accel, snap.pedals.decel, to_zero, dt),
         };
         let mut reference = Reference {
             heading: h,
@@ -410,14 +420,18 @@ impl ControlCore {
         let (cmd, internals) = if armed {
             let meas: Measurement = snap.meas;
             let tq = self.ctrl.step(&meas, &reference, dt);
-            (self.limiter.apply([tq.left, tq.right], dt), self.ctrl.internals())
+            (
+                self.limiter.apply([tq.left, tq.right], dt),
+                self.ctrl.internals(),
+            )
         } else {
             (self.limiter.off(), Internals::default())
         };
 
         // Outputs: both wheels, then GW_STATE at its cycle (or on a change).
         let mut tx_failed = 0u32;
-        let mut send = |f: Result<CanFrame, EncodeFailed>, sink: &mut dyn FnMut(CanFrame) -> bool| match f {
+        let mut send = |f: Result<CanFrame, EncodeFailed>,
+                        sink: &mut dyn FnMut(CanFrame) -> bool| match f {
             Ok(frame) => {
                 if sink(frame) {
                     true
@@ -436,15 +450,15 @@ impl ControlCore {
         sent += u64::from(send(self.outputs.wheel(0, armed, cmd[0]), sink));
         sent += u64::from(send(self.outputs.wheel(1, armed, cmd[1]), sink));
         let perf_end = self.perf.now();
-        let state_due = self
-            .last_state_tx
-            .is_none_or(|last| now.saturating_sub(last) + Duration::from_micros(100) >= self.outputs.state_cycle())
-            || decision.state != self.last_state;
+        let state_due = self.last_state_tx.is_none_or(|last| {
+            now.saturating_sub(last) + Duration::from_micros(100) >= self.outputs.state_cycle()
+        }) || decision.state != self.last_state;
         if state_due {
             let hr = if h.is_finite() { h } else { 0.0 };
             let vr = if v_ref.is_finite() { v_ref } else { 0.0 };
             sent += u64::from(send(
-                self.outputs.state(decision.state, decision.fault_code, vr, hr),
+                self.outputs
+                    .state(decision.state, decision.fault_code, vr, hr),
                 sink,
             ));
             self.last_state_tx = Some(now);
@@ -500,7 +514,11 @@ impl ControlCore {
 
     /// Writes zero torque and disabled motors (and GW_STATE in EStop) now: the shutdown path
     /// (SIGINT / SIGTERM) and the last frames of every run.
-    pub fn shutdown_frames(&mut self, now: Duration, sink: &mut dyn FnMut(CanFrame) -> bool) -> u32 {
+    pub fn shutdown_frames(
+        &mut self,
+        now: Duration,
+        sink: &mut dyn FnMut(CanFrame) -> bool,
+    ) -> u32 {
         let _ = self.sup.request(now, Request::EStop, &self.last_health);
         self.limiter.off();
         let mut ok = 0;

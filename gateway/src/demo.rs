@@ -57,7 +57,9 @@ pub enum DemoError {
 /// Loads a scenario file, or the built-in paper scenario.
 pub fn load_scenario(path: Option<&Path>) -> Result<Scenario, DemoError> {
     match path {
-        Some(p) => Scenario::from_path(p).map_err(|e| DemoError::Scenario(one_line(&e.to_string()))),
+        Some(p) => {
+            Scenario::from_path(p).map_err(|e| DemoError::Scenario(one_line(&e.to_string())))
+        }
         None => Scenario::from_toml(PAPER_SCENARIO, "scenarios/paper.toml (built in)")
             .map_err(|e| DemoError::Scenario(one_line(&e.to_string()))),
     }
@@ -74,7 +76,11 @@ pub fn load_dbc(path: Option<&Path>) -> Result<Database, DemoError> {
 
 /// Collapses a multi-line message to one line.
 pub fn one_line(s: &str) -> String {
-    s.split('\n').map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join("; ")
+    s.split('\n')
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// The gateway configuration for a scenario: defaults, auto-arm (nobody presses the arm
@@ -152,7 +158,12 @@ pub struct RunRecorder {
 
 impl RunRecorder {
     /// Writes run.csv to `path` (None: metrics only).
-    pub fn new(path: Option<&Path>, settle_s: f64, fall_tilt: f64, v_ref_default: f64) -> Result<Self, DemoError> {
+    pub fn new(
+        path: Option<&Path>,
+        settle_s: f64,
+        fall_tilt: f64,
+        v_ref_default: f64,
+    ) -> Result<Self, DemoError> {
         let csv = match path {
             Some(p) => Some(
                 File::create(p)
@@ -258,6 +269,7 @@ pub fn fault_entries(scenario: Option<&Scenario>, detected: &[FaultRecord]) -> V
 }
 
 /// The summary of a finished run.
+#[allow(clippy::too_many_arguments)]
 pub fn summary(
     scenario_name: &str,
     seed: u64,
@@ -364,7 +376,7 @@ pub fn run_fast(
     db: &Database,
     cfg: &GatewayConfig,
     opts: &FastOptions,
-    mut hook: Option<&mut dyn FnMut(&mut ControlCore, &CycleReport)>,
+    mut hook: Option<&mut crate::core::CycleHook<'_>>,
 ) -> Result<FastResult, DemoError> {
     std::fs::create_dir_all(&opts.out).map_err(|e| DemoError::Output {
         path: opts.out.clone(),
@@ -372,12 +384,15 @@ pub fn run_fast(
     })?;
     let core_opts = demo_core_options(scenario, cfg);
     let mut core = build_core(cfg, db, core_opts)?;
-    let vehicle = Vehicle::new(db, scenario).map_err(|e| DemoError::Dbc(one_line(&e.to_string())))?;
+    let vehicle =
+        Vehicle::new(db, scenario).map_err(|e| DemoError::Dbc(one_line(&e.to_string())))?;
     let can_path = opts.out.join("can.log");
     let can = if opts.can_log {
-        Some(BufWriter::new(File::create(&can_path).map_err(|e| DemoError::Output {
-            path: can_path.clone(),
-            reason: e.to_string(),
+        Some(BufWriter::new(File::create(&can_path).map_err(|e| {
+            DemoError::Output {
+                path: can_path.clone(),
+                reason: e.to_string(),
+            }
         })?))
     } else {
         None
@@ -416,7 +431,8 @@ pub fn run_fast(
         return Err(e);
     }
     let final_state = core.state();
-    run.shutdown(&mut core).map_err(|e| DemoError::Run(e.to_string()))?;
+    run.shutdown(&mut core)
+        .map_err(|e| DemoError::Run(e.to_string()))?;
     if let Some(mut w) = run.finish() {
         use std::io::Write;
         w.flush().map_err(|e| DemoError::Output {
@@ -442,7 +458,10 @@ pub fn run_fast(
     }
     write_summary(&opts.out.join("summary.json"), &s)?;
     if opts.figures {
-        files.extend(figures(&opts.out, &format!("gateway {}", core.controller_name()))?);
+        files.extend(figures(
+            &opts.out,
+            &format!("gateway {}", core.controller_name()),
+        )?);
     }
     Ok(FastResult { summary: s, files })
 }

@@ -11,7 +11,9 @@ use std::f64::consts::{PI, TAU};
 use std::time::Duration;
 
 use wipcar_controller::Measurement;
-use wipcar_dbc::{CanFrame, CanId, Database, E2eCheck, E2eConfig, E2eReceiver, E2eState, MessageCodec};
+use wipcar_dbc::{
+    CanFrame, CanId, Database, E2eCheck, E2eConfig, E2eReceiver, E2eState, MessageCodec,
+};
 
 use crate::config::{SignalMapping, TimeoutsConfig};
 use crate::supervisor::{Freshness, Health};
@@ -30,7 +32,9 @@ pub enum MappingError {
         message: String,
     },
     /// A mapped signal is missing.
-    #[error("DBC {dbc}: message {message} has no signal {signal} (dbc.mapping.{key}.signals.{skey})")]
+    #[error(
+        "DBC {dbc}: message {message} has no signal {signal} (dbc.mapping.{key}.signals.{skey})"
+    )]
     Signal {
         /// DBC origin.
         dbc: String,
@@ -110,13 +114,15 @@ pub(crate) fn index(
     skey: &str,
     signal: &str,
 ) -> Result<usize, MappingError> {
-    codec.signal_index(signal).map_err(|_| MappingError::Signal {
-        dbc: db.origin().to_string(),
-        key: key.to_string(),
-        skey: skey.to_string(),
-        message: codec.name().to_string(),
-        signal: signal.to_string(),
-    })
+    codec
+        .signal_index(signal)
+        .map_err(|_| MappingError::Signal {
+            dbc: db.origin().to_string(),
+            key: key.to_string(),
+            skey: skey.to_string(),
+            message: codec.name().to_string(),
+            signal: signal.to_string(),
+        })
 }
 
 pub(crate) fn value_of(
@@ -131,7 +137,10 @@ pub(crate) fn value_of(
         .ok_or_else(|| MappingError::Value {
             dbc: db.origin().to_string(),
             message: codec.name().to_string(),
-            signal: codec.signal(idx).map(|s| s.name().to_string()).unwrap_or_default(),
+            signal: codec
+                .signal(idx)
+                .map(|s| s.name().to_string())
+                .unwrap_or_default(),
             value: name.to_string(),
         })
 }
@@ -616,7 +625,13 @@ impl Inputs {
 
     /// Counters so far.
     pub fn counters(&self) -> InputCounters {
-        let all = [&self.tilt, &self.yaw, &self.wheels[0], &self.wheels[1], &self.pedals];
+        let all = [
+            &self.tilt,
+            &self.yaw,
+            &self.wheels[0],
+            &self.wheels[1],
+            &self.pedals,
+        ];
         InputCounters {
             frames_rx: self.frames_rx,
             foreign: self.foreign,

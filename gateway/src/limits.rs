@@ -69,9 +69,17 @@ mod tests {
             l.apply([500.0, -500.0], 0.002);
         }
         assert_eq!(l.last(), [100.0, -100.0], "saturated");
-        assert_eq!(l.apply([90.0, -95.0], 0.002), [90.0, -95.0], "small steps pass");
+        assert_eq!(
+            l.apply([90.0, -95.0], 0.002),
+            [90.0, -95.0],
+            "small steps pass"
+        );
         assert_eq!(l.apply([f64::NAN, f64::INFINITY], 0.002), [70.0, -75.0]);
         assert_eq!(l.off(), [0.0, 0.0], "off is immediate");
-        assert_eq!(l.apply([50.0, 0.0], 0.002), [20.0, 0.0], "slews up again from zero");
+        assert_eq!(
+            l.apply([50.0, 0.0], 0.002),
+            [20.0, 0.0],
+            "slews up again from zero"
+        );
     }
 }

@@ -87,7 +87,12 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(e) => {
             use clap::error::ErrorKind;
-            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) {
+            if matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+            ) {
                 let _ = e.print();
                 return ExitCode::SUCCESS;
             }
@@ -138,7 +143,9 @@ fn check_bus(addr: &str) -> Result<String> {
         BusAddr::SocketCan { iface } => {
             let dir = Path::new("/sys/class/net").join(&iface);
             if !dir.exists() {
-                bail!("bus.interface: no network interface {iface} (bring it up: ip link set {iface} type can bitrate 500000 && ip link set {iface} up)");
+                bail!(
+                    "bus.interface: no network interface {iface} (bring it up: ip link set {iface} type can bitrate 500000 && ip link set {iface} up)"
+                );
             }
             let flags = std::fs::read_to_string(dir.join("flags")).unwrap_or_default();
             let flags = u32::from_str_radix(flags.trim().trim_start_matches("0x"), 16).unwrap_or(0);
@@ -219,7 +226,10 @@ fn open_bus_blocking(rt: &tokio::runtime::Runtime, addr: &str, clock: SharedCloc
 fn signal_stop(rt: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
     rt.spawn(async move {
         use tokio::signal::unix::{SignalKind, signal};
-        let (Ok(mut int), Ok(mut term)) = (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) else {
+        let (Ok(mut int), Ok(mut term)) = (
+            signal(SignalKind::interrupt()),
+            signal(SignalKind::terminate()),
+        ) else {
             return;
         };
         tokio::select! {
@@ -338,9 +348,13 @@ fn run_realtime(
             };
             rec_bus.map(|b| {
                 let stop = stop.clone();
-                let offset = wipcar_drivers::candump::Recorder::<Bus, std::io::BufWriter<std::fs::File>>::wall_clock_offset(&*clock);
+                let offset = wipcar_drivers::candump::Recorder::<
+                    Bus,
+                    std::io::BufWriter<std::fs::File>,
+                >::wall_clock_offset(&*clock);
                 std::thread::spawn(move || {
-                    let mut r = wipcar_drivers::candump::Recorder::new(b, file, "can0").with_offset(offset);
+                    let mut r =
+                        wipcar_drivers::candump::Recorder::new(b, file, "can0").with_offset(offset);
                     while !stop.load(Ordering::Relaxed) {
                         if r.record_available().is_err() {
                             break;
@@ -391,7 +405,9 @@ fn run_realtime(
                 if let Some(parent) = p.parent() {
                     std::fs::create_dir_all(parent)?;
                 }
-                Some(RunCsv::new(std::io::BufWriter::new(std::fs::File::create(p)?))?)
+                Some(RunCsv::new(std::io::BufWriter::new(
+                    std::fs::File::create(p)?,
+                ))?)
             }
             None => None,
         };
@@ -568,9 +584,18 @@ fn print_summary(s: &wipcar_gateway::record::Summary, files: &[PathBuf], wall: D
     );
     println!("  fell                      {}", s.fell);
     println!("  final state               {}", s.final_state);
-    println!("  heading RMS error (t>={:.0}s) {:.4} rad", m.settle_s, m.heading_rms_error_rad);
-    println!("  heading max |error|       {:.4} rad", m.heading_max_abs_error_rad);
-    println!("  tilt RMS / max |tilt|     {:.5} / {:.5} rad", m.tilt_rms_rad, m.tilt_max_abs_rad);
+    println!(
+        "  heading RMS error (t>={:.0}s) {:.4} rad",
+        m.settle_s, m.heading_rms_error_rad
+    );
+    println!(
+        "  heading max |error|       {:.4} rad",
+        m.heading_max_abs_error_rad
+    );
+    println!(
+        "  tilt RMS / max |tilt|     {:.5} / {:.5} rad",
+        m.tilt_rms_rad, m.tilt_max_abs_rad
+    );
     println!("  speed max |v|             {:.3} m/s", m.speed_max_abs_mps);
     println!("  torque max |tau|          {:.1} N m", m.torque_max_abs_nm);
     println!("  weight norm max           {:.3}", m.weight_norm_max);
@@ -593,7 +618,8 @@ fn print_summary(s: &wipcar_gateway::record::Summary, files: &[PathBuf], wall: D
             "  fault {} at {:.3} s: detected {} -> {}",
             f.kind,
             f.t,
-            f.detected_t.map_or("never".to_string(), |t| format!("at {t:.3} s")),
+            f.detected_t
+                .map_or("never".to_string(), |t| format!("at {t:.3} s")),
             f.action
         );
     }
@@ -613,7 +639,12 @@ fn read_truth(path: &Path) -> Result<Vec<(f64, Truth)>> {
             .map(|x| x.trim().parse::<f64>().unwrap_or(f64::NAN))
             .collect();
         if v.len() < 14 {
-            bail!("{}: line {}: {} columns, expected 23", path.display(), i + 1, v.len());
+            bail!(
+                "{}: line {}: {} columns, expected 23",
+                path.display(),
+                i + 1,
+                v.len()
+            );
         }
         out.push((
             v[0],
@@ -730,20 +761,30 @@ fn demo_realtime(
                 std::fs::write(&dbc, demo::WIPCAR_DBC)?;
                 cmd.arg("--dbc").arg(&dbc);
             }
-            let mut ch = cmd
-                .spawn()
-                .with_context(|| format!("--bus {}: cannot start {}", a.bus, sim_binary().display()))?;
+            let mut ch = cmd.spawn().with_context(|| {
+                format!("--bus {}: cannot start {}", a.bus, sim_binary().display())
+            })?;
             let gw_addr = match other {
                 BusAddr::Socketcand { .. } => {
                     let out = ch.stdout.take().ok_or_else(|| anyhow!("sim stdout"))?;
+                    let mut reader = std::io::BufReader::new(out);
                     let mut line = String::new();
-                    std::io::BufRead::read_line(&mut std::io::BufReader::new(out), &mut line)?;
-                    let listen = line
-                        .trim()
+                    std::io::BufRead::read_line(&mut reader, &mut line)?;
+                    // Keep draining the simulator's stdout so its last lines never hit a
+                    // closed pipe.
+                    std::thread::spawn(move || {
+                        let _ = std::io::copy(&mut reader, &mut std::io::sink());
+                    });
+                    line.trim()
                         .strip_prefix("listening ")
-                        .ok_or_else(|| anyhow!("--bus {}: wipcar-sim-ecu did not start its server ({})", a.bus, line.trim()))?
-                        .to_string();
-                    listen
+                        .ok_or_else(|| {
+                            anyhow!(
+                                "--bus {}: wipcar-sim-ecu did not start its server ({})",
+                                a.bus,
+                                line.trim()
+                            )
+                        })?
+                        .to_string()
                 }
                 _ => sim_bus.clone(),
             };
@@ -826,11 +867,18 @@ fn demo_realtime(
     let dropped = outcome.counters.frames_dropped.load(Ordering::Relaxed)
         + outcome.counters.rx_overflows.load(Ordering::Relaxed);
     if dropped > 0 || outcome.rows_dropped > 0 {
-        tracing::warn!(dropped, rows = outcome.rows_dropped, "frames or rows dropped");
+        tracing::warn!(
+            dropped,
+            rows = outcome.rows_dropped,
+            "frames or rows dropped"
+        );
     }
     demo::write_summary(&a.out.join("summary.json"), &s)?;
     let mut files = vec![a.out.join("summary.json"), csv_path, a.out.join("can.log")];
-    files.extend(demo::figures(&a.out, &format!("gateway {}", core.controller_name()))?);
+    files.extend(demo::figures(
+        &a.out,
+        &format!("gateway {}", core.controller_name()),
+    )?);
     files.push(truth_path);
     Ok((s, files))
 }

@@ -131,7 +131,12 @@ impl Outputs {
 
     /// One wheel's command frame (`side` 0 = left, 1 = right); `enabled` false sends MODE =
     /// DISABLED with zero torque.
-    pub fn wheel(&mut self, side: usize, enabled: bool, torque: f64) -> Result<CanFrame, EncodeFailed> {
+    pub fn wheel(
+        &mut self,
+        side: usize,
+        enabled: bool,
+        torque: f64,
+    ) -> Result<CanFrame, EncodeFailed> {
         let (mode, tq) = self.wheel_idx[side];
         let mode_v = self.mode_values[usize::from(enabled)];
         let tx = &mut self.wheels[side];

@@ -51,7 +51,8 @@ pub fn setup_control_thread(cfg: &RealtimeConfig) -> Result<(), RealtimeError> {
         use nix::sched::{CpuSet, sched_setaffinity};
         use nix::unistd::Pid;
         let mut set = CpuSet::new();
-        set.set(cpu).map_err(|err| RealtimeError::Pin { cpu, err })?;
+        set.set(cpu)
+            .map_err(|err| RealtimeError::Pin { cpu, err })?;
         sched_setaffinity(Pid::from_raw(0), &set).map_err(|err| RealtimeError::Pin { cpu, err })?;
         tracing::info!(cpu, "control thread pinned");
     }

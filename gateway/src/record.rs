@@ -448,8 +448,16 @@ mod tests {
             k
         };
         let mut top = vec![
-            "scenario", "controller", "seed", "duration_s", "fell", "metrics", "bus", "timing",
-            "faults", "final_state",
+            "scenario",
+            "controller",
+            "seed",
+            "duration_s",
+            "fell",
+            "metrics",
+            "bus",
+            "timing",
+            "faults",
+            "final_state",
         ];
         top.sort();
         assert_eq!(keys(&v), top);
@@ -466,7 +474,13 @@ mod tests {
         ];
         m.sort();
         assert_eq!(keys(&v["metrics"]), m);
-        let mut b = vec!["frames_rx", "frames_tx", "decode_errors", "e2e_errors", "timeouts"];
+        let mut b = vec![
+            "frames_rx",
+            "frames_tx",
+            "decode_errors",
+            "e2e_errors",
+            "timeouts",
+        ];
         b.sort();
         assert_eq!(keys(&v["bus"]), b);
         let mut t = vec![
@@ -491,7 +505,7 @@ mod tests {
     #[test]
     fn metrics_only_after_settle_and_fell_any_time() {
         let mut acc = MetricsAccumulator::new(5.0, 0.6, 0.0);
-        let mut row = |t: f64, heading_err: f64, tilt: f64| CycleRow {
+        let row = |t: f64, heading_err: f64, tilt: f64| CycleRow {
             t,
             ref_heading: 1.0,
             meas_heading: 1.0 - heading_err,

@@ -23,7 +23,7 @@ use wipcar_dbc::CanFrame;
 use wipcar_drivers::{BusState, CanBus, IdFilter, RxFrame, SharedClock};
 
 use crate::config::RealtimeConfig;
-use crate::core::{ControlCore, CycleReport, RemoteDrive};
+use crate::core::{ControlCore, RemoteDrive};
 use crate::supervisor::{Refusal, Request, SupState};
 
 /// Depth of the frame queue between the rx task and the control thread.
@@ -33,7 +33,10 @@ pub const FRAME_QUEUE: usize = 4096;
 #[derive(Debug)]
 pub enum External {
     /// A supervisor request; the verdict goes back on the channel when given.
-    Request(Request, Option<tokio::sync::oneshot::Sender<Result<SupState, Refusal>>>),
+    Request(
+        Request,
+        Option<tokio::sync::oneshot::Sender<Result<SupState, Refusal>>>,
+    ),
     /// The bus went bus-off or recovered.
     BusOff(bool),
     /// A remote-driving setpoint, or its release.
@@ -125,7 +128,11 @@ pub fn spawn_state_task<B: CanBus + 'static>(
 
 /// Restricts the bus to the core's ids (an unrelated flood never reaches the loop).
 pub fn set_filters<B: CanBus>(bus: &B, core: &ControlCore) -> Result<(), wipcar_drivers::Error> {
-    let filters: Vec<IdFilter> = core.rx_ids().iter().map(|id| IdFilter::exact(*id)).collect();
+    let filters: Vec<IdFilter> = core
+        .rx_ids()
+        .iter()
+        .map(|id| IdFilter::exact(*id))
+        .collect();
     bus.set_filters(&filters)
 }
 
@@ -145,7 +152,7 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
     ext: Receiver<External>,
     opts: ControlThreadOptions,
     counters: Arc<RuntimeCounters>,
-    mut on_cycle: Box<dyn FnMut(&mut ControlCore, &CycleReport) + Send>,
+    mut on_cycle: Box<crate::core::SendCycleHook>,
 ) -> std::io::Result<JoinHandle<ControlCore>> {
     std::thread::Builder::new()
         .name("wipcar-control".into())
@@ -171,9 +178,7 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                     apply_external(&mut core, now, x);
                 }
                 let deadline = core.deadline().unwrap_or(now + period);
-                let wait = deadline
-                    .saturating_sub(now)
-                    .min(Duration::from_millis(10));
+                let wait = deadline.saturating_sub(now).min(Duration::from_millis(10));
                 match frames.recv_timeout(wait) {
                     Ok(rx) => {
                         if core.on_frame(&rx.frame, rx.timestamp) {

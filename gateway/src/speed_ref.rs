@@ -92,7 +92,11 @@ impl SpeedRef {
 }
 
 fn clamp01(x: f64) -> f64 {
-    if x.is_finite() { x.clamp(0.0, 1.0) } else { 0.0 }
+    if x.is_finite() {
+        x.clamp(0.0, 1.0)
+    } else {
+        0.0
+    }
 }
 
 #[cfg(test)]
@@ -138,7 +142,10 @@ mod tests {
         for _ in 0..5000 {
             s.step(1.0, 0.0, false, dt);
         }
-        assert!((s.value() - 3.0).abs() < 1e-9, "reaches the top speed, no further");
+        assert!(
+            (s.value() - 3.0).abs() < 1e-9,
+            "reaches the top speed, no further"
+        );
     }
 
     #[test]

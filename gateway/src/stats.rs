@@ -91,7 +91,9 @@ impl Histogram {
         if self.count == 0 {
             return Duration::ZERO;
         }
-        Duration::from_nanos(u64::try_from(self.sum_ns / u128::from(self.count)).unwrap_or(u64::MAX))
+        Duration::from_nanos(
+            u64::try_from(self.sum_ns / u128::from(self.count)).unwrap_or(u64::MAX),
+        )
     }
 
     /// The `q`-quantile (0..=1): the smallest bucket edge with at least `q` of the values at or
@@ -242,7 +244,11 @@ mod tests {
         assert!((500.0..=505.0).contains(&p50), "{p50}");
         assert!((990.0..=1000.0).contains(&p99), "{p99}");
         assert_eq!(h.max(), Duration::from_micros(1000));
-        assert_eq!(h.quantile(1.0), Duration::from_micros(1000), "capped at the exact max");
+        assert_eq!(
+            h.quantile(1.0),
+            Duration::from_micros(1000),
+            "capped at the exact max"
+        );
         assert!((h.mean().as_secs_f64() * 1e6 - 500.5).abs() < 0.01);
         h.clear();
         assert_eq!(h.count(), 0);

@@ -376,7 +376,11 @@ impl fmt::Display for Refusal {
             Refusal::MotorFault(m) => write!(f, "{m} motor reports a fault"),
             Refusal::BusOff => f.write_str("CAN bus is bus-off"),
             Refusal::TiltOutsideWindow(t, w) => {
-                write!(f, "|tilt| {:.3} rad outside the arming window {w:.3} rad", t.abs())
+                write!(
+                    f,
+                    "|tilt| {:.3} rad outside the arming window {w:.3} rad",
+                    t.abs()
+                )
             }
             Refusal::NoTilt => f.write_str("no tilt measurement yet"),
             Refusal::EstopActive => f.write_str("e-stop switch is pressed"),
@@ -502,7 +506,11 @@ impl Supervisor {
                 tracing::warn!(t = t.as_secs_f64(), cause = cause.name(), from = %self.state, action = action.name(), "fault");
             }
             FaultAction::SpeedToZero => {
-                tracing::warn!(t = t.as_secs_f64(), cause = cause.name(), "degraded: speed reference to zero");
+                tracing::warn!(
+                    t = t.as_secs_f64(),
+                    cause = cause.name(),
+                    "degraded: speed reference to zero"
+                );
             }
         }
         self.fault_code = cause.code();
@@ -706,7 +714,10 @@ mod tests {
         let mut s = Supervisor::new(SupervisorConfig::default());
         let d = s.update(ms(0), &healthy());
         assert_eq!(d.state, SupState::Standby);
-        assert_eq!(s.request(ms(1), Request::Arm, &healthy()).0, Ok(SupState::Armed));
+        assert_eq!(
+            s.request(ms(1), Request::Arm, &healthy()).0,
+            Ok(SupState::Armed)
+        );
         s
     }
 
@@ -837,7 +848,10 @@ mod tests {
             assert_eq!(s.state(), SupState::Standby);
             assert!(!why.to_string().is_empty());
         }
-        assert_eq!(s.request(ms(6), Request::Arm, &healthy()).0, Ok(SupState::Armed));
+        assert_eq!(
+            s.request(ms(6), Request::Arm, &healthy()).0,
+            Ok(SupState::Armed)
+        );
     }
 
     #[test]
@@ -1025,7 +1039,10 @@ mod tests {
         assert!(!d.motors_enabled);
         // It stays in Standby until asked.
         assert_eq!(s.update(ms(3000), &healthy()).state, SupState::Standby);
-        assert_eq!(s.request(ms(3001), Request::Arm, &healthy()).0, Ok(SupState::Armed));
+        assert_eq!(
+            s.request(ms(3001), Request::Arm, &healthy()).0,
+            Ok(SupState::Armed)
+        );
     }
 
     #[test]
@@ -1063,7 +1080,10 @@ mod tests {
                 s.request(ms(61), Request::Reset, &pressed).0,
                 Err(Refusal::EstopActive)
             );
-            assert_eq!(s.request(ms(62), Request::Reset, &healthy()).0, Ok(SupState::Standby));
+            assert_eq!(
+                s.request(ms(62), Request::Reset, &healthy()).0,
+                Ok(SupState::Standby)
+            );
             assert_eq!(s.update(ms(64), &healthy()).state, SupState::Standby);
         }
     }
@@ -1076,15 +1096,24 @@ mod tests {
         assert_eq!(rec.unwrap().cause, FaultCause::EstopRequest);
         assert_eq!(s.update(ms(12), &healthy()).state, SupState::EStop);
         assert!(s.update(ms(12), &healthy()).new_fault.is_none());
-        assert_eq!(s.request(ms(13), Request::Reset, &healthy()).0, Ok(SupState::Standby));
+        assert_eq!(
+            s.request(ms(13), Request::Reset, &healthy()).0,
+            Ok(SupState::Standby)
+        );
         assert_eq!(s.update(ms(14), &healthy()).state, SupState::Standby);
     }
 
     #[test]
     fn disarm_only_from_armed_or_standby() {
         let mut s = armed();
-        assert_eq!(s.request(ms(5), Request::Disarm, &healthy()).0, Ok(SupState::Standby));
-        assert_eq!(s.request(ms(6), Request::Disarm, &healthy()).0, Ok(SupState::Standby));
+        assert_eq!(
+            s.request(ms(5), Request::Disarm, &healthy()).0,
+            Ok(SupState::Standby)
+        );
+        assert_eq!(
+            s.request(ms(6), Request::Disarm, &healthy()).0,
+            Ok(SupState::Standby)
+        );
         let mut f = armed();
         f.update(
             ms(7),
@@ -1118,7 +1147,10 @@ mod tests {
         let rec = d.new_fault.unwrap();
         assert_eq!(rec.cause, FaultCause::PedalsTimeout);
         assert_eq!(rec.action, FaultAction::SpeedToZero);
-        assert!(s.update(ms(102), &lost).new_fault.is_none(), "recorded once");
+        assert!(
+            s.update(ms(102), &lost).new_fault.is_none(),
+            "recorded once"
+        );
         let back = s.update(ms(200), &healthy());
         assert!(!back.speed_to_zero);
         assert_eq!(back.fault_code, FaultCode::None);
