@@ -91,6 +91,29 @@ impl LoopConfig {
         }
     }
 
+    /// [`LoopConfig::for_scenario`] with the controller at `rate_hz`; the scenario's plant rate
+    /// must be a whole multiple of it (the plant steps between two control cycles).
+    pub fn with_rate(s: &Scenario, rate_hz: f64) -> Result<Self, StudyError> {
+        let plant = f64::from(s.sim.plant_rate_hz);
+        let ratio = plant / rate_hz;
+        if !(rate_hz.is_finite() && rate_hz > 0.0)
+            || ratio < 1.0 - 1e-9
+            || (ratio - ratio.round()).abs() > 1e-9
+        {
+            return Err(StudyError::Setting {
+                name: "control_rate_hz",
+                reason: format!(
+                    "{rate_hz} Hz does not divide the plant rate {plant} Hz (sim.plant_rate_hz)"
+                ),
+            });
+        }
+        Ok(LoopConfig {
+            control_rate_hz: rate_hz,
+            plant_substeps: ratio.round() as usize,
+            ..LoopConfig::for_scenario(s)
+        })
+    }
+
     fn validate(&self) -> Result<(), StudyError> {
         let bad = |name, reason: &str| {
             Err(StudyError::Setting {

@@ -221,4 +221,10 @@ fn a_bad_loop_setting_is_named() {
     let mut c = build_controller(ControllerKind::Pd, &s.vehicle, &s.vehicle, 200.0).unwrap();
     let e = run(&s, c.as_mut(), &lc).unwrap_err();
     assert!(e.to_string().contains("plant_substeps"), "{e}");
+    let e = LoopConfig::with_rate(&s, 300.0).unwrap_err();
+    assert!(
+        e.to_string().contains("does not divide the plant rate"),
+        "{e}"
+    );
+    assert_eq!(LoopConfig::with_rate(&s, 250.0).unwrap().plant_substeps, 4);
 }

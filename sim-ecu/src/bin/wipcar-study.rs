@@ -95,9 +95,7 @@ fn main() -> Result<()> {
 
 fn paper(s: &Scenario, out: &std::path::Path, rate: f64) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-    let mut lc = LoopConfig::for_scenario(s);
-    lc.control_rate_hz = rate;
-    lc.plant_substeps = ((f64::from(s.sim.plant_rate_hz) / rate).round() as usize).max(1);
+    let lc = LoopConfig::with_rate(s, rate)?;
     let mut runs = Vec::new();
     for kind in ControllerKind::ALL {
         let mut c = build_controller(kind, &s.vehicle, &s.vehicle, lc.rated_torque)?;
@@ -272,12 +270,11 @@ fn sweep_cmd(s: &Scenario, out: &std::path::Path, full: bool) -> Result<()> {
 }
 
 fn time(rate: f64, repeat: usize) -> Result<()> {
-    let s = Scenario::paper()?;
+    let mut s = Scenario::paper()?;
+    s.sim.plant_rate_hz = rate.round() as u32;
     let lc = LoopConfig {
-        control_rate_hz: rate,
-        plant_substeps: 1,
         time_steps: false,
-        ..LoopConfig::for_scenario(&s)
+        ..LoopConfig::with_rate(&s, rate)?
     };
     let mut times = Vec::new();
     let mut fell = false;
