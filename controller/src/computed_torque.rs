@@ -175,6 +175,11 @@ impl ComputedTorque {
 
 impl Controller for ComputedTorque {
     fn step(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> WheelTorques {
+        if !(meas.is_finite() && reference.is_finite() && dt.is_finite() && dt > 0.0) {
+            // Never act on (or learn from) a non-finite input: zero torque, state untouched.
+            self.internals = Internals::default();
+            return WheelTorques::default();
+        }
         let c = &self.cfg;
         let m = &c.model;
         let heading = self.filter.update(meas.heading, meas.heading_rate, dt);

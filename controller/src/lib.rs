@@ -38,7 +38,8 @@ pub use types::{Geometry, Internals, Measurement, Reference, WheelTorques};
 /// A control law for the WIP-car: measurements and references in, wheel torques out.
 ///
 /// Implementations MUST NOT allocate, block or read a clock in [`Controller::step`]; `dt` is the
-/// time since the previous step (the control period), in seconds.
+/// time since the previous step (the control period), in seconds. A non-finite measurement,
+/// reference or `dt` (or `dt <= 0`) gives zero torque and leaves the state untouched.
 pub trait Controller {
     /// One control step: returns the wheel torques to command (N m, positive drives forward),
     /// already clamped to the controller's torque limit.

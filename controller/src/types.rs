@@ -17,6 +17,21 @@ pub struct Measurement {
     pub speed: f64,
 }
 
+impl Measurement {
+    /// Whether every field is finite (a controller refuses to act on anything else).
+    pub fn is_finite(&self) -> bool {
+        [
+            self.heading,
+            self.heading_rate,
+            self.tilt,
+            self.tilt_rate,
+            self.speed,
+        ]
+        .iter()
+        .all(|x| x.is_finite())
+    }
+}
+
 /// The references and their derivatives (the filtered errors need up to the second).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Reference {
@@ -32,6 +47,22 @@ pub struct Reference {
     pub tilt_rate: f64,
     /// alpha_d ddot, rad/s^2.
     pub tilt_accel: f64,
+}
+
+impl Reference {
+    /// Whether every field is finite.
+    pub fn is_finite(&self) -> bool {
+        [
+            self.heading,
+            self.heading_rate,
+            self.heading_accel,
+            self.tilt,
+            self.tilt_rate,
+            self.tilt_accel,
+        ]
+        .iter()
+        .all(|x| x.is_finite())
+    }
 }
 
 /// Per-wheel torque commands, N m (positive drives forward).
