@@ -13,6 +13,7 @@
 //! - [`controllers`]: the configured control law;
 //! - [`lockstep`]: virtual time, in lock step with the simulated vehicle;
 //! - [`watchdog`]: systemd notifications (READY, WATCHDOG);
+//! - [`telemetry`]: the tap beside the loop that feeds [`mavlink`];
 //! - [`realtime`]: optional mlockall / SCHED_FIFO / CPU pinning.
 
 pub mod config;
@@ -30,4 +31,5 @@ pub mod runtime;
 pub mod speed_ref;
 pub mod stats;
 pub mod supervisor;
+pub mod telemetry;
 pub mod watchdog;

@@ -287,6 +287,7 @@ fn cmd_run(path: &Path) -> Result<()> {
             can_log: log_dir.as_ref().map(|d| d.join("can.log")),
             keep_rows: false,
             csv: log_dir.as_ref().map(|d| d.join("run.csv")),
+            mavlink: mavlink_for(&cfg, log_dir.as_ref().map(|d| d.join("telemetry.tlog")))?,
         },
     )?;
     eprintln!(
@@ -307,6 +308,11 @@ struct RealtimeRun {
     can_log: Option<PathBuf>,
     keep_rows: bool,
     csv: Option<PathBuf>,
+    /// The MAVLink service's configuration and parameter table.
+    mavlink: Option<(
+        wipcar_gateway::mavlink::MavlinkConfig,
+        wipcar_gateway::mavlink::ParamTable,
+    )>,
 }
 
 struct RealtimeOutcome {
@@ -377,6 +383,36 @@ fn run_realtime(
         tx: rtx,
         dropped: dropped.clone(),
     };
+    // MAVLink: the service in this runtime, its commands into the control thread's queue,
+    // snapshots from the control thread through the non-blocking tap.
+    let mut publisher = None;
+    let mut service = None;
+    if let Some((mcfg, table)) = o.mavlink {
+        use wipcar_gateway::mavlink::{self as mav, bridge};
+        let (tap, feed) = mav::telemetry_channel();
+        let (cmd_tx, cmd_rx) = mav::ground_channel();
+        let svc = rt
+            .block_on(mav::MavlinkService::start(&mcfg, table, feed, cmd_tx))
+            .map_err(|e| anyhow!("telemetry.mavlink: {e}"))?;
+        for w in svc.warnings() {
+            tracing::warn!("{w}");
+        }
+        let etx2 = etx.clone();
+        bridge::spawn(
+            cmd_rx,
+            move |m| {
+                etx2.try_send(match m {
+                    bridge::ToGateway::Request(r, reply) => External::Request(r, Some(reply)),
+                    bridge::ToGateway::Remote(sp) => External::Remote(sp),
+                    bridge::ToGateway::LinkLost(l) => External::LinkLost(l),
+                })
+                .is_ok()
+            },
+            bridge::params_at_next_start(),
+        );
+        publisher = Some(wipcar_gateway::telemetry::Publisher::new(tap));
+        service = Some(svc);
+    }
     let cycles = Arc::new(AtomicU64::new(0));
     let last_state = Arc::new(std::sync::Mutex::new((SupState::Init, String::new())));
     let cycles_c = cycles.clone();
@@ -385,6 +421,9 @@ fn run_realtime(
     let duration_ref = o.duration_ref_s;
     let on_cycle = Box::new(move |core: &mut ControlCore, r: &CycleReport| {
         cycles_c.fetch_add(1, Ordering::Relaxed);
+        if let Some(p) = publisher.as_mut() {
+            p.cycle(core, r);
+        }
         if let Err(TrySendErr) = tap.tx.try_send((r.row, r.ref_t)).map_err(|_| TrySendErr) {
             tap.dropped.fetch_add(1, Ordering::Relaxed);
         }
@@ -507,6 +546,9 @@ fn run_realtime(
     rt.block_on(async {
         let _ = rx_task.await;
         let _ = state_task.await;
+        if let Some(svc) = service {
+            svc.shutdown().await;
+        }
     });
     Ok(RealtimeOutcome {
         core,
@@ -518,6 +560,26 @@ fn run_realtime(
 }
 
 struct TrySendErr;
+
+/// The MAVLink service for a configuration (none without endpoints and without a tlog).
+fn mavlink_for(
+    cfg: &GatewayConfig,
+    tlog: Option<PathBuf>,
+) -> Result<
+    Option<(
+        wipcar_gateway::mavlink::MavlinkConfig,
+        wipcar_gateway::mavlink::ParamTable,
+    )>,
+> {
+    if cfg.telemetry.mavlink.is_empty() && tlog.is_none() {
+        return Ok(None);
+    }
+    let table = wipcar_gateway::telemetry::param_table(cfg)?;
+    Ok(Some((
+        wipcar_gateway::telemetry::mavlink_config(cfg, tlog),
+        table,
+    )))
+}
 
 /// Demo rows carry the scenario time (since arming); `run` keeps the clock's.
 fn ref_t_or(t: f64, ref_t: f64, scenario_time: bool) -> f64 {
@@ -549,6 +611,8 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("--out {}", a.out.display()))?;
     let started = std::time::Instant::now();
     let (summary, files) = if a.fast {
+        let mut tel = wipcar_gateway::telemetry::VirtualTelemetry::new(&cfg)?;
+        let mut hook = |core: &mut ControlCore, r: &CycleReport| tel.cycle(core, r);
         let r = demo::run_fast(
             &scenario,
             &db,
@@ -560,9 +624,14 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
                 can_log: true,
                 progress: None,
             },
-            None,
+            Some(&mut hook),
         )?;
-        (r.summary, r.files)
+        let tlog = a.out.join("telemetry.tlog");
+        tel.write(&tlog)
+            .with_context(|| format!("{}", tlog.display()))?;
+        let mut files = r.files;
+        files.insert(3, tlog);
+        (r.summary, files)
     } else {
         demo_realtime(&a, &scenario, &db, &cfg, duration)?
     };
@@ -809,6 +878,7 @@ fn demo_realtime(
             can_log: Some(a.out.join("can.log")),
             keep_rows: true,
             csv: None,
+            mavlink: mavlink_for(cfg, Some(a.out.join("telemetry.tlog")))?,
         },
     )?;
     stop.store(true, Ordering::Relaxed);
@@ -874,7 +944,12 @@ fn demo_realtime(
         );
     }
     demo::write_summary(&a.out.join("summary.json"), &s)?;
-    let mut files = vec![a.out.join("summary.json"), csv_path, a.out.join("can.log")];
+    let mut files = vec![
+        a.out.join("summary.json"),
+        csv_path,
+        a.out.join("can.log"),
+        a.out.join("telemetry.tlog"),
+    ];
     files.extend(demo::figures(
         &a.out,
         &format!("gateway {}", core.controller_name()),
