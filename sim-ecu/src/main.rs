@@ -73,6 +73,10 @@ struct Args {
     /// vehicle on its stand until the gateway enables a motor (see docs/sim-ecu.md).
     #[arg(long)]
     no_hold: bool,
+    /// SCHED_FIFO priority of the real-time timing thread, best effort (refused without
+    /// CAP_SYS_NICE: the run goes on with normal scheduling); 0 = normal scheduling.
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u8).range(0..=99))]
+    rt_priority: u8,
 }
 
 #[derive(Debug, PartialEq)]
@@ -234,6 +238,7 @@ async fn run_realtime(
     let opts = RealtimeOptions {
         duration,
         stop: stop.clone(),
+        fifo_priority: (args.rt_priority > 0).then_some(args.rt_priority),
         ..Default::default()
     };
     let open = OpenOptions {
@@ -303,12 +308,14 @@ async fn run_realtime(
     drop(server);
     let truth = vehicle.truth();
     say(&format!(
-        "done t={:.3}s frames_tx={} frames_rx={} lost={} max_late_us={:.0} fell={}",
+        "done t={:.3}s frames_tx={} frames_rx={} lost={} max_late_us={:.0} late_frames={} fifo={} fell={}",
         truth.t,
         report.frames_tx,
         report.frames_rx,
         report.frames_lost,
         report.max_late_us,
+        report.late_frames,
+        report.fifo,
         truth.fallen
     ));
     Ok(())

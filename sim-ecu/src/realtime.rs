@@ -51,6 +51,11 @@ pub struct RealtimeOptions {
     pub spin: Duration,
     /// Longest sleep, so that a stop request is seen promptly (default 10 ms).
     pub max_sleep: Duration,
+    /// SCHED_FIFO priority (1..=99) for the timing thread, best effort: when the OS refuses
+    /// (no CAP_SYS_NICE), the run goes on with normal scheduling and says so in the log.
+    /// Default None (normal scheduling). On a loaded machine this is what keeps the frames on
+    /// their slots: the thread sleeps most of the time, so it takes little from others.
+    pub fifo_priority: Option<u8>,
 }
 
 impl Default for RealtimeOptions {
@@ -60,6 +65,7 @@ impl Default for RealtimeOptions {
             stop: Arc::new(AtomicBool::new(false)),
             spin: Duration::from_micros(80),
             max_sleep: Duration::from_millis(10),
+            fifo_priority: None,
         }
     }
 }
@@ -81,6 +87,8 @@ pub struct RealtimeReport {
     pub late_frames: u64,
     /// Truth rows written.
     pub truth_rows: u64,
+    /// Whether the timing thread ran with SCHED_FIFO.
+    pub fifo: bool,
 }
 
 /// Runs `vehicle` on `bus` in real time until `options.duration` or `options.stop`.
@@ -107,9 +115,20 @@ fn run_blocking<B: CanBus>(
     options: RealtimeOptions,
     handle: tokio::runtime::Handle,
 ) -> Result<(Vehicle, RealtimeReport), RealtimeError> {
+    let mut report = RealtimeReport::default();
+    if let Some(prio) = options.fifo_priority {
+        match set_fifo(prio) {
+            Ok(()) => {
+                report.fifo = true;
+                tracing::info!(prio, "sim-ecu timing thread: SCHED_FIFO");
+            }
+            Err(e) => {
+                tracing::warn!(prio, %e, "sim-ecu timing thread: SCHED_FIFO refused, normal scheduling")
+            }
+        }
+    }
     let start = Instant::now();
     let clock0 = clock.now();
-    let mut report = RealtimeReport::default();
     let mut out: Vec<EmittedFrame> = Vec::with_capacity(16);
     let end = options.duration;
     loop {
@@ -175,4 +194,20 @@ fn run_blocking<B: CanBus>(
     }
     report.end = vehicle.time();
     Ok((vehicle, report))
+}
+
+/// SCHED_FIFO for the calling thread (nix has no wrapper for sched_setscheduler).
+#[allow(unsafe_code)]
+fn set_fifo(prio: u8) -> std::io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: libc::c_int::from(prio.clamp(1, 99)),
+    };
+    // SAFETY: `param` is a valid, initialised sched_param that outlives the call; pid 0 means
+    // the calling thread; the call only reads the struct.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
 }
