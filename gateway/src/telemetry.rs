@@ -140,7 +140,7 @@ impl Publisher {
     pub fn cycle(&mut self, core: &ControlCore, report: &CycleReport) {
         self.n += 1;
         let changed = self.last_state != Some(report.decision.state);
-        if self.n % PUBLISH_EVERY == 0 || changed {
+        if self.n.is_multiple_of(PUBLISH_EVERY) || changed {
             self.last_state = Some(report.decision.state);
             let snap =
                 self.builder
@@ -177,7 +177,7 @@ impl VirtualTelemetry {
     pub fn cycle(&mut self, core: &ControlCore, report: &CycleReport) {
         self.n += 1;
         let changed = self.last_state != Some(report.decision.state);
-        if self.n % PUBLISH_EVERY == 0 || changed {
+        if self.n.is_multiple_of(PUBLISH_EVERY) || changed {
             self.last_state = Some(report.decision.state);
             let snap =
                 self.builder
