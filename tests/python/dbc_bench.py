@@ -69,7 +69,9 @@ def main():
     ap.add_argument("--quick", action="store_true", help="a few iterations only (CI check mode)")
     a = ap.parse_args()
     db = cantools.database.load_file(a.dbc, strict=True)
-    loops, repeats = (20, 3) if a.quick else (400, 9)
+    # Many short samples and their median, like criterion, so that preemption on a busy
+    # machine hits both sides alike.
+    loops, repeats = (20, 3) if a.quick else (60, 51)
     per_msg = {}
     all_frames = []
     for m in db.messages:
