@@ -167,18 +167,30 @@ def check_bench(root: Path, res: Path, out: list[str]) -> str:
         f"bench candump.log: {len(frames)} frames over {span:.1f} s decode with cantools, E2E ok; "
         + ", ".join(f"{k}={v}" for k, v in sorted(counts.items()))
     )
-    # Nothing lost between the senders and the independent recorder: candump's count is the sum
-    # of what the gateway and the simulated vehicle say they sent.
-    sim_txt = (d / "sim-ecu.txt").read_text() if (d / "sim-ecu.txt").is_file() else ""
-    m = re.findall(r"frames_tx=(\d+)", sim_txt)
-    gw_tx = s.get("bus", {}).get("frames_tx")
-    if m and isinstance(gw_tx, int):
-        sent = int(m[-1]) + gw_tx
-        out.append(f"bench: sim-ecu sent {m[-1]}, gateway sent {gw_tx}, candump recorded {len(frames)}")
-        if len(frames) != sent:
-            problems.append(f"candump recorded {len(frames)} frames, the senders counted {sent}")
+    # Nothing lost between the two recorders: the simulated vehicle's own recording of the bus
+    # (the project's Recorder on a second SocketCAN socket, copied by the demo to can.log) must be
+    # exactly the stretch of candump's log that it covers, frame for frame, in the same order.
+    own_path = d / "gateway" / "can.log"
+    if own_path.is_file():
+        own = [(fid, data) for _, fid, data in read_candump(own_path)]
+        dumped = [(fid, data) for _, fid, data in frames]
+        start = next((i for i in range(len(dumped) - 8) if dumped[i : i + 8] == own[:8]), None)
+        if start is None:
+            problems.append(f"the project's recording {own_path.name} does not line up with candump's log")
+        else:
+            stretch = dumped[start : start + len(own)]
+            diff = next((i for i, (x, y) in enumerate(zip(stretch, own)) if x != y), None)
+            if diff is not None or len(stretch) != len(own):
+                where = diff if diff is not None else min(len(stretch), len(own))
+                problems.append(
+                    f"the project's recording ({len(own)} frames) and candump's differ at frame {where} of the stretch"
+                )
+            else:
+                out.append(
+                    f"bench: the project's recording of the bus ({len(own)} frames) equals candump's, frame for frame"
+                )
     else:
-        problems.append("no frames_tx count from wipcar-sim-ecu (sim-ecu.txt) or the gateway (summary.json)")
+        problems.append(f"{own_path} is missing (the demo's can.log)")
     unseen = sorted(m.name for m in db.messages if m.name not in counts)
     if unseen:
         problems.append(f"candump log has no {', '.join(unseen)}")

@@ -259,7 +259,12 @@ if [ -n "$GUEST_TESTS" ]; then
   stamp "booting the guest (qemu-system-x86_64 -accel tcg, timeout ${TIMEOUT}s)"
   boot_start=$(date +%s)
   set +e
-  timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 -accel tcg,thread=multi -smp 2 -m 1024 \
+  # The guest runs real-time tests on an emulated CPU: as root, give QEMU a higher CPU priority
+  # than the host's other work (builds), so a busy host does not starve it (WIPCAR_VCAN_NICE=0:
+  # leave it as is). CI runs the stage alone, where this changes nothing.
+  NICE=""
+  if [ "$(id -u)" -eq 0 ] && [ "${WIPCAR_VCAN_NICE:--10}" != 0 ]; then NICE="nice -n ${WIPCAR_VCAN_NICE:--10}"; fi
+  $NICE timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 -accel tcg,thread=multi -smp 2 -m 1024 \
     -nographic -no-reboot -nodefaults \
     -kernel "$KDIR/vmlinuz" -initrd "$STAGE/initramfs.cpio" \
     -append "console=ttyS0 quiet loglevel=3 panic=-1 rdinit=/init" \
@@ -271,12 +276,12 @@ if [ -n "$GUEST_TESTS" ]; then
   stamp "guest finished in $(( $(date +%s) - boot_start ))s (qemu exit status $qemu_rc)"
   [ "$qemu_rc" = 124 ] && echo "vcan-vm: the guest run hit the ${TIMEOUT}s timeout" >&2
 
-  # Results shipped out over ttyS1: a tar whose md5 the guest printed on the console.
+  # Results shipped out over ttyS1: a gzipped tar whose md5 the guest printed on the console.
   want_md5="$(sed -n 's/^WIPCAR-RESULTS md5=\([0-9a-f]*\).*/\1/p' "$OUT/console.txt" | tail -n1)"
   if [ -s "$STAGE/results.bin" ] && [ -n "$want_md5" ] \
      && [ "$(md5sum <"$STAGE/results.bin" | cut -d' ' -f1)" = "$want_md5" ]; then
     mkdir -p "$OUT/guest"
-    tar -x -C "$OUT/guest" -f "$STAGE/results.bin"
+    tar -xz -C "$OUT/guest" -f "$STAGE/results.bin"
   else
     echo "vcan-vm: no intact result files from the guest (md5 ${want_md5:-not printed})" >&2
   fi

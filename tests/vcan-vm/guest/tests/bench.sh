@@ -1,6 +1,6 @@
-# bench: the end-to-end bench on real SocketCAN. Three processes on vcan0:
-#   wipcar-sim-ecu --bus vcan0 --scenario scenarios/paper.toml   (the simulated vehicle)
-#   wipcar-gateway demo --bus vcan0 ... --out OUTDIR                (the gateway, real time)
+# bench: the end-to-end bench on real SocketCAN. Three processes on vcan0 (see lib.sh run_bench):
+#   wipcar-gateway demo --bus vcan0 --scenario scenarios/paper.toml --duration 22 (the gateway)
+#   wipcar-sim-ecu --bus vcan0 --scenario scenarios/paper.toml (the vehicle, started by the demo)
 #   candump -l vcan0                                              (independent recorder)
 # for DURATION s of real time. The guest only runs them and requires clean exits; the host
 # (check.py) checks the gateway's summary.json against the demo's bounds and decodes the candump

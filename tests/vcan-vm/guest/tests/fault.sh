@@ -9,4 +9,4 @@ DURATION=14
 [ "$1" = --scenario ] && { echo "$SCENARIO"; exit 0; }
 [ "$1" = --budget ] && { echo $((DURATION + 40)); exit 0; }
 . tests/lib.sh
-run_bench "$1" fault "$SCENARIO" "$DURATION"
+run_bench "$1" fault "$SCENARIO" "$DURATION" --allow-sequence-gaps

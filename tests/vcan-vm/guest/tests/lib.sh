@@ -32,29 +32,29 @@ stop_candump() {
   echo "candump -l: $(wc -l <"$1/candump.log") frames in $1/candump.log"
 }
 
-# run_bench OUTDIR NAME SCENARIO DURATION: the simulated vehicle and the gateway as two
-# processes on vcan0 for DURATION s of real time, candump -l recording the bus beside them.
-# Leaves OUTDIR/summary.json (the gateway's), OUTDIR/candump.log, and each process's output.
+# run_bench OUTDIR NAME SCENARIO DURATION: the gateway's real-time demo on vcan0 for DURATION s:
+# `wipcar-gateway demo --bus vcan0` starts the simulated vehicle as its own process
+# (`wipcar-sim-ecu --bus vcan0 --scenario SCENARIO --out OUTDIR/gateway/sim`, the binary beside
+# it), and candump -l records the bus as a third, independent process. Then the candump log is
+# replayed through the project's reader and decoder (vcan_log_check). Leaves OUTDIR/summary.json,
+# OUTDIR/candump.log, OUTDIR/gateway/ (the demo's files), and each program's output.
 run_bench() {
-  out="$1"; name="$2"; scenario="$3"; duration="$4"
+  out="$1"; name="$2"; scenario="$3"; duration="$4"; shift 4
   [ -f "$scenario" ] || { echo "$name: FAIL: scenario $scenario is not in the guest"; return 1; }
   start_candump "$out" || return 1
-  echo "$name: wipcar-sim-ecu --bus vcan0 --scenario $scenario"
-  wipcar-sim-ecu --bus vcan0 --scenario "$scenario" >"$out/sim-ecu.txt" 2>&1 &
-  sim=$!
   echo "$name: wipcar-gateway demo --bus vcan0 --scenario $scenario --duration $duration --out $out/gateway"
   wipcar-gateway demo --bus vcan0 --scenario "$scenario" --duration "$duration" --out "$out/gateway" \
-    >"$out/gateway.txt" 2>&1
+    --dbc dbc/wipcar.dbc --mavlink udpout:127.0.0.1:14550 >"$out/gateway.txt" 2>&1
   gw_rc=$?
-  kill -INT $sim 2>/dev/null
-  wait $sim
-  sim_rc=$?
   stop_candump "$out"
-  echo "---- $name: gateway output (exit status $gw_rc) ----"; tail -n 40 "$out/gateway.txt"
-  echo "---- $name: sim-ecu output (exit status $sim_rc) ----"; tail -n 20 "$out/sim-ecu.txt"
-  [ -f "$out/gateway/summary.json" ] && cp "$out/gateway/summary.json" "$out/summary.json"
-  [ "$gw_rc" = 0 ] || { echo "$name: FAIL: wipcar-gateway exited with status $gw_rc"; return 1; }
-  [ -f "$out/summary.json" ] || { echo "$name: FAIL: the gateway wrote no summary.json"; return 1; }
-  # sim-ecu stopped by SIGINT: 0, or 130 if it does not catch it.
-  case "$sim_rc" in 0|130) ;; *) echo "$name: FAIL: wipcar-sim-ecu exited with status $sim_rc"; return 1 ;; esac
+  echo "---- $name: gateway output (exit status $gw_rc, last lines) ----"
+  tr '\r' '\n' <"$out/gateway.txt" | grep -v '^ *$' | tail -n 40
+  echo "---- end of gateway output ----"
+  [ "$gw_rc" = 0 ] || { echo "$name: FAIL: wipcar-gateway demo exited with status $gw_rc"; return 1; }
+  [ -f "$out/gateway/summary.json" ] || { echo "$name: FAIL: the gateway wrote no summary.json"; return 1; }
+  cp "$out/gateway/summary.json" "$out/summary.json"
+  # Keep the result tar small: the figures and run.csv stay in the guest.
+  rm -f "$out"/gateway/*.png "$out"/gateway/telemetry.tlog
+  echo "$name: vcan_log_check --dbc dbc/wipcar.dbc $out/candump.log $*"
+  vcan_log_check --dbc dbc/wipcar.dbc "$out/candump.log" "$@" || { echo "$name: FAIL: the project's reader refused the candump log"; return 1; }
 }
