@@ -9,6 +9,23 @@
 //! lock-step driver ([`crate::lockstep`]); given the same inputs at the same times it produces
 //! the same frames, bit for bit.
 //!
+//! ```
+//! use std::time::Duration;
+//! use wipcar_dbc::Database;
+//! use wipcar_sim_ecu::{scenario::Scenario, vehicle::Vehicle};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let db = Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/../dbc/wipcar.dbc"))?;
+//! let mut v = Vehicle::new(&db, &Scenario::paper()?)?;
+//! let mut out = Vec::new();
+//! v.advance_to(Duration::from_millis(2), &mut out)?;
+//! // Slot 0: all five messages; slot 2 ms: all but PEDALS (20 ms). IMU_TILT ends each slot.
+//! assert_eq!(out.len(), 5 + 4);
+//! assert_eq!(db.message_by_id(out[8].frame.id()).map(|m| m.name()), Some("IMU_TILT"));
+//! assert_eq!(v.next_due(), Duration::from_millis(4));
+//! assert_eq!(v.truth().t, 0.002);
+//! # Ok(()) }
+//! ```
+//!
 //! # Frames
 //! Every frame is encoded with the DBC's codecs (ids, lengths, scalings, ranges: nothing is
 //! written here) and protected with [`E2eSender`]; each message goes out every
