@@ -51,6 +51,16 @@ enum Cmd {
     },
     /// The demo: a scenario's simulated vehicle and the gateway on one bus.
     Demo(DemoArgs),
+    /// Measure the loop: in-process bus, real time, 500 Hz (latency, jitter, CPU), with and
+    /// without a flood of unrelated frames, and the --fast demo's wall time.
+    Bench {
+        /// Seconds of each real-time run.
+        #[arg(long, default_value = "10")]
+        seconds: f64,
+        /// Unrelated frames per second in the flood run.
+        #[arg(long, default_value = "10000")]
+        flood: u32,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -116,6 +126,7 @@ fn main() -> ExitCode {
         Cmd::Run { config } => cmd_run(&config),
         Cmd::Check { config } => cmd_check(&config),
         Cmd::Demo(a) => cmd_demo(a),
+        Cmd::Bench { seconds, flood } => cmd_bench(seconds, flood),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,
@@ -316,6 +327,8 @@ struct RealtimeRun {
 }
 
 struct RealtimeOutcome {
+    /// CPU seconds the control thread used.
+    control_cpu_s: f64,
     core: ControlCore,
     rows: Vec<CycleRow>,
     final_state: SupState,
@@ -532,7 +545,7 @@ fn run_realtime(
     if let Some(n) = &o.notifier {
         let _ = n.notify("STOPPING=1");
     }
-    let core = control
+    let (core, control_cpu_s) = control
         .join()
         .map_err(|_| anyhow!("control thread panicked"))?;
     stop.store(true, Ordering::Relaxed);
@@ -551,6 +564,7 @@ fn run_realtime(
         }
     });
     Ok(RealtimeOutcome {
+        control_cpu_s,
         core,
         rows,
         final_state,
@@ -956,4 +970,211 @@ fn demo_realtime(
     )?);
     files.push(truth_path);
     Ok((s, files))
+}
+
+/// CPU seconds (user + system) of this process's threads whose name starts with one of
+/// `prefixes`, from /proc/self/task/*/stat.
+fn thread_cpu_seconds(prefixes: &[&str]) -> f64 {
+    let tick = 100.0; // USER_HZ on Linux
+    let mut total = 0.0;
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return f64::NAN;
+    };
+    for e in dir.flatten() {
+        let comm = std::fs::read_to_string(e.path().join("comm")).unwrap_or_default();
+        if !prefixes.iter().any(|p| comm.trim().starts_with(p)) {
+            continue;
+        }
+        let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+        // Fields after the ")" of the command name: state is field 3; utime 14, stime 15.
+        if let Some(rest) = stat.rsplit_once(')').map(|x| x.1) {
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            if f.len() > 13 {
+                let u: f64 = f[11].parse().unwrap_or(0.0);
+                let s: f64 = f[12].parse().unwrap_or(0.0);
+                total += (u + s) / tick;
+            }
+        }
+    }
+    total
+}
+
+struct BenchFigures {
+    latency_p50: f64,
+    latency_p99: f64,
+    jitter_p99: f64,
+    rate: f64,
+    cpu_percent: f64,
+    cycles: u64,
+    overruns: u64,
+}
+
+/// One real-time run of the paper's vehicle and the gateway on the in-process bus.
+fn bench_once(seconds: f64, flood: u32) -> Result<BenchFigures> {
+    let scenario = demo::load_scenario(None)?;
+    let db = demo::load_dbc(None)?;
+    let mut cfg = demo::demo_config(&scenario, "inproc", ControllerKind::NeuralAdaptive);
+    cfg.telemetry.mavlink.clear();
+    let mut opts = demo::demo_core_options(&scenario, &cfg);
+    opts.ref_time_from_arming = true;
+    let core = demo::build_core(&cfg, &db, opts)?;
+    // The gateway's runtime and the vehicle's in separate runtimes, so their threads can be
+    // told apart in /proc (the gateway: "gw-io" tokio threads and "wipcar-control").
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("gw-io")
+        .enable_all()
+        .build()?;
+    let sim_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("sim")
+        .enable_all()
+        .build()?;
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let inproc = wipcar_drivers::InprocBus::with_capacity(clock.clone(), 1 << 15);
+    let vehicle = wipcar_sim_ecu::vehicle::Vehicle::with_options(
+        &db,
+        &scenario,
+        wipcar_sim_ecu::vehicle::VehicleOptions {
+            hold_until_enabled: true,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| anyhow!("{e}"))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let vbus = Arc::new(inproc.handle());
+    let sopts = wipcar_sim_ecu::realtime::RealtimeOptions {
+        duration: Some(Duration::from_secs_f64(seconds + 1.0)),
+        stop: stop.clone(),
+        ..Default::default()
+    };
+    let c2 = clock.clone();
+    let sim = sim_rt
+        .spawn(async move { wipcar_sim_ecu::realtime::run(vehicle, vbus, c2, None, sopts).await });
+    // The flood: unrelated ids, paced in 1 ms bursts, from its own thread.
+    let flood_thread = (flood > 0).then(|| {
+        let h = inproc.handle();
+        let stop = stop.clone();
+        std::thread::Builder::new()
+            .name("flood".into())
+            .spawn(move || {
+                let per_ms = (flood as f64 / 1000.0).max(1.0) as u32;
+                let mut n: u32 = 0;
+                let start = std::time::Instant::now();
+                let mut sent: u64 = 0;
+                while !stop.load(Ordering::Relaxed) {
+                    for _ in 0..per_ms {
+                        let id = wipcar_dbc::CanId::Standard(0x600 + (n % 0x100) as u16);
+                        if let Ok(f) = wipcar_dbc::CanFrame::new(id, &n.to_le_bytes()) {
+                            let _ = wipcar_drivers::CanBus::try_send(&h, f);
+                            sent += 1;
+                        }
+                        n = n.wrapping_add(1);
+                    }
+                    let due = Duration::from_micros(sent * 1_000_000 / u64::from(flood));
+                    if let Some(w) = due.checked_sub(start.elapsed()) {
+                        std::thread::sleep(w);
+                    }
+                }
+                sent as f64 / start.elapsed().as_secs_f64()
+            })
+    });
+    let bus = Arc::new(Bus::Inproc(inproc.handle()));
+    runtime::set_filters(&*bus, &core)?;
+    let cpu0 = thread_cpu_seconds(&["gw-io", "wipcar-control"]);
+    let wall0 = std::time::Instant::now();
+    let outcome = run_realtime(
+        &rt,
+        core,
+        bus,
+        clock,
+        stop.clone(),
+        RealtimeRun {
+            duration_ref_s: Some(seconds),
+            realtime: cfg.realtime,
+            status_period: 0.0,
+            progress_total: None,
+            notifier: None,
+            can_log: None,
+            keep_rows: false,
+            csv: None,
+            mavlink: None,
+        },
+    )?;
+    let wall = wall0.elapsed().as_secs_f64();
+    // The control thread has ended: its CPU is no longer in /proc; it reported its own.
+    let cpu = outcome.control_cpu_s + (thread_cpu_seconds(&["gw-io"]) - cpu0).max(0.0);
+    stop.store(true, Ordering::Relaxed);
+    let _ = sim_rt.block_on(sim);
+    if let Some(t) = flood_thread
+        && let Ok(h) = t
+    {
+        let rate = h.join().unwrap_or(0.0);
+        eprintln!("  flood: {rate:.0} frames/s of unrelated ids");
+    }
+    let tm = outcome.core.timing();
+    Ok(BenchFigures {
+        latency_p50: tm.latency.quantile_us(0.5),
+        latency_p99: tm.latency.quantile_us(0.99),
+        jitter_p99: tm.jitter.quantile_us(0.99),
+        rate: tm.rate_hz(),
+        cpu_percent: 100.0 * cpu / wall,
+        cycles: tm.cycles(),
+        overruns: tm.overruns(),
+    })
+}
+
+fn cmd_bench(seconds: f64, flood: u32) -> Result<()> {
+    if !(seconds.is_finite() && seconds >= 1.0) {
+        bail!("--seconds {seconds}: at least 1");
+    }
+    println!("wipcar-gateway bench (in-process bus, real time, 500 Hz, {seconds} s per run)");
+    let quiet = bench_once(seconds, 0)?;
+    let loud = bench_once(seconds, flood)?;
+    let row = |name: &str, f: &BenchFigures| {
+        println!(
+            "  {name:<22} latency p50 {:7.1} us  p99 {:7.1} us  jitter p99 {:7.1} us  rate {:6.1} Hz  CPU {:5.1} %  cycles {} overruns {}",
+            f.latency_p50, f.latency_p99, f.jitter_p99, f.rate, f.cpu_percent, f.cycles, f.overruns
+        );
+    };
+    row("quiet bus", &quiet);
+    row(&format!("flood {flood}/s"), &loud);
+    let change = |a: f64, b: f64| if a > 0.0 { 100.0 * (b - a) / a } else { 0.0 };
+    println!(
+        "  flood changes: period {:+.2} %, latency p99 {:+.1} %",
+        change(1.0 / quiet.rate, 1.0 / loud.rate),
+        change(quiet.latency_p99, loud.latency_p99)
+    );
+    // The --fast demo of the 30 s paper scenario (no figures: their drawing is not the loop).
+    let scenario = demo::load_scenario(None)?;
+    let db = demo::load_dbc(None)?;
+    let cfg = demo::demo_config(&scenario, "inproc", ControllerKind::NeuralAdaptive);
+    let out = std::env::temp_dir().join(format!("wipcar-bench-{}", std::process::id()));
+    let t0 = std::time::Instant::now();
+    let r = demo::run_fast(
+        &scenario,
+        &db,
+        &cfg,
+        &FastOptions {
+            out: out.clone(),
+            duration_s: None,
+            figures: false,
+            can_log: true,
+            progress: None,
+        },
+        None,
+    )?;
+    let fast_wall = t0.elapsed().as_secs_f64();
+    let t1 = std::time::Instant::now();
+    let _ = demo::figures(&out, "bench");
+    let fig_wall = t1.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&out);
+    println!(
+        "  demo --fast, 30 s paper scenario: {fast_wall:.3} s wall ({} cycles, fell {}), figures {fig_wall:.3} s more",
+        r.summary.timing.cycles, r.summary.fell
+    );
+    println!(
+        "targets: latency p99 < 50 us, jitter p99 < 100 us, CPU < 10 %, --fast < 1 s, flood change < 20 %"
+    );
+    Ok(())
 }

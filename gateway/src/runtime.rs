@@ -142,7 +142,8 @@ pub fn frame_channel() -> (SyncSender<RxFrame>, Receiver<RxFrame>) {
 }
 
 /// Starts the control thread. `on_cycle` runs after every cycle on that thread and must not
-/// block (use `try_send` / `try_lock`). Returns the core when the thread ends.
+/// block (use `try_send` / `try_lock`). Returns the core and the thread's CPU seconds when it
+/// ends.
 #[allow(clippy::too_many_arguments)]
 pub fn spawn_control_thread<B: CanBus + 'static>(
     mut core: ControlCore,
@@ -153,7 +154,7 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
     opts: ControlThreadOptions,
     counters: Arc<RuntimeCounters>,
     mut on_cycle: Box<crate::core::SendCycleHook>,
-) -> std::io::Result<JoinHandle<ControlCore>> {
+) -> std::io::Result<JoinHandle<(ControlCore, f64)>> {
     std::thread::Builder::new()
         .name("wipcar-control".into())
         .spawn(move || {
@@ -216,8 +217,25 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                 }
             }
             tracing::info!("control thread stopped: torque zero, motors disabled");
-            core
+            (core, own_cpu_seconds())
         })
+}
+
+/// CPU seconds (user + system) the calling thread has used, from /proc/thread-self/stat
+/// (NaN where that is not available).
+pub fn own_cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/thread-self/stat") else {
+        return f64::NAN;
+    };
+    let Some((_, rest)) = stat.rsplit_once(')') else {
+        return f64::NAN;
+    };
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    if f.len() <= 12 {
+        return f64::NAN;
+    }
+    let ticks: f64 = f[11].parse::<f64>().unwrap_or(0.0) + f[12].parse::<f64>().unwrap_or(0.0);
+    ticks / 100.0
 }
 
 fn apply_external(core: &mut ControlCore, now: Duration, x: External) {

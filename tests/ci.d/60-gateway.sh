@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Stage 60: the gateway's demo outputs checked by independent tools.
+#  - `wipcar-gateway demo --fast` (paper scenario): summary.json has exactly the interface's
+#    keys and the run is within the bounds; run.csv has the interface's columns in order;
+#    cantools decodes every frame of can.log with dbc/wipcar.dbc (strict) and the Python CRC-8
+#    checks every E2E checksum; pymavlink's mavlogdump reads telemetry.tlog (HEARTBEAT,
+#    ATTITUDE present); the four figures are PNG files.
+#  - `wipcar-gateway check` on a good and a bad configuration.
+#  - bench/gateway.sh with 2 s runs (figures printed, nothing asserted on wall-clock time).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+PY=${WIPCAR_PYTHON:-.venv/bin/python}
+cargo build --locked -q -p wipcar-gateway
+GW=${CARGO_TARGET_DIR:-target}/debug/wipcar-gateway
+OUT=$(mktemp -d)
+trap 'rm -rf "$OUT"' EXIT
+
+"$GW" demo --fast --out "$OUT/demo" --log-level error > "$OUT/demo.txt"
+grep -q "heading RMS error" "$OUT/demo.txt"
+
+"$PY" - "$OUT/demo" <<'PYEOF'
+import csv, json, struct, sys, pathlib
+import cantools
+d = pathlib.Path(sys.argv[1])
+s = json.loads((d / "summary.json").read_text())
+keys = {"scenario", "controller", "seed", "duration_s", "fell", "metrics", "bus", "timing", "faults", "final_state"}
+assert set(s) == keys, set(s) ^ keys
+assert set(s["metrics"]) == {"settle_s", "heading_rms_error_rad", "heading_max_abs_error_rad", "tilt_rms_rad",
+    "tilt_max_abs_rad", "speed_max_abs_mps", "speed_rms_error_mps", "torque_max_abs_nm", "weight_norm_max"}, s["metrics"]
+assert set(s["bus"]) == {"frames_rx", "frames_tx", "decode_errors", "e2e_errors", "timeouts"}
+assert {"control_rate_hz", "cycles", "overruns", "latency_us_p50", "latency_us_p99", "latency_us_max", "jitter_us_p99"} <= set(s["timing"])
+assert s["timing"]["clock"] == "virtual"
+assert s["fell"] is False and s["metrics"]["heading_rms_error_rad"] < 0.05 and s["metrics"]["tilt_max_abs_rad"] < 0.05, s["metrics"]
+cols = ("t,state,ref_heading,ref_tilt,ref_speed,meas_heading,meas_tilt,meas_heading_rate,meas_tilt_rate,meas_speed,"
+        "true_heading,true_distance,true_tilt,true_heading_rate,true_speed,true_tilt_rate,cmd_torque_left,cmd_torque_right,"
+        "applied_torque_left,applied_torque_right,disturbance_heading,disturbance_forward,disturbance_tilt,"
+        "weight_norm_heading,weight_norm_tilt,cycle_latency_us").split(",")
+with open(d / "run.csv") as f:
+    r = csv.reader(f)
+    assert next(r) == cols
+    n = sum(1 for row in r if len(row) == len(cols))
+assert n == s["timing"]["cycles"], (n, s["timing"]["cycles"])
+db = cantools.database.load_file("dbc/wipcar.dbc", strict=True)
+def crc8(data):
+    c = 0xFF
+    for b in data:
+        c ^= b
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+    return c ^ 0xFF
+frames = 0
+for line in (d / "can.log").read_text().splitlines():
+    _, _, fr = line.split()
+    ident, data = fr.split("#")
+    ident, data = int(ident, 16), bytes.fromhex(data)
+    m = db.get_message_by_frame_id(ident)
+    m.decode(data)
+    assert crc8(bytes([ident & 0xFF, ident >> 8]) + data[1:]) == data[0], line
+    frames += 1
+assert frames == s["bus"]["frames_rx"] + s["bus"]["frames_tx"], (frames, s["bus"])
+for png in ("heading.png", "tilt.png", "velocity.png", "torques.png"):
+    assert (d / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+print(f"60-gateway: summary keys, {n} run.csv rows, {frames} frames decoded by cantools with valid CRCs")
+PYEOF
+
+mavlogdump.py --types HEARTBEAT,ATTITUDE "$OUT/demo/telemetry.tlog" > "$OUT/tlog.txt"
+grep -q HEARTBEAT "$OUT/tlog.txt"
+grep -q ATTITUDE "$OUT/tlog.txt"
+echo "60-gateway: mavlogdump read $(wc -l < "$OUT/tlog.txt") HEARTBEAT/ATTITUDE messages from telemetry.tlog"
+
+cat > "$OUT/good.toml" <<TOML
+[bus]
+interface = "inproc"
+[dbc]
+path = "$PWD/dbc/wipcar.dbc"
+TOML
+"$GW" check --config "$OUT/good.toml"
+printf '[bus]\ninterface = "inproc"\n[dbc]\npath = "%s/dbc/wipcar.dbc"\n[limits]\ntorque = 1\n' "$PWD" > "$OUT/bad.toml"
+if "$GW" check --config "$OUT/bad.toml" 2> "$OUT/bad.txt"; then
+  echo "60-gateway: check accepted a bad config"; exit 1
+fi
+grep -q "limits.torque" "$OUT/bad.txt"
+[ "$(wc -l < "$OUT/bad.txt")" -eq 1 ]
+
+bash bench/gateway.sh 2
+echo "60-gateway: 3 passed, 0 failed"
