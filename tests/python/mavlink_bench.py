@@ -73,8 +73,9 @@ for label, block, key in rows:
     print(f"{label:28s}{a:12.1f}{t:12.1f}{t / a if a else float('nan'):8.2f}")
 lat_a = med("alone", "wake_late_us", "p99") + med("alone", "cycle_us", "p99")
 lat_t = med("telemetry", "wake_late_us", "p99") + med("telemetry", "cycle_us", "p99")
-ov = [sum(r["overruns"] for r in runs[m]) for m in ("alone", "telemetry")]
-print(f"{'overruns (all rounds)':28s}{ov[0]:12d}{ov[1]:12d}")
+ov = [100.0 * sum(r["overruns"] for r in runs[m]) / max(1, sum(r["cycles"] for r in runs[m]))
+      for m in ("alone", "telemetry")]
+print(f"{'overruns [% of cycles]':28s}{ov[0]:12.2f}{ov[1]:12.2f}")
 mv = runs["telemetry"][-1]["mavlink"]
 print(f"MAVLink: {mv['tx_frames']} frames sent in the last round, {mv['tx_dropped']} dropped, "
       f"tap published {mv['tap_published']} skipped {mv['tap_skipped']}")
