@@ -259,12 +259,13 @@ if [ -n "$GUEST_TESTS" ]; then
   stamp "booting the guest (qemu-system-x86_64 -accel tcg, timeout ${TIMEOUT}s)"
   boot_start=$(date +%s)
   set +e
+  ACCEL="-accel tcg,thread=multi"   # multi-threaded TCG: one host thread per vCPU
   # The guest runs real-time tests on an emulated CPU: as root, give QEMU a higher CPU priority
   # than the host's other work (builds), so a busy host does not starve it (WIPCAR_VCAN_NICE=0:
   # leave it as is). CI runs the stage alone, where this changes nothing.
   NICE=""
   if [ "$(id -u)" -eq 0 ] && [ "${WIPCAR_VCAN_NICE:--10}" != 0 ]; then NICE="nice -n ${WIPCAR_VCAN_NICE:--10}"; fi
-  $NICE timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 -accel tcg,thread=multi -smp 2 -m 1024 \
+  $NICE timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 $ACCEL -smp 2 -m 1024 \
     -nographic -no-reboot -nodefaults \
     -kernel "$KDIR/vmlinuz" -initrd "$STAGE/initramfs.cpio" \
     -append "console=ttyS0 quiet loglevel=3 panic=-1 rdinit=/init" \
