@@ -1,6 +1,6 @@
-//! Bad input on every network endpoint of the MAVLink service: garbage bytes, truncated frames,
+//! Bad input on every endpoint of the MAVLink service (udpin, tcpin, udpout, serial over a pty): garbage bytes, truncated frames,
 //! frames of unknown ids, CRC-valid frames with random payloads (invalid enum values, short
-//! payloads, random commands). Afterwards every endpoint still answers, the service counted
+//! payloads, random commands). Afterwards every endpoint still answers a fresh PARAM_SET, the service counted
 //! what it refused, and the loop-like thread never waited on the telemetry tap.
 #![allow(clippy::unwrap_used)]
 
@@ -9,12 +9,13 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use mavlink::Message;
-use mavlink::dialects::common::{MavMessage, PARAM_REQUEST_READ_DATA};
+use mavlink::dialects::common::{MavMessage, MavParamType, PARAM_SET_DATA};
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 use proptest::test_runner::{Config, TestRunner};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpStream, UdpSocket};
+use wipcar_gateway::mavlink::frame;
 use wipcar_gateway::mavlink::*;
 
 /// Message ids of the dialect the service looks at, and a few it ignores.
@@ -77,30 +78,35 @@ fn chunk() -> impl Strategy<Value = Vec<u8>> {
     ]
 }
 
-fn param_request() -> Vec<u8> {
+/// A PARAM_SET of LIM_SPEED to `value`: the PARAM_VALUE echoing exactly this value cannot come
+/// from anything the fuzz sent (random payloads never spell a known parameter name).
+fn param_set(value: f32) -> Vec<u8> {
     let mut codec = FrameCodec::new(255, None);
-    codec.encode(&MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
-        param_index: 0,
+    codec.encode(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: value,
         target_system: 1,
         target_component: 1,
-        param_id: "".into(),
+        param_id: "LIM_SPEED".into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
     }))
 }
 
-fn has_param_value(bytes: &[u8]) -> bool {
+fn has_value(bytes: &[u8], value: f32) -> bool {
     let mut p = FrameParser::default();
     p.push(bytes);
-    std::iter::from_fn(|| p.next_frame()).any(|f| f.message_id() == 22)
+    std::iter::from_fn(|| p.next_frame()).any(
+        |f| matches!(frame::decode(&f), Ok(MavMessage::PARAM_VALUE(v)) if v.param_value == value),
+    )
 }
 
-async fn udp_answers(sock: &UdpSocket, to: std::net::SocketAddr) -> bool {
+async fn udp_answers(sock: &UdpSocket, to: std::net::SocketAddr, value: f32) -> bool {
     let mut buf = vec![0u8; 65536];
     for _ in 0..5 {
-        sock.send_to(&param_request(), to).await.unwrap();
+        sock.send_to(&param_set(value), to).await.unwrap();
         let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
         while let Ok(Ok((n, _))) = tokio::time::timeout_at(deadline, sock.recv_from(&mut buf)).await
         {
-            if has_param_value(&buf[..n]) {
+            if has_value(&buf[..n], value) {
                 return true;
             }
         }
@@ -117,6 +123,10 @@ fn garbage_on_every_endpoint_never_stops_the_service() {
         .unwrap();
     rt.block_on(async {
         let gcs_out = UdpSocket::bind("127.0.0.1:0").await.unwrap(); // where udpout sends
+        // A pty pair stands for the serial radio: the service opens the slave by its path.
+        let (mut serial, slave) = tokio_serial::SerialStream::pair().unwrap();
+        let serial_path = tokio_serial::SerialPort::name(&slave).unwrap();
+        drop(slave);
         let table = ParamTable::new(vec![ParamSpec::new(
             "LIM_SPEED",
             3.0,
@@ -132,6 +142,7 @@ fn garbage_on_every_endpoint_never_stops_the_service() {
                 "udpin:127.0.0.1:0".into(),
                 "tcpin:127.0.0.1:0".into(),
                 format!("udpout:{}", gcs_out.local_addr().unwrap()),
+                format!("serial:{serial_path}:57600"),
             ],
             allow_remote_driving: true,
             command_timeout_s: 0.2,
@@ -151,8 +162,12 @@ fn garbage_on_every_endpoint_never_stops_the_service() {
             let mut snap = TelemetrySnapshot::default();
             while !stop2.load(Ordering::Relaxed) {
                 while let Ok(cmd) = cmd_rx.try_recv() {
-                    if let GroundCommand::Request { reply, .. } = cmd {
-                        let _ = reply.send(Verdict::denied("fuzz"));
+                    if let GroundCommand::Request { request, reply } = cmd {
+                        let v = match request {
+                            Request::SetParam { .. } => Verdict::accepted(),
+                            _ => Verdict::denied("fuzz"),
+                        };
+                        let _ = reply.send(v);
                     }
                 }
                 snap.time += Duration::from_millis(1);
@@ -181,6 +196,7 @@ fn garbage_on_every_endpoint_never_stops_the_service() {
                     .await
                     .unwrap();
                 tcp.write_all(c).await.unwrap();
+                serial.write_all(c).await.unwrap();
                 sent += c.len();
             }
         }
@@ -188,33 +204,50 @@ fn garbage_on_every_endpoint_never_stops_the_service() {
 
         // Every endpoint still answers a valid request.
         assert!(
-            udp_answers(&udp, udpin).await,
+            udp_answers(&udp, udpin, 1.25).await,
             "udpin answers after the fuzz"
         );
         assert!(
-            udp_answers(&gcs_out, svc.local_addrs()[2].1.unwrap()).await,
+            udp_answers(&gcs_out, svc.local_addrs()[2].1.unwrap(), 1.5).await,
             "udpout answers after the fuzz"
         );
         tcp.write_all(&[0u8; 300]).await.unwrap(); // flush any fake long header
-        tcp.write_all(&param_request()).await.unwrap();
+        tcp.write_all(&param_set(1.75)).await.unwrap();
         let mut got = Vec::new();
         let mut buf = vec![0u8; 8192];
         let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
-        while !has_param_value(&got) {
+        while !has_value(&got, 1.75) {
             match tokio::time::timeout_at(deadline, tcp.read(&mut buf)).await {
                 Ok(Ok(n)) if n > 0 => got.extend_from_slice(&buf[..n]),
                 other => panic!("tcpin stopped answering after the fuzz: {other:?}"),
             }
         }
         let mut fresh = TcpStream::connect(tcpin).await.unwrap();
-        fresh.write_all(&param_request()).await.unwrap();
+        fresh.write_all(&param_set(2.0)).await.unwrap();
         let mut got = Vec::new();
-        while !has_param_value(&got) {
+        while !has_value(&got, 2.0) {
             match tokio::time::timeout_at(deadline + Duration::from_secs(2), fresh.read(&mut buf))
                 .await
             {
                 Ok(Ok(n)) if n > 0 => got.extend_from_slice(&buf[..n]),
                 other => panic!("a new tcpin client is not served after the fuzz: {other:?}"),
+            }
+        }
+
+        // The serial link, never read during the fuzz (a stalled radio), still answers.
+        serial.write_all(&[0u8; 300]).await.unwrap();
+        serial.write_all(&param_set(2.25)).await.unwrap();
+        let mut got = Vec::new();
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+        while !has_value(&got, 2.25) {
+            match tokio::time::timeout_at(deadline, serial.read(&mut buf)).await {
+                Ok(Ok(n)) if n > 0 => {
+                    got.extend_from_slice(&buf[..n]);
+                    if got.len() > 1 << 20 {
+                        got.drain(..got.len() - 4096);
+                    }
+                }
+                other => panic!("serial stopped answering after the fuzz: {other:?}"),
             }
         }
 
