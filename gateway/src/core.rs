@@ -478,7 +478,15 @@ impl ControlCore {
         }
         self.next_deadline = Some(match trigger_at {
             Some(a) => a + self.period + self.slack,
-            None => self.next_deadline.map_or(now, |d| d.max(now)) + self.period,
+            None => {
+                // Absolute deadlines: the next one counts from the one just served, not from
+                // now (no drift); deadlines already missed by more than a period are skipped.
+                let mut next = self.next_deadline.unwrap_or(now) + self.period;
+                while next <= now {
+                    next += self.period;
+                }
+                next
+            }
         });
 
         let row = CycleRow {

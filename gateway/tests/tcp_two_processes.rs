@@ -57,11 +57,23 @@ fn demo_over_tcp_two_processes_real_time_20_s() {
     assert_eq!(s["bus"]["e2e_errors"], 0, "{}", s["bus"]);
     assert_eq!(s["bus"]["timeouts"], 0, "{}", s["bus"]);
     assert_eq!(s["bus"]["decode_errors"], 0);
-    assert!(s["faults"].as_array().unwrap().is_empty(), "{}", s["faults"]);
+    assert!(
+        s["faults"].as_array().unwrap().is_empty(),
+        "{}",
+        s["faults"]
+    );
     // One cycle per IMU frame at 500 Hz for the 20 s (plus the wait before arming).
     let cycles = s["timing"]["cycles"].as_u64().unwrap();
     assert!(cycles >= 9_900, "{cycles} cycles");
-    for f in ["run.csv", "can.log", "telemetry.tlog", "heading.png", "tilt.png", "velocity.png", "torques.png"] {
+    for f in [
+        "run.csv",
+        "can.log",
+        "telemetry.tlog",
+        "heading.png",
+        "tilt.png",
+        "velocity.png",
+        "torques.png",
+    ] {
         assert!(out.join(f).exists(), "{f}");
     }
     std::fs::remove_dir_all(&out).unwrap();
