@@ -297,6 +297,7 @@ fn cmd_run(path: &Path) -> Result<()> {
             notifier: Some(notifier),
             can_log: log_dir.as_ref().map(|d| d.join("can.log")),
             keep_rows: false,
+            rec_addr: Some(cfg.bus.interface.clone()),
             csv: log_dir.as_ref().map(|d| d.join("run.csv")),
             mavlink: mavlink_for(&cfg, log_dir.as_ref().map(|d| d.join("telemetry.tlog")))?,
         },
@@ -319,6 +320,8 @@ struct RealtimeRun {
     can_log: Option<PathBuf>,
     keep_rows: bool,
     csv: Option<PathBuf>,
+    /// Where to open a second handle for can.log (SocketCAN, socketcand; inproc needs none).
+    rec_addr: Option<String>,
     /// The MAVLink service's configuration and parameter table.
     mavlink: Option<(
         wipcar_gateway::mavlink::MavlinkConfig,
@@ -361,9 +364,11 @@ fn run_realtime(
             let file = std::io::BufWriter::new(
                 std::fs::File::create(p).with_context(|| format!("{}", p.display()))?,
             );
-            let rec_bus = match &*bus {
-                Bus::Inproc(h) => Some(Bus::Inproc(h.bus().handle_with(false))),
-                _ => None,
+            let rec_bus = match (&*bus, &o.rec_addr) {
+                (Bus::Inproc(h), _) => Some(Bus::Inproc(h.bus().handle_with(false))),
+                // A second socket / client on the same bus sees both directions.
+                (_, Some(addr)) => Some(open_bus_blocking(rt, addr, clock.clone())?),
+                (_, None) => None,
             };
             rec_bus.map(|b| {
                 let stop = stop.clone();
@@ -891,6 +896,7 @@ fn demo_realtime(
             notifier: None,
             can_log: Some(a.out.join("can.log")),
             keep_rows: true,
+            rec_addr: None,
             csv: None,
             mavlink: mavlink_for(cfg, Some(a.out.join("telemetry.tlog")))?,
         },
@@ -1097,6 +1103,7 @@ fn bench_once(seconds: f64, flood: u32) -> Result<BenchFigures> {
             notifier: None,
             can_log: None,
             keep_rows: false,
+            rec_addr: None,
             csv: None,
             mavlink: None,
         },
