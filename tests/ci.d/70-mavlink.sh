@@ -8,6 +8,10 @@
 #   telemetry.tlog read back by mavlogdump.py;
 # - tests/python/mavlink_mavproxy.py: MAVProxy headless connects, goes online, downloads and
 #   saves every parameter with no error line.
+# - tests/python/mavlink_demo.py: the real gateway (`wipcar-gateway demo`, real time, --mavlink
+#   udpout to a pymavlink ground station): heartbeat, supervisor transitions as STATUSTEXT,
+#   heartbeat flags follow the supervisor, parameter list, 50 Hz ATTITUDE measured, UNSUPPORTED,
+#   the demo's telemetry.tlog read by mavlogdump.
 # The Rust property test (garbage on every endpoint) runs in the nextest step
 # (gateway/tests/mavlink_fuzz.rs). Speed: bash bench/mavlink.sh (not run here).
 set -euo pipefail
@@ -16,11 +20,13 @@ PY=${WIPCAR_PYTHON:?70-mavlink: WIPCAR_PYTHON is not set (tests/run-all.sh sets 
 "$PY" -c 'import pymavlink, MAVProxy' || { echo "70-mavlink: pymavlink/MAVProxy missing in $PY" >&2; exit 1; }
 [ -x "$(dirname "$PY")/mavproxy.py" ] || { echo "70-mavlink: mavproxy.py missing next to $PY" >&2; exit 1; }
 [ -x "$(dirname "$PY")/mavlogdump.py" ] || { echo "70-mavlink: mavlogdump.py missing next to $PY" >&2; exit 1; }
-cargo build -p wipcar-gateway --example mavlink_fake_vehicle --locked --quiet
+cargo build -p wipcar-gateway --example mavlink_fake_vehicle --bin wipcar-gateway --locked --quiet
 TARGET=$(cargo metadata --format-version 1 --no-deps --locked | "$PY" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
 BIN="$TARGET/debug/examples/mavlink_fake_vehicle"
-[ -x "$BIN" ] || { echo "70-mavlink: $BIN was not built" >&2; exit 1; }
+GW="$TARGET/debug/wipcar-gateway"
+for b in "$BIN" "$GW"; do [ -x "$b" ] || { echo "70-mavlink: $b was not built" >&2; exit 1; }; done
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/wipcar-mavlink.XXXXXX")
 trap 'rm -rf "$WORK"' EXIT
 timeout 300 "$PY" tests/python/mavlink_gcs.py "$BIN" "$WORK/gcs"
 timeout 180 "$PY" tests/python/mavlink_mavproxy.py "$BIN" "$WORK/mavproxy"
+timeout 180 "$PY" tests/python/mavlink_demo.py "$GW" "$WORK/demo"
