@@ -93,7 +93,7 @@ proptest! {
     #[test]
     fn every_command_long_gets_exactly_one_ack(
         cmd in prop::sample::select(&COMMANDS[..]),
-        p in prop::array::uniform7(prop_oneof![Just(0.0f32), Just(1.0f32), Just(21196.0f32), Just(30.0f32), Just(148.0f32), -1e6f32..1e6f32]),
+        p in prop::array::uniform7(prop_oneof![Just(0.0f32), Just(1.0f32), Just(21196.0f32), Just(30.0f32), Just(148.0f32), Just(f32::NAN), Just(f32::INFINITY), Just(-1.0f32), -1e6f32..1e6f32, any::<f32>()]),
         target in prop_oneof![Just(0u8), Just(1u8), Just(2u8)],
         accept in any::<bool>(),
         armed in any::<bool>(),
@@ -196,6 +196,56 @@ proptest! {
             core.on_frame(Duration::from_millis(5), &r, &mut fx);
         }
         let _ = run(&mut core, fx, &Verdict::accepted());
+    }
+}
+
+#[test]
+fn non_finite_setpoints_never_reach_the_gateway() {
+    let cfg = CoreConfig {
+        allow_remote_driving: true,
+        ..CoreConfig::default()
+    };
+    let mut core = Core::new(cfg, table(), None);
+    for (vx, yaw) in [(f32::NAN, 0.0), (1.0, f32::NAN), (f32::INFINITY, 0.0)] {
+        let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            vx,
+            yaw,
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_BODY_FRD,
+            ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+        });
+        let mut fx = Vec::new();
+        core.on_frame(Duration::ZERO, &raw(&msg), &mut fx);
+        let (_, _, told) = run(&mut core, fx, &Verdict::accepted());
+        assert!(told.is_empty(), "{vx} {yaw}: {told:?}");
+    }
+    assert_eq!(core.stats().rx_setpoints_ignored, 3);
+    let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        vx: 0.5,
+        yaw: 0.25,
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_BODY_FRD,
+        ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+    });
+    let mut fx = Vec::new();
+    core.on_frame(Duration::ZERO, &raw(&msg), &mut fx);
+    let (_, _, told) = run(&mut core, fx, &Verdict::accepted());
+    match &told[..] {
+        [
+            GroundCommand::Setpoint(RemoteSetpoint {
+                speed,
+                heading: HeadingSetpoint::Absolute(h),
+            }),
+        ] => {
+            assert!((speed - 0.5).abs() < 1e-6);
+            assert!(
+                (h + 0.25).abs() < 1e-6,
+                "NED yaw 0.25 = heading -0.25 (counter-clockwise positive)"
+            );
+        }
+        other => panic!("{other:?}"),
     }
 }
 

@@ -455,7 +455,6 @@ impl Core {
                 } else {
                     HeadingSetpoint::Rate(0.0)
                 };
-                let speed = speed.clamp(-self.cfg.remote_max_speed, self.cfg.remote_max_speed);
                 self.setpoint(now, speed, heading, authentic, out);
             }
             _ => {}
@@ -502,6 +501,14 @@ impl Core {
             self.stats.rx_unsigned_refused += 1;
             return;
         }
+        let finite = match heading {
+            HeadingSetpoint::Absolute(h) | HeadingSetpoint::Rate(h) => h.is_finite(),
+        };
+        if !speed.is_finite() || !finite {
+            self.stats.rx_setpoints_ignored += 1;
+            return; // NaN / infinite setpoints never reach the gateway (not even clamped)
+        }
+        let speed = speed.clamp(-self.cfg.remote_max_speed, self.cfg.remote_max_speed);
         if !self.cfg.allow_remote_driving {
             self.stats.rx_setpoints_ignored += 1;
             let note_due = self
@@ -671,7 +678,14 @@ impl Core {
                     }
                     self.streams.set_interval(s, None, now);
                 } else {
-                    let iv = Duration::from_secs_f64(f64::from(p[1]) * 1e-6);
+                    let Ok(iv) = Duration::try_from_secs_f64(f64::from(p[1]) * 1e-6) else {
+                        self.text(
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            "message interval is not a number",
+                            out,
+                        );
+                        return self.ack(cmd, MavResult::MAV_RESULT_DENIED, out);
+                    };
                     self.streams.set_interval(s, Some(iv), now);
                 }
                 self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
