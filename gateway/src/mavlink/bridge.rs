@@ -199,7 +199,7 @@ impl SnapshotBuilder {
             ..NodeHealth::from(f)
         };
         TelemetrySnapshot {
-            time: Duration::from_secs_f64(row.t.max(0.0)),
+            time: Duration::try_from_secs_f64(row.t).unwrap_or_default(),
             state: report.decision.state.into(),
             fault: report.decision.fault_code.into(),
             nodes: NodeSet {

@@ -165,15 +165,12 @@ impl MavlinkService {
         feed: TelemetryFeed,
         commands: mpsc::Sender<GroundCommand>,
     ) -> Result<MavlinkService, MavlinkError> {
-        let positive = |key: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(Duration::from_secs_f64(v))
-            } else {
-                Err(MavlinkError::Config {
-                    key,
-                    reason: format!("{v} must be a positive number of seconds"),
-                })
-            }
+        let positive = |key: &'static str, v: f64| match Duration::try_from_secs_f64(v) {
+            Ok(d) if v > 0.0 && v <= 86_400.0 => Ok(d),
+            _ => Err(MavlinkError::Config {
+                key,
+                reason: format!("{v} must be a number of seconds in (0, 86400]"),
+            }),
         };
         let core_cfg = CoreConfig {
             system_id: cfg.system_id,
@@ -440,6 +437,59 @@ impl Runner {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[tokio::test]
+    async fn bad_settings_are_errors_naming_the_key() {
+        for (cfg, key) in [
+            (
+                MavlinkConfig {
+                    gcs_timeout_s: f64::NAN,
+                    ..MavlinkConfig::default()
+                },
+                "gcs_timeout_s",
+            ),
+            (
+                MavlinkConfig {
+                    command_timeout_s: 1e300,
+                    ..MavlinkConfig::default()
+                },
+                "command_timeout_s",
+            ),
+            (
+                MavlinkConfig {
+                    setpoint_timeout_s: -1.0,
+                    ..MavlinkConfig::default()
+                },
+                "setpoint_timeout_s",
+            ),
+            (
+                MavlinkConfig {
+                    system_id: 0,
+                    ..MavlinkConfig::default()
+                },
+                "system_id",
+            ),
+        ] {
+            let (_tap, feed) = super::super::telemetry_channel();
+            let (tx, _rx) = ground_channel();
+            let e = MavlinkService::start(&cfg, ParamTable::default(), feed, tx)
+                .await
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            assert!(e.contains(key), "{key}: {e}");
+        }
+        let (_tap, feed) = super::super::telemetry_channel();
+        let (tx, _rx) = ground_channel();
+        let cfg = MavlinkConfig {
+            endpoints: vec!["tcpin:127.0.0.1:99999".into()],
+            ..MavlinkConfig::default()
+        };
+        let e = MavlinkService::start(&cfg, ParamTable::default(), feed, tx)
+            .await
+            .err();
+        assert!(e.is_some_and(|e| e.to_string().contains("port `99999`")));
+    }
 
     #[test]
     fn public_unsigned_endpoints_warn() {
