@@ -901,8 +901,12 @@ impl Vehicle {
             reason: e.to_string(),
         })?;
         if let Some(j) = jump {
-            let next = m.sender.next_counter();
-            m.sender.set_next_counter(next + j - 1);
+            // The counter this frame carries: last sent + j, modulo 15 (0..=14). Computed in
+            // u16 so any `jump` of a Scenario built in code (not validated like a file's
+            // 2..=14) cannot overflow.
+            let next = u16::from(m.sender.next_counter());
+            m.sender
+                .set_next_counter(((next + u16::from(j) + 14) % 15) as u8);
         }
         m.sender
             .protect(&mut frame)
@@ -916,7 +920,7 @@ impl Vehicle {
                 *x ^= 0xFF;
             }
         }
-        let release = (slot + delay_ns).max(m.last_release_ns);
+        let release = slot.saturating_add(delay_ns).max(m.last_release_ns);
         m.last_release_ns = release;
         self.seq += 1;
         self.pending_frames.insert(

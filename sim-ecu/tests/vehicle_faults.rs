@@ -382,3 +382,41 @@ fn each_fault_kind_produces_exactly_its_frames() {
         eprintln!("{label}: ok");
     }
 }
+
+/// A `Scenario` built in code skips the file validation (`jump` 2..=14, `delay_s` <= 1 s): the
+/// vehicle must still not panic on an overflowing step or hold-back, and must do what was asked
+/// (counter step modulo 15, frames released at the saturated time, i.e. not within the run).
+#[test]
+fn faults_built_in_code_with_extreme_values_do_not_panic() {
+    let db = db();
+    let toml = "[[fault]]\nt = 1.0\nduration = 0.1\nkind = \"counter_jump\"\nnode = \"wheel_right\"\njump = 4\n\
+                [[fault]]\nt = 1.0\nduration = 0.1\nkind = \"frame_delay\"\nnode = \"imu\"\ndelay_s = 0.02\n";
+    let mut s = Scenario::from_toml(&format!("{BASE}{toml}"), "extreme.toml").unwrap();
+    s.fault[0].jump = Some(u8::MAX); // 255 = 17 * 15: the counter repeats
+    s.fault[1].delay_s = Some(1e12); // far beyond u64 nanoseconds
+    let mut v = Vehicle::new(&db, &s).unwrap();
+    let mut out = Vec::new();
+    let mut t = Duration::ZERO;
+    while t <= END {
+        v.advance_to(t, &mut out).unwrap();
+        t += Duration::from_millis(1);
+    }
+    let right = of(&db, &out, &["WHEEL_R_STATUS"]);
+    let steps: Vec<u8> = right
+        .windows(2)
+        .filter(|w| in_window(w[1]))
+        .map(|w| (counter(&w[1].frame) + 15 - counter(&w[0].frame)) % 15)
+        .collect();
+    assert!(!steps.is_empty());
+    assert!(steps.iter().all(|&d| d == 0), "255 mod 15 = 0: {steps:?}");
+    let imu = of(&db, &out, &["IMU_TILT"]);
+    assert!(
+        imu.iter().all(|f| f.at < T0),
+        "IMU frames from the delay window on are held back past the end"
+    );
+    assert!(
+        imu.len() >= 400,
+        "{} IMU_TILT frames before the window",
+        imu.len()
+    );
+}
