@@ -579,16 +579,22 @@ impl MessageCodec {
         Ok(())
     }
 
-    /// Decodes one signal (checks the frame like `decode`). Returns NaN for a multiplexed
-    /// signal the frame's multiplexor does not select.
-    pub fn decode_signal(&self, frame: &CanFrame, index: usize) -> Result<f64, DecodeError> {
-        let Some(s) = self.inner.signals.get(index) else {
-            return Err(DecodeError::NoSuchSignal {
+    /// Signal `index`, or the error naming the message and its signal count.
+    fn signal_at(&self, index: usize) -> Result<&SignalCodec, DecodeError> {
+        self.inner
+            .signals
+            .get(index)
+            .ok_or_else(|| DecodeError::NoSuchSignal {
                 message: self.inner.name.clone(),
                 index,
                 count: self.inner.signals.len(),
-            });
-        };
+            })
+    }
+
+    /// Decodes one signal (checks the frame like `decode`). Returns NaN for a multiplexed
+    /// signal the frame's multiplexor does not select.
+    pub fn decode_signal(&self, frame: &CanFrame, index: usize) -> Result<f64, DecodeError> {
+        let s = self.signal_at(index)?;
         let (le, be) = words(self.check_frame(frame)?);
         if let (Multiplex::Multiplexed(v), Some(m)) = (s.multiplex, self.inner.multiplexor) {
             let ms = &self.inner.signals[m];
@@ -601,13 +607,7 @@ impl MessageCodec {
 
     /// Decodes one signal's raw integer bits (no scaling; float signals give their IEEE bits).
     pub fn decode_raw(&self, frame: &CanFrame, index: usize) -> Result<u64, DecodeError> {
-        let Some(s) = self.inner.signals.get(index) else {
-            return Err(DecodeError::NoSuchSignal {
-                message: self.inner.name.clone(),
-                index,
-                count: self.inner.signals.len(),
-            });
-        };
+        let s = self.signal_at(index)?;
         let (le, be) = words(self.check_frame(frame)?);
         Ok(s.extract(le, be))
     }
