@@ -186,14 +186,54 @@ fn malformed(msg: &str, reason: impl Into<String>) -> ProtocolError {
     }
 }
 
-/// The words between `<` and `>`.
-fn words(msg: &str) -> Result<Vec<&str>, ProtocolError> {
+/// More words than any frame message has (`< send ID LEN D0 .. D7 >` has 11).
+const MAX_WORDS: usize = 12;
+
+/// The words between `<` and `>`, split without allocating (this runs once per frame): the
+/// first [`MAX_WORDS`] of them, the total count and the text for free-text messages.
+struct Words<'a> {
+    first: [&'a str; MAX_WORDS],
+    count: usize,
+    inner: &'a str,
+}
+
+impl<'a> Words<'a> {
+    /// The first `min(count, MAX_WORDS)` words: a longer message still shows as too long to
+    /// every length check below (each allows fewer than `MAX_WORDS`).
+    fn slice(&self) -> &[&'a str] {
+        &self.first[..self.count.min(MAX_WORDS)]
+    }
+
+    /// All words from `skip` on, joined by single spaces (free text; allocates).
+    fn join_from(&self, skip: usize) -> String {
+        let mut out = String::new();
+        for w in self.inner.split_ascii_whitespace().skip(skip) {
+            if !out.is_empty() {
+                out.push(' ');
+            }
+            out.push_str(w);
+        }
+        out
+    }
+}
+
+fn words(msg: &str) -> Result<Words<'_>, ProtocolError> {
     let inner = msg
         .strip_prefix('<')
         .and_then(|m| m.strip_suffix('>'))
         .ok_or_else(|| malformed(msg, "not enclosed in '<' '>'"))?;
-    let w: Vec<&str> = inner.split_ascii_whitespace().collect();
-    if w.is_empty() {
+    let mut w = Words {
+        first: [""; MAX_WORDS],
+        count: 0,
+        inner,
+    };
+    for tok in inner.split_ascii_whitespace() {
+        if let Some(slot) = w.first.get_mut(w.count) {
+            *slot = tok;
+        }
+        w.count += 1;
+    }
+    if w.count == 0 {
         return Err(malformed(msg, "empty message"));
     }
     Ok(w)
@@ -247,7 +287,8 @@ fn hex_byte(msg: &str, tok: &str) -> Result<u8, ProtocolError> {
 
 /// Parse one message from a server.
 pub fn parse_server(msg: &str) -> Result<ServerMessage, ProtocolError> {
-    let w = words(msg)?;
+    let words = words(msg)?;
+    let w = words.slice();
     match w[0] {
         "hi" if w.len() == 1 => Ok(ServerMessage::Hi),
         "ok" if w.len() == 1 => Ok(ServerMessage::Ok),
@@ -297,15 +338,16 @@ pub fn parse_server(msg: &str) -> Result<ServerMessage, ProtocolError> {
                     u32::from_str_radix(w[1], 16).map_err(|_| malformed(msg, "bad error class"))?;
                 return Ok(ServerMessage::ErrorFrame { class, timestamp });
             }
-            Ok(ServerMessage::Error(w[1..].join(" ")))
+            Ok(ServerMessage::Error(words.join_from(1)))
         }
-        _ => Ok(ServerMessage::Other(w.join(" "))),
+        _ => Ok(ServerMessage::Other(words.join_from(0))),
     }
 }
 
 /// Parse one message from a client.
 pub fn parse_client(msg: &str) -> Result<ClientMessage, ProtocolError> {
-    let w = words(msg)?;
+    let words = words(msg)?;
+    let w = words.slice();
     match w[0] {
         "open" => match w.len() {
             2 if w[1].len() <= 16 => Ok(ClientMessage::Open(w[1].to_string())),
@@ -329,7 +371,7 @@ pub fn parse_client(msg: &str) -> Result<ClientMessage, ProtocolError> {
             if toks.len() != len {
                 return Err(malformed(
                     msg,
-                    format!("length {len} but {} data bytes", toks.len()),
+                    format!("length {len} but {} data bytes", words.count - 3),
                 ));
             }
             let mut data = [0u8; 8];
@@ -340,7 +382,7 @@ pub fn parse_client(msg: &str) -> Result<ClientMessage, ProtocolError> {
                 CanFrame::new(id, &data[..len]).map_err(|e| malformed(msg, e.to_string()))?;
             Ok(ClientMessage::Send(frame))
         }
-        _ => Ok(ClientMessage::Other(w.join(" "))),
+        _ => Ok(ClientMessage::Other(words.join_from(0))),
     }
 }
 
@@ -375,6 +417,28 @@ mod tests {
 
     fn f(id: CanId, d: &[u8]) -> CanFrame {
         CanFrame::new(id, d).unwrap()
+    }
+
+    #[test]
+    fn messages_longer_than_the_word_buffer_keep_every_word() {
+        let long = "< error one two three four five six seven eight nine ten eleven twelve 13 >";
+        assert_eq!(
+            parse_server(long).unwrap(),
+            ServerMessage::Error(
+                "one two three four five six seven eight nine ten eleven twelve 13".into()
+            )
+        );
+        let other = "<  a b   c d e f g h i j k l m n  >";
+        assert_eq!(
+            parse_client(other).unwrap(),
+            ClientMessage::Other("a b c d e f g h i j k l m n".into())
+        );
+        let e = parse_client("< send 123 8 0 1 2 3 4 5 6 7 8 9 A B >").unwrap_err();
+        assert!(e.to_string().contains("length 8 but 12 data bytes"), "{e}");
+        let e = parse_server("< frame 123 1.000000 0 1 2 3 4 5 6 7 8 9 A >").unwrap_err();
+        assert!(e.to_string().contains("more than 8 data bytes"), "{e}");
+        let e = parse_client("< open a b c d e f g h i j k l m >").unwrap_err();
+        assert!(e.to_string().contains("exactly one bus name"), "{e}");
     }
 
     #[test]
