@@ -7,7 +7,10 @@ commands drained with try_recv, snapshot published to the telemetry tap each cyc
 alternate between the loop alone (--no-telemetry) and the loop with the MAVLink service at its
 default streams plus a pymavlink GCS that asks for ATTITUDE at 50 Hz (mavlink_bench_gcs.py).
 Figures per mode are the median over rounds of each round's p50 / p99 / max.
-Usage: mavlink_bench.py HARNESS SECONDS ROUNDS"""
+With GATEWAY, the real loop too: `wipcar-gateway demo` in real time with its MAVLink service at
+the default streams and nobody listening, against the same with the 50 Hz-ATTITUDE GCS; the
+demo's own summary.json gives the IMU-frame-to-last-torque-frame latency p99.
+Usage: mavlink_bench.py HARNESS SECONDS ROUNDS [GATEWAY]"""
 import json
 import os
 import statistics
@@ -19,6 +22,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mav2  # noqa: E402
 
 harness, secs, rounds = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
+gateway = sys.argv[4] if len(sys.argv) > 4 else None
 here = os.path.dirname(os.path.abspath(__file__))
 
 
@@ -115,3 +119,40 @@ for label, r_ns, p_ns in (("encode", rust["unsigned"]["encode_ns"], py_enc),
                           ("encode + sign", rust["signed"]["encode_ns"], py_sig),
                           ("parse + decode", rust["unsigned"]["parse_decode_ns"], py_dec)):
     print(f"{label:22s}{r_ns:10.0f}{p_ns:14.0f}{p_ns / r_ns:9.1f}x")
+
+if gateway:
+    import socket
+    import tempfile
+    print()
+    print(f"== the real loop: wipcar-gateway demo, real time, {rounds} rounds x {secs:.0f} s per mode")
+    res = {"no GCS": [], "GCS 50 Hz ATTITUDE": []}
+    for r in range(rounds):
+        for mode in res:
+            with tempfile.TemporaryDirectory() as d:
+                if mode == "no GCS":
+                    s0 = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                    s0.bind(("127.0.0.1", 0))  # a port nobody reads: frames go nowhere
+                    target = f"udpout:127.0.0.1:{s0.getsockname()[1]}"
+                    subprocess.run([gateway, "demo", "--duration", str(secs), "--mavlink", target, "--out", d,
+                                    "--log-level", "error"], capture_output=True, timeout=secs + 120, check=True)
+                    s0.close()
+                else:
+                    g = subprocess.Popen([sys.executable, os.path.join(here, "mavlink_bench_gcs.py"), "listen",
+                                          str(secs - 1)], stdout=subprocess.PIPE, text=True)
+                    port = json.loads(g.stdout.readline())["port"]
+                    p = subprocess.Popen([gateway, "demo", "--duration", str(secs), "--mavlink",
+                                          f"udpout:127.0.0.1:{port}", "--out", d, "--log-level", "error"],
+                                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                    gout, _ = g.communicate(timeout=secs + 120)
+                    p.wait(timeout=secs + 120)
+                    rates = json.loads(gout.strip().splitlines()[-1])["rates_hz"]
+                    print(f"        GCS measured ATTITUDE {rates.get('ATTITUDE', 0)} Hz from the real gateway")
+                summ = json.load(open(os.path.join(d, "summary.json")))["timing"]
+                res[mode].append(summ)
+                print(f"round {r + 1} {mode:20s}: latency p50 {summ['latency_us_p50']:7.1f} us  "
+                      f"p99 {summ['latency_us_p99']:8.1f} us  jitter p99 {summ['jitter_us_p99']:8.1f} us  "
+                      f"overruns {summ['overruns']}/{summ['cycles']}", flush=True)
+    a = statistics.median(x["latency_us_p99"] for x in res["no GCS"])
+    b = statistics.median(x["latency_us_p99"] for x in res["GCS 50 Hz ATTITUDE"])
+    print(f"real loop latency p99 (median): {a:.1f} us without a GCS, {b:.1f} us with the 50 Hz GCS: "
+          f"ratio {b / a:.2f}")
