@@ -527,7 +527,7 @@ impl ControlCore {
         now: Duration,
         sink: &mut dyn FnMut(CanFrame) -> bool,
     ) -> u32 {
-        let _ = self.sup.request(now, Request::EStop, &self.last_health);
+        self.sup.shutdown(now);
         self.limiter.off();
         let mut ok = 0;
         for side in 0..2 {

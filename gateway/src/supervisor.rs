@@ -630,6 +630,14 @@ impl Supervisor {
         }
     }
 
+    /// Shutdown (SIGINT/SIGTERM, end of a run): EStop at once, without recording a fault.
+    pub fn shutdown(&mut self, t: Duration) {
+        tracing::info!(t = t.as_secs_f64(), from = %self.state, "shutdown: e-stop, torque off");
+        self.estop_commanded = true;
+        self.state = SupState::EStop;
+        self.fault_code = FaultCode::EstopRequest;
+    }
+
     /// A request at time `t`; returns the new state or why it was refused. An accepted EStop
     /// records a fault (returned in the second element).
     pub fn request(
