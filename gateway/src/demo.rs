@@ -104,6 +104,9 @@ pub fn demo_config(scenario: &Scenario, bus: &str, controller: ControllerKind) -
     };
     cfg.limits.torque_nm = cfg.limits.torque_nm.min(scenario.motors.rated_torque);
     cfg.telemetry.mavlink.clear();
+    // Real-time demos ask for SCHED_FIFO for the control thread (best effort: without the
+    // permission the thread runs at normal priority, with a warning).
+    cfg.realtime.fifo_priority = Some(10);
     cfg
 }
 

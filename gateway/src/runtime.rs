@@ -159,7 +159,7 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
         .name("wipcar-control".into())
         .spawn(move || {
             if let Err(e) = crate::realtime::setup_control_thread(&opts.realtime) {
-                tracing::error!(error = %e, "real-time set-up of the control thread failed");
+                tracing::warn!(error = %e, "real-time set-up of the control thread failed: normal priority");
             }
             let period = core.period();
             let start = clock.now();
