@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # Stage 30, wipcar-drivers: python-can's socketcand client against our socketcand server
 # (frames both ways, a Rust peer on the in-process bus, a burst, a candump log decoded by
-# cantools, a can-utils candump file replayed over tcp:// by the candump_replay example).
+# cantools and read by can-utils' log2long (canplayer's frame parser; canplayer itself needs
+# AF_CAN), a can-utils candump file replayed over tcp:// by the candump_replay example).
 # The Rust tests of the crate run in the nextest step; the SocketCAN tests run in the vcan VM
 # stage (90).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${WIPCAR_PYTHON:-.venv/bin/python}
 "$PY" -c 'import can, cantools' || { echo "30-drivers: python-can/cantools missing in $PY" >&2; exit 1; }
+command -v log2long >/dev/null || { echo "30-drivers: log2long missing (apt package can-utils)" >&2; exit 1; }
 cargo build -p wipcar-drivers --example socketcand_server --example candump_replay --locked --quiet
 TARGET=${CARGO_TARGET_DIR:-target}
 SERVER="$TARGET/debug/examples/socketcand_server"

@@ -13,7 +13,8 @@ responder and a candump log), reads the port it reports, then checks with two py
   * the `candump_replay` example replays a can-utils candump file onto the server over
     tcp:// (Bus::open + Replayer in another process) and python-can receives its frames;
   * the server's candump log is accepted by cantools' `decode` and decodes a DBC message
-    encoded here by cantools to the same values.
+    encoded here by cantools to the same values;
+  * every line of that log is read by can-utils' log2long (the frame parser canplayer uses).
 Prints "N passed, N failed" and exits non-zero on any failure.
 """
 
@@ -171,6 +172,30 @@ def main():
             assert abs(float(field) - want) < 1e-9, (name, field, want)
 
     check("the server's candump log decodes in cantools", log_decodes_in_cantools)
+
+    def log_parses_with_can_utils():
+        # canplayer itself needs an AF_CAN socket (none on this kernel; the VM stage has one).
+        # log2long reads the same `(secs.usecs) iface frame` lines through can-utils' own
+        # parse_canframe (the parser canplayer uses) and stops with status 1 on the first line
+        # it refuses, so every frame of the log must come out, with its id and bytes.
+        with open(log_path) as f:
+            lines = f.read().splitlines()
+        out = subprocess.run(["log2long"], input="\n".join(lines) + "\n", capture_output=True,
+                             text=True, timeout=60)
+        assert out.returncode == 0, f"log2long refused the log: {out.stderr.strip()}"
+        got = out.stdout.splitlines()
+        assert len(got) == len(lines), (len(got), len(lines))
+        for src, parsed in zip(lines, got):
+            stamp, iface, frame = src.split()
+            can_id, data = frame.split("#", 1)
+            fields = parsed.split()
+            assert fields[:3] == [stamp, iface, can_id], (src, parsed)
+            n = len(data) // 2
+            assert fields[3] == f"[{n}]", (src, parsed)
+            assert fields[4:4 + n] == [data[2 * i:2 * i + 2] for i in range(n)], (src, parsed)
+
+    check("the server's candump log is read by can-utils' frame parser (log2long)",
+          log_parses_with_can_utils)
     print(f"{results['passed']} passed, {results['failed']} failed")
     sys.exit(1 if results["failed"] else 0)
 
