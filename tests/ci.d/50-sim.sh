@@ -24,6 +24,15 @@ for s in scenarios/paper.toml scenarios/faults-*.toml; do
 done
 [ "${#runs[@]}" -ge 8 ] || { echo "50-sim: expected the paper and 7 fault scenarios, got ${#runs[@]}" >&2; exit 1; }
 timeout 600 "$PY" tests/python/sim_candump_decode.py dbc/wipcar.dbc "${runs[@]}"
+# can-utils' own frame parser (log2long uses parse_canframe like canplayer, which needs AF_CAN)
+# reads every line of every log: it stops with status 1 on the first line it refuses.
+command -v log2long >/dev/null || { echo "50-sim: log2long missing (apt package can-utils)" >&2; exit 1; }
+for r in "${runs[@]}"; do
+  lines=$(wc -l <"$r/can.log")
+  parsed=$(log2long <"$r/can.log" | wc -l) || { echo "50-sim: log2long refused $r/can.log" >&2; exit 1; }
+  [ "$lines" -gt 0 ] && [ "$parsed" -eq "$lines" ] || { echo "50-sim: log2long read $parsed of $lines lines of $r/can.log" >&2; exit 1; }
+done
+echo "50-sim: can-utils log2long read every line of ${#runs[@]} logs"
 # Determinism of the binary: the same scenario and seed give byte-identical logs; another seed not.
 "$SIM" --fast --scenario scenarios/paper.toml --out "$OUT/paper-again" >/dev/null
 cmp "$OUT/paper/can.log" "$OUT/paper-again/can.log"
