@@ -251,6 +251,27 @@ fn signal_stop(rt: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
     });
 }
 
+/// The gateway's tokio runtime: one I/O worker, at SCHED_FIFO one below the control thread
+/// when `[realtime] fifo_priority` is set (best effort).
+fn io_runtime(
+    rt: &wipcar_gateway::config::RealtimeConfig,
+    name: &str,
+) -> Result<tokio::runtime::Runtime> {
+    let prio = rt.fifo_priority.map(|p| p.saturating_sub(1).max(1));
+    Ok(tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name(name)
+        .on_thread_start(move || {
+            if let Some(p) = prio
+                && let Err(e) = wipcar_gateway::realtime::fifo_for_this_thread(p)
+            {
+                tracing::debug!(error = %e, "I/O thread stays at normal priority");
+            }
+        })
+        .enable_all()
+        .build()?)
+}
+
 fn cmd_run(path: &Path) -> Result<()> {
     let (cfg, db) = load_config(path)?;
     wipcar_gateway::realtime::lock_memory(&cfg.realtime)?;
@@ -272,10 +293,7 @@ fn cmd_run(path: &Path) -> Result<()> {
         ref_time_from_arming: true,
     };
     let core = ControlCore::new(&cfg, &db, ctrl, opts)?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()?;
+    let rt = io_runtime(&cfg.realtime, "gw-io")?;
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     let bus = Arc::new(open_bus_blocking(&rt, &cfg.bus.interface, clock.clone())?);
     runtime::set_filters(&*bus, &core)?;
@@ -782,10 +800,7 @@ fn demo_realtime(
     cfg: &GatewayConfig,
     duration: f64,
 ) -> Result<(wipcar_gateway::record::Summary, Vec<PathBuf>)> {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()?;
+    let rt = io_runtime(&cfg.realtime, "gw-io")?;
     let mut opts = demo::demo_core_options(scenario, cfg);
     opts.ref_time_from_arming = true;
     let core = demo::build_core(cfg, db, opts)?;
@@ -1026,16 +1041,10 @@ fn bench_once(seconds: f64, flood: u32) -> Result<BenchFigures> {
     let core = demo::build_core(&cfg, &db, opts)?;
     // The gateway's runtime and the vehicle's in separate runtimes, so their threads can be
     // told apart in /proc (the gateway: "gw-io" tokio threads and "wipcar-control").
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .thread_name("gw-io")
-        .enable_all()
-        .build()?;
-    let sim_rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .thread_name("sim")
-        .enable_all()
-        .build()?;
+    let rt = io_runtime(&cfg.realtime, "gw-io")?;
+    // The simulated vehicle is the test rig: it gets SCHED_FIFO too (best effort), so its
+    // frames leave on time and the figures are the gateway's, not the machine's load.
+    let sim_rt = io_runtime(&cfg.realtime, "sim")?;
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     let inproc = wipcar_drivers::InprocBus::with_capacity(clock.clone(), 1 << 15);
     let vehicle = wipcar_sim_ecu::vehicle::Vehicle::with_options(

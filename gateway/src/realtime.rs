@@ -63,6 +63,12 @@ pub fn setup_control_thread(cfg: &RealtimeConfig) -> Result<(), RealtimeError> {
     Ok(())
 }
 
+/// SCHED_FIFO at `prio` for the calling thread (the bus I/O threads use it too, one below the
+/// control thread, so a frame is handed on without waiting behind normal-priority work).
+pub fn fifo_for_this_thread(prio: u8) -> std::io::Result<()> {
+    set_fifo(prio)
+}
+
 /// SCHED_FIFO for the calling thread. nix has no wrapper for sched_setscheduler, so this is the
 /// one place of the crate that calls libc directly.
 #[allow(unsafe_code)]
