@@ -80,14 +80,20 @@ fn bad_input_is_one_line_and_non_zero() {
     let s = |p: &Path| p.to_str().unwrap().to_string();
     // Missing config.
     let missing = d.join("nope.toml");
-    assert_one_line_error(&["run", "--config", &s(&missing)], &["nope.toml", "cannot read"]);
+    assert_one_line_error(
+        &["run", "--config", &s(&missing)],
+        &["nope.toml", "cannot read"],
+    );
     assert_one_line_error(&["check", "--config", &s(&missing)], &["nope.toml"]);
     // Malformed config: syntax, unknown key, out of range.
     let p = d.join("syntax.toml");
     std::fs::write(&p, "[bus\ninterface=").unwrap();
     assert_one_line_error(&["check", "--config", &s(&p)], &["syntax.toml", "line 1"]);
     let p = config(&d, "inproc", &dbc, "[limits]\ntorque_nmm = 5.0\n");
-    assert_one_line_error(&["check", "--config", &s(&p)], &["limits.torque_nmm", "unknown field"]);
+    assert_one_line_error(
+        &["check", "--config", &s(&p)],
+        &["limits.torque_nmm", "unknown field"],
+    );
     let p = config(&d, "inproc", &dbc, "[limits]\nfall_tilt_rad = -1.0\n");
     assert_one_line_error(&["run", "--config", &s(&p)], &["limits.fall_tilt_rad"]);
     // Missing DBC.
@@ -99,13 +105,19 @@ fn bad_input_is_one_line_and_non_zero() {
     let p = config(&d, "inproc", &bad_dbc, "");
     assert_one_line_error(&["check", "--config", &s(&p)], &["bad.dbc"]);
     // A DBC that lacks a mapped signal.
-    let text = std::fs::read_to_string(&dbc).unwrap().replace(" TILT_RATE ", " PITCH_RATE ");
+    let text = std::fs::read_to_string(&dbc)
+        .unwrap()
+        .replace(" TILT_RATE ", " PITCH_RATE ");
     let lacking = d.join("lacking.dbc");
     std::fs::write(&lacking, text).unwrap();
     let p = config(&d, "inproc", &lacking, "");
     assert_one_line_error(
         &["check", "--config", &s(&p)],
-        &["TILT_RATE", "IMU_TILT", "dbc.mapping.imu_tilt.signals.tilt_rate"],
+        &[
+            "TILT_RATE",
+            "IMU_TILT",
+            "dbc.mapping.imu_tilt.signals.tilt_rate",
+        ],
     );
     // A bus that does not exist.
     let p = config(&d, "can9", &dbc, "");
@@ -117,18 +129,38 @@ fn bad_input_is_one_line_and_non_zero() {
     let out = d.join("out");
     let so = s(&out);
     assert_one_line_error(
-        &["demo", "--fast", "--out", &so, "--scenario", &s(&d.join("none.toml"))],
+        &[
+            "demo",
+            "--fast",
+            "--out",
+            &so,
+            "--scenario",
+            &s(&d.join("none.toml")),
+        ],
         &["none.toml"],
     );
     let sc = d.join("bad-scenario.toml");
-    std::fs::write(&sc, "name = \"x\"\nduration_s = 10.0\n[vehicle]\nwheel_mass = -3.0\n").unwrap();
+    std::fs::write(
+        &sc,
+        "name = \"x\"\nduration_s = 10.0\n[vehicle]\nwheel_mass = -3.0\n",
+    )
+    .unwrap();
     assert_one_line_error(
         &["demo", "--fast", "--out", &so, "--scenario", &s(&sc)],
         &["bad-scenario.toml", "wheel_mass"],
     );
-    assert_one_line_error(&["demo", "--fast", "--out", &so, "--controller", "lqr"], &["lqr"]);
-    assert_one_line_error(&["demo", "--fast", "--out", &so, "--duration=-2"], &["--duration"]);
-    assert_one_line_error(&["demo", "--fast", "--out", &so, "--nonsense"], &["--nonsense"]);
+    assert_one_line_error(
+        &["demo", "--fast", "--out", &so, "--controller", "lqr"],
+        &["lqr"],
+    );
+    assert_one_line_error(
+        &["demo", "--fast", "--out", &so, "--duration=-2"],
+        &["--duration"],
+    );
+    assert_one_line_error(
+        &["demo", "--fast", "--out", &so, "--nonsense"],
+        &["--nonsense"],
+    );
     assert_one_line_error(
         &["demo", "--fast", "--out", &so, "--dbc", &s(&lacking)],
         &["TILT_RATE"],
@@ -151,9 +183,20 @@ fn demo_fast_writes_every_output() {
         out.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{stdout}{err}");
-    for f in ["summary.json", "run.csv", "can.log", "heading.png", "tilt.png", "velocity.png", "torques.png"] {
+    for f in [
+        "summary.json",
+        "run.csv",
+        "can.log",
+        "heading.png",
+        "tilt.png",
+        "velocity.png",
+        "torques.png",
+    ] {
         let p = out.join(f);
-        assert!(p.metadata().map(|m| m.len() > 0).unwrap_or(false), "{f} missing or empty");
+        assert!(
+            p.metadata().map(|m| m.len() > 0).unwrap_or(false),
+            "{f} missing or empty"
+        );
         assert!(stdout.contains(f), "{f} not listed: {stdout}");
     }
     assert!(stdout.contains("heading RMS error"), "{stdout}");

@@ -20,7 +20,12 @@ fn out_dir(name: &str) -> PathBuf {
     d
 }
 
-fn fast(scenario: &Scenario, kind: ControllerKind, out: &Path, duration: Option<f64>) -> demo::FastResult {
+fn fast(
+    scenario: &Scenario,
+    kind: ControllerKind,
+    out: &Path,
+    duration: Option<f64>,
+) -> demo::FastResult {
     let db = demo::load_dbc(Some(&root().join("dbc/wipcar.dbc"))).unwrap();
     let cfg = demo::demo_config(scenario, "inproc", kind);
     demo::run_fast(
@@ -47,9 +52,20 @@ fn paper_scenario_neural_adaptive_within_bounds_and_close_to_offline() {
     let m = r.summary.metrics;
     assert!(!r.summary.fell, "fell: {:?}", r.summary);
     assert_eq!(r.summary.final_state, "armed");
-    assert!(m.heading_rms_error_rad < 0.05, "heading RMS {}", m.heading_rms_error_rad);
-    assert!(m.tilt_max_abs_rad < 0.05, "max |tilt| {}", m.tilt_max_abs_rad);
-    assert_eq!(r.summary.timing.cycles, 15001, "one cycle per IMU frame, 500 Hz for 30 s");
+    assert!(
+        m.heading_rms_error_rad < 0.05,
+        "heading RMS {}",
+        m.heading_rms_error_rad
+    );
+    assert!(
+        m.tilt_max_abs_rad < 0.05,
+        "max |tilt| {}",
+        m.tilt_max_abs_rad
+    );
+    assert_eq!(
+        r.summary.timing.cycles, 15001,
+        "one cycle per IMU frame, 500 Hz for 30 s"
+    );
     assert_eq!(r.summary.bus.e2e_errors, 0);
     assert_eq!(r.summary.bus.decode_errors, 0);
     assert!(r.summary.faults.is_empty(), "{:?}", r.summary.faults);
@@ -105,7 +121,10 @@ fn wheel_commands(log: &Path) -> Vec<(f64, usize, f64, f64)> {
     let db = wipcar_dbc::Database::from_path(root().join("dbc/wipcar.dbc")).unwrap();
     let l = db.message("WHEEL_L_CMD").unwrap().clone();
     let r = db.message("WHEEL_R_CMD").unwrap().clone();
-    let (mode, tq) = (l.signal_index("MODE").unwrap(), l.signal_index("TORQUE_REQ").unwrap());
+    let (mode, tq) = (
+        l.signal_index("MODE").unwrap(),
+        l.signal_index("TORQUE_REQ").unwrap(),
+    );
     let mut vals = vec![0.0; l.signal_count()];
     let mut out = Vec::new();
     for e in wipcar_drivers::candump::read_log_file(log).unwrap() {
@@ -133,15 +152,29 @@ fn every_fault_scenario_is_detected_and_torque_is_off_within_one_period() {
             continue;
         }
         let scenario = Scenario::from_path(&path).unwrap();
-        let first = scenario.fault.iter().map(|f| f.t).fold(f64::INFINITY, f64::min);
+        let first = scenario
+            .fault
+            .iter()
+            .map(|f| f.t)
+            .fold(f64::INFINITY, f64::min);
         let out = out_dir(&name);
         // Run to a little after the first fault: that is what is judged.
-        let r = fast(&scenario, ControllerKind::NeuralAdaptive, &out, Some(first + 1.5));
+        let r = fast(
+            &scenario,
+            ControllerKind::NeuralAdaptive,
+            &out,
+            Some(first + 1.5),
+        );
         let f = &r.summary.faults[0];
         assert_eq!(f.kind, scenario.fault[0].kind.name(), "{name}");
-        let detected = f.detected_t.unwrap_or_else(|| panic!("{name}: not detected: {:?}", r.summary.faults));
+        let detected = f
+            .detected_t
+            .unwrap_or_else(|| panic!("{name}: not detected: {:?}", r.summary.faults));
         assert_eq!(f.action, "torque_off", "{name}");
-        assert!(detected >= f.t - 1e-9, "{name}: detected before the injection");
+        assert!(
+            detected >= f.t - 1e-9,
+            "{name}: detected before the injection"
+        );
         // When the fault is revealed: a timeout is revealed `timeout` after the last good
         // frame, a bad frame by itself, a stuck sensor by the 50th identical sample.
         let limit = match f.kind.as_str() {
@@ -149,23 +182,47 @@ fn every_fault_scenario_is_detected_and_torque_is_off_within_one_period() {
             "stuck_imu" => f.t + 50.0 * period + period,
             _ => f.t + 2.0 * period + period,
         };
-        assert!(detected <= limit + 1e-9, "{name}: detected at {detected}, limit {limit}");
+        assert!(
+            detected <= limit + 1e-9,
+            "{name}: detected at {detected}, limit {limit}"
+        );
         // From the detection on, both wheel commands are DISABLED with zero torque, and the
         // first of them went out in the detecting cycle.
         let cmds = wheel_commands(&out.join("can.log"));
         let after: Vec<_> = cmds.iter().filter(|c| c.0 >= detected - 1e-7).collect();
         assert!(after.len() >= 2, "{name}");
-        assert!((after[0].0 - detected).abs() < 1e-6, "{name}: first disable at {}", after[0].0);
-        assert!(after.iter().all(|c| c.2 == 0.0 && c.3 == 0.0), "{name}: torque after the fault");
-        let before: Vec<_> = cmds.iter().filter(|c| c.0 < detected - 1e-7 && c.0 > 1.0).collect();
-        assert!(before.iter().all(|c| c.2 == 1.0), "{name}: armed (TORQUE mode) before the fault");
+        assert!(
+            (after[0].0 - detected).abs() < 1e-6,
+            "{name}: first disable at {}",
+            after[0].0
+        );
+        assert!(
+            after.iter().all(|c| c.2 == 0.0 && c.3 == 0.0),
+            "{name}: torque after the fault"
+        );
+        let before: Vec<_> = cmds
+            .iter()
+            .filter(|c| c.0 < detected - 1e-7 && c.0 > 1.0)
+            .collect();
+        assert!(
+            before.iter().all(|c| c.2 == 1.0),
+            "{name}: armed (TORQUE mode) before the fault"
+        );
         seen.push(f.kind.clone());
         std::fs::remove_dir_all(&out).unwrap();
     }
     seen.sort();
     assert_eq!(
         seen,
-        ["bad_crc", "counter_jump", "frame_delay", "imu_silence", "motor_fault", "stuck_imu", "wheel_silence"],
+        [
+            "bad_crc",
+            "counter_jump",
+            "frame_delay",
+            "imu_silence",
+            "motor_fault",
+            "stuck_imu",
+            "wheel_silence"
+        ],
         "one scenario per fault kind"
     );
 }
@@ -180,7 +237,10 @@ fn same_seed_same_frames_bit_for_bit() {
     let la = std::fs::read(a.join("can.log")).unwrap();
     let lb = std::fs::read(b.join("can.log")).unwrap();
     assert!(la.len() > 100_000, "a real log: {} bytes", la.len());
-    assert!(la == lb, "two virtual-time runs of one seed differ on the bus");
+    assert!(
+        la == lb,
+        "two virtual-time runs of one seed differ on the bus"
+    );
     std::fs::remove_dir_all(&a).unwrap();
     std::fs::remove_dir_all(&b).unwrap();
 }
