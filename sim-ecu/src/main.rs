@@ -161,8 +161,15 @@ fn run(args: Args) -> Result<()> {
     let duration = match args.duration {
         Some(d) if !(d.is_finite() && d >= 0.0) => bail!("--duration {d}: must be >= 0"),
         Some(0.0) => None,
-        Some(d) => Some(Duration::from_secs_f64(d)),
-        None => Some(Duration::from_secs_f64(scenario.duration_s)),
+        Some(d) => Some(
+            Duration::try_from_secs_f64(d)
+                .map_err(|_| anyhow::anyhow!("--duration {d}: too large for a duration"))?,
+        ),
+        None => Some(
+            Duration::try_from_secs_f64(scenario.duration_s).map_err(|_| {
+                anyhow::anyhow!("duration_s {}: not a duration", scenario.duration_s)
+            })?,
+        ),
     };
     let transport = transport(&args.bus, &args.bus_name)?;
     let out = match &args.out {
