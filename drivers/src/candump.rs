@@ -317,7 +317,7 @@ impl<B: CanBus, W: Write> Recorder<B, W> {
         self.line.clear();
         format_line(
             &mut self.line,
-            rx.timestamp + self.offset,
+            rx.timestamp.saturating_add(self.offset),
             &self.iface,
             &rx.frame,
         );
