@@ -6,7 +6,9 @@
 #    checks every E2E checksum; pymavlink's mavlogdump reads telemetry.tlog (HEARTBEAT,
 #    ATTITUDE present); the four figures are PNG files.
 #  - `wipcar-gateway check` on a good and a bad configuration.
-#  - bench/gateway.sh with 2 s runs (figures printed, nothing asserted on wall-clock time).
+#  - `wipcar-gateway bench` in check mode (debug build, 1 s runs: it runs end to end and prints
+#    its figures; nothing is asserted on wall-clock time; bench/gateway.sh gives the release
+#    figures).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${WIPCAR_PYTHON:-.venv/bin/python}
@@ -82,5 +84,7 @@ fi
 grep -q "limits.torque" "$OUT/bad.txt"
 [ "$(wc -l < "$OUT/bad.txt")" -eq 1 ]
 
-bash bench/gateway.sh 2
-echo "60-gateway: 3 passed, 0 failed"
+"$GW" bench --seconds 1 --log-level error > "$OUT/bench.txt"
+cat "$OUT/bench.txt"
+grep -q "demo --fast, 30 s paper scenario" "$OUT/bench.txt"
+echo "60-gateway: 4 passed, 0 failed"
