@@ -44,7 +44,11 @@ fn run(
                     p.push(&bytes);
                     let f = p.next_frame().expect("a valid frame");
                     assert!(p.next_frame().is_none(), "one frame per Send");
-                    sent.push(decode(&f).expect("decodes"));
+                    match decode(&f) {
+                        Ok(m) => sent.push(m),
+                        // Only the ACK of a command id the dialect does not know is built raw.
+                        Err(e) => assert_eq!(f.message_id(), 77, "undecodable frame sent: {e:?}"),
+                    }
                 }
                 Effect::Ask { token, request } => {
                     asked.push(request);
