@@ -368,3 +368,91 @@ fn a_held_vehicle_waits_on_its_stand_until_a_motor_is_enabled() {
     assert!((t.t - 0.1).abs() < 1e-12, "{}", t.t);
     assert_ne!(t.state, s.initial, "the plant moves once released");
 }
+
+/// The pedal node sends the scenario's pedal profile: each PEDALS frame carries the point in
+/// force at its time (pedals, seat position, switches), within the DBC resolution.
+#[test]
+fn pedal_frames_follow_the_scenarios_pedal_profile() {
+    let db = db();
+    let text = "name = \"pedals\"\nduration_s = 2.0\nsettle_s = 0.5\n\
+                [[pedals]]\nt = 0.2\naccel = 0.4\nseat = 0.05\n\
+                [[pedals]]\nt = 0.5\ndecel = 0.7\nseat = -0.1234\nestop = true\nseat_occupied = false\narm = false\n\
+                [[pedals]]\nt = 0.8\n";
+    let s = Scenario::from_toml(text, "pedals.toml").unwrap();
+    let mut v = Vehicle::new(&db, &s).unwrap();
+    let c = db.message("PEDALS").unwrap();
+    let i = |n: &str| c.signal_index(n).unwrap();
+    let (accel, decel, seat) = (i("ACCEL_PEDAL"), i("DECEL_PEDAL"), i("SEAT_POS"));
+    let (occupied, estop, arm) = (i("SW_SEAT_OCCUPIED"), i("SW_ESTOP"), i("SW_ARM"));
+    let frames = run(&mut v, Duration::from_millis(1000));
+    let mut buf = vec![0.0; c.signal_count()];
+    let mut seen = [0usize; 4];
+    for f in frames.iter().filter(|f| f.frame.id() == c.id()) {
+        c.decode(&f.frame, &mut buf).unwrap();
+        let t = f.at.as_secs_f64();
+        let want = wipcar_sim_ecu::scenario::pedals_at(&s.pedals, t);
+        let ctx = format!("t = {t}");
+        assert!((buf[accel] - want.accel).abs() <= 0.0005 + 1e-12, "{ctx}");
+        assert!((buf[decel] - want.decel).abs() <= 0.0005 + 1e-12, "{ctx}");
+        assert!((buf[seat] - want.seat).abs() <= 0.00005 + 1e-12, "{ctx}");
+        assert_eq!(buf[occupied] != 0.0, want.seat_occupied, "{ctx}");
+        assert_eq!(buf[estop] != 0.0, want.estop, "{ctx}");
+        assert_eq!(buf[arm] != 0.0, want.arm, "{ctx}");
+        seen[s.pedals.partition_point(|p| p.t <= t)] += 1;
+    }
+    // 0 .. 0.18 s idle, then 15 frames per point (20 ms cycle), the last from 0.8 s to 1.0 s.
+    assert_eq!(seen, [10, 15, 15, 11], "frames per pedal point");
+}
+
+/// The IMU and wheel nodes add the scenario's noise: residuals against the ground truth have
+/// zero mean and the configured standard deviation (fixed seed, so the figures are exact
+/// from run to run; the bounds are 5 standard errors wide).
+#[test]
+fn measurements_carry_the_scenarios_noise() {
+    let db = db();
+    let text = "name = \"noisy\"\nduration_s = 2.0\nsettle_s = 0.5\nseed = 7\n\
+                [noise]\ntilt_std = 0.01\nyaw_rate_std = 0.05\nwheel_speed_std = 0.1\n";
+    let s = Scenario::from_toml(text, "noisy.toml").unwrap();
+    let mut v = Vehicle::new(&db, &s).unwrap();
+    let tilt_c = db.message("IMU_TILT").unwrap();
+    let yaw_c = db.message("IMU_YAW").unwrap();
+    let wl_c = db.message("WHEEL_L_STATUS").unwrap();
+    let tilt = tilt_c.signal_index("TILT").unwrap();
+    let yaw_rate = yaw_c.signal_index("YAW_RATE").unwrap();
+    let speed = wl_c.signal_index("WHEEL_SPEED").unwrap();
+    let mut res: [Vec<f64>; 3] = Default::default();
+    let mut buf = vec![0.0; 16];
+    for k in 0..1000u64 {
+        let t = Duration::from_millis(2 * k);
+        let frames = run(&mut v, t);
+        let truth = v.truth();
+        let (wl, _) = s.vehicle.wheel_speeds(&truth.state);
+        for f in frames.iter().filter(|f| f.at == t) {
+            let id = f.frame.id();
+            if id == tilt_c.id() {
+                tilt_c.decode(&f.frame, &mut buf).unwrap();
+                res[0].push(buf[tilt] - truth.state.tilt);
+            } else if id == yaw_c.id() {
+                yaw_c.decode(&f.frame, &mut buf).unwrap();
+                res[1].push(buf[yaw_rate] - truth.state.heading_rate);
+            } else if id == wl_c.id() {
+                wl_c.decode(&f.frame, &mut buf).unwrap();
+                res[2].push(buf[speed] - wl);
+            }
+        }
+    }
+    for (r, (name, std)) in
+        res.iter()
+            .zip([("TILT", 0.01), ("YAW_RATE", 0.05), ("WHEEL_SPEED", 0.1)])
+    {
+        let n = r.len() as f64;
+        assert_eq!(r.len(), 1000, "{name}");
+        let mean = r.iter().sum::<f64>() / n;
+        let sd = (r.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        assert!(mean.abs() < 5.0 * std / n.sqrt(), "{name}: mean {mean}");
+        assert!(
+            (sd / std - 1.0).abs() < 5.0 / (2.0 * n).sqrt(),
+            "{name}: sd {sd}, configured {std}"
+        );
+    }
+}
