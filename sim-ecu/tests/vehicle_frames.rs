@@ -456,3 +456,51 @@ fn measurements_carry_the_scenarios_noise() {
         );
     }
 }
+
+/// The plant integrates at its own fixed rate: at 1 kHz and at 4 kHz the bus carries the same
+/// frames at the same times (the DBC cycle times), and the values agree to well within the
+/// signal resolution over 1 s of the paper's (noise-free, uncontrolled) motion.
+#[test]
+fn the_plant_rate_does_not_change_the_bus_timing() {
+    let db = db();
+    let frames_at = |hz: u32| {
+        let mut s = quiet_paper();
+        s.sim.plant_rate_hz = hz;
+        let mut v = Vehicle::new(&db, &s).unwrap();
+        // The truth at 0.3 s, before the uncontrolled vehicle falls (then its state is held).
+        let mut frames = run(&mut v, Duration::from_millis(300));
+        let tilt = v.truth().state.tilt;
+        frames.extend(run(&mut v, Duration::from_millis(1000)));
+        (frames, tilt)
+    };
+    let ((slow, tilt_1k), (fast, tilt_4k)) = (frames_at(1000), frames_at(4000));
+    // The rate is really used (RK4 at another step gives another rounding) and converged.
+    assert_ne!(tilt_1k, tilt_4k, "plant_rate_hz has an effect");
+    assert!((tilt_1k - tilt_4k).abs() < 1e-6, "{tilt_1k} vs {tilt_4k}");
+    assert_eq!(slow.len(), fast.len());
+    let tilt_c = db.message("IMU_TILT").unwrap();
+    let tilt = tilt_c.signal_index("TILT").unwrap();
+    let (mut a, mut b) = (vec![0.0; 16], vec![0.0; 16]);
+    let mut differ = 0;
+    for (x, y) in slow.iter().zip(&fast) {
+        assert_eq!(
+            (x.at, x.frame.id()),
+            (y.at, y.frame.id()),
+            "same slots, same order"
+        );
+        if x.frame.id() == tilt_c.id() {
+            tilt_c.decode(&x.frame, &mut a).unwrap();
+            tilt_c.decode(&y.frame, &mut b).unwrap();
+            assert!(
+                (a[tilt] - b[tilt]).abs() <= 2e-4,
+                "{:?}: {} vs {}",
+                x.at,
+                a[tilt],
+                b[tilt]
+            );
+            differ += usize::from(a[tilt] != b[tilt]);
+        }
+    }
+    assert!(slow.len() > 2000);
+    eprintln!("TILT differs in {differ} of 501 frames by at most 2 LSB");
+}
