@@ -485,6 +485,9 @@ pub struct TelemetryConfig {
     pub mavlink: Vec<String>,
     /// Whether ground-station setpoints (heading, speed) may drive the vehicle.
     pub allow_remote_driving: bool,
+    /// Parameter file: values set from a ground station are saved here and win over this
+    /// configuration at the next start (absent: parameter sets are refused).
+    pub params_file: Option<PathBuf>,
 }
 
 impl Default for TelemetryConfig {
@@ -492,6 +495,7 @@ impl Default for TelemetryConfig {
         TelemetryConfig {
             mavlink: vec!["udpout:127.0.0.1:14550".to_string()],
             allow_remote_driving: false,
+            params_file: None,
         }
     }
 }
@@ -557,6 +561,11 @@ impl GatewayConfig {
             && dir.is_relative()
         {
             *dir = base.join(&*dir);
+        }
+        if let Some(f) = cfg.telemetry.params_file.as_mut()
+            && f.is_relative()
+        {
+            *f = base.join(&*f);
         }
         Ok(cfg)
     }

@@ -273,7 +273,11 @@ fn io_runtime(
 }
 
 fn cmd_run(path: &Path) -> Result<()> {
-    let (cfg, db) = load_config(path)?;
+    let (mut cfg, db) = load_config(path)?;
+    // Parameters a ground station saved win over the file's values (then checked again).
+    let tlog = cfg.log.dir.as_ref().map(|d| d.join("telemetry.tlog"));
+    let mavlink = mavlink_for(&mut cfg, tlog)?;
+    cfg.validate(path)?;
     wipcar_gateway::realtime::lock_memory(&cfg.realtime)?;
     let ctrl = wipcar_gateway::controllers::build(
         cfg.controller.kind,
@@ -317,7 +321,7 @@ fn cmd_run(path: &Path) -> Result<()> {
             keep_rows: false,
             rec_addr: Some(cfg.bus.interface.clone()),
             csv: log_dir.as_ref().map(|d| d.join("run.csv")),
-            mavlink: mavlink_for(&cfg, log_dir.as_ref().map(|d| d.join("telemetry.tlog")))?,
+            mavlink,
         },
     )?;
     eprintln!(
@@ -341,11 +345,15 @@ struct RealtimeRun {
     /// Where to open a second handle for can.log (SocketCAN, socketcand; inproc needs none).
     rec_addr: Option<String>,
     /// The MAVLink service's configuration and parameter table.
-    mavlink: Option<(
-        wipcar_gateway::mavlink::MavlinkConfig,
-        wipcar_gateway::mavlink::ParamTable,
-    )>,
+    mavlink: Option<MavlinkParts>,
 }
+
+/// The MAVLink service's configuration, parameter table, and whether sets are persisted.
+type MavlinkParts = (
+    wipcar_gateway::mavlink::MavlinkConfig,
+    wipcar_gateway::mavlink::ParamTable,
+    bool,
+);
 
 struct RealtimeOutcome {
     /// CPU seconds the control thread used.
@@ -423,7 +431,7 @@ fn run_realtime(
     // snapshots from the control thread through the non-blocking tap.
     let mut publisher = None;
     let mut service = None;
-    if let Some((mcfg, table)) = o.mavlink {
+    if let Some((mcfg, table, params_persist)) = o.mavlink {
         use wipcar_gateway::mavlink::{self as mav, bridge};
         let (tap, feed) = mav::telemetry_channel();
         let (cmd_tx, cmd_rx) = mav::ground_channel();
@@ -444,7 +452,15 @@ fn run_realtime(
                 })
                 .is_ok()
             },
-            bridge::params_at_next_start(),
+            if params_persist {
+                bridge::params_at_next_start()
+            } else {
+                Box::new(|name: &str, _| {
+                    mav::Verdict::denied(format!(
+                        "{name}: no parameter file (telemetry.params_file): not changed"
+                    ))
+                })
+            },
         );
         publisher = Some(wipcar_gateway::telemetry::Publisher::new(tap));
         service = Some(svc);
@@ -599,22 +615,17 @@ fn run_realtime(
 struct TrySendErr;
 
 /// The MAVLink service for a configuration (none without endpoints and without a tlog).
-fn mavlink_for(
-    cfg: &GatewayConfig,
-    tlog: Option<PathBuf>,
-) -> Result<
-    Option<(
-        wipcar_gateway::mavlink::MavlinkConfig,
-        wipcar_gateway::mavlink::ParamTable,
-    )>,
-> {
+/// The parameter file, if configured, is loaded first and its values applied to `cfg`.
+fn mavlink_for(cfg: &mut GatewayConfig, tlog: Option<PathBuf>) -> Result<Option<MavlinkParts>> {
+    let mut table = wipcar_gateway::telemetry::param_table(cfg)?;
+    let persist = wipcar_gateway::telemetry::load_params(cfg, &mut table)?;
     if cfg.telemetry.mavlink.is_empty() && tlog.is_none() {
         return Ok(None);
     }
-    let table = wipcar_gateway::telemetry::param_table(cfg)?;
     Ok(Some((
         wipcar_gateway::telemetry::mavlink_config(cfg, tlog),
         table,
+        persist,
     )))
 }
 
@@ -913,7 +924,7 @@ fn demo_realtime(
             keep_rows: true,
             rec_addr: None,
             csv: None,
-            mavlink: mavlink_for(cfg, Some(a.out.join("telemetry.tlog")))?,
+            mavlink: mavlink_for(&mut cfg.clone(), Some(a.out.join("telemetry.tlog")))?,
         },
     )?;
     stop.store(true, Ordering::Relaxed);

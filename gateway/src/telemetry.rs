@@ -95,6 +95,57 @@ pub fn param_table(cfg: &GatewayConfig) -> Result<ParamTable, ParamError> {
     ])
 }
 
+/// Loads `[telemetry] params_file` into the table (when configured) and applies the stored
+/// values to the configuration: the values a ground station set win over the file's defaults.
+/// Returns whether a file is in use (parameter sets are then saved to it).
+pub fn load_params(cfg: &mut GatewayConfig, table: &mut ParamTable) -> Result<bool, ParamError> {
+    let Some(path) = cfg.telemetry.params_file.clone() else {
+        return Ok(false);
+    };
+    table.load_file(&path)?;
+    let v = |name: &str| table.value(name).map(f64::from);
+    if let Some(x) = v("CTL_RATE_HZ") {
+        cfg.control.rate_hz = x;
+    }
+    if let Some(x) = v("LIM_TORQUE") {
+        cfg.limits.torque_nm = x;
+    }
+    if let Some(x) = v("LIM_SLEW") {
+        cfg.limits.torque_slew_nm_per_s = x;
+    }
+    if let Some(x) = v("LIM_FALL_TILT") {
+        cfg.limits.fall_tilt_rad = x;
+    }
+    if let Some(x) = v("LIM_SPEED") {
+        cfg.limits.speed_mps = x;
+    }
+    if let Some(x) = v("LIM_ACCEL") {
+        cfg.limits.accel_mps2 = x;
+    }
+    if let Some(x) = v("LIM_DECEL") {
+        cfg.limits.decel_mps2 = x;
+    }
+    if let Some(x) = v("ARM_TILT") {
+        cfg.arming.tilt_window_rad = x;
+    }
+    if let Some(x) = v("TMO_IMU_MS") {
+        cfg.timeouts.imu_ms = x;
+    }
+    if let Some(x) = v("TMO_WHEEL_MS") {
+        cfg.timeouts.wheel_ms = x;
+    }
+    if let Some(x) = v("TMO_PEDAL_MS") {
+        cfg.timeouts.pedals_ms = x;
+    }
+    if let Some(x) = v("SPD_KP") {
+        cfg.controller.speed_loop.kp = x;
+    }
+    if let Some(x) = v("SPD_KI") {
+        cfg.controller.speed_loop.ki = x;
+    }
+    Ok(true)
+}
+
 /// The MAVLink service's configuration from `[telemetry]`; `tlog` is where telemetry.tlog goes.
 pub fn mavlink_config(cfg: &GatewayConfig, tlog: Option<PathBuf>) -> MavlinkConfig {
     MavlinkConfig {
@@ -189,5 +240,48 @@ impl VirtualTelemetry {
     /// Writes telemetry.tlog.
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
         self.rec.write(path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn stored_parameters_win_over_the_configuration() {
+        let dir = std::env::temp_dir().join(format!("wipcar-params-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("params.txt");
+        let _ = std::fs::remove_file(&file);
+        let mut cfg = GatewayConfig::new("inproc", "x.dbc");
+        let mut table = param_table(&cfg).unwrap();
+        assert!(
+            !load_params(&mut cfg.clone(), &mut table).unwrap(),
+            "no file configured"
+        );
+        cfg.telemetry.params_file = Some(file.clone());
+        // First start: the file is created from the configuration's values.
+        let mut t1 = param_table(&cfg).unwrap();
+        assert!(load_params(&mut cfg, &mut t1).unwrap());
+        assert_eq!(cfg.limits.torque_nm, 200.0);
+        // A ground station changed LIM_TORQUE (the service writes the file like this).
+        let idx = t1.index_of("LIM_TORQUE").unwrap();
+        assert!(idx < t1.len());
+        std::fs::write(&file, "LIM_TORQUE 150\n").unwrap();
+        let mut cfg2 = cfg.clone();
+        let mut t2 = param_table(&cfg2).unwrap();
+        load_params(&mut cfg2, &mut t2).unwrap();
+        assert_eq!(cfg2.limits.torque_nm, 150.0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn table_names_fit_mavlink() {
+        let t = param_table(&GatewayConfig::new("inproc", "x.dbc")).unwrap();
+        assert!(t.len() >= 10);
+        for e in t.entries() {
+            assert!(e.name.len() <= 16, "{}", e.name);
+        }
     }
 }
