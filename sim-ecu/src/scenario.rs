@@ -552,9 +552,10 @@ impl Default for SimConfig {
 }
 
 impl SimConfig {
-    /// The plant period in nanoseconds.
+    /// The plant period in nanoseconds (at least 1: a rate above 1 GHz in a `SimConfig` built
+    /// in code, which file validation refuses, must not become a zero step).
     pub fn plant_step_ns(&self) -> u64 {
-        1_000_000_000 / u64::from(self.plant_rate_hz.max(1))
+        (1_000_000_000 / u64::from(self.plant_rate_hz.max(1))).max(1)
     }
 }
 

@@ -504,3 +504,18 @@ fn the_plant_rate_does_not_change_the_bus_timing() {
     assert!(slow.len() > 2000);
     eprintln!("TILT differs in {differ} of 501 frames by at most 2 LSB");
 }
+
+/// A `Scenario` built in code skips file validation: a plant rate above 1 GHz must not make a
+/// zero plant step (a division by zero in `advance_to`).
+#[test]
+fn a_plant_rate_above_a_gigahertz_built_in_code_does_not_panic() {
+    let db = db();
+    let mut s = quiet_paper();
+    s.sim.plant_rate_hz = u32::MAX;
+    assert_eq!(s.sim.plant_step_ns(), 1);
+    let mut v = Vehicle::new(&db, &s).unwrap();
+    assert_eq!(v.plant_step(), Duration::from_nanos(1));
+    let frames = run(&mut v, Duration::from_micros(20));
+    assert_eq!(frames.len(), 5, "the t = 0 slot");
+    assert_eq!(v.truth().t, 20e-6);
+}
