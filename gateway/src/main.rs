@@ -313,6 +313,7 @@ fn cmd_run(path: &Path) -> Result<()> {
         stop,
         RealtimeRun {
             duration_ref_s: None,
+            max_wall: None,
             realtime: cfg.realtime,
             status_period: cfg.control.status_period_s,
             progress_total: None,
@@ -335,6 +336,8 @@ fn cmd_run(path: &Path) -> Result<()> {
 struct RealtimeRun {
     /// Stop when the references' time reaches this (demo).
     duration_ref_s: Option<f64>,
+    /// Stop after this long in any case (a demo whose vehicle never arms must end too).
+    max_wall: Option<Duration>,
     realtime: wipcar_gateway::config::RealtimeConfig,
     status_period: f64,
     progress_total: Option<f64>,
@@ -525,7 +528,7 @@ fn run_realtime(
         frx,
         erx,
         ControlThreadOptions {
-            duration: None,
+            duration: o.max_wall,
             stop: stop.clone(),
             realtime: o.realtime,
             handle: rt.handle().clone(),
@@ -916,6 +919,7 @@ fn demo_realtime(
         stop.clone(),
         RealtimeRun {
             duration_ref_s: Some(duration),
+            max_wall: Some(Duration::from_secs_f64(duration + 15.0)),
             realtime: cfg.realtime,
             status_period: 1.0,
             progress_total: Some(duration),
@@ -934,8 +938,22 @@ fn demo_realtime(
             .map_err(|e| anyhow!("simulated vehicle: {e}"))?;
     }
     if let Some(mut ch) = child {
-        let status = ch.wait()?;
-        if !status.success() {
+        // The simulator ends by itself shortly after the gateway (its duration is 0.5 s
+        // longer); one still held on its stand (never armed) is stopped.
+        let t0 = std::time::Instant::now();
+        let status = loop {
+            if let Some(st) = ch.try_wait()? {
+                break Some(st);
+            }
+            if t0.elapsed() > Duration::from_secs(5) {
+                let _ = ch.kill();
+                let _ = ch.wait();
+                tracing::warn!("wipcar-sim-ecu did not end by itself: stopped");
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        if status.is_some_and(|s| !s.success()) {
             tracing::warn!(?status, "wipcar-sim-ecu exited with an error");
         }
         let sim_can = sim_dir.join("can.log");
@@ -1117,6 +1135,7 @@ fn bench_once(seconds: f64, flood: u32) -> Result<BenchFigures> {
         stop.clone(),
         RealtimeRun {
             duration_ref_s: Some(seconds),
+            max_wall: Some(Duration::from_secs_f64(seconds + 15.0)),
             realtime: cfg.realtime,
             status_period: 0.0,
             progress_total: None,
