@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Stage 20, wipcar-dbc: cross-check against cantools (every message of dbc/wipcar.dbc and of the
 # fixtures: same bytes, same values, random payloads, range limits, E2E CRC), then the speed
-# bench in check mode (criterion --test runs each benchmark once; the cantools timing script in
-# --quick mode). Figures are not asserted here: bash bench/dbc.sh measures them.
+# bench in check mode (criterion under `cargo test` runs each benchmark once; the cantools timing
+# script in --quick mode). Figures are not asserted here: bash bench/dbc.sh measures them.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${WIPCAR_PYTHON:?20-dbc: WIPCAR_PYTHON is not set (tests/run-all.sh sets it to the venv python)}
@@ -13,5 +13,7 @@ TARGET=$(cargo metadata --format-version 1 --no-deps --locked | "$PY" -c 'import
 BIN="$TARGET/debug/examples/dbc_json"
 [ -x "$BIN" ] || { echo "20-dbc: $BIN was not built" >&2; exit 1; }
 timeout 600 "$PY" tests/python/dbc_crosscheck.py --bin "$BIN" --cases 100
-cargo bench -p wipcar-dbc --bench decode --locked --quiet -- --test
+# The bench in check mode with the test-profile build (criterion runs each benchmark once under
+# `cargo test`): the suite needs no release build of criterion and the DBC stack for it.
+cargo test -p wipcar-dbc --bench decode --locked --quiet
 "$PY" tests/python/dbc_bench.py --quick
