@@ -878,9 +878,21 @@ fn demo_realtime(
                 std::fs::write(&dbc, demo::WIPCAR_DBC)?;
                 cmd.arg("--dbc").arg(&dbc);
             }
-            let mut ch = cmd.spawn().with_context(|| {
-                format!("--bus {}: cannot start {}", a.bus, sim_binary().display())
-            })?;
+            // Spawned from a thread at SCHED_FIFO (when configured, best effort): the simulated
+            // vehicle inherits it, so its frames keep their slots on a busy machine.
+            let prio = cfg
+                .realtime
+                .fifo_priority
+                .map(|p| p.saturating_sub(1).max(1));
+            let mut ch = std::thread::spawn(move || {
+                if let Some(p) = prio {
+                    let _ = wipcar_gateway::realtime::fifo_for_this_thread(p);
+                }
+                cmd.spawn()
+            })
+            .join()
+            .map_err(|_| anyhow!("spawning wipcar-sim-ecu panicked"))?
+            .with_context(|| format!("--bus {}: cannot start {}", a.bus, sim_binary().display()))?;
             let gw_addr = match other {
                 BusAddr::Socketcand { .. } => {
                     let out = ch.stdout.take().ok_or_else(|| anyhow!("sim stdout"))?;

@@ -5,6 +5,10 @@
 #    cantools decodes every frame of can.log with dbc/wipcar.dbc (strict) and the Python CRC-8
 #    checks every E2E checksum; pymavlink's mavlogdump reads telemetry.tlog (HEARTBEAT,
 #    ATTITUDE present); the four figures are PNG files.
+#  - the demo over the socketcand TCP bus with the vehicle as a second process
+#    (wipcar-sim-ecu), real time, 20 s: completes, no lost frame (every E2E counter in sequence),
+#    no fault while armed, within the paper's bounds. It runs here, alone, rather than in the
+#    parallel nextest run, where other tests' CPU load would be what it measures.
 #  - `wipcar-gateway check` on a good and a bad configuration.
 #  - `wipcar-gateway bench` in check mode (debug build, 1 s runs: it runs end to end and prints
 #    its figures; nothing is asserted on wall-clock time; bench/gateway.sh gives the release
@@ -12,7 +16,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${WIPCAR_PYTHON:-.venv/bin/python}
-cargo build --locked -q -p wipcar-gateway
+cargo build --locked -q -p wipcar-gateway -p wipcar-sim-ecu
 GW=${CARGO_TARGET_DIR:-target}/debug/wipcar-gateway
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
@@ -70,6 +74,26 @@ grep -q HEARTBEAT "$OUT/tlog.txt"
 grep -q ATTITUDE "$OUT/tlog.txt"
 echo "60-gateway: mavlogdump read $(wc -l < "$OUT/tlog.txt") HEARTBEAT/ATTITUDE messages from telemetry.tlog"
 
+"$GW" demo --bus tcp://127.0.0.1:0 --duration 20 --mavlink udpout:127.0.0.1:9 --out "$OUT/tcp" \
+  --log-level error > "$OUT/tcp.txt"
+"$PY" - "$OUT/tcp" <<'PYEOF'
+import json, sys, pathlib
+d = pathlib.Path(sys.argv[1])
+s = json.loads((d / "summary.json").read_text())
+m, b = s["metrics"], s["bus"]
+assert s["timing"]["clock"] == "real", s["timing"]
+assert s["fell"] is False, s
+assert m["heading_rms_error_rad"] < 0.05 and m["tilt_max_abs_rad"] < 0.05, m
+assert b["e2e_errors"] == 0 and b["decode_errors"] == 0, b   # a lost frame breaks its E2E counter sequence
+assert s["faults"] == [], s["faults"]
+assert s["timing"]["cycles"] >= 9900, s["timing"]
+for f in ("run.csv", "can.log", "telemetry.tlog", "heading.png"):
+    assert (d / f).stat().st_size > 0, f
+print(f"60-gateway: TCP two-process demo, 20 s real time: heading RMS {m['heading_rms_error_rad']:.4f} rad, "
+      f"max |tilt| {m['tilt_max_abs_rad']:.5f} rad, {b['frames_rx']} frames in, {b['frames_tx']} out, none lost; "
+      f"latency p99 {s['timing']['latency_us_p99']:.0f} us")
+PYEOF
+
 cat > "$OUT/good.toml" <<TOML
 [bus]
 interface = "inproc"
@@ -87,4 +111,4 @@ grep -q "limits.torque" "$OUT/bad.txt"
 "$GW" bench --seconds 1 --log-level error > "$OUT/bench.txt"
 cat "$OUT/bench.txt"
 grep -q "demo --fast, 30 s paper scenario" "$OUT/bench.txt"
-echo "60-gateway: 4 passed, 0 failed"
+echo "60-gateway: 5 passed, 0 failed"
