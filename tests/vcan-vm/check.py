@@ -168,27 +168,39 @@ def check_bench(root: Path, res: Path, out: list[str]) -> str:
         + ", ".join(f"{k}={v}" for k, v in sorted(counts.items()))
     )
     # Nothing lost between the two recorders: the simulated vehicle's own recording of the bus
-    # (the project's Recorder on a second SocketCAN socket, copied by the demo to can.log) must be
-    # exactly the stretch of candump's log that it covers, frame for frame, in the same order.
+    # (the project's Recorder on a second SocketCAN socket, copied by the demo to can.log) must be,
+    # id by id, exactly the stretch of candump's log that it covers, frame for frame, in order.
+    # (Across ids two sockets may see a different interleaving: with 2 CPUs, frames sent from
+    # different CPUs reach the sockets through per-CPU queues.)
     own_path = d / "gateway" / "can.log"
     if own_path.is_file():
-        own = [(fid, data) for _, fid, data in read_candump(own_path)]
-        dumped = [(fid, data) for _, fid, data in frames]
-        start = next((i for i in range(len(dumped) - 8) if dumped[i : i + 8] == own[:8]), None)
-        if start is None:
-            problems.append(f"the project's recording {own_path.name} does not line up with candump's log")
+        own_by_id: dict[int, list[bytes]] = {}
+        dump_by_id: dict[int, list[bytes]] = {}
+        for _, fid, data in read_candump(own_path):
+            own_by_id.setdefault(fid, []).append(data)
+        for _, fid, data in frames:
+            dump_by_id.setdefault(fid, []).append(data)
+        bad_ids = []
+        for fid, seq in own_by_id.items():
+            dseq = dump_by_id.get(fid, [])
+            k = min(8, len(seq))
+            # (Repeating payloads, e.g. zero-torque commands whose counter wraps every 15 frames,
+            # match at several offsets: any offset where the whole recording fits will do.)
+            fits = any(
+                dseq[i : i + k] == seq[:k] and dseq[i : i + len(seq)] == seq
+                for i in range(len(dseq) - len(seq) + 1)
+            )
+            if not fits:
+                name = db.get_message_by_frame_id(fid).name if fid in {m.frame_id for m in db.messages} else hex(fid)
+                bad_ids.append(f"{name} ({len(seq)} recorded, {len(dseq)} in candump's log)")
+        n_own = sum(len(v) for v in own_by_id.values())
+        if bad_ids:
+            problems.append("the project's recording differs from candump's for " + ", ".join(bad_ids))
         else:
-            stretch = dumped[start : start + len(own)]
-            diff = next((i for i, (x, y) in enumerate(zip(stretch, own)) if x != y), None)
-            if diff is not None or len(stretch) != len(own):
-                where = diff if diff is not None else min(len(stretch), len(own))
-                problems.append(
-                    f"the project's recording ({len(own)} frames) and candump's differ at frame {where} of the stretch"
-                )
-            else:
-                out.append(
-                    f"bench: the project's recording of the bus ({len(own)} frames) equals candump's, frame for frame"
-                )
+            out.append(
+                f"bench: the project's recording of the bus ({n_own} frames) matches candump's log "
+                "frame for frame, id by id"
+            )
     else:
         problems.append(f"{own_path} is missing (the demo's can.log)")
     unseen = sorted(m.name for m in db.messages if m.name not in counts)
@@ -305,6 +317,16 @@ def check_latency(root: Path, res: Path, out: list[str]) -> str:
     sent = sum(1 for _, fid, _ in ef if fid == 0x7F0)
     if len(ec) < 0.99 * sent or not ec:
         return f"vcan_echo answered {len(ec)} of {sent} requests"
+    # Pairing IMU_TILT with the next wheel commands on the bus is causal only while the gateway
+    # keeps up (each cycle done before the next IMU frame): refuse the figure otherwise.
+    spath = res / "bench" / "summary.json"
+    timing = load_summary(spath).get("timing", {})
+    cycles, overruns = timing.get("cycles") or 0, timing.get("overruns") or 0
+    if not cycles or overruns > 0.05 * cycles:
+        return (
+            f"the gateway overran {overruns} of {cycles} cycles in the bench: the bus-level latency "
+            "pairing (IMU_TILT -> next wheel commands) is not causal then, no figure"
+        )
     if len(gw) < 1000:
         return f"only {len(gw)} gateway cycles (IMU_TILT followed by both wheel commands) in {bench_log}"
     rows = []
@@ -317,6 +339,10 @@ def check_latency(root: Path, res: Path, out: list[str]) -> str:
     r50 = rows[0][2] / rows[1][2]
     r99 = rows[0][3] / rows[1][3]
     out.append(f"  ratio gateway/echo: p50 {r50:.2f}, p99 {r99:.2f}")
+    out.append(
+        f"  (the gateway's own figure, IMU frame arrival -> last torque write, summary.json: "
+        f"p50 {timing.get('latency_us_p50')} us, p99 {timing.get('latency_us_p99')} us; overruns {overruns} of {cycles})"
+    )
     return f"ok (gateway/echo latency ratio p50 {r50:.2f}, p99 {r99:.2f})"
 
 

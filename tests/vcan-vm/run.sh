@@ -268,7 +268,7 @@ if [ -n "$GUEST_TESTS" ]; then
   $NICE timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 $ACCEL -smp 2 -m 1024 \
     -nographic -no-reboot -nodefaults \
     -kernel "$KDIR/vmlinuz" -initrd "$STAGE/initramfs.cpio" \
-    -append "console=ttyS0 quiet loglevel=3 panic=-1 rdinit=/init" \
+    -append "console=ttyS0 quiet loglevel=3 panic=-1 rdinit=/init mitigations=off clocksource=tsc tsc=reliable" \
     -serial stdio -serial "file:$STAGE/results.bin" \
     </dev/null >"$OUT/console.log" 2>"$OUT/qemu.stderr"
   qemu_rc=$?

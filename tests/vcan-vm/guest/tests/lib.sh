@@ -42,11 +42,22 @@ run_bench() {
   out="$1"; name="$2"; scenario="$3"; duration="$4"; shift 4
   [ -f "$scenario" ] || { echo "$name: FAIL: scenario $scenario is not in the guest"; return 1; }
   start_candump "$out" || return 1
+  # How busy the two emulated CPUs are: top every 5 s while the demo runs (printed at the end).
+  ( while :; do top -b -n 1 | head -n 12; echo; sleep 5; done ) >"$out/top.txt" 2>&1 &
+  top_pid=$!
+  cpu0=$(head -n 1 /proc/stat)
   echo "$name: wipcar-gateway demo --bus vcan0 --scenario $scenario --duration $duration --out $out/gateway"
   wipcar-gateway demo --bus vcan0 --scenario "$scenario" --duration "$duration" --out "$out/gateway" \
     --dbc dbc/wipcar.dbc --mavlink udpout:127.0.0.1:14550 >"$out/gateway.txt" 2>&1
   gw_rc=$?
+  cpu1=$(head -n 1 /proc/stat)
+  kill $top_pid 2>/dev/null; wait $top_pid 2>/dev/null
   stop_candump "$out"
+  # Guest CPU use over the run, all vCPUs: 100 - idle share of the jiffies that passed.
+  echo "$cpu0 $cpu1" | awk '{ for (i = 2; i <= 11; i++) { a += $i; b += $(i + 11) } ;
+    idle = ($(16) + $(17)) - ($5 + $6); printf "'"$name"': guest CPU busy %.0f%% of 2 vCPUs over the run\n", 100 * (1 - idle / (b - a)) }'
+  echo "---- $name: top in the guest, middle of the run ----"
+  awk 'BEGIN { RS = "" } NR == 3' "$out/top.txt"
   echo "---- $name: gateway output (exit status $gw_rc, last lines) ----"
   tr '\r' '\n' <"$out/gateway.txt" | grep -v '^ *$' | tail -n 40
   echo "---- end of gateway output ----"
