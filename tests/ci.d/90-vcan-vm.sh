@@ -8,6 +8,10 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 t0=$(date +%s)
 rc=0
-bash tests/vcan-vm/run.sh || rc=$?
+# WIPCAR_VCAN_VM_TESTS (comma-separated) narrows the parts; default: all of them. Whatever is
+# left out is printed, so a narrowed stage never passes for the whole harness unseen.
+tests="${WIPCAR_VCAN_VM_TESTS:-probe,drivers,bench,fault,latency}"
+[ "$tests" = probe,drivers,bench,fault,latency ] || echo "stage 90-vcan-vm: only $tests (WIPCAR_VCAN_VM_TESTS)"
+bash tests/vcan-vm/run.sh --tests "$tests" || rc=$?
 echo "stage 90-vcan-vm: wall time $(( $(date +%s) - t0 )) s, exit status $rc"
 exit "$rc"
