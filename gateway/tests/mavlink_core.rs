@@ -186,7 +186,13 @@ proptest! {
     }
 
     #[test]
-    fn random_frames_never_panic(id in 0u32..400, payload in prop::collection::vec(any::<u8>(), 0..255)) {
+    fn random_frames_never_panic(
+        id in prop_oneof![Just(75u32), Just(76u32), 0u32..400],
+        payload in prop_oneof![
+            prop::collection::vec(any::<u8>(), 0..40),
+            prop::collection::vec(any::<u8>(), 0..255),
+        ],
+    ) {
         let mut core = Core::new(CoreConfig { allow_remote_driving: true, ..CoreConfig::default() }, table(), None);
         let mut f = vec![0xFD, payload.len() as u8, 0, 0, 0, 255, 190];
         f.extend_from_slice(&id.to_le_bytes()[..3]);
@@ -199,7 +205,83 @@ proptest! {
         while let Some(r) = p.next_frame() {
             core.on_frame(Duration::from_millis(5), &r, &mut fx);
         }
-        let _ = run(&mut core, fx, &Verdict::accepted());
+        // COMMAND_INT / COMMAND_LONG: command u16 at payload byte 28, target system 30,
+        // component 31; MAVLink 2 trims trailing zeros, so missing bytes are zeros (an empty
+        // payload is command 0, which the common dialect does not define).
+        let mut full = [0u8; 33];
+        let n = payload.len().min(33);
+        full[..n].copy_from_slice(&payload[..n]);
+        let command = u16::from_le_bytes([full[28], full[29]]);
+        let for_us = matches!(id, 75 | 76) && full[30] <= 1 && full[31] <= 1;
+        // Every frame sent is one CRC-valid frame; undecodable ones may only be the raw ACK of a
+        // command id the dialect does not know, and carry that id and UNSUPPORTED.
+        let mut acks = 0;
+        let mut decoded = Vec::new();
+        for e in fx {
+            if let Effect::Send(bytes) = &e {
+                let mut pp = FrameParser::default();
+                pp.push(bytes);
+                let r = pp.next_frame().expect("a CRC-valid frame");
+                prop_assert!(pp.next_frame().is_none(), "one frame per Send");
+                if decode(&r).is_err() {
+                    prop_assert_eq!(r.message_id(), 77, "only a raw COMMAND_ACK may be undecodable");
+                    prop_assert!(for_us, "an ACK only answers a command addressed to us");
+                    prop_assert_eq!(u16::from_le_bytes([r.payload()[0], r.payload()[1]]), command);
+                    prop_assert_eq!(r.payload()[2], MavResult::MAV_RESULT_UNSUPPORTED as u8);
+                    acks += 1;
+                    continue;
+                }
+            }
+            decoded.push(e);
+        }
+        let (sent, _, _) = run(&mut core, decoded, &Verdict::accepted());
+        for m in &sent {
+            if let MavMessage::COMMAND_ACK(a) = m {
+                prop_assert!(for_us, "an ACK only answers a command addressed to us");
+                prop_assert_eq!(a.command as u16, command);
+                acks += 1;
+            }
+        }
+        prop_assert_eq!(acks, usize::from(for_us), "a command for us gets exactly one ACK");
+    }
+}
+
+/// The case that made `random_frames_never_panic` flaky: a COMMAND_INT with an empty payload is
+/// command 0 for system 0 (MAVLink 2 zero trimming), a command id the dialect lacks. The core
+/// answers it (UNSUPPORTED) with a raw ACK that the Rust dialect cannot decode back
+/// (`InvalidEnum MavCmd 0`) but that is a valid frame for any ground station.
+#[test]
+fn command_int_with_an_empty_payload_gets_an_unsupported_ack() {
+    for id in [75u32, 76] {
+        let mut core = Core::new(CoreConfig::default(), table(), None);
+        let mut f = vec![0xFD, 0, 0, 0, 0, 255, 190];
+        f.extend_from_slice(&id.to_le_bytes()[..3]);
+        let crc = mavlink::calculate_crc(&f[1..], <MavMessage as mavlink::Message>::extra_crc(id));
+        f.extend_from_slice(&crc.to_le_bytes());
+        let mut p = FrameParser::default();
+        p.push(&f);
+        let mut fx = Vec::new();
+        core.on_frame(Duration::ZERO, &p.next_frame().unwrap(), &mut fx);
+        let frames: Vec<_> = fx
+            .iter()
+            .filter_map(|e| match e {
+                Effect::Send(b) => {
+                    let mut pp = FrameParser::default();
+                    pp.push(b);
+                    pp.next_frame()
+                }
+                _ => None,
+            })
+            .collect();
+        assert_eq!(frames.len(), 1, "{id}: exactly one answer");
+        let r = &frames[0];
+        assert_eq!(r.message_id(), 77);
+        assert_eq!(
+            &r.payload()[..3],
+            &[0, 0, MavResult::MAV_RESULT_UNSUPPORTED as u8]
+        );
+        assert!(decode(r).is_err(), "command 0 has no MavCmd variant");
+        assert_eq!(core.stats().acks, 1);
     }
 }
 
