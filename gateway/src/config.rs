@@ -12,6 +12,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::mavlink::LinkLossAction;
+
 /// An error in a configuration file: which file, which key, and why.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -488,6 +490,17 @@ pub struct TelemetryConfig {
     /// Parameter file: values set from a ground station are saved here and win over this
     /// configuration at the next start (absent: parameter sets are refused).
     pub params_file: Option<PathBuf>,
+    /// MAVLink 2 signing key file: the 32-byte secret as 64 hex digits (absent: no signing).
+    /// Only the path is configured; the key itself is read by the MAVLink service and never
+    /// logged nor taken from the command line.
+    pub key_file: Option<PathBuf>,
+    /// GCS heartbeat timeout before the link-loss action, s (0.5..=60; the `GCS_TIMEOUT`
+    /// parameter's start value).
+    pub gcs_timeout_s: f64,
+    /// What a GCS link loss does: `report`, `zero-speed` (speed reference to zero while still
+    /// balancing; the default) or `disarm` (bench use: the vehicle falls). The
+    /// `GCS_LOSS_ACT` parameter's start value.
+    pub link_loss_action: LinkLossAction,
 }
 
 impl Default for TelemetryConfig {
@@ -496,6 +509,9 @@ impl Default for TelemetryConfig {
             mavlink: vec!["udpout:127.0.0.1:14550".to_string()],
             allow_remote_driving: false,
             params_file: None,
+            key_file: None,
+            gcs_timeout_s: 3.0,
+            link_loss_action: LinkLossAction::ZeroSpeed,
         }
     }
 }
@@ -563,6 +579,11 @@ impl GatewayConfig {
             *dir = base.join(&*dir);
         }
         if let Some(f) = cfg.telemetry.params_file.as_mut()
+            && f.is_relative()
+        {
+            *f = base.join(&*f);
+        }
+        if let Some(f) = cfg.telemetry.key_file.as_mut()
             && f.is_relative()
         {
             *f = base.join(&*f);
@@ -708,6 +729,24 @@ impl GatewayConfig {
                     ),
                 ));
             }
+        }
+        let g = self.telemetry.gcs_timeout_s;
+        if !(g.is_finite() && (0.5..=60.0).contains(&g)) {
+            return Err(bad(
+                "telemetry.gcs_timeout_s",
+                format!("must be 0.5..=60 s (got {g})"),
+            ));
+        }
+        if self
+            .telemetry
+            .key_file
+            .as_ref()
+            .is_some_and(|f| f.as_os_str().is_empty())
+        {
+            return Err(bad(
+                "telemetry.key_file",
+                "must not be empty (a path to the key file, or leave the key out)".into(),
+            ));
         }
         if let Some(p) = self.realtime.fifo_priority
             && !(1..=99).contains(&p)
@@ -906,6 +945,21 @@ mod tests {
                 "controller.kind",
                 "unknown variant",
             ),
+            (
+                "[telemetry]\ngcs_timeout_s = 0.1\n",
+                "telemetry.gcs_timeout_s",
+                "0.5..=60",
+            ),
+            (
+                "[telemetry]\nlink_loss_action = \"land\"\n",
+                "telemetry.link_loss_action",
+                "unknown variant",
+            ),
+            (
+                "[telemetry]\nkey = \"00\"\n",
+                "telemetry.key",
+                "unknown field",
+            ),
         ];
         for (extra, key, reason) in cases {
             let err = parse(&format!("{MINIMAL}{extra}")).unwrap_err().to_string();
@@ -916,14 +970,51 @@ mod tests {
     }
 
     #[test]
+    fn telemetry_signing_and_link_loss_keys() {
+        let cfg = parse(&format!(
+            "{MINIMAL}[telemetry]\nkey_file = \"/etc/wipcar/mavlink.key\"\ngcs_timeout_s = 5.5\nlink_loss_action = \"disarm\"\n"
+        ))
+        .unwrap();
+        assert_eq!(
+            cfg.telemetry.key_file,
+            Some(PathBuf::from("/etc/wipcar/mavlink.key"))
+        );
+        assert_eq!(cfg.telemetry.gcs_timeout_s, 5.5);
+        assert_eq!(cfg.telemetry.link_loss_action, LinkLossAction::Disarm);
+        let d = parse(MINIMAL).unwrap().telemetry;
+        assert_eq!(
+            (d.key_file, d.gcs_timeout_s, d.link_loss_action),
+            (None, 3.0, LinkLossAction::ZeroSpeed)
+        );
+        for (text, want) in [
+            ("report", LinkLossAction::Report),
+            ("zero-speed", LinkLossAction::ZeroSpeed),
+        ] {
+            let c = parse(&format!(
+                "{MINIMAL}[telemetry]\nlink_loss_action = \"{text}\"\n"
+            ))
+            .unwrap();
+            assert_eq!(c.telemetry.link_loss_action, want);
+        }
+    }
+
+    #[test]
     fn load_resolves_paths_relative_to_the_file() {
         let dir = std::env::temp_dir().join(format!("wipcar-gw-cfg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("gw.toml");
-        std::fs::write(&file, format!("{MINIMAL}[log]\ndir = \"logs\"\n")).unwrap();
+        std::fs::write(
+            &file,
+            format!(
+                "{MINIMAL}[log]\ndir = \"logs\"\n[telemetry]\nkey_file = \"keys/mav.key\"\nparams_file = \"params.txt\"\n"
+            ),
+        )
+        .unwrap();
         let cfg = GatewayConfig::load(&file).unwrap();
         assert_eq!(cfg.dbc.path, dir.join("wipcar.dbc"));
         assert_eq!(cfg.log.dir, Some(dir.join("logs")));
+        assert_eq!(cfg.telemetry.key_file, Some(dir.join("keys/mav.key")));
+        assert_eq!(cfg.telemetry.params_file, Some(dir.join("params.txt")));
         let missing = GatewayConfig::load(&dir.join("nope.toml"))
             .unwrap_err()
             .to_string();

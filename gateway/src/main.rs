@@ -143,6 +143,8 @@ fn load_config(path: &Path) -> Result<(GatewayConfig, wipcar_dbc::Database)> {
     let db = wipcar_dbc::Database::from_path(&cfg.dbc.path)
         .map_err(|e| anyhow!("dbc.path {}: {}", cfg.dbc.path.display(), e))?;
     wipcar_gateway::inputs::check_mapping(&db, &cfg.dbc.mapping)?;
+    wipcar_gateway::telemetry::check_key_file(&cfg)
+        .map_err(|e| anyhow!("telemetry.key_file: {e}"))?;
     Ok((cfg, db))
 }
 

@@ -152,8 +152,21 @@ pub fn mavlink_config(cfg: &GatewayConfig, tlog: Option<PathBuf>) -> MavlinkConf
         endpoints: cfg.telemetry.mavlink.clone(),
         tlog,
         allow_remote_driving: cfg.telemetry.allow_remote_driving,
+        key_file: cfg.telemetry.key_file.clone(),
+        gcs_timeout_s: cfg.telemetry.gcs_timeout_s,
+        link_loss_action: cfg.telemetry.link_loss_action,
         ..MavlinkConfig::default()
     }
+}
+
+/// Reads `[telemetry] key_file` once at start-up (when configured), so that `check` and `run`
+/// report a missing or malformed key before anything touches the bus. The key is dropped at
+/// once (the MAVLink service reads the file itself); errors name the file, never its content.
+pub fn check_key_file(cfg: &GatewayConfig) -> Result<(), crate::mavlink::frame::KeyFileError> {
+    if let Some(path) = &cfg.telemetry.key_file {
+        crate::mavlink::SigningKey::from_file(path)?;
+    }
+    Ok(())
 }
 
 /// Loop figures for the snapshot.
@@ -274,6 +287,29 @@ mod tests {
         load_params(&mut cfg2, &mut t2).unwrap();
         assert_eq!(cfg2.limits.torque_nm, 150.0);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn telemetry_keys_reach_the_mavlink_service_config() {
+        let mut cfg = GatewayConfig::new("inproc", "x.dbc");
+        let d = mavlink_config(&cfg, None);
+        assert_eq!(d.key_file, None);
+        assert_eq!(d.gcs_timeout_s, 3.0);
+        assert_eq!(
+            d.link_loss_action,
+            crate::mavlink::LinkLossAction::ZeroSpeed
+        );
+        cfg.telemetry.key_file = Some(PathBuf::from("/etc/wipcar/mav.key"));
+        cfg.telemetry.gcs_timeout_s = 7.5;
+        cfg.telemetry.link_loss_action = crate::mavlink::LinkLossAction::Disarm;
+        cfg.telemetry.allow_remote_driving = true;
+        let m = mavlink_config(&cfg, Some(PathBuf::from("t.tlog")));
+        assert_eq!(m.key_file, Some(PathBuf::from("/etc/wipcar/mav.key")));
+        assert_eq!(m.gcs_timeout_s, 7.5);
+        assert_eq!(m.link_loss_action, crate::mavlink::LinkLossAction::Disarm);
+        assert!(m.allow_remote_driving);
+        assert_eq!(m.tlog, Some(PathBuf::from("t.tlog")));
+        assert_eq!(m.endpoints, cfg.telemetry.mavlink);
     }
 
     #[test]

@@ -207,3 +207,55 @@ fn demo_fast_writes_every_output() {
     assert_eq!(s["duration_s"], 6.0);
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn run_loads_the_parameter_file_and_the_signing_key_file_at_start() {
+    let d = dir("params");
+    let dbc = root().join("dbc/wipcar.dbc");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let params = d.join("params.txt");
+    let tele = format!("[telemetry]\nparams_file = \"{}\"\n", params.display());
+    let p = config(&d, "inproc", &dbc, &tele);
+    // A malformed parameter file stops the start, naming file and line.
+    std::fs::write(&params, "# saved by MAVProxy\nLIM_TORQUE abc\n").unwrap();
+    assert_one_line_error(
+        &["run", "--config", &s(&p)],
+        &["params.txt", "2", "LIM_TORQUE"],
+    );
+    // A valid stored value wins over the configuration, and the result is validated again:
+    // ARM_TILT 0.6 (inside the parameter's own range) is not inside the default fall limit.
+    std::fs::write(&params, "ARM_TILT 0.6\n").unwrap();
+    assert_one_line_error(
+        &["run", "--config", &s(&p)],
+        &["arming.tilt_window_rad", "0.6", "inside"],
+    );
+    // The signing key comes from the file named in [telemetry]; a bad key file stops the start
+    // without showing its content.
+    std::fs::write(&params, "").unwrap();
+    let key = d.join("mav.key");
+    std::fs::write(&key, "notasecretatallzz\n").unwrap();
+    let tele = format!(
+        "[telemetry]\nparams_file = \"{}\"\nkey_file = \"{}\"\nlink_loss_action = \"zero-speed\"\ngcs_timeout_s = 2.0\n",
+        params.display(),
+        key.display()
+    );
+    let p = config(&d, "inproc", &dbc, &tele);
+    for cmd in ["run", "check"] {
+        assert_one_line_error(
+            &[cmd, "--config", &s(&p)],
+            &["telemetry.key_file", "mav.key"],
+        );
+        let (_, out, err) = gw(&[cmd, "--config", &s(&p)]);
+        assert!(
+            !format!("{out}{err}").contains("notasecret"),
+            "the key file's content is never shown: {err}"
+        );
+    }
+    // A good key passes `check`, and the key is not printed.
+    let secret = "a1".repeat(32);
+    std::fs::write(&key, format!("{secret}\n")).unwrap();
+    let (code, out, err) = gw(&["check", "--config", &s(&p)]);
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(!format!("{out}{err}").contains(&secret), "{out}{err}");
+    std::fs::remove_dir_all(&d).unwrap();
+}
