@@ -16,7 +16,7 @@ use wipcar_dbc::Database;
 use wipcar_sim_ecu::scenario::Scenario;
 use wipcar_sim_ecu::vehicle::{GroundTruth, Vehicle};
 
-use crate::config::GatewayConfig;
+use crate::config::{ConfigError, GatewayConfig};
 use crate::core::{ControlCore, CoreOptions, CycleReport, HeadingRef, SpeedSource};
 use crate::lockstep::{LockstepRun, truth_of};
 use crate::record::{
@@ -108,6 +108,122 @@ pub fn demo_config(scenario: &Scenario, bus: &str, controller: ControllerKind) -
     // permission the thread runs at normal priority, with a warning).
     cfg.realtime.fifo_priority = Some(10);
     cfg
+}
+
+/// Keys of the gateway configuration that a demo's `--config` file may not set, because the
+/// command line or the scenario sets them (or the demo does not use them), with the reason.
+const OVERLAY_REFUSED: &[(&str, &str)] = &[
+    ("bus", "the demo's bus is set by --bus"),
+    ("dbc", "the demo's DBC is set by --dbc"),
+    ("vehicle", "the demo's vehicle model comes from --scenario"),
+    ("log", "the demo writes its files to --out"),
+    (
+        "controller.kind",
+        "the demo's controller is set by --controller",
+    ),
+    (
+        "telemetry.mavlink",
+        "the demo's MAVLink endpoints are set by --mavlink",
+    ),
+    (
+        "control.heading_ref_rad",
+        "the demo's references come from --scenario",
+    ),
+    (
+        "control.heading_ref_rate",
+        "the demo's references come from --scenario",
+    ),
+    (
+        "control.status_period_s",
+        "the demo prints its status once a second",
+    ),
+];
+
+/// Overlays a gateway configuration file on a demo's configuration (`demo --config FILE`):
+/// the file holds only the keys it changes, in the sections of the gateway's config file
+/// (`[timeouts]`, `[control]`, `[limits]`, `[arming]`, `[controller]` gains and speed loop,
+/// `[telemetry]`, `[realtime]`); every other value stays the demo's. Keys the command line or
+/// the scenario sets (see `OVERLAY_REFUSED`) are refused. Errors name the file, the key and,
+/// where known, the line. Returns `key = value` for every value the file set, sorted by key.
+pub fn overlay_config(cfg: &mut GatewayConfig, path: &Path) -> Result<Vec<String>, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let parse_err = |key: &str, e: &toml::de::Error, text: &str| ConfigError::Parse {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+        reason: one_line(e.message()),
+        line: e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
+    };
+    let over: toml::Table = text.parse().map_err(|e| parse_err(".", &e, &text))?;
+    let mut keys = Vec::new();
+    leaf_keys(&over, "", &mut keys);
+    for (key, _) in &keys {
+        if let Some((refused, why)) = OVERLAY_REFUSED
+            .iter()
+            .find(|(r, _)| key == r || key.starts_with(&format!("{r}.")))
+        {
+            return Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                key: key.clone(),
+                reason: format!("`{refused}` cannot be set by the demo's --config: {why}"),
+            });
+        }
+    }
+    // The file against the schema, alone (unknown keys, wrong types, ranges: with the file's own
+    // line numbers), with a placeholder bus and DBC appended after its last line ...
+    let alone = format!("{text}\n[bus]\ninterface = \"inproc\"\n[dbc]\npath = \"demo.dbc\"\n");
+    GatewayConfig::parse(&alone, path)?;
+    // ... then laid over the demo's values, table by table, and the result validated as a whole.
+    let mut base = toml::Table::try_from(&*cfg).map_err(|e| ConfigError::Invalid {
+        path: path.to_path_buf(),
+        key: ".".to_string(),
+        reason: format!("the demo's configuration does not serialise: {e}"),
+    })?;
+    merge_tables(&mut base, &over);
+    let merged: GatewayConfig = serde_path_to_error::deserialize(toml::Value::Table(base))
+        .map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            key: e.path().to_string(),
+            reason: one_line(&e.inner().to_string()),
+            line: None,
+        })?;
+    merged.validate(path)?;
+    *cfg = merged;
+    Ok(keys
+        .into_iter()
+        .map(|(k, v)| format!("{k} = {v}"))
+        .collect())
+}
+
+/// The dotted path and value of every non-table value of `t` (arrays count as values).
+fn leaf_keys(t: &toml::Table, prefix: &str, out: &mut Vec<(String, String)>) {
+    for (k, v) in t {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(sub) => leaf_keys(sub, &key, out),
+            _ => out.push((key, v.to_string())),
+        }
+    }
+}
+
+/// Lays `over` onto `base`: tables merge key by key, any other value replaces.
+fn merge_tables(base: &mut toml::Table, over: &toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
 }
 
 /// The core's references for a scenario: its heading reference; its speed reference if it

@@ -90,6 +90,10 @@ struct DemoArgs {
     /// The DBC (default: dbc/wipcar.dbc, built in).
     #[arg(long)]
     dbc: Option<PathBuf>,
+    /// Gateway configuration laid over the demo's (only the keys it sets: timeouts, control,
+    /// limits, arming, controller gains, ...); the scenario still comes from --scenario.
+    #[arg(long)]
+    config: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -654,6 +658,19 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
         bail!("--duration {d}: must be a positive number of seconds");
     }
     let mut cfg = demo::demo_config(&scenario, &a.bus, kind);
+    if let Some(path) = &a.config {
+        // (The error's own text names the file and the reason; no repeated cause chain.)
+        let set = demo::overlay_config(&mut cfg, path).map_err(|e| anyhow!("{e}"))?;
+        println!(
+            "wipcar-gateway demo: --config {} sets {}",
+            path.display(),
+            if set.is_empty() {
+                "nothing".to_string()
+            } else {
+                set.join(", ")
+            }
+        );
+    }
     cfg.telemetry.mavlink = if a.mavlink.is_empty() {
         vec!["udpout:127.0.0.1:14550".to_string()]
     } else {
