@@ -404,6 +404,63 @@ impl<T: Copy> RxChannel<T> {
     }
 }
 
+impl MessageHealth {
+    /// Frames whose value was taken as the latest (E2E `Ok`, decoded, enums in their tables).
+    /// A change of this count after [`ImuNode::handle`] (etc.) means a new value arrived.
+    pub fn updates(&self) -> u64 {
+        self.stats.ok.saturating_sub(self.rejected)
+    }
+
+    /// Frames refused by the E2E check (wrong CRC, id or length, or a counter jump); repeated
+    /// counters are not errors.
+    pub fn e2e_errors(&self) -> u64 {
+        self.stats.wrong_crc + self.stats.wrong_sequence
+    }
+}
+
+/// Unwraps an angle that the sender wraps every revolution (the IMU's HEADING in [0, 2 pi), a
+/// wheel's encoder angle WHEEL_POS): each sample adds the shortest-way difference to the last
+/// one, so the result is continuous as long as consecutive samples are less than half a turn
+/// apart. Allocation-free.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AngleUnwrap {
+    /// (last raw sample, unwrapped value).
+    last: Option<(f64, f64)>,
+}
+
+impl AngleUnwrap {
+    /// Nothing received yet.
+    pub fn new() -> Self {
+        AngleUnwrap::default()
+    }
+
+    /// Feeds one raw (wrapped) sample; returns the unwrapped angle. The first sample is
+    /// reported as `start` (e.g. the raw value moved to the turn nearest a reference, or 0 for
+    /// a distance counted from the first sample).
+    pub fn update(&mut self, raw: f64, start: f64) -> f64 {
+        use std::f64::consts::{PI, TAU};
+        let unwrapped = match self.last {
+            None => start,
+            Some((last, acc)) => {
+                let mut d = raw - last;
+                if d > PI {
+                    d -= TAU;
+                } else if d < -PI {
+                    d += TAU;
+                }
+                acc + d
+            }
+        };
+        self.last = Some((raw, unwrapped));
+        unwrapped
+    }
+
+    /// The unwrapped angle so far (None before the first sample).
+    pub fn value(&self) -> Option<f64> {
+        self.last.map(|(_, acc)| acc)
+    }
+}
+
 /// The E2E health of one received message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MessageHealth {
@@ -588,6 +645,11 @@ impl ImuNode {
     pub fn tilt_codec(&self) -> &MessageCodec {
         &self.tilt.codec
     }
+
+    /// The IMU_YAW codec.
+    pub fn yaw_codec(&self) -> &MessageCodec {
+        &self.yaw.codec
+    }
 }
 
 /// Wheel fault bits.
@@ -710,6 +772,16 @@ impl WheelNode {
         self.status.health()
     }
 
+    /// The status message's codec.
+    pub fn status_codec(&self) -> &MessageCodec {
+        &self.status.codec
+    }
+
+    /// The command message's codec.
+    pub fn command_codec(&self) -> &MessageCodec {
+        &self.cmd.codec
+    }
+
     /// The next command frame (range-checked, COUNTER and CHECKSUM filled). Allocation-free.
     pub fn command(&mut self, mode: WheelMode, torque: f64) -> Result<CanFrame, Error> {
         self.cmd.values[self.i_mode] = self.mode_codes.encode(mode);
@@ -801,6 +873,11 @@ impl PedalNode {
     pub fn health(&self) -> MessageHealth {
         self.rx.health()
     }
+
+    /// The PEDALS codec.
+    pub fn codec(&self) -> &MessageCodec {
+        &self.rx.codec
+    }
 }
 
 /// GW_STATE content.
@@ -855,5 +932,32 @@ impl GatewayStateTx {
     /// The GW_STATE codec.
     pub fn codec(&self) -> &MessageCodec {
         &self.tx.codec
+    }
+}
+
+#[cfg(test)]
+mod unwrap_tests {
+    use super::AngleUnwrap;
+    use std::f64::consts::TAU;
+
+    #[test]
+    fn unwraps_across_the_wrap_both_ways_and_starts_where_told() {
+        let mut u = AngleUnwrap::new();
+        assert_eq!(u.value(), None);
+        assert_eq!(u.update(6.2, 6.2 - TAU), 6.2 - TAU);
+        // 6.2 -> 0.1 is +0.183 the short way round, not -6.1.
+        let v = u.update(0.1, 0.0);
+        assert!((v - (0.1)).abs() < 1e-12, "{v}");
+        let v = u.update(6.25, 0.0);
+        assert!((v - (6.25 - TAU)).abs() < 1e-12, "{v}");
+        // Ten forward turns in steps of 1 rad.
+        let mut w = AngleUnwrap::new();
+        let mut raw = 0.0;
+        w.update(raw, 0.0);
+        for _ in 0..63 {
+            raw = (raw + 1.0) % TAU;
+            w.update(raw, 0.0);
+        }
+        assert!((w.value().expect("samples fed") - 63.0).abs() < 1e-9);
     }
 }

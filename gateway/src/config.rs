@@ -282,6 +282,73 @@ impl Default for SignalMapping {
 pub type MappedMessage<'a> = (&'static str, &'a str, Vec<(&'static str, &'a str)>);
 
 impl SignalMapping {
+    /// The node drivers' names ([`wipcar_drivers::nodes::SignalMap`]) for this mapping. The
+    /// drivers' IMU node reads one status signal name in both IMU messages, so
+    /// `imu_tilt.signals.status` and `imu_yaw.signals.status` must be equal (the error says so).
+    pub fn to_signal_map(&self) -> Result<wipcar_drivers::nodes::SignalMap, String> {
+        use wipcar_drivers::nodes::{ImuNames, PedalNames, SignalMap, WheelNames};
+        if self.imu_tilt.signals.status != self.imu_yaw.signals.status {
+            return Err(format!(
+                "imu_tilt.signals.status ({}) and imu_yaw.signals.status ({}) must name the same signal",
+                self.imu_tilt.signals.status, self.imu_yaw.signals.status
+            ));
+        }
+        let (t, y) = (&self.imu_tilt.signals, &self.imu_yaw.signals);
+        let wheel = |status: &MessageNames<WheelStatusSignals>,
+                     cmd: &MessageNames<WheelCmdSignals>| {
+            let s = &status.signals;
+            WheelNames {
+                status_message: status.message.clone(),
+                command_message: cmd.message.clone(),
+                motor_state: s.state.clone(),
+                wheel_speed: s.speed.clone(),
+                wheel_pos: s.position.clone(),
+                meas_torque: s.torque.clone(),
+                temperature: s.temperature.clone(),
+                fault_overcurrent: s.fault_overcurrent.clone(),
+                fault_overtemp: s.fault_overtemp.clone(),
+                fault_encoder: s.fault_encoder.clone(),
+                fault_watchdog: s.fault_watchdog.clone(),
+                mode: cmd.signals.mode.clone(),
+                torque_req: cmd.signals.torque.clone(),
+            }
+        };
+        let p = &self.pedals.signals;
+        let g = &self.gateway_state.signals;
+        Ok(SignalMap {
+            imu: ImuNames {
+                tilt_message: self.imu_tilt.message.clone(),
+                yaw_message: self.imu_yaw.message.clone(),
+                status: t.status.clone(),
+                tilt: t.tilt.clone(),
+                tilt_rate: t.tilt_rate.clone(),
+                long_accel: t.long_accel.clone(),
+                heading: y.heading.clone(),
+                yaw_rate: y.yaw_rate.clone(),
+            },
+            wheel_left: wheel(&self.wheel_left_status, &self.wheel_left_cmd),
+            wheel_right: wheel(&self.wheel_right_status, &self.wheel_right_cmd),
+            pedals: PedalNames {
+                message: self.pedals.message.clone(),
+                status: p.status.clone(),
+                accel_pedal: p.accel.clone(),
+                decel_pedal: p.decel.clone(),
+                seat_pos: p.seat.clone(),
+                seat_occupied: p.seat_occupied.clone(),
+                estop: p.estop.clone(),
+                arm: p.arm.clone(),
+            },
+            gateway_state: wipcar_drivers::nodes::GatewayStateNames {
+                message: self.gateway_state.message.clone(),
+                sup_state: g.state.clone(),
+                fault_code: g.fault_code.clone(),
+                estop: g.estop.clone(),
+                speed_ref: g.speed_ref.clone(),
+                heading_ref: g.heading_ref.clone(),
+            },
+        })
+    }
+
     /// Every (config key, message name, signal names) triple, for checking against a DBC.
     pub fn messages(&self) -> Vec<MappedMessage<'_>> {
         vec![
@@ -648,6 +715,9 @@ impl GatewayConfig {
                 }
             }
         }
+        if let Err(reason) = self.dbc.mapping.to_signal_map() {
+            return Err(bad("dbc.mapping.imu_yaw.signals.status", reason));
+        }
         positive("control.rate_hz", self.control.rate_hz)?;
         if self.control.rate_hz > 10_000.0 {
             return Err(bad(
@@ -967,6 +1037,33 @@ mod tests {
             assert!(err.contains(reason), "{extra}: {err}");
             assert!(!err.contains('\n'), "{err}");
         }
+    }
+
+    #[test]
+    fn mapping_becomes_the_node_drivers_signal_map() {
+        let d = SignalMapping::default().to_signal_map().unwrap();
+        assert_eq!(
+            d,
+            wipcar_drivers::nodes::SignalMap::default(),
+            "same defaults"
+        );
+        let cfg = parse(&format!(
+            "{MINIMAL}[dbc.mapping.imu_yaw]\nmessage = \"IMU2\"\nsignals = {{ heading = \"YAW\" }}\n[dbc.mapping.wheel_right_cmd]\nmessage = \"WR_CMD\"\nsignals = {{ torque = \"TQ\" }}\n"
+        ))
+        .unwrap();
+        let m = cfg.dbc.mapping.to_signal_map().unwrap();
+        assert_eq!(m.imu.yaw_message, "IMU2");
+        assert_eq!(m.imu.heading, "YAW");
+        assert_eq!(m.wheel_right.command_message, "WR_CMD");
+        assert_eq!(m.wheel_right.torque_req, "TQ");
+        assert_eq!(m.wheel_right.status_message, "WHEEL_R_STATUS");
+        let err = parse(&format!(
+            "{MINIMAL}[dbc.mapping.imu_yaw]\nmessage = \"IMU_YAW\"\nsignals = {{ status = \"YAW_STATUS\" }}\n"
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("dbc.mapping.imu_yaw.signals.status"), "{err}");
+        assert!(err.contains("same signal"), "{err}");
     }
 
     #[test]

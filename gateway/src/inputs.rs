@@ -1,18 +1,22 @@
-//! The gateway's receiving side: one E2E-checked, freshness-tracked receiver per node message,
-//! built from the DBC by the names of the configuration's signal mapping.
+//! The gateway's receiving side, on the node drivers of `wipcar-drivers`
+//! ([`ImuNode`], [`WheelNode`], [`PedalNode`]): they do the DBC-driven decode, the E2E check and
+//! keep each message's latest valid value with its arrival time, configured by the drivers'
+//! [`SignalMap`] (built from the configuration's `[dbc.mapping]`, whose TOML keys stay).
 //!
-//! Each frame goes through the message's [`E2eReceiver`]; only `Ok` frames are decoded (into a
-//! buffer allocated once) and become the node's "latest valid value", stamped with the frame's
-//! arrival time. At each cycle [`Inputs::snapshot`] turns ages and E2E states into
-//! [`Freshness`] per node, the [`Health`] the supervisor judges and the [`Measurement`] the
-//! controller uses. Nothing here allocates after construction.
+//! What is the gateway's own judgement stays here: at each cycle [`Inputs::snapshot`] turns the
+//! nodes' ages, E2E states and counts into [`Freshness`] per node, the [`Health`] the supervisor
+//! judges (IMU status, stuck IMU, motor faults, pedal status) and the [`Measurement`] the
+//! controller uses, with the heading and the wheel encoders unwrapped ([`AngleUnwrap`]) as
+//! values arrive. Nothing here allocates after construction.
 
-use std::f64::consts::{PI, TAU};
 use std::time::Duration;
 
 use wipcar_controller::Measurement;
-use wipcar_dbc::{
-    CanFrame, CanId, Database, E2eCheck, E2eConfig, E2eReceiver, E2eState, MessageCodec,
+use wipcar_dbc::{CanFrame, CanId, Database, E2eConfig, E2eState, MessageCodec};
+use wipcar_drivers::RxFrame;
+use wipcar_drivers::nodes::{
+    AngleUnwrap, Handled, ImuNode, Latest, MessageHealth, MotorState, PedalNode, PedalStatus,
+    SignalMap, WheelNode,
 };
 
 use crate::config::{SignalMapping, TimeoutsConfig};
@@ -68,6 +72,17 @@ pub enum MappingError {
         message: String,
         /// What is missing.
         reason: String,
+    },
+    /// The mapping cannot be expressed as the node drivers' names.
+    #[error("dbc.mapping: {0}")]
+    Names(String),
+    /// A node driver does not fit the DBC (e.g. a value-table label it needs is missing).
+    #[error("DBC {dbc}: {source}")]
+    Node {
+        /// DBC origin.
+        dbc: String,
+        /// The node driver's error.
+        source: wipcar_drivers::Error,
     },
 }
 
@@ -145,95 +160,6 @@ pub(crate) fn value_of(
         })
 }
 
-/// One received message: E2E receiver, latest valid values, their arrival time.
-#[derive(Debug)]
-struct MessageRx {
-    codec: MessageCodec,
-    e2e: E2eReceiver,
-    values: Vec<f64>,
-    last_ok: Option<Duration>,
-    last_any: Option<Duration>,
-    ok_frames: u64,
-    e2e_errors: u64,
-    decode_errors: u64,
-    was_stale: bool,
-}
-
-impl MessageRx {
-    fn new(db: &Database, codec: &MessageCodec, cfg: E2eConfig) -> Result<Self, MappingError> {
-        let e2e = E2eReceiver::new(codec, cfg).map_err(|e| MappingError::E2e {
-            dbc: db.origin().to_string(),
-            message: codec.name().to_string(),
-            reason: e.to_string(),
-        })?;
-        Ok(MessageRx {
-            codec: codec.clone(),
-            e2e,
-            values: vec![0.0; codec.signal_count()],
-            last_ok: None,
-            last_any: None,
-            ok_frames: 0,
-            e2e_errors: 0,
-            decode_errors: 0,
-            was_stale: false,
-        })
-    }
-
-    /// Returns true when the frame was accepted as the latest valid value.
-    fn accept(&mut self, frame: &CanFrame, at: Duration) -> bool {
-        self.last_any = Some(at);
-        match self.e2e.check(frame, at) {
-            E2eCheck::Ok => {}
-            E2eCheck::Repeated => return false,
-            _ => {
-                self.e2e_errors += 1;
-                return false;
-            }
-        }
-        if self.codec.decode(frame, &mut self.values).is_err() {
-            self.decode_errors += 1;
-            return false;
-        }
-        self.last_ok = Some(at);
-        self.ok_frames += 1;
-        true
-    }
-
-    /// Freshness at `now` for a timeout; counts a transition to stale once.
-    fn freshness(&mut self, now: Duration, timeout: Duration, timeouts: &mut u64) -> Freshness {
-        let state = self.e2e.poll(now);
-        let f = match self.last_ok {
-            None if self.last_any.is_some() && self.e2e_errors > 0 => Freshness::E2eInvalid,
-            None => Freshness::Missing,
-            Some(t) => {
-                let frames_coming = self
-                    .last_any
-                    .is_some_and(|a| now.saturating_sub(a) <= timeout);
-                if state == E2eState::Invalid && frames_coming && self.e2e_errors > 0 {
-                    Freshness::E2eInvalid
-                } else if now.saturating_sub(t) > timeout {
-                    Freshness::Stale
-                } else if state == E2eState::Invalid {
-                    // Timed out and restarting: not trusted until Init/Valid again.
-                    Freshness::Stale
-                } else {
-                    Freshness::Fresh
-                }
-            }
-        };
-        let stale = matches!(f, Freshness::Stale | Freshness::E2eInvalid);
-        if stale && !self.was_stale {
-            *timeouts += 1;
-        }
-        self.was_stale = stale;
-        f
-    }
-
-    fn age(&self, now: Duration) -> Option<Duration> {
-        self.last_ok.map(|t| now.saturating_sub(t))
-    }
-}
-
 fn worse(a: Freshness, b: Freshness) -> Freshness {
     let rank = |f: Freshness| match f {
         Freshness::Fresh => 0,
@@ -242,15 +168,6 @@ fn worse(a: Freshness, b: Freshness) -> Freshness {
         Freshness::E2eInvalid => 3,
     };
     if rank(b) > rank(a) { b } else { a }
-}
-
-#[derive(Debug, Clone, Copy)]
-struct WheelIdx {
-    state: usize,
-    speed: usize,
-    position: usize,
-    torque: usize,
-    faults: [usize; 4],
 }
 
 /// What arrived: whether it starts a control cycle.
@@ -317,25 +234,84 @@ pub struct InputCounters {
     pub timeouts: u64,
 }
 
+/// Freshness of one received message at `now`, from its node's latest value and E2E health.
+/// `last_any` is the arrival of its last frame of any kind; `was_stale` counts a transition to
+/// stale once.
+fn freshness(
+    last_ok: Option<Duration>,
+    last_any: Option<Duration>,
+    health: &MessageHealth,
+    now: Duration,
+    timeout: Duration,
+    was_stale: &mut bool,
+    timeouts: &mut u64,
+) -> Freshness {
+    let e2e_errors = health.e2e_errors();
+    let f = match last_ok {
+        None if last_any.is_some() && e2e_errors > 0 => Freshness::E2eInvalid,
+        None => Freshness::Missing,
+        Some(t) => {
+            let frames_coming = last_any.is_some_and(|a| now.saturating_sub(a) <= timeout);
+            if health.state == E2eState::Invalid && frames_coming && e2e_errors > 0 {
+                Freshness::E2eInvalid
+            } else if now.saturating_sub(t) > timeout {
+                Freshness::Stale
+            } else if health.state == E2eState::Invalid {
+                // Timed out and restarting: not trusted until Init/Valid again.
+                Freshness::Stale
+            } else {
+                Freshness::Fresh
+            }
+        }
+    };
+    let stale = matches!(f, Freshness::Stale | Freshness::E2eInvalid);
+    if stale && !*was_stale {
+        *timeouts += 1;
+    }
+    *was_stale = stale;
+    f
+}
+
+fn received_at<T>(l: Option<Latest<T>>) -> Option<Duration> {
+    l.map(|l| l.received_at)
+}
+
+/// Per received message: the arrival of its last frame (any check result), the node's count of
+/// accepted values at the last look, and whether it was judged stale.
+#[derive(Debug, Clone, Copy, Default)]
+struct Track {
+    last_any: Option<Duration>,
+    updates: u64,
+    was_stale: bool,
+}
+
+impl Track {
+    /// A frame of this message arrived; true when the node took a new value from it.
+    fn seen(&mut self, at: Duration, health: &MessageHealth) -> bool {
+        self.last_any = Some(at);
+        let u = health.updates();
+        let new = u != self.updates;
+        self.updates = u;
+        new
+    }
+}
+
 /// The receiving side of the gateway.
 #[derive(Debug)]
 pub struct Inputs {
-    tilt: MessageRx,
-    yaw: MessageRx,
-    wheels: [MessageRx; 2],
-    pedals: MessageRx,
-    tilt_idx: [usize; 4], // status, tilt, rate, accel
-    yaw_idx: [usize; 3],  // status, heading, rate
-    wheel_idx: [WheelIdx; 2],
-    pedal_idx: [usize; 7], // status, accel, decel, seat, occupied, estop, arm
-    imu_fault_value: f64,
-    pedal_fault_value: f64,
-    motor_bad_states: [f64; 2],
+    imu: ImuNode,
+    wheels: [WheelNode; 2],
+    pedals: PedalNode,
+    ids: [CanId; 5],
+    trigger_cycle: Option<Duration>,
+    tilt_t: Track,
+    yaw_t: Track,
+    wheel_t: [Track; 2],
+    pedal_t: Track,
     wheel_radius: f64,
     timeouts_cfg: TimeoutsConfig,
-    heading_unwrapped: Option<f64>,
-    heading_raw_last: f64,
-    wheel_pos: [Option<(f64, f64)>; 2], // (last raw, unwrapped)
+    heading: AngleUnwrap,
+    wheel_pos: [AngleUnwrap; 2],
     stuck_last: [u64; 4],
     stuck_count: u32,
     frames_rx: u64,
@@ -344,8 +320,8 @@ pub struct Inputs {
 }
 
 impl Inputs {
-    /// Builds every receiver from the DBC and the mapping. `wheel_radius` turns wheel speeds
-    /// into forward speed.
+    /// Builds every node driver from the DBC and the mapping. `wheel_radius` turns wheel
+    /// speeds into forward speed.
     pub fn new(
         db: &Database,
         mapping: &SignalMapping,
@@ -353,81 +329,42 @@ impl Inputs {
         wheel_radius: f64,
     ) -> Result<Self, MappingError> {
         check_mapping(db, mapping)?;
-        let m = mapping;
+        let names: SignalMap = mapping.to_signal_map().map_err(MappingError::Names)?;
         let e2e = |t_ms: f64| E2eConfig {
             timeout: Some(Duration::from_secs_f64(t_ms / 1000.0)),
             ..E2eConfig::default()
         };
-        let tilt_c = lookup(db, "imu_tilt", &m.imu_tilt.message)?;
-        let yaw_c = lookup(db, "imu_yaw", &m.imu_yaw.message)?;
-        let wl_c = lookup(db, "wheel_left_status", &m.wheel_left_status.message)?;
-        let wr_c = lookup(db, "wheel_right_status", &m.wheel_right_status.message)?;
-        let ped_c = lookup(db, "pedals", &m.pedals.message)?;
-        let s = &m.imu_tilt.signals;
-        let tilt_idx = [
-            index(db, tilt_c, "imu_tilt", "status", &s.status)?,
-            index(db, tilt_c, "imu_tilt", "tilt", &s.tilt)?,
-            index(db, tilt_c, "imu_tilt", "tilt_rate", &s.tilt_rate)?,
-            index(db, tilt_c, "imu_tilt", "long_accel", &s.long_accel)?,
-        ];
-        let s = &m.imu_yaw.signals;
-        let yaw_idx = [
-            index(db, yaw_c, "imu_yaw", "status", &s.status)?,
-            index(db, yaw_c, "imu_yaw", "heading", &s.heading)?,
-            index(db, yaw_c, "imu_yaw", "yaw_rate", &s.yaw_rate)?,
-        ];
-        let wheel = |codec: &MessageCodec, key: &str, s: &crate::config::WheelStatusSignals| {
-            Ok::<_, MappingError>(WheelIdx {
-                state: index(db, codec, key, "state", &s.state)?,
-                speed: index(db, codec, key, "speed", &s.speed)?,
-                position: index(db, codec, key, "position", &s.position)?,
-                torque: index(db, codec, key, "torque", &s.torque)?,
-                faults: [
-                    index(db, codec, key, "fault_overcurrent", &s.fault_overcurrent)?,
-                    index(db, codec, key, "fault_overtemp", &s.fault_overtemp)?,
-                    index(db, codec, key, "fault_encoder", &s.fault_encoder)?,
-                    index(db, codec, key, "fault_watchdog", &s.fault_watchdog)?,
-                ],
-            })
+        let node = |source| MappingError::Node {
+            dbc: db.origin().to_string(),
+            source,
         };
-        let wl = wheel(wl_c, "wheel_left_status", &m.wheel_left_status.signals)?;
-        let wr = wheel(wr_c, "wheel_right_status", &m.wheel_right_status.signals)?;
-        let s = &m.pedals.signals;
-        let pedal_idx = [
-            index(db, ped_c, "pedals", "status", &s.status)?,
-            index(db, ped_c, "pedals", "accel", &s.accel)?,
-            index(db, ped_c, "pedals", "decel", &s.decel)?,
-            index(db, ped_c, "pedals", "seat", &s.seat)?,
-            index(db, ped_c, "pedals", "seat_occupied", &s.seat_occupied)?,
-            index(db, ped_c, "pedals", "estop", &s.estop)?,
-            index(db, ped_c, "pedals", "arm", &s.arm)?,
+        let imu = ImuNode::new(db, &names.imu, e2e(timeouts.imu_ms)).map_err(node)?;
+        let wheels = [
+            WheelNode::new(db, &names.wheel_left, e2e(timeouts.wheel_ms)).map_err(node)?,
+            WheelNode::new(db, &names.wheel_right, e2e(timeouts.wheel_ms)).map_err(node)?,
         ];
-        let imu_fault_value = value_of(db, tilt_c, tilt_idx[0], "FAULT")?;
-        let pedal_fault_value = value_of(db, ped_c, pedal_idx[0], "FAULT")?;
-        let motor_bad_states = [
-            value_of(db, wl_c, wl.state, "FAULT")?,
-            value_of(db, wl_c, wl.state, "WATCHDOG")?,
+        let pedals = PedalNode::new(db, &names.pedals, e2e(timeouts.pedals_ms)).map_err(node)?;
+        let ids = [
+            imu.tilt_codec().id(),
+            imu.yaw_codec().id(),
+            wheels[0].status_codec().id(),
+            wheels[1].status_codec().id(),
+            pedals.codec().id(),
         ];
         Ok(Inputs {
-            tilt: MessageRx::new(db, tilt_c, e2e(timeouts.imu_ms))?,
-            yaw: MessageRx::new(db, yaw_c, e2e(timeouts.imu_ms))?,
-            wheels: [
-                MessageRx::new(db, wl_c, e2e(timeouts.wheel_ms))?,
-                MessageRx::new(db, wr_c, e2e(timeouts.wheel_ms))?,
-            ],
-            pedals: MessageRx::new(db, ped_c, e2e(timeouts.pedals_ms))?,
-            tilt_idx,
-            yaw_idx,
-            wheel_idx: [wl, wr],
-            pedal_idx,
-            imu_fault_value,
-            pedal_fault_value,
-            motor_bad_states,
+            trigger_cycle: imu.tilt_codec().cycle_time(),
+            imu,
+            wheels,
+            pedals,
+            ids,
+            tilt_t: Track::default(),
+            yaw_t: Track::default(),
+            wheel_t: [Track::default(); 2],
+            pedal_t: Track::default(),
             wheel_radius,
             timeouts_cfg: timeouts,
-            heading_unwrapped: None,
-            heading_raw_last: 0.0,
-            wheel_pos: [None, None],
+            heading: AngleUnwrap::new(),
+            wheel_pos: [AngleUnwrap::new(); 2],
             stuck_last: [u64::MAX; 4],
             stuck_count: 0,
             frames_rx: 0,
@@ -438,89 +375,73 @@ impl Inputs {
 
     /// The ids of every message received (for acceptance filters).
     pub fn ids(&self) -> [CanId; 5] {
-        [
-            self.tilt.codec.id(),
-            self.yaw.codec.id(),
-            self.wheels[0].codec.id(),
-            self.wheels[1].codec.id(),
-            self.pedals.codec.id(),
-        ]
+        self.ids
     }
 
     /// The trigger message's nominal cycle time (from the DBC).
     pub fn trigger_cycle(&self) -> Option<Duration> {
-        self.tilt.codec.cycle_time()
+        self.trigger_cycle
     }
 
     /// Feeds one received frame (arrival time `at`, heading reference `heading_ref` to pick the
     /// first heading's branch).
     pub fn on_frame(&mut self, frame: &CanFrame, at: Duration, heading_ref: f64) -> FrameKind {
         let id = frame.id();
-        if id == self.tilt.codec.id() {
-            self.frames_rx += 1;
-            if self.tilt.accept(frame, at) {
-                self.track_stuck();
-                return FrameKind::Trigger;
+        let rx = RxFrame {
+            frame: *frame,
+            timestamp: at,
+        };
+        if id == self.ids[0] || id == self.ids[1] {
+            if self.imu.handle(&rx) == Handled::NotMine {
+                self.foreign += 1;
+                return FrameKind::Foreign;
             }
-            return FrameKind::Node;
-        }
-        if id == self.yaw.codec.id() {
             self.frames_rx += 1;
-            if self.yaw.accept(frame, at) {
-                let raw = self.yaw.values[self.yaw_idx[1]];
-                self.heading_unwrapped = Some(match self.heading_unwrapped {
-                    None => raw - TAU * ((raw - heading_ref) / TAU).round(),
-                    Some(h) => {
-                        let mut d = raw - self.heading_raw_last;
-                        if d > PI {
-                            d -= TAU;
-                        } else if d < -PI {
-                            d += TAU;
-                        }
-                        h + d
-                    }
-                });
-                self.heading_raw_last = raw;
+            if id == self.ids[0] {
+                if self.tilt_t.seen(at, &self.imu.tilt_health()) {
+                    self.track_stuck(at);
+                    return FrameKind::Trigger;
+                }
+            } else if self.yaw_t.seen(at, &self.imu.yaw_health())
+                && let Some(y) = self.imu.yaw(at)
+            {
+                let raw = y.value.heading;
+                let start = raw
+                    - std::f64::consts::TAU * ((raw - heading_ref) / std::f64::consts::TAU).round();
+                self.heading.update(raw, start);
             }
             return FrameKind::Node;
         }
         for side in 0..2 {
-            if id == self.wheels[side].codec.id() {
+            if id == self.ids[2 + side] {
                 self.frames_rx += 1;
-                if self.wheels[side].accept(frame, at) {
-                    let raw = self.wheels[side].values[self.wheel_idx[side].position];
-                    self.wheel_pos[side] = Some(match self.wheel_pos[side] {
-                        None => (raw, 0.0),
-                        Some((last, acc)) => {
-                            let mut d = raw - last;
-                            if d > PI {
-                                d -= TAU;
-                            } else if d < -PI {
-                                d += TAU;
-                            }
-                            (raw, acc + d)
-                        }
-                    });
+                self.wheels[side].handle(&rx);
+                if self.wheel_t[side].seen(at, &self.wheels[side].status_health())
+                    && let Some(st) = self.wheels[side].status(at)
+                {
+                    self.wheel_pos[side].update(st.value.position, 0.0);
                 }
                 return FrameKind::Node;
             }
         }
-        if id == self.pedals.codec.id() {
+        if id == self.ids[4] {
             self.frames_rx += 1;
-            self.pedals.accept(frame, at);
+            self.pedals.handle(&rx);
+            self.pedal_t.seen(at, &self.pedals.health());
             return FrameKind::Node;
         }
         self.foreign += 1;
         FrameKind::Foreign
     }
 
-    fn track_stuck(&mut self) {
-        let bits = [
-            self.tilt.values[self.tilt_idx[1]].to_bits(),
-            self.tilt.values[self.tilt_idx[2]].to_bits(),
-            self.tilt.values[self.tilt_idx[3]].to_bits(),
-            self.yaw.values[self.yaw_idx[2]].to_bits(),
-        ];
+    /// Stuck IMU: consecutive accepted tilt frames whose values (with the latest yaw rate) are
+    /// bit-identical.
+    fn track_stuck(&mut self, now: Duration) {
+        let (t, r, a) = self.imu.tilt(now).map_or((0.0, 0.0, 0.0), |l| {
+            (l.value.tilt, l.value.tilt_rate, l.value.long_accel)
+        });
+        let yr = self.imu.yaw(now).map_or(0.0, |l| l.value.yaw_rate);
+        let bits = [t.to_bits(), r.to_bits(), a.to_bits(), yr.to_bits()];
         if bits == self.stuck_last {
             self.stuck_count = self.stuck_count.saturating_add(1);
         } else {
@@ -535,77 +456,116 @@ impl Inputs {
         let imu_to = Duration::from_secs_f64(t.imu_ms / 1000.0);
         let wheel_to = Duration::from_secs_f64(t.wheel_ms / 1000.0);
         let ped_to = Duration::from_secs_f64(t.pedals_ms / 1000.0);
+        self.imu.poll(now);
+        self.wheels[0].poll(now);
+        self.wheels[1].poll(now);
+        self.pedals.poll(now);
+        let tilt = self.imu.tilt(now);
+        let yaw = self.imu.yaw(now);
+        let ws_l = [self.wheels[0].status(now), self.wheels[1].status(now)];
+        let ped_l = self.pedals.pedals(now);
         let mut timeouts = self.timeouts;
         let imu = worse(
-            self.tilt.freshness(now, imu_to, &mut timeouts),
-            self.yaw.freshness(now, imu_to, &mut timeouts),
+            freshness(
+                received_at(tilt),
+                self.tilt_t.last_any,
+                &self.imu.tilt_health(),
+                now,
+                imu_to,
+                &mut self.tilt_t.was_stale,
+                &mut timeouts,
+            ),
+            freshness(
+                received_at(yaw),
+                self.yaw_t.last_any,
+                &self.imu.yaw_health(),
+                now,
+                imu_to,
+                &mut self.yaw_t.was_stale,
+                &mut timeouts,
+            ),
         );
-        let wl = self.wheels[0].freshness(now, wheel_to, &mut timeouts);
-        let wr = self.wheels[1].freshness(now, wheel_to, &mut timeouts);
-        let mut ped = self.pedals.freshness(now, ped_to, &mut timeouts);
+        let mut wheel_f = [Freshness::Missing; 2];
+        for side in 0..2 {
+            wheel_f[side] = freshness(
+                received_at(ws_l[side]),
+                self.wheel_t[side].last_any,
+                &self.wheels[side].status_health(),
+                now,
+                wheel_to,
+                &mut self.wheel_t[side].was_stale,
+                &mut timeouts,
+            );
+        }
+        let mut ped = freshness(
+            received_at(ped_l),
+            self.pedal_t.last_any,
+            &self.pedals.health(),
+            now,
+            ped_to,
+            &mut self.pedal_t.was_stale,
+            &mut timeouts,
+        );
         self.timeouts = timeouts;
 
-        let tv = &self.tilt.values;
-        let imu_status_fault = self.tilt.last_ok.is_some()
-            && (tv[self.tilt_idx[0]] == self.imu_fault_value
-                || self.yaw.values[self.yaw_idx[0]] == self.imu_fault_value);
-        let pv = &self.pedals.values;
-        if ped == Freshness::Fresh && pv[self.pedal_idx[0]] == self.pedal_fault_value {
+        use wipcar_drivers::nodes::ImuStatus;
+        let imu_status_fault = tilt.is_some()
+            && (tilt.is_some_and(|l| l.value.status == ImuStatus::Fault)
+                || yaw.is_some_and(|l| l.value.status == ImuStatus::Fault));
+        if ped == Freshness::Fresh && ped_l.is_some_and(|l| l.value.status == PedalStatus::Fault) {
             ped = Freshness::Stale;
         }
         let motor_fault = |side: usize| {
-            let v = &self.wheels[side].values;
-            let ix = &self.wheel_idx[side];
-            self.wheels[side].last_ok.is_some()
-                && (self.motor_bad_states.contains(&v[ix.state])
-                    || ix.faults.iter().any(|&i| v[i] != 0.0))
+            ws_l[side].is_some_and(|l| {
+                matches!(l.value.state, MotorState::Fault | MotorState::Watchdog)
+                    || l.value.faults.any()
+            })
         };
-        let pedals = if ped == Freshness::Fresh {
-            PedalValues {
-                accel: pv[self.pedal_idx[1]],
-                decel: pv[self.pedal_idx[2]],
-                seat: pv[self.pedal_idx[3]],
-                seat_occupied: pv[self.pedal_idx[4]] != 0.0,
-                estop: pv[self.pedal_idx[5]] != 0.0,
-                arm: pv[self.pedal_idx[6]] != 0.0,
-            }
-        } else {
+        let pedals = match ped_l {
+            Some(l) if ped == Freshness::Fresh => PedalValues {
+                accel: l.value.accel,
+                decel: l.value.decel,
+                seat: l.value.seat_pos,
+                seat_occupied: l.value.seat_occupied,
+                estop: l.value.estop,
+                arm: l.value.arm,
+            },
             // Stale pedals keep an e-stop that was pressed (fail safe), nothing else.
-            PedalValues {
-                estop: self.pedals.last_ok.is_some() && pv[self.pedal_idx[5]] != 0.0,
+            _ => PedalValues {
+                estop: ped_l.is_some_and(|l| l.value.estop),
                 ..PedalValues::default()
-            }
+            },
         };
         let ws = [
-            self.wheels[0].values[self.wheel_idx[0].speed],
-            self.wheels[1].values[self.wheel_idx[1].speed],
+            ws_l[0].map_or(0.0, |l| l.value.speed),
+            ws_l[1].map_or(0.0, |l| l.value.speed),
         ];
-        let tilt = self.tilt.last_ok.map(|_| tv[self.tilt_idx[1]]);
+        let tilt_v = tilt.map(|l| l.value.tilt);
         let health = Health {
             imu,
             imu_status_fault,
             imu_stuck: t.imu_stuck_frames > 0 && self.stuck_count >= t.imu_stuck_frames,
-            wheel_left: wl,
-            wheel_right: wr,
+            wheel_left: wheel_f[0],
+            wheel_right: wheel_f[1],
             motor_fault_left: motor_fault(0),
             motor_fault_right: motor_fault(1),
             pedals: ped,
             bus_off: false,
-            tilt,
+            tilt: tilt_v,
             estop_switch: pedals.estop,
             seat_occupied: pedals.seat_occupied,
             overrun_fault: false,
         };
         let r = self.wheel_radius;
         let meas = Measurement {
-            heading: self.heading_unwrapped.unwrap_or(0.0),
-            heading_rate: self.yaw.values[self.yaw_idx[2]],
-            tilt: tilt.unwrap_or(0.0),
-            tilt_rate: tv[self.tilt_idx[2]],
+            heading: self.heading.value().unwrap_or(0.0),
+            heading_rate: yaw.map_or(0.0, |l| l.value.yaw_rate),
+            tilt: tilt_v.unwrap_or(0.0),
+            tilt_rate: tilt.map_or(0.0, |l| l.value.tilt_rate),
             speed: r * (ws[0] + ws[1]) / 2.0,
         };
-        let distance = match self.wheel_pos {
-            [Some((_, l)), Some((_, rr))] => r * (l + rr) / 2.0,
+        let distance = match [self.wheel_pos[0].value(), self.wheel_pos[1].value()] {
+            [Some(l), Some(rr)] => r * (l + rr) / 2.0,
             _ => 0.0,
         };
         InputSnapshot {
@@ -615,28 +575,28 @@ impl Inputs {
             distance,
             wheel_speed: ws,
             wheel_torque: [
-                self.wheels[0].values[self.wheel_idx[0].torque],
-                self.wheels[1].values[self.wheel_idx[1].torque],
+                ws_l[0].map_or(0.0, |l| l.value.measured_torque),
+                ws_l[1].map_or(0.0, |l| l.value.measured_torque),
             ],
-            long_accel: tv[self.tilt_idx[3]],
-            imu_age: self.tilt.age(now),
+            long_accel: tilt.map_or(0.0, |l| l.value.long_accel),
+            imu_age: tilt.map(|l| l.age),
         }
     }
 
     /// Counters so far.
     pub fn counters(&self) -> InputCounters {
         let all = [
-            &self.tilt,
-            &self.yaw,
-            &self.wheels[0],
-            &self.wheels[1],
-            &self.pedals,
+            self.imu.tilt_health(),
+            self.imu.yaw_health(),
+            self.wheels[0].status_health(),
+            self.wheels[1].status_health(),
+            self.pedals.health(),
         ];
         InputCounters {
             frames_rx: self.frames_rx,
             foreign: self.foreign,
-            decode_errors: all.iter().map(|m| m.decode_errors).sum(),
-            e2e_errors: all.iter().map(|m| m.e2e_errors).sum(),
+            decode_errors: all.iter().map(|h| h.rejected).sum(),
+            e2e_errors: all.iter().map(MessageHealth::e2e_errors).sum(),
             timeouts: self.timeouts,
         }
     }
