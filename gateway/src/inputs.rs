@@ -680,9 +680,10 @@ mod tests {
         let mut pos: f64 = 6.0;
         for _ in 0..=(2.0 * TAU / 0.5) as usize {
             t += Duration::from_millis(2);
-            let p = (pos % TAU * 4096.0 / TAU).round() * TAU / 4096.0;
-            inp.on_frame(&wheel.frame(&[("WHEEL_POS", p.min(6.28))]), t, 0.0);
-            inp.on_frame(&wheel_r.frame(&[("WHEEL_POS", p.min(6.28))]), t, 0.0);
+            // Encoder counts 0..4095 (the DBC's resolution).
+            let p = f64::from((pos % TAU * 4096.0 / TAU).round() as u32 % 4096) * TAU / 4096.0;
+            inp.on_frame(&wheel.frame(&[("WHEEL_POS", p)]), t, 0.0);
+            inp.on_frame(&wheel_r.frame(&[("WHEEL_POS", p)]), t, 0.0);
             pos += 0.5;
         }
         let s = inp.snapshot(t);
