@@ -9,20 +9,27 @@ For each part named on the command line it prints one verdict line `CHECK <part>
   candump log of the bus decodes with cantools (dbc/wipcar.dbc, strict) with no error, every
   E2E-protected frame's CRC-8/SAE-J1850 and counter check out, every message of the DBC was seen;
 - fault: IMU silence: the gateway's summary lists the fault with a detection time and the action
-  torque_off, and in the candump log every wheel command after detection requests zero torque
-  with the motors disabled, and GW_STATE reports FAULT;
-- latency: the gateway's IMU_TILT -> last wheel command latency (bench log) and vcan_echo's request
-  -> reply latency (latency log), both from candump's kernel timestamps, and their ratio.
+  torque_off, and in the candump log GW_STATE reports FAULT and the first zero-torque disabled
+  wheel command comes within one control period after the IMU timeout in force (the VM config
+  tests/vcan-vm/gateway-vm.toml, which the gateway must have reported), and every wheel command
+  while the fault lasts requests zero torque with the motors disabled;
+- latency: the gateway's IMU_TILT -> last wheel command latency (bench log; only cycles that the
+  gateway started idle, i.e. with the previous cycle's commands already on the bus, so the
+  pairing is causal) and vcan_echo's request -> reply latency (latency log), both from candump's
+  kernel timestamps, and their ratio; the share of cycles left out and the gateway's overruns
+  are printed beside it.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import math
 import re
 import statistics
 import sys
+import tomllib
 from pathlib import Path
 
 import cantools
@@ -132,6 +139,7 @@ def pct(values: list[float], q: float) -> float:
 
 def check_bench(root: Path, res: Path, out: list[str]) -> str:
     d = res / "bench"
+    vm_timing(root, d, out)
     spath = d / "summary.json"
     s = load_summary(spath)
     fell = get(s, "fell", spath)
@@ -213,8 +221,34 @@ def check_bench(root: Path, res: Path, out: list[str]) -> str:
     return f"ok ({len(frames)} frames over {span:.1f} s decoded by cantools, within the demo bounds)"
 
 
+VM_CONFIG = Path("tests/vcan-vm/gateway-vm.toml")
+
+
+def vm_timing(root: Path, part_dir: Path, out: list[str]) -> tuple[float, float]:
+    """The IMU timeout and the control period (ms) the gateway ran with in the guest: read from
+    the VM config, and required to be what the gateway itself reported in force."""
+    path = root / VM_CONFIG
+    try:
+        cfg = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise CheckError(f"{path}: {e}") from e
+    imu_ms = float(cfg.get("timeouts", {}).get("imu_ms", 10.0))
+    period_ms = 1000.0 / float(cfg.get("control", {}).get("rate_hz", 500.0))
+    said_path = part_dir / "config-in-force.txt"
+    said = said_path.read_text().strip() if said_path.is_file() else ""
+    m = re.search(r"timeouts\.imu_ms = ([0-9.eE+-]+)", said)
+    if not m or abs(float(m.group(1)) - imu_ms) > 1e-9:
+        raise CheckError(
+            f"the gateway did not report timeouts.imu_ms = {imu_ms} from {VM_CONFIG} in force "
+            f"({said_path}: {said or 'missing'})"
+        )
+    out.append(f"VM config in force ({said_path.parent.name}): {said}")
+    return imu_ms, period_ms
+
+
 def check_fault(root: Path, res: Path, out: list[str]) -> str:
     d = res / "fault"
+    imu_ms, period_ms = vm_timing(root, d, out)
     spath = d / "summary.json"
     s = load_summary(spath)
     faults = get(s, "faults", spath)
@@ -276,24 +310,75 @@ def check_fault(root: Path, res: Path, out: list[str]) -> str:
     )
     if bad:
         return f"{len(bad)} wheel command(s) after FAULT are not zero/disabled: {'; '.join(bad[:3])}"
-    return f"ok (IMU silence detected, FAULT on the bus {detect_ms:.1f} ms after the last IMU frame, torque zeroed)"
+    # On time: the IMU timeout in force, at most one control period late (the first cycle after
+    # the timeout runs on the deadline timer), and not early (else another timeout was in force).
+    lo, hi = imu_ms - 1.0, imu_ms + period_ms
+    out.append(
+        f"fault: bound for FAULT and zero torque on the bus: {lo:.1f}..{hi:.1f} ms after the last IMU frame "
+        f"(IMU timeout {imu_ms:g} ms from {VM_CONFIG} + one {period_ms:g} ms control period)"
+    )
+    if off_ms is None:
+        return "no zero-torque disabled wheel command after the IMU silence"
+    for what, ms in (("GW_STATE FAULT", detect_ms), ("the first zero-torque command", off_ms)):
+        if not lo <= ms <= hi:
+            return (
+                f"{what} came {ms:.1f} ms after the last IMU frame, outside {lo:.1f}..{hi:.1f} ms "
+                f"(IMU timeout {imu_ms:g} ms + one control period)"
+            )
+    return (
+        f"ok (IMU silence detected: FAULT on the bus {detect_ms:.1f} ms and zero torque {off_ms:.1f} ms "
+        f"after the last IMU frame, within the {imu_ms:g} ms timeout + {period_ms:g} ms)"
+    )
 
 
-def gateway_latencies(db, frames) -> list[float]:
+def gateway_latencies(db, frames) -> dict:
+    """IMU_TILT -> the later of the two wheel commands of the cycle it triggered, on the bus.
+
+    The gateway runs one control cycle per IMU_TILT frame, in arrival order, and each cycle sends
+    WHEEL_L_CMD and WHEEL_R_CMD; a cycle run by the deadline timer (no IMU frame in time) sends
+    them too, without a trigger. So the bus pairs frames first in, first out: each completed pair
+    of commands answers the oldest IMU_TILT still unanswered; a pair with none unanswered is a
+    timer cycle (counted, not paired). Pairing starts at the gateway's first command pair (IMU
+    frames sent before its socket was open are never answered).
+
+    `idle` holds the latencies of the cycles the gateway started idle: their IMU_TILT came with
+    no earlier one unanswered. Those measure the gateway's reaction the way vcan_echo's figure
+    measures the echo's. `all` adds the cycles that queued behind earlier ones (after a host
+    stall of the emulated CPU the gateway works off a backlog); they are counted apart.
+    """
     tilt = db.get_message_by_name("IMU_TILT").frame_id
     cmds = {db.get_message_by_name(n).frame_id for n in ("WHEEL_L_CMD", "WHEEL_R_CMD")}
-    lat = []
-    trigger = None
+    pending: collections.deque[tuple[float, bool]] = collections.deque()
     seen: set[int] = set()
+    started = False
+    r = {"idle": [], "all": [], "tilts": 0, "queued": 0, "timer_pairs": 0, "unanswered": 0}
     for t, fid, _ in frames:
         if fid == tilt:
-            trigger, seen = t, set()
-        elif fid in cmds and trigger is not None and fid not in seen:
+            if started:
+                r["tilts"] += 1
+                pending.append((t, not pending and not seen))
+        elif fid in cmds:
+            if fid in seen:  # a pair left half-sent: start a new one
+                seen = set()
             seen.add(fid)
-            if seen == cmds:
-                lat.append((t - trigger) * 1e6)
-                trigger = None
-    return lat
+            if seen != cmds:
+                continue
+            seen = set()
+            if not started:
+                started = True
+                continue
+            if not pending:
+                r["timer_pairs"] += 1
+                continue
+            t0, idle = pending.popleft()
+            lat = (t - t0) * 1e6
+            r["all"].append(lat)
+            if idle:
+                r["idle"].append(lat)
+            else:
+                r["queued"] += 1
+    r["unanswered"] = len(pending)
+    return r
 
 
 def echo_latencies(frames, rx_id=0x7F0, tx_id=0x7F1) -> list[float]:
@@ -311,39 +396,55 @@ def check_latency(root: Path, res: Path, out: list[str]) -> str:
     db = load_db(root)
     bench_log = res / "bench" / "candump.log"
     echo_log = res / "latency" / "candump.log"
-    gw = gateway_latencies(db, read_candump(bench_log))
+    g = gateway_latencies(db, read_candump(bench_log))
+    gw = g["idle"]
     ef = read_candump(echo_log)
     ec = echo_latencies(ef)
     sent = sum(1 for _, fid, _ in ef if fid == 0x7F0)
     if len(ec) < 0.99 * sent or not ec:
         return f"vcan_echo answered {len(ec)} of {sent} requests"
-    # Pairing IMU_TILT with the next wheel commands on the bus is causal only while the gateway
-    # keeps up (each cycle done before the next IMU frame): refuse the figure otherwise.
     spath = res / "bench" / "summary.json"
     timing = load_summary(spath).get("timing", {})
     cycles, overruns = timing.get("cycles") or 0, timing.get("overruns") or 0
-    if not cycles or overruns > 0.05 * cycles:
-        return (
-            f"the gateway overran {overruns} of {cycles} cycles in the bench: the bus-level latency "
-            "pairing (IMU_TILT -> next wheel commands) is not causal then, no figure"
-        )
+    answered = len(g["all"])
+    queued_share = g["queued"] / answered if answered else 1.0
+    overrun_share = overruns / cycles if cycles else 1.0
+    out.append(
+        f"latency pairing (bench log): {g['tilts']} IMU_TILT frames, {answered} answered "
+        f"(first in, first out), {len(gw)} of them by a cycle started idle, {g['queued']} "
+        f"({100 * queued_share:.1f} %) queued behind an earlier unanswered one; "
+        f"{g['timer_pairs']} deadline-timer cycles; {g['unanswered']} unanswered at the end; "
+        f"gateway overruns (summary.json) {overruns} of {cycles} cycles ({100 * overrun_share:.1f} %)"
+    )
     if len(gw) < 1000:
-        return f"only {len(gw)} gateway cycles (IMU_TILT followed by both wheel commands) in {bench_log}"
+        return f"only {len(gw)} gateway cycles started idle (IMU_TILT followed by both wheel commands) in {bench_log}"
+    if queued_share > 0.5:
+        return (
+            f"{100 * queued_share:.0f} % of the gateway's cycles queued behind earlier ones: the "
+            "emulated guest was stalled most of the run, its idle-cycle latency is no fair figure"
+        )
     rows = []
-    for name, v in (("gateway IMU_TILT->last wheel cmd", gw), ("vcan_echo request->reply", ec)):
+    for name, v in (
+        ("gateway IMU_TILT->last wheel cmd", gw),
+        ("  (incl. queued cycles)", g["all"]),
+        ("vcan_echo request->reply", ec),
+    ):
         rows.append((name, len(v), statistics.median(v), pct(v, 99), max(v)))
     out.append("latency on vcan in the guest (candump kernel timestamps, us):")
     out.append(f"  {'':34} {'n':>6} {'p50':>9} {'p99':>9} {'max':>9}")
     for name, n, p50, p99, mx in rows:
         out.append(f"  {name:34} {n:6d} {p50:9.1f} {p99:9.1f} {mx:9.1f}")
-    r50 = rows[0][2] / rows[1][2]
-    r99 = rows[0][3] / rows[1][3]
-    out.append(f"  ratio gateway/echo: p50 {r50:.2f}, p99 {r99:.2f}")
+    r50 = rows[0][2] / rows[2][2]
+    r99 = rows[0][3] / rows[2][3]
+    out.append(f"  ratio gateway/echo (cycles started idle): p50 {r50:.2f}, p99 {r99:.2f}")
     out.append(
-        f"  (the gateway's own figure, IMU frame arrival -> last torque write, summary.json: "
+        f"  (the gateway's own figure, IMU frame arrival -> last torque write, all cycles, summary.json: "
         f"p50 {timing.get('latency_us_p50')} us, p99 {timing.get('latency_us_p99')} us; overruns {overruns} of {cycles})"
     )
-    return f"ok (gateway/echo latency ratio p50 {r50:.2f}, p99 {r99:.2f})"
+    return (
+        f"ok (gateway/echo latency ratio p50 {r50:.2f}, p99 {r99:.2f}, over {len(gw)} cycles started idle; "
+        f"{100 * queued_share:.1f} % queued cycles left out, overruns {100 * overrun_share:.1f} %)"
+    )
 
 
 def main() -> int:

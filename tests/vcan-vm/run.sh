@@ -265,7 +265,8 @@ if [ -n "$GUEST_TESTS" ]; then
   # leave it as is). CI runs the stage alone, where this changes nothing.
   NICE=""
   if [ "$(id -u)" -eq 0 ] && [ "${WIPCAR_VCAN_NICE:--10}" != 0 ]; then NICE="nice -n ${WIPCAR_VCAN_NICE:--10}"; fi
-  $NICE timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 $ACCEL -smp 2 -m 1024 \
+  # WIPCAR_VCAN_SMP: the guest's vCPUs (default 2).
+  $NICE timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 $ACCEL -smp "${WIPCAR_VCAN_SMP:-2}" -m 1024 \
     -nographic -no-reboot -nodefaults \
     -kernel "$KDIR/vmlinuz" -initrd "$STAGE/initramfs.cpio" \
     -append "console=ttyS0 quiet loglevel=3 panic=-1 rdinit=/init mitigations=off clocksource=tsc tsc=reliable" \

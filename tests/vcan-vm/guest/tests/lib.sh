@@ -38,17 +38,21 @@ stop_candump() {
 # it), and candump -l records the bus as a third, independent process. Then the candump log is
 # replayed through the project's reader and decoder (vcan_log_check). Leaves OUTDIR/summary.json,
 # OUTDIR/candump.log, OUTDIR/gateway/ (the demo's files), and each program's output.
+# The gateway runs with the VM's timing tolerances, `--config tests/vcan-vm/gateway-vm.toml`
+# (relaxed node timeouts for an emulated CPU; why, in that file): the output must say so.
+VM_CONFIG=tests/vcan-vm/gateway-vm.toml
 run_bench() {
   out="$1"; name="$2"; scenario="$3"; duration="$4"; shift 4
   [ -f "$scenario" ] || { echo "$name: FAIL: scenario $scenario is not in the guest"; return 1; }
+  [ -f "$VM_CONFIG" ] || { echo "$name: FAIL: $VM_CONFIG is not in the guest"; return 1; }
   start_candump "$out" || return 1
   # How busy the two emulated CPUs are: top every 5 s while the demo runs (printed at the end).
   ( while :; do top -b -n 1 | head -n 12; echo; sleep 5; done ) >"$out/top.txt" 2>&1 &
   top_pid=$!
   cpu0=$(head -n 1 /proc/stat)
-  echo "$name: wipcar-gateway demo --bus vcan0 --scenario $scenario --duration $duration --out $out/gateway"
+  echo "$name: wipcar-gateway demo --bus vcan0 --scenario $scenario --duration $duration --config $VM_CONFIG --out $out/gateway"
   wipcar-gateway demo --bus vcan0 --scenario "$scenario" --duration "$duration" --out "$out/gateway" \
-    --dbc dbc/wipcar.dbc --mavlink udpout:127.0.0.1:14550 >"$out/gateway.txt" 2>&1
+    --dbc dbc/wipcar.dbc --mavlink udpout:127.0.0.1:14550 --config "$VM_CONFIG" >"$out/gateway.txt" 2>&1
   gw_rc=$?
   cpu1=$(head -n 1 /proc/stat)
   kill $top_pid 2>/dev/null; wait $top_pid 2>/dev/null
@@ -63,6 +67,9 @@ run_bench() {
   echo "---- end of gateway output ----"
   [ "$gw_rc" = 0 ] || { echo "$name: FAIL: wipcar-gateway demo exited with status $gw_rc"; return 1; }
   [ -f "$out/gateway/summary.json" ] || { echo "$name: FAIL: the gateway wrote no summary.json"; return 1; }
+  grep "^wipcar-gateway demo: --config $VM_CONFIG sets " "$out/gateway.txt" >"$out/config-in-force.txt" \
+    || { echo "$name: FAIL: the gateway did not report the VM config $VM_CONFIG in force"; return 1; }
+  cat "$out/config-in-force.txt"
   cp "$out/gateway/summary.json" "$out/summary.json"
   # Keep the result tar small: the figures and run.csv stay in the guest.
   rm -f "$out"/gateway/*.png "$out"/gateway/telemetry.tlog
