@@ -40,11 +40,18 @@ stop_candump() {
 # OUTDIR/candump.log, OUTDIR/gateway/ (the demo's files), and each program's output.
 # The gateway runs with the VM's timing tolerances, `--config tests/vcan-vm/gateway-vm.toml`
 # (relaxed node timeouts for an emulated CPU; why, in that file): the output must say so.
+# The simulated vehicle runs the scenario with tests/vcan-vm/scenario-vm.toml appended (its motor
+# watchdog relaxed for the same reason); the composed file is OUTDIR/scenario-vm.toml.
 VM_CONFIG=tests/vcan-vm/gateway-vm.toml
+VM_SCENARIO_EXTRA=tests/vcan-vm/scenario-vm.toml
 run_bench() {
   out="$1"; name="$2"; scenario="$3"; duration="$4"; shift 4
   [ -f "$scenario" ] || { echo "$name: FAIL: scenario $scenario is not in the guest"; return 1; }
   [ -f "$VM_CONFIG" ] || { echo "$name: FAIL: $VM_CONFIG is not in the guest"; return 1; }
+  [ -f "$VM_SCENARIO_EXTRA" ] || { echo "$name: FAIL: $VM_SCENARIO_EXTRA is not in the guest"; return 1; }
+  { cat "$scenario"; echo; cat "$VM_SCENARIO_EXTRA"; } >"$out/scenario-vm.toml"
+  echo "$name: scenario $scenario + $VM_SCENARIO_EXTRA ($(grep -v '^#' "$VM_SCENARIO_EXTRA" | grep -v '^\[' | tr '\n' ' '))"
+  scenario="$out/scenario-vm.toml"
   start_candump "$out" || return 1
   # How busy the two emulated CPUs are: top every 5 s while the demo runs (printed at the end).
   ( while :; do top -b -n 1 | head -n 12; echo; sleep 5; done ) >"$out/top.txt" 2>&1 &
