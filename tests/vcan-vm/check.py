@@ -272,6 +272,16 @@ def check_fault(root: Path, res: Path, out: list[str]) -> str:
     out.append(f"fault candump.log: longest IMU_TILT gap {gap * 1000:.1f} ms from t={gap_start - frames[0][0]:.3f} s")
     if gap < 0.05:
         return f"no IMU silence on the bus (longest IMU_TILT gap {gap * 1000:.1f} ms)"
+    # The gateway must have been armed (torque on) when the silence began, else an earlier fault
+    # (for instance a spurious timeout on a stalled guest) already had the torque off.
+    before = [(t, data) for t, fid, data in frames if fid == gw.frame_id and t <= gap_start]
+    if before:
+        st = gw.decode(before[-1][1], decode_choices=False)
+        if st["SUP_STATE"] != 2:
+            return (
+                f"the gateway was not ARMED when the IMU silence began (GW_STATE SUP_STATE={st['SUP_STATE']}, "
+                f"FAULT_CODE={st['FAULT_CODE']}): an earlier fault had the torque off; see the summary's faults"
+            )
     # First GW_STATE reporting FAULT after the silence began, and the wheel commands after it.
     fault_t = None
     for t, fid, data in frames:
