@@ -12,7 +12,7 @@ all=probe,drivers,bench,fault,latency
 # By default the stage runs only the parts that pass reliably on the 2-core CI machine: probe and
 # drivers. bench, fault and latency are real-time runs on an EMULATED CPU (TCG): with the VM's
 # timing tolerances (tests/vcan-vm/gateway-vm.toml, scenario-vm.toml) they passed in some runs and
-# failed in others on 2026-12-14 (bench 1 of 5, fault 3 of 5, latency 3 of 5 in the last runs):
+# failed in others on 2026-12-14 (bench 2 of 6, fault 4 of 6, latency 4 of 6 in the last runs):
 # the guest switches between runs with ~2 % gateway overruns and runs with 60-75 % (host stalls of
 # QEMU of 40-150 ms trip even the relaxed 40 ms IMU timeout). WIPCAR_VCAN_VM_TESTS=all (or a
 # comma-separated list) runs them.
@@ -27,7 +27,7 @@ if [ "$tests" != "$all" ]; then
   echo "stage 90-vcan-vm: running only: $tests"
   echo "stage 90-vcan-vm: EXCLUDED:$excluded"
   echo "  why: real-time parts on an emulated CPU are not reliable on this CI machine yet"
-  echo "  (bench passed 1 of 5, fault 3 of 5, latency 3 of 5 runs on 2026-12-14, with the VM's"
+  echo "  (bench passed 2 of 6, fault 4 of 6, latency 4 of 6 runs on 2026-12-14, with the VM's"
   echo "  timing tolerances; see tests/ci.d/90-vcan-vm.sh and docs/vcan-vm.md)."
   echo "  run them: WIPCAR_VCAN_VM_TESTS=all bash tests/ci.d/90-vcan-vm.sh"
   echo "################################################################################"
