@@ -181,28 +181,7 @@ pub struct Summary {
     pub final_state: String,
 }
 
-/// summary.json `metrics`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
-pub struct Metrics {
-    /// Start of the evaluation window, s.
-    pub settle_s: f64,
-    /// RMS heading error, rad.
-    pub heading_rms_error_rad: f64,
-    /// Max |heading error|, rad.
-    pub heading_max_abs_error_rad: f64,
-    /// RMS tilt, rad.
-    pub tilt_rms_rad: f64,
-    /// Max |tilt|, rad.
-    pub tilt_max_abs_rad: f64,
-    /// Max |speed|, m/s.
-    pub speed_max_abs_mps: f64,
-    /// RMS speed error, m/s.
-    pub speed_rms_error_mps: f64,
-    /// Max |commanded torque| of either wheel, N m.
-    pub torque_max_abs_nm: f64,
-    /// Max weight norm of either network.
-    pub weight_norm_max: f64,
-}
+pub use wipcar_sim_ecu::study::Metrics;
 
 /// summary.json `bus`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
@@ -259,22 +238,15 @@ pub struct FaultEntry {
     pub fault_code: Option<String>,
 }
 
-/// Accumulates the summary metrics cycle by cycle (no rows kept).
+/// Accumulates the summary metrics cycle by cycle (no rows kept), with the one definition of the
+/// metrics ([`wipcar_sim_ecu::study::MetricsAccumulator`], shared with the offline study), plus
+/// the fall detection.
 #[derive(Debug, Clone, Default)]
 pub struct MetricsAccumulator {
-    settle_s: f64,
     fall_tilt: f64,
     v_ref_default: f64,
-    n: u64,
-    heading_sq: f64,
-    heading_max: f64,
-    tilt_sq: f64,
-    tilt_max: f64,
-    speed_max: f64,
-    speed_sq: f64,
-    torque_max: f64,
-    weight_max: f64,
     fell: bool,
+    inner: wipcar_sim_ecu::study::MetricsAccumulator,
 }
 
 impl MetricsAccumulator {
@@ -283,10 +255,10 @@ impl MetricsAccumulator {
     /// reference: the offline study's convention, the initial speed).
     pub fn new(settle_s: f64, fall_tilt: f64, v_ref_default: f64) -> Self {
         MetricsAccumulator {
-            settle_s,
             fall_tilt,
             v_ref_default,
-            ..Self::default()
+            fell: false,
+            inner: wipcar_sim_ecu::study::MetricsAccumulator::new(settle_s),
         }
     }
 
@@ -301,29 +273,20 @@ impl MetricsAccumulator {
         if tilt.abs() > self.fall_tilt || !tilt.is_finite() {
             self.fell = true;
         }
-        if r.t + 1e-9 < self.settle_s {
-            return;
-        }
-        self.n += 1;
-        let he = heading - r.ref_heading;
-        self.heading_sq += he * he;
-        self.heading_max = self.heading_max.max(he.abs());
-        let te = tilt - r.ref_tilt;
-        self.tilt_sq += te * te;
-        self.tilt_max = self.tilt_max.max(te.abs());
-        self.speed_max = self.speed_max.max(speed.abs());
         let v_ref = if r.ref_speed.is_nan() {
             self.v_ref_default
         } else {
             r.ref_speed
         };
-        let se = speed - v_ref;
-        self.speed_sq += se * se;
-        self.torque_max = self.torque_max.max(torque[0].abs()).max(torque[1].abs());
-        self.weight_max = self
-            .weight_max
-            .max(r.weight_norm_heading)
-            .max(r.weight_norm_tilt);
+        self.inner.add(&wipcar_sim_ecu::study::MetricSample {
+            t: r.t,
+            heading_error: heading - r.ref_heading,
+            tilt_error: tilt - r.ref_tilt,
+            speed,
+            speed_error: speed - v_ref,
+            torques: torque,
+            weight_norms: [r.weight_norm_heading, r.weight_norm_tilt],
+        });
     }
 
     /// Whether the vehicle fell.
@@ -333,30 +296,7 @@ impl MetricsAccumulator {
 
     /// The metrics so far.
     pub fn metrics(&self) -> Metrics {
-        if self.n == 0 {
-            // Nothing after settle_s (fell or stopped early): infinite error, as the study says.
-            return Metrics {
-                settle_s: self.settle_s,
-                heading_rms_error_rad: f64::INFINITY,
-                heading_max_abs_error_rad: f64::INFINITY,
-                tilt_rms_rad: f64::INFINITY,
-                tilt_max_abs_rad: f64::INFINITY,
-                speed_rms_error_mps: f64::INFINITY,
-                ..Metrics::default()
-            };
-        }
-        let n = self.n as f64;
-        Metrics {
-            settle_s: self.settle_s,
-            heading_rms_error_rad: (self.heading_sq / n).sqrt(),
-            heading_max_abs_error_rad: self.heading_max,
-            tilt_rms_rad: (self.tilt_sq / n).sqrt(),
-            tilt_max_abs_rad: self.tilt_max,
-            speed_max_abs_mps: self.speed_max,
-            speed_rms_error_mps: (self.speed_sq / n).sqrt(),
-            torque_max_abs_nm: self.torque_max,
-            weight_norm_max: self.weight_max,
-        }
+        self.inner.metrics()
     }
 }
 

@@ -179,19 +179,19 @@ pub struct Row {
 pub struct Metrics {
     /// Start of the evaluation window, s.
     pub settle_s: f64,
-    /// RMS of true heading - theta_d, rad.
+    /// RMS of heading - theta_d (the true state when simulated), rad.
     pub heading_rms_error_rad: f64,
-    /// max |true heading - theta_d|, rad.
+    /// max |heading - theta_d|, rad.
     pub heading_max_abs_error_rad: f64,
-    /// RMS of true tilt - alpha_d, rad.
+    /// RMS of tilt - alpha_d, rad.
     pub tilt_rms_rad: f64,
-    /// max |true tilt - alpha_d|, rad.
+    /// max |tilt - alpha_d|, rad.
     pub tilt_max_abs_rad: f64,
     /// max |v|, m/s.
     pub speed_max_abs_mps: f64,
     /// RMS of v - v_ref (v_ref = the scenario's speed reference, else the initial speed), m/s.
     pub speed_rms_error_mps: f64,
-    /// max |applied wheel torque|, N m.
+    /// max |wheel torque| (applied when simulated, else commanded), N m.
     pub torque_max_abs_nm: f64,
     /// max of ||W1||, ||W3||.
     pub weight_norm_max: f64,
@@ -402,47 +402,108 @@ pub fn run(
 
 /// The summary metrics over `t >= settle_s`.
 pub fn metrics(scenario: &Scenario, rows: &[Row]) -> Metrics {
-    let settle = scenario.settle_s;
     let v_ref = scenario.reference.speed.unwrap_or(scenario.initial.speed);
-    let mut m = Metrics {
-        settle_s: settle,
-        ..Metrics::default()
-    };
-    let (mut n, mut h2, mut a2, mut v2) = (0usize, 0.0, 0.0, 0.0);
-    for r in rows.iter().filter(|r| r.t >= settle - 1e-9) {
-        let eh = r.truth.heading - r.ref_heading;
-        let ea = r.truth.tilt - r.ref_tilt;
-        let ev = r.truth.speed - v_ref;
-        n += 1;
-        h2 += eh * eh;
-        a2 += ea * ea;
-        v2 += ev * ev;
-        m.heading_max_abs_error_rad = m.heading_max_abs_error_rad.max(eh.abs());
-        m.tilt_max_abs_rad = m.tilt_max_abs_rad.max(ea.abs());
-        m.speed_max_abs_mps = m.speed_max_abs_mps.max(r.truth.speed.abs());
+    let mut acc = MetricsAccumulator::new(scenario.settle_s);
+    for r in rows {
+        acc.add(&MetricSample {
+            t: r.t,
+            heading_error: r.truth.heading - r.ref_heading,
+            tilt_error: r.truth.tilt - r.ref_tilt,
+            speed: r.truth.speed,
+            speed_error: r.truth.speed - v_ref,
+            torques: [r.applied.left, r.applied.right],
+            weight_norms: [r.weight_norm_heading, r.weight_norm_tilt],
+        });
+    }
+    acc.metrics()
+}
+
+/// One sample of what summary.json's `metrics` are computed from.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct MetricSample {
+    /// Time of the sample, s.
+    pub t: f64,
+    /// heading - theta_d, rad.
+    pub heading_error: f64,
+    /// tilt - alpha_d, rad.
+    pub tilt_error: f64,
+    /// v, m/s.
+    pub speed: f64,
+    /// v - v_ref, m/s.
+    pub speed_error: f64,
+    /// Wheel torques (left, right), N m.
+    pub torques: [f64; 2],
+    /// Weight norms of the two networks.
+    pub weight_norms: [f64; 2],
+}
+
+/// Accumulates the summary metrics sample by sample, keeping no rows: the one definition of
+/// summary.json's `metrics`, used by the offline study and by the gateway (errors and maxima over
+/// t >= settle_s; infinite errors when nothing was left after settle_s, e.g. a fall).
+#[derive(Debug, Clone, Default)]
+pub struct MetricsAccumulator {
+    settle_s: f64,
+    n: u64,
+    heading_sq: f64,
+    tilt_sq: f64,
+    speed_sq: f64,
+    m: Metrics,
+}
+
+impl MetricsAccumulator {
+    /// Errors and maxima over t >= `settle_s`.
+    pub fn new(settle_s: f64) -> Self {
+        MetricsAccumulator {
+            settle_s,
+            m: Metrics {
+                settle_s,
+                ..Metrics::default()
+            },
+            ..Self::default()
+        }
+    }
+
+    /// Adds one sample (ignored before settle_s).
+    pub fn add(&mut self, s: &MetricSample) {
+        if s.t + 1e-9 < self.settle_s {
+            return;
+        }
+        let m = &mut self.m;
+        self.n += 1;
+        self.heading_sq += s.heading_error * s.heading_error;
+        self.tilt_sq += s.tilt_error * s.tilt_error;
+        self.speed_sq += s.speed_error * s.speed_error;
+        m.heading_max_abs_error_rad = m.heading_max_abs_error_rad.max(s.heading_error.abs());
+        m.tilt_max_abs_rad = m.tilt_max_abs_rad.max(s.tilt_error.abs());
+        m.speed_max_abs_mps = m.speed_max_abs_mps.max(s.speed.abs());
         m.torque_max_abs_nm = m
             .torque_max_abs_nm
-            .max(r.applied.left.abs())
-            .max(r.applied.right.abs());
+            .max(s.torques[0].abs())
+            .max(s.torques[1].abs());
         m.weight_norm_max = m
             .weight_norm_max
-            .max(r.weight_norm_heading)
-            .max(r.weight_norm_tilt);
+            .max(s.weight_norms[0])
+            .max(s.weight_norms[1]);
     }
-    if n > 0 {
-        let n = n as f64;
-        m.heading_rms_error_rad = (h2 / n).sqrt();
-        m.tilt_rms_rad = (a2 / n).sqrt();
-        m.speed_rms_error_mps = (v2 / n).sqrt();
-    } else {
-        // Fell before settling: nothing to average over; report the failure as infinite error.
-        m.heading_rms_error_rad = f64::INFINITY;
-        m.tilt_rms_rad = f64::INFINITY;
-        m.tilt_max_abs_rad = f64::INFINITY;
-        m.heading_max_abs_error_rad = f64::INFINITY;
-        m.speed_rms_error_mps = f64::INFINITY;
+
+    /// The metrics so far.
+    pub fn metrics(&self) -> Metrics {
+        let mut m = self.m;
+        if self.n == 0 {
+            // Fell before settling: nothing to average over; report the failure as infinite error.
+            m.heading_rms_error_rad = f64::INFINITY;
+            m.heading_max_abs_error_rad = f64::INFINITY;
+            m.tilt_rms_rad = f64::INFINITY;
+            m.tilt_max_abs_rad = f64::INFINITY;
+            m.speed_rms_error_mps = f64::INFINITY;
+            return m;
+        }
+        let n = self.n as f64;
+        m.heading_rms_error_rad = (self.heading_sq / n).sqrt();
+        m.tilt_rms_rad = (self.tilt_sq / n).sqrt();
+        m.speed_rms_error_mps = (self.speed_sq / n).sqrt();
+        m
     }
-    m
 }
 
 /// The `run.csv` header (the interfaces note's columns, in order).
