@@ -90,18 +90,7 @@ pub fn demo_config(scenario: &Scenario, bus: &str, controller: ControllerKind) -
     let mut cfg = GatewayConfig::new(bus, "dbc/wipcar.dbc");
     cfg.arming.auto_arm = true;
     cfg.controller.kind = controller;
-    let p = &scenario.vehicle;
-    cfg.vehicle = wipcar_controller::ModelParams {
-        wheel_inertia: p.wheel_inertia,
-        wheel_mass: p.wheel_mass,
-        body_inertia: p.body_inertia,
-        payload_mass: p.payload_mass,
-        pendulum_mass: p.pendulum_mass,
-        com_length: p.com_length,
-        track_width: p.track_width,
-        wheel_radius: p.wheel_radius,
-        gravity: p.gravity,
-    };
+    cfg.vehicle = wipcar_sim_ecu::study::model_params(&scenario.vehicle);
     cfg.limits.torque_nm = cfg.limits.torque_nm.min(scenario.motors.rated_torque);
     cfg.telemetry.mavlink.clear();
     // Real-time demos ask for SCHED_FIFO for the control thread (best effort: without the

@@ -185,8 +185,27 @@ pub fn loop_stats(core: &ControlCore, report: &CycleReport) -> LoopStats {
 pub struct Publisher {
     tap: TelemetryTap,
     builder: SnapshotBuilder,
+    throttle: Throttle,
+}
+
+/// When a cycle's snapshot goes out: every `PUBLISH_EVERY`-th cycle, and at every state change.
+#[derive(Debug, Default)]
+struct Throttle {
     n: u64,
     last_state: Option<crate::supervisor::SupState>,
+}
+
+impl Throttle {
+    fn due(&mut self, state: crate::supervisor::SupState) -> bool {
+        self.n += 1;
+        let changed = self.last_state != Some(state);
+        if self.n.is_multiple_of(PUBLISH_EVERY) || changed {
+            self.last_state = Some(state);
+            true
+        } else {
+            false
+        }
+    }
 }
 
 impl Publisher {
@@ -195,17 +214,13 @@ impl Publisher {
         Publisher {
             tap,
             builder: SnapshotBuilder::default(),
-            n: 0,
-            last_state: None,
+            throttle: Throttle::default(),
         }
     }
 
     /// After a cycle.
     pub fn cycle(&mut self, core: &ControlCore, report: &CycleReport) {
-        self.n += 1;
-        let changed = self.last_state != Some(report.decision.state);
-        if self.n.is_multiple_of(PUBLISH_EVERY) || changed {
-            self.last_state = Some(report.decision.state);
+        if self.throttle.due(report.decision.state) {
             let snap =
                 self.builder
                     .build(report, core.arm_check().is_ok(), loop_stats(core, report));
@@ -218,8 +233,7 @@ impl Publisher {
 pub struct VirtualTelemetry {
     rec: TlogRecorder,
     builder: SnapshotBuilder,
-    n: u64,
-    last_state: Option<crate::supervisor::SupState>,
+    throttle: Throttle,
 }
 
 impl VirtualTelemetry {
@@ -232,17 +246,13 @@ impl VirtualTelemetry {
                 crate::mavlink::tlog::unix_micros(),
             ),
             builder: SnapshotBuilder::default(),
-            n: 0,
-            last_state: None,
+            throttle: Throttle::default(),
         })
     }
 
     /// After a cycle.
     pub fn cycle(&mut self, core: &ControlCore, report: &CycleReport) {
-        self.n += 1;
-        let changed = self.last_state != Some(report.decision.state);
-        if self.n.is_multiple_of(PUBLISH_EVERY) || changed {
-            self.last_state = Some(report.decision.state);
+        if self.throttle.due(report.decision.state) {
             let snap =
                 self.builder
                     .build(report, core.arm_check().is_ok(), loop_stats(core, report));
