@@ -74,8 +74,19 @@ grep -q HEARTBEAT "$OUT/tlog.txt"
 grep -q ATTITUDE "$OUT/tlog.txt"
 echo "60-gateway: mavlogdump read $(wc -l < "$OUT/tlog.txt") HEARTBEAT/ATTITUDE messages from telemetry.tlog"
 
+# The CI machine has 2 shared cores and no real-time kernel: a scheduling stall of a few tens of
+# ms now and then tripped the default 10 ms IMU timeout (5 IMU periods) in about one run of three
+# (issue 4 keeps the latency work open). This run checks the two-process TCP path and its bounds,
+# so it allows the IMU and wheels 40 ms (the value is printed by the demo); the fault tests run
+# with the default timeouts in virtual time.
+cat > "$OUT/tcp-timeouts.toml" <<'TOML'
+[timeouts]
+imu_ms = 40.0
+wheel_ms = 40.0
+TOML
 "$GW" demo --bus tcp://127.0.0.1:0 --duration 20 --mavlink udpout:127.0.0.1:9 --out "$OUT/tcp" \
-  --log-level error > "$OUT/tcp.txt"
+  --config "$OUT/tcp-timeouts.toml" --log-level error > "$OUT/tcp.txt"
+grep "sets timeouts" "$OUT/tcp.txt" || { echo "60-gateway: --config did not take effect"; exit 1; }
 "$PY" - "$OUT/tcp" <<'PYEOF'
 import json, sys, pathlib
 d = pathlib.Path(sys.argv[1])
