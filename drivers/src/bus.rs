@@ -4,6 +4,7 @@
 use std::future::Future;
 use std::str::FromStr;
 use std::sync::Arc;
+use std::time::Duration;
 
 use wipcar_dbc::CanFrame;
 
@@ -31,6 +32,10 @@ use crate::state::{BusState, BusStatus};
 ///   no filter accepts. Cancelling the `recv` future MUST NOT lose a frame.
 /// - `try_recv` MUST NOT block: it returns the next frame if one is already there, else
 ///   `Ok(None)`. `recv` and `try_recv` share one queue.
+/// - `recv_timeout` blocks the calling thread until a frame is there (returned at once, without
+///   a hand-off to another thread) or `timeout` has passed (`Ok(None)`). It shares the queue of
+///   `recv` and `try_recv`. It is for a dedicated thread, such as a control loop's: called from
+///   an async task it would block the executor.
 /// - Loss MUST NOT be silent: when frames were dropped (a full receive queue), the next
 ///   `recv`/`try_recv` MUST return [`Error::RxOverflow`] once, and [`BusStatus::rx_overflows`]
 ///   MUST count them.
@@ -46,6 +51,8 @@ pub trait CanBus: Send + Sync {
     fn recv(&self) -> impl Future<Output = Result<RxFrame, Error>> + Send;
     /// The next frame if one is already there.
     fn try_recv(&self) -> Result<Option<RxFrame>, Error>;
+    /// Block the calling thread up to `timeout` for the next frame (`Ok(None)`: none came).
+    fn recv_timeout(&self, timeout: Duration) -> Result<Option<RxFrame>, Error>;
     /// Replace the acceptance filters.
     fn set_filters(&self, filters: &[IdFilter]) -> Result<(), Error>;
     /// State and counters.
@@ -68,6 +75,9 @@ impl<B: CanBus + ?Sized> CanBus for Arc<B> {
     }
     fn try_recv(&self) -> Result<Option<RxFrame>, Error> {
         (**self).try_recv()
+    }
+    fn recv_timeout(&self, timeout: Duration) -> Result<Option<RxFrame>, Error> {
+        (**self).recv_timeout(timeout)
     }
     fn set_filters(&self, filters: &[IdFilter]) -> Result<(), Error> {
         (**self).set_filters(filters)
@@ -245,6 +255,9 @@ impl CanBus for Bus {
     }
     fn try_recv(&self) -> Result<Option<RxFrame>, Error> {
         dispatch!(self, b => b.try_recv())
+    }
+    fn recv_timeout(&self, timeout: Duration) -> Result<Option<RxFrame>, Error> {
+        dispatch!(self, b => b.recv_timeout(timeout))
     }
     fn set_filters(&self, filters: &[IdFilter]) -> Result<(), Error> {
         dispatch!(self, b => b.set_filters(filters))

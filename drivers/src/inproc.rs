@@ -172,6 +172,10 @@ impl CanBus for InprocHandle {
         self.member.queue.try_pop()
     }
 
+    fn recv_timeout(&self, timeout: std::time::Duration) -> Result<Option<RxFrame>, Error> {
+        self.member.queue.pop_timeout(timeout)
+    }
+
     fn set_filters(&self, filters: &[IdFilter]) -> Result<(), Error> {
         self.member.queue.set_filters(filters);
         Ok(())

@@ -37,6 +37,7 @@ pub mod frame;
 pub mod inproc;
 pub mod nodes;
 mod queue;
+pub mod rt;
 pub mod socketcan;
 pub mod socketcand;
 pub mod state;

@@ -1,8 +1,10 @@
 //! The bounded receive queue behind the in-process handles and the socketcand client: filters,
-//! overflow accounting, bus state, and an async wait that wakes when a frame arrives.
+//! overflow accounting, bus state, an async wait that wakes when a frame arrives, and a
+//! blocking wait with a timeout for a dedicated (non-async) thread.
 
 use std::collections::VecDeque;
-use std::sync::{Mutex, MutexGuard};
+use std::sync::{Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 
 use tokio::sync::Notify;
 
@@ -13,10 +15,14 @@ use crate::state::{BusStateTracker, BusStatus};
 pub(crate) struct RxQueue {
     capacity: usize,
     notify: Notify,
+    /// Blocking waiters ([`RxQueue::pop_timeout`]) sleep on this, with `inner`'s lock.
+    ready: Condvar,
     inner: Mutex<Inner>,
 }
 
 struct Inner {
+    /// Threads blocked in [`RxQueue::pop_timeout`] (so a push wakes the condvar only then).
+    blocked: usize,
     queue: VecDeque<RxFrame>,
     filters: Vec<IdFilter>,
     dropped_pending: u64,
@@ -44,7 +50,9 @@ impl RxQueue {
         RxQueue {
             capacity,
             notify: Notify::new(),
+            ready: Condvar::new(),
             inner: Mutex::new(Inner {
+                blocked: 0,
                 queue: VecDeque::with_capacity(capacity.min(1024)),
                 filters: vec![IdFilter::ACCEPT_ALL],
                 dropped_pending: 0,
@@ -67,7 +75,11 @@ impl RxQueue {
             return Pushed::Overflow;
         }
         q.queue.push_back(rx);
+        let blocked = q.blocked > 0;
         drop(q);
+        if blocked {
+            self.ready.notify_one();
+        }
         // One wake-up per frame (a stored permit when nobody waits), so several tasks waiting
         // on one handle never sleep while frames are queued.
         self.notify.notify_one();
@@ -75,7 +87,35 @@ impl RxQueue {
     }
 
     pub(crate) fn try_pop(&self) -> Result<Option<RxFrame>, Error> {
+        Self::take(&mut lock(&self.inner))
+    }
+
+    /// Blocks the calling thread until a frame is there or `timeout` has passed (`Ok(None)`).
+    pub(crate) fn pop_timeout(&self, timeout: Duration) -> Result<Option<RxFrame>, Error> {
+        let deadline = Instant::now().checked_add(timeout);
         let mut q = lock(&self.inner);
+        loop {
+            if let Some(rx) = Self::take(&mut q)? {
+                return Ok(Some(rx));
+            }
+            let left = match deadline {
+                Some(d) => match d.checked_duration_since(Instant::now()) {
+                    Some(left) if !left.is_zero() => left,
+                    _ => return Ok(None),
+                },
+                None => Duration::from_secs(3600),
+            };
+            q.blocked += 1;
+            let (g, _) = self
+                .ready
+                .wait_timeout(q, left)
+                .unwrap_or_else(|p| p.into_inner());
+            q = g;
+            q.blocked -= 1;
+        }
+    }
+
+    fn take(q: &mut Inner) -> Result<Option<RxFrame>, Error> {
         if q.dropped_pending > 0 {
             let dropped = std::mem::take(&mut q.dropped_pending);
             return Err(Error::RxOverflow { dropped });
@@ -136,6 +176,7 @@ impl RxQueue {
             q.tracker.connection_lost();
         }
         drop(q);
+        self.ready.notify_all();
         self.notify.notify_waiters();
         self.notify.notify_one();
     }

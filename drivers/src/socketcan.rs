@@ -1,15 +1,17 @@
 //! SocketCAN transport (Linux `vcan0`, `can0`, ...), on the socketcan crate.
 //!
-//! The socket is `socketcan::tokio::CanSocket` (a raw CAN socket in a tokio `AsyncFd`).
+//! The socket is the socketcan crate's raw `CanSocket`, non-blocking, in a tokio `AsyncFd` for
+//! the async `send`/`recv`; the same socket is read directly by `try_recv` and by the blocking
+//! `recv_timeout` (`ppoll(2)` with nanosecond timeout, then a read), which a control thread
+//! uses so a frame reaches it without a hand-off through another thread.
 //!
 //! - Kernel id filters (`CAN_RAW_FILTER`) from [`IdFilter`]s.
 //! - All error classes enabled (`CAN_RAW_ERR_FILTER`); error frames are not handed out as
 //!   frames but decoded into the [`BusStatus`] by [`BusStateTracker`].
-//! - Kernel receive timestamps (`SO_TIMESTAMPNS`, wall clock) on `recv`, mapped onto the
-//!   injected clock: `t = clock_at_open + (kernel_ts - wall_clock_at_open)`. Use a real clock
-//!   ([`MonotonicClock`](crate::MonotonicClock)) with this transport. The non-blocking
-//!   `try_recv` cannot get the kernel timestamp (the crate's tokio socket reads it only in its
-//!   async read), so frames taken with `try_recv` are stamped with the clock when read.
+//! - Kernel receive timestamps (`SO_TIMESTAMPNS`, wall clock) on every receive (`recv`,
+//!   `try_recv`, `recv_timeout`), mapped onto the injected clock:
+//!   `t = clock_at_open + (kernel_ts - wall_clock_at_open)`. Use a real clock
+//!   ([`MonotonicClock`](crate::MonotonicClock)) with this transport.
 //! - Not seen by this transport: frames dropped by the kernel when the socket buffer is full
 //!   (`SO_RXQ_OVFL` is not exposed by the crate); controller overflows reported by error
 //!   frames are counted.
@@ -18,7 +20,9 @@ use std::io;
 use std::sync::Mutex;
 use std::time::{Duration, SystemTime};
 
-use socketcan::{EmbeddedFrame, SocketOptions};
+use socketcan::{EmbeddedFrame, Socket, SocketOptions};
+use tokio::io::Interest;
+use tokio::io::unix::AsyncFd;
 use wipcar_dbc::{CanFrame, CanId};
 
 use crate::Error;
@@ -34,9 +38,8 @@ const ENOBUFS_BACKOFF: Duration = Duration::from_micros(200);
 /// A raw CAN socket bound to one interface.
 #[derive(Debug)]
 pub struct SocketCanBus {
-    sock: socketcan::tokio::CanSocket,
+    sock: AsyncFd<socketcan::CanSocket>,
     iface: String,
-    clock: SharedClock,
     wall_at_open: SystemTime,
     clock_at_open: Duration,
     tracker: Mutex<BusStateTracker>,
@@ -84,19 +87,31 @@ impl SocketCanBus {
     /// Must be called inside a tokio runtime (the socket registers with its reactor).
     pub fn open_with(iface: &str, clock: SharedClock, receive_own: bool) -> Result<Self, Error> {
         let ctx = |what: &str| format!("SocketCAN {iface}: {what}");
-        let sock =
-            socketcan::tokio::CanSocket::open(iface).map_err(|e| Error::io(ctx("open"), e))?;
+        let sock = socketcan::CanSocket::open(iface).map_err(|e| Error::io(ctx("open"), e))?;
+        sock.set_nonblocking(true)
+            .map_err(|e| Error::io(ctx("set non-blocking"), e))?;
         sock.set_error_filter_accept_all()
             .map_err(|e| Error::io(ctx("enable error frames"), e))?;
         sock.set_recv_timestamp(true)
             .map_err(|e| Error::io(ctx("enable SO_TIMESTAMPNS"), e))?;
         sock.set_recv_own_msgs(receive_own)
             .map_err(|e| Error::io(ctx("set CAN_RAW_RECV_OWN_MSGS"), e))?;
+        if tokio::runtime::Handle::try_current().is_err() {
+            return Err(Error::io(
+                ctx("register with tokio"),
+                io::Error::other("not inside a tokio runtime"),
+            ));
+        }
+        // SAFETY: the `CanSocket` owns its descriptor (a `socket2::Socket`): it stays open, and
+        // `as_raw_fd` returns that same descriptor, until the `CanSocket` is dropped, which
+        // happens only with the `AsyncFd` that owns it.
+        #[allow(unsafe_code)]
+        let sock = unsafe { AsyncFd::register(sock) }
+            .map_err(|e| Error::io(ctx("register with tokio"), e.into_parts().1))?;
         let clock_at_open = clock.now();
         Ok(SocketCanBus {
             sock,
             iface: iface.to_string(),
-            clock,
             wall_at_open: SystemTime::now(),
             clock_at_open,
             tracker: Mutex::new(BusStateTracker::new()),
@@ -108,6 +123,7 @@ impl SocketCanBus {
     pub fn set_recv_buffer(&self, bytes: usize) -> Result<(), Error> {
         let val = i32::try_from(bytes).unwrap_or(i32::MAX);
         self.sock
+            .get_ref()
             .set_socket_option_int(SOL_SOCKET, SO_RCVBUF, val)
             .map_err(|e| Error::io(format!("SocketCAN {}: set SO_RCVBUF", self.iface), e))
     }
@@ -120,6 +136,7 @@ impl SocketCanBus {
     /// The error class mask set on the socket (read back from the kernel).
     pub fn error_filter(&self) -> Result<u32, Error> {
         self.sock
+            .get_ref()
             .error_filter()
             .map_err(|e| Error::io(format!("SocketCAN {}: read error filter", self.iface), e))
     }
@@ -141,8 +158,20 @@ impl SocketCanBus {
         self.accept_at(raw, self.map_time(ts))
     }
 
-    fn accept_now(&self, raw: socketcan::CanFrame) -> Result<Option<RxFrame>, Error> {
-        self.accept_at(raw, self.clock.now())
+    fn rx_error(&self, e: io::Error) -> Error {
+        Error::io(format!("SocketCAN {}: receive", self.iface), e)
+    }
+
+    /// Waits up to `timeout` (nanosecond resolution) for the socket to become readable.
+    fn wait_readable(&self, timeout: Duration) -> Result<(), Error> {
+        use nix::poll::{PollFd, PollFlags, ppoll};
+        use std::os::fd::AsFd;
+        let mut fds = [PollFd::new(self.sock.get_ref().as_fd(), PollFlags::POLLIN)];
+        let ts = nix::sys::time::TimeSpec::from_duration(timeout);
+        match ppoll(&mut fds, Some(ts), None) {
+            Ok(_) | Err(nix::errno::Errno::EINTR) => Ok(()),
+            Err(e) => Err(self.rx_error(io::Error::from(e))),
+        }
     }
 
     fn accept_at(
@@ -199,7 +228,10 @@ impl CanBus for SocketCanBus {
         let raw = to_socketcan(&frame)?;
         let mut waited = Duration::ZERO;
         loop {
-            let res = self.sock.write_frame(raw).await;
+            let res = self
+                .sock
+                .async_io(Interest::WRITABLE, |s| s.write_frame(&raw))
+                .await;
             match res {
                 Ok(()) => {
                     self.count_tx();
@@ -218,7 +250,7 @@ impl CanBus for SocketCanBus {
 
     fn try_send(&self, frame: CanFrame) -> Result<(), Error> {
         let raw = to_socketcan(&frame)?;
-        match self.sock.try_write_frame(raw) {
+        match self.sock.get_ref().write_frame(&raw) {
             Ok(()) => {
                 self.count_tx();
                 Ok(())
@@ -234,9 +266,9 @@ impl CanBus for SocketCanBus {
         loop {
             let (raw, ts) = self
                 .sock
-                .read_frame_with_timestamp()
+                .async_io(Interest::READABLE, |s| s.read_frame_with_timestamp())
                 .await
-                .map_err(|e| Error::io(format!("SocketCAN {}: receive", self.iface), e))?;
+                .map_err(|e| self.rx_error(e))?;
             if let Some(rx) = self.accept(raw, ts)? {
                 return Ok(rx);
             }
@@ -245,17 +277,32 @@ impl CanBus for SocketCanBus {
 
     fn try_recv(&self) -> Result<Option<RxFrame>, Error> {
         loop {
-            match self.sock.try_read_frame() {
-                Ok(raw) => {
-                    if let Some(rx) = self.accept_now(raw)? {
+            match self.sock.get_ref().read_frame_with_timestamp() {
+                Ok((raw, ts)) => {
+                    if let Some(rx) = self.accept(raw, ts)? {
                         return Ok(Some(rx));
                     }
                 }
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(None),
-                Err(e) => {
-                    return Err(Error::io(format!("SocketCAN {}: receive", self.iface), e));
-                }
+                Err(e) => return Err(self.rx_error(e)),
             }
+        }
+    }
+
+    fn recv_timeout(&self, timeout: Duration) -> Result<Option<RxFrame>, Error> {
+        let deadline = std::time::Instant::now().checked_add(timeout);
+        loop {
+            if let Some(rx) = self.try_recv()? {
+                return Ok(Some(rx));
+            }
+            let left = match deadline {
+                Some(d) => match d.checked_duration_since(std::time::Instant::now()) {
+                    Some(left) if !left.is_zero() => left,
+                    _ => return Ok(None),
+                },
+                None => Duration::from_secs(3600),
+            };
+            self.wait_readable(left)?;
         }
     }
 
@@ -265,9 +312,9 @@ impl CanBus for SocketCanBus {
             .map(|f| socketcan::CanFilter::new(f.id, f.mask))
             .collect();
         let res = if kernel.is_empty() {
-            self.sock.set_filter_drop_all()
+            self.sock.get_ref().set_filter_drop_all()
         } else {
-            self.sock.set_filters(&kernel)
+            self.sock.get_ref().set_filters(&kernel)
         };
         res.map_err(|e| Error::io(format!("SocketCAN {}: set filters", self.iface), e))
     }

@@ -428,3 +428,99 @@ async fn the_server_reports_its_own_overflow_to_the_client() {
         "frames beyond the queue were dropped: {got}"
     );
 }
+
+/// `recv_timeout` on one transport: times out with `None` on a quiet bus (after about the
+/// timeout, not at once), returns a frame sent from another thread, and shares its queue with
+/// `try_recv`.
+fn blocking_receive_contract<B: CanBus + 'static>(tx: Arc<dyn Fn(CanFrame) + Send + Sync>, rx: &B) {
+    let t0 = std::time::Instant::now();
+    assert_eq!(rx.recv_timeout(Duration::from_millis(30)).unwrap(), None);
+    let waited = t0.elapsed();
+    assert!(
+        waited >= Duration::from_millis(30),
+        "returned after {waited:?}, before its timeout"
+    );
+    // A frame sent while the receiver is blocked wakes it.
+    let tx2 = tx.clone();
+    let sender = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(20));
+        tx2(numbered(7));
+    });
+    let got = rx
+        .recv_timeout(Duration::from_secs(10))
+        .unwrap()
+        .expect("the frame sent during the wait");
+    assert_eq!(sequence_of(&got.frame), 7);
+    sender.join().unwrap();
+    // One queue: a frame is taken by exactly one of the two receive calls.
+    tx(numbered(8));
+    tx(numbered(9));
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let first = loop {
+        if let Some(f) = rx.try_recv().unwrap() {
+            break f;
+        }
+        assert!(std::time::Instant::now() < deadline, "frame 8 never came");
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    assert_eq!(sequence_of(&first.frame), 8);
+    let second = rx.recv_timeout(Duration::from_secs(10)).unwrap().unwrap();
+    assert_eq!(sequence_of(&second.frame), 9);
+    assert_eq!(rx.try_recv().unwrap(), None);
+}
+
+#[test]
+fn inproc_recv_timeout_blocks_wakes_and_shares_the_queue() {
+    let bus = InprocBus::new(MonotonicClock::shared());
+    let tx = bus.handle();
+    let rx = bus.handle();
+    blocking_receive_contract(Arc::new(move |f| tx.try_send(f).unwrap()), &rx);
+}
+
+#[test]
+fn inproc_recv_timeout_reports_an_overflow_once() {
+    let bus = InprocBus::with_capacity(MonotonicClock::shared(), 2);
+    let tx = bus.handle();
+    let rx = bus.handle();
+    for i in 0..5 {
+        tx.try_send(numbered(i)).unwrap();
+    }
+    match rx.recv_timeout(Duration::from_millis(10)) {
+        Err(Error::RxOverflow { dropped }) => assert_eq!(dropped, 3),
+        other => panic!("expected the overflow, got {other:?}"),
+    }
+    assert_eq!(
+        sequence_of(&rx.recv_timeout(Duration::ZERO).unwrap().unwrap().frame),
+        0
+    );
+}
+
+#[test]
+fn tcp_recv_timeout_blocks_wakes_and_shares_the_queue_and_sees_a_lost_server() {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let (bus, server, port) = rt.block_on(server());
+    let c = rt
+        .block_on(SocketcandClient::connect(
+            "127.0.0.1",
+            port,
+            "can0",
+            MonotonicClock::shared(),
+        ))
+        .unwrap();
+    let local = bus.handle();
+    blocking_receive_contract(Arc::new(move |f| local.try_send(f).unwrap()), &c);
+    // The server goes away while the client is blocked: the wait ends with Closed, not a hang.
+    let dropper = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(20));
+        drop(server);
+    });
+    let e = c
+        .recv_timeout(Duration::from_secs(10))
+        .expect_err("server gone");
+    assert!(matches!(e, Error::Closed(_)), "{e}");
+    dropper.join().unwrap();
+}

@@ -243,3 +243,51 @@ async fn vcan_bus_opens_from_the_interface_name() {
         .expect_err("no such interface");
     assert!(e.to_string().contains("wipcarnone9"), "{e}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vcan_blocking_receive_and_try_recv_carry_kernel_timestamps() {
+    let clock = MonotonicClock::shared();
+    let a = Arc::new(open(&clock, 0x600));
+    let b = Arc::new(open(&clock, 0x600));
+    // A quiet bus: the wait lasts its timeout and ends with None.
+    let (b2, a2, c2) = (b.clone(), a.clone(), clock.clone());
+    tokio::task::spawn_blocking(move || {
+        let t0 = std::time::Instant::now();
+        assert_eq!(b2.recv_timeout(Duration::from_millis(30)).unwrap(), None);
+        assert!(
+            t0.elapsed() >= Duration::from_millis(30),
+            "{:?}",
+            t0.elapsed()
+        );
+        // A frame sent while blocked wakes the wait; its timestamp is the kernel's (before
+        // the wake-up, so not after the time read just after it).
+        let sender = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            a2.try_send(std_frame(0x601, &[1])).unwrap();
+        });
+        let before = c2.now();
+        let rx = b2.recv_timeout(Duration::from_secs(5)).unwrap().unwrap();
+        let woke = c2.now();
+        assert_eq!(rx.frame, std_frame(0x601, &[1]));
+        // (5 ms of slack for the wall-clock/monotonic mapping)
+        assert!(
+            rx.timestamp >= before && rx.timestamp <= woke + Duration::from_millis(5),
+            "{rx:?} not in [{before:?}, {woke:?}]"
+        );
+        sender.join().unwrap();
+    })
+    .await
+    .unwrap();
+    // try_recv: a frame already queued, stamped when the kernel received it, not when read.
+    a.send(std_frame(0x602, &[2])).await.unwrap();
+    let sent = clock.now();
+    tokio::time::sleep(Duration::from_millis(30)).await;
+    let rx = b.try_recv().unwrap().expect("queued frame");
+    assert_eq!(rx.frame, std_frame(0x602, &[2]));
+    assert!(
+        rx.timestamp <= sent + Duration::from_millis(10),
+        "try_recv stamped the read ({:?}), not the arrival (sent at {sent:?})",
+        rx.timestamp
+    );
+    assert_eq!(b.try_recv().unwrap(), None);
+}

@@ -469,8 +469,10 @@ impl ControlCore {
 
         // Timing: queueing delay on the bus clock + compute time on the performance clock.
         let queued = trigger_at.map_or(Duration::ZERO, |a| now.saturating_sub(a));
-        let latency = queued + perf_end.saturating_sub(perf_start);
-        let overran = self.timing.record(now, latency);
+        let compute = perf_end.saturating_sub(perf_start);
+        let latency = queued + compute;
+        let overran = self.timing.record(now, queued, compute);
+        self.timing.record_trigger(trigger_at);
         if overran {
             self.consecutive_overruns = self.consecutive_overruns.saturating_add(1);
         } else {

@@ -17,9 +17,7 @@ use wipcar_gateway::config::GatewayConfig;
 use wipcar_gateway::core::{ControlCore, CoreOptions, CycleReport, HeadingRef, SpeedSource};
 use wipcar_gateway::demo::{self, DemoError, FastOptions};
 use wipcar_gateway::record::{CycleRow, RunCsv, Truth};
-use wipcar_gateway::runtime::{
-    self, ControlThreadOptions, External, RuntimeCounters, frame_channel,
-};
+use wipcar_gateway::runtime::{self, ControlThreadOptions, External, RuntimeCounters};
 use wipcar_gateway::supervisor::SupState;
 use wipcar_gateway::watchdog::Notifier;
 
@@ -60,6 +58,15 @@ enum Cmd {
         /// Unrelated frames per second in the flood run.
         #[arg(long, default_value = "10000")]
         flood: u32,
+        /// The CPU the control thread and the simulated vehicle's timing thread share in the
+        /// pinned runs (as a CAN interrupt and the thread reading it share a core on a
+        /// vehicle).
+        #[arg(long, default_value = "0")]
+        cpu: usize,
+        /// How long before each send slot the simulated vehicle stops sleeping and spins, us
+        /// (so the test rig's frames leave on time and the figures are the gateway's).
+        #[arg(long, default_value = "300")]
+        sim_spin_us: u64,
     },
 }
 
@@ -130,7 +137,17 @@ fn main() -> ExitCode {
         Cmd::Run { config } => cmd_run(&config),
         Cmd::Check { config } => cmd_check(&config),
         Cmd::Demo(a) => cmd_demo(a),
-        Cmd::Bench { seconds, flood } => cmd_bench(seconds, flood),
+        Cmd::Bench {
+            seconds,
+            flood,
+            cpu,
+            sim_spin_us,
+        } => cmd_bench(&BenchOpts {
+            seconds,
+            flood,
+            cpu,
+            sim_spin: Duration::from_micros(sim_spin_us),
+        }),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,
@@ -219,16 +236,53 @@ struct RowTap {
     dropped: Arc<AtomicU64>,
 }
 
-fn status_line(r: &CycleReport, rate: f64, errors: u64) -> String {
-    format!(
-        "state {:<7} tilt {:+.4} rad  speed {:+.2} m/s  heading {:+.3} rad  loop {:.0} Hz  bus errors {}",
-        r.decision.state.name(),
-        r.row.meas_tilt,
-        r.row.meas_speed,
-        r.row.meas_heading,
-        rate,
-        errors
-    )
+/// The numbers of the terminal's status line, copied by the control thread each cycle (no
+/// formatting, no allocation there) and formatted by the status thread.
+#[derive(Debug, Clone, Copy)]
+struct StatusSnapshot {
+    state: SupState,
+    tilt: f64,
+    speed: f64,
+    heading: f64,
+    rate: f64,
+    errors: u64,
+}
+
+impl StatusSnapshot {
+    const INIT: StatusSnapshot = StatusSnapshot {
+        state: SupState::Init,
+        tilt: 0.0,
+        speed: 0.0,
+        heading: 0.0,
+        rate: 0.0,
+        errors: 0,
+    };
+
+    fn of(r: &CycleReport, rate: f64, errors: u64) -> Self {
+        StatusSnapshot {
+            state: r.decision.state,
+            tilt: r.row.meas_tilt,
+            speed: r.row.meas_speed,
+            heading: r.row.meas_heading,
+            rate,
+            errors,
+        }
+    }
+}
+
+impl std::fmt::Display for StatusSnapshot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "state {:<7} tilt {:+.4} rad  speed {:+.2} m/s  heading {:+.3} rad  loop {:.0} Hz  bus errors {}",
+            self.state.name(),
+            self.tilt,
+            self.speed,
+            self.heading,
+            self.rate,
+            self.errors
+        )
+    }
 }
 
 fn open_bus_blocking(rt: &tokio::runtime::Runtime, addr: &str, clock: SharedClock) -> Result<Bus> {
@@ -384,10 +438,8 @@ fn run_realtime(
     o: RealtimeRun,
 ) -> Result<RealtimeOutcome> {
     let counters = Arc::new(RuntimeCounters::default());
-    let (ftx, frx) = frame_channel();
     let (etx, erx) = sync_channel::<External>(64);
     let _guard = rt.enter();
-    let rx_task = runtime::spawn_rx_task(bus.clone(), ftx, counters.clone(), stop.clone());
     let state_task = runtime::spawn_state_task(bus.clone(), etx.clone(), stop.clone());
     // can.log from a second handle on the same bus, when the transport allows one.
     let recorder = match &o.can_log {
@@ -475,7 +527,7 @@ fn run_realtime(
         service = Some(svc);
     }
     let cycles = Arc::new(AtomicU64::new(0));
-    let last_state = Arc::new(std::sync::Mutex::new((SupState::Init, String::new())));
+    let last_state = Arc::new(std::sync::Mutex::new(StatusSnapshot::INIT));
     let cycles_c = cycles.clone();
     let last_state_c = last_state.clone();
     let stop_c = stop.clone();
@@ -490,8 +542,7 @@ fn run_realtime(
         }
         if let Ok(mut g) = last_state_c.try_lock() {
             let ic = core.input_counters();
-            g.0 = r.decision.state;
-            g.1 = status_line(r, core.timing().rate_hz(), ic.e2e_errors + ic.decode_errors);
+            *g = StatusSnapshot::of(r, core.timing().rate_hz(), ic.e2e_errors + ic.decode_errors);
         }
         if duration_ref.is_some_and(|d| r.ref_t >= d) {
             stop_c.store(true, Ordering::Relaxed);
@@ -512,8 +563,17 @@ fn run_realtime(
             None => None,
         };
         let mut rows = Vec::new();
-        for (row, ref_t) in rrx {
-            let mut row = row;
+        // Polled every 20 ms rather than woken for every row: a wake-up per cycle would cost
+        // the control thread a system call each cycle (the queue holds 16 s of rows).
+        loop {
+            let (mut row, ref_t) = match rrx.try_recv() {
+                Ok(x) => x,
+                Err(std::sync::mpsc::TryRecvError::Empty) => {
+                    std::thread::sleep(Duration::from_millis(20));
+                    continue;
+                }
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => break,
+            };
             row.t = ref_t_or(row.t, ref_t, keep);
             if let Some(w) = &mut csv {
                 w.write(&row)?;
@@ -531,7 +591,6 @@ fn run_realtime(
         core,
         bus.clone(),
         clock.clone(),
-        frx,
         erx,
         ControlThreadOptions {
             duration: o.max_wall,
@@ -562,7 +621,10 @@ fn run_realtime(
             last_wd = std::time::Instant::now();
             last_cycles = c;
         }
-        let line = last_state.lock().map(|g| g.1.clone()).unwrap_or_default();
+        let line = last_state
+            .lock()
+            .map(|g| g.to_string())
+            .unwrap_or_default();
         if let Some(total) = o.progress_total {
             if tty {
                 let done = (c as f64 / 500.0).min(total);
@@ -597,7 +659,7 @@ fn run_realtime(
         .join()
         .map_err(|_| anyhow!("control thread panicked"))?;
     stop.store(true, Ordering::Relaxed);
-    let final_state = last_state.lock().map(|g| g.0).unwrap_or(SupState::Init);
+    let final_state = last_state.lock().map(|g| g.state).unwrap_or(SupState::Init);
     let rows = writer
         .join()
         .map_err(|_| anyhow!("writer thread panicked"))??;
@@ -605,7 +667,6 @@ fn run_realtime(
         let _ = r.join();
     }
     rt.block_on(async {
-        let _ = rx_task.await;
         let _ = state_task.await;
         if let Some(svc) = service {
             svc.shutdown().await;
@@ -1029,8 +1090,7 @@ fn demo_realtime(
         false,
         outcome.final_state,
     );
-    let dropped = outcome.counters.frames_dropped.load(Ordering::Relaxed)
-        + outcome.counters.rx_overflows.load(Ordering::Relaxed);
+    let dropped = outcome.counters.rx_overflows.load(Ordering::Relaxed);
     if dropped > 0 || outcome.rows_dropped > 0 {
         tracing::warn!(
             dropped,
@@ -1083,19 +1143,37 @@ fn thread_cpu_seconds(prefixes: &[&str]) -> f64 {
 struct BenchFigures {
     latency_p50: f64,
     latency_p99: f64,
+    queued_p99: f64,
+    compute_p99: f64,
     jitter_p99: f64,
+    trigger_jitter_p99: f64,
     rate: f64,
     cpu_percent: f64,
     cycles: u64,
     overruns: u64,
+    /// The simulated vehicle's frames sent more than 100 us after their slot, and all it sent.
+    rig_late: u64,
+    rig_frames: u64,
 }
 
-/// One real-time run of the paper's vehicle and the gateway on the in-process bus.
-fn bench_once(seconds: f64, flood: u32) -> Result<BenchFigures> {
+/// The bench's options (see `Cmd::Bench`).
+struct BenchOpts {
+    seconds: f64,
+    flood: u32,
+    cpu: usize,
+    sim_spin: Duration,
+}
+
+/// One real-time run of the paper's vehicle and the gateway on the in-process bus, with
+/// `flood` frames/s of unrelated ids; `cpu`: the control thread and the vehicle's timing thread
+/// pinned to it (None: where the scheduler puts them).
+fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigures> {
+    let seconds = o.seconds;
     let scenario = demo::load_scenario(None)?;
     let db = demo::load_dbc(None)?;
     let mut cfg = demo::demo_config(&scenario, "inproc", ControllerKind::NeuralAdaptive);
     cfg.telemetry.mavlink.clear();
+    cfg.realtime.cpu = cpu;
     let mut opts = demo::demo_core_options(&scenario, &cfg);
     opts.ref_time_from_arming = true;
     let core = demo::build_core(&cfg, &db, opts)?;
@@ -1121,6 +1199,8 @@ fn bench_once(seconds: f64, flood: u32) -> Result<BenchFigures> {
     let sopts = wipcar_sim_ecu::realtime::RealtimeOptions {
         duration: Some(Duration::from_secs_f64(seconds + 1.0)),
         stop: stop.clone(),
+        spin: o.sim_spin,
+        cpu,
         ..Default::default()
     };
     let c2 = clock.clone();
@@ -1182,7 +1262,11 @@ fn bench_once(seconds: f64, flood: u32) -> Result<BenchFigures> {
     // The control thread has ended: its CPU is no longer in /proc; it reported its own.
     let cpu = outcome.control_cpu_s + (thread_cpu_seconds(&["gw-io"]) - cpu0).max(0.0);
     stop.store(true, Ordering::Relaxed);
-    let _ = sim_rt.block_on(sim);
+    let rig = match sim_rt.block_on(sim) {
+        Ok(Ok((_, report))) => report,
+        Ok(Err(e)) => bail!("the simulated vehicle stopped: {e}"),
+        Err(e) => bail!("the simulated vehicle's task failed: {e}"),
+    };
     if let Some(t) = flood_thread
         && let Ok(h) = t
     {
@@ -1193,32 +1277,57 @@ fn bench_once(seconds: f64, flood: u32) -> Result<BenchFigures> {
     Ok(BenchFigures {
         latency_p50: tm.latency.quantile_us(0.5),
         latency_p99: tm.latency.quantile_us(0.99),
+        queued_p99: tm.queued.quantile_us(0.99),
+        compute_p99: tm.compute.quantile_us(0.99),
         jitter_p99: tm.jitter.quantile_us(0.99),
+        trigger_jitter_p99: tm.trigger_jitter.quantile_us(0.99),
         rate: tm.rate_hz(),
         cpu_percent: 100.0 * cpu / wall,
         cycles: tm.cycles(),
         overruns: tm.overruns(),
+        rig_late: rig.late_frames,
+        rig_frames: rig.frames_tx,
     })
 }
 
-fn cmd_bench(seconds: f64, flood: u32) -> Result<()> {
+fn cmd_bench(o: &BenchOpts) -> Result<()> {
+    let (seconds, flood) = (o.seconds, o.flood);
     if !(seconds.is_finite() && seconds >= 1.0) {
         bail!("--seconds {seconds}: at least 1");
     }
-    println!("wipcar-gateway bench (in-process bus, real time, 500 Hz, {seconds} s per run)");
-    let quiet = bench_once(seconds, 0)?;
-    let loud = bench_once(seconds, flood)?;
+    if o.cpu >= std::thread::available_parallelism().map_or(1, |n| n.get()) {
+        bail!("--cpu {}: this machine has no such CPU", o.cpu);
+    }
+    println!(
+        "wipcar-gateway bench (in-process bus, real time, 500 Hz, {seconds} s per run; pinned: control thread and simulated vehicle on CPU {})",
+        o.cpu
+    );
+    let quiet = bench_once(o, 0, Some(o.cpu))?;
+    let loud = bench_once(o, flood, Some(o.cpu))?;
+    let free = bench_once(o, 0, None)?;
     let row = |name: &str, f: &BenchFigures| {
         println!(
-            "  {name:<22} latency p50 {:7.1} us  p99 {:7.1} us  jitter p99 {:7.1} us  rate {:6.1} Hz  CPU {:5.1} %  cycles {} overruns {}",
-            f.latency_p50, f.latency_p99, f.jitter_p99, f.rate, f.cpu_percent, f.cycles, f.overruns
+            "  {name:<24} latency p50 {:6.1} us  p99 {:6.1} us (wake-up p99 {:6.1}, compute p99 {:5.1})  jitter p99 {:6.1} us (IMU frames' own {:6.1})  rate {:6.1} Hz  CPU {:4.1} %  cycles {} overruns {}  (rig: {} of {} frames >100 us late)",
+            f.latency_p50,
+            f.latency_p99,
+            f.queued_p99,
+            f.compute_p99,
+            f.jitter_p99,
+            f.trigger_jitter_p99,
+            f.rate,
+            f.cpu_percent,
+            f.cycles,
+            f.overruns,
+            f.rig_late,
+            f.rig_frames
         );
     };
-    row("quiet bus", &quiet);
-    row(&format!("flood {flood}/s"), &loud);
+    row("quiet bus, pinned", &quiet);
+    row(&format!("flood {flood}/s, pinned"), &loud);
+    row("quiet bus, not pinned", &free);
     let change = |a: f64, b: f64| if a > 0.0 { 100.0 * (b - a) / a } else { 0.0 };
     println!(
-        "  flood changes: period {:+.2} %, latency p99 {:+.1} %",
+        "  flood changes (pinned): period {:+.2} %, latency p99 {:+.1} %",
         change(1.0 / quiet.rate, 1.0 / loud.rate),
         change(quiet.latency_p99, loud.latency_p99)
     );

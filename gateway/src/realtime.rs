@@ -30,7 +30,7 @@ pub enum RealtimeError {
         /// The CPU asked for.
         cpu: usize,
         /// The OS error.
-        err: nix::Error,
+        err: std::io::Error,
     },
 }
 
@@ -45,19 +45,18 @@ pub fn lock_memory(cfg: &RealtimeConfig) -> Result<(), RealtimeError> {
     Ok(())
 }
 
-/// Applies priority and pinning to the calling thread (the control thread) when configured.
+/// Applies priority and pinning to the calling thread (the control thread) when configured,
+/// and always a 1 us timer slack, so a deadline wake-up is not up to 50 us late.
 pub fn setup_control_thread(cfg: &RealtimeConfig) -> Result<(), RealtimeError> {
+    if let Err(e) = wipcar_drivers::rt::set_timer_slack(1_000) {
+        tracing::debug!(error = %e, "control thread keeps the default timer slack");
+    }
     if let Some(cpu) = cfg.cpu {
-        use nix::sched::{CpuSet, sched_setaffinity};
-        use nix::unistd::Pid;
-        let mut set = CpuSet::new();
-        set.set(cpu)
-            .map_err(|err| RealtimeError::Pin { cpu, err })?;
-        sched_setaffinity(Pid::from_raw(0), &set).map_err(|err| RealtimeError::Pin { cpu, err })?;
+        wipcar_drivers::rt::pin_to_cpu(cpu).map_err(|err| RealtimeError::Pin { cpu, err })?;
         tracing::info!(cpu, "control thread pinned");
     }
     if let Some(prio) = cfg.fifo_priority {
-        set_fifo(prio).map_err(|err| RealtimeError::Fifo { prio, err })?;
+        wipcar_drivers::rt::set_fifo(prio).map_err(|err| RealtimeError::Fifo { prio, err })?;
         tracing::info!(prio, "control thread SCHED_FIFO");
     }
     Ok(())
@@ -66,24 +65,7 @@ pub fn setup_control_thread(cfg: &RealtimeConfig) -> Result<(), RealtimeError> {
 /// SCHED_FIFO at `prio` for the calling thread (the bus I/O threads use it too, one below the
 /// control thread, so a frame is handed on without waiting behind normal-priority work).
 pub fn fifo_for_this_thread(prio: u8) -> std::io::Result<()> {
-    set_fifo(prio)
-}
-
-/// SCHED_FIFO for the calling thread. nix has no wrapper for sched_setscheduler, so this is the
-/// one place of the crate that calls libc directly.
-#[allow(unsafe_code)]
-fn set_fifo(prio: u8) -> std::io::Result<()> {
-    let param = libc::sched_param {
-        sched_priority: libc::c_int::from(prio),
-    };
-    // SAFETY: `param` is a valid, initialised sched_param that outlives the call; pid 0 means
-    // the calling thread; the call reads the struct and does not keep the pointer.
-    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    if rc == 0 {
-        Ok(())
-    } else {
-        Err(std::io::Error::last_os_error())
-    }
+    wipcar_drivers::rt::set_fifo(prio)
 }
 
 #[cfg(test)]

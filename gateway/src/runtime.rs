@@ -1,33 +1,33 @@
-//! Real time: the control core on a dedicated thread, the bus I/O in tokio tasks.
+//! Real time: the control core on a dedicated thread that reads the bus itself; the other bus
+//! work (bus state, MAVLink, logging) in tokio tasks and threads beside it.
 //!
 //! ```text
-//!  tokio: rx task ── bus.recv() ──▶ sync_channel(4096) ──▶ control thread: recv_timeout(deadline)
-//!         state task ── bus-off ──▶ ext channel ────────▶   core.on_frame / core.cycle
-//!                                                           bus.try_send(wheel L, wheel R, GW_STATE)
-//!                                                           on_cycle: try_send rows, try_lock telemetry
+//!  control thread: bus.recv_timeout(until deadline) ──▶ core.on_frame / core.cycle
+//!                  bus.try_send(wheel L, wheel R, GW_STATE)
+//!                  on_cycle: try_send rows, try_lock telemetry
+//!  tokio: state task ── bus-off ──▶ ext channel ──▶ control thread (try_recv each turn)
 //! ```
-//! The control thread never awaits anything and never waits for a lock: it blocks only in
-//! `recv_timeout` until the next frame or its absolute deadline, sends with the non-blocking
-//! `try_send`, and hands rows and telemetry on with `try_send`/`try_lock` (a full queue drops
-//! the row, counted, never a cycle). At the end (duration, SIGINT/SIGTERM, a closed bus) it
-//! writes zero torque + disabled motors + GW_STATE(ESTOP) with the blocking `send`, so those
-//! frames are on the bus before the process exits.
+//! The control thread never awaits anything and never waits for a lock held by slow work: it
+//! blocks only in the transport's `recv_timeout` until the next frame or its absolute deadline
+//! (the frame is handed to it directly by the sender's wake-up, with no thread in between),
+//! sends with the non-blocking `try_send`, and hands rows and telemetry on with
+//! `try_send`/`try_lock` (a full queue drops the row, counted, never a cycle). At the end
+//! (duration, SIGINT/SIGTERM, a closed bus) it writes zero torque + disabled motors +
+//! GW_STATE(ESTOP) with the blocking `send`, so those frames are on the bus before the process
+//! exits.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
 use wipcar_dbc::CanFrame;
-use wipcar_drivers::{BusState, CanBus, IdFilter, RxFrame, SharedClock};
+use wipcar_drivers::{BusState, CanBus, IdFilter, SharedClock};
 
 use crate::config::RealtimeConfig;
 use crate::core::{ControlCore, RemoteDrive};
 use crate::supervisor::{Refusal, Request, SupState};
-
-/// Depth of the frame queue between the rx task and the control thread.
-pub const FRAME_QUEUE: usize = 4096;
 
 /// Requests to the control thread from outside (signals, MAVLink, the bus-state task).
 #[derive(Debug)]
@@ -48,9 +48,8 @@ pub enum External {
 /// Counters of the real-time plumbing.
 #[derive(Debug, Default)]
 pub struct RuntimeCounters {
-    /// Frames the rx task could not queue for the control thread (queue full).
-    pub frames_dropped: AtomicU64,
-    /// Receive overflows reported by the transport.
+    /// Frames the transport dropped before the control thread read them (its receive queue
+    /// was full), as it reported them.
     pub rx_overflows: AtomicU64,
     /// Deadline cycles that started more than one period late.
     pub late_cycles: AtomicU64,
@@ -66,40 +65,6 @@ pub struct ControlThreadOptions {
     pub realtime: RealtimeConfig,
     /// Tokio handle for the final blocking sends.
     pub handle: tokio::runtime::Handle,
-}
-
-/// Starts the receive task: every frame of the bus into the control thread's queue.
-pub fn spawn_rx_task<B: CanBus + 'static>(
-    bus: Arc<B>,
-    frames: SyncSender<RxFrame>,
-    counters: Arc<RuntimeCounters>,
-    stop: Arc<AtomicBool>,
-) -> tokio::task::JoinHandle<()> {
-    tokio::spawn(async move {
-        loop {
-            if stop.load(Ordering::Relaxed) {
-                break;
-            }
-            let r = tokio::time::timeout(Duration::from_millis(50), bus.recv()).await;
-            match r {
-                Err(_) => continue,
-                Ok(Ok(rx)) => match frames.try_send(rx) {
-                    Ok(()) => {}
-                    Err(TrySendError::Full(_)) => {
-                        counters.frames_dropped.fetch_add(1, Ordering::Relaxed);
-                    }
-                    Err(TrySendError::Disconnected(_)) => break,
-                },
-                Ok(Err(wipcar_drivers::Error::RxOverflow { dropped })) => {
-                    counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
-                }
-                Ok(Err(e)) => {
-                    tracing::error!(error = %e, "bus receive failed: stopping");
-                    break;
-                }
-            }
-        }
-    })
 }
 
 /// Starts the bus-state watcher: reports bus-off to the control thread (every 20 ms).
@@ -136,11 +101,6 @@ pub fn set_filters<B: CanBus>(bus: &B, core: &ControlCore) -> Result<(), wipcar_
     bus.set_filters(&filters)
 }
 
-/// A frame channel for [`spawn_rx_task`] and [`spawn_control_thread`].
-pub fn frame_channel() -> (SyncSender<RxFrame>, Receiver<RxFrame>) {
-    sync_channel(FRAME_QUEUE)
-}
-
 /// Starts the control thread. `on_cycle` runs after every cycle on that thread and must not
 /// block (use `try_send` / `try_lock`). Returns the core and the thread's CPU seconds when it
 /// ends.
@@ -149,7 +109,6 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
     mut core: ControlCore,
     bus: Arc<B>,
     clock: SharedClock,
-    frames: Receiver<RxFrame>,
     ext: Receiver<External>,
     opts: ControlThreadOptions,
     counters: Arc<RuntimeCounters>,
@@ -180,15 +139,15 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                 }
                 let deadline = core.deadline().unwrap_or(now + period);
                 let wait = deadline.saturating_sub(now).min(Duration::from_millis(10));
-                match frames.recv_timeout(wait) {
-                    Ok(rx) => {
+                match bus.recv_timeout(wait) {
+                    Ok(Some(rx)) => {
                         if core.on_frame(&rx.frame, rx.timestamp) {
                             let now = clock.now();
                             let report = core.cycle(now, Some(rx.timestamp), &mut sink);
                             on_cycle(&mut core, &report);
                         }
                     }
-                    Err(RecvTimeoutError::Timeout) => {
+                    Ok(None) => {
                         let now = clock.now();
                         if now >= deadline {
                             if now.saturating_sub(deadline) > period {
@@ -199,7 +158,14 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                             on_cycle(&mut core, &report);
                         }
                     }
-                    Err(RecvTimeoutError::Disconnected) => break,
+                    Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
+                        counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
+                        tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");
+                    }
+                    Err(e) => {
+                        tracing::error!(error = %e, "bus receive failed: stopping");
+                        break;
+                    }
                 }
             }
             // Zero torque + motors disabled + GW_STATE(ESTOP), with the blocking send: these

@@ -142,6 +142,14 @@ pub struct CycleTiming {
     pub latency: Histogram,
     /// Jitter histogram.
     pub jitter: Histogram,
+    /// Period jitter of the trigger frames' own arrival times (the IMU's jitter as the bus
+    /// carried it): what the loop's jitter would be with an instant wake-up.
+    pub trigger_jitter: Histogram,
+    /// The latency's first part: trigger frame's arrival to the cycle's start (the wake-up).
+    pub queued: Histogram,
+    /// The latency's second part: the cycle's start to its last torque frame (the compute).
+    pub compute: Histogram,
+    last_trigger: Option<Duration>,
     last_start: Option<Duration>,
     first_start: Option<Duration>,
     cycles: u64,
@@ -155,6 +163,10 @@ impl CycleTiming {
             nominal,
             latency: Histogram::new(),
             jitter: Histogram::new(),
+            trigger_jitter: Histogram::new(),
+            queued: Histogram::new(),
+            compute: Histogram::new(),
+            last_trigger: None,
             last_start: None,
             first_start: None,
             cycles: 0,
@@ -162,9 +174,14 @@ impl CycleTiming {
         }
     }
 
-    /// Records one cycle that started at `start` and took `latency`; a cycle longer than the
-    /// nominal period counts as an overrun. Returns whether it overran.
-    pub fn record(&mut self, start: Duration, latency: Duration) -> bool {
+    /// Records one cycle that started at `start`, `queued` after its trigger frame arrived
+    /// (zero for a deadline cycle), and took `compute` to its last torque frame. The latency
+    /// is their sum; one longer than the nominal period counts as an overrun. Returns whether
+    /// it overran.
+    pub fn record(&mut self, start: Duration, queued: Duration, compute: Duration) -> bool {
+        let latency = queued + compute;
+        self.queued.record(queued);
+        self.compute.record(compute);
         if let Some(prev) = self.last_start {
             let period = start.saturating_sub(prev);
             let jitter = period.abs_diff(self.nominal);
@@ -179,6 +196,16 @@ impl CycleTiming {
             self.overruns += 1;
         }
         overran
+    }
+
+    /// Records the arrival time of a cycle's trigger frame (call only for triggered cycles;
+    /// a deadline cycle between two triggers breaks the chain).
+    pub fn record_trigger(&mut self, at: Option<Duration>) {
+        if let (Some(prev), Some(at)) = (self.last_trigger, at) {
+            self.trigger_jitter
+                .record(at.saturating_sub(prev).abs_diff(self.nominal));
+        }
+        self.last_trigger = at;
     }
 
     /// Counts an overrun found elsewhere (a deadline missed before the cycle started).
@@ -262,9 +289,16 @@ mod tests {
         let starts = [0u64, 2000, 4010, 6000, 8000];
         for (i, s) in starts.iter().enumerate() {
             let lat = if i == 3 { 2500 } else { 20 };
-            t.record(Duration::from_micros(*s), Duration::from_micros(lat));
+            t.record(
+                Duration::from_micros(*s),
+                Duration::from_micros(5),
+                Duration::from_micros(lat - 5),
+            );
         }
         assert_eq!(t.cycles(), 5);
+        assert_eq!(t.latency.max(), Duration::from_micros(2500));
+        assert_eq!(t.queued.max(), Duration::from_micros(5));
+        assert_eq!(t.compute.max(), Duration::from_micros(2495));
         assert_eq!(t.overruns(), 1);
         assert_eq!(t.jitter.count(), 4);
         assert_eq!(t.jitter.max(), Duration::from_micros(10));

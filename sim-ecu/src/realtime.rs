@@ -56,6 +56,8 @@ pub struct RealtimeOptions {
     /// Default None (normal scheduling). On a loaded machine this is what keeps the frames on
     /// their slots: the thread sleeps most of the time, so it takes little from others.
     pub fifo_priority: Option<u8>,
+    /// Pin the timing thread to this CPU, best effort like `fifo_priority` (default None).
+    pub cpu: Option<usize>,
 }
 
 impl Default for RealtimeOptions {
@@ -66,6 +68,7 @@ impl Default for RealtimeOptions {
             spin: Duration::from_micros(80),
             max_sleep: Duration::from_millis(10),
             fifo_priority: None,
+            cpu: None,
         }
     }
 }
@@ -116,8 +119,18 @@ fn run_blocking<B: CanBus>(
     handle: tokio::runtime::Handle,
 ) -> Result<(Vehicle, RealtimeReport), RealtimeError> {
     let mut report = RealtimeReport::default();
+    // Wake for a send slot on time: the default 50 us timer slack would make every sleep late.
+    if let Err(e) = wipcar_drivers::rt::set_timer_slack(1_000) {
+        tracing::debug!(%e, "sim-ecu timing thread keeps the default timer slack");
+    }
+    if let Some(cpu) = options.cpu {
+        match wipcar_drivers::rt::pin_to_cpu(cpu) {
+            Ok(()) => tracing::info!(cpu, "sim-ecu timing thread pinned"),
+            Err(e) => tracing::warn!(cpu, %e, "sim-ecu timing thread: pinning refused"),
+        }
+    }
     if let Some(prio) = options.fifo_priority {
-        match set_fifo(prio) {
+        match wipcar_drivers::rt::set_fifo(prio.clamp(1, 99)) {
             Ok(()) => {
                 report.fifo = true;
                 tracing::info!(prio, "sim-ecu timing thread: SCHED_FIFO");
@@ -194,20 +207,4 @@ fn run_blocking<B: CanBus>(
     }
     report.end = vehicle.time();
     Ok((vehicle, report))
-}
-
-/// SCHED_FIFO for the calling thread (nix has no wrapper for sched_setscheduler).
-#[allow(unsafe_code)]
-fn set_fifo(prio: u8) -> std::io::Result<()> {
-    let param = libc::sched_param {
-        sched_priority: libc::c_int::from(prio.clamp(1, 99)),
-    };
-    // SAFETY: `param` is a valid, initialised sched_param that outlives the call; pid 0 means
-    // the calling thread; the call only reads the struct.
-    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    if rc == 0 {
-        Ok(())
-    } else {
-        Err(std::io::Error::last_os_error())
-    }
 }

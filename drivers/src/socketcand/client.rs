@@ -294,6 +294,10 @@ impl CanBus for SocketcandClient {
         self.rx.try_pop()
     }
 
+    fn recv_timeout(&self, timeout: std::time::Duration) -> Result<Option<RxFrame>, Error> {
+        self.rx.pop_timeout(timeout)
+    }
+
     fn set_filters(&self, filters: &[IdFilter]) -> Result<(), Error> {
         // Raw mode has no filter command: filtering happens here, on arrival.
         self.rx.set_filters(filters);

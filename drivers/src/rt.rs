@@ -1,0 +1,97 @@
+//! Real-time set-up of the calling thread, shared by the gateway's control thread and the
+//! simulated vehicle's timing thread: SCHED_FIFO priority, CPU pinning and timer slack.
+//!
+//! Every call acts on the calling thread only and returns the OS error on refusal, so the
+//! caller decides whether that is fatal (the gateway: configured means required) or best
+//! effort (the simulated vehicle).
+
+use std::io;
+
+/// SCHED_FIFO at `prio` (1..=99) for the calling thread. Needs CAP_SYS_NICE or an
+/// `RLIMIT_RTPRIO` of at least `prio`.
+pub fn set_fifo(prio: u8) -> io::Result<()> {
+    if !(1..=99).contains(&prio) {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("SCHED_FIFO priority {prio}: must be 1..=99"),
+        ));
+    }
+    sched_fifo(prio)
+}
+
+/// nix has no wrapper for sched_setscheduler, so this is the one direct libc call.
+#[allow(unsafe_code)]
+fn sched_fifo(prio: u8) -> io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: libc::c_int::from(prio),
+    };
+    // SAFETY: `param` is a valid, initialised sched_param that outlives the call; pid 0 means
+    // the calling thread; the call only reads the struct and does not keep the pointer.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+/// Pins the calling thread to CPU `cpu`.
+pub fn pin_to_cpu(cpu: usize) -> io::Result<()> {
+    use nix::sched::{CpuSet, sched_setaffinity};
+    use nix::unistd::Pid;
+    let mut set = CpuSet::new();
+    set.set(cpu).map_err(io::Error::from)?;
+    sched_setaffinity(Pid::from_raw(0), &set).map_err(io::Error::from)
+}
+
+/// Timer slack of the calling thread, in nanoseconds. Linux's default of 50 us lets a sleep
+/// end up to that much late, so timers can be grouped; a thread that must wake on time (a
+/// control loop's deadline, a simulated ECU's send slot) sets it to 1 us.
+pub fn set_timer_slack(ns: u64) -> io::Result<()> {
+    let ns = libc::c_ulong::try_from(ns).unwrap_or(libc::c_ulong::MAX);
+    nix::sys::prctl::set_timerslack(ns).map_err(io::Error::from)
+}
+
+/// The calling thread's timer slack, in nanoseconds.
+pub fn timer_slack() -> io::Result<u64> {
+    let ns = nix::sys::prctl::get_timerslack().map_err(io::Error::from)?;
+    Ok(u64::try_from(ns).unwrap_or(0))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn timer_slack_is_set_and_read_back() {
+        // In a thread of its own, so the test harness's thread keeps its slack.
+        std::thread::spawn(|| {
+            set_timer_slack(1_000).unwrap();
+            assert_eq!(timer_slack().unwrap(), 1_000);
+            set_timer_slack(50_000).unwrap();
+            assert_eq!(timer_slack().unwrap(), 50_000);
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn pinning_to_cpu_0_works_and_a_missing_cpu_is_refused() {
+        std::thread::spawn(|| {
+            pin_to_cpu(0).unwrap();
+            let e = pin_to_cpu(100_000).expect_err("no such CPU");
+            assert_eq!(e.kind(), io::ErrorKind::InvalidInput, "{e}");
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn fifo_priority_out_of_range_is_refused_before_the_os() {
+        for p in [0u8, 100, 255] {
+            let e = set_fifo(p).expect_err("out of range");
+            assert!(e.to_string().contains("1..=99"), "{e}");
+        }
+    }
+}
