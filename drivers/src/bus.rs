@@ -47,6 +47,16 @@ pub trait CanBus: Send + Sync {
     fn send(&self, frame: CanFrame) -> impl Future<Output = Result<(), Error>> + Send;
     /// Send a frame without waiting.
     fn try_send(&self, frame: CanFrame) -> Result<(), Error>;
+    /// Send frames back to back without waiting, in order, as `try_send` each; on the first
+    /// failure, returns how many were sent before it and the error. A transport MAY hand the
+    /// whole burst to each receiver at once, so a blocked receiver wakes once for it (the
+    /// in-process bus does).
+    fn try_send_burst(&self, frames: &[CanFrame]) -> Result<(), (usize, Error)> {
+        for (i, f) in frames.iter().enumerate() {
+            self.try_send(*f).map_err(|e| (i, e))?;
+        }
+        Ok(())
+    }
     /// Wait for the next frame.
     fn recv(&self) -> impl Future<Output = Result<RxFrame, Error>> + Send;
     /// The next frame if one is already there.
@@ -69,6 +79,9 @@ impl<B: CanBus + ?Sized> CanBus for Arc<B> {
     }
     fn try_send(&self, frame: CanFrame) -> Result<(), Error> {
         (**self).try_send(frame)
+    }
+    fn try_send_burst(&self, frames: &[CanFrame]) -> Result<(), (usize, Error)> {
+        (**self).try_send_burst(frames)
     }
     fn recv(&self) -> impl Future<Output = Result<RxFrame, Error>> + Send {
         (**self).recv()
@@ -249,6 +262,9 @@ impl CanBus for Bus {
     }
     fn try_send(&self, frame: CanFrame) -> Result<(), Error> {
         dispatch!(self, b => b.try_send(frame))
+    }
+    fn try_send_burst(&self, frames: &[CanFrame]) -> Result<(), (usize, Error)> {
+        dispatch!(self, b => b.try_send_burst(frames))
     }
     async fn recv(&self) -> Result<RxFrame, Error> {
         dispatch!(self, b => b.recv().await)

@@ -153,6 +153,39 @@ impl InprocHandle {
     }
 }
 
+impl InprocHandle {
+    /// Deliver `frames` back to back under the bus lock, each with its own timestamp; every
+    /// other handle gets them in one push (one wake-up for the burst).
+    fn deliver_burst(&self, frames: &[CanFrame]) {
+        /// Longest burst delivered in one piece (longer ones go in pieces of this size).
+        const PIECE: usize = 32;
+        for piece in frames.chunks(PIECE) {
+            let members = lock(&self.shared.members);
+            let mut rx = [RxFrame {
+                frame: piece[0],
+                timestamp: std::time::Duration::ZERO,
+            }; PIECE];
+            for (slot, f) in rx.iter_mut().zip(piece) {
+                *slot = RxFrame {
+                    frame: *f,
+                    timestamp: self.shared.clock.now(),
+                };
+            }
+            let rx = &rx[..piece.len()];
+            for m in members.iter() {
+                if m.id == self.member.id && !m.receive_own {
+                    continue;
+                }
+                m.queue.push_burst(rx);
+            }
+            drop(members);
+            for _ in piece {
+                self.member.queue.count_tx();
+            }
+        }
+    }
+}
+
 impl CanBus for InprocHandle {
     async fn send(&self, frame: CanFrame) -> Result<(), Error> {
         self.deliver(frame);
@@ -161,6 +194,11 @@ impl CanBus for InprocHandle {
 
     fn try_send(&self, frame: CanFrame) -> Result<(), Error> {
         self.deliver(frame);
+        Ok(())
+    }
+
+    fn try_send_burst(&self, frames: &[CanFrame]) -> Result<(), (usize, Error)> {
+        self.deliver_burst(frames);
         Ok(())
     }
 

@@ -86,6 +86,36 @@ impl RxQueue {
         Pushed::Queued
     }
 
+    /// Queue several frames under one lock and wake a blocked receiver once, after the last:
+    /// a receiver sees the burst whole. Returns how many were queued (the rest were filtered,
+    /// or lost and counted).
+    pub(crate) fn push_burst(&self, frames: &[RxFrame]) -> usize {
+        let mut q = lock(&self.inner);
+        let mut queued = 0;
+        for rx in frames {
+            if !IdFilter::any_matches(&q.filters, rx.frame.id()) {
+                continue;
+            }
+            if q.queue.len() >= self.capacity {
+                q.dropped_pending = q.dropped_pending.saturating_add(1);
+                let s = q.tracker.status_mut();
+                s.rx_overflows = s.rx_overflows.saturating_add(1);
+                continue;
+            }
+            q.queue.push_back(*rx);
+            queued += 1;
+        }
+        let blocked = q.blocked > 0 && (queued > 0 || q.dropped_pending > 0);
+        drop(q);
+        if blocked {
+            self.ready.notify_one();
+        }
+        for _ in 0..queued {
+            self.notify.notify_one();
+        }
+        queued
+    }
+
     pub(crate) fn try_pop(&self) -> Result<Option<RxFrame>, Error> {
         Self::take(&mut lock(&self.inner))
     }

@@ -524,3 +524,99 @@ fn tcp_recv_timeout_blocks_wakes_and_shares_the_queue_and_sees_a_lost_server() {
     assert!(matches!(e, Error::Closed(_)), "{e}");
     dropper.join().unwrap();
 }
+
+#[test]
+fn inproc_burst_arrives_whole_in_order_filtered_and_counted() {
+    let bus = InprocBus::with_capacity(MonotonicClock::shared(), 8);
+    let tx = bus.handle();
+    let rx = Arc::new(bus.handle());
+    let own = bus.handle_with(true);
+    rx.set_filters(&[IdFilter::masked(CanId::Standard(0x100), 0x700)])
+        .unwrap();
+    // A receiver blocked before the burst finds the whole burst queued once it wakes.
+    let rx2 = rx.clone();
+    let waiter = std::thread::spawn(move || {
+        let first = rx2.recv_timeout(Duration::from_secs(10)).unwrap().unwrap();
+        let mut rest = Vec::new();
+        while let Some(f) = rx2.try_recv().unwrap() {
+            rest.push(f);
+        }
+        (first, rest)
+    });
+    std::thread::sleep(Duration::from_millis(30));
+    let burst: Vec<CanFrame> = (0..6u8)
+        .map(|i| {
+            // ids 0x100.. pass the filter, 0x300.. do not
+            let id = if i % 3 == 2 { 0x300 } else { 0x100 } + u16::from(i);
+            CanFrame::new(CanId::Standard(id), &[i]).unwrap()
+        })
+        .collect();
+    tx.try_send_burst(&burst).unwrap();
+    let (first, rest) = waiter.join().unwrap();
+    let got: Vec<u8> = std::iter::once(&first)
+        .chain(&rest)
+        .map(|f| f.frame.data()[0])
+        .collect();
+    assert_eq!(
+        got,
+        [0, 1, 3, 4],
+        "the accepted frames, in order, all there at the wake-up"
+    );
+    let mut last = Duration::ZERO;
+    for f in std::iter::once(&first).chain(&rest) {
+        assert!(f.timestamp >= last, "timestamps never decrease in a burst");
+        last = f.timestamp;
+    }
+    // Every other handle (and an own-receiving one) gets the burst; the sender counts it.
+    let mut own_got = 0;
+    while own.try_recv().unwrap().is_some() {
+        own_got += 1;
+    }
+    assert_eq!(own_got, 6);
+    assert_eq!(tx.status().tx_frames, 6);
+    // Overflow inside a burst: counted and reported, never silent.
+    let big: Vec<CanFrame> = (0..12u32).map(numbered).collect();
+    tx.try_send_burst(&big).unwrap();
+    match own.try_recv() {
+        Err(Error::RxOverflow { dropped }) => assert_eq!(dropped, 4),
+        other => panic!("expected an overflow of 4, got {other:?}"),
+    }
+    assert_eq!(own.status().rx_overflows, 4);
+    // A burst longer than one delivery piece keeps its order.
+    let bus = InprocBus::new(MonotonicClock::shared());
+    let (a, b) = (bus.handle(), bus.handle());
+    let long: Vec<CanFrame> = (0..100u32).map(numbered).collect();
+    a.try_send_burst(&long).unwrap();
+    for i in 0..100u32 {
+        assert_eq!(sequence_of(&b.try_recv().unwrap().unwrap().frame), i);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tcp_burst_is_sent_frame_by_frame_and_a_closed_link_says_how_far_it_got() {
+    let (bus, server, port) = server().await;
+    let c = SocketcandClient::connect("127.0.0.1", port, "can0", MonotonicClock::shared())
+        .await
+        .unwrap();
+    let local = bus.handle();
+    let burst: Vec<CanFrame> = (0..5u32).map(numbered).collect();
+    c.try_send_burst(&burst).unwrap();
+    for i in 0..5u32 {
+        let rx = tokio::time::timeout(Duration::from_secs(10), local.recv())
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(sequence_of(&rx.frame), i);
+    }
+    drop(server);
+    // Wait until the client has seen the loss, then a burst fails at its first frame.
+    let e = tokio::time::timeout(Duration::from_secs(10), c.recv())
+        .await
+        .unwrap()
+        .expect_err("server gone");
+    assert!(matches!(e, Error::Closed(_)), "{e}");
+    match c.try_send_burst(&burst) {
+        Err((0, Error::Closed(_))) => {}
+        other => panic!("expected (0, Closed), got {other:?}"),
+    }
+}

@@ -603,6 +603,11 @@ pub struct RealtimeConfig {
     pub fifo_priority: Option<u8>,
     /// Pin the control thread to this CPU.
     pub cpu: Option<usize>,
+    /// Hold `/dev/cpu_dma_latency` (the kernel's PM QoS request) at this many microseconds
+    /// while running, so no CPU sleeps in an idle state slower to leave than that (0: idle
+    /// CPUs only poll; cyclictest does the same). Needs root; costs power (absent = the OS's
+    /// default).
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 impl GatewayConfig {
@@ -818,6 +823,14 @@ impl GatewayConfig {
                 "must not be empty (a path to the key file, or leave the key out)".into(),
             ));
         }
+        if let Some(us) = self.realtime.cpu_dma_latency_us
+            && us > 2_000_000_000
+        {
+            return Err(bad(
+                "realtime.cpu_dma_latency_us",
+                format!("must be 0..=2000000000 (got {us})"),
+            ));
+        }
         if let Some(p) = self.realtime.fifo_priority
             && !(1..=99).contains(&p)
         {
@@ -1004,6 +1017,16 @@ mod tests {
                 "[realtime]\nfifo_priority = 0\n",
                 "realtime.fifo_priority",
                 "1..=99",
+            ),
+            (
+                "[realtime]\ncpu_dma_latency_us = 3000000000\n",
+                "realtime.cpu_dma_latency_us",
+                "0..=2000000000",
+            ),
+            (
+                "[realtime]\ncpu_dma_latency_us = -1\n",
+                "realtime.cpu_dma_latency_us",
+                "",
             ),
             (
                 "[telemetry]\nmavlink = [\"udp:1.2.3.4\"]\n",

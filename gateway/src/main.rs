@@ -67,6 +67,16 @@ enum Cmd {
         /// (so the test rig's frames leave on time and the figures are the gateway's).
         #[arg(long, default_value = "300")]
         sim_spin_us: u64,
+        /// PM QoS request held during the runs (/dev/cpu_dma_latency, as cyclictest does):
+        /// CPUs do not sleep in idle states slower to leave than this, us.
+        #[arg(long, default_value = "0")]
+        cpu_dma_latency_us: u32,
+        /// Leave the CPUs' idle states to the OS (no PM QoS request).
+        #[arg(long)]
+        os_idle: bool,
+        /// Pairs of pinned runs (quiet, flood); the figures are their medians.
+        #[arg(long, default_value = "3")]
+        repeat: usize,
     },
 }
 
@@ -142,11 +152,16 @@ fn main() -> ExitCode {
             flood,
             cpu,
             sim_spin_us,
+            cpu_dma_latency_us,
+            os_idle,
+            repeat,
         } => cmd_bench(&BenchOpts {
+            repeat,
             seconds,
             flood,
             cpu,
             sim_spin: Duration::from_micros(sim_spin_us),
+            cpu_dma_latency_us: (!os_idle).then_some(cpu_dma_latency_us),
         }),
     };
     match res {
@@ -339,6 +354,7 @@ fn cmd_run(path: &Path) -> Result<()> {
     let mavlink = mavlink_for(&mut cfg, tlog)?;
     cfg.validate(path)?;
     wipcar_gateway::realtime::lock_memory(&cfg.realtime)?;
+    let _cpu_latency = wipcar_gateway::realtime::hold_cpu_latency(&cfg.realtime)?;
     let ctrl = wipcar_gateway::controllers::build(
         cfg.controller.kind,
         &cfg.controller.gains,
@@ -621,10 +637,7 @@ fn run_realtime(
             last_wd = std::time::Instant::now();
             last_cycles = c;
         }
-        let line = last_state
-            .lock()
-            .map(|g| g.to_string())
-            .unwrap_or_default();
+        let line = last_state.lock().map(|g| g.to_string()).unwrap_or_default();
         if let Some(total) = o.progress_total {
             if tty {
                 let done = (c as f64 / 500.0).min(total);
@@ -1156,12 +1169,44 @@ struct BenchFigures {
     rig_frames: u64,
 }
 
+impl BenchFigures {
+    /// Figure by figure, the median over runs (the upper one of an even count).
+    fn median(runs: &[BenchFigures]) -> BenchFigures {
+        let med = |f: fn(&BenchFigures) -> f64| {
+            let mut v: Vec<f64> = runs.iter().map(f).collect();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        let medu = |f: fn(&BenchFigures) -> u64| {
+            let mut v: Vec<u64> = runs.iter().map(f).collect();
+            v.sort_unstable();
+            v.get(v.len() / 2).copied().unwrap_or(0)
+        };
+        BenchFigures {
+            latency_p50: med(|f| f.latency_p50),
+            latency_p99: med(|f| f.latency_p99),
+            queued_p99: med(|f| f.queued_p99),
+            compute_p99: med(|f| f.compute_p99),
+            jitter_p99: med(|f| f.jitter_p99),
+            trigger_jitter_p99: med(|f| f.trigger_jitter_p99),
+            rate: med(|f| f.rate),
+            cpu_percent: med(|f| f.cpu_percent),
+            cycles: medu(|f| f.cycles),
+            overruns: medu(|f| f.overruns),
+            rig_late: medu(|f| f.rig_late),
+            rig_frames: medu(|f| f.rig_frames),
+        }
+    }
+}
+
 /// The bench's options (see `Cmd::Bench`).
 struct BenchOpts {
     seconds: f64,
     flood: u32,
     cpu: usize,
     sim_spin: Duration,
+    cpu_dma_latency_us: Option<u32>,
+    repeat: usize,
 }
 
 /// One real-time run of the paper's vehicle and the gateway on the in-process bus, with
@@ -1295,16 +1340,25 @@ fn cmd_bench(o: &BenchOpts) -> Result<()> {
     if !(seconds.is_finite() && seconds >= 1.0) {
         bail!("--seconds {seconds}: at least 1");
     }
+    if !(1..=100).contains(&o.repeat) {
+        bail!("--repeat {}: 1..=100", o.repeat);
+    }
     if o.cpu >= std::thread::available_parallelism().map_or(1, |n| n.get()) {
         bail!("--cpu {}: this machine has no such CPU", o.cpu);
     }
+    let qos = wipcar_gateway::realtime::hold_cpu_latency(&wipcar_gateway::config::RealtimeConfig {
+        cpu_dma_latency_us: o.cpu_dma_latency_us,
+        ..Default::default()
+    });
+    let qos_text = match &qos {
+        Ok(Some(g)) => format!("CPU latency held at {} us", g.us()),
+        Ok(None) => "idle states left to the OS".to_string(),
+        Err(e) => format!("idle states left to the OS ({e})"),
+    };
     println!(
-        "wipcar-gateway bench (in-process bus, real time, 500 Hz, {seconds} s per run; pinned: control thread and simulated vehicle on CPU {})",
+        "wipcar-gateway bench (in-process bus, real time, 500 Hz, {seconds} s per run; pinned: control thread and simulated vehicle on CPU {}; {qos_text})",
         o.cpu
     );
-    let quiet = bench_once(o, 0, Some(o.cpu))?;
-    let loud = bench_once(o, flood, Some(o.cpu))?;
-    let free = bench_once(o, 0, None)?;
     let row = |name: &str, f: &BenchFigures| {
         println!(
             "  {name:<24} latency p50 {:6.1} us  p99 {:6.1} us (wake-up p99 {:6.1}, compute p99 {:5.1})  jitter p99 {:6.1} us (IMU frames' own {:6.1})  rate {:6.1} Hz  CPU {:4.1} %  cycles {} overruns {}  (rig: {} of {} frames >100 us late)",
@@ -1322,9 +1376,25 @@ fn cmd_bench(o: &BenchOpts) -> Result<()> {
             f.rig_frames
         );
     };
+    // Quiet and flood runs alternate, so each pair shares the machine's state of the moment;
+    // the medians over the runs are the figures (a 10 s window can catch the host's stalls).
+    let mut quiets = Vec::new();
+    let mut louds = Vec::new();
+    for i in 1..=o.repeat {
+        let q = bench_once(o, 0, Some(o.cpu))?;
+        row(&format!("quiet bus, pinned #{i}"), &q);
+        let l = bench_once(o, flood, Some(o.cpu))?;
+        row(&format!("flood {flood}/s, pinned #{i}"), &l);
+        quiets.push(q);
+        louds.push(l);
+    }
+    let free = bench_once(o, 0, None)?;
+    row("quiet bus, not pinned", &free);
+    let quiet = BenchFigures::median(&quiets);
+    let loud = BenchFigures::median(&louds);
+    println!("  median of {} runs:", o.repeat);
     row("quiet bus, pinned", &quiet);
     row(&format!("flood {flood}/s, pinned"), &loud);
-    row("quiet bus, not pinned", &free);
     let change = |a: f64, b: f64| if a > 0.0 { 100.0 * (b - a) / a } else { 0.0 };
     println!(
         "  flood changes (pinned): period {:+.2} %, latency p99 {:+.1} %",

@@ -1,5 +1,6 @@
-//! Optional real-time set-up of the control thread, behind `[realtime]` in the configuration:
-//! locked memory (`mlockall`), SCHED_FIFO priority and CPU pinning.
+//! Optional real-time set-up, behind `[realtime]` in the configuration: locked memory
+//! (`mlockall`), a PM QoS CPU latency request (`/dev/cpu_dma_latency`), and the control
+//! thread's SCHED_FIFO priority and CPU pinning.
 //!
 //! Each step fails with an error that says which permission it needs; the service refuses to
 //! start rather than run with less than the configuration asked for.
@@ -24,6 +25,9 @@ pub enum RealtimeError {
         /// The OS error.
         err: std::io::Error,
     },
+    /// /dev/cpu_dma_latency could not be held.
+    #[error("realtime.cpu_dma_latency_us: cannot hold /dev/cpu_dma_latency: {0} (needs root)")]
+    CpuDmaLatency(std::io::Error),
     /// sched_setaffinity failed.
     #[error("realtime.cpu: cannot pin to CPU {cpu}: {err}")]
     Pin {
@@ -43,6 +47,44 @@ pub fn lock_memory(cfg: &RealtimeConfig) -> Result<(), RealtimeError> {
         tracing::info!("memory locked (mlockall)");
     }
     Ok(())
+}
+
+/// A held PM QoS CPU latency request: the kernel keeps it while this lives (the file stays
+/// open), and drops it when it is dropped or the process ends.
+#[derive(Debug)]
+pub struct CpuLatencyGuard {
+    _file: std::fs::File,
+    us: u32,
+}
+
+impl CpuLatencyGuard {
+    /// The latency held, microseconds.
+    pub fn us(&self) -> u32 {
+        self.us
+    }
+}
+
+/// Holds `/dev/cpu_dma_latency` at `realtime.cpu_dma_latency_us` when configured (None when it
+/// is not). The kernel reads one native-endian i32 and keeps the request while the file is open.
+pub fn hold_cpu_latency(cfg: &RealtimeConfig) -> Result<Option<CpuLatencyGuard>, RealtimeError> {
+    let Some(us) = cfg.cpu_dma_latency_us else {
+        return Ok(None);
+    };
+    use std::io::Write;
+    let value = i32::try_from(us).map_err(|_| {
+        RealtimeError::CpuDmaLatency(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("{us} us is out of range"),
+        ))
+    })?;
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .map_err(RealtimeError::CpuDmaLatency)?;
+    file.write_all(&value.to_ne_bytes())
+        .map_err(RealtimeError::CpuDmaLatency)?;
+    tracing::info!(us, "CPU latency held (/dev/cpu_dma_latency)");
+    Ok(Some(CpuLatencyGuard { _file: file, us }))
 }
 
 /// Applies priority and pinning to the calling thread (the control thread) when configured,
@@ -77,6 +119,25 @@ mod tests {
         let cfg = RealtimeConfig::default();
         assert!(lock_memory(&cfg).is_ok());
         assert!(setup_control_thread(&cfg).is_ok());
+    }
+
+    #[test]
+    fn cpu_latency_is_held_only_when_configured_and_a_refusal_names_the_key() {
+        assert!(
+            hold_cpu_latency(&RealtimeConfig::default())
+                .expect("nothing asked")
+                .is_none()
+        );
+        let cfg = RealtimeConfig {
+            cpu_dma_latency_us: Some(0),
+            ..RealtimeConfig::default()
+        };
+        // Root (this machine, CI) holds it; anyone else gets an error naming the key.
+        match hold_cpu_latency(&cfg) {
+            Ok(Some(g)) => assert_eq!(g.us(), 0),
+            Ok(None) => panic!("configured but not held"),
+            Err(e) => assert!(e.to_string().contains("realtime.cpu_dma_latency_us"), "{e}"),
+        }
     }
 
     #[test]

@@ -143,6 +143,7 @@ fn run_blocking<B: CanBus>(
     let start = Instant::now();
     let clock0 = clock.now();
     let mut out: Vec<EmittedFrame> = Vec::with_capacity(16);
+    let mut burst: Vec<wipcar_dbc::CanFrame> = Vec::with_capacity(16);
     let end = options.duration;
     loop {
         if options.stop.load(Ordering::Relaxed) {
@@ -182,19 +183,28 @@ fn run_blocking<B: CanBus>(
         out.clear();
         let now = start.elapsed();
         vehicle.advance_to(now, &mut out)?;
+        // The slot's frames leave as one burst (a receiver wakes once for them, as for frames
+        // that arrive back to back on a bus, and does not preempt this thread in mid-slot).
+        burst.clear();
         for f in &out {
             let late = now.saturating_sub(f.at).as_secs_f64() * 1e6;
             report.max_late_us = report.max_late_us.max(late);
             if late > 100.0 {
                 report.late_frames += 1;
             }
-            match bus.try_send(f.frame) {
-                Ok(()) => {}
-                Err(BusError::TxQueueFull) => handle.block_on(bus.send(f.frame))?,
-                Err(e) => return Err(e.into()),
-            }
-            report.frames_tx += 1;
+            burst.push(f.frame);
         }
+        if let Err((sent, e)) = bus.try_send_burst(&burst) {
+            match e {
+                BusError::TxQueueFull => {
+                    for f in &burst[sent..] {
+                        handle.block_on(bus.send(*f))?;
+                    }
+                }
+                e => return Err(e.into()),
+            }
+        }
+        report.frames_tx += burst.len() as u64;
         if let Some(w) = &mut truth
             && !out.is_empty()
         {
