@@ -473,6 +473,8 @@ impl ControlCore {
         let latency = queued + compute;
         let overran = self.timing.record(now, queued, compute);
         self.timing.record_trigger(trigger_at);
+        // Log lines only now, after the cycle's frames are out.
+        decision.log(now);
         if overran {
             self.consecutive_overruns = self.consecutive_overruns.saturating_add(1);
         } else {

@@ -139,9 +139,17 @@ fn main() -> ExitCode {
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log_level));
+    // Log lines are written to stderr by their own thread: a stalled stderr (a full journald
+    // pipe, a slow console) must never stall the control thread that logged. If that thread
+    // falls 128k lines behind, lines are dropped, and the count is printed at exit.
+    let (log_writer, log_guard) = tracing_appender::non_blocking::NonBlockingBuilder::default()
+        .lossy(true)
+        .thread_name("wipcar-log")
+        .finish(std::io::stderr());
+    let log_dropped = log_writer.error_counter();
     tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+        .with_writer(log_writer)
         .init();
     let res = match cli.cmd {
         Cmd::Run { config } => cmd_run(&config),
@@ -164,6 +172,14 @@ fn main() -> ExitCode {
             cpu_dma_latency_us: (!os_idle).then_some(cpu_dma_latency_us),
         }),
     };
+    // Flush the log lines before the last words on stderr.
+    drop(log_guard);
+    if log_dropped.dropped_lines() > 0 {
+        eprintln!(
+            "wipcar-gateway: {} log lines dropped (stderr did not keep up)",
+            log_dropped.dropped_lines()
+        );
+    }
     match res {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

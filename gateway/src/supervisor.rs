@@ -407,6 +407,31 @@ pub struct Decision {
     pub transition: Option<(SupState, SupState)>,
 }
 
+impl Decision {
+    /// Logs the update's fault and transition, if any. The control core calls this once the
+    /// cycle's frames are on the bus, so formatting and writing a log line never delays the
+    /// torque-off frames of the cycle that detected a fault.
+    pub fn log(&self, t: Duration) {
+        if let Some(f) = &self.new_fault {
+            match f.action {
+                FaultAction::TorqueOff | FaultAction::Estop => {
+                    tracing::warn!(t = f.t.as_secs_f64(), cause = f.cause.name(), from = %f.from, action = f.action.name(), "fault");
+                }
+                FaultAction::SpeedToZero => {
+                    tracing::warn!(
+                        t = f.t.as_secs_f64(),
+                        cause = f.cause.name(),
+                        "degraded: speed reference to zero"
+                    );
+                }
+            }
+        }
+        if let Some((SupState::Fault, SupState::Standby)) = self.transition {
+            tracing::info!(t = t.as_secs_f64(), "fault cleared: standby");
+        }
+    }
+}
+
 /// The supervisor state machine.
 #[derive(Debug, Clone)]
 pub struct Supervisor {
@@ -501,18 +526,6 @@ impl Supervisor {
             action,
             from: self.state,
         };
-        match action {
-            FaultAction::TorqueOff | FaultAction::Estop => {
-                tracing::warn!(t = t.as_secs_f64(), cause = cause.name(), from = %self.state, action = action.name(), "fault");
-            }
-            FaultAction::SpeedToZero => {
-                tracing::warn!(
-                    t = t.as_secs_f64(),
-                    cause = cause.name(),
-                    "degraded: speed reference to zero"
-                );
-            }
-        }
         self.fault_code = cause.code();
         rec
     }
@@ -566,7 +579,6 @@ impl Supervisor {
                 if self.critical(h, false).is_none() && h.pedals.ok() {
                     let since = *self.clear_since.get_or_insert(t);
                     if t.saturating_sub(since) >= self.cfg.recovery_hold {
-                        tracing::info!(t = t.as_secs_f64(), "fault cleared: standby");
                         self.state = SupState::Standby;
                         self.fault_code = FaultCode::None;
                         self.clear_since = None;
@@ -677,6 +689,7 @@ impl Supervisor {
                     return (Ok(self.state), None);
                 }
                 let rec = self.record(t, FaultCause::EstopRequest, FaultAction::Estop);
+                tracing::warn!(t = t.as_secs_f64(), from = %rec.from, "e-stop commanded: torque off");
                 self.state = SupState::EStop;
                 (Ok(self.state), Some(rec))
             }
