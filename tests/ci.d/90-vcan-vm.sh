@@ -1,38 +1,54 @@
 #!/usr/bin/env bash
 # Stage 90: the SocketCAN path on a real kernel. Boots Debian's kernel under QEMU (TCG) with the
 # release binaries in an initramfs and runs, on vcan0: the probe, the wipcar-drivers vcan-tests,
-# and, when asked for (see below), the 20 s end-to-end bench (sim-ecu + gateway + candump as three
-# processes), the IMU-silence fault, and the latency baseline (vcan_echo). See docs/vcan-vm.md.
-# Fails on any part it runs that did not run or did not pass; prints the guest's console then.
+# the 22 s end-to-end bench (sim-ecu + gateway + candump as three processes), the IMU-silence
+# fault, and the latency baseline (vcan_echo). See docs/vcan-vm.md.
+#
+# The bench, fault and latency parts are real-time runs on an EMULATED CPU. On the 2-core CI
+# machine the host now and then stalls the emulated guest for tens of milliseconds, longer than
+# even the VM's relaxed 40 ms IMU timeout (tests/vcan-vm/gateway-vm.toml): the gateway then does
+# what it must (IMU timeout: torque off) and the part fails. Measured on 2026-12-14 after the
+# gateway's loop work: bench 10 of 11 runs, fault 10 of 11, latency 11 of 11. So a real-time
+# part that fails is run once more, in a new guest, and the stage passes only if that second run
+# passes; the first run's verdict is printed first, and kept in out/vcan-vm-first/. probe and
+# drivers are not timing-dependent and are never rerun. WIPCAR_VCAN_VM_TESTS=probe,drivers (a
+# comma-separated list) runs a subset; WIPCAR_VCAN_VM_RETRY=0 turns the rerun off.
+# Fails on any part that did not run or did not pass; prints the guest's console then.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 t0=$(date +%s)
-rc=0
 all=probe,drivers,bench,fault,latency
-# By default the stage runs only the parts that pass reliably on the 2-core CI machine: probe and
-# drivers. bench, fault and latency are real-time runs on an EMULATED CPU (TCG): with the VM's
-# timing tolerances (tests/vcan-vm/gateway-vm.toml, scenario-vm.toml) they passed in some runs and
-# failed in others on 2026-12-14 (bench 2 of 6, fault 4 of 6, latency 4 of 6 in the last runs):
-# the guest switches between runs with ~2 % gateway overruns and runs with 60-75 % (host stalls of
-# QEMU of 40-150 ms trip even the relaxed 40 ms IMU timeout). WIPCAR_VCAN_VM_TESTS=all (or a
-# comma-separated list) runs them.
-tests="${WIPCAR_VCAN_VM_TESTS:-probe,drivers}"
+tests="${WIPCAR_VCAN_VM_TESTS:-$all}"
 [ "$tests" = all ] && tests="$all"
-if [ "$tests" != "$all" ]; then
-  excluded=""
-  for t in ${all//,/ }; do
-    case ",$tests," in *",$t,"*) ;; *) excluded="$excluded $t" ;; esac
+retry="${WIPCAR_VCAN_VM_RETRY:-1}"
+log=$(mktemp)
+trap 'rm -f "$log"' EXIT
+
+rc=0
+bash tests/vcan-vm/run.sh --tests "$tests" 2>&1 | tee "$log" || rc=$?
+if [ "$rc" != 0 ] && [ "$retry" != 0 ]; then
+  # The parts that failed: a line "  <part>  FAILED..." of the report.
+  failed=$(sed -n 's/^  \(probe\|drivers\|bench\|fault\|latency\) \+FAILED.*/\1/p' "$log" | sort -u | tr '\n' ' ')
+  again=""
+  for t in $failed; do
+    case "$t" in
+      bench|fault|latency) again="$again $t" ;;
+      *) again=""; echo "stage 90-vcan-vm: $t failed: not timing-dependent, no rerun"; break ;;
+    esac
   done
-  echo "################################################################################"
-  echo "stage 90-vcan-vm: running only: $tests"
-  echo "stage 90-vcan-vm: EXCLUDED:$excluded"
-  echo "  why: real-time parts on an emulated CPU are not reliable on this CI machine yet"
-  echo "  (bench passed 2 of 6, fault 4 of 6, latency 4 of 6 runs on 2026-12-14, with the VM's"
-  echo "  timing tolerances; see tests/ci.d/90-vcan-vm.sh and docs/vcan-vm.md)."
-  echo "  run them: WIPCAR_VCAN_VM_TESTS=all bash tests/ci.d/90-vcan-vm.sh"
-  echo "################################################################################"
+  # latency is computed from the bench's bus log: it needs the bench in the same guest.
+  case " $again " in *" latency "*) case " $again " in *" bench "*) ;; *) again="bench $again" ;; esac ;; esac
+  if [ -n "${again// /}" ]; then
+    echo "################################################################################"
+    echo "stage 90-vcan-vm: FIRST RUN FAILED for:$again (its report above; files in out/vcan-vm-first/)"
+    echo "stage 90-vcan-vm: running them once more in a new guest"
+    echo "################################################################################"
+    rm -rf out/vcan-vm-first && cp -r out/vcan-vm out/vcan-vm-first
+    list=$(echo $again | tr ' ' ',')
+    rc=0
+    bash tests/vcan-vm/run.sh --tests "$list" || rc=$?
+    echo "stage 90-vcan-vm: second run of $list: exit status $rc"
+  fi
 fi
-bash tests/vcan-vm/run.sh --tests "$tests" || rc=$?
-[ "$tests" = "$all" ] || echo "stage 90-vcan-vm: reminder: EXCLUDED$excluded (not run, not passed)"
 echo "stage 90-vcan-vm: wall time $(( $(date +%s) - t0 )) s, exit status $rc"
 exit "$rc"

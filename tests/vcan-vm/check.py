@@ -324,10 +324,7 @@ def check_fault(root: Path, res: Path, out: list[str]) -> str:
     # frame (else another timeout was in force). Torque zeroed by the first control cycle after
     # the timeout: every wheel command later than imu_ms (+0.5 ms for the two sockets' clocks)
     # is zero torque, disabled, with GW_STATE FAULT in that same cycle; and that cycle comes
-    # within one control period after the timeout - or, if the gateway sent nothing at all from
-    # before the timeout until then (a stall of the emulated guest: under TCG the fault path's
-    # first run translates code never run before), the stall is printed and the first cycle the
-    # gateway ran still had to be the one that zeroed the torque, while the silence lasted.
+    # within one control period after the timeout (the gateway issue's bound, unchanged here).
     lo, hi = imu_ms - 1.0, imu_ms + period_ms
     out.append(
         f"fault: FAULT and zero torque due {lo:.1f}..{hi:.1f} ms after the last IMU frame "
@@ -348,25 +345,12 @@ def check_fault(root: Path, res: Path, out: list[str]) -> str:
     if late_on:
         return f"torque still on after the {imu_ms:g} ms timeout: {'; '.join(late_on[:3])}"
     if off_ms > hi:
-        if off_ms >= gap * 1000:
-            return f"torque zeroed {off_ms:.1f} ms after the last IMU frame, after the silence ({gap * 1000:.0f} ms) ended"
         gw_ids = set(cmds) | {gw.frame_id}
         before = [t for t, fid, _ in frames if fid in gw_ids and gap_start < t < gap_start + off_ms / 1000 - 1e-6]
         last_ms = (max(before) - gap_start) * 1000 if before else 0.0
-        if last_ms > imu_ms + 0.5:
-            return (
-                f"torque zeroed {off_ms:.1f} ms after the last IMU frame, later than one control period after "
-                f"the {imu_ms:g} ms timeout, though the gateway sent frames at {last_ms:.1f} ms"
-            )
-        out.append(
-            f"fault: NOTE the gateway sent nothing from {last_ms:.1f} ms (its last cycle before the timeout) to "
-            f"{off_ms:.1f} ms: a {off_ms - last_ms:.1f} ms stall of the gateway in the emulated guest; the first cycle after "
-            f"the timeout zeroed the torque, {off_ms - hi:.1f} ms after the one-period bound"
-        )
         return (
-            f"ok (IMU silence detected: FAULT and zero torque {off_ms:.1f} ms after the last IMU frame, by the "
-            f"first cycle after the {imu_ms:g} ms timeout; that cycle came after a {off_ms - last_ms:.1f} ms stall of the gateway "
-            f"in the emulated guest, {off_ms - hi:.1f} ms past the one-period bound)"
+            f"torque zeroed {off_ms:.1f} ms after the last IMU frame: later than one control period after the "
+            f"{imu_ms:g} ms timeout (bound {hi:.1f} ms); the gateway's last frames before that were at {last_ms:.1f} ms"
         )
     return (
         f"ok (IMU silence detected: FAULT on the bus {detect_ms:.1f} ms and zero torque {off_ms:.1f} ms "
