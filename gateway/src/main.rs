@@ -582,6 +582,9 @@ fn run_realtime(
     });
     let csv_path = o.csv.clone();
     let keep = o.keep_rows;
+    let rows_hint = o
+        .duration_ref_s
+        .map_or(0, |d| ((d + 2.0) * 500.0).ceil() as usize);
     let writer = std::thread::spawn(move || -> Result<Vec<CycleRow>> {
         let mut csv = match &csv_path {
             Some(p) => {
@@ -594,7 +597,9 @@ fn run_realtime(
             }
             None => None,
         };
-        let mut rows = Vec::new();
+        // Room for every row of the run up front: no reallocation (a copy, and page faults on
+        // fresh memory) in the middle of a real-time run.
+        let mut rows = Vec::with_capacity(if keep { rows_hint } else { 0 });
         // Polled every 20 ms rather than woken for every row: a wake-up per cycle would cost
         // the control thread a system call each cycle (the queue holds 16 s of rows).
         loop {
@@ -1183,6 +1188,8 @@ struct BenchFigures {
     /// The simulated vehicle's frames sent more than 100 us after their slot, and all it sent.
     rig_late: u64,
     rig_frames: u64,
+    /// The simulated vehicle's latest frame behind its slot, us.
+    rig_max_late_us: f64,
 }
 
 impl BenchFigures {
@@ -1211,6 +1218,7 @@ impl BenchFigures {
             overruns: medu(|f| f.overruns),
             rig_late: medu(|f| f.rig_late),
             rig_frames: medu(|f| f.rig_frames),
+            rig_max_late_us: med(|f| f.rig_max_late_us),
         }
     }
 }
@@ -1348,6 +1356,7 @@ fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigu
         overruns: tm.overruns(),
         rig_late: rig.late_frames,
         rig_frames: rig.frames_tx,
+        rig_max_late_us: rig.max_late_us,
     })
 }
 
@@ -1377,7 +1386,7 @@ fn cmd_bench(o: &BenchOpts) -> Result<()> {
     );
     let row = |name: &str, f: &BenchFigures| {
         println!(
-            "  {name:<24} latency p50 {:6.1} us  p99 {:6.1} us (wake-up p99 {:6.1}, compute p99 {:5.1})  jitter p99 {:6.1} us (IMU frames' own {:6.1})  rate {:6.1} Hz  CPU {:4.1} %  cycles {} overruns {}  (rig: {} of {} frames >100 us late)",
+            "  {name:<24} latency p50 {:6.1} us  p99 {:6.1} us (wake-up p99 {:6.1}, compute p99 {:5.1})  jitter p99 {:6.1} us (IMU frames' own {:6.1})  rate {:6.1} Hz  CPU {:4.1} %  cycles {} overruns {}  (rig: {} of {} frames >100 us late, max {:.0} us)",
             f.latency_p50,
             f.latency_p99,
             f.queued_p99,
@@ -1389,7 +1398,8 @@ fn cmd_bench(o: &BenchOpts) -> Result<()> {
             f.cycles,
             f.overruns,
             f.rig_late,
-            f.rig_frames
+            f.rig_frames,
+            f.rig_max_late_us
         );
     };
     // Quiet and flood runs alternate, so each pair shares the machine's state of the moment;
