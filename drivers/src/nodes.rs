@@ -501,6 +501,19 @@ impl TxChannel {
         Ok(self.codec.signal_index(signal)?)
     }
 
+    /// Sets signal `idx` to `v` clamped into its DBC range (a non-finite `v` becomes 0).
+    fn set_saturating(&mut self, idx: usize, v: f64) {
+        let s = &self.codec.signals()[idx];
+        let mut v = if v.is_finite() { v } else { 0.0 };
+        if let Some(lo) = s.minimum() {
+            v = v.max(lo);
+        }
+        if let Some(hi) = s.maximum() {
+            v = v.min(hi);
+        }
+        self.values[idx] = v;
+    }
+
     fn build(&mut self) -> Result<CanFrame, Error> {
         self.codec.encode_into(&self.values, &mut self.frame)?;
         self.e2e.protect(&mut self.frame)?;
@@ -788,6 +801,16 @@ impl WheelNode {
         self.cmd.values[self.i_torque] = torque;
         self.cmd.build()
     }
+
+    /// The next command frame with the torque clamped into its DBC range (a non-finite torque
+    /// becomes 0), for a controller whose every cycle must put a command on the bus: the
+    /// gateway limits the torque itself, the clamp only keeps a limit wider than the DBC's from
+    /// turning into a missing frame. Allocation-free.
+    pub fn command_saturating(&mut self, mode: WheelMode, torque: f64) -> Result<CanFrame, Error> {
+        self.cmd.values[self.i_mode] = self.mode_codes.encode(mode);
+        self.cmd.set_saturating(self.i_torque, torque);
+        self.cmd.build()
+    }
 }
 
 /// PEDALS content.
@@ -921,12 +944,28 @@ impl GatewayStateTx {
     /// The next GW_STATE frame (range-checked, COUNTER and CHECKSUM filled). Allocation-free.
     pub fn frame(&mut self, state: &GatewayState) -> Result<CanFrame, Error> {
         let i = self.i;
-        self.tx.values[i[0]] = self.sup_codes.encode(state.sup_state);
-        self.tx.values[i[1]] = f64::from(state.fault_code);
-        self.tx.values[i[2]] = if state.estop { 1.0 } else { 0.0 };
+        self.set_codes(state);
         self.tx.values[i[3]] = state.speed_ref;
         self.tx.values[i[4]] = state.heading_ref;
         self.tx.build()
+    }
+
+    /// The next GW_STATE frame with the speed and heading references clamped into their DBC
+    /// ranges (non-finite values become 0): the state and fault code always go out.
+    /// Allocation-free.
+    pub fn frame_saturating(&mut self, state: &GatewayState) -> Result<CanFrame, Error> {
+        let i = self.i;
+        self.set_codes(state);
+        self.tx.set_saturating(i[3], state.speed_ref);
+        self.tx.set_saturating(i[4], state.heading_ref);
+        self.tx.build()
+    }
+
+    fn set_codes(&mut self, state: &GatewayState) {
+        let i = self.i;
+        self.tx.values[i[0]] = self.sup_codes.encode(state.sup_state);
+        self.tx.values[i[1]] = f64::from(state.fault_code);
+        self.tx.values[i[2]] = if state.estop { 1.0 } else { 0.0 };
     }
 
     /// The GW_STATE codec.

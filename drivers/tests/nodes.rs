@@ -258,3 +258,72 @@ fn mapping_deserialises_with_defaults_and_names_bad_entries() {
         WheelNode::new(&db, &map.wheel_left, E2eConfig::default()).expect_err("no such message");
     assert!(e.to_string().contains("MOTOR_A_STATUS"), "{e}");
 }
+
+#[test]
+fn saturating_encoders_clamp_into_the_dbc_range_and_never_refuse() {
+    let db = db();
+    let map = SignalMap::default();
+    let mut left = WheelNode::new(&db, &map.wheel_left, E2eConfig::default()).unwrap();
+    let codec = db.message("WHEEL_L_CMD").unwrap();
+    let i_t = codec.signal_index("TORQUE_REQ").unwrap();
+    let i_m = codec.signal_index("MODE").unwrap();
+    let mut out = vec![0.0; codec.signal_count()];
+    let mut rx = wipcar_dbc::E2eReceiver::new(codec, E2eConfig::default()).unwrap();
+    for (k, (asked, sent)) in [
+        (301.0, 300.0),
+        (-1e9, -300.0),
+        (f64::NAN, 0.0),
+        (f64::INFINITY, 0.0),
+        (12.5, 12.5),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let f = left.command_saturating(WheelMode::Torque, asked).unwrap();
+        codec.decode(&f, &mut out).unwrap();
+        assert!((out[i_t] - sent).abs() < 1e-9, "{asked} -> {}", out[i_t]);
+        assert_eq!(out[i_m], 1.0);
+        assert_eq!(
+            rx.check(&f, ms(2 * k as u64 + 2)),
+            E2eCheck::Ok,
+            "frame {k}"
+        );
+    }
+    // The refusing encoder still refuses.
+    assert!(left.command(WheelMode::Torque, 301.0).is_err());
+
+    let mut gws = GatewayStateTx::new(&db, &map.gateway_state).unwrap();
+    let gcodec = gws.codec().clone();
+    let i_v = gcodec.signal_index("SPEED_REF").unwrap();
+    let i_h = gcodec.signal_index("HEADING_REF").unwrap();
+    let i_s = gcodec.signal_index("SUP_STATE").unwrap();
+    let mut g = vec![0.0; gcodec.signal_count()];
+    let f = gws
+        .frame_saturating(&GatewayState {
+            sup_state: SupState::Estop,
+            fault_code: 3,
+            estop: true,
+            speed_ref: 100.0,
+            heading_ref: f64::NAN,
+        })
+        .unwrap();
+    gcodec.decode(&f, &mut g).unwrap();
+    assert!((g[i_v] - 32.767).abs() < 1e-9, "{}", g[i_v]);
+    assert_eq!(g[i_h], 0.0);
+    assert_eq!(
+        gcodec.signal(i_s).unwrap().value_of("ESTOP"),
+        Some(g[i_s]),
+        "the state goes out by its value-table label"
+    );
+    assert!(
+        gws.frame(&GatewayState {
+            sup_state: SupState::Armed,
+            fault_code: 0,
+            estop: false,
+            speed_ref: 100.0,
+            heading_ref: 0.0,
+        })
+        .is_err(),
+        "the refusing encoder still refuses"
+    );
+}

@@ -25,7 +25,7 @@ use wipcar_drivers::{Clock, MonotonicClock};
 use crate::config::GatewayConfig;
 use crate::inputs::{FrameKind, InputCounters, InputSnapshot, Inputs, MappingError};
 use crate::limits::{TorqueLimiter, TorqueLimits};
-use crate::outputs::{EncodeFailed, Outputs};
+use crate::outputs::{EncodeFailed, Outputs, wheel_command};
 use crate::record::CycleRow;
 use crate::speed_ref::{SpeedRef, SpeedRefLimits};
 use crate::stats::CycleTiming;
@@ -447,8 +447,10 @@ impl ControlCore {
             }
         };
         let mut sent = 0u64;
-        sent += u64::from(send(self.outputs.wheel(0, armed, cmd[0]), sink));
-        sent += u64::from(send(self.outputs.wheel(1, armed, cmd[1]), sink));
+        for (side, tq) in cmd.iter().enumerate() {
+            let f = wheel_command(self.inputs.wheel_node(side), armed, *tq);
+            sent += u64::from(send(f, sink));
+        }
         let perf_end = self.perf.now();
         let state_due = self.last_state_tx.is_none_or(|last| {
             now.saturating_sub(last) + Duration::from_micros(100) >= self.outputs.state_cycle()
@@ -535,7 +537,7 @@ impl ControlCore {
         self.limiter.off();
         let mut ok = 0;
         for side in 0..2 {
-            if let Ok(f) = self.outputs.wheel(side, false, 0.0)
+            if let Ok(f) = wheel_command(self.inputs.wheel_node(side), false, 0.0)
                 && sink(f)
             {
                 ok += 1;

@@ -51,18 +51,6 @@ pub enum MappingError {
         /// Signal name.
         signal: String,
     },
-    /// A value-table entry the gateway needs is missing.
-    #[error("DBC {dbc}: signal {message}.{signal} has no value {value:?} in its value table")]
-    Value {
-        /// DBC origin.
-        dbc: String,
-        /// Message name.
-        message: String,
-        /// Signal name.
-        signal: String,
-        /// Entry name.
-        value: String,
-    },
     /// A message lacks the E2E layout (CHECKSUM, COUNTER, E2EDataID) or a cycle time.
     #[error("DBC {dbc}: message {message}: {reason}")]
     E2e {
@@ -120,44 +108,6 @@ pub(crate) fn lookup<'a>(
         key: key.to_string(),
         message: message.to_string(),
     })
-}
-
-pub(crate) fn index(
-    db: &Database,
-    codec: &MessageCodec,
-    key: &str,
-    skey: &str,
-    signal: &str,
-) -> Result<usize, MappingError> {
-    codec
-        .signal_index(signal)
-        .map_err(|_| MappingError::Signal {
-            dbc: db.origin().to_string(),
-            key: key.to_string(),
-            skey: skey.to_string(),
-            message: codec.name().to_string(),
-            signal: signal.to_string(),
-        })
-}
-
-pub(crate) fn value_of(
-    db: &Database,
-    codec: &MessageCodec,
-    idx: usize,
-    name: &str,
-) -> Result<f64, MappingError> {
-    codec
-        .signal(idx)
-        .and_then(|s| s.value_of(name))
-        .ok_or_else(|| MappingError::Value {
-            dbc: db.origin().to_string(),
-            message: codec.name().to_string(),
-            signal: codec
-                .signal(idx)
-                .map(|s| s.name().to_string())
-                .unwrap_or_default(),
-            value: name.to_string(),
-        })
 }
 
 fn worse(a: Freshness, b: Freshness) -> Freshness {
@@ -320,6 +270,12 @@ pub struct Inputs {
 }
 
 impl Inputs {
+    /// Wheel `side`'s node driver (0 = left, 1 = right): the gateway sends its commands through
+    /// the same driver that reads its status.
+    pub fn wheel_node(&mut self, side: usize) -> &mut WheelNode {
+        &mut self.wheels[side.min(1)]
+    }
+
     /// Builds every node driver from the DBC and the mapping. `wheel_radius` turns wheel
     /// speeds into forward speed.
     pub fn new(
