@@ -134,29 +134,11 @@ impl InprocHandle {
         self.member.queue.len()
     }
 
-    fn deliver(&self, frame: CanFrame) {
-        let members = lock(&self.shared.members);
-        // One timestamp per frame, taken under the bus lock: timestamps never decrease in
-        // delivery order, and every handle sees the frames in the same order.
-        let rx = RxFrame {
-            frame,
-            timestamp: self.shared.clock.now(),
-        };
-        for m in members.iter() {
-            if m.id == self.member.id && !m.receive_own {
-                continue;
-            }
-            m.queue.push(rx);
-        }
-        drop(members);
-        self.member.queue.count_tx();
-    }
-}
-
-impl InprocHandle {
-    /// Deliver `frames` back to back under the bus lock, each with its own timestamp; every
-    /// other handle gets them in one push (one wake-up for the burst).
-    fn deliver_burst(&self, frames: &[CanFrame]) {
+    /// Deliver `frames` back to back under the bus lock, each with its own timestamp taken
+    /// under that lock (timestamps never decrease in delivery order, and every handle sees the
+    /// frames in the same order); every other handle gets them in one push (one wake-up for
+    /// the burst). A single frame is a burst of one.
+    fn deliver(&self, frames: &[CanFrame]) {
         /// Longest burst delivered in one piece (longer ones go in pieces of this size).
         const PIECE: usize = 32;
         for piece in frames.chunks(PIECE) {
@@ -179,26 +161,24 @@ impl InprocHandle {
                 m.queue.push_burst(rx);
             }
             drop(members);
-            for _ in piece {
-                self.member.queue.count_tx();
-            }
+            self.member.queue.count_tx(piece.len() as u64);
         }
     }
 }
 
 impl CanBus for InprocHandle {
     async fn send(&self, frame: CanFrame) -> Result<(), Error> {
-        self.deliver(frame);
+        self.deliver(std::slice::from_ref(&frame));
         Ok(())
     }
 
     fn try_send(&self, frame: CanFrame) -> Result<(), Error> {
-        self.deliver(frame);
+        self.deliver(std::slice::from_ref(&frame));
         Ok(())
     }
 
     fn try_send_burst(&self, frames: &[CanFrame]) -> Result<(), (usize, Error)> {
-        self.deliver_burst(frames);
+        self.deliver(frames);
         Ok(())
     }
 

@@ -30,6 +30,63 @@ struct Inner {
     closed: Option<String>,
 }
 
+impl Inner {
+    /// Queue `rx` if the filters accept it and there is room; a full queue counts a loss.
+    fn admit(&mut self, capacity: usize, rx: RxFrame) -> Pushed {
+        if !IdFilter::any_matches(&self.filters, rx.frame.id()) {
+            return Pushed::Filtered;
+        }
+        if self.queue.len() >= capacity {
+            self.dropped_pending = self.dropped_pending.saturating_add(1);
+            let s = self.tracker.status_mut();
+            s.rx_overflows = s.rx_overflows.saturating_add(1);
+            return Pushed::Overflow;
+        }
+        self.queue.push_back(rx);
+        Pushed::Queued
+    }
+
+    /// The next frame: a pending overflow report first, then the oldest frame, then `Closed`
+    /// once a closed queue is drained.
+    fn take(&mut self) -> Result<Option<RxFrame>, Error> {
+        if self.dropped_pending > 0 {
+            let dropped = std::mem::take(&mut self.dropped_pending);
+            return Err(Error::RxOverflow { dropped });
+        }
+        match self.queue.pop_front() {
+            Some(rx) => {
+                let s = self.tracker.status_mut();
+                s.rx_frames = s.rx_frames.saturating_add(1);
+                Ok(Some(rx))
+            }
+            None => match &self.closed {
+                Some(why) => Err(Error::Closed(why.clone())),
+                None => Ok(None),
+            },
+        }
+    }
+}
+
+/// The end of a blocking receive's wait (`recv_timeout`), shared by the transports.
+pub(crate) struct Deadline(Option<Instant>);
+
+impl Deadline {
+    /// `timeout` from now (a timeout too long for the clock waits in hour-long steps).
+    pub(crate) fn after(timeout: Duration) -> Self {
+        Deadline(Instant::now().checked_add(timeout))
+    }
+
+    /// Time left to wait, or None once the deadline has passed.
+    pub(crate) fn left(&self) -> Option<Duration> {
+        match self.0 {
+            Some(d) => d
+                .checked_duration_since(Instant::now())
+                .filter(|left| !left.is_zero()),
+            None => Some(Duration::from_secs(3600)),
+        }
+    }
+}
+
 pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // Every critical section is a few plain field updates that cannot be left half done, so a
     // lock poisoned by a panic elsewhere is used as is.
@@ -65,25 +122,11 @@ impl RxQueue {
     /// Queue a frame if the filters accept it and there is room; a full queue counts a loss.
     pub(crate) fn push(&self, rx: RxFrame) -> Pushed {
         let mut q = lock(&self.inner);
-        if !IdFilter::any_matches(&q.filters, rx.frame.id()) {
-            return Pushed::Filtered;
-        }
-        if q.queue.len() >= self.capacity {
-            q.dropped_pending = q.dropped_pending.saturating_add(1);
-            let s = q.tracker.status_mut();
-            s.rx_overflows = s.rx_overflows.saturating_add(1);
-            return Pushed::Overflow;
-        }
-        q.queue.push_back(rx);
-        let blocked = q.blocked > 0;
+        let pushed = q.admit(self.capacity, rx);
+        let wake = q.blocked > 0 && pushed != Pushed::Filtered;
         drop(q);
-        if blocked {
-            self.ready.notify_one();
-        }
-        // One wake-up per frame (a stored permit when nobody waits), so several tasks waiting
-        // on one handle never sleep while frames are queued.
-        self.notify.notify_one();
-        Pushed::Queued
+        self.wake(wake, usize::from(pushed == Pushed::Queued));
+        pushed
     }
 
     /// Queue several frames under one lock and wake a blocked receiver once, after the last:
@@ -92,48 +135,46 @@ impl RxQueue {
     pub(crate) fn push_burst(&self, frames: &[RxFrame]) -> usize {
         let mut q = lock(&self.inner);
         let mut queued = 0;
+        let mut lost = false;
         for rx in frames {
-            if !IdFilter::any_matches(&q.filters, rx.frame.id()) {
-                continue;
+            match q.admit(self.capacity, *rx) {
+                Pushed::Queued => queued += 1,
+                Pushed::Overflow => lost = true,
+                Pushed::Filtered => {}
             }
-            if q.queue.len() >= self.capacity {
-                q.dropped_pending = q.dropped_pending.saturating_add(1);
-                let s = q.tracker.status_mut();
-                s.rx_overflows = s.rx_overflows.saturating_add(1);
-                continue;
-            }
-            q.queue.push_back(*rx);
-            queued += 1;
         }
-        let blocked = q.blocked > 0 && (queued > 0 || q.dropped_pending > 0);
+        let wake = q.blocked > 0 && (queued > 0 || lost);
         drop(q);
+        self.wake(wake, queued);
+        queued
+    }
+
+    /// After queueing: signal a thread blocked in `pop_timeout` (when there is one), and give
+    /// the async side one wake-up per queued frame (a stored permit when nobody waits), so
+    /// several tasks waiting on one handle never sleep while frames are queued.
+    fn wake(&self, blocked: bool, queued: usize) {
         if blocked {
             self.ready.notify_one();
         }
         for _ in 0..queued {
             self.notify.notify_one();
         }
-        queued
     }
 
     pub(crate) fn try_pop(&self) -> Result<Option<RxFrame>, Error> {
-        Self::take(&mut lock(&self.inner))
+        lock(&self.inner).take()
     }
 
     /// Blocks the calling thread until a frame is there or `timeout` has passed (`Ok(None)`).
     pub(crate) fn pop_timeout(&self, timeout: Duration) -> Result<Option<RxFrame>, Error> {
-        let deadline = Instant::now().checked_add(timeout);
+        let deadline = Deadline::after(timeout);
         let mut q = lock(&self.inner);
         loop {
-            if let Some(rx) = Self::take(&mut q)? {
+            if let Some(rx) = q.take()? {
                 return Ok(Some(rx));
             }
-            let left = match deadline {
-                Some(d) => match d.checked_duration_since(Instant::now()) {
-                    Some(left) if !left.is_zero() => left,
-                    _ => return Ok(None),
-                },
-                None => Duration::from_secs(3600),
+            let Some(left) = deadline.left() else {
+                return Ok(None);
             };
             q.blocked += 1;
             let (g, _) = self
@@ -142,24 +183,6 @@ impl RxQueue {
                 .unwrap_or_else(|p| p.into_inner());
             q = g;
             q.blocked -= 1;
-        }
-    }
-
-    fn take(q: &mut Inner) -> Result<Option<RxFrame>, Error> {
-        if q.dropped_pending > 0 {
-            let dropped = std::mem::take(&mut q.dropped_pending);
-            return Err(Error::RxOverflow { dropped });
-        }
-        match q.queue.pop_front() {
-            Some(rx) => {
-                let s = q.tracker.status_mut();
-                s.rx_frames = s.rx_frames.saturating_add(1);
-                Ok(Some(rx))
-            }
-            None => match &q.closed {
-                Some(why) => Err(Error::Closed(why.clone())),
-                None => Ok(None),
-            },
         }
     }
 
@@ -191,10 +214,10 @@ impl RxQueue {
         f(&mut lock(&self.inner).tracker)
     }
 
-    pub(crate) fn count_tx(&self) {
+    pub(crate) fn count_tx(&self, frames: u64) {
         self.with_tracker(|t| {
             let s = t.status_mut();
-            s.tx_frames = s.tx_frames.saturating_add(1);
+            s.tx_frames = s.tx_frames.saturating_add(frames);
         });
     }
 

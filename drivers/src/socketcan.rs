@@ -290,17 +290,13 @@ impl CanBus for SocketCanBus {
     }
 
     fn recv_timeout(&self, timeout: Duration) -> Result<Option<RxFrame>, Error> {
-        let deadline = std::time::Instant::now().checked_add(timeout);
+        let deadline = crate::queue::Deadline::after(timeout);
         loop {
             if let Some(rx) = self.try_recv()? {
                 return Ok(Some(rx));
             }
-            let left = match deadline {
-                Some(d) => match d.checked_duration_since(std::time::Instant::now()) {
-                    Some(left) if !left.is_zero() => left,
-                    _ => return Ok(None),
-                },
-                None => Duration::from_secs(3600),
+            let Some(left) = deadline.left() else {
+                return Ok(None);
             };
             self.wait_readable(left)?;
         }

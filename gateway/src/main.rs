@@ -354,7 +354,7 @@ fn io_runtime(
         .thread_name(name)
         .on_thread_start(move || {
             if let Some(p) = prio
-                && let Err(e) = wipcar_gateway::realtime::fifo_for_this_thread(p)
+                && let Err(e) = wipcar_drivers::rt::set_fifo(p)
             {
                 tracing::debug!(error = %e, "I/O thread stays at normal priority");
             }
@@ -1000,7 +1000,7 @@ fn demo_realtime(
                 .map(|p| p.saturating_sub(1).max(1));
             let mut ch = std::thread::spawn(move || {
                 if let Some(p) = prio {
-                    let _ = wipcar_gateway::realtime::fifo_for_this_thread(p);
+                    let _ = wipcar_drivers::rt::set_fifo(p);
                 }
                 cmd.spawn()
             })

@@ -104,12 +104,6 @@ pub fn setup_control_thread(cfg: &RealtimeConfig) -> Result<(), RealtimeError> {
     Ok(())
 }
 
-/// SCHED_FIFO at `prio` for the calling thread (the bus I/O threads use it too, one below the
-/// control thread, so a frame is handed on without waiting behind normal-priority work).
-pub fn fifo_for_this_thread(prio: u8) -> std::io::Result<()> {
-    wipcar_drivers::rt::set_fifo(prio)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,19 +5,11 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn exe() -> &'static str {
-    env!("CARGO_BIN_EXE_wipcar-gateway")
-}
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+mod common;
+use common::{exe, root};
 
 fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("wipcar-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::dir("cli", name)
 }
 
 /// Runs the gateway; returns (exit code, stdout, stderr).

@@ -17,30 +17,8 @@ const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn ten_seconds_on_tcp_keep_the_dbc_cycle_times() {
     let db = Database::from_path(format!("{ROOT}/dbc/wipcar.dbc")).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_wipcar-sim-ecu"))
-        .current_dir(ROOT)
-        .args(["--bus", "tcp://127.0.0.1:0", "--duration", "60"])
-        .args(["--scenario", "scenarios/paper.toml"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut stdout = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    stdout.read_line(&mut line).unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening tcp://")
-        .unwrap_or_else(|| panic!("first line: {line:?}"))
-        .to_string();
-    let (host, port) = addr.rsplit_once(':').unwrap();
-    let client = SocketcandClient::connect(
-        host,
-        port.parse().unwrap(),
-        "can0",
-        MonotonicClock::shared(),
-    )
-    .await
-    .unwrap();
+    let (mut child, mut stdout, client) =
+        start(&["--duration", "60", "--scenario", "scenarios/paper.toml"]).await;
 
     let cmd_codecs: Vec<_> = ["WHEEL_L_CMD", "WHEEL_R_CMD"]
         .iter()
@@ -156,8 +134,15 @@ async fn ten_seconds_on_tcp_keep_the_dbc_cycle_times() {
     assert!(rest.contains("done t="), "{rest:?}");
 }
 
-/// Starts the binary serving on port 0 and joins it; returns the child and the client.
-async fn start(args: &[&str]) -> (std::process::Child, SocketcandClient) {
+/// Starts the binary serving on port 0 and joins it; returns the child, the rest of its
+/// standard output, and the client.
+async fn start(
+    args: &[&str],
+) -> (
+    std::process::Child,
+    BufReader<std::process::ChildStdout>,
+    SocketcandClient,
+) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_wipcar-sim-ecu"))
         .current_dir(ROOT)
         .args(["--bus", "tcp://127.0.0.1:0"])
@@ -165,14 +150,13 @@ async fn start(args: &[&str]) -> (std::process::Child, SocketcandClient) {
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
     let mut line = String::new();
-    BufReader::new(child.stdout.as_mut().unwrap())
-        .read_line(&mut line)
-        .unwrap();
+    stdout.read_line(&mut line).unwrap();
     let addr = line
         .trim()
         .strip_prefix("listening tcp://")
-        .unwrap()
+        .unwrap_or_else(|| panic!("first line: {line:?}"))
         .to_string();
     let (host, port) = addr.rsplit_once(':').unwrap();
     let client = SocketcandClient::connect(
@@ -183,7 +167,7 @@ async fn start(args: &[&str]) -> (std::process::Child, SocketcandClient) {
     )
     .await
     .unwrap();
-    (child, client)
+    (child, stdout, client)
 }
 
 fn wait_exit(child: &mut std::process::Child, within: Duration) -> std::process::ExitStatus {
@@ -200,14 +184,14 @@ fn wait_exit(child: &mut std::process::Child, within: Duration) -> std::process:
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_run_ends_when_the_client_leaves_or_never_enables_a_motor() {
     // Nobody enables a motor: held on the stand for the whole --duration, then done.
-    let (mut child, client) = start(&["--duration", "1"]).await;
+    let (mut child, _stdout, client) = start(&["--duration", "1"]).await;
     let first = tokio::time::timeout(Duration::from_secs(5), client.recv()).await;
     assert!(first.unwrap().is_ok(), "frames flow while held");
     let status = wait_exit(&mut child, Duration::from_secs(10));
     assert!(status.success(), "{status:?}");
     drop(client);
     // The client leaves: done, long before the scenario's 30 s.
-    let (mut child, client) = start(&[]).await;
+    let (mut child, _stdout, client) = start(&[]).await;
     tokio::time::timeout(Duration::from_secs(5), client.recv())
         .await
         .unwrap()

@@ -262,7 +262,7 @@ impl CanBus for SocketcandClient {
             .send(Outgoing::Frame(frame))
             .await
             .map_err(|_| Error::Closed(format!("socketcand {}: writer stopped", self.peer)))?;
-        self.rx.count_tx();
+        self.rx.count_tx(1);
         Ok(())
     }
 
@@ -275,7 +275,7 @@ impl CanBus for SocketcandClient {
         }
         match self.tx.try_send(Outgoing::Frame(frame)) {
             Ok(()) => {
-                self.rx.count_tx();
+                self.rx.count_tx(1);
                 Ok(())
             }
             Err(mpsc::error::TrySendError::Full(_)) => Err(Error::TxQueueFull),
