@@ -43,6 +43,11 @@ async fn ten_seconds_on_tcp_keep_the_dbc_cycle_times() {
             .await
             .expect("frames keep coming")
             .unwrap();
+        // The server holds frames for 100 ms after raw mode starts (python-can's handshake),
+        // so the first ones arrive together: the 10 s window starts 0.5 s after connecting.
+        if wall.elapsed() < Duration::from_millis(500) {
+            continue;
+        }
         let t0 = *first.get_or_insert(f.timestamp);
         if f.timestamp - t0 > Duration::from_secs(10) {
             break;

@@ -106,6 +106,9 @@ async fn accept_loop(
     }
 }
 
+/// How long frames wait after the `< ok >` that answers `< rawmode >` (see `serve`).
+const RAW_MODE_GRACE: std::time::Duration = std::time::Duration::from_millis(100);
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Mode {
     NoBus,
@@ -131,6 +134,10 @@ async fn serve(
     let mut handle: Option<InprocHandle> = None;
     let mut buf = vec![0u8; 64 * 1024];
     let mut out = String::with_capacity(64 * 1024);
+    // After the `< ok >` that answers `< rawmode >`, frames wait RAW_MODE_GRACE (queued, not
+    // lost): python-can's handshake reads that `< ok >` with one `recv` and fails if a frame
+    // came in the same read.
+    let mut hold_frames_until: Option<tokio::time::Instant> = None;
     loop {
         // Answer every complete command.
         out.clear();
@@ -183,6 +190,7 @@ async fn serve(
                     }
                     mode = Mode::Raw;
                     out.push_str("< ok >");
+                    hold_frames_until = Some(tokio::time::Instant::now() + RAW_MODE_GRACE);
                 }
                 (_, Ok(ClientMessage::BcmMode)) => {
                     if let Some(h) = &handle {
@@ -207,6 +215,9 @@ async fn serve(
         }
         if !out.is_empty() {
             write.write_all(out.as_bytes()).await.map_err(io("write"))?;
+        }
+        if let Some(t) = hold_frames_until.take() {
+            tokio::time::sleep_until(t).await;
         }
 
         let raw_handle = handle.as_ref().filter(|_| mode == Mode::Raw);
