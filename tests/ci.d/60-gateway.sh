@@ -75,19 +75,26 @@ grep -q ATTITUDE "$OUT/tlog.txt"
 echo "60-gateway: mavlogdump read $(wc -l < "$OUT/tlog.txt") HEARTBEAT/ATTITUDE messages from telemetry.tlog"
 
 # The CI machine has 2 shared cores and no real-time kernel, and this run is a debug build of
-# two processes talking socketcand over TCP (four threads on the frame's path): a scheduling
-# stall of a few tens of ms now and then (the host's; cyclictest here shows wake-ups up to 3 ms
-# late and the release bench one >10 ms stall in about a minute) would trip the default 10 ms IMU
-# timeout (5 IMU periods). This run checks the two-process TCP path and its bounds, so it allows
-# the IMU and wheels 40 ms (the value is printed by the demo); the fault tests run with the
-# default timeouts in virtual time, and bench/gateway.sh measures the loop's timing.
+# two processes talking socketcand over TCP (four threads on the frame's path). The host stops
+# now and then for tens of ms (cyclictest here: max 12.7 ms in 30 s; can.log gaps of 37 and 46 ms
+# in 8 runs of this demo; 40-100 ms seen in the QEMU guest). Such a stop trips the default 10 ms
+# IMU timeout of the gateway and the simulated motors' 20 ms watchdog (one CI run: the left motor's
+# watchdog at 7.2 s, the gateway faulted MOTOR_FAULT_L, the car fell; with 40 ms timeouts 1 of 3
+# runs here still faulted, on a 46 ms stop). This run checks the two-process TCP path (no frame
+# lost, the paper's bounds), not the host's scheduling, so both ends allow 200 ms: the gateway's
+# IMU and wheel timeouts (--config, printed by the demo) and the motors' watchdog (the paper
+# scenario plus `[motors] watchdog_s = 0.2`). The fault tests run with the default timeouts in
+# virtual time, and bench/gateway.sh measures the loop's timing. The largest gap between IMU_TILT
+# frames is printed, so a host stop shows in the log.
 cat > "$OUT/tcp-timeouts.toml" <<'TOML'
 [timeouts]
-imu_ms = 40.0
-wheel_ms = 40.0
+imu_ms = 200.0
+wheel_ms = 200.0
 TOML
-"$GW" demo --bus tcp://127.0.0.1:0 --duration 20 --mavlink udpout:127.0.0.1:9 --out "$OUT/tcp" \
-  --config "$OUT/tcp-timeouts.toml" --log-level error > "$OUT/tcp.txt"
+{ cat scenarios/paper.toml; printf '\n[motors]\nwatchdog_s = 0.2\n'; } > "$OUT/paper-tcp.toml"
+"$GW" demo --bus tcp://127.0.0.1:0 --duration 20 --scenario "$OUT/paper-tcp.toml" \
+  --mavlink udpout:127.0.0.1:9 --out "$OUT/tcp" --config "$OUT/tcp-timeouts.toml" \
+  --log-level error > "$OUT/tcp.txt"
 grep "sets timeouts" "$OUT/tcp.txt" || { echo "60-gateway: --config did not take effect"; exit 1; }
 "$PY" - "$OUT/tcp" <<'PYEOF'
 import json, sys, pathlib
@@ -100,11 +107,14 @@ assert m["heading_rms_error_rad"] < 0.05 and m["tilt_max_abs_rad"] < 0.05, m
 assert b["e2e_errors"] == 0 and b["decode_errors"] == 0, b   # a lost frame breaks its E2E counter sequence
 assert s["faults"] == [], s["faults"]
 assert s["timing"]["cycles"] >= 9900, s["timing"]
+assert s["scenario"] == "paper", s["scenario"]
+tilt = [float(l.split()[0][1:-1]) for l in (d / "can.log").read_text().splitlines() if " 080#" in l]
+gap = max(b - a for a, b in zip(tilt, tilt[1:]))
 for f in ("run.csv", "can.log", "telemetry.tlog", "heading.png"):
     assert (d / f).stat().st_size > 0, f
 print(f"60-gateway: TCP two-process demo, 20 s real time: heading RMS {m['heading_rms_error_rad']:.4f} rad, "
       f"max |tilt| {m['tilt_max_abs_rad']:.5f} rad, {b['frames_rx']} frames in, {b['frames_tx']} out, none lost; "
-      f"latency p99 {s['timing']['latency_us_p99']:.0f} us")
+      f"latency p99 {s['timing']['latency_us_p99']:.0f} us; largest IMU_TILT gap {gap * 1e3:.1f} ms")
 PYEOF
 
 cat > "$OUT/good.toml" <<TOML
