@@ -5,10 +5,11 @@
 # fault, and the latency baseline (vcan_echo). See docs/vcan-vm.md.
 #
 # The bench, fault and latency parts are real-time runs on an EMULATED CPU. On the 2-core CI
-# machine the host now and then stalls the emulated guest for tens of milliseconds, longer than
-# even the VM's relaxed 40 ms IMU timeout (tests/vcan-vm/gateway-vm.toml): the gateway then does
-# what it must (IMU timeout: torque off) and the part fails. Measured on 2026-12-14 after the
-# gateway's loop work: bench 10 of 11 runs, fault 10 of 11, latency 11 of 11. So a real-time
+# machine the host now and then stops the emulated guest for tens of milliseconds (40-106 ms
+# seen), longer than the VM's IMU timeout was until 2026-12-15 (40 ms; now 200 ms,
+# tests/vcan-vm/gateway-vm.toml): the gateway then does what it must (IMU timeout: torque off)
+# and the part fails. Measured on 2026-12-14 with 40 ms: bench 10 of 11 runs, fault 10 of 11,
+# latency 11 of 11. So a real-time
 # part that fails is run once more, in a new guest, and the stage passes only if that second run
 # passes; the first run's verdict is printed first, and kept in out/vcan-vm-first/. probe and
 # drivers are not timing-dependent and are never rerun. WIPCAR_VCAN_VM_TESTS=probe,drivers (a
