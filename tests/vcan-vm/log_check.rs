@@ -10,12 +10,17 @@
 //! exits non-zero (naming the first offending line) on an unparsable line, an error or remote
 //! frame, an id not in the DBC (unless ignored), a decode error, a wrong CRC, a repeated counter,
 //! or, unless `--allow-sequence-gaps` (a fault scenario that silences a node), a counter jump.
+//! A counter jump names the two counters, and the log's own order is checked too: candump
+//! writes each frame's kernel receive timestamp, so a line stamped earlier than the line before
+//! it is a frame the kernel delivered out of order (on vcan each frame is queued on the CPU that
+//! sent it, so a sender that moves between CPUs can overtake itself); those lines are counted
+//! and named, and a jump on such a line says so.
 
 use std::collections::BTreeMap;
 use std::error::Error;
 use std::process::ExitCode;
 
-use wipcar_dbc::{CanId, Database, E2eCheck, E2eConfig, E2eReceiver};
+use wipcar_dbc::{CanId, Database, E2eCheck, E2eConfig, E2eLayout, E2eReceiver};
 use wipcar_drivers::candump::{LogFrame, read_log_file};
 
 struct Options {
@@ -67,12 +72,28 @@ fn run(o: &Options) -> Result<Vec<String>, Box<dyn Error>> {
         .iter()
         .map(|m| E2eReceiver::new(m, E2eConfig::default()).ok())
         .collect();
+    let layouts: Vec<Option<E2eLayout>> = db
+        .messages()
+        .iter()
+        .map(|m| E2eLayout::from_codec(m).ok())
+        .collect();
+    let mut last_counter: Vec<Option<u8>> = vec![None; db.messages().len()];
+    // Lines stamped earlier than the line before them: (line, how much earlier).
+    let mut backwards: Vec<(usize, std::time::Duration)> = Vec::new();
+    let mut prev_ts: Option<std::time::Duration> = None;
     let mut counts: BTreeMap<usize, Counts> = BTreeMap::new();
     let mut buf = vec![0.0; db.max_signal_count()];
     let mut problems = Vec::new();
     let mut ignored = 0_u64;
     for (n, entry) in entries.iter().enumerate() {
         let line = n + 1;
+        let earlier = prev_ts
+            .filter(|p| entry.timestamp < *p)
+            .map(|p| p - entry.timestamp);
+        if let Some(by) = earlier {
+            backwards.push((line, by));
+        }
+        prev_ts = Some(prev_ts.map_or(entry.timestamp, |p| p.max(entry.timestamp)));
         let frame = match entry.frame {
             LogFrame::Data(f) => f,
             other => {
@@ -98,6 +119,8 @@ fn run(o: &Options) -> Result<Vec<String>, Box<dyn Error>> {
         if let Some(rx) = receivers[index].as_mut() {
             let check = rx.check(&frame, entry.timestamp);
             let name = db.messages()[index].name();
+            let counter = layouts[index].as_ref().map(|l| l.counter(&frame));
+            let before = std::mem::replace(&mut last_counter[index], counter);
             match check {
                 E2eCheck::Ok => c.ok += 1,
                 E2eCheck::Repeated => {
@@ -107,7 +130,20 @@ fn run(o: &Options) -> Result<Vec<String>, Box<dyn Error>> {
                 E2eCheck::WrongSequence => {
                     c.wrong_sequence += 1;
                     if !o.allow_sequence_gaps {
-                        problems.push(format!("{}:{line}: {name}: E2E counter jump", o.log));
+                        let order = match earlier {
+                            Some(by) => format!(
+                                "; this line is stamped {:.0} us before the latest line above it: \
+                                 delivered out of order by the kernel, not lost",
+                                by.as_secs_f64() * 1e6
+                            ),
+                            None => String::new(),
+                        };
+                        problems.push(format!(
+                            "{}:{line}: {name}: E2E counter jump {} -> {}{order}",
+                            o.log,
+                            before.map_or("-".into(), |c| c.to_string()),
+                            counter.map_or("-".into(), |c| c.to_string()),
+                        ));
                     }
                 }
                 E2eCheck::WrongCrc => {
@@ -139,6 +175,17 @@ fn run(o: &Options) -> Result<Vec<String>, Box<dyn Error>> {
         } else {
             println!("  {:<15} {:>7} frames  (no E2E)", m.name(), c.frames);
         }
+    }
+    match backwards.first() {
+        None => {
+            println!("  log order: every line's kernel timestamp is at or after the one above it")
+        }
+        Some((line, by)) => println!(
+            "  log order: {} line(s) stamped earlier than the line above them (the kernel \
+             delivered frames out of order), first at line {line}, {:.0} us earlier",
+            backwards.len(),
+            by.as_secs_f64() * 1e6
+        ),
     }
     if counts.is_empty() {
         problems.push(format!("{}: no frame of the DBC in the log", o.log));
