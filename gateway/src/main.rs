@@ -111,6 +111,11 @@ struct DemoArgs {
     /// limits, arming, controller gains, ...); the scenario still comes from --scenario.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Pin the simulated vehicle's timing thread (in-process, or in the wipcar-sim-ecu this
+    /// starts) to this CPU, best effort (default: the control thread's `[realtime] cpu`, when
+    /// set). Real time only.
+    #[arg(long)]
+    sim_cpu: Option<usize>,
 }
 
 fn main() -> ExitCode {
@@ -940,6 +945,7 @@ fn demo_realtime(
     let truth_path = sim_dir.join("truth.csv");
     let addr: BusAddr = a.bus.parse().map_err(|e| anyhow!("--bus: {e}"))?;
     let mut child = None;
+    let mut sim_stdout_copy = None;
     let mut sim_task = None;
     let bus = match &addr {
         BusAddr::Inproc => {
@@ -960,6 +966,8 @@ fn demo_realtime(
             let sopts = wipcar_sim_ecu::realtime::RealtimeOptions {
                 duration: Some(Duration::from_secs_f64(duration + 0.5)),
                 stop: stop.clone(),
+                // --sim-cpu, else the control thread's CPU when it is pinned (as in the bench).
+                cpu: a.sim_cpu.or(cfg.realtime.cpu),
                 ..Default::default()
             };
             let c2 = clock.clone();
@@ -985,6 +993,13 @@ fn demo_realtime(
             if let Some(s) = &a.scenario {
                 cmd.arg("--scenario").arg(s);
             }
+            // The vehicle's timing thread pinned (--sim-cpu, else the control thread's CPU, as
+            // in the bench): on vcan each sender's frames then stay in order (the kernel queues
+            // a frame on the CPU that sent it, and a sender that moves between CPUs can be
+            // overtaken by itself).
+            if let Some(c) = a.sim_cpu.or(cfg.realtime.cpu) {
+                cmd.arg("--cpu").arg(c.to_string());
+            }
             if let Some(d) = &a.dbc {
                 cmd.arg("--dbc").arg(d);
             } else {
@@ -1007,28 +1022,34 @@ fn demo_realtime(
             .join()
             .map_err(|_| anyhow!("spawning wipcar-sim-ecu panicked"))?
             .with_context(|| format!("--bus {}: cannot start {}", a.bus, sim_binary().display()))?;
+            // The simulator's standard output goes to sim/stdout.txt (its `listening` line over
+            // TCP, and its closing `done` line: frames, lateness, SCHED_FIFO, CPU), drained by a
+            // thread so it never writes into a full pipe.
+            let out = ch.stdout.take().ok_or_else(|| anyhow!("sim stdout"))?;
+            let mut reader = std::io::BufReader::new(out);
+            let mut first = String::new();
+            if matches!(other, BusAddr::Socketcand { .. }) {
+                std::io::BufRead::read_line(&mut reader, &mut first)?;
+            }
+            let stdout_path = sim_dir.join("stdout.txt");
+            let mut sim_stdout = std::fs::File::create(&stdout_path)
+                .with_context(|| format!("cannot create {}", stdout_path.display()))?;
+            sim_stdout.write_all(first.as_bytes())?;
+            sim_stdout_copy = Some(std::thread::spawn(move || {
+                let _ = std::io::copy(&mut reader, &mut sim_stdout);
+            }));
             let gw_addr = match other {
-                BusAddr::Socketcand { .. } => {
-                    let out = ch.stdout.take().ok_or_else(|| anyhow!("sim stdout"))?;
-                    let mut reader = std::io::BufReader::new(out);
-                    let mut line = String::new();
-                    std::io::BufRead::read_line(&mut reader, &mut line)?;
-                    // Keep draining the simulator's stdout so its last lines never hit a
-                    // closed pipe.
-                    std::thread::spawn(move || {
-                        let _ = std::io::copy(&mut reader, &mut std::io::sink());
-                    });
-                    line.trim()
-                        .strip_prefix("listening ")
-                        .ok_or_else(|| {
-                            anyhow!(
-                                "--bus {}: wipcar-sim-ecu did not start its server ({})",
-                                a.bus,
-                                line.trim()
-                            )
-                        })?
-                        .to_string()
-                }
+                BusAddr::Socketcand { .. } => first
+                    .trim()
+                    .strip_prefix("listening ")
+                    .ok_or_else(|| {
+                        anyhow!(
+                            "--bus {}: wipcar-sim-ecu did not start its server ({})",
+                            a.bus,
+                            first.trim()
+                        )
+                    })?
+                    .to_string(),
                 _ => sim_bus.clone(),
             };
             child = Some(ch);
@@ -1081,6 +1102,10 @@ fn demo_realtime(
         };
         if status.is_some_and(|s| !s.success()) {
             tracing::warn!(?status, "wipcar-sim-ecu exited with an error");
+        }
+        // Its standard output is complete once the copy has reached the end of the pipe.
+        if let Some(copy) = sim_stdout_copy.take() {
+            let _ = copy.join();
         }
         let sim_can = sim_dir.join("can.log");
         if sim_can.exists() {
@@ -1144,6 +1169,10 @@ fn demo_realtime(
         &format!("gateway {}", core.controller_name()),
     )?);
     files.push(truth_path);
+    let sim_stdout = sim_dir.join("stdout.txt");
+    if sim_stdout.exists() {
+        files.push(sim_stdout);
+    }
     Ok((s, files))
 }
 

@@ -77,6 +77,11 @@ struct Args {
     /// CAP_SYS_NICE: the run goes on with normal scheduling); 0 = normal scheduling.
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u8).range(0..=99))]
     rt_priority: u8,
+    /// Pin the real-time timing thread (the one that sends every frame) to this CPU, best
+    /// effort (a refusal is a warning). On vcan a sender that moves between CPUs can have its
+    /// frames delivered out of order: the kernel queues each on the sending CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
 }
 
 #[derive(Debug, PartialEq)]
@@ -246,6 +251,7 @@ async fn run_realtime(
         duration,
         stop: stop.clone(),
         fifo_priority: (args.rt_priority > 0).then_some(args.rt_priority),
+        cpu: args.cpu,
         ..Default::default()
     };
     let open = OpenOptions {
@@ -315,7 +321,7 @@ async fn run_realtime(
     drop(server);
     let truth = vehicle.truth();
     say(&format!(
-        "done t={:.3}s frames_tx={} frames_rx={} lost={} max_late_us={:.0} late_frames={} fifo={} fell={}",
+        "done t={:.3}s frames_tx={} frames_rx={} lost={} max_late_us={:.0} late_frames={} fifo={} cpu={} fell={}",
         truth.t,
         report.frames_tx,
         report.frames_rx,
@@ -323,6 +329,7 @@ async fn run_realtime(
         report.max_late_us,
         report.late_frames,
         report.fifo,
+        report.cpu.map_or("-".to_string(), |c| c.to_string()),
         truth.fallen
     ));
     Ok(())

@@ -92,6 +92,8 @@ pub struct RealtimeReport {
     pub truth_rows: u64,
     /// Whether the timing thread ran with SCHED_FIFO.
     pub fifo: bool,
+    /// The CPU the timing thread was pinned to (None: not asked, or refused).
+    pub cpu: Option<usize>,
 }
 
 /// Runs `vehicle` on `bus` in real time until `options.duration` or `options.stop`.
@@ -125,7 +127,10 @@ fn run_blocking<B: CanBus>(
     }
     if let Some(cpu) = options.cpu {
         match wipcar_drivers::rt::pin_to_cpu(cpu) {
-            Ok(()) => tracing::info!(cpu, "sim-ecu timing thread pinned"),
+            Ok(()) => {
+                report.cpu = Some(cpu);
+                tracing::info!(cpu, "sim-ecu timing thread pinned");
+            }
             Err(e) => tracing::warn!(cpu, %e, "sim-ecu timing thread: pinning refused"),
         }
     }

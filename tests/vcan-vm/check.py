@@ -157,6 +157,17 @@ def check_bench(root: Path, res: Path, out: list[str]) -> str:
         f"overruns={s.get('timing', {}).get('overruns')}"
     )
     problems = []
+    # The vehicle process's closing line (frames, lateness of its slots, SCHED_FIFO, CPU), kept
+    # by the demo in sim/stdout.txt; the guest pins it to vCPU 0 (demo --sim-cpu 0), so each
+    # sender stays on one CPU and vcan keeps its frames in order (docs/vcan-vm.md).
+    sim_out = d / "gateway" / "sim" / "stdout.txt"
+    done = [l for l in sim_out.read_text().splitlines() if l.startswith("done t=")] if sim_out.is_file() else []
+    if done:
+        out.append(f"bench vehicle (wipcar-sim-ecu): {done[-1]}")
+        if " cpu=0 " not in done[-1]:
+            problems.append(f"the vehicle's timing thread was not pinned to vCPU 0: {done[-1]}")
+    else:
+        problems.append(f"no closing line of the vehicle in {sim_out}")
     if fell:
         problems.append("the vehicle fell")
     if not hr < BOUND_HEADING_RMS:
