@@ -261,10 +261,15 @@ impl ControlCore {
         self.inputs.on_frame(frame, at, href) == FrameKind::Trigger
     }
 
-    /// When the fallback timer must run a cycle if no trigger frame came (None before the
-    /// first cycle: the driver starts with `start`).
+    /// When the timer must run a cycle if no trigger frame came (None before the first cycle:
+    /// the driver starts with `start`): the periodic fallback deadline, or earlier, the instant
+    /// a node that was fresh at the last cycle times out (so the supervisor sees the timeout
+    /// when it happens, not up to a period later).
     pub fn deadline(&self) -> Option<Duration> {
-        self.next_deadline
+        match (self.next_deadline, self.inputs.next_expiry()) {
+            (Some(d), Some(e)) => Some(d.min(e)),
+            (d, _) => d,
+        }
     }
 
     /// Starts the deadline chain at `t` (the first fallback cycle is due one period plus the
@@ -485,13 +490,19 @@ impl ControlCore {
         self.next_deadline = Some(match trigger_at {
             Some(a) => a + self.period + self.slack,
             None => {
-                // Absolute deadlines: the next one counts from the one just served, not from
-                // now (no drift); deadlines already missed by more than a period are skipped.
-                let mut next = self.next_deadline.unwrap_or(now) + self.period;
-                while next <= now {
-                    next += self.period;
+                let served = self.next_deadline.unwrap_or(now);
+                if now < served {
+                    // A timeout's cycle, ahead of the periodic deadline: that one stays due.
+                    served
+                } else {
+                    // Absolute deadlines: the next one counts from the one just served, not
+                    // from now (no drift); deadlines missed by more than a period are skipped.
+                    let mut next = served + self.period;
+                    while next <= now {
+                        next += self.period;
+                    }
+                    next
                 }
-                next
             }
         });
 

@@ -184,6 +184,10 @@ pub struct InputCounters {
     pub timeouts: u64,
 }
 
+/// A message is stale once more than its timeout has passed since its last accepted frame
+/// (strictly more): its expiry instant is that plus this.
+const STALE_AFTER: Duration = Duration::from_micros(1);
+
 /// Freshness of one received message at `now`, from its node's latest value and E2E health.
 /// `last_any` is the arrival of its last frame of any kind; `was_stale` counts a transition to
 /// stale once.
@@ -267,6 +271,7 @@ pub struct Inputs {
     frames_rx: u64,
     foreign: u64,
     timeouts: u64,
+    next_expiry: Option<Duration>,
 }
 
 impl Inputs {
@@ -326,6 +331,7 @@ impl Inputs {
             frames_rx: 0,
             foreign: 0,
             timeouts: 0,
+            next_expiry: None,
         })
     }
 
@@ -421,26 +427,37 @@ impl Inputs {
         let ws_l = [self.wheels[0].status(now), self.wheels[1].status(now)];
         let ped_l = self.pedals.pedals(now);
         let mut timeouts = self.timeouts;
-        let imu = worse(
-            freshness(
-                received_at(tilt),
-                self.tilt_t.last_any,
-                &self.imu.tilt_health(),
-                now,
-                imu_to,
-                &mut self.tilt_t.was_stale,
-                &mut timeouts,
-            ),
-            freshness(
-                received_at(yaw),
-                self.yaw_t.last_any,
-                &self.imu.yaw_health(),
-                now,
-                imu_to,
-                &mut self.yaw_t.was_stale,
-                &mut timeouts,
-            ),
+        // The earliest instant a message fresh now goes stale, if no frame of it comes.
+        let mut expiry: Option<Duration> = None;
+        let mut expires = |f: Freshness, last_ok: Option<Duration>, timeout: Duration| {
+            if f == Freshness::Fresh
+                && let Some(t) = last_ok
+            {
+                let e = t + timeout + STALE_AFTER;
+                expiry = Some(expiry.map_or(e, |x| x.min(e)));
+            }
+        };
+        let tilt_f = freshness(
+            received_at(tilt),
+            self.tilt_t.last_any,
+            &self.imu.tilt_health(),
+            now,
+            imu_to,
+            &mut self.tilt_t.was_stale,
+            &mut timeouts,
         );
+        expires(tilt_f, received_at(tilt), imu_to);
+        let yaw_f = freshness(
+            received_at(yaw),
+            self.yaw_t.last_any,
+            &self.imu.yaw_health(),
+            now,
+            imu_to,
+            &mut self.yaw_t.was_stale,
+            &mut timeouts,
+        );
+        expires(yaw_f, received_at(yaw), imu_to);
+        let imu = worse(tilt_f, yaw_f);
         let mut wheel_f = [Freshness::Missing; 2];
         for side in 0..2 {
             wheel_f[side] = freshness(
@@ -452,6 +469,7 @@ impl Inputs {
                 &mut self.wheel_t[side].was_stale,
                 &mut timeouts,
             );
+            expires(wheel_f[side], received_at(ws_l[side]), wheel_to);
         }
         let mut ped = freshness(
             received_at(ped_l),
@@ -462,6 +480,8 @@ impl Inputs {
             &mut self.pedal_t.was_stale,
             &mut timeouts,
         );
+        expires(ped, received_at(ped_l), ped_to);
+        self.next_expiry = expiry;
         self.timeouts = timeouts;
 
         use wipcar_drivers::nodes::ImuStatus;
@@ -537,6 +557,14 @@ impl Inputs {
             long_accel: tilt.map_or(0.0, |l| l.value.long_accel),
             imu_age: tilt.map(|l| l.age),
         }
+    }
+
+    /// The earliest instant at which a message that was fresh at the last [`Inputs::snapshot`]
+    /// goes stale if no newer frame of it comes (its last accepted frame + its timeout + 1 us),
+    /// so a cycle can run right then and see the timeout, rather than up to a period later.
+    /// None when no message is fresh.
+    pub fn next_expiry(&self) -> Option<Duration> {
+        self.next_expiry
     }
 
     /// Counters so far.

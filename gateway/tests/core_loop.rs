@@ -131,3 +131,85 @@ fn imu_frames_trigger_and_no_cycle_allocates() {
     assert_eq!(core.state().name(), "armed");
     assert_eq!(allocations, 0, "heap allocations in 500 cycles");
 }
+
+#[test]
+fn an_imu_silence_is_seen_when_its_timeout_expires_and_the_deadline_chain_keeps_its_phase() {
+    // Virtual time: the vehicle and the core stepped to the earlier of the vehicle's next frame
+    // and the core's deadline. From 1 s on the IMU is silent (its frames are dropped).
+    use wipcar_sim_ecu::scenario::Node;
+    let (mut core, mut vehicle) = setup();
+    let period = ms(2);
+    let timeout = ms(10); // the demo's IMU timeout
+    let cut = ms(1000);
+    let mut out = Vec::with_capacity(64);
+    let mut cmds: Vec<(CanFrame, Duration)> = Vec::with_capacity(64);
+    let mut last_imu = Duration::ZERO;
+    let mut timer_cycles: Vec<(Duration, &'static str)> = Vec::new();
+    core.start(ms(0));
+    let mut t = Duration::ZERO;
+    while t < ms(1030) {
+        t = vehicle.next_due().min(core.deadline().unwrap());
+        for (f, at) in cmds.drain(..) {
+            vehicle.receive(&f, at);
+        }
+        out.clear();
+        vehicle.advance_to(t, &mut out).unwrap();
+        let mut ran = false;
+        for e in &out {
+            if e.node == Node::Imu && e.at >= cut {
+                continue;
+            }
+            if e.node == Node::Imu {
+                last_imu = last_imu.max(e.at);
+            }
+            if core.on_frame(&e.frame, e.at) {
+                core.cycle(e.at, Some(e.at), &mut |f| {
+                    cmds.push((f, e.at));
+                    true
+                });
+                ran = true;
+            }
+        }
+        if !ran && core.deadline().is_some_and(|d| d <= t) {
+            let r = core.cycle(t, None, &mut |f| {
+                cmds.push((f, t));
+                true
+            });
+            timer_cycles.push((t, r.decision.state.name()));
+        }
+    }
+    assert!(last_imu < cut && last_imu >= cut - period, "{last_imu:?}");
+    // Before the silence every cycle was an IMU frame's: the timeouts' deadlines lie beyond
+    // the periodic fallback, which each IMU frame pushes on.
+    assert!(
+        timer_cycles.iter().all(|(at, _)| *at > last_imu),
+        "{timer_cycles:?}"
+    );
+    let after: Vec<Duration> = timer_cycles.iter().map(|(at, _)| *at - last_imu).collect();
+    let detect = timer_cycles
+        .iter()
+        .position(|(_, state)| *state == "fault")
+        .unwrap_or_else(|| panic!("no fault: {timer_cycles:?}"));
+    // The cycle that sees the timeout runs at the timeout itself (+1 us: stale is strictly
+    // later than the timeout), not at the next periodic deadline up to a period later.
+    assert_eq!(
+        after[detect],
+        timeout + Duration::from_micros(1),
+        "{after:?}"
+    );
+    // The periodic fallback ran before it, every period from period + slack, and goes on with
+    // the same phase after it (the timeout's cycle did not shift the chain).
+    let periodic: Vec<Duration> = after
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != detect)
+        .map(|(_, d)| *d)
+        .take(8)
+        .collect();
+    let expect: Vec<Duration> = (0..8u32).map(|k| ms(3) + period * k).collect();
+    assert_eq!(periodic, expect, "{after:?}");
+    assert!(
+        timer_cycles[..detect].iter().all(|(_, s)| *s == "armed"),
+        "{timer_cycles:?}"
+    );
+}
