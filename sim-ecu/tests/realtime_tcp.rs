@@ -206,29 +206,30 @@ async fn the_run_ends_when_the_client_leaves_or_never_enables_a_motor() {
     assert!(status.success(), "{status:?}");
 }
 
+/// Runs the binary with `args` until it ends by itself, joined by a client that reads its
+/// first frame; returns its closing `done` line.
+async fn done_line(args: &[&str]) -> String {
+    let (mut child, mut stdout, client) = start(args).await;
+    tokio::time::timeout(Duration::from_secs(5), client.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    let status = wait_exit(&mut child, Duration::from_secs(10));
+    assert!(status.success(), "{status:?}");
+    let mut rest = String::new();
+    while stdout.read_line(&mut rest).unwrap() > 0 {}
+    rest.lines()
+        .find(|l| l.starts_with("done t="))
+        .unwrap_or_else(|| panic!("no done line: {rest:?}"))
+        .to_string()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cpu_pins_the_timing_thread_and_a_missing_cpu_is_only_a_warning() {
     // --cpu 0: the closing line says the timing thread ran pinned to CPU 0.
-    let (mut child, mut stdout, client) = start(&["--duration", "0.3", "--cpu", "0"]).await;
-    tokio::time::timeout(Duration::from_secs(5), client.recv())
-        .await
-        .unwrap()
-        .unwrap();
-    let status = wait_exit(&mut child, Duration::from_secs(10));
-    assert!(status.success(), "{status:?}");
-    let mut rest = String::new();
-    while stdout.read_line(&mut rest).unwrap() > 0 {}
-    assert!(rest.contains(" cpu=0 "), "{rest:?}");
-    drop(client);
+    let done = done_line(&["--duration", "0.3", "--cpu", "0"]).await;
+    assert!(done.contains(" cpu=0 "), "{done}");
     // A CPU this machine does not have: refused (a warning), the run goes on unpinned.
-    let (mut child, mut stdout, client) = start(&["--duration", "0.3", "--cpu", "1000"]).await;
-    tokio::time::timeout(Duration::from_secs(5), client.recv())
-        .await
-        .unwrap()
-        .unwrap();
-    let status = wait_exit(&mut child, Duration::from_secs(10));
-    assert!(status.success(), "{status:?}");
-    let mut rest = String::new();
-    while stdout.read_line(&mut rest).unwrap() > 0 {}
-    assert!(rest.contains(" cpu=- "), "{rest:?}");
+    let done = done_line(&["--duration", "0.3", "--cpu", "1000"]).await;
+    assert!(done.contains(" cpu=- "), "{done}");
 }
