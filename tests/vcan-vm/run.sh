@@ -256,6 +256,10 @@ if [ -n "$GUEST_TESTS" ]; then
     TIMEOUT=30
     for t in $GUEST_TESTS; do TIMEOUT=$(( TIMEOUT + $(sh "$HERE/guest/tests/$t.sh" --budget) + 10 )); done
   fi
+  # The release build and the initramfs leave hundreds of MiB of dirty pages; their writeback
+  # during the real-time parts would compete with QEMU for the host's I/O and CPU. Flush first.
+  stamp "sync (write back the build's files before the real-time parts)"
+  sync
   stamp "booting the guest (qemu-system-x86_64 -accel tcg, timeout ${TIMEOUT}s)"
   boot_start=$(date +%s)
   set +e
