@@ -44,6 +44,16 @@ pub fn pin_to_cpu(cpu: usize) -> io::Result<()> {
     sched_setaffinity(Pid::from_raw(0), &set).map_err(io::Error::from)
 }
 
+/// The CPUs the calling thread may run on (its affinity mask), in order.
+pub fn allowed_cpus() -> io::Result<Vec<usize>> {
+    use nix::sched::{CpuSet, sched_getaffinity};
+    use nix::unistd::Pid;
+    let set = sched_getaffinity(Pid::from_raw(0)).map_err(io::Error::from)?;
+    Ok((0..CpuSet::count())
+        .filter(|&c| set.is_set(c).unwrap_or(false))
+        .collect())
+}
+
 /// Timer slack of the calling thread, in nanoseconds. Linux's default of 50 us lets a sleep
 /// end up to that much late, so timers can be grouped; a thread that must wake on time (a
 /// control loop's deadline, a simulated ECU's send slot) sets it to 1 us.
@@ -77,9 +87,17 @@ mod tests {
     }
 
     #[test]
-    fn pinning_to_cpu_0_works_and_a_missing_cpu_is_refused() {
+    fn pinning_to_an_allowed_cpu_works_and_a_missing_cpu_is_refused() {
         std::thread::spawn(|| {
-            pin_to_cpu(0).unwrap();
+            let cpus = allowed_cpus().unwrap();
+            assert!(!cpus.is_empty(), "a running thread has a CPU");
+            let last = *cpus.last().unwrap();
+            pin_to_cpu(last).unwrap();
+            assert_eq!(
+                allowed_cpus().unwrap(),
+                vec![last],
+                "the mask is that one CPU"
+            );
             let e = pin_to_cpu(100_000).expect_err("no such CPU");
             assert_eq!(e.kind(), io::ErrorKind::InvalidInput, "{e}");
         })

@@ -427,7 +427,8 @@ impl Inputs {
         let ws_l = [self.wheels[0].status(now), self.wheels[1].status(now)];
         let ped_l = self.pedals.pedals(now);
         let mut timeouts = self.timeouts;
-        // The earliest instant a message fresh now goes stale, if no frame of it comes.
+        // The earliest instant an IMU or wheel message fresh now goes stale, if no frame of it
+        // comes: its timeout is a fault while armed, so the cycle then only turns torque off.
         let mut expiry: Option<Duration> = None;
         let mut expires = |f: Freshness, last_ok: Option<Duration>, timeout: Duration| {
             if f == Freshness::Fresh
@@ -480,7 +481,8 @@ impl Inputs {
             &mut self.pedal_t.was_stale,
             &mut timeouts,
         );
-        expires(ped, received_at(ped_l), ped_to);
+        // (Not the pedals: their loss while armed only ramps the speed reference to zero, so a
+        // cycle at their timeout would be an extra control step; the next cycle sees it.)
         self.next_expiry = expiry;
         self.timeouts = timeouts;
 
@@ -559,10 +561,12 @@ impl Inputs {
         }
     }
 
-    /// The earliest instant at which a message that was fresh at the last [`Inputs::snapshot`]
-    /// goes stale if no newer frame of it comes (its last accepted frame + its timeout + 1 us),
-    /// so a cycle can run right then and see the timeout, rather than up to a period later.
-    /// None when no message is fresh.
+    /// The earliest instant at which an IMU or wheel message that was fresh at the last
+    /// [`Inputs::snapshot`] goes stale if no newer frame of it comes (its last accepted frame +
+    /// its timeout + 1 us), so a cycle can run right then and see the timeout, rather than up to
+    /// a period later. None when none is fresh. (Computed at the snapshot: a frame that comes
+    /// after it moves the real instant later, and a cycle at the old one finds the node fresh
+    /// and changes nothing. The pedals are left out: their loss is not a fault.)
     pub fn next_expiry(&self) -> Option<Duration> {
         self.next_expiry
     }

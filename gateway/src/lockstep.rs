@@ -2,10 +2,11 @@
 //! in-process bus with a [`VirtualClock`] (no tokio, no timers, no races: the same scenario and
 //! seed give the same frames, bit for bit).
 //!
-//! Each step goes to the earlier of the vehicle's next due frame and the gateway's fallback
-//! deadline. The vehicle sends what is due (the clock set to each frame's due time); the gateway
-//! reads its frames, and each accepted IMU_TILT frame runs a cycle stamped with that frame's
-//! time; when the deadline comes first, the clock is set to it and the fallback cycle runs.
+//! Each step goes to the earlier of the vehicle's next due frame and the gateway's deadline (the
+//! periodic fallback, or an IMU or wheel timeout's instant, [`ControlCore::deadline`]). The
+//! vehicle sends what is due (the clock set to each frame's due time); the gateway reads its
+//! frames, and each accepted IMU_TILT frame runs a cycle stamped with that frame's time; when the
+//! deadline comes first, the clock is set to it and that cycle runs.
 //! A recorder handle on the same bus writes can.log.
 
 use std::io::Write;

@@ -914,6 +914,50 @@ fn merge_truth(rows: &mut [CycleRow], truth: &[(f64, Truth)]) {
     }
 }
 
+/// The simulated vehicle's process, started by a two-process demo. Dropped while it still runs
+/// (an error on the way), it is stopped: SIGTERM, then SIGKILL after a second.
+struct SimProcess(std::process::Child);
+
+impl SimProcess {
+    /// Waits up to `within` for it to end by itself.
+    fn wait_for(&mut self, within: Duration) -> std::io::Result<Option<std::process::ExitStatus>> {
+        let t0 = std::time::Instant::now();
+        loop {
+            if let Some(st) = self.0.try_wait()? {
+                return Ok(Some(st));
+            }
+            if t0.elapsed() >= within {
+                return Ok(None);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// SIGTERM (it stops within one slot, flushes its logs, prints its `done` line), and SIGKILL
+    /// if it has not ended after `grace`. The exit status, if it ended.
+    fn stop(&mut self, grace: Duration) -> Option<std::process::ExitStatus> {
+        use nix::sys::signal::{Signal, kill};
+        if let Ok(pid) = i32::try_from(self.0.id()) {
+            let _ = kill(nix::unistd::Pid::from_raw(pid), Signal::SIGTERM);
+        }
+        match self.wait_for(grace) {
+            Ok(Some(st)) => Some(st),
+            _ => {
+                let _ = self.0.kill();
+                self.0.wait().ok()
+            }
+        }
+    }
+}
+
+impl Drop for SimProcess {
+    fn drop(&mut self) {
+        if matches!(self.0.try_wait(), Ok(None)) {
+            self.stop(Duration::from_secs(1));
+        }
+    }
+}
+
 fn sim_binary() -> PathBuf {
     let exe = std::env::current_exe().ok();
     if let Some(dir) = exe.as_ref().and_then(|e| e.parent()) {
@@ -943,6 +987,8 @@ fn demo_realtime(
     let sim_dir = a.out.join("sim");
     std::fs::create_dir_all(&sim_dir)?;
     let truth_path = sim_dir.join("truth.csv");
+    // Written by a two-process run only: none left from an earlier run into the same --out.
+    let _ = std::fs::remove_file(sim_dir.join("stdout.txt"));
     let addr: BusAddr = a.bus.parse().map_err(|e| anyhow!("--bus: {e}"))?;
     let mut child = None;
     let mut sim_stdout_copy = None;
@@ -1013,7 +1059,7 @@ fn demo_realtime(
                 .realtime
                 .fifo_priority
                 .map(|p| p.saturating_sub(1).max(1));
-            let mut ch = std::thread::spawn(move || {
+            let spawned = std::thread::spawn(move || {
                 if let Some(p) = prio {
                     let _ = wipcar_drivers::rt::set_fifo(p);
                 }
@@ -1022,6 +1068,9 @@ fn demo_realtime(
             .join()
             .map_err(|_| anyhow!("spawning wipcar-sim-ecu panicked"))?
             .with_context(|| format!("--bus {}: cannot start {}", a.bus, sim_binary().display()))?;
+            // From here on an early return (an error below) stops the vehicle too.
+            let ch = child.insert(SimProcess(spawned));
+            let ch = &mut ch.0;
             // The simulator's standard output goes to sim/stdout.txt (its `listening` line over
             // TCP, and its closing `done` line: frames, lateness, SCHED_FIFO, CPU), drained by a
             // thread so it never writes into a full pipe.
@@ -1052,7 +1101,6 @@ fn demo_realtime(
                     .to_string(),
                 _ => sim_bus.clone(),
             };
-            child = Some(ch);
             let b = open_bus_blocking(&rt, &gw_addr, clock.clone())?;
             Arc::new(b)
         }
@@ -1084,21 +1132,16 @@ fn demo_realtime(
             .map_err(|e| anyhow!("simulated vehicle: {e}"))?
             .map_err(|e| anyhow!("simulated vehicle: {e}"))?;
     }
-    if let Some(mut ch) = child {
+    if let Some(mut sim) = child.take() {
         // The simulator ends by itself shortly after the gateway (its duration is 0.5 s
-        // longer); one still held on its stand (never armed) is stopped.
-        let t0 = std::time::Instant::now();
-        let status = loop {
-            if let Some(st) = ch.try_wait()? {
-                break Some(st);
-            }
-            if t0.elapsed() > Duration::from_secs(5) {
-                let _ = ch.kill();
-                let _ = ch.wait();
+        // longer); one still held on its stand (never armed) is stopped, with SIGTERM first so
+        // it flushes its logs and prints its closing line.
+        let status = match sim.wait_for(Duration::from_secs(5))? {
+            Some(st) => Some(st),
+            None => {
                 tracing::warn!("wipcar-sim-ecu did not end by itself: stopped");
-                break None;
+                sim.stop(Duration::from_secs(2))
             }
-            std::thread::sleep(Duration::from_millis(20));
         };
         if status.is_some_and(|s| !s.success()) {
             tracing::warn!(?status, "wipcar-sim-ecu exited with an error");

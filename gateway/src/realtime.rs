@@ -87,21 +87,27 @@ pub fn hold_cpu_latency(cfg: &RealtimeConfig) -> Result<Option<CpuLatencyGuard>,
     Ok(Some(CpuLatencyGuard { _file: file, us }))
 }
 
-/// Applies priority and pinning to the calling thread (the control thread) when configured,
-/// and always a 1 us timer slack, so a deadline wake-up is not up to 50 us late.
-pub fn setup_control_thread(cfg: &RealtimeConfig) -> Result<(), RealtimeError> {
+/// Applies pinning and priority to the calling thread (the control thread) when configured,
+/// each on its own (a refused pin still leaves SCHED_FIFO, and the other way round), and always
+/// a 1 us timer slack, so a deadline wake-up is not up to 50 us late. Returns what was refused.
+pub fn setup_control_thread(cfg: &RealtimeConfig) -> Vec<RealtimeError> {
+    let mut refused = Vec::new();
     if let Err(e) = wipcar_drivers::rt::set_timer_slack(1_000) {
         tracing::debug!(error = %e, "control thread keeps the default timer slack");
     }
     if let Some(cpu) = cfg.cpu {
-        wipcar_drivers::rt::pin_to_cpu(cpu).map_err(|err| RealtimeError::Pin { cpu, err })?;
-        tracing::info!(cpu, "control thread pinned");
+        match wipcar_drivers::rt::pin_to_cpu(cpu) {
+            Ok(()) => tracing::info!(cpu, "control thread pinned"),
+            Err(err) => refused.push(RealtimeError::Pin { cpu, err }),
+        }
     }
     if let Some(prio) = cfg.fifo_priority {
-        wipcar_drivers::rt::set_fifo(prio).map_err(|err| RealtimeError::Fifo { prio, err })?;
-        tracing::info!(prio, "control thread SCHED_FIFO");
+        match wipcar_drivers::rt::set_fifo(prio) {
+            Ok(()) => tracing::info!(prio, "control thread SCHED_FIFO"),
+            Err(err) => refused.push(RealtimeError::Fifo { prio, err }),
+        }
     }
-    Ok(())
+    refused
 }
 
 #[cfg(test)]
@@ -112,7 +118,7 @@ mod tests {
     fn nothing_configured_is_a_no_op() {
         let cfg = RealtimeConfig::default();
         assert!(lock_memory(&cfg).is_ok());
-        assert!(setup_control_thread(&cfg).is_ok());
+        assert!(setup_control_thread(&cfg).is_empty());
     }
 
     #[test]
@@ -135,24 +141,57 @@ mod tests {
     }
 
     #[test]
-    fn pinning_to_a_missing_cpu_names_the_key() {
-        let cfg = RealtimeConfig {
-            cpu: Some(100_000),
-            ..RealtimeConfig::default()
-        };
-        let err = setup_control_thread(&cfg).expect_err("no such CPU");
-        assert!(err.to_string().contains("realtime.cpu"), "{err}");
+    fn pinning_to_a_missing_cpu_names_the_key_and_still_sets_the_priority() {
+        // In its own thread, so the harness thread keeps its scheduling.
+        let h = std::thread::spawn(|| {
+            let refused = setup_control_thread(&RealtimeConfig {
+                cpu: Some(100_000),
+                fifo_priority: Some(1),
+                ..RealtimeConfig::default()
+            });
+            (refused, thread_policy())
+        });
+        let (refused, policy) = h.join().expect("thread");
+        assert!(
+            refused
+                .iter()
+                .any(|e| e.to_string().contains("realtime.cpu")),
+            "{refused:?}"
+        );
+        if refused
+            .iter()
+            .any(|e| matches!(e, RealtimeError::Fifo { .. }))
+        {
+            // Without CAP_SYS_NICE the priority is refused too, and says so.
+            assert_ne!(policy, SCHED_FIFO);
+        } else {
+            assert_eq!(policy, SCHED_FIFO, "a refused pin left SCHED_FIFO unset");
+        }
+    }
+
+    const SCHED_FIFO: u32 = 1;
+
+    /// The calling thread's scheduling policy, field 41 of /proc/thread-self/stat.
+    fn thread_policy() -> u32 {
+        let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("stat");
+        let (_, rest) = stat.rsplit_once(')').expect("comm");
+        // Fields from the 3rd (state) on; policy is the 41st.
+        rest.split_whitespace()
+            .nth(41 - 3)
+            .and_then(|f| f.parse().ok())
+            .expect("policy field")
     }
 
     #[test]
-    fn pinning_to_cpu_0_works() {
+    fn pinning_to_an_allowed_cpu_works() {
         // Run in its own thread so the test harness thread keeps its affinity.
         let h = std::thread::spawn(|| {
+            let cpu = wipcar_drivers::rt::allowed_cpus().expect("affinity")[0];
             setup_control_thread(&RealtimeConfig {
-                cpu: Some(0),
+                cpu: Some(cpu),
                 ..RealtimeConfig::default()
             })
-            .is_ok()
+            .is_empty()
         });
         assert!(h.join().unwrap_or(false));
     }

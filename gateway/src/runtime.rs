@@ -117,8 +117,8 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
     std::thread::Builder::new()
         .name("wipcar-control".into())
         .spawn(move || {
-            if let Err(e) = crate::realtime::setup_control_thread(&opts.realtime) {
-                tracing::warn!(error = %e, "real-time set-up of the control thread failed: normal priority");
+            for e in crate::realtime::setup_control_thread(&opts.realtime) {
+                tracing::warn!(error = %e, "real-time set-up of the control thread: refused, going on without it");
             }
             let period = core.period();
             let start = clock.now();

@@ -18,11 +18,18 @@ fn the_vehicle_process_keeps_its_output_and_gets_the_sim_cpu() {
         "{} is missing: build the workspace (cargo build --workspace) before this test",
         sim.display()
     );
+    let cpu = wipcar_drivers::rt::allowed_cpus().unwrap()[0].to_string();
     let d = dir("twoproc", "sim-cpu");
     let out = d.join("out");
     let res = Command::new(exe())
         .args(["demo", "--bus", "tcp://127.0.0.1:0", "--duration", "1.5"])
-        .args(["--mavlink", "udpout:127.0.0.1:9", "--sim-cpu", "0", "--out"])
+        .args([
+            "--mavlink",
+            "udpout:127.0.0.1:9",
+            "--sim-cpu",
+            &cpu,
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
@@ -41,7 +48,7 @@ fn the_vehicle_process_keeps_its_output_and_gets_the_sim_cpu() {
         .lines()
         .find(|l| l.starts_with("done t="))
         .unwrap_or_else(|| panic!("no done line: {sim_out}"));
-    assert!(done.contains(" cpu=0 "), "{done}");
+    assert!(done.contains(&format!(" cpu={cpu} ")), "{done}");
     assert!(stdout.contains("sim/stdout.txt"), "listed: {stdout}");
     std::fs::remove_dir_all(&d).unwrap();
 }

@@ -226,9 +226,11 @@ async fn done_line(args: &[&str]) -> String {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cpu_pins_the_timing_thread_and_a_missing_cpu_is_only_a_warning() {
-    // --cpu 0: the closing line says the timing thread ran pinned to CPU 0.
-    let done = done_line(&["--duration", "0.3", "--cpu", "0"]).await;
-    assert!(done.contains(" cpu=0 "), "{done}");
+    // --cpu N (the first CPU this test may use): the closing line says the timing thread ran
+    // pinned to it.
+    let cpu = wipcar_drivers::rt::allowed_cpus().unwrap()[0].to_string();
+    let done = done_line(&["--duration", "0.3", "--cpu", &cpu]).await;
+    assert!(done.contains(&format!(" cpu={cpu} ")), "{done}");
     // A CPU this machine does not have: refused (a warning), the run goes on unpinned.
     let done = done_line(&["--duration", "0.3", "--cpu", "1000"]).await;
     assert!(done.contains(" cpu=- "), "{done}");

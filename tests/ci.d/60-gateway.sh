@@ -82,14 +82,15 @@ echo "60-gateway: mavlogdump read $(wc -l < "$OUT/tlog.txt") HEARTBEAT/ATTITUDE 
 # watchdog at 7.2 s, the gateway faulted MOTOR_FAULT_L, the car fell; with 40 ms timeouts 1 of 3
 # runs here still faulted, on a 46 ms stop). This run checks the two-process TCP path (no frame
 # lost, the paper's bounds), not the host's scheduling, so both ends allow 200 ms: the gateway's
-# IMU and wheel timeouts (--config, printed by the demo) and the motors' watchdog (the paper
-# scenario plus `[motors] watchdog_s = 0.2`). The fault tests run with the default timeouts in
+# IMU and wheel timeouts (--config, printed by the demo; the 20 ms pedals 300 ms, as in the vcan
+# VM) and the motors' watchdog (the paper scenario plus `[motors] watchdog_s = 0.2`). The fault tests run with the default timeouts in
 # virtual time, and bench/gateway.sh measures the loop's timing. The largest gap between IMU_TILT
 # frames is printed, so a host stop shows in the log.
 cat > "$OUT/tcp-timeouts.toml" <<'TOML'
 [timeouts]
 imu_ms = 200.0
 wheel_ms = 200.0
+pedals_ms = 300.0
 TOML
 { cat scenarios/paper.toml; printf '\n[motors]\nwatchdog_s = 0.2\n'; } > "$OUT/paper-tcp.toml"
 "$GW" demo --bus tcp://127.0.0.1:0 --duration 20 --scenario "$OUT/paper-tcp.toml" \

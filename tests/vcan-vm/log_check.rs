@@ -11,8 +11,8 @@
 //! frame, an id not in the DBC (unless ignored), a decode error, a wrong CRC, a repeated counter,
 //! or, unless `--allow-sequence-gaps` (a fault scenario that silences a node), a counter jump.
 //! A counter jump names the two counters, and the log's own order is checked too: candump
-//! writes each frame's kernel receive timestamp, so a line stamped earlier than the line before
-//! it is a frame the kernel delivered out of order (on vcan each frame is queued on the CPU that
+//! writes each frame's kernel receive timestamp, so a line stamped earlier than a line above it
+//! is a frame the kernel delivered out of order (on vcan each frame is queued on the CPU that
 //! sent it, so a sender that moves between CPUs can overtake itself); those lines are counted
 //! and named, and a jump on such a line says so.
 
