@@ -1,9 +1,9 @@
 //! Real-time set-up of the calling thread, shared by the gateway's control thread and the
 //! simulated vehicle's timing thread: SCHED_FIFO priority, CPU pinning and timer slack.
 //!
-//! Every call acts on the calling thread only and returns the OS error on refusal, so the
-//! caller decides whether that is fatal (the gateway: configured means required) or best
-//! effort (the simulated vehicle).
+//! Every call acts on the calling thread only and returns the OS error on refusal; both users
+//! go on without what was refused and say so (the gateway logs a warning per refusal, the
+//! simulated vehicle also reports it in its closing line).
 
 use std::io;
 
@@ -32,6 +32,29 @@ fn sched_fifo(prio: u8) -> io::Result<()> {
         Ok(())
     } else {
         Err(io::Error::last_os_error())
+    }
+}
+
+/// What [`setup_realtime_thread`] asked for and how each request went (None: not asked).
+#[derive(Debug)]
+pub struct ThreadSetup {
+    /// Setting the 1 us timer slack.
+    pub slack: io::Result<()>,
+    /// The CPU asked for, and the pinning's result.
+    pub pin: Option<(usize, io::Result<()>)>,
+    /// The SCHED_FIFO priority asked for, and its result.
+    pub fifo: Option<(u8, io::Result<()>)>,
+}
+
+/// The set-up of a thread that must wake on time (a control loop, a simulated ECU's send
+/// slots): a 1 us timer slack (a deadline wake-up is then not up to Linux's default 50 us
+/// late), pinning to `cpu` and SCHED_FIFO at `fifo`, each applied on its own (a refused
+/// pin still leaves the priority, and the other way round).
+pub fn setup_realtime_thread(cpu: Option<usize>, fifo: Option<u8>) -> ThreadSetup {
+    ThreadSetup {
+        slack: set_timer_slack(1_000),
+        pin: cpu.map(|c| (c, pin_to_cpu(c))),
+        fifo: fifo.map(|p| (p, set_fifo(p))),
     }
 }
 

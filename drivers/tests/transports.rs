@@ -122,6 +122,13 @@ async fn server() -> (InprocBus, SocketcandServer, u16) {
     (bus, server, port)
 }
 
+/// A socketcand client of the server on `port`, bus can0, on a real clock.
+async fn client(port: u16) -> SocketcandClient {
+    SocketcandClient::connect("127.0.0.1", port, "can0", MonotonicClock::shared())
+        .await
+        .unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tcp_carries_100k_frames_between_two_clients() {
     let (_bus, server, port) = server().await;
@@ -262,9 +269,7 @@ async fn server_speaks_the_protocol_and_survives_garbage() {
     drop(s);
 
     // the server still serves
-    let c = SocketcandClient::connect("127.0.0.1", port, "can0", MonotonicClock::shared())
-        .await
-        .unwrap();
+    let c = client(port).await;
     local
         .send(CanFrame::new(CanId::Standard(1), &[9]).unwrap())
         .await
@@ -276,9 +281,7 @@ async fn server_speaks_the_protocol_and_survives_garbage() {
 #[tokio::test]
 async fn client_reports_a_lost_server_as_closed_and_bus_off() {
     let (bus, server, port) = server().await;
-    let c = SocketcandClient::connect("127.0.0.1", port, "can0", MonotonicClock::shared())
-        .await
-        .unwrap();
+    let c = client(port).await;
     let local = bus.handle();
     local
         .send(CanFrame::new(CanId::Standard(5), &[5]).unwrap())
@@ -503,14 +506,7 @@ fn tcp_recv_timeout_blocks_wakes_and_shares_the_queue_and_sees_a_lost_server() {
         .build()
         .unwrap();
     let (bus, server, port) = rt.block_on(server());
-    let c = rt
-        .block_on(SocketcandClient::connect(
-            "127.0.0.1",
-            port,
-            "can0",
-            MonotonicClock::shared(),
-        ))
-        .unwrap();
+    let c = rt.block_on(client(port));
     let local = bus.handle();
     blocking_receive_contract(Arc::new(move |f| local.try_send(f).unwrap()), &c);
     // The server goes away while the client is blocked: the wait ends with Closed, not a hang.
@@ -595,9 +591,7 @@ fn inproc_burst_arrives_whole_in_order_filtered_and_counted() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tcp_burst_is_sent_frame_by_frame_and_a_closed_link_says_how_far_it_got() {
     let (bus, server, port) = server().await;
-    let c = SocketcandClient::connect("127.0.0.1", port, "can0", MonotonicClock::shared())
-        .await
-        .unwrap();
+    let c = client(port).await;
     let local = bus.handle();
     let burst: Vec<CanFrame> = (0..5u32).map(numbered).collect();
     c.try_send_burst(&burst).unwrap();

@@ -188,42 +188,12 @@ pub struct InputCounters {
 /// (strictly more): its expiry instant is that plus this.
 const STALE_AFTER: Duration = Duration::from_micros(1);
 
-/// Freshness of one received message at `now`, from its node's latest value and E2E health.
-/// `last_any` is the arrival of its last frame of any kind; `was_stale` counts a transition to
-/// stale once.
-fn freshness(
-    last_ok: Option<Duration>,
-    last_any: Option<Duration>,
-    health: &MessageHealth,
-    now: Duration,
-    timeout: Duration,
-    was_stale: &mut bool,
-    timeouts: &mut u64,
-) -> Freshness {
-    let e2e_errors = health.e2e_errors();
-    let f = match last_ok {
-        None if last_any.is_some() && e2e_errors > 0 => Freshness::E2eInvalid,
-        None => Freshness::Missing,
-        Some(t) => {
-            let frames_coming = last_any.is_some_and(|a| now.saturating_sub(a) <= timeout);
-            if health.state == E2eState::Invalid && frames_coming && e2e_errors > 0 {
-                Freshness::E2eInvalid
-            } else if now.saturating_sub(t) > timeout {
-                Freshness::Stale
-            } else if health.state == E2eState::Invalid {
-                // Timed out and restarting: not trusted until Init/Valid again.
-                Freshness::Stale
-            } else {
-                Freshness::Fresh
-            }
-        }
-    };
-    let stale = matches!(f, Freshness::Stale | Freshness::E2eInvalid);
-    if stale && !*was_stale {
-        *timeouts += 1;
-    }
-    *was_stale = stale;
-    f
+/// A message's expiry instant (when it goes stale if no newer frame of it comes), while it is
+/// fresh.
+fn expiry_of(f: Freshness, last_ok: Option<Duration>, timeout: Duration) -> Option<Duration> {
+    last_ok
+        .filter(|_| f == Freshness::Fresh)
+        .map(|t| t + timeout + STALE_AFTER)
 }
 
 fn received_at<T>(l: Option<Latest<T>>) -> Option<Duration> {
@@ -240,6 +210,44 @@ struct Track {
 }
 
 impl Track {
+    /// Freshness of the message at `now`, from its node's latest value (`last_ok`) and E2E
+    /// health; counts a transition to stale once in `timeouts`.
+    fn judge(
+        &mut self,
+        last_ok: Option<Duration>,
+        health: &MessageHealth,
+        now: Duration,
+        timeout: Duration,
+        timeouts: &mut u64,
+    ) -> Freshness {
+        let e2e_errors = health.e2e_errors();
+        let f = match last_ok {
+            None if self.last_any.is_some() && e2e_errors > 0 => Freshness::E2eInvalid,
+            None => Freshness::Missing,
+            Some(t) => {
+                let frames_coming = self
+                    .last_any
+                    .is_some_and(|a| now.saturating_sub(a) <= timeout);
+                if health.state == E2eState::Invalid && frames_coming && e2e_errors > 0 {
+                    Freshness::E2eInvalid
+                } else if now.saturating_sub(t) > timeout {
+                    Freshness::Stale
+                } else if health.state == E2eState::Invalid {
+                    // Timed out and restarting: not trusted until Init/Valid again.
+                    Freshness::Stale
+                } else {
+                    Freshness::Fresh
+                }
+            }
+        };
+        let stale = matches!(f, Freshness::Stale | Freshness::E2eInvalid);
+        if stale && !self.was_stale {
+            *timeouts += 1;
+        }
+        self.was_stale = stale;
+        f
+    }
+
     /// A frame of this message arrived; true when the node took a new value from it.
     fn seen(&mut self, at: Duration, health: &MessageHealth) -> bool {
         self.last_any = Some(at);
@@ -426,65 +434,52 @@ impl Inputs {
         let yaw = self.imu.yaw(now);
         let ws_l = [self.wheels[0].status(now), self.wheels[1].status(now)];
         let ped_l = self.pedals.pedals(now);
-        let mut timeouts = self.timeouts;
-        // The earliest instant an IMU or wheel message fresh now goes stale, if no frame of it
-        // comes: its timeout is a fault while armed, so the cycle then only turns torque off.
-        let mut expiry: Option<Duration> = None;
-        let mut expires = |f: Freshness, last_ok: Option<Duration>, timeout: Duration| {
-            if f == Freshness::Fresh
-                && let Some(t) = last_ok
-            {
-                let e = t + timeout + STALE_AFTER;
-                expiry = Some(expiry.map_or(e, |x| x.min(e)));
-            }
-        };
-        let tilt_f = freshness(
-            received_at(tilt),
-            self.tilt_t.last_any,
+        let tilt_ok = received_at(tilt);
+        let tilt_f = self.tilt_t.judge(
+            tilt_ok,
             &self.imu.tilt_health(),
             now,
             imu_to,
-            &mut self.tilt_t.was_stale,
-            &mut timeouts,
+            &mut self.timeouts,
         );
-        expires(tilt_f, received_at(tilt), imu_to);
-        let yaw_f = freshness(
-            received_at(yaw),
-            self.yaw_t.last_any,
+        let yaw_ok = received_at(yaw);
+        let yaw_f = self.yaw_t.judge(
+            yaw_ok,
             &self.imu.yaw_health(),
             now,
             imu_to,
-            &mut self.yaw_t.was_stale,
-            &mut timeouts,
+            &mut self.timeouts,
         );
-        expires(yaw_f, received_at(yaw), imu_to);
         let imu = worse(tilt_f, yaw_f);
         let mut wheel_f = [Freshness::Missing; 2];
+        let mut wheel_expiry = [None; 2];
         for side in 0..2 {
-            wheel_f[side] = freshness(
-                received_at(ws_l[side]),
-                self.wheel_t[side].last_any,
-                &self.wheels[side].status_health(),
-                now,
-                wheel_to,
-                &mut self.wheel_t[side].was_stale,
-                &mut timeouts,
-            );
-            expires(wheel_f[side], received_at(ws_l[side]), wheel_to);
+            let ok = received_at(ws_l[side]);
+            let health = self.wheels[side].status_health();
+            wheel_f[side] =
+                self.wheel_t[side].judge(ok, &health, now, wheel_to, &mut self.timeouts);
+            wheel_expiry[side] = expiry_of(wheel_f[side], ok, wheel_to);
         }
-        let mut ped = freshness(
+        let mut ped = self.pedal_t.judge(
             received_at(ped_l),
-            self.pedal_t.last_any,
             &self.pedals.health(),
             now,
             ped_to,
-            &mut self.pedal_t.was_stale,
-            &mut timeouts,
+            &mut self.timeouts,
         );
+        // The earliest instant an IMU or wheel message fresh now goes stale, if no frame of it
+        // comes: its timeout is a fault while armed, so the cycle then only turns torque off.
         // (Not the pedals: their loss while armed only ramps the speed reference to zero, so a
         // cycle at their timeout would be an extra control step; the next cycle sees it.)
-        self.next_expiry = expiry;
-        self.timeouts = timeouts;
+        self.next_expiry = [
+            expiry_of(tilt_f, tilt_ok, imu_to),
+            expiry_of(yaw_f, yaw_ok, imu_to),
+            wheel_expiry[0],
+            wheel_expiry[1],
+        ]
+        .into_iter()
+        .flatten()
+        .min();
 
         use wipcar_drivers::nodes::ImuStatus;
         let imu_status_fault = tilt.is_some()

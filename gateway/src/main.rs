@@ -914,16 +914,20 @@ fn merge_truth(rows: &mut [CycleRow], truth: &[(f64, Truth)]) {
     }
 }
 
-/// The simulated vehicle's process, started by a two-process demo. Dropped while it still runs
-/// (an error on the way), it is stopped: SIGTERM, then SIGKILL after a second.
-struct SimProcess(std::process::Child);
+/// The simulated vehicle's process, started by a two-process demo, and the thread that copies
+/// its standard output to sim/stdout.txt. Dropped while it still runs (an error on the way), it
+/// is stopped: SIGTERM, then SIGKILL after a second.
+struct SimProcess {
+    child: std::process::Child,
+    stdout_copy: Option<std::thread::JoinHandle<()>>,
+}
 
 impl SimProcess {
     /// Waits up to `within` for it to end by itself.
     fn wait_for(&mut self, within: Duration) -> std::io::Result<Option<std::process::ExitStatus>> {
         let t0 = std::time::Instant::now();
         loop {
-            if let Some(st) = self.0.try_wait()? {
+            if let Some(st) = self.child.try_wait()? {
                 return Ok(Some(st));
             }
             if t0.elapsed() >= within {
@@ -933,18 +937,26 @@ impl SimProcess {
         }
     }
 
+    /// Once it has ended: waits for the copy of its standard output to reach the end of the
+    /// pipe, so sim/stdout.txt is complete.
+    fn stdout_complete(&mut self) {
+        if let Some(copy) = self.stdout_copy.take() {
+            let _ = copy.join();
+        }
+    }
+
     /// SIGTERM (it stops within one slot, flushes its logs, prints its `done` line), and SIGKILL
     /// if it has not ended after `grace`. The exit status, if it ended.
     fn stop(&mut self, grace: Duration) -> Option<std::process::ExitStatus> {
         use nix::sys::signal::{Signal, kill};
-        if let Ok(pid) = i32::try_from(self.0.id()) {
+        if let Ok(pid) = i32::try_from(self.child.id()) {
             let _ = kill(nix::unistd::Pid::from_raw(pid), Signal::SIGTERM);
         }
         match self.wait_for(grace) {
             Ok(Some(st)) => Some(st),
             _ => {
-                let _ = self.0.kill();
-                self.0.wait().ok()
+                let _ = self.child.kill();
+                self.child.wait().ok()
             }
         }
     }
@@ -952,7 +964,7 @@ impl SimProcess {
 
 impl Drop for SimProcess {
     fn drop(&mut self) {
-        if matches!(self.0.try_wait(), Ok(None)) {
+        if matches!(self.child.try_wait(), Ok(None)) {
             self.stop(Duration::from_secs(1));
         }
     }
@@ -990,9 +1002,13 @@ fn demo_realtime(
     // Written by a two-process run only: none left from an earlier run into the same --out.
     let _ = std::fs::remove_file(sim_dir.join("stdout.txt"));
     let addr: BusAddr = a.bus.parse().map_err(|e| anyhow!("--bus: {e}"))?;
-    let mut child = None;
-    let mut sim_stdout_copy = None;
+    let mut child: Option<SimProcess> = None;
     let mut sim_task = None;
+    // The vehicle's timing thread pinned: --sim-cpu, else the control thread's CPU when that is
+    // pinned (as in the bench). On vcan each sender's frames then stay in order (the kernel
+    // queues a frame on the CPU that sent it, and a sender that moves between CPUs can be
+    // overtaken by itself).
+    let sim_cpu = a.sim_cpu.or(cfg.realtime.cpu);
     let bus = match &addr {
         BusAddr::Inproc => {
             let inproc = wipcar_drivers::InprocBus::new(clock.clone());
@@ -1012,8 +1028,7 @@ fn demo_realtime(
             let sopts = wipcar_sim_ecu::realtime::RealtimeOptions {
                 duration: Some(Duration::from_secs_f64(duration + 0.5)),
                 stop: stop.clone(),
-                // --sim-cpu, else the control thread's CPU when it is pinned (as in the bench).
-                cpu: a.sim_cpu.or(cfg.realtime.cpu),
+                cpu: sim_cpu,
                 ..Default::default()
             };
             let c2 = clock.clone();
@@ -1039,11 +1054,7 @@ fn demo_realtime(
             if let Some(s) = &a.scenario {
                 cmd.arg("--scenario").arg(s);
             }
-            // The vehicle's timing thread pinned (--sim-cpu, else the control thread's CPU, as
-            // in the bench): on vcan each sender's frames then stay in order (the kernel queues
-            // a frame on the CPU that sent it, and a sender that moves between CPUs can be
-            // overtaken by itself).
-            if let Some(c) = a.sim_cpu.or(cfg.realtime.cpu) {
+            if let Some(c) = sim_cpu {
                 cmd.arg("--cpu").arg(c.to_string());
             }
             if let Some(d) = &a.dbc {
@@ -1069,12 +1080,18 @@ fn demo_realtime(
             .map_err(|_| anyhow!("spawning wipcar-sim-ecu panicked"))?
             .with_context(|| format!("--bus {}: cannot start {}", a.bus, sim_binary().display()))?;
             // From here on an early return (an error below) stops the vehicle too.
-            let ch = child.insert(SimProcess(spawned));
-            let ch = &mut ch.0;
+            let sim = child.insert(SimProcess {
+                child: spawned,
+                stdout_copy: None,
+            });
             // The simulator's standard output goes to sim/stdout.txt (its `listening` line over
             // TCP, and its closing `done` line: frames, lateness, SCHED_FIFO, CPU), drained by a
             // thread so it never writes into a full pipe.
-            let out = ch.stdout.take().ok_or_else(|| anyhow!("sim stdout"))?;
+            let out = sim
+                .child
+                .stdout
+                .take()
+                .ok_or_else(|| anyhow!("sim stdout"))?;
             let mut reader = std::io::BufReader::new(out);
             let mut first = String::new();
             if matches!(other, BusAddr::Socketcand { .. }) {
@@ -1084,7 +1101,7 @@ fn demo_realtime(
             let mut sim_stdout = std::fs::File::create(&stdout_path)
                 .with_context(|| format!("cannot create {}", stdout_path.display()))?;
             sim_stdout.write_all(first.as_bytes())?;
-            sim_stdout_copy = Some(std::thread::spawn(move || {
+            sim.stdout_copy = Some(std::thread::spawn(move || {
                 let _ = std::io::copy(&mut reader, &mut sim_stdout);
             }));
             let gw_addr = match other {
@@ -1146,10 +1163,7 @@ fn demo_realtime(
         if status.is_some_and(|s| !s.success()) {
             tracing::warn!(?status, "wipcar-sim-ecu exited with an error");
         }
-        // Its standard output is complete once the copy has reached the end of the pipe.
-        if let Some(copy) = sim_stdout_copy.take() {
-            let _ = copy.join();
-        }
+        sim.stdout_complete();
         let sim_can = sim_dir.join("can.log");
         if sim_can.exists() {
             std::fs::copy(&sim_can, a.out.join("can.log"))?;
@@ -1267,30 +1281,30 @@ struct BenchFigures {
 impl BenchFigures {
     /// Figure by figure, the median over runs (the upper one of an even count).
     fn median(runs: &[BenchFigures]) -> BenchFigures {
-        let med = |f: fn(&BenchFigures) -> f64| {
+        let med = |f: &dyn Fn(&BenchFigures) -> f64| {
             let mut v: Vec<f64> = runs.iter().map(f).collect();
             v.sort_by(f64::total_cmp);
             v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
         };
+        // Counts are far below 2^53: exact through f64.
         let medu = |f: fn(&BenchFigures) -> u64| {
-            let mut v: Vec<u64> = runs.iter().map(f).collect();
-            v.sort_unstable();
-            v.get(v.len() / 2).copied().unwrap_or(0)
+            let m = med(&|x| f(x) as f64);
+            if m.is_finite() { m as u64 } else { 0 }
         };
         BenchFigures {
-            latency_p50: med(|f| f.latency_p50),
-            latency_p99: med(|f| f.latency_p99),
-            queued_p99: med(|f| f.queued_p99),
-            compute_p99: med(|f| f.compute_p99),
-            jitter_p99: med(|f| f.jitter_p99),
-            trigger_jitter_p99: med(|f| f.trigger_jitter_p99),
-            rate: med(|f| f.rate),
-            cpu_percent: med(|f| f.cpu_percent),
+            latency_p50: med(&|f| f.latency_p50),
+            latency_p99: med(&|f| f.latency_p99),
+            queued_p99: med(&|f| f.queued_p99),
+            compute_p99: med(&|f| f.compute_p99),
+            jitter_p99: med(&|f| f.jitter_p99),
+            trigger_jitter_p99: med(&|f| f.trigger_jitter_p99),
+            rate: med(&|f| f.rate),
+            cpu_percent: med(&|f| f.cpu_percent),
             cycles: medu(|f| f.cycles),
             overruns: medu(|f| f.overruns),
             rig_late: medu(|f| f.rig_late),
             rig_frames: medu(|f| f.rig_frames),
-            rig_max_late_us: med(|f| f.rig_max_late_us),
+            rig_max_late_us: med(&|f| f.rig_max_late_us),
         }
     }
 }

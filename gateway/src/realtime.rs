@@ -2,8 +2,10 @@
 //! (`mlockall`), a PM QoS CPU latency request (`/dev/cpu_dma_latency`), and the control
 //! thread's SCHED_FIFO priority and CPU pinning.
 //!
-//! Each step fails with an error that says which permission it needs; the service refuses to
-//! start rather than run with less than the configuration asked for.
+//! Each step fails with an error that says which permission it needs. Locked memory and the
+//! CPU latency request are taken at start, and the service refuses to start without them; the
+//! control thread's pinning and priority are applied on that thread once it runs, and each
+//! refusal is logged as a warning (the loop then runs without it).
 
 use crate::config::RealtimeConfig;
 
@@ -89,23 +91,23 @@ pub fn hold_cpu_latency(cfg: &RealtimeConfig) -> Result<Option<CpuLatencyGuard>,
 
 /// Applies pinning and priority to the calling thread (the control thread) when configured,
 /// each on its own (a refused pin still leaves SCHED_FIFO, and the other way round), and always
-/// a 1 us timer slack, so a deadline wake-up is not up to 50 us late. Returns what was refused.
+/// a 1 us timer slack, so a deadline wake-up is not up to 50 us late
+/// ([`wipcar_drivers::rt::setup_realtime_thread`]). Returns what was refused.
 pub fn setup_control_thread(cfg: &RealtimeConfig) -> Vec<RealtimeError> {
-    let mut refused = Vec::new();
-    if let Err(e) = wipcar_drivers::rt::set_timer_slack(1_000) {
+    let setup = wipcar_drivers::rt::setup_realtime_thread(cfg.cpu, cfg.fifo_priority);
+    if let Err(e) = setup.slack {
         tracing::debug!(error = %e, "control thread keeps the default timer slack");
     }
-    if let Some(cpu) = cfg.cpu {
-        match wipcar_drivers::rt::pin_to_cpu(cpu) {
-            Ok(()) => tracing::info!(cpu, "control thread pinned"),
-            Err(err) => refused.push(RealtimeError::Pin { cpu, err }),
-        }
+    let mut refused = Vec::new();
+    match setup.pin {
+        Some((cpu, Ok(()))) => tracing::info!(cpu, "control thread pinned"),
+        Some((cpu, Err(err))) => refused.push(RealtimeError::Pin { cpu, err }),
+        None => {}
     }
-    if let Some(prio) = cfg.fifo_priority {
-        match wipcar_drivers::rt::set_fifo(prio) {
-            Ok(()) => tracing::info!(prio, "control thread SCHED_FIFO"),
-            Err(err) => refused.push(RealtimeError::Fifo { prio, err }),
-        }
+    match setup.fifo {
+        Some((prio, Ok(()))) => tracing::info!(prio, "control thread SCHED_FIFO"),
+        Some((prio, Err(err))) => refused.push(RealtimeError::Fifo { prio, err }),
+        None => {}
     }
     refused
 }

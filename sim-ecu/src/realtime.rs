@@ -121,29 +121,32 @@ fn run_blocking<B: CanBus>(
     handle: tokio::runtime::Handle,
 ) -> Result<(Vehicle, RealtimeReport), RealtimeError> {
     let mut report = RealtimeReport::default();
-    // Wake for a send slot on time: the default 50 us timer slack would make every sleep late.
-    if let Err(e) = wipcar_drivers::rt::set_timer_slack(1_000) {
+    // Wake for a send slot on time (the default 50 us timer slack would make every sleep
+    // late); pinned and SCHED_FIFO when asked, best effort.
+    let setup = wipcar_drivers::rt::setup_realtime_thread(
+        options.cpu,
+        options.fifo_priority.map(|p| p.clamp(1, 99)),
+    );
+    if let Err(e) = setup.slack {
         tracing::debug!(%e, "sim-ecu timing thread keeps the default timer slack");
     }
-    if let Some(cpu) = options.cpu {
-        match wipcar_drivers::rt::pin_to_cpu(cpu) {
-            Ok(()) => {
-                report.cpu = Some(cpu);
-                tracing::info!(cpu, "sim-ecu timing thread pinned");
-            }
-            Err(e) => tracing::warn!(cpu, %e, "sim-ecu timing thread: pinning refused"),
+    match setup.pin {
+        Some((cpu, Ok(()))) => {
+            report.cpu = Some(cpu);
+            tracing::info!(cpu, "sim-ecu timing thread pinned");
         }
+        Some((cpu, Err(e))) => tracing::warn!(cpu, %e, "sim-ecu timing thread: pinning refused"),
+        None => {}
     }
-    if let Some(prio) = options.fifo_priority {
-        match wipcar_drivers::rt::set_fifo(prio.clamp(1, 99)) {
-            Ok(()) => {
-                report.fifo = true;
-                tracing::info!(prio, "sim-ecu timing thread: SCHED_FIFO");
-            }
-            Err(e) => {
-                tracing::warn!(prio, %e, "sim-ecu timing thread: SCHED_FIFO refused, normal scheduling")
-            }
+    match setup.fifo {
+        Some((prio, Ok(()))) => {
+            report.fifo = true;
+            tracing::info!(prio, "sim-ecu timing thread: SCHED_FIFO");
         }
+        Some((prio, Err(e))) => {
+            tracing::warn!(prio, %e, "sim-ecu timing thread: SCHED_FIFO refused, normal scheduling")
+        }
+        None => {}
     }
     let start = Instant::now();
     let clock0 = clock.now();

@@ -9,10 +9,9 @@
 # seen), longer than the VM's IMU timeout was until 2026-12-15 (40 ms; now 200 ms,
 # tests/vcan-vm/gateway-vm.toml): the gateway then does what it must (IMU timeout: torque off)
 # and the part fails. Measured on 2026-12-14 with 40 ms: bench 10 of 11 runs, fault 10 of 11,
-# latency 11 of 11. So a real-time
-# part that fails is run once more, in a new guest, and the stage passes only if that second run
-# passes; the first run's verdict is printed first, and kept in out/vcan-vm-first/. probe and
-# drivers are not timing-dependent and are never rerun. WIPCAR_VCAN_VM_TESTS=probe,drivers (a
+# latency 11 of 11. So a real-time part that fails is run once more, in a new guest, and the
+# stage passes only if that second run passes; the first run's verdict is printed first, and
+# kept in out/vcan-vm-first/. probe and drivers are not timing-dependent and are never rerun. WIPCAR_VCAN_VM_TESTS=probe,drivers (a
 # comma-separated list) runs a subset; WIPCAR_VCAN_VM_RETRY=0 turns the rerun off.
 # Fails on any part that did not run or did not pass; prints the guest's console then.
 set -euo pipefail

@@ -332,8 +332,8 @@ def check_fault(root: Path, res: Path, out: list[str]) -> str:
     if bad:
         return f"{len(bad)} wheel command(s) after FAULT are not zero/disabled: {'; '.join(bad[:3])}"
     # On time. The timeout in force: no zero-torque command before imu_ms after the last IMU
-    # frame (else another timeout was in force). Torque zeroed by the first control cycle after
-    # the timeout: every wheel command later than imu_ms (+0.5 ms for the two sockets' clocks)
+    # frame (else another timeout was in force). Torque zeroed by the cycle the gateway runs when
+    # the timeout expires: every wheel command later than imu_ms (+0.5 ms for the two sockets' clocks)
     # is zero torque, disabled, with GW_STATE FAULT in that same cycle; and that cycle comes
     # within one control period after the timeout (the gateway issue's bound, unchanged here).
     lo, hi = imu_ms - 1.0, imu_ms + period_ms
