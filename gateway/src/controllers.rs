@@ -18,14 +18,14 @@ pub struct GainsError {
     pub reason: String,
 }
 
-fn merge(base: &mut toml::Value, over: &toml::Table) {
-    if let toml::Value::Table(b) = base {
-        for (k, v) in over {
-            match (b.get_mut(k), v) {
-                (Some(bv @ toml::Value::Table(_)), toml::Value::Table(ot)) => merge(bv, ot),
-                _ => {
-                    b.insert(k.clone(), v.clone());
-                }
+/// Lays `over` onto `base`: tables merge key by key, any other value replaces (the one TOML
+/// merge: gains over a controller's defaults, the demo's `--config` over its configuration).
+pub fn merge_toml(base: &mut toml::Table, over: &toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_toml(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
             }
         }
     }
@@ -35,11 +35,11 @@ fn with_gains<T>(default: &T, gains: &toml::Table) -> Result<T, GainsError>
 where
     T: serde::Serialize + serde::de::DeserializeOwned,
 {
-    let mut v = toml::Value::try_from(default).map_err(|e| GainsError {
+    let mut v = toml::Table::try_from(default).map_err(|e| GainsError {
         key: String::new(),
         reason: e.to_string(),
     })?;
-    merge(&mut v, gains);
+    merge_toml(&mut v, gains);
     let text = toml::to_string(&v).map_err(|e| GainsError {
         key: String::new(),
         reason: e.to_string(),

@@ -14,7 +14,7 @@
 //! controller (Armed only), apply the torque limits, send both wheel commands (E2E), then
 //! GW_STATE at its own cycle time (and at once on a state change); record latency, jitter and
 //! overruns. The same core runs in real time (a control thread, see [`crate::runtime`]) and in
-//! virtual time in lock step with the simulated vehicle ([`crate::lockstep`]).
+//! virtual time in lock step with the simulated vehicle (the lab's lock-step run).
 
 use std::time::Duration;
 

@@ -1,13 +1,12 @@
 //! wipcar-sim-ecu: the WIP-car's dynamics and its ECUs emulated on a CAN bus, driven by scenario
-//! files, with fault injection; also the offline study (controller against the model, no bus)
-//! and the paper's figures.
+//! files, with fault injection. It knows the vehicle side of the bus only: the gateway's lab
+//! (`wipcar-gateway`, feature `lab`) joins it to the gateway, and runs the offline study and
+//! the figures.
 
 pub mod dynamics;
 pub mod lockstep;
 pub mod motor;
-pub mod plot;
 pub mod realtime;
 pub mod scenario;
-pub mod study;
 pub mod truth;
 pub mod vehicle;

@@ -1,35 +1,27 @@
-//! wipcar-study: the offline study (controllers against the dynamics model, no bus).
+//! `wipcar-gateway study`: the offline study (controllers against the dynamics model, no bus).
 //!
 //! ```text
-//! wipcar-study paper  [--scenario FILE] [--out DIR] [--rate HZ]   three controllers, figures, summaries
-//! wipcar-study sweep  [--scenario FILE] [--out FILE.md] [--full]  robustness table (markdown)
-//! wipcar-study time   [--rate HZ] [--repeat N]                    time a closed-loop run
+//! wipcar-gateway study paper  [--scenario FILE] [--out DIR] [--rate HZ]   three controllers, figures, summaries
+//! wipcar-gateway study sweep  [--scenario FILE] [--out FILE.md] [--full]  robustness table (markdown)
+//! wipcar-gateway study time   [--rate HZ] [--repeat N]                    time a closed-loop run
 //! ```
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use clap::{Parser, Subcommand};
+use clap::Subcommand;
 use wipcar_controller::ControllerKind;
-use wipcar_sim_ecu::plot::{RunSeries, paper_figures};
 use wipcar_sim_ecu::scenario::Scenario;
-use wipcar_sim_ecu::study::{
-    LoopConfig, SweepCase, build_controller, metrics_table, run, sweep, sweep_table, write_outputs,
-};
 
-#[derive(Parser)]
-#[command(
-    name = "wipcar-study",
-    about = "Offline study of the WIP-car controllers (no bus)"
-)]
-struct Cli {
-    #[command(subcommand)]
-    command: Command,
-}
+use super::outputs::{metrics_table, write_outputs};
+use super::sweep::{SWEEP_CONTROLLERS, sweep, sweep_cases, sweep_table};
+use super::{LoopConfig, build_controller, run};
+use crate::lab::plot::{RunSeries, paper_figures};
 
-#[derive(Subcommand)]
-enum Command {
+/// `wipcar-gateway study`'s subcommands.
+#[derive(Debug, Subcommand)]
+pub enum StudyCmd {
     /// The paper's scenario with all three controllers: `DIR/<controller>/{summary.json,run.csv}`,
     /// DIR/{heading,tilt,velocity,torques}.png, DIR/metrics.md.
     Paper {
@@ -76,20 +68,20 @@ fn load(path: &Option<PathBuf>) -> Result<Scenario> {
     })
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
-    match cli.command {
-        Command::Paper {
+/// Runs a study subcommand.
+pub fn study(cmd: StudyCmd) -> Result<()> {
+    match cmd {
+        StudyCmd::Paper {
             scenario,
             out,
             rate,
         } => paper(&load(&scenario)?, &out, rate),
-        Command::Sweep {
+        StudyCmd::Sweep {
             scenario,
             out,
             full,
         } => sweep_cmd(&load(&scenario)?, &out, full),
-        Command::Time { rate, repeat } => time(rate, repeat),
+        StudyCmd::Time { rate, repeat } => time(rate, repeat),
     }
 }
 
@@ -98,7 +90,7 @@ fn paper(s: &Scenario, out: &std::path::Path, rate: f64) -> Result<()> {
     let lc = LoopConfig::with_rate(s, rate)?;
     let mut runs = Vec::new();
     for kind in ControllerKind::ALL {
-        let mut c = build_controller(kind, &s.vehicle, &s.vehicle, lc.rated_torque)?;
+        let mut c = build_controller(kind, &s.vehicle, lc.rated_torque)?;
         let r = run(s, c.as_mut(), &lc)?;
         write_outputs(out, s, &r)?;
         runs.push(r);
@@ -129,116 +121,20 @@ fn paper(s: &Scenario, out: &std::path::Path, rate: f64) -> Result<()> {
     Ok(())
 }
 
-fn sweep_cases(base: &Scenario, full: bool) -> Vec<SweepCase> {
-    let payloads = [30.0, 60.0, 90.0, 120.0];
-    let coms = [0.6, 1.0, 1.4];
-    let dists = [0.0, 1.0, 3.0];
-    let noises = [0.0, 0.05, 0.10];
-    let nominal = SweepCase {
-        payload_mass: base.vehicle.payload_mass,
-        com_length: base.vehicle.com_length,
-        disturbance: 1.0,
-        noise: base.noise.ratio,
-    };
-    let mut cases = Vec::new();
-    if full {
-        for &payload_mass in &payloads {
-            for &com_length in &coms {
-                for &disturbance in &dists {
-                    for &noise in &noises {
-                        cases.push(SweepCase {
-                            payload_mass,
-                            com_length,
-                            disturbance,
-                            noise,
-                        });
-                    }
-                }
-            }
-        }
-        return cases;
-    }
-    cases.push(nominal);
-    for &payload_mass in &payloads {
-        cases.push(SweepCase {
-            payload_mass,
-            ..nominal
-        });
-    }
-    for &com_length in &coms {
-        cases.push(SweepCase {
-            com_length,
-            ..nominal
-        });
-    }
-    for &disturbance in &dists {
-        cases.push(SweepCase {
-            disturbance,
-            ..nominal
-        });
-    }
-    for &noise in &noises {
-        cases.push(SweepCase { noise, ..nominal });
-    }
-    // The corners of the payload x com square at the worst disturbance and noise, and the
-    // paper's disturbance/noise.
-    for &payload_mass in &[30.0, 120.0] {
-        for &com_length in &[0.6, 1.4] {
-            for (disturbance, noise) in [(1.0, 0.05), (3.0, 0.10)] {
-                cases.push(SweepCase {
-                    payload_mass,
-                    com_length,
-                    disturbance,
-                    noise,
-                });
-            }
-        }
-    }
-    // Beyond the brief's ranges, to show where each controller's margin ends.
-    for disturbance in [10.0, 30.0, 100.0, 300.0] {
-        cases.push(SweepCase {
-            disturbance,
-            ..nominal
-        });
-    }
-    for noise in [0.2, 0.3, 0.5] {
-        cases.push(SweepCase { noise, ..nominal });
-    }
-    for payload_mass in [200.0, 300.0] {
-        cases.push(SweepCase {
-            payload_mass,
-            ..nominal
-        });
-    }
-    for com_length in [0.3, 2.0, 3.0] {
-        cases.push(SweepCase {
-            com_length,
-            ..nominal
-        });
-    }
-    let mut unique: Vec<SweepCase> = Vec::new();
-    for c in cases {
-        if !unique.contains(&c) {
-            unique.push(c);
-        }
-    }
-    unique
-}
-
 fn sweep_cmd(s: &Scenario, out: &std::path::Path, full: bool) -> Result<()> {
     let lc = LoopConfig::for_scenario(s);
     let cases = sweep_cases(s, full);
     let started = Instant::now();
     let outcomes = sweep(s, &lc, &cases)?;
     let mut text = format!(
-        "Robustness sweep on scenario `{}` ({} s, 500 Hz, one period of delay, motor lag {} s, \
+        "Robustness sweep on scenario `{}` ({} s, {} Hz, one period of delay, motor lag {} s, \
          saturation {} N m), no retuning. Cell: `ok` = up and within bounds (heading RMS error \
          < 0.05 rad and max |tilt| < 0.05 rad after {} s), `out` = up but outside, `FELL`; then \
          heading RMS error / max |tilt| after settling (mrad).\n\n",
-        s.name, s.duration_s, lc.motor_lag_s, lc.rated_torque, s.settle_s
+        s.name, s.duration_s, lc.control_rate_hz, lc.motor_lag_s, lc.rated_torque, s.settle_s
     );
     text += &sweep_table(&outcomes);
-    let per = wipcar_sim_ecu::study::SWEEP_CONTROLLERS
+    let per = SWEEP_CONTROLLERS
         .iter()
         .map(|c| {
             let ok = outcomes
@@ -279,12 +175,7 @@ fn time(rate: f64, repeat: usize) -> Result<()> {
     let mut times = Vec::new();
     let mut fell = false;
     for _ in 0..repeat.max(1) {
-        let mut c = build_controller(
-            ControllerKind::NeuralAdaptive,
-            &s.vehicle,
-            &s.vehicle,
-            lc.rated_torque,
-        )?;
+        let mut c = build_controller(ControllerKind::NeuralAdaptive, &s.vehicle, lc.rated_torque)?;
         let t0 = Instant::now();
         let r = run(&s, c.as_mut(), &lc)?;
         times.push(t0.elapsed().as_secs_f64());

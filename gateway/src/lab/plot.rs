@@ -11,7 +11,7 @@ use std::sync::Once;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
-use crate::study::Row;
+use super::study::Row;
 
 /// Errors while reading series or drawing.
 #[derive(Debug, thiserror::Error)]
@@ -196,7 +196,7 @@ fn register_font() {
         let _ = plotters::style::register_font(
             "sans-serif",
             FontStyle::Normal,
-            include_bytes!("../../assets/DejaVuSans.ttf"),
+            include_bytes!("../../../assets/DejaVuSans.ttf"),
         );
     });
 }

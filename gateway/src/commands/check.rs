@@ -1,0 +1,64 @@
+//! `wipcar-gateway check --config FILE`: the configuration, the DBC and the mapping, the
+//! controller, and that the bus exists and is up, without sending a frame.
+
+use std::path::Path;
+use std::time::Duration;
+
+use anyhow::{Result, anyhow, bail};
+use wipcar_drivers::BusAddr;
+
+/// Checks the configuration at `path` and prints what it found.
+pub fn check(path: &Path) -> Result<()> {
+    let (cfg, db) = super::load_config(path)?;
+    let ctrl = super::build_controller(&cfg)?;
+    let bus = check_bus(&cfg.bus.interface)?;
+    println!("config {}: ok", path.display());
+    println!(
+        "dbc {}: ok ({} messages, mapping complete)",
+        cfg.dbc.path.display(),
+        db.messages().len()
+    );
+    println!("controller {}: ok", ctrl.name());
+    println!("bus {bus}");
+    Ok(())
+}
+
+/// Whether the bus exists and is up, without sending a frame.
+fn check_bus(addr: &str) -> Result<String> {
+    let parsed: BusAddr = addr.parse().map_err(|e| anyhow!("bus.interface: {e}"))?;
+    match parsed {
+        BusAddr::Inproc => Ok("inproc (in-process bus: nothing to check)".into()),
+        BusAddr::SocketCan { iface } => {
+            let dir = Path::new("/sys/class/net").join(&iface);
+            if !dir.exists() {
+                bail!(
+                    "bus.interface: no network interface {iface} (bring it up: ip link set {iface} type can bitrate 500000 && ip link set {iface} up)"
+                );
+            }
+            let flags = std::fs::read_to_string(dir.join("flags")).unwrap_or_default();
+            let flags = u32::from_str_radix(flags.trim().trim_start_matches("0x"), 16).unwrap_or(0);
+            if flags & 1 == 0 {
+                bail!("bus.interface: {iface} exists but is down (ip link set {iface} up)");
+            }
+            Ok(format!("{iface} is up"))
+        }
+        BusAddr::Socketcand { host, port, .. } => {
+            let addr = format!("{host}:{port}");
+            std::net::TcpStream::connect_timeout(
+                &addr
+                    .parse()
+                    .or_else(|_| {
+                        use std::net::ToSocketAddrs;
+                        addr.to_socket_addrs()
+                            .ok()
+                            .and_then(|mut a| a.next())
+                            .ok_or(())
+                    })
+                    .map_err(|()| anyhow!("bus.interface: cannot resolve {addr}"))?,
+                Duration::from_secs(2),
+            )
+            .map_err(|e| anyhow!("bus.interface: socketcand server {addr} unreachable: {e}"))?;
+            Ok(format!("socketcand server {addr} reachable"))
+        }
+    }
+}

@@ -1,0 +1,67 @@
+//! `wipcar-gateway run --config FILE`: the gateway service on a vehicle, until SIGINT or
+//! SIGTERM; can.log and run.csv in `[log] dir` when set.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use anyhow::Result;
+
+use crate::core::{ControlCore, CoreOptions, HeadingRef, SpeedSource};
+use crate::live_run::{self, LiveRun, mavlink_start};
+use crate::watchdog::Notifier;
+
+/// Runs the gateway with the configuration at `path`.
+pub fn run(path: &Path) -> Result<()> {
+    let (mut cfg, db) = super::load_config(path)?;
+    // Parameters a ground station saved win over the file's values (then checked again).
+    let tlog = cfg.log.dir.as_ref().map(|d| d.join("telemetry.tlog"));
+    let mavlink = mavlink_start::parts_for(&mut cfg, tlog)?;
+    cfg.validate(path)?;
+    crate::realtime::lock_memory(&cfg.realtime)?;
+    let _cpu_latency = crate::realtime::hold_cpu_latency(&cfg.realtime)?;
+    let ctrl = super::build_controller(&cfg)?;
+    let opts = CoreOptions {
+        speed_source: SpeedSource::Pedals,
+        heading_ref: HeadingRef {
+            offset: cfg.control.heading_ref_rad,
+            rate: cfg.control.heading_ref_rate,
+            ..HeadingRef::default()
+        },
+        wheel_radius: cfg.vehicle.wheel_radius,
+        speed_loop: cfg.controller.speed_loop,
+        ref_time_from_arming: true,
+    };
+    let core = ControlCore::new(&cfg, &db, ctrl, opts)?;
+    let live = live_run::start(&cfg)?;
+    let bus = Arc::new(live_run::open_bus(&live.rt, &cfg.bus.interface, live.clock.clone())?);
+    crate::runtime::set_filters(&*bus, &core)?;
+    let notifier = Notifier::from_env()?;
+    let log_dir = cfg.log.dir.clone();
+    let outcome = live_run::run_live(
+        &live.rt,
+        core,
+        bus,
+        live.clock,
+        live.stop,
+        LiveRun {
+            duration_ref_s: None,
+            max_wall: None,
+            realtime: cfg.realtime,
+            control_rate_hz: cfg.control.rate_hz,
+            status_period: cfg.control.status_period_s,
+            progress_total: None,
+            notifier: Some(notifier),
+            can_log: log_dir.as_ref().map(|d| d.join("can.log")),
+            keep_rows: false,
+            rec_addr: Some(cfg.bus.interface.clone()),
+            csv: log_dir.as_ref().map(|d| d.join("run.csv")),
+            mavlink,
+        },
+    )?;
+    eprintln!(
+        "stopped after {} cycles, final state {}",
+        outcome.core.timing().cycles(),
+        outcome.final_state
+    );
+    Ok(())
+}

@@ -1,0 +1,370 @@
+//! `wipcar-gateway bench`: the loop measured on the in-process bus in real time (latency,
+//! jitter, CPU from /proc), with and without a flood of unrelated frames, the simulated vehicle
+//! as the test rig; and the `--fast` demo's wall time.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Result, bail};
+use wipcar_controller::ControllerKind;
+use wipcar_drivers::{Bus, MonotonicClock, SharedClock};
+
+use super::demo;
+use super::fast_demo::{self, FastOptions};
+use super::live_demo::{live_core, rig_vehicle};
+use crate::live_run::{LiveRun, io_runtime, run_live};
+
+/// The bench's options.
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Seconds of each real-time run.
+    #[arg(long, default_value = "10")]
+    pub seconds: f64,
+    /// Unrelated frames per second in the flood run.
+    #[arg(long, default_value = "10000")]
+    pub flood: u32,
+    /// The CPU the control thread and the simulated vehicle's timing thread share in the
+    /// pinned runs (as a CAN interrupt and the thread reading it share a core on a
+    /// vehicle).
+    #[arg(long, default_value = "0")]
+    pub cpu: usize,
+    /// How long before each send slot the simulated vehicle stops sleeping and spins, us
+    /// (so the test rig's frames leave on time and the figures are the gateway's).
+    #[arg(long, default_value = "300")]
+    pub sim_spin_us: u64,
+    /// PM QoS request held during the runs (/dev/cpu_dma_latency, as cyclictest does):
+    /// CPUs do not sleep in idle states slower to leave than this, us.
+    #[arg(long, default_value = "0")]
+    pub cpu_dma_latency_us: u32,
+    /// Leave the CPUs' idle states to the OS (no PM QoS request).
+    #[arg(long)]
+    pub os_idle: bool,
+    /// Pairs of pinned runs (quiet, flood); the figures are their medians.
+    #[arg(long, default_value = "3")]
+    pub repeat: usize,
+}
+
+impl From<&BenchArgs> for BenchOpts {
+    fn from(a: &BenchArgs) -> Self {
+        BenchOpts {
+            repeat: a.repeat,
+            seconds: a.seconds,
+            flood: a.flood,
+            cpu: a.cpu,
+            sim_spin: Duration::from_micros(a.sim_spin_us),
+            cpu_dma_latency_us: (!a.os_idle).then_some(a.cpu_dma_latency_us),
+        }
+    }
+}
+
+/// CPU seconds (user + system) of this process's threads whose name starts with one of
+/// `prefixes`, from /proc/self/task/*/stat.
+fn thread_cpu_seconds(prefixes: &[&str]) -> f64 {
+    let tick = 100.0; // USER_HZ on Linux
+    let mut total = 0.0;
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return f64::NAN;
+    };
+    for e in dir.flatten() {
+        let comm = std::fs::read_to_string(e.path().join("comm")).unwrap_or_default();
+        if !prefixes.iter().any(|p| comm.trim().starts_with(p)) {
+            continue;
+        }
+        let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+        // Fields after the ")" of the command name: state is field 3; utime 14, stime 15.
+        if let Some(rest) = stat.rsplit_once(')').map(|x| x.1) {
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            if f.len() > 13 {
+                let u: f64 = f[11].parse().unwrap_or(0.0);
+                let s: f64 = f[12].parse().unwrap_or(0.0);
+                total += (u + s) / tick;
+            }
+        }
+    }
+    total
+}
+
+struct BenchFigures {
+    latency_p50: f64,
+    latency_p99: f64,
+    queued_p99: f64,
+    compute_p99: f64,
+    jitter_p99: f64,
+    trigger_jitter_p99: f64,
+    rate: f64,
+    cpu_percent: f64,
+    cycles: u64,
+    overruns: u64,
+    /// The simulated vehicle's frames sent more than 100 us after their slot, and all it sent.
+    rig_late: u64,
+    rig_frames: u64,
+    /// The simulated vehicle's latest frame behind its slot, us.
+    rig_max_late_us: f64,
+}
+
+impl BenchFigures {
+    /// Figure by figure, the median over runs (the upper one of an even count).
+    fn median(runs: &[BenchFigures]) -> BenchFigures {
+        let med = |f: &dyn Fn(&BenchFigures) -> f64| {
+            let mut v: Vec<f64> = runs.iter().map(f).collect();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        // Counts are far below 2^53: exact through f64.
+        let medu = |f: fn(&BenchFigures) -> u64| {
+            let m = med(&|x| f(x) as f64);
+            if m.is_finite() { m as u64 } else { 0 }
+        };
+        BenchFigures {
+            latency_p50: med(&|f| f.latency_p50),
+            latency_p99: med(&|f| f.latency_p99),
+            queued_p99: med(&|f| f.queued_p99),
+            compute_p99: med(&|f| f.compute_p99),
+            jitter_p99: med(&|f| f.jitter_p99),
+            trigger_jitter_p99: med(&|f| f.trigger_jitter_p99),
+            rate: med(&|f| f.rate),
+            cpu_percent: med(&|f| f.cpu_percent),
+            cycles: medu(|f| f.cycles),
+            overruns: medu(|f| f.overruns),
+            rig_late: medu(|f| f.rig_late),
+            rig_frames: medu(|f| f.rig_frames),
+            rig_max_late_us: med(&|f| f.rig_max_late_us),
+        }
+    }
+}
+
+/// The bench's options (see `Cmd::Bench`).
+struct BenchOpts {
+    seconds: f64,
+    flood: u32,
+    cpu: usize,
+    sim_spin: Duration,
+    cpu_dma_latency_us: Option<u32>,
+    repeat: usize,
+}
+
+/// One real-time run of the paper's vehicle and the gateway on the in-process bus, with
+/// `flood` frames/s of unrelated ids; `cpu`: the control thread and the vehicle's timing thread
+/// pinned to it (None: where the scheduler puts them).
+fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigures> {
+    let seconds = o.seconds;
+    let scenario = demo::load_scenario(None)?;
+    let db = demo::load_dbc(None)?;
+    let mut cfg = demo::demo_config(&scenario, "inproc", ControllerKind::NeuralAdaptive);
+    cfg.telemetry.mavlink.clear();
+    cfg.realtime.cpu = cpu;
+    let core = live_core(&scenario, &db, &cfg)?;
+    // The gateway's runtime and the vehicle's in separate runtimes, so their threads can be
+    // told apart in /proc (the gateway: "gw-io" tokio threads and "wipcar-control").
+    let rt = io_runtime(&cfg.realtime, "gw-io")?;
+    // The simulated vehicle is the test rig: it gets SCHED_FIFO too (best effort), so its
+    // frames leave on time and the figures are the gateway's, not the machine's load.
+    let sim_rt = io_runtime(&cfg.realtime, "sim")?;
+    let clock: SharedClock = Arc::new(MonotonicClock::new());
+    let inproc = wipcar_drivers::InprocBus::with_capacity(clock.clone(), 1 << 15);
+    let vehicle = rig_vehicle(&db, &scenario)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let vbus = Arc::new(inproc.handle());
+    let sopts = wipcar_sim_ecu::realtime::RealtimeOptions {
+        duration: Some(Duration::from_secs_f64(seconds + 1.0)),
+        stop: stop.clone(),
+        spin: o.sim_spin,
+        cpu,
+        ..Default::default()
+    };
+    let c2 = clock.clone();
+    let sim = sim_rt
+        .spawn(async move { wipcar_sim_ecu::realtime::run(vehicle, vbus, c2, None, sopts).await });
+    let flood_thread = (flood > 0).then(|| spawn_flood(inproc.handle(), flood, stop.clone()));
+    let bus = Arc::new(Bus::Inproc(inproc.handle()));
+    crate::runtime::set_filters(&*bus, &core)?;
+    let cpu0 = thread_cpu_seconds(&["gw-io", "wipcar-control"]);
+    let wall0 = std::time::Instant::now();
+    let outcome = run_live(
+        &rt,
+        core,
+        bus,
+        clock,
+        stop.clone(),
+        LiveRun {
+            duration_ref_s: Some(seconds),
+            max_wall: Some(Duration::from_secs_f64(seconds + 15.0)),
+            realtime: cfg.realtime,
+            control_rate_hz: cfg.control.rate_hz,
+            status_period: 0.0,
+            progress_total: None,
+            notifier: None,
+            can_log: None,
+            keep_rows: false,
+            rec_addr: None,
+            csv: None,
+            mavlink: None,
+        },
+    )?;
+    let wall = wall0.elapsed().as_secs_f64();
+    // The control thread has ended: its CPU is no longer in /proc; it reported its own.
+    let cpu = outcome.control_cpu_s + (thread_cpu_seconds(&["gw-io"]) - cpu0).max(0.0);
+    stop.store(true, Ordering::Relaxed);
+    let rig = match sim_rt.block_on(sim) {
+        Ok(Ok((_, report))) => report,
+        Ok(Err(e)) => bail!("the simulated vehicle stopped: {e}"),
+        Err(e) => bail!("the simulated vehicle's task failed: {e}"),
+    };
+    if let Some(Ok(h)) = flood_thread {
+        let rate = h.join().unwrap_or(0.0);
+        eprintln!("  flood: {rate:.0} frames/s of unrelated ids");
+    }
+    let tm = outcome.core.timing();
+    Ok(BenchFigures {
+        latency_p50: tm.latency.quantile_us(0.5),
+        latency_p99: tm.latency.quantile_us(0.99),
+        queued_p99: tm.queued.quantile_us(0.99),
+        compute_p99: tm.compute.quantile_us(0.99),
+        jitter_p99: tm.jitter.quantile_us(0.99),
+        trigger_jitter_p99: tm.trigger_jitter.quantile_us(0.99),
+        rate: tm.rate_hz(),
+        cpu_percent: 100.0 * cpu / wall,
+        cycles: tm.cycles(),
+        overruns: tm.overruns(),
+        rig_late: rig.late_frames,
+        rig_frames: rig.frames_tx,
+        rig_max_late_us: rig.max_late_us,
+    })
+}
+
+/// The flood: `flood` frames/s of unrelated ids, paced in 1 ms bursts, from its own thread,
+/// until `stop`; the thread returns the rate it reached.
+fn spawn_flood(
+    h: wipcar_drivers::InprocHandle,
+    flood: u32,
+    stop: Arc<AtomicBool>,
+) -> std::io::Result<std::thread::JoinHandle<f64>> {
+    std::thread::Builder::new()
+        .name("flood".into())
+        .spawn(move || {
+            let per_ms = (flood as f64 / 1000.0).max(1.0) as u32;
+            let mut n: u32 = 0;
+            let start = std::time::Instant::now();
+            let mut sent: u64 = 0;
+            while !stop.load(Ordering::Relaxed) {
+                for _ in 0..per_ms {
+                    let id = wipcar_dbc::CanId::Standard(0x600 + (n % 0x100) as u16);
+                    if let Ok(f) = wipcar_dbc::CanFrame::new(id, &n.to_le_bytes()) {
+                        let _ = wipcar_drivers::CanBus::try_send(&h, f);
+                        sent += 1;
+                    }
+                    n = n.wrapping_add(1);
+                }
+                let due = Duration::from_micros(sent * 1_000_000 / u64::from(flood));
+                if let Some(w) = due.checked_sub(start.elapsed()) {
+                    std::thread::sleep(w);
+                }
+            }
+            sent as f64 / start.elapsed().as_secs_f64()
+        })
+}
+
+/// Runs the bench and prints its figures.
+pub fn bench(a: &BenchArgs) -> Result<()> {
+    let o = &BenchOpts::from(a);
+    let (seconds, flood) = (o.seconds, o.flood);
+    if !(seconds.is_finite() && seconds >= 1.0) {
+        bail!("--seconds {seconds}: at least 1");
+    }
+    if !(1..=100).contains(&o.repeat) {
+        bail!("--repeat {}: 1..=100", o.repeat);
+    }
+    if o.cpu >= std::thread::available_parallelism().map_or(1, |n| n.get()) {
+        bail!("--cpu {}: this machine has no such CPU", o.cpu);
+    }
+    let qos = crate::realtime::hold_cpu_latency(&crate::config::RealtimeConfig {
+        cpu_dma_latency_us: o.cpu_dma_latency_us,
+        ..Default::default()
+    });
+    let qos_text = match &qos {
+        Ok(Some(g)) => format!("CPU latency held at {} us", g.us()),
+        Ok(None) => "idle states left to the OS".to_string(),
+        Err(e) => format!("idle states left to the OS ({e})"),
+    };
+    println!(
+        "wipcar-gateway bench (in-process bus, real time, {:.0} Hz, {seconds} s per run; pinned: control thread and simulated vehicle on CPU {}; {qos_text})",
+        crate::config::ControlConfig::default().rate_hz,
+        o.cpu
+    );
+    let row = |name: &str, f: &BenchFigures| {
+        println!(
+            "  {name:<24} latency p50 {:6.1} us  p99 {:6.1} us (wake-up p99 {:6.1}, compute p99 {:5.1})  jitter p99 {:6.1} us (IMU frames' own {:6.1})  rate {:6.1} Hz  CPU {:4.1} %  cycles {} overruns {}  (rig: {} of {} frames >100 us late, max {:.0} us)",
+            f.latency_p50,
+            f.latency_p99,
+            f.queued_p99,
+            f.compute_p99,
+            f.jitter_p99,
+            f.trigger_jitter_p99,
+            f.rate,
+            f.cpu_percent,
+            f.cycles,
+            f.overruns,
+            f.rig_late,
+            f.rig_frames,
+            f.rig_max_late_us
+        );
+    };
+    // Quiet and flood runs alternate, so each pair shares the machine's state of the moment;
+    // the medians over the runs are the figures (a 10 s window can catch the host's stalls).
+    let mut quiets = Vec::new();
+    let mut louds = Vec::new();
+    for i in 1..=o.repeat {
+        let q = bench_once(o, 0, Some(o.cpu))?;
+        row(&format!("quiet bus, pinned #{i}"), &q);
+        let l = bench_once(o, flood, Some(o.cpu))?;
+        row(&format!("flood {flood}/s, pinned #{i}"), &l);
+        quiets.push(q);
+        louds.push(l);
+    }
+    let free = bench_once(o, 0, None)?;
+    row("quiet bus, not pinned", &free);
+    let quiet = BenchFigures::median(&quiets);
+    let loud = BenchFigures::median(&louds);
+    println!("  median of {} runs:", o.repeat);
+    row("quiet bus, pinned", &quiet);
+    row(&format!("flood {flood}/s, pinned"), &loud);
+    let change = |a: f64, b: f64| if a > 0.0 { 100.0 * (b - a) / a } else { 0.0 };
+    println!(
+        "  flood changes (pinned): period {:+.2} %, latency p99 {:+.1} %",
+        change(1.0 / quiet.rate, 1.0 / loud.rate),
+        change(quiet.latency_p99, loud.latency_p99)
+    );
+    // The --fast demo of the 30 s paper scenario (no figures: their drawing is not the loop).
+    let scenario = demo::load_scenario(None)?;
+    let db = demo::load_dbc(None)?;
+    let cfg = demo::demo_config(&scenario, "inproc", ControllerKind::NeuralAdaptive);
+    let out = std::env::temp_dir().join(format!("wipcar-bench-{}", std::process::id()));
+    let t0 = std::time::Instant::now();
+    let r = fast_demo::run_fast(
+        &scenario,
+        &db,
+        &cfg,
+        &FastOptions {
+            out: out.clone(),
+            duration_s: None,
+            figures: false,
+            can_log: true,
+            progress: None,
+        },
+        None,
+    )?;
+    let fast_wall = t0.elapsed().as_secs_f64();
+    let t1 = std::time::Instant::now();
+    let _ = demo::figures(&out, "bench");
+    let fig_wall = t1.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&out);
+    println!(
+        "  demo --fast, 30 s paper scenario: {fast_wall:.3} s wall ({} cycles, fell {}), figures {fig_wall:.3} s more",
+        r.summary.timing.cycles, r.summary.fell
+    );
+    println!(
+        "targets: latency p99 < 50 us, jitter p99 < 100 us, CPU < 10 %, --fast < 1 s, flood change < 20 %"
+    );
+    Ok(())
+}

@@ -1,0 +1,139 @@
+//! The demo in virtual time (`--fast`): the simulated vehicle and the gateway core in lock step
+//! in one thread ([`super::lockstep_run`]), as fast as the machine goes, the same frames for
+//! one seed bit for bit.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use wipcar_dbc::Database;
+use wipcar_sim_ecu::scenario::Scenario;
+use wipcar_sim_ecu::vehicle::{GroundTruth, Vehicle};
+
+use super::demo::{DemoError, build_core, demo_core_options, figures};
+use super::lockstep_run::{LockstepRun, truth_of};
+use super::metrics::RowMetrics;
+use super::summary::{RunIdentity, Summary, summary, write_summary};
+use crate::commands::one_line;
+use crate::config::GatewayConfig;
+use crate::core::CycleReport;
+use crate::record::{CycleRow, RunCsv};
+
+/// A row with the ground truth filled in.
+pub fn row_with_truth(report: &CycleReport, truth: &GroundTruth) -> CycleRow {
+    let mut row = report.row;
+    row.truth = Some(truth_of(truth));
+    row
+}
+
+/// What a fast demo run produced.
+#[derive(Debug)]
+pub struct FastResult {
+    /// The summary (also written to summary.json).
+    pub summary: Summary,
+    /// Files written.
+    pub files: Vec<PathBuf>,
+}
+
+/// Options of a virtual-time run.
+#[derive(Debug, Clone)]
+pub struct FastOptions {
+    /// Output directory (created).
+    pub out: PathBuf,
+    /// Run length, s (default: the scenario's).
+    pub duration_s: Option<f64>,
+    /// Draw the figures.
+    pub figures: bool,
+    /// Write can.log.
+    pub can_log: bool,
+    /// Called with the virtual time every simulated second (progress).
+    pub progress: Option<fn(f64, f64)>,
+}
+
+/// The demo in virtual time: vehicle and gateway in lock step (`--fast`). `hook` runs after
+/// every cycle (the MAVLink core in virtual time, requests).
+pub fn run_fast(
+    scenario: &Scenario,
+    db: &Database,
+    cfg: &GatewayConfig,
+    opts: &FastOptions,
+    mut hook: Option<&mut crate::core::CycleHook<'_>>,
+) -> Result<FastResult, DemoError> {
+    let out_err = |path: &Path| {
+        let path = path.to_path_buf();
+        move |e: std::io::Error| DemoError::Output {
+            path,
+            reason: e.to_string(),
+        }
+    };
+    std::fs::create_dir_all(&opts.out).map_err(out_err(&opts.out))?;
+    let mut core = build_core(cfg, db, demo_core_options(scenario, cfg))?;
+    let vehicle =
+        Vehicle::new(db, scenario).map_err(|e| DemoError::Dbc(one_line(&e.to_string())))?;
+    let can_path = opts.out.join("can.log");
+    let can = if opts.can_log {
+        Some(BufWriter::new(
+            File::create(&can_path).map_err(out_err(&can_path))?,
+        ))
+    } else {
+        None
+    };
+    let mut run = LockstepRun::new(vehicle, can);
+    let csv_path = opts.out.join("run.csv");
+    let mut csv = File::create(&csv_path)
+        .map(BufWriter::new)
+        .and_then(RunCsv::new)
+        .map_err(out_err(&csv_path))?;
+    let mut metrics = RowMetrics::for_scenario(scenario, cfg.limits.fall_tilt_rad);
+    let duration = opts.duration_s.unwrap_or(scenario.duration_s);
+    let mut err: Option<std::io::Error> = None;
+    let mut next_progress = 1.0;
+    run.run_until(&mut core, Duration::from_secs_f64(duration), &mut |core, report, truth| {
+        let row = row_with_truth(report, truth);
+        metrics.add(&row);
+        if err.is_none()
+            && let Err(e) = csv.write(&row)
+        {
+            err = Some(e);
+        }
+        if let Some(h) = hook.as_deref_mut() {
+            h(core, report);
+        }
+        if let Some(p) = opts.progress
+            && row.t >= next_progress
+        {
+            p(row.t, duration);
+            next_progress += 1.0;
+        }
+    })
+    .map_err(|e| DemoError::Run(e.to_string()))?;
+    if let Some(e) = err {
+        return Err(out_err(&csv_path)(e));
+    }
+    let final_state = core.state();
+    run.shutdown(&mut core)
+        .map_err(|e| DemoError::Run(e.to_string()))?;
+    if let Some(mut w) = run.finish() {
+        w.flush().map_err(out_err(&can_path))?;
+    }
+    csv.finish().map_err(out_err(&csv_path))?;
+    let id = RunIdentity {
+        scenario,
+        duration_s: duration,
+        virtual_clock: true,
+    };
+    let s = summary(&id, &core, &metrics, core.faults(), final_state);
+    let mut files = vec![opts.out.join("summary.json"), csv_path];
+    if opts.can_log {
+        files.push(can_path);
+    }
+    write_summary(&opts.out.join("summary.json"), &s)?;
+    if opts.figures {
+        files.extend(figures(
+            &opts.out,
+            &format!("gateway {}", core.controller_name()),
+        )?);
+    }
+    Ok(FastResult { summary: s, files })
+}

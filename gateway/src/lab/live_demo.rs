@@ -1,0 +1,241 @@
+//! The demo in real time: the gateway on the monotonic clock ([`crate::live_run`]) with the
+//! simulated vehicle in this process (the in-process bus) or as a second process on SocketCAN
+//! or socketcand ([`super::sim_process`]); then the vehicle's truth joined to the rows, run.csv,
+//! summary.json and the figures.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use anyhow::{Result, anyhow};
+use wipcar_dbc::Database;
+use wipcar_drivers::{Bus, BusAddr};
+use wipcar_sim_ecu::scenario::Scenario;
+
+use super::demo::{self, DemoError};
+use super::demo_cmd::DemoArgs;
+use super::metrics::RowMetrics;
+use super::sim_process::{SimArgs, SimProcess};
+use super::summary::{self, RunIdentity, Summary};
+use super::truth_merge::{merge_truth, read_truth};
+use crate::config::GatewayConfig;
+use crate::core::ControlCore;
+use crate::live_run::{self, LiveOutcome, LiveRun, LiveStart, mavlink_start};
+use crate::record::RunCsv;
+use crate::supervisor::FaultRecord;
+
+/// The simulated vehicle of a real-time demo: a task on the gateway's runtime, or a process.
+enum SimVehicle {
+    Task(tokio::task::JoinHandle<Result<(), String>>),
+    Process(SimProcess),
+}
+
+/// The core of a real-time run of `scenario`: the demo's references, timed from arming.
+pub fn live_core(
+    scenario: &Scenario,
+    db: &Database,
+    cfg: &GatewayConfig,
+) -> Result<ControlCore, DemoError> {
+    let mut opts = demo::demo_core_options(scenario, cfg);
+    opts.ref_time_from_arming = true;
+    demo::build_core(cfg, db, opts)
+}
+
+/// The simulated vehicle of the paper's test rig in this process, on `inproc`, held on its
+/// stand until the gateway enables the motors.
+pub fn rig_vehicle(
+    db: &Database,
+    scenario: &Scenario,
+) -> Result<wipcar_sim_ecu::vehicle::Vehicle, DemoError> {
+    wipcar_sim_ecu::vehicle::Vehicle::with_options(
+        db,
+        scenario,
+        wipcar_sim_ecu::vehicle::VehicleOptions {
+            hold_until_enabled: true,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| DemoError::Dbc(e.to_string()))
+}
+
+/// Runs the real-time demo; returns its summary and the files it wrote.
+pub fn run(
+    a: &DemoArgs,
+    scenario: &Scenario,
+    db: &Database,
+    cfg: &GatewayConfig,
+    duration: f64,
+) -> Result<(Summary, Vec<PathBuf>)> {
+    let core = live_core(scenario, db, cfg)?;
+    let live = live_run::start(cfg)?;
+    let sim_dir = a.out.join("sim");
+    std::fs::create_dir_all(&sim_dir)?;
+    // Written by a two-process run only: none left from an earlier run into the same --out.
+    let _ = std::fs::remove_file(sim_dir.join("stdout.txt"));
+    let addr: BusAddr = a.bus.parse().map_err(|e| anyhow!("--bus: {e}"))?;
+    let (bus, sim) = start_vehicle(a, &addr, scenario, db, cfg, duration, &live)?;
+    crate::runtime::set_filters(&*bus, &core).ok();
+    let outcome = live_run::run_live(
+        &live.rt,
+        core,
+        bus,
+        live.clock.clone(),
+        live.stop.clone(),
+        LiveRun {
+            duration_ref_s: Some(duration),
+            max_wall: Some(Duration::from_secs_f64(duration + 15.0)),
+            realtime: cfg.realtime,
+            control_rate_hz: cfg.control.rate_hz,
+            status_period: 1.0,
+            progress_total: Some(duration),
+            notifier: None,
+            can_log: Some(a.out.join("can.log")),
+            keep_rows: true,
+            rec_addr: None,
+            csv: None,
+            mavlink: mavlink_start::parts_for(
+                &mut cfg.clone(),
+                Some(a.out.join("telemetry.tlog")),
+            )?,
+        },
+    )?;
+    live.stop.store(true, Ordering::Relaxed);
+    match sim {
+        SimVehicle::Task(t) => live
+            .rt
+            .block_on(t)
+            .map_err(|e| anyhow!("simulated vehicle: {e}"))?
+            .map_err(|e| anyhow!("simulated vehicle: {e}"))?,
+        SimVehicle::Process(p) => {
+            p.finish()?;
+            let sim_can = sim_dir.join("can.log");
+            if sim_can.exists() {
+                std::fs::copy(&sim_can, a.out.join("can.log"))?;
+            }
+        }
+    }
+    finish(a, scenario, cfg, duration, outcome, &sim_dir)
+}
+
+/// Starts the simulated vehicle for `--bus`; returns the gateway's bus and the vehicle.
+fn start_vehicle(
+    a: &DemoArgs,
+    addr: &BusAddr,
+    scenario: &Scenario,
+    db: &Database,
+    cfg: &GatewayConfig,
+    duration: f64,
+    live: &LiveStart,
+) -> Result<(Arc<Bus>, SimVehicle)> {
+    // The vehicle's timing thread pinned: --sim-cpu, else the control thread's CPU when that is
+    // pinned (as in the bench). On vcan each sender's frames then stay in order (the kernel
+    // queues a frame on the CPU that sent it, and a sender that moves between CPUs can be
+    // overtaken by itself).
+    let sim_cpu = a.sim_cpu.or(cfg.realtime.cpu);
+    let sim_dir = a.out.join("sim");
+    if let BusAddr::Inproc = addr {
+        let inproc = wipcar_drivers::InprocBus::new(live.clock.clone());
+        let vehicle = rig_vehicle(db, scenario)?;
+        let truth_file: Box<dyn Write + Send> = Box::new(std::io::BufWriter::new(
+            std::fs::File::create(sim_dir.join("truth.csv"))?,
+        ));
+        let truth = wipcar_sim_ecu::truth::TruthWriter::new(truth_file)?;
+        let vbus = Arc::new(inproc.handle());
+        let sopts = wipcar_sim_ecu::realtime::RealtimeOptions {
+            duration: Some(Duration::from_secs_f64(duration + 0.5)),
+            stop: live.stop.clone(),
+            cpu: sim_cpu,
+            ..Default::default()
+        };
+        let clock = live.clock.clone();
+        let task = live.rt.spawn(async move {
+            wipcar_sim_ecu::realtime::run(vehicle, vbus, clock, Some(truth), sopts)
+                .await
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        });
+        return Ok((
+            Arc::new(Bus::Inproc(inproc.handle())),
+            SimVehicle::Task(task),
+        ));
+    }
+    let (process, gw_addr) = SimProcess::start(&SimArgs {
+        bus_arg: &a.bus,
+        addr,
+        duration_s: duration + 0.5,
+        dir: &sim_dir,
+        scenario: a.scenario.as_deref(),
+        dbc: a.dbc.as_deref(),
+        cpu: sim_cpu,
+        fifo_priority: cfg.realtime.fifo_priority,
+    })?;
+    let bus = live_run::open_bus(&live.rt, &gw_addr, live.clock.clone())?;
+    Ok((Arc::new(bus), SimVehicle::Process(process)))
+}
+
+/// After the run: the truth joined to the rows, run.csv, summary.json, the figures.
+fn finish(
+    a: &DemoArgs,
+    scenario: &Scenario,
+    cfg: &GatewayConfig,
+    duration: f64,
+    outcome: LiveOutcome,
+    sim_dir: &std::path::Path,
+) -> Result<(Summary, Vec<PathBuf>)> {
+    let truth_path = sim_dir.join("truth.csv");
+    let mut rows = outcome.rows;
+    merge_truth(&mut rows, &read_truth(&truth_path)?);
+    let csv_path = a.out.join("run.csv");
+    let mut csv = RunCsv::new(std::io::BufWriter::new(std::fs::File::create(&csv_path)?))?;
+    let mut metrics = RowMetrics::for_scenario(scenario, cfg.limits.fall_tilt_rad);
+    for r in &rows {
+        metrics.add(r);
+        csv.write(r)?;
+    }
+    csv.finish()?;
+    let core = outcome.core;
+    // The faults' times on the scenario's clock (the rows' t): time since the first arming.
+    let origin = core.ref_origin().unwrap_or_default();
+    let detected: Vec<_> = core
+        .faults()
+        .iter()
+        .filter(|d| d.cause.name() != "estop_request")
+        .map(|d| FaultRecord {
+            t: d.t.saturating_sub(origin),
+            ..*d
+        })
+        .collect();
+    let id = RunIdentity {
+        scenario,
+        duration_s: duration,
+        virtual_clock: false,
+    };
+    let s = summary::summary(&id, &core, &metrics, &detected, outcome.final_state);
+    let dropped = outcome.counters.rx_overflows.load(Ordering::Relaxed);
+    if dropped > 0 || outcome.rows_dropped > 0 {
+        tracing::warn!(
+            dropped,
+            rows = outcome.rows_dropped,
+            "frames or rows dropped"
+        );
+    }
+    summary::write_summary(&a.out.join("summary.json"), &s)?;
+    let mut files = vec![
+        a.out.join("summary.json"),
+        csv_path,
+        a.out.join("can.log"),
+        a.out.join("telemetry.tlog"),
+    ];
+    files.extend(demo::figures(
+        &a.out,
+        &format!("gateway {}", core.controller_name()),
+    )?);
+    files.push(truth_path);
+    let sim_stdout = sim_dir.join("stdout.txt");
+    if sim_stdout.exists() {
+        files.push(sim_stdout);
+    }
+    Ok((s, files))
+}

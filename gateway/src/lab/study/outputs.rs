@@ -1,0 +1,153 @@
+//! The study's files: `DIR/<controller>/{run.csv,summary.json}` and the metrics table.
+
+use std::path::Path;
+
+use super::{Row, RunResult, StudyError};
+use crate::record::{CycleRow, RunCsv, Truth};
+use wipcar_sim_ecu::scenario::Scenario;
+
+/// A study row as run.csv's row: state `armed`, or `fault` once fallen; the plant's state as
+/// the truth.
+pub fn cycle_row(r: &Row) -> CycleRow {
+    let (m, x) = (&r.meas, &r.truth);
+    CycleRow {
+        t: r.t,
+        state: if r.fell { "fault" } else { "armed" },
+        ref_heading: r.ref_heading,
+        ref_tilt: r.ref_tilt,
+        ref_speed: r.ref_speed,
+        meas_heading: m.heading,
+        meas_tilt: m.tilt,
+        meas_heading_rate: m.heading_rate,
+        meas_tilt_rate: m.tilt_rate,
+        meas_speed: m.speed,
+        truth: Some(Truth {
+            heading: x.heading,
+            distance: x.distance,
+            tilt: x.tilt,
+            heading_rate: x.heading_rate,
+            speed: x.speed,
+            tilt_rate: x.tilt_rate,
+            applied_torque: [r.applied.left, r.applied.right],
+            disturbance: r.disturbance,
+        }),
+        cmd_torque: [r.cmd.left, r.cmd.right],
+        weight_norm_heading: r.weight_norm_heading,
+        weight_norm_tilt: r.weight_norm_tilt,
+        cycle_latency_us: r.cycle_latency_us,
+    }
+}
+
+/// Writes `rows` as `run.csv`.
+pub fn write_run_csv(path: &Path, rows: &[Row]) -> Result<(), StudyError> {
+    let io = |source| StudyError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let f = std::fs::File::create(path).map_err(io)?;
+    let mut w = RunCsv::new(std::io::BufWriter::new(f)).map_err(io)?;
+    for r in rows {
+        w.write(&cycle_row(r)).map_err(io)?;
+    }
+    w.finish().map_err(io)?;
+    Ok(())
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i]
+}
+
+/// `summary.json` for a run, in the interfaces note's format (no bus: the bus block is zero; the
+/// timing block measures the controller's compute time, `"clock": "virtual"`).
+pub fn summary_json(scenario: &Scenario, r: &RunResult) -> serde_json::Value {
+    let mut lat: Vec<f64> = r.rows.iter().map(|x| x.cycle_latency_us).collect();
+    lat.sort_by(f64::total_cmp);
+    let finite = |x: f64| if x.is_finite() { x } else { f64::MAX };
+    let m = &r.metrics;
+    serde_json::json!({
+        "scenario": scenario.name,
+        "controller": r.controller,
+        "seed": scenario.seed,
+        "duration_s": scenario.duration_s,
+        "fell": r.fell,
+        "metrics": {
+            "settle_s": m.settle_s,
+            "heading_rms_error_rad": finite(m.heading_rms_error_rad),
+            "heading_max_abs_error_rad": finite(m.heading_max_abs_error_rad),
+            "tilt_rms_rad": finite(m.tilt_rms_rad),
+            "tilt_max_abs_rad": finite(m.tilt_max_abs_rad),
+            "speed_max_abs_mps": m.speed_max_abs_mps,
+            "speed_rms_error_mps": finite(m.speed_rms_error_mps),
+            "torque_max_abs_nm": m.torque_max_abs_nm,
+            "weight_norm_max": m.weight_norm_max,
+        },
+        "bus": {"frames_rx": 0, "frames_tx": 0, "decode_errors": 0, "e2e_errors": 0, "timeouts": 0},
+        "timing": {
+            "clock": "virtual",
+            "control_rate_hz": r.loop_config.control_rate_hz,
+            "cycles": r.rows.len(),
+            "overruns": 0,
+            "latency_us_p50": percentile(&lat, 0.5),
+            "latency_us_p99": percentile(&lat, 0.99),
+            "latency_us_max": lat.last().copied().unwrap_or(0.0),
+            "jitter_us_p99": 0.0,
+        },
+        "offline": {
+            "delay_periods": r.loop_config.delay_periods,
+            "plant_substeps": r.loop_config.plant_substeps,
+            "motor_lag_s": r.loop_config.motor_lag_s,
+            "rated_torque": r.loop_config.rated_torque,
+            "fall_tilt_rad": r.loop_config.fall_tilt_rad,
+            "fell_at_s": r.fell_at,
+        },
+        "faults": [],
+        "final_state": if r.fell { "fault" } else { "armed" },
+    })
+}
+
+/// Writes `DIR/<controller>/summary.json` and `DIR/<controller>/run.csv`.
+pub fn write_outputs(dir: &Path, scenario: &Scenario, r: &RunResult) -> Result<(), StudyError> {
+    let sub = dir.join(r.controller);
+    std::fs::create_dir_all(&sub).map_err(|source| StudyError::Io {
+        path: sub.display().to_string(),
+        source,
+    })?;
+    write_run_csv(&sub.join("run.csv"), &r.rows)?;
+    let path = sub.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary_json(scenario, r))?;
+    std::fs::write(&path, text + "\n").map_err(|source| StudyError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// A markdown table of the metrics of several runs (one row per controller).
+pub fn metrics_table(runs: &[RunResult]) -> String {
+    let mut s = String::from(
+        "| controller | fell | heading RMS err (rad) | heading max err (rad) | tilt RMS (rad) | \
+         tilt max (rad) | speed max (m/s) | speed RMS err (m/s) | torque max (N m) | weight norm max |\n\
+         | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+    );
+    for r in runs {
+        let m = &r.metrics;
+        s += &format!(
+            "| {} | {} | {:.4} | {:.4} | {:.5} | {:.5} | {:.3} | {:.3} | {:.1} | {:.2} |\n",
+            r.controller,
+            if r.fell { "yes" } else { "no" },
+            m.heading_rms_error_rad,
+            m.heading_max_abs_error_rad,
+            m.tilt_rms_rad,
+            m.tilt_max_abs_rad,
+            m.speed_max_abs_mps,
+            m.speed_rms_error_mps,
+            m.torque_max_abs_nm,
+            m.weight_norm_max
+        );
+    }
+    s
+}
+

@@ -1,0 +1,73 @@
+//! The MAVLink service of a live run: started on the run's tokio runtime; ground-station
+//! commands go into the control thread's queue through the bridge, and the control thread's
+//! snapshots reach the service through a non-blocking [`Publisher`].
+
+use std::path::PathBuf;
+use std::sync::mpsc::SyncSender;
+
+use super::LiveRunError;
+use crate::config::GatewayConfig;
+use crate::mavlink::{self as mav, MavlinkService, bridge};
+use crate::runtime::External;
+use crate::telemetry::Publisher;
+
+/// The MAVLink service's configuration, parameter table, and whether sets are persisted.
+pub type MavlinkParts = (mav::MavlinkConfig, mav::ParamTable, bool);
+
+/// The MAVLink service for a configuration (none without endpoints and without a tlog).
+/// The parameter file, if configured, is loaded first and its values applied to `cfg`.
+pub fn parts_for(
+    cfg: &mut GatewayConfig,
+    tlog: Option<PathBuf>,
+) -> Result<Option<MavlinkParts>, crate::mavlink::ParamError> {
+    let mut table = crate::telemetry::param_table(cfg)?;
+    let persist = crate::telemetry::load_params(cfg, &mut table)?;
+    if cfg.telemetry.mavlink.is_empty() && tlog.is_none() {
+        return Ok(None);
+    }
+    Ok(Some((
+        crate::telemetry::mavlink_config(cfg, tlog),
+        table,
+        persist,
+    )))
+}
+
+/// Starts the service for `parts` (nothing without them), its commands sent on `ext`.
+pub fn start(
+    rt: &tokio::runtime::Runtime,
+    parts: Option<MavlinkParts>,
+    ext: SyncSender<External>,
+) -> Result<(Option<Publisher>, Option<MavlinkService>), LiveRunError> {
+    let Some((mcfg, table, params_persist)) = parts else {
+        return Ok((None, None));
+    };
+    let (tap, feed) = mav::telemetry_channel();
+    let (cmd_tx, cmd_rx) = mav::ground_channel();
+    let svc = rt
+        .block_on(MavlinkService::start(&mcfg, table, feed, cmd_tx))
+        .map_err(|e| LiveRunError::Mavlink(e.to_string()))?;
+    for w in svc.warnings() {
+        tracing::warn!("{w}");
+    }
+    bridge::spawn(
+        cmd_rx,
+        move |m| {
+            ext.try_send(match m {
+                bridge::ToGateway::Request(r, reply) => External::Request(r, Some(reply)),
+                bridge::ToGateway::Remote(sp) => External::Remote(sp),
+                bridge::ToGateway::LinkLost(l) => External::LinkLost(l),
+            })
+            .is_ok()
+        },
+        if params_persist {
+            bridge::params_at_next_start()
+        } else {
+            Box::new(|name: &str, _| {
+                mav::Verdict::denied(format!(
+                    "{name}: no parameter file (telemetry.params_file): not changed"
+                ))
+            })
+        },
+    );
+    Ok((Some(Publisher::new(tap)), Some(svc)))
+}

@@ -1,0 +1,276 @@
+//! The gateway running live on a bus, on the monotonic clock: the control thread
+//! ([`crate::runtime`]) and what runs beside it: can.log from a second handle on the bus
+//! ([`can_log`]), run.csv and the kept rows ([`row_writer`]), the MAVLink service
+//! ([`mavlink_start`]), the terminal's status line and the systemd watchdog ([`monitor`]).
+//!
+//! `run` uses it on a vehicle; the lab's real-time demo and its bench use it on a simulated
+//! vehicle. Nothing here knows which.
+
+pub mod can_log;
+pub mod mavlink_start;
+pub mod monitor;
+pub mod row_writer;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::sync_channel;
+use std::time::Duration;
+
+use wipcar_drivers::{Bus, OpenOptions, SharedClock};
+
+use crate::config::{GatewayConfig, RealtimeConfig};
+use crate::core::{ControlCore, CycleReport};
+use crate::record::CycleRow;
+use crate::runtime::{self, ControlThreadOptions, External, RuntimeCounters};
+use crate::supervisor::SupState;
+use crate::watchdog::Notifier;
+
+pub use mavlink_start::MavlinkParts;
+use monitor::StatusSnapshot;
+use row_writer::RowQueue;
+
+/// A live run could not start or ended in an error.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveRunError {
+    /// A file or directory could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory (`log.dir` for the log directory).
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The bus could not be opened.
+    #[error("bus.interface {addr}: {reason}")]
+    Bus {
+        /// The bus's address.
+        addr: String,
+        /// Why.
+        reason: String,
+    },
+    /// The MAVLink service could not start.
+    #[error("telemetry.mavlink: {0}")]
+    Mavlink(String),
+    /// A thread or the tokio runtime could not start.
+    #[error("cannot start the {what}: {source}")]
+    Start {
+        /// What.
+        what: &'static str,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A thread panicked.
+    #[error("{0} thread panicked")]
+    Panicked(&'static str),
+}
+
+/// What a live run does beside the control loop.
+pub struct LiveRun {
+    /// Stop when the references' time reaches this (demo).
+    pub duration_ref_s: Option<f64>,
+    /// Stop after this long in any case (a demo whose vehicle never arms must end too).
+    pub max_wall: Option<Duration>,
+    /// The control thread's real-time scheduling.
+    pub realtime: RealtimeConfig,
+    /// The configured control rate, Hz (sizes the kept rows, paces the progress bar).
+    pub control_rate_hz: f64,
+    /// Seconds between status lines on stderr (0: none).
+    pub status_period: f64,
+    /// A progress bar to this reference time, s, on a terminal (demo).
+    pub progress_total: Option<f64>,
+    /// systemd notifications (READY, WATCHDOG, STOPPING).
+    pub notifier: Option<Notifier>,
+    /// Where to write can.log.
+    pub can_log: Option<PathBuf>,
+    /// Keep the rows in memory (with the scenario's time) for the caller.
+    pub keep_rows: bool,
+    /// Where to write run.csv.
+    pub csv: Option<PathBuf>,
+    /// Where to open a second handle for can.log (SocketCAN, socketcand; inproc needs none).
+    pub rec_addr: Option<String>,
+    /// The MAVLink service's configuration and parameter table.
+    pub mavlink: Option<MavlinkParts>,
+}
+
+/// What a live run leaves.
+pub struct LiveOutcome {
+    /// CPU seconds the control thread used.
+    pub control_cpu_s: f64,
+    /// The core, after the run.
+    pub core: ControlCore,
+    /// The rows, when kept.
+    pub rows: Vec<CycleRow>,
+    /// The supervisor's last state.
+    pub final_state: SupState,
+    /// The transport's and the control thread's counters.
+    pub counters: Arc<RuntimeCounters>,
+    /// Rows the writer thread did not keep up with (dropped, counted).
+    pub rows_dropped: u64,
+}
+
+/// Runs `core` on `bus` until `stop` is set (signals, the demo's duration) or the control
+/// thread ends, with the side threads `o` asks for.
+pub fn run_live(
+    rt: &tokio::runtime::Runtime,
+    core: ControlCore,
+    bus: Arc<Bus>,
+    clock: SharedClock,
+    stop: Arc<AtomicBool>,
+    mut o: LiveRun,
+) -> Result<LiveOutcome, LiveRunError> {
+    let counters = Arc::new(RuntimeCounters::default());
+    let (etx, erx) = sync_channel::<External>(64);
+    let _guard = rt.enter();
+    let state_task = runtime::spawn_state_task(bus.clone(), etx.clone(), stop.clone());
+    let recorder = match &o.can_log {
+        Some(p) => can_log::spawn(rt, p, &bus, o.rec_addr.as_deref(), &clock, stop.clone())?,
+        None => None,
+    };
+    let (queue, rows_rx) = RowQueue::new();
+    let dropped = queue.dropped();
+    let (mut publisher, service) = mavlink_start::start(rt, o.mavlink.take(), etx.clone())?;
+    let cycles = Arc::new(AtomicU64::new(0));
+    let last_state = Arc::new(std::sync::Mutex::new(StatusSnapshot::INIT));
+    let (cycles_c, last_state_c, stop_c) = (cycles.clone(), last_state.clone(), stop.clone());
+    let duration_ref = o.duration_ref_s;
+    let on_cycle = Box::new(move |core: &mut ControlCore, r: &CycleReport| {
+        cycles_c.fetch_add(1, Ordering::Relaxed);
+        if let Some(p) = publisher.as_mut() {
+            p.cycle(core, r);
+        }
+        queue.push(r);
+        if let Ok(mut g) = last_state_c.try_lock() {
+            let ic = core.input_counters();
+            *g = StatusSnapshot::of(r, core.timing().rate_hz(), ic.e2e_errors + ic.decode_errors);
+        }
+        if duration_ref.is_some_and(|d| r.ref_t >= d) {
+            stop_c.store(true, Ordering::Relaxed);
+        }
+    });
+    let rows_hint = o
+        .duration_ref_s
+        .map_or(0, |d| ((d + 2.0) * o.control_rate_hz).ceil() as usize);
+    let writer = row_writer::spawn(rows_rx, o.csv.clone(), o.keep_rows, rows_hint)?;
+    let control = runtime::spawn_control_thread(
+        core,
+        bus.clone(),
+        clock.clone(),
+        erx,
+        ControlThreadOptions {
+            duration: o.max_wall,
+            stop: stop.clone(),
+            realtime: o.realtime,
+            handle: rt.handle().clone(),
+        },
+        counters.clone(),
+        on_cycle,
+    )
+    .map_err(|source| LiveRunError::Start {
+        what: "control thread",
+        source,
+    })?;
+    monitor::watch(&control, &cycles, &last_state, &o);
+    let (core, control_cpu_s) = control
+        .join()
+        .map_err(|_| LiveRunError::Panicked("control"))?;
+    stop.store(true, Ordering::Relaxed);
+    let final_state = last_state.lock().map(|g| g.state).unwrap_or(SupState::Init);
+    let rows = writer
+        .join()
+        .map_err(|_| LiveRunError::Panicked("row writer"))??;
+    if let Some(r) = recorder {
+        let _ = r.join();
+    }
+    rt.block_on(async {
+        let _ = state_task.await;
+        if let Some(svc) = service {
+            svc.shutdown().await;
+        }
+    });
+    Ok(LiveOutcome {
+        control_cpu_s,
+        core,
+        rows,
+        final_state,
+        counters,
+        rows_dropped: dropped.load(Ordering::Relaxed),
+    })
+}
+
+/// Opens the bus at `addr` on the runtime `rt`, timestamps from `clock`.
+pub fn open_bus(
+    rt: &tokio::runtime::Runtime,
+    addr: &str,
+    clock: SharedClock,
+) -> Result<Bus, LiveRunError> {
+    let opts = OpenOptions {
+        clock,
+        ..OpenOptions::default()
+    };
+    rt.block_on(Bus::open(addr, &opts))
+        .map_err(|e| LiveRunError::Bus {
+            addr: addr.to_string(),
+            reason: e.to_string(),
+        })
+}
+
+/// Sets `stop` on SIGINT or SIGTERM (the control thread then stops with torque off).
+pub fn stop_on_signal(rt: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
+    rt.spawn(async move {
+        use tokio::signal::unix::{SignalKind, signal};
+        let (Ok(mut int), Ok(mut term)) = (
+            signal(SignalKind::interrupt()),
+            signal(SignalKind::terminate()),
+        ) else {
+            return;
+        };
+        tokio::select! {
+            _ = int.recv() => tracing::warn!("SIGINT: stopping (torque off)"),
+            _ = term.recv() => tracing::warn!("SIGTERM: stopping (torque off)"),
+        }
+        stop.store(true, Ordering::Relaxed);
+    });
+}
+
+/// The gateway's tokio runtime: one I/O worker named `name`, at SCHED_FIFO one below the control
+/// thread when `[realtime] fifo_priority` is set (best effort).
+pub fn io_runtime(rt: &RealtimeConfig, name: &str) -> Result<tokio::runtime::Runtime, LiveRunError> {
+    let prio = rt.fifo_priority.map(|p| p.saturating_sub(1).max(1));
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name(name)
+        .on_thread_start(move || {
+            if let Some(p) = prio
+                && let Err(e) = wipcar_drivers::rt::set_fifo(p)
+            {
+                tracing::debug!(error = %e, "I/O thread stays at normal priority");
+            }
+        })
+        .enable_all()
+        .build()
+        .map_err(|source| LiveRunError::Start {
+            what: "tokio runtime",
+            source,
+        })
+}
+
+/// A live run's common start: the I/O runtime, the monotonic clock and the stop flag set by
+/// SIGINT/SIGTERM.
+pub fn start(cfg: &GatewayConfig) -> Result<LiveStart, LiveRunError> {
+    let rt = io_runtime(&cfg.realtime, "gw-io")?;
+    let clock: SharedClock = Arc::new(wipcar_drivers::MonotonicClock::new());
+    let stop = Arc::new(AtomicBool::new(false));
+    stop_on_signal(&rt, stop.clone());
+    Ok(LiveStart { rt, clock, stop })
+}
+
+/// See [`start`].
+pub struct LiveStart {
+    /// The I/O runtime ("gw-io" threads).
+    pub rt: tokio::runtime::Runtime,
+    /// The monotonic clock.
+    pub clock: SharedClock,
+    /// Set to stop the run.
+    pub stop: Arc<AtomicBool>,
+}

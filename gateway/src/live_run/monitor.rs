@@ -1,0 +1,129 @@
+//! Beside a live run, on the caller's thread: the terminal's status line (or the demo's
+//! progress bar) and the systemd watchdog, fed only while cycles keep coming.
+
+use std::io::IsTerminal;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use super::LiveRun;
+use crate::core::CycleReport;
+use crate::supervisor::SupState;
+
+/// The numbers of the status line, copied by the control thread each cycle (no formatting, no
+/// allocation there) and formatted by the monitor.
+#[derive(Debug, Clone, Copy)]
+pub struct StatusSnapshot {
+    /// The supervisor's state.
+    pub state: SupState,
+    tilt: f64,
+    speed: f64,
+    heading: f64,
+    rate: f64,
+    errors: u64,
+}
+
+impl StatusSnapshot {
+    /// Before the first cycle.
+    pub const INIT: StatusSnapshot = StatusSnapshot {
+        state: SupState::Init,
+        tilt: 0.0,
+        speed: 0.0,
+        heading: 0.0,
+        rate: 0.0,
+        errors: 0,
+    };
+
+    /// A cycle's numbers, with the loop's rate and the bus errors so far.
+    pub fn of(r: &CycleReport, rate: f64, errors: u64) -> Self {
+        StatusSnapshot {
+            state: r.decision.state,
+            tilt: r.row.meas_tilt,
+            speed: r.row.meas_speed,
+            heading: r.row.meas_heading,
+            rate,
+            errors,
+        }
+    }
+}
+
+impl std::fmt::Display for StatusSnapshot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "state {:<7} tilt {:+.4} rad  speed {:+.2} m/s  heading {:+.3} rad  loop {:.0} Hz  bus errors {}",
+            self.state.name(),
+            self.tilt,
+            self.speed,
+            self.heading,
+            self.rate,
+            self.errors
+        )
+    }
+}
+
+/// Until `control` ends: every 100 ms, feeds the watchdog if cycles came since it last did,
+/// and prints the status line or the progress bar. Notifies READY first and STOPPING last.
+pub fn watch<T>(
+    control: &JoinHandle<T>,
+    cycles: &AtomicU64,
+    last: &Mutex<StatusSnapshot>,
+    o: &LiveRun,
+) {
+    if let Some(n) = &o.notifier {
+        let _ = n.notify("READY=1\nSTATUS=control loop running");
+    }
+    let tty = std::io::stderr().is_terminal();
+    let mut last_cycles = 0;
+    let mut last_status = Instant::now();
+    let mut last_wd = Instant::now();
+    let wd_period = o.notifier.as_ref().and_then(|n| n.watchdog_period());
+    while !control.is_finished() {
+        std::thread::sleep(Duration::from_millis(100));
+        let c = cycles.load(Ordering::Relaxed);
+        if let (Some(n), Some(p)) = (&o.notifier, wd_period)
+            && last_wd.elapsed() >= p
+            && c > last_cycles
+        {
+            let _ = n.notify("WATCHDOG=1");
+            last_wd = Instant::now();
+            last_cycles = c;
+        }
+        let line = last.lock().map(|g| g.to_string()).unwrap_or_default();
+        if let Some(total) = o.progress_total {
+            if tty {
+                progress_bar(c as f64 / o.control_rate_hz, total, &line);
+            } else if last_status.elapsed() >= Duration::from_secs(5) {
+                eprintln!("{line}");
+                last_status = Instant::now();
+            }
+        } else if o.status_period > 0.0
+            && last_status.elapsed() >= Duration::from_secs_f64(o.status_period)
+        {
+            eprintln!("{line}");
+            last_status = Instant::now();
+        }
+    }
+    if tty && o.progress_total.is_some() {
+        eprintln!();
+    }
+    if let Some(n) = &o.notifier {
+        let _ = n.notify("STOPPING=1");
+    }
+}
+
+/// `[=====     ]  12.3/30 s  <status>` on one rewritten line.
+fn progress_bar(done: f64, total: f64, line: &str) {
+    let done = done.min(total);
+    let w = 30usize;
+    let k = (((done / total) * w as f64) as usize).min(w);
+    eprint!(
+        "\r[{}{}] {:5.1}/{:.0} s  {}",
+        "=".repeat(k),
+        " ".repeat(w - k),
+        done,
+        total,
+        line
+    );
+}
