@@ -3,10 +3,9 @@
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 mod common;
-use common::{exe, root};
+use common::root;
 
 fn dir(name: &str) -> PathBuf {
     common::dir("cli", name)
@@ -14,16 +13,7 @@ fn dir(name: &str) -> PathBuf {
 
 /// Runs the gateway; returns (exit code, stdout, stderr).
 fn gw(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(exe())
-        .args(args)
-        .env_remove("RUST_LOG")
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    common::gateway(None, args)
 }
 
 fn assert_one_line_error(args: &[&str], needles: &[&str]) {

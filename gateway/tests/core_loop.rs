@@ -8,7 +8,7 @@ use std::cell::Cell;
 use std::time::Duration;
 
 use wipcar_dbc::CanFrame;
-use wipcar_gateway::demo;
+use wipcar_gateway::lab::demo;
 use wipcar_sim_ecu::vehicle::Vehicle;
 
 thread_local! {

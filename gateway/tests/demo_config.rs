@@ -5,10 +5,9 @@
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 mod common;
-use common::{exe, root};
+use common::root;
 
 fn dir(name: &str) -> PathBuf {
     common::dir("democfg", name)
@@ -16,17 +15,7 @@ fn dir(name: &str) -> PathBuf {
 
 /// Runs the gateway in `cwd`; returns (exit code, stdout, stderr).
 fn gw(cwd: &Path, args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(exe())
-        .current_dir(cwd)
-        .args(args)
-        .env_remove("RUST_LOG")
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    common::gateway(Some(cwd), args)
 }
 
 /// `demo --fast --config FILE` with FILE holding `text` must fail with one line containing
@@ -169,7 +158,7 @@ fn other_keys_keep_the_demo_values() {
     // The overlay replaces only the keys it names: a [limits] table with just the fall limit
     // keeps the demo's torque limit (the scenario motors' rating, not the gateway default), and
     // auto-arm and the real-time priority the demo sets stay.
-    use wipcar_gateway::demo;
+    use wipcar_gateway::lab::demo;
     let scenario = demo::load_scenario(None).unwrap();
     let base = demo::demo_config(
         &scenario,

@@ -3,18 +3,19 @@
 #![allow(clippy::unwrap_used)]
 
 use wipcar_controller::{ControllerKind, NeuralAdaptive, NeuralAdaptiveConfig};
-use wipcar_sim_ecu::plot::{RunSeries, paper_figures};
+use wipcar_gateway::lab::metrics::METRIC_KEYS;
+use wipcar_gateway::lab::plot::{RunSeries, paper_figures};
+use wipcar_gateway::lab::study::outputs::{summary_json, write_outputs};
+use wipcar_gateway::lab::study::{LoopConfig, RunResult, build_controller, run};
+use wipcar_gateway::record::RUN_CSV_COLUMNS;
 use wipcar_sim_ecu::scenario::Scenario;
-use wipcar_sim_ecu::study::{
-    LoopConfig, RUN_CSV_HEADER, RunResult, build_controller, run, summary_json, write_outputs,
-};
 
 fn run_kind(s: &Scenario, kind: ControllerKind) -> RunResult {
     let lc = LoopConfig {
         time_steps: false,
         ..LoopConfig::for_scenario(s)
     };
-    let mut c = build_controller(kind, &s.vehicle, &s.vehicle, lc.rated_torque).unwrap();
+    let mut c = build_controller(kind, &s.vehicle, lc.rated_torque).unwrap();
     run(s, c.as_mut(), &lc).unwrap()
 }
 
@@ -25,16 +26,7 @@ fn neural_adaptive_meets_the_acceptance_bounds_and_beats_pd() {
     let m = na.metrics;
     assert!(!na.fell, "neural-adaptive fell at {:?}", na.fell_at);
     assert_eq!(na.rows.len(), 15_001, "ran the whole 30 s at 500 Hz");
-    assert!(
-        m.heading_rms_error_rad < 0.05,
-        "heading RMS {}",
-        m.heading_rms_error_rad
-    );
-    assert!(
-        m.tilt_max_abs_rad < 0.05,
-        "max |tilt| {}",
-        m.tilt_max_abs_rad
-    );
+    assert_eq!(m.outside_bounds(), None);
     // Bounded: weights inside their projection balls, torques within the rating, speed sane.
     let cfg = NeuralAdaptiveConfig::default();
     for r in &na.rows {
@@ -65,9 +57,8 @@ fn neural_adaptive_meets_the_acceptance_bounds_and_beats_pd() {
         pd.metrics.heading_rms_error_rad
     );
     let ct = run_kind(&s, ControllerKind::ComputedTorque);
-    assert!(
-        !ct.fell && ct.metrics.heading_rms_error_rad < 0.05 && ct.metrics.tilt_max_abs_rad < 0.05
-    );
+    assert!(!ct.fell);
+    assert_eq!(ct.metrics.outside_bounds(), None);
 }
 
 fn saturated_fraction(r: &RunResult, settle: f64) -> f64 {
@@ -158,24 +149,14 @@ fn outputs_follow_the_interfaces_note() {
         let sum = summary_json(&s, &r);
         assert_eq!(sum["controller"], kind.name());
         assert_eq!(sum["scenario"], "paper");
-        for key in [
-            "settle_s",
-            "heading_rms_error_rad",
-            "heading_max_abs_error_rad",
-            "tilt_rms_rad",
-            "tilt_max_abs_rad",
-            "speed_max_abs_mps",
-            "speed_rms_error_mps",
-            "torque_max_abs_nm",
-            "weight_norm_max",
-        ] {
+        for key in METRIC_KEYS {
             assert!(sum["metrics"][key].is_number(), "metrics.{key}");
         }
         assert_eq!(sum["timing"]["clock"], "virtual");
         assert_eq!(sum["fell"], false);
         let csv = std::fs::read_to_string(dir.join(kind.name()).join("run.csv")).unwrap();
         let mut lines = csv.lines();
-        assert_eq!(lines.next().unwrap(), RUN_CSV_HEADER);
+        assert_eq!(lines.next().unwrap(), RUN_CSV_COLUMNS.join(","));
         assert_eq!(lines.count(), 1001);
         // The figures read the CSV back the way the gateway's demo will.
         let back =
@@ -206,7 +187,11 @@ fn a_csv_without_a_column_is_an_error_naming_it() {
         e.to_string().contains("missing column `ref_heading`"),
         "{e}"
     );
-    let text = format!("{RUN_CSV_HEADER}\n{}\n", vec!["zz"; 26].join(","));
+    let text = format!(
+        "{}\n{}\n",
+        RUN_CSV_COLUMNS.join(","),
+        vec!["zz"; 26].join(",")
+    );
     let e = RunSeries::from_csv_text("x", &text, "run.csv").unwrap_err();
     assert!(e.to_string().contains("line 2"), "{e}");
 }
@@ -218,7 +203,7 @@ fn a_bad_loop_setting_is_named() {
         plant_substeps: 0,
         ..LoopConfig::for_scenario(&s)
     };
-    let mut c = build_controller(ControllerKind::Pd, &s.vehicle, &s.vehicle, 200.0).unwrap();
+    let mut c = build_controller(ControllerKind::Pd, &s.vehicle, 200.0).unwrap();
     let e = run(&s, c.as_mut(), &lc).unwrap_err();
     assert!(e.to_string().contains("plant_substeps"), "{e}");
     let e = LoopConfig::with_rate(&s, 300.0).unwrap_err();

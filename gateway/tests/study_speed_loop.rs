@@ -2,8 +2,8 @@
 #![allow(clippy::unwrap_used)]
 
 use wipcar_controller::ControllerKind;
+use wipcar_gateway::lab::study::{LoopConfig, build_controller, run};
 use wipcar_sim_ecu::scenario::Scenario;
-use wipcar_sim_ecu::study::{LoopConfig, build_controller, run};
 
 #[test]
 fn every_controller_drives_to_the_speed_reference_with_a_bounded_tilt() {
@@ -16,7 +16,7 @@ fn every_controller_drives_to_the_speed_reference_with_a_bounded_tilt() {
         ..LoopConfig::for_scenario(&s)
     };
     for kind in ControllerKind::ALL {
-        let mut c = build_controller(kind, &s.vehicle, &s.vehicle, lc.rated_torque).unwrap();
+        let mut c = build_controller(kind, &s.vehicle, lc.rated_torque).unwrap();
         let r = run(&s, c.as_mut(), &lc).unwrap();
         assert!(!r.fell, "{kind} fell at {:?}", r.fell_at);
         let m = r.metrics;

@@ -7,7 +7,9 @@
 use std::path::{Path, PathBuf};
 
 use wipcar_controller::ControllerKind;
-use wipcar_gateway::demo::{self, FastOptions};
+use wipcar_gateway::lab::demo;
+use wipcar_gateway::lab::fast_demo::{self, FastOptions};
+use wipcar_gateway::lab::study;
 use wipcar_sim_ecu::scenario::Scenario;
 
 fn root() -> PathBuf {
@@ -25,10 +27,10 @@ fn fast(
     kind: ControllerKind,
     out: &Path,
     duration: Option<f64>,
-) -> demo::FastResult {
+) -> fast_demo::FastResult {
     let db = demo::load_dbc(Some(&root().join("dbc/wipcar.dbc"))).unwrap();
     let cfg = demo::demo_config(scenario, "inproc", kind);
-    demo::run_fast(
+    fast_demo::run_fast(
         scenario,
         &db,
         &cfg,
@@ -52,16 +54,7 @@ fn paper_scenario_neural_adaptive_within_bounds_and_close_to_offline() {
     let m = r.summary.metrics;
     assert!(!r.summary.fell, "fell: {:?}", r.summary);
     assert_eq!(r.summary.final_state, "armed");
-    assert!(
-        m.heading_rms_error_rad < 0.05,
-        "heading RMS {}",
-        m.heading_rms_error_rad
-    );
-    assert!(
-        m.tilt_max_abs_rad < 0.05,
-        "max |tilt| {}",
-        m.tilt_max_abs_rad
-    );
+    assert_eq!(m.outside_bounds(), None);
     assert_eq!(
         r.summary.timing.cycles, 15001,
         "one cycle per IMU frame, 500 Hz for 30 s"
@@ -83,18 +76,16 @@ fn paper_scenario_neural_adaptive_within_bounds_and_close_to_offline() {
     assert_eq!(summary["controller"], "neural-adaptive");
 
     // The offline study (no bus, one period of delay) of the same scenario and controller.
-    let db_geometry = scenario.vehicle;
-    let mut ctrl = wipcar_sim_ecu::study::build_controller(
+    let mut ctrl = study::build_controller(
         ControllerKind::NeuralAdaptive,
-        &db_geometry,
-        &db_geometry,
+        &scenario.vehicle,
         scenario.motors.rated_torque,
     )
     .unwrap();
-    let offline = wipcar_sim_ecu::study::run(
+    let offline = study::run(
         &scenario,
         ctrl.as_mut(),
-        &wipcar_sim_ecu::study::LoopConfig::for_scenario(&scenario),
+        &study::LoopConfig::for_scenario(&scenario),
     )
     .unwrap();
     let o = offline.metrics;

@@ -44,4 +44,3 @@ pub fn one_line(s: &str) -> String {
         .collect::<Vec<_>>()
         .join("; ")
 }
-

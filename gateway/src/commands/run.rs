@@ -33,7 +33,11 @@ pub fn run(path: &Path) -> Result<()> {
     };
     let core = ControlCore::new(&cfg, &db, ctrl, opts)?;
     let live = live_run::start(&cfg)?;
-    let bus = Arc::new(live_run::open_bus(&live.rt, &cfg.bus.interface, live.clock.clone())?);
+    let bus = Arc::new(live_run::open_bus(
+        &live.rt,
+        &cfg.bus.interface,
+        live.clock.clone(),
+    )?);
     crate::runtime::set_filters(&*bus, &core)?;
     let notifier = Notifier::from_env()?;
     let log_dir = cfg.log.dir.clone();

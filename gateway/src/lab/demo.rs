@@ -237,4 +237,3 @@ pub fn figures(dir: &Path, label: &str) -> Result<Vec<PathBuf>, DemoError> {
         reason: e.to_string(),
     })
 }
-

@@ -89,24 +89,28 @@ pub fn run_fast(
     let duration = opts.duration_s.unwrap_or(scenario.duration_s);
     let mut err: Option<std::io::Error> = None;
     let mut next_progress = 1.0;
-    run.run_until(&mut core, Duration::from_secs_f64(duration), &mut |core, report, truth| {
-        let row = row_with_truth(report, truth);
-        metrics.add(&row);
-        if err.is_none()
-            && let Err(e) = csv.write(&row)
-        {
-            err = Some(e);
-        }
-        if let Some(h) = hook.as_deref_mut() {
-            h(core, report);
-        }
-        if let Some(p) = opts.progress
-            && row.t >= next_progress
-        {
-            p(row.t, duration);
-            next_progress += 1.0;
-        }
-    })
+    run.run_until(
+        &mut core,
+        Duration::from_secs_f64(duration),
+        &mut |core, report, truth| {
+            let row = row_with_truth(report, truth);
+            metrics.add(&row);
+            if err.is_none()
+                && let Err(e) = csv.write(&row)
+            {
+                err = Some(e);
+            }
+            if let Some(h) = hook.as_deref_mut() {
+                h(core, report);
+            }
+            if let Some(p) = opts.progress
+                && row.t >= next_progress
+            {
+                p(row.t, duration);
+                next_progress += 1.0;
+            }
+        },
+    )
     .map_err(|e| DemoError::Run(e.to_string()))?;
     if let Some(e) = err {
         return Err(out_err(&csv_path)(e));

@@ -29,6 +29,36 @@ pub struct Metrics {
     pub weight_norm_max: f64,
 }
 
+impl Metrics {
+    /// Why these metrics miss the acceptance bounds after settling (heading RMS error and
+    /// max |tilt| each under 0.05 rad), or None when they meet them.
+    pub fn outside_bounds(&self) -> Option<String> {
+        const BOUND_RAD: f64 = 0.05;
+        let outside = |x: f64| x.is_nan() || x >= BOUND_RAD;
+        let mut why = Vec::new();
+        if outside(self.heading_rms_error_rad) {
+            why.push(format!("heading RMS {}", self.heading_rms_error_rad));
+        }
+        if outside(self.tilt_max_abs_rad) {
+            why.push(format!("max |tilt| {}", self.tilt_max_abs_rad));
+        }
+        (!why.is_empty()).then(|| why.join(", "))
+    }
+}
+
+/// The keys of summary.json's `metrics`, in [`Metrics`]' order.
+pub const METRIC_KEYS: [&str; 9] = [
+    "settle_s",
+    "heading_rms_error_rad",
+    "heading_max_abs_error_rad",
+    "tilt_rms_rad",
+    "tilt_max_abs_rad",
+    "speed_max_abs_mps",
+    "speed_rms_error_mps",
+    "torque_max_abs_nm",
+    "weight_norm_max",
+];
+
 /// One sample of what summary.json's `metrics` are computed from.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct MetricSample {
@@ -188,7 +218,6 @@ impl RowMetrics {
         self.inner.metrics()
     }
 }
-
 
 #[cfg(test)]
 mod tests {

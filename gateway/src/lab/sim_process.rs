@@ -78,7 +78,13 @@ impl SimProcess {
         })
         .join()
         .map_err(|_| anyhow!("spawning wipcar-sim-ecu panicked"))?
-        .with_context(|| format!("--bus {}: cannot start {}", a.bus_arg, sim_binary().display()))?;
+        .with_context(|| {
+            format!(
+                "--bus {}: cannot start {}",
+                a.bus_arg,
+                sim_binary().display()
+            )
+        })?;
         // From here on an early return (an error below) stops the vehicle too.
         let mut sim = SimProcess {
             child: spawned,

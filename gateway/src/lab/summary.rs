@@ -206,7 +206,6 @@ pub fn write_summary(path: &Path, s: &Summary) -> Result<(), DemoError> {
     })
 }
 
-
 /// Prints the demo's summary lines and the files it wrote.
 pub fn print_summary(s: &Summary, files: &[PathBuf], wall: Duration) {
     let m = &s.metrics;

@@ -235,7 +235,10 @@ pub fn stop_on_signal(rt: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
 
 /// The gateway's tokio runtime: one I/O worker named `name`, at SCHED_FIFO one below the control
 /// thread when `[realtime] fifo_priority` is set (best effort).
-pub fn io_runtime(rt: &RealtimeConfig, name: &str) -> Result<tokio::runtime::Runtime, LiveRunError> {
+pub fn io_runtime(
+    rt: &RealtimeConfig,
+    name: &str,
+) -> Result<tokio::runtime::Runtime, LiveRunError> {
     let prio = rt.fifo_priority.map(|p| p.saturating_sub(1).max(1));
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)

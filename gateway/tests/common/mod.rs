@@ -20,3 +20,18 @@ pub fn dir(suite: &str, name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// Runs the gateway with `args` (in `cwd`, when given; RUST_LOG unset); returns (exit code,
+/// stdout, stderr).
+pub fn gateway(cwd: Option<&Path>, args: &[&str]) -> (i32, String, String) {
+    let mut cmd = std::process::Command::new(exe());
+    if let Some(d) = cwd {
+        cmd.current_dir(d);
+    }
+    let out = cmd.args(args).env_remove("RUST_LOG").output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}

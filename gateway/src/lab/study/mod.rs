@@ -205,8 +205,7 @@ impl RunResult {
     pub fn within_bounds(&self, duration_s: f64) -> bool {
         !self.fell
             && self.rows.last().is_some_and(|r| r.t >= duration_s - 0.01)
-            && self.metrics.heading_rms_error_rad < 0.05
-            && self.metrics.tilt_max_abs_rad < 0.05
+            && self.metrics.outside_bounds().is_none()
     }
 }
 
@@ -357,7 +356,6 @@ pub fn metrics(scenario: &Scenario, rows: &[Row]) -> Metrics {
     }
     acc.metrics()
 }
-
 
 /// Builds `kind` with its default gains for the vehicle `model` (the geometry of the
 /// neural-adaptive and PD controllers, computed torque's model), clamped at `torque_limit`.

@@ -150,4 +150,3 @@ pub fn metrics_table(runs: &[RunResult]) -> String {
     }
     s
 }
-
