@@ -35,8 +35,8 @@ numpy_us=$(echo "$numpy_out" | awk '/numpy_step_us_median/ {print $2}')
 numpy_cpu=$(echo "$numpy_out" | awk '/numpy_step_us_cpu/ {print $2}')
 
 echo "== closed loop: 30 s paper scenario at 1 kHz (target < 0.2 s)"
-cargo build -q --release -p wipcar-sim-ecu --bin wipcar-study
-"$TARGET/release/wipcar-study" time --rate 1000 --repeat 5
+cargo build -q --release -p wipcar-gateway
+"$TARGET/release/wipcar-gateway" study time --rate 1000 --repeat 5
 
 "$PY" - "$rust_ns" "$numpy_us" "$rust_cpu" "$numpy_cpu" <<'PYEOF'
 import sys

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Stage 15: the layout's one-way dependencies.
+#  - `wipcar-gateway --no-default-features` (the service alone, the vehicle build) builds in
+#    release and its clippy is clean, and its normal dependency tree holds neither the simulator
+#    (wipcar-sim-ecu) nor plotters: only the lab (feature `lab`) reaches them.
+#  - the simulator's normal dependency tree holds no wipcar-controller (it knows dbc and
+#    drivers only).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+cargo build --locked -q --release -p wipcar-gateway --no-default-features
+cargo clippy --locked -q -p wipcar-gateway --no-default-features --all-targets -- -D warnings
+tree=$(cargo tree --locked -p wipcar-gateway --no-default-features -e normal --prefix none)
+if bad=$(grep -E '^(wipcar-sim-ecu|plotters) ' <<<"$tree"); then
+  echo "15-layout: the gateway's service depends on the lab's crates:" >&2
+  echo "$bad" | sort -u >&2
+  exit 1
+fi
+sim=$(cargo tree --locked -p wipcar-sim-ecu -e normal --prefix none)
+if grep -qE '^wipcar-controller ' <<<"$sim"; then
+  echo "15-layout: wipcar-sim-ecu depends on wipcar-controller" >&2
+  exit 1
+fi
+echo "15-layout: the service builds without the lab; no wipcar-sim-ecu or plotters in its tree, no wipcar-controller in the simulator's"
