@@ -335,7 +335,16 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         change(1.0 / quiet.rate, 1.0 / loud.rate),
         change(quiet.latency_p99, loud.latency_p99)
     );
-    // The --fast demo of the 30 s paper scenario (no figures: their drawing is not the loop).
+    time_fast_demo()?;
+    println!(
+        "targets: latency p99 < 50 us, jitter p99 < 100 us, CPU < 10 %, --fast < 1 s, flood change < 20 %"
+    );
+    Ok(())
+}
+
+/// Times the `--fast` demo of the 30 s paper scenario, then its figures apart (their drawing is
+/// not the loop), and prints both.
+fn time_fast_demo() -> Result<()> {
     let scenario = demo::load_scenario(None)?;
     let db = demo::load_dbc(None)?;
     let cfg = demo::demo_config(&scenario, "inproc", ControllerKind::NeuralAdaptive);
@@ -362,9 +371,6 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     println!(
         "  demo --fast, 30 s paper scenario: {fast_wall:.3} s wall ({} cycles, fell {}), figures {fig_wall:.3} s more",
         r.summary.timing.cycles, r.summary.fell
-    );
-    println!(
-        "targets: latency p99 < 50 us, jitter p99 < 100 us, CPU < 10 %, --fast < 1 s, flood change < 20 %"
     );
     Ok(())
 }

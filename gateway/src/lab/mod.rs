@@ -7,7 +7,7 @@
 //!   is joined to the rows afterwards ([`truth_merge`]);
 //! - what a run leaves besides run.csv: summary.json ([`summary`]) and its metrics ([`metrics`]),
 //!   the paper's figures ([`plot`]);
-//! - the bench ([`bench`]) and the offline study ([`study`], `wipcar-gateway study ...`).
+//! - the bench ([`mod@bench`]) and the offline study ([`study`], `wipcar-gateway study ...`).
 //!
 //! The command functions ([`demo_cmd::demo`], [`bench::bench`], [`study::commands::study`])
 //! are the binary's top level: their errors are `anyhow` chains; the pieces below them have
