@@ -204,7 +204,9 @@ pub fn own_cpu_seconds() -> f64 {
     ticks / 100.0
 }
 
-fn apply_external(core: &mut ControlCore, now: Duration, x: External) {
+/// Applies one event from outside the loop (a ground-station request, whose verdict goes back
+/// on its reply channel; the bus state; remote setpoints; a lost link) to the core at `now`.
+pub fn apply_external(core: &mut ControlCore, now: Duration, x: External) {
     match x {
         External::Request(req, reply) => {
             let res = core.request(now, req);

@@ -22,7 +22,15 @@ fn the_vehicle_process_keeps_its_output_and_gets_the_sim_cpu() {
     let d = dir("twoproc", "sim-cpu");
     let out = d.join("out");
     let res = Command::new(exe())
-        .args(["demo", "--bus", "tcp://127.0.0.1:0", "--duration", "1.5"])
+        .args([
+            "demo",
+            "--clock",
+            "wall",
+            "--bus",
+            "tcp://127.0.0.1:0",
+            "--duration",
+            "1.5",
+        ])
         .args([
             "--mavlink",
             "udpout:127.0.0.1:9",

@@ -29,13 +29,15 @@ import csv, json, struct, sys, pathlib
 import cantools
 d = pathlib.Path(sys.argv[1])
 s = json.loads((d / "summary.json").read_text())
-keys = {"scenario", "controller", "seed", "duration_s", "fell", "metrics", "bus", "timing", "faults", "final_state"}
+keys = {"scenario", "controller", "seed", "duration_s", "fell", "metrics", "bus", "timing", "clock", "faults", "final_state"}
 assert set(s) == keys, set(s) ^ keys
 assert set(s["metrics"]) == {"settle_s", "heading_rms_error_rad", "heading_max_abs_error_rad", "tilt_rms_rad",
     "tilt_max_abs_rad", "speed_max_abs_mps", "speed_rms_error_mps", "torque_max_abs_nm", "weight_norm_max"}, s["metrics"]
-assert set(s["bus"]) == {"frames_rx", "frames_tx", "decode_errors", "e2e_errors", "timeouts"}
+assert set(s["bus"]) == {"transport", "frames_rx", "frames_tx", "decode_errors", "e2e_errors", "timeouts"}
+assert s["bus"]["transport"] == "inproc", s["bus"]
+assert set(s["clock"]) == {"mode", "pace", "real_time_factor", "stalls", "longest_stall_ms"}, s["clock"]
 assert {"control_rate_hz", "cycles", "overruns", "latency_us_p50", "latency_us_p99", "latency_us_max", "jitter_us_p99"} <= set(s["timing"])
-assert s["timing"]["clock"] == "virtual"
+assert s["clock"]["mode"] == "lockstep" and s["clock"]["pace"] is None, s["clock"]
 assert s["fell"] is False and s["metrics"]["heading_rms_error_rad"] < 0.05 and s["metrics"]["tilt_max_abs_rad"] < 0.05, s["metrics"]
 cols = ("t,state,ref_heading,ref_tilt,ref_speed,meas_heading,meas_tilt,meas_heading_rate,meas_tilt_rate,meas_speed,"
         "true_heading,true_distance,true_tilt,true_heading_rate,true_speed,true_tilt_rate,cmd_torque_left,cmd_torque_right,"
@@ -93,7 +95,7 @@ wheel_ms = 200.0
 pedals_ms = 300.0
 TOML
 { cat scenarios/paper.toml; printf '\n[motors]\nwatchdog_s = 0.2\n'; } > "$OUT/paper-tcp.toml"
-"$GW" demo --bus tcp://127.0.0.1:0 --duration 20 --scenario "$OUT/paper-tcp.toml" \
+"$GW" demo --clock wall --bus tcp://127.0.0.1:0 --duration 20 --scenario "$OUT/paper-tcp.toml" \
   --mavlink udpout:127.0.0.1:9 --out "$OUT/tcp" --config "$OUT/tcp-timeouts.toml" \
   --log-level error > "$OUT/tcp.txt"
 grep "sets timeouts" "$OUT/tcp.txt" || { echo "60-gateway: --config did not take effect"; exit 1; }
@@ -102,7 +104,7 @@ import json, sys, pathlib
 d = pathlib.Path(sys.argv[1])
 s = json.loads((d / "summary.json").read_text())
 m, b = s["metrics"], s["bus"]
-assert s["timing"]["clock"] == "real", s["timing"]
+assert s["clock"]["mode"] == "wall" and s["bus"]["transport"] == "tcp", (s["clock"], s["bus"])
 assert s["fell"] is False, s
 assert m["heading_rms_error_rad"] < 0.05 and m["tilt_max_abs_rad"] < 0.05, m
 assert b["e2e_errors"] == 0 and b["decode_errors"] == 0, b   # a lost frame breaks its E2E counter sequence

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use wipcar_controller::ControllerKind;
 use wipcar_gateway::lab::demo;
-use wipcar_gateway::lab::fast_demo::{self, FastOptions};
+use wipcar_gateway::lab::lockstep_demo::{self, LockstepOptions};
 use wipcar_gateway::lab::study;
 use wipcar_sim_ecu::scenario::Scenario;
 
@@ -27,19 +27,21 @@ fn fast(
     kind: ControllerKind,
     out: &Path,
     duration: Option<f64>,
-) -> fast_demo::FastResult {
+) -> lockstep_demo::LockstepResult {
     let db = demo::load_dbc(Some(&root().join("dbc/wipcar.dbc"))).unwrap();
     let cfg = demo::demo_config(scenario, "inproc", kind);
-    fast_demo::run_fast(
+    lockstep_demo::run_lockstep(
         scenario,
         &db,
         &cfg,
-        &FastOptions {
+        &LockstepOptions {
             out: out.to_path_buf(),
             duration_s: duration,
             figures: false,
             can_log: true,
             progress: None,
+            pace: None,
+            stop: None,
         },
         None,
     )
@@ -72,7 +74,8 @@ fn paper_scenario_neural_adaptive_within_bounds_and_close_to_offline() {
     assert_eq!(lines.count() as u64, r.summary.timing.cycles);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["timing"]["clock"], "virtual");
+    assert_eq!(summary["clock"]["mode"], "lockstep");
+    assert!(summary["clock"]["pace"].is_null(), "unpaced");
     assert_eq!(summary["controller"], "neural-adaptive");
 
     // The offline study (no bus, one period of delay) of the same scenario and controller.

@@ -11,8 +11,8 @@ use wipcar_controller::ControllerKind;
 use wipcar_drivers::{Bus, MonotonicClock, SharedClock};
 
 use super::demo;
-use super::fast_demo::{self, FastOptions};
 use super::live_demo::{live_core, rig_vehicle};
+use super::lockstep_demo::{self, LockstepOptions};
 use crate::live_run::{LiveRun, io_runtime, run_live};
 
 /// The bench's options.
@@ -350,16 +350,18 @@ fn time_fast_demo() -> Result<()> {
     let cfg = demo::demo_config(&scenario, "inproc", ControllerKind::NeuralAdaptive);
     let out = std::env::temp_dir().join(format!("wipcar-bench-{}", std::process::id()));
     let t0 = std::time::Instant::now();
-    let r = fast_demo::run_fast(
+    let r = lockstep_demo::run_lockstep(
         &scenario,
         &db,
         &cfg,
-        &FastOptions {
+        &LockstepOptions {
             out: out.clone(),
             duration_s: None,
             figures: false,
             can_log: true,
             progress: None,
+            pace: None,
+            stop: None,
         },
         None,
     )?;

@@ -1,5 +1,10 @@
-//! `wipcar-gateway demo`: its options and the command, which picks the mode (`--fast`: virtual
-//! time, else real time) and prints the summary.
+//! `wipcar-gateway demo`: its options and the command, which picks the clock and prints the
+//! summary. The clocks:
+//! - lockstep, paced (the default; `--speed X` for X times real time): the simulated vehicle and
+//!   the gateway step together on simulated time, released to the wall clock by the pacer;
+//! - lockstep, unpaced (`--fast`): the same frames, as fast as the machine goes;
+//! - wall (`--clock wall`): free-running threads on the monotonic clock, the vehicle's code path
+//!   and timing (latency and jitter figures; a stalled host is a real timeout there).
 
 use std::path::{Path, PathBuf};
 
@@ -7,7 +12,8 @@ use anyhow::{Context, Result, anyhow, bail};
 use wipcar_controller::ControllerKind;
 
 use super::demo;
-use super::fast_demo::{self, FastOptions};
+use super::lockstep_demo::{self, LockstepOptions};
+use super::summary::Summary;
 use super::summary::print_summary;
 use crate::core::{ControlCore, CycleReport};
 
@@ -20,9 +26,16 @@ pub struct DemoArgs {
     /// neural-adaptive, pd or computed-torque.
     #[arg(long, default_value = "neural-adaptive")]
     pub controller: String,
-    /// Virtual time, as fast as the machine goes.
-    #[arg(long)]
+    /// Lockstep, unpaced: as fast as the machine goes (the same frames as a paced run).
+    #[arg(long, conflicts_with = "speed")]
     pub fast: bool,
+    /// Lockstep paced at this many times real time (default 1).
+    #[arg(long)]
+    pub speed: Option<f64>,
+    /// lockstep (simulated time, the default) or wall (free-running threads on the monotonic
+    /// clock, the vehicle's timing).
+    #[arg(long, default_value = "lockstep")]
+    pub clock: String,
     /// inproc, a SocketCAN interface (vcan0), or tcp://HOST:PORT (the vehicle as a second
     /// process, wipcar-sim-ecu, serving socketcand there; port 0 = any free port).
     #[arg(long, default_value = "inproc")]
@@ -61,10 +74,11 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     let scenario = demo::load_scenario(a.scenario.as_deref())?;
     let db = demo::load_dbc(a.dbc.as_deref())?;
     if let Some(d) = a.duration
-        && !(d.is_finite() && d > 0.0)
+        && !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S)
     {
-        bail!("--duration {d}: must be a positive number of seconds");
+        bail!("--duration {d}: must be a positive number of seconds, at most {MAX_DURATION_S:.0}");
     }
+    let mode = Mode::of(a)?;
     let mut cfg = demo::demo_config(&scenario, &a.bus, kind);
     if let Some(path) = &a.config {
         // (The error's own text names the file and the reason; no repeated cause chain.)
@@ -88,31 +102,94 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     let duration = a.duration.unwrap_or(scenario.duration_s);
     std::fs::create_dir_all(&a.out).with_context(|| format!("--out {}", a.out.display()))?;
     let started = std::time::Instant::now();
-    let (summary, files) = if a.fast {
-        let mut tel = crate::telemetry::VirtualTelemetry::new(&cfg)?;
-        let mut hook = |core: &mut ControlCore, r: &CycleReport| tel.cycle(core, r);
-        let r = fast_demo::run_fast(
-            &scenario,
-            &db,
-            &cfg,
-            &FastOptions {
-                out: a.out.clone(),
-                duration_s: Some(duration),
-                figures: true,
-                can_log: true,
-                progress: None,
-            },
-            Some(&mut hook),
-        )?;
-        let tlog = a.out.join("telemetry.tlog");
-        tel.write(&tlog)
-            .with_context(|| format!("{}", tlog.display()))?;
-        let mut files = r.files;
-        files.insert(3, tlog);
-        (r.summary, files)
-    } else {
-        super::live_demo::run(a, &scenario, &db, &cfg, duration)?
+    let lockstep = |pace| LockstepOptions {
+        out: a.out.clone(),
+        duration_s: Some(duration),
+        figures: true,
+        can_log: true,
+        progress: None,
+        pace,
+        stop: None,
+    };
+    let (summary, files) = match mode {
+        Mode::Lockstep { pace: None } => fast(&scenario, &db, &cfg, &lockstep(None))?,
+        Mode::Lockstep { pace } => super::paced_demo::run(&scenario, &db, &cfg, lockstep(pace))?,
+        Mode::Wall => super::live_demo::run(a, &scenario, &db, &cfg, duration)?,
     };
     print_summary(&summary, &files, started.elapsed());
     Ok(())
+}
+
+/// The longest `--duration` accepted, s (a year: beyond any test rig's run, far below where a
+/// time span stops being representable).
+const MAX_DURATION_S: f64 = 365.0 * 86_400.0;
+
+/// How the demo's time runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mode {
+    /// Simulated time; `pace` simulated seconds per wall second, `None` unpaced.
+    Lockstep { pace: Option<f64> },
+    /// Free-running threads on the monotonic clock.
+    Wall,
+}
+
+impl Mode {
+    /// The mode the options ask for, or the reason they cannot run together.
+    fn of(a: &DemoArgs) -> Result<Mode> {
+        let inproc = a.bus == "inproc";
+        match a.clock.as_str() {
+            "wall" => {
+                if a.fast || a.speed.is_some() {
+                    bail!(
+                        "--clock wall runs on the monotonic clock at real time: --fast and --speed need --clock lockstep"
+                    );
+                }
+                Ok(Mode::Wall)
+            }
+            "lockstep" => {
+                if !inproc {
+                    bail!(
+                        "--bus {}: lockstep across processes is not built yet; add --clock wall to run the vehicle as a second process on the monotonic clock",
+                        a.bus
+                    );
+                }
+                if let Some(x) = a.speed
+                    && !(x.is_finite() && x > 0.0 && x <= 1e6)
+                {
+                    bail!("--speed {x}: must be a positive factor of real time, at most 1e6");
+                }
+                if a.sim_cpu.is_some() {
+                    bail!(
+                        "--sim-cpu pins the vehicle's timing thread of a wall-clock run: add --clock wall"
+                    );
+                }
+                Ok(Mode::Lockstep {
+                    pace: if a.fast {
+                        None
+                    } else {
+                        Some(a.speed.unwrap_or(1.0))
+                    },
+                })
+            }
+            other => bail!("--clock {other}: expected lockstep or wall"),
+        }
+    }
+}
+
+/// The unpaced lockstep demo: telemetry.tlog written by the MAVLink core on simulated time.
+fn fast(
+    scenario: &wipcar_sim_ecu::scenario::Scenario,
+    db: &wipcar_dbc::Database,
+    cfg: &crate::config::GatewayConfig,
+    opts: &LockstepOptions,
+) -> Result<(Summary, Vec<PathBuf>)> {
+    let mut tel = crate::telemetry::VirtualTelemetry::new(cfg)?;
+    let mut hook = |core: &mut ControlCore, r: &CycleReport| tel.cycle(core, r);
+    let r = lockstep_demo::run_lockstep(scenario, db, cfg, opts, Some(&mut hook))?;
+    let tlog = opts.out.join("telemetry.tlog");
+    tel.write(&tlog)
+        .with_context(|| format!("{}", tlog.display()))?;
+    let mut files = r.files;
+    files.insert(3, tlog);
+    Ok((r.summary, files))
 }

@@ -17,8 +17,9 @@ use wipcar_sim_ecu::scenario::Scenario;
 use super::demo::{self, DemoError};
 use super::demo_cmd::DemoArgs;
 use super::metrics::RowMetrics;
+use super::pacer::StallDetector;
 use super::sim_process::{SimArgs, SimProcess};
-use super::summary::{self, RunIdentity, Summary};
+use super::summary::{self, ClockBlock, RunIdentity, Summary};
 use super::truth_merge::{merge_truth, read_truth};
 use crate::config::GatewayConfig;
 use crate::core::ControlCore;
@@ -70,6 +71,7 @@ pub fn run(
 ) -> Result<(Summary, Vec<PathBuf>)> {
     let core = live_core(scenario, db, cfg)?;
     let live = live_run::start(cfg)?;
+    let stalls = StallDetector::start()?;
     let sim_dir = a.out.join("sim");
     std::fs::create_dir_all(&sim_dir)?;
     // Written by a two-process run only: none left from an earlier run into the same --out.
@@ -116,7 +118,25 @@ pub fn run(
             }
         }
     }
-    finish(a, scenario, cfg, duration, outcome, &sim_dir)
+    let clock = ClockBlock::wall(&stalls.finish(Duration::from_secs_f64(duration)));
+    let transport = transport_name(&addr);
+    finish(
+        a,
+        scenario,
+        cfg,
+        (duration, clock, transport),
+        outcome,
+        &sim_dir,
+    )
+}
+
+/// `bus.transport` of summary.json for a bus address.
+pub fn transport_name(addr: &BusAddr) -> &'static str {
+    match addr {
+        BusAddr::Inproc => "inproc",
+        BusAddr::Socketcand { .. } => "tcp",
+        BusAddr::SocketCan { .. } => "socketcan",
+    }
 }
 
 /// Starts the simulated vehicle for `--bus`; returns the gateway's bus and the vehicle.
@@ -180,7 +200,7 @@ fn finish(
     a: &DemoArgs,
     scenario: &Scenario,
     cfg: &GatewayConfig,
-    duration: f64,
+    (duration, clock, transport): (f64, ClockBlock, &'static str),
     outcome: LiveOutcome,
     sim_dir: &std::path::Path,
 ) -> Result<(Summary, Vec<PathBuf>)> {
@@ -210,7 +230,8 @@ fn finish(
     let id = RunIdentity {
         scenario,
         duration_s: duration,
-        virtual_clock: false,
+        clock,
+        transport,
     };
     let s = summary::summary(&id, &core, &metrics, &detected, outcome.final_state);
     let dropped = outcome.counters.rx_overflows.load(Ordering::Relaxed);

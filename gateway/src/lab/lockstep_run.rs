@@ -10,6 +10,7 @@
 //! A recorder handle on the same bus writes can.log.
 
 use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use wipcar_dbc::CanFrame;
@@ -18,6 +19,7 @@ use wipcar_drivers::{CanBus, Clock, InprocBus, InprocHandle, VirtualClock};
 use wipcar_sim_ecu::lockstep::{LockstepError, LockstepSim};
 use wipcar_sim_ecu::vehicle::{GroundTruth, Vehicle};
 
+use super::pacer::{Pacer, WallClock};
 use crate::core::{ControlCore, CycleReport};
 use crate::record::Truth;
 
@@ -44,6 +46,17 @@ pub fn truth_of(g: &GroundTruth) -> Truth {
         applied_torque: [g.applied.left, g.applied.right],
         disturbance: g.disturbance,
     }
+}
+
+/// How [`LockstepRun::run_paced`] slices and paces a run.
+pub struct PacedSlices<'a, C: WallClock> {
+    /// The pacer (unpaced for `--fast`).
+    pub pacer: &'a mut Pacer<C>,
+    /// Simulated time per slice (one control period: the world is never more than one period
+    /// ahead of its wall time).
+    pub slice: Duration,
+    /// Set to end the run early (Ctrl-C), at a slice's end.
+    pub stop: Option<&'a AtomicBool>,
 }
 
 /// The vehicle, the gateway core and a bus recorder in lock step.
@@ -138,6 +151,28 @@ impl<W: Write> LockstepRun<W> {
         }
         if let Some(r) = &mut self.recorder {
             r.record_available()?;
+        }
+        Ok(cycles)
+    }
+
+    /// [`LockstepRun::run_until`] in slices of `slice` of simulated time, each slice's end
+    /// waited for on `pacer` before the world steps to it (so a paced run shows each instant at
+    /// its wall time, and a stalled host pauses the world). Stops early, at a slice's end, once
+    /// `stop` is set. Returns the number of cycles. Slicing does not change the frames: the
+    /// vehicle integrates on its own fixed step and both sides act only at their due times.
+    pub fn run_paced<C: WallClock>(
+        &mut self,
+        core: &mut ControlCore,
+        end: Duration,
+        pace: &mut PacedSlices<'_, C>,
+        on_cycle: &mut dyn FnMut(&mut ControlCore, &CycleReport, &GroundTruth),
+    ) -> Result<u64, LockstepRunError> {
+        let mut cycles = 0;
+        let mut t = self.clock.now();
+        while t < end && !pace.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            t = (t + pace.slice).min(end);
+            pace.pacer.wait_for(t);
+            cycles += self.run_until(core, t, on_cycle)?;
         }
         Ok(cycles)
     }

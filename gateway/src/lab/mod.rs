@@ -16,10 +16,12 @@
 pub mod bench;
 pub mod demo;
 pub mod demo_cmd;
-pub mod fast_demo;
 pub mod live_demo;
+pub mod lockstep_demo;
 pub mod lockstep_run;
 pub mod metrics;
+pub mod paced_demo;
+pub mod pacer;
 pub mod plot;
 pub mod sim_process;
 pub mod study;

@@ -10,6 +10,7 @@ use wipcar_sim_ecu::scenario::Scenario;
 
 use super::demo::DemoError;
 use super::metrics::{Metrics, RowMetrics};
+use super::pacer::PaceReport;
 use crate::core::ControlCore;
 use crate::supervisor::{FaultRecord, SupState};
 
@@ -32,6 +33,8 @@ pub struct Summary {
     pub bus: BusCounters,
     /// Loop timing.
     pub timing: Timing,
+    /// How time ran.
+    pub clock: ClockBlock,
     /// Faults: injected (when simulated) and detected.
     pub faults: Vec<FaultEntry>,
     /// Supervisor state at the end.
@@ -41,6 +44,9 @@ pub struct Summary {
 /// summary.json `bus`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct BusCounters {
+    /// The bus between the gateway and the vehicle: "inproc", "tcp" (socketcand) or
+    /// "socketcan".
+    pub transport: &'static str,
     /// Frames received by the gateway.
     pub frames_rx: u64,
     /// Frames sent by the gateway.
@@ -70,8 +76,47 @@ pub struct Timing {
     pub latency_us_max: f64,
     /// Period jitter p99, us.
     pub jitter_us_p99: f64,
-    /// "virtual" in --fast runs (latency is compute time then), "real" otherwise.
-    pub clock: &'static str,
+}
+
+/// summary.json `clock`: how time ran.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct ClockBlock {
+    /// "lockstep" (simulated time, the vehicle model and the gateway stepping together; the
+    /// timing block's latencies are compute times then) or "wall" (free-running threads on the
+    /// monotonic clock).
+    pub mode: &'static str,
+    /// Requested simulated seconds per wall second; `null` when unpaced (`--fast`) or on the
+    /// wall clock.
+    pub pace: Option<f64>,
+    /// Simulated time over wall time, as achieved.
+    pub real_time_factor: f64,
+    /// Host stalls of 10 ms or more: absorbed by lockstep (the world paused), or seen by the
+    /// stall detector beside a wall-clock run.
+    pub stalls: u64,
+    /// The longest of them, ms.
+    pub longest_stall_ms: f64,
+}
+
+impl ClockBlock {
+    /// The block of a lockstep run, from its pacer.
+    pub fn lockstep(r: &PaceReport) -> Self {
+        ClockBlock {
+            mode: "lockstep",
+            pace: r.pace,
+            real_time_factor: r.real_time_factor,
+            stalls: r.stalls,
+            longest_stall_ms: r.longest_stall.as_secs_f64() * 1e3,
+        }
+    }
+
+    /// The block of a wall-clock run: its stall detector's figures.
+    pub fn wall(stalls: &PaceReport) -> Self {
+        ClockBlock {
+            mode: "wall",
+            pace: None,
+            ..ClockBlock::lockstep(stalls)
+        }
+    }
 }
 
 /// One summary.json `faults` entry.
@@ -149,8 +194,10 @@ pub struct RunIdentity<'a> {
     pub scenario: &'a Scenario,
     /// Its length, s.
     pub duration_s: f64,
-    /// Virtual time (lock step) rather than the monotonic clock.
-    pub virtual_clock: bool,
+    /// How time ran.
+    pub clock: ClockBlock,
+    /// `bus.transport`.
+    pub transport: &'static str,
 }
 
 /// The summary of a finished run: `detected` are the supervisor's fault records on the
@@ -173,6 +220,7 @@ pub fn summary(
         fell: metrics.fell(),
         metrics: metrics.metrics(),
         bus: BusCounters {
+            transport: id.transport,
             frames_rx: ic.frames_rx,
             frames_tx: tx,
             decode_errors: ic.decode_errors,
@@ -187,8 +235,8 @@ pub fn summary(
             latency_us_p99: tm.latency.quantile_us(0.99),
             latency_us_max: tm.latency.max_us(),
             jitter_us_p99: tm.jitter.quantile_us(0.99),
-            clock: if id.virtual_clock { "virtual" } else { "real" },
         },
+        clock: id.clock,
         faults: fault_entries(Some(id.scenario), detected),
         final_state: final_state.name().to_string(),
     }
@@ -211,13 +259,29 @@ pub fn print_summary(s: &Summary, files: &[PathBuf], wall: Duration) {
     let m = &s.metrics;
     println!();
     println!(
-        "wipcar-gateway demo: scenario {} ({} s, seed {}), controller {}, clock {}, wall {:.2} s",
+        "wipcar-gateway demo: scenario {} ({} s, seed {}), controller {}, bus {}, wall {:.2} s",
         s.scenario,
         s.duration_s,
         s.seed,
         s.controller,
-        s.timing.clock,
+        s.bus.transport,
         wall.as_secs_f64()
+    );
+    let c = &s.clock;
+    println!(
+        "  clock                     {}{}, {:.1}x real time, {} host stalls absorbed (longest {:.0} ms)",
+        c.mode,
+        c.pace.map_or(
+            if c.mode == "lockstep" {
+                ", unpaced".to_string()
+            } else {
+                String::new()
+            },
+            |p| format!(", paced at {p}x")
+        ),
+        c.real_time_factor,
+        c.stalls,
+        c.longest_stall_ms
     );
     println!("  fell                      {}", s.fell);
     println!("  final state               {}", s.final_state);
@@ -282,9 +346,11 @@ mod tests {
             fell: false,
             metrics: Metrics::default(),
             bus: BusCounters::default(),
-            timing: Timing {
-                clock: "virtual",
-                ..Timing::default()
+            timing: Timing::default(),
+            clock: ClockBlock {
+                mode: "lockstep",
+                pace: None,
+                ..ClockBlock::default()
             },
             faults: vec![FaultEntry {
                 t: 12.0,
@@ -311,6 +377,7 @@ mod tests {
             "metrics",
             "bus",
             "timing",
+            "clock",
             "faults",
             "final_state",
         ];
@@ -320,6 +387,7 @@ mod tests {
         m.sort_unstable();
         assert_eq!(keys(&v["metrics"]), m);
         let mut b = vec![
+            "transport",
             "frames_rx",
             "frames_tx",
             "decode_errors",
@@ -336,7 +404,6 @@ mod tests {
             "latency_us_p99",
             "latency_us_max",
             "jitter_us_p99",
-            "clock",
         ];
         t.sort();
         assert_eq!(keys(&v["timing"]), t);
@@ -344,6 +411,16 @@ mod tests {
         for k in ["t", "kind", "detected_t", "action"] {
             assert!(f.get(k).is_some(), "{k}");
         }
-        assert_eq!(v["timing"]["clock"], "virtual");
+        let mut c = vec![
+            "mode",
+            "pace",
+            "real_time_factor",
+            "stalls",
+            "longest_stall_ms",
+        ];
+        c.sort();
+        assert_eq!(keys(&v["clock"]), c);
+        assert_eq!(v["clock"]["mode"], "lockstep");
+        assert!(v["clock"]["pace"].is_null());
     }
 }

@@ -27,7 +27,7 @@ use crate::supervisor::SupState;
 use crate::watchdog::Notifier;
 
 pub use mavlink_start::MavlinkParts;
-use monitor::StatusSnapshot;
+use monitor::{MonitorOptions, StatusSnapshot};
 use row_writer::RowQueue;
 
 /// A live run could not start or ended in an error.
@@ -170,7 +170,12 @@ pub fn run_live(
         what: "control thread",
         source,
     })?;
-    monitor::watch(&control, &cycles, &last_state, &o);
+    monitor::watch(
+        || control.is_finished(),
+        &cycles,
+        &last_state,
+        &MonitorOptions::of(&o),
+    );
     let (core, control_cpu_s) = control
         .join()
         .map_err(|_| LiveRunError::Panicked("control"))?;

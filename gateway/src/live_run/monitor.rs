@@ -4,12 +4,12 @@
 use std::io::IsTerminal;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use super::LiveRun;
 use crate::core::CycleReport;
 use crate::supervisor::SupState;
+use crate::watchdog::Notifier;
 
 /// The numbers of the status line, copied by the control thread each cycle (no formatting, no
 /// allocation there) and formatted by the monitor.
@@ -63,26 +63,50 @@ impl std::fmt::Display for StatusSnapshot {
     }
 }
 
-/// Until `control` ends: every 100 ms, feeds the watchdog if cycles came since it last did,
+/// What the monitor shows and whom it notifies.
+pub struct MonitorOptions<'a> {
+    /// systemd notifications (READY, WATCHDOG, STOPPING).
+    pub notifier: Option<&'a Notifier>,
+    /// A progress bar to this reference time, s, on a terminal (demo).
+    pub progress_total: Option<f64>,
+    /// Cycles per second of the reference time (turns the cycle count into the bar's time).
+    pub control_rate_hz: f64,
+    /// Seconds between status lines on stderr (0: none).
+    pub status_period: f64,
+}
+
+impl<'a> MonitorOptions<'a> {
+    /// The monitor of a live run.
+    pub fn of(o: &'a LiveRun) -> Self {
+        MonitorOptions {
+            notifier: o.notifier.as_ref(),
+            progress_total: o.progress_total,
+            control_rate_hz: o.control_rate_hz,
+            status_period: o.status_period,
+        }
+    }
+}
+
+/// Until `finished()` says the control loop ended: every 100 ms, feeds the watchdog if cycles came since it last did,
 /// and prints the status line or the progress bar. Notifies READY first and STOPPING last.
-pub fn watch<T>(
-    control: &JoinHandle<T>,
+pub fn watch(
+    finished: impl Fn() -> bool,
     cycles: &AtomicU64,
     last: &Mutex<StatusSnapshot>,
-    o: &LiveRun,
+    o: &MonitorOptions<'_>,
 ) {
-    if let Some(n) = &o.notifier {
+    if let Some(n) = o.notifier {
         let _ = n.notify("READY=1\nSTATUS=control loop running");
     }
     let tty = std::io::stderr().is_terminal();
     let mut last_cycles = 0;
     let mut last_status = Instant::now();
     let mut last_wd = Instant::now();
-    let wd_period = o.notifier.as_ref().and_then(|n| n.watchdog_period());
-    while !control.is_finished() {
+    let wd_period = o.notifier.and_then(|n| n.watchdog_period());
+    while !finished() {
         std::thread::sleep(Duration::from_millis(100));
         let c = cycles.load(Ordering::Relaxed);
-        if let (Some(n), Some(p)) = (&o.notifier, wd_period)
+        if let (Some(n), Some(p)) = (o.notifier, wd_period)
             && last_wd.elapsed() >= p
             && c > last_cycles
         {
@@ -108,7 +132,7 @@ pub fn watch<T>(
     if tty && o.progress_total.is_some() {
         eprintln!();
     }
-    if let Some(n) = &o.notifier {
+    if let Some(n) = o.notifier {
         let _ = n.notify("STOPPING=1");
     }
 }

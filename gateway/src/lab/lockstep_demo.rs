@@ -1,10 +1,14 @@
-//! The demo in virtual time (`--fast`): the simulated vehicle and the gateway core in lock step
-//! in one thread ([`super::lockstep_run`]), as fast as the machine goes, the same frames for
-//! one seed bit for bit.
+//! The demo in lockstep: the simulated vehicle and the gateway core on simulated time in one
+//! thread ([`super::lockstep_run`]), paced to the wall clock ([`super::pacer`]: the default at
+//! real time, `--speed X`) or unpaced (`--fast`, as fast as the machine goes). The pace changes
+//! only when each instant is computed, never what: one scenario and seed give the same frames
+//! bit for bit at any pace, and a stalled host pauses the world instead of starving a timeout.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use wipcar_dbc::Database;
@@ -12,9 +16,10 @@ use wipcar_sim_ecu::scenario::Scenario;
 use wipcar_sim_ecu::vehicle::{GroundTruth, Vehicle};
 
 use super::demo::{DemoError, build_core, demo_core_options, figures};
-use super::lockstep_run::{LockstepRun, truth_of};
+use super::lockstep_run::{LockstepRun, PacedSlices, truth_of};
 use super::metrics::RowMetrics;
-use super::summary::{RunIdentity, Summary, summary, write_summary};
+use super::pacer::{MonotonicWall, Pacer};
+use super::summary::{ClockBlock, RunIdentity, Summary, summary, write_summary};
 use crate::commands::one_line;
 use crate::config::GatewayConfig;
 use crate::core::CycleReport;
@@ -27,18 +32,18 @@ pub fn row_with_truth(report: &CycleReport, truth: &GroundTruth) -> CycleRow {
     row
 }
 
-/// What a fast demo run produced.
+/// What a lockstep demo run produced.
 #[derive(Debug)]
-pub struct FastResult {
+pub struct LockstepResult {
     /// The summary (also written to summary.json).
     pub summary: Summary,
     /// Files written.
     pub files: Vec<PathBuf>,
 }
 
-/// Options of a virtual-time run.
+/// Options of a lockstep run.
 #[derive(Debug, Clone)]
-pub struct FastOptions {
+pub struct LockstepOptions {
     /// Output directory (created).
     pub out: PathBuf,
     /// Run length, s (default: the scenario's).
@@ -49,17 +54,21 @@ pub struct FastOptions {
     pub can_log: bool,
     /// Called with the virtual time every simulated second (progress).
     pub progress: Option<fn(f64, f64)>,
+    /// Simulated seconds per wall second; `None`: unpaced (`--fast`).
+    pub pace: Option<f64>,
+    /// Set (Ctrl-C) to end the run early, with the torque-off frames and every output written.
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
-/// The demo in virtual time: vehicle and gateway in lock step (`--fast`). `hook` runs after
-/// every cycle (the MAVLink core in virtual time, requests).
-pub fn run_fast(
+/// The demo in lockstep, paced or not. `hook` runs after every cycle (the MAVLink core in
+/// virtual time, or the live service's snapshot and ground commands).
+pub fn run_lockstep(
     scenario: &Scenario,
     db: &Database,
     cfg: &GatewayConfig,
-    opts: &FastOptions,
+    opts: &LockstepOptions,
     mut hook: Option<&mut crate::core::CycleHook<'_>>,
-) -> Result<FastResult, DemoError> {
+) -> Result<LockstepResult, DemoError> {
     let out_err = |path: &Path| {
         let path = path.to_path_buf();
         move |e: std::io::Error| DemoError::Output {
@@ -89,28 +98,35 @@ pub fn run_fast(
     let duration = opts.duration_s.unwrap_or(scenario.duration_s);
     let mut err: Option<std::io::Error> = None;
     let mut next_progress = 1.0;
-    run.run_until(
-        &mut core,
-        Duration::from_secs_f64(duration),
-        &mut |core, report, truth| {
-            let row = row_with_truth(report, truth);
-            metrics.add(&row);
-            if err.is_none()
-                && let Err(e) = csv.write(&row)
-            {
-                err = Some(e);
-            }
-            if let Some(h) = hook.as_deref_mut() {
-                h(core, report);
-            }
-            if let Some(p) = opts.progress
-                && row.t >= next_progress
-            {
-                p(row.t, duration);
-                next_progress += 1.0;
-            }
-        },
-    )
+    let end = Duration::try_from_secs_f64(duration)
+        .map_err(|_| DemoError::Run(format!("run length {duration} s: not a time span")))?;
+    let mut pacer = match opts.pace {
+        Some(p) => Pacer::paced(MonotonicWall::new(), p),
+        None => Pacer::unpaced(MonotonicWall::new()),
+    };
+    let mut slices = PacedSlices {
+        pacer: &mut pacer,
+        slice: Duration::from_secs_f64(1.0 / cfg.control.rate_hz),
+        stop: opts.stop.as_deref(),
+    };
+    run.run_paced(&mut core, end, &mut slices, &mut |core, report, truth| {
+        let row = row_with_truth(report, truth);
+        metrics.add(&row);
+        if err.is_none()
+            && let Err(e) = csv.write(&row)
+        {
+            err = Some(e);
+        }
+        if let Some(h) = hook.as_deref_mut() {
+            h(core, report);
+        }
+        if let Some(p) = opts.progress
+            && row.t >= next_progress
+        {
+            p(row.t, duration);
+            next_progress += 1.0;
+        }
+    })
     .map_err(|e| DemoError::Run(e.to_string()))?;
     if let Some(e) = err {
         return Err(out_err(&csv_path)(e));
@@ -125,7 +141,8 @@ pub fn run_fast(
     let id = RunIdentity {
         scenario,
         duration_s: duration,
-        virtual_clock: true,
+        clock: ClockBlock::lockstep(&pacer.report()),
+        transport: "inproc",
     };
     let s = summary(&id, &core, &metrics, core.faults(), final_state);
     let mut files = vec![opts.out.join("summary.json"), csv_path];
@@ -139,5 +156,5 @@ pub fn run_fast(
             &format!("gateway {}", core.controller_name()),
         )?);
     }
-    Ok(FastResult { summary: s, files })
+    Ok(LockstepResult { summary: s, files })
 }

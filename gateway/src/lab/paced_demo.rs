@@ -1,0 +1,100 @@
+//! The default demo: lockstep paced to the wall clock ([`super::lockstep_demo`] with a pace),
+//! with what a live run has beside it: the MAVLink service on its own runtime (ground stations
+//! see the vehicle at the pace of the run; their commands reach the core between cycles), the
+//! progress bar or status line, and Ctrl-C (the run ends at the next control period with the
+//! torque-off frames and every output written).
+//!
+//! The control loop, the vehicle and the bus run on one thread on simulated time; only the pacer
+//! looks at the wall clock. A host stall therefore pauses the world (counted in summary.json's
+//! `clock.stalls`) and can never look like a silent IMU.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, mpsc};
+use std::time::Duration;
+
+use anyhow::{Result, anyhow};
+use wipcar_dbc::Database;
+use wipcar_sim_ecu::scenario::Scenario;
+
+use super::lockstep_demo::{self, LockstepOptions};
+use super::summary::Summary;
+use crate::config::GatewayConfig;
+use crate::core::{ControlCore, CycleReport};
+use crate::live_run::monitor::{self, MonitorOptions, StatusSnapshot};
+use crate::live_run::{self, mavlink_start};
+use crate::runtime::{External, apply_external};
+
+/// Ground-station commands queued between two cycles (as many as the live control thread's).
+const EVENT_QUEUE: usize = 64;
+
+/// Runs the demo in lockstep at `pace` times real time; returns its summary and the files.
+pub fn run(
+    scenario: &Scenario,
+    db: &Database,
+    cfg: &GatewayConfig,
+    opts: LockstepOptions,
+) -> Result<(Summary, Vec<PathBuf>)> {
+    let live = live_run::start(cfg)?;
+    // The bridge's tasks are spawned on the I/O runtime.
+    let _runtime = live.rt.enter();
+    let tlog = opts.out.join("telemetry.tlog");
+    let (events_tx, events) = mpsc::sync_channel::<External>(EVENT_QUEUE);
+    let parts = mavlink_start::parts_for(&mut cfg.clone(), Some(tlog.clone()))?;
+    let (mut publisher, service) = mavlink_start::start(&live.rt, parts, events_tx)?;
+    let cycles = AtomicU64::new(0);
+    let last = Mutex::new(StatusSnapshot::INIT);
+    let duration = opts.duration_s.unwrap_or(scenario.duration_s);
+    let opts = LockstepOptions {
+        stop: Some(live.stop.clone()),
+        ..opts
+    };
+    let (cycles, last, opts) = (&cycles, &last, &opts);
+    let result = std::thread::scope(|s| {
+        let world = std::thread::Builder::new()
+            .name("gw-lockstep".into())
+            .spawn_scoped(s, move || {
+                let mut hook = |core: &mut ControlCore, r: &CycleReport| {
+                    if let Some(p) = publisher.as_mut() {
+                        p.cycle(core, r);
+                    }
+                    let now = Duration::from_secs_f64(r.row.t);
+                    while let Ok(ev) = events.try_recv() {
+                        apply_external(core, now, ev);
+                    }
+                    cycles.fetch_add(1, Ordering::Relaxed);
+                    if let Ok(mut g) = last.try_lock() {
+                        let ic = core.input_counters();
+                        *g = StatusSnapshot::of(
+                            r,
+                            core.timing().rate_hz(),
+                            ic.e2e_errors + ic.decode_errors,
+                        );
+                    }
+                };
+                lockstep_demo::run_lockstep(scenario, db, cfg, opts, Some(&mut hook))
+            })?;
+        monitor::watch(
+            || world.is_finished(),
+            cycles,
+            last,
+            &MonitorOptions {
+                notifier: None,
+                progress_total: Some(duration),
+                control_rate_hz: cfg.control.rate_hz,
+                status_period: 1.0,
+            },
+        );
+        world
+            .join()
+            .map_err(|_| anyhow!("the lockstep thread panicked"))
+    })?;
+    let r = result?;
+    // The service's last frames (and the tlog's) out before the runtime goes.
+    if let Some(svc) = service {
+        live.rt.block_on(svc.shutdown());
+    }
+    let mut files = r.files;
+    files.insert(3.min(files.len()), tlog);
+    Ok((r.summary, files))
+}
