@@ -788,21 +788,8 @@ impl GatewayConfig {
         }
         non_negative("arming.recovery_hold_s", a.recovery_hold_s)?;
         for (i, ep) in self.telemetry.mavlink.iter().enumerate() {
-            let known = [
-                "udpout:",
-                "udpin:",
-                "tcpin:",
-                "tcpout:",
-                "serial:",
-                "udpbcast:",
-            ];
-            if !known.iter().any(|p| ep.starts_with(p)) {
-                return Err(bad(
-                    &format!("telemetry.mavlink[{i}]"),
-                    format!(
-                        "`{ep}` is not an endpoint (udpout:HOST:PORT, udpin:, tcpin:, serial:)"
-                    ),
-                ));
+            if let Err(e) = crate::mavlink::Endpoint::parse(ep) {
+                return Err(bad(&format!("telemetry.mavlink[{i}]"), e.to_string()));
             }
         }
         let g = self.telemetry.gcs_timeout_s;

@@ -1,5 +1,9 @@
 //! Link endpoints from strings, in the conventions of MAVProxy and mavlink-router:
 //! `udpout:HOST:PORT`, `udpin:HOST:PORT`, `tcpin:HOST:PORT`, `serial:DEVICE:BAUD`.
+//!
+//! [`Endpoint::parse`] is the one grammar: the configuration's validation (`check`) and the
+//! MAVLink service (`run`, `demo --mavlink`) both call it, so they accept the same strings.
+//! MAVProxy's bare `udp:` (a listening socket there) is not taken: `udpin:` says it.
 
 use std::fmt;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, ToSocketAddrs};
@@ -76,7 +80,7 @@ impl Endpoint {
                 IpAddr::V4(Ipv4Addr::LOCALHOST),
                 14550,
             ))),
-            "udpout" | "udp" => {
+            "udpout" => {
                 let a = parse_addr(text, rest)?;
                 if a.port() == 0 || a.ip().is_unspecified() {
                     return Err(err(
@@ -181,6 +185,10 @@ mod tests {
         assert!(e.to_string().contains("baud `fast`"), "{e}");
         assert!(Endpoint::parse("udpout:0.0.0.0:14550").is_err());
         assert!(Endpoint::parse("nothing").is_err());
+        for other in ["udp:1.2.3.4:5", "tcpout:1.2.3.4:5", "udpbcast:1.2.3.4:5"] {
+            let e = Endpoint::parse(other).expect_err("not a supported kind");
+            assert!(e.to_string().contains("unknown link kind"), "{e}");
+        }
     }
 
     #[test]
