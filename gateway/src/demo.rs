@@ -17,7 +17,7 @@ use wipcar_sim_ecu::scenario::Scenario;
 use wipcar_sim_ecu::vehicle::{GroundTruth, Vehicle};
 
 use crate::config::{ConfigError, GatewayConfig};
-use crate::core::{ControlCore, CoreOptions, CycleReport, HeadingRef, SpeedSource};
+use crate::control_cycle::{ControlCore, CoreOptions, CycleReport, HeadingRef, SpeedSource};
 use crate::lockstep::{LockstepRun, truth_of};
 use crate::record::{
     BusCounters, CycleRow, FaultEntry, MetricsAccumulator, RunCsv, Summary, Timing,
@@ -484,7 +484,7 @@ pub fn run_fast(
     db: &Database,
     cfg: &GatewayConfig,
     opts: &FastOptions,
-    mut hook: Option<&mut crate::core::CycleHook<'_>>,
+    mut hook: Option<&mut crate::control_cycle::CycleHook<'_>>,
 ) -> Result<FastResult, DemoError> {
     std::fs::create_dir_all(&opts.out).map_err(|e| DemoError::Output {
         path: opts.out.clone(),

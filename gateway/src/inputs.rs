@@ -203,13 +203,13 @@ fn received_at<T>(l: Option<Latest<T>>) -> Option<Duration> {
 /// Per received message: the arrival of its last frame (any check result), the node's count of
 /// accepted values at the last look, and whether it was judged stale.
 #[derive(Debug, Clone, Copy, Default)]
-struct Track {
+struct MessageFreshness {
     last_any: Option<Duration>,
     updates: u64,
     was_stale: bool,
 }
 
-impl Track {
+impl MessageFreshness {
     /// Freshness of the message at `now`, from its node's latest value (`last_ok`) and E2E
     /// health; counts a transition to stale once in `timeouts`.
     fn judge(
@@ -266,10 +266,10 @@ pub struct Inputs {
     pedals: PedalNode,
     ids: [CanId; 5],
     trigger_cycle: Option<Duration>,
-    tilt_t: Track,
-    yaw_t: Track,
-    wheel_t: [Track; 2],
-    pedal_t: Track,
+    tilt_fresh: MessageFreshness,
+    yaw_fresh: MessageFreshness,
+    wheel_fresh: [MessageFreshness; 2],
+    pedal_fresh: MessageFreshness,
     wheel_radius: f64,
     timeouts_cfg: TimeoutsConfig,
     heading: AngleUnwrap,
@@ -326,10 +326,10 @@ impl Inputs {
             wheels,
             pedals,
             ids,
-            tilt_t: Track::default(),
-            yaw_t: Track::default(),
-            wheel_t: [Track::default(); 2],
-            pedal_t: Track::default(),
+            tilt_fresh: MessageFreshness::default(),
+            yaw_fresh: MessageFreshness::default(),
+            wheel_fresh: [MessageFreshness::default(); 2],
+            pedal_fresh: MessageFreshness::default(),
             wheel_radius,
             timeouts_cfg: timeouts,
             heading: AngleUnwrap::new(),
@@ -368,11 +368,11 @@ impl Inputs {
             }
             self.frames_rx += 1;
             if id == self.ids[0] {
-                if self.tilt_t.seen(at, &self.imu.tilt_health()) {
+                if self.tilt_fresh.seen(at, &self.imu.tilt_health()) {
                     self.track_stuck(at);
                     return FrameKind::Trigger;
                 }
-            } else if self.yaw_t.seen(at, &self.imu.yaw_health())
+            } else if self.yaw_fresh.seen(at, &self.imu.yaw_health())
                 && let Some(y) = self.imu.yaw(at)
             {
                 let raw = y.value.heading;
@@ -386,7 +386,7 @@ impl Inputs {
             if id == self.ids[2 + side] {
                 self.frames_rx += 1;
                 self.wheels[side].handle(&rx);
-                if self.wheel_t[side].seen(at, &self.wheels[side].status_health())
+                if self.wheel_fresh[side].seen(at, &self.wheels[side].status_health())
                     && let Some(st) = self.wheels[side].status(at)
                 {
                     self.wheel_pos[side].update(st.value.position, 0.0);
@@ -397,7 +397,7 @@ impl Inputs {
         if id == self.ids[4] {
             self.frames_rx += 1;
             self.pedals.handle(&rx);
-            self.pedal_t.seen(at, &self.pedals.health());
+            self.pedal_fresh.seen(at, &self.pedals.health());
             return FrameKind::Node;
         }
         self.foreign += 1;
@@ -435,7 +435,7 @@ impl Inputs {
         let ws_l = [self.wheels[0].status(now), self.wheels[1].status(now)];
         let ped_l = self.pedals.pedals(now);
         let tilt_ok = received_at(tilt);
-        let tilt_f = self.tilt_t.judge(
+        let tilt_f = self.tilt_fresh.judge(
             tilt_ok,
             &self.imu.tilt_health(),
             now,
@@ -443,7 +443,7 @@ impl Inputs {
             &mut self.timeouts,
         );
         let yaw_ok = received_at(yaw);
-        let yaw_f = self.yaw_t.judge(
+        let yaw_f = self.yaw_fresh.judge(
             yaw_ok,
             &self.imu.yaw_health(),
             now,
@@ -457,10 +457,10 @@ impl Inputs {
             let ok = received_at(ws_l[side]);
             let health = self.wheels[side].status_health();
             wheel_f[side] =
-                self.wheel_t[side].judge(ok, &health, now, wheel_to, &mut self.timeouts);
+                self.wheel_fresh[side].judge(ok, &health, now, wheel_to, &mut self.timeouts);
             wheel_expiry[side] = expiry_of(wheel_f[side], ok, wheel_to);
         }
-        let mut ped = self.pedal_t.judge(
+        let mut ped = self.pedal_fresh.judge(
             received_at(ped_l),
             &self.pedals.health(),
             now,

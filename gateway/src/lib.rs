@@ -9,27 +9,29 @@
 //! - [`stats`]: latency and jitter histograms;
 //! - [`record`]: run.csv and summary.json;
 //! - [`inputs`] / [`outputs`]: the node frames, by the DBC and the signal mapping;
-//! - [`core`]: the control-loop core (steppable, allocation-free per cycle);
+//! - [`control_cycle`]: the control cycle (steppable, allocation-free per cycle);
+//! - [`control_thread`]: the control cycle on its own real-time thread, beside tokio;
 //! - [`controllers`]: the configured control law;
 //! - [`lockstep`]: virtual time, in lock step with the simulated vehicle;
 //! - [`watchdog`]: systemd notifications (READY, WATCHDOG);
-//! - [`telemetry`]: the tap beside the loop that feeds [`mavlink`];
-//! - [`realtime`]: optional mlockall / SCHED_FIFO / CPU pinning.
+//! - [`telemetry_tap`]: the tap beside the loop that feeds [`mavlink`];
+//! - [`os_tuning`]: optional mlockall, PM QoS CPU latency, and the control thread's real-time
+//!   set-up (through `wipcar_drivers::rt`).
 
 pub mod config;
 pub mod controllers;
-pub mod core;
+pub mod control_cycle;
+pub mod control_thread;
 pub mod demo;
 pub mod inputs;
 pub mod limits;
 pub mod lockstep;
 pub mod mavlink;
+pub mod os_tuning;
 pub mod outputs;
-pub mod realtime;
 pub mod record;
-pub mod runtime;
 pub mod speed_ref;
 pub mod stats;
 pub mod supervisor;
-pub mod telemetry;
+pub mod telemetry_tap;
 pub mod watchdog;

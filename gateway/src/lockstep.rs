@@ -18,7 +18,7 @@ use wipcar_drivers::{CanBus, Clock, InprocBus, InprocHandle, VirtualClock};
 use wipcar_sim_ecu::lockstep::{LockstepError, LockstepSim};
 use wipcar_sim_ecu::vehicle::{GroundTruth, Vehicle};
 
-use crate::core::{ControlCore, CycleReport};
+use crate::control_cycle::{ControlCore, CycleReport};
 use crate::record::Truth;
 
 /// Something went wrong in the lock-step run.

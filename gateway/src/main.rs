@@ -14,10 +14,10 @@ use clap::{Parser, Subcommand};
 use wipcar_controller::ControllerKind;
 use wipcar_drivers::{Bus, BusAddr, MonotonicClock, OpenOptions, SharedClock};
 use wipcar_gateway::config::GatewayConfig;
-use wipcar_gateway::core::{ControlCore, CoreOptions, CycleReport, HeadingRef, SpeedSource};
+use wipcar_gateway::control_cycle::{ControlCore, CoreOptions, CycleReport, HeadingRef, SpeedSource};
 use wipcar_gateway::demo::{self, DemoError, FastOptions};
 use wipcar_gateway::record::{CycleRow, RunCsv, Truth};
-use wipcar_gateway::runtime::{self, ControlThreadOptions, External, RuntimeCounters};
+use wipcar_gateway::control_thread::{self, ControlThreadOptions, ControlEvent, ControlThreadCounters};
 use wipcar_gateway::supervisor::SupState;
 use wipcar_gateway::watchdog::Notifier;
 
@@ -200,7 +200,7 @@ fn load_config(path: &Path) -> Result<(GatewayConfig, wipcar_dbc::Database)> {
     let db = wipcar_dbc::Database::from_path(&cfg.dbc.path)
         .map_err(|e| anyhow!("dbc.path {}: {}", cfg.dbc.path.display(), e))?;
     wipcar_gateway::inputs::check_mapping(&db, &cfg.dbc.mapping)?;
-    wipcar_gateway::telemetry::check_key_file(&cfg)
+    wipcar_gateway::telemetry_tap::check_key_file(&cfg)
         .map_err(|e| anyhow!("telemetry.key_file: {e}"))?;
     Ok((cfg, db))
 }
@@ -374,8 +374,8 @@ fn cmd_run(path: &Path) -> Result<()> {
     let tlog = cfg.log.dir.as_ref().map(|d| d.join("telemetry.tlog"));
     let mavlink = mavlink_for(&mut cfg, tlog)?;
     cfg.validate(path)?;
-    wipcar_gateway::realtime::lock_memory(&cfg.realtime)?;
-    let _cpu_latency = wipcar_gateway::realtime::hold_cpu_latency(&cfg.realtime)?;
+    wipcar_gateway::os_tuning::lock_memory(&cfg.realtime)?;
+    let _cpu_latency = wipcar_gateway::os_tuning::hold_cpu_latency(&cfg.realtime)?;
     let ctrl = wipcar_gateway::controllers::build(
         cfg.controller.kind,
         &cfg.controller.gains,
@@ -397,7 +397,7 @@ fn cmd_run(path: &Path) -> Result<()> {
     let rt = io_runtime(&cfg.realtime, "gw-io")?;
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     let bus = Arc::new(open_bus_blocking(&rt, &cfg.bus.interface, clock.clone())?);
-    runtime::set_filters(&*bus, &core)?;
+    control_thread::set_filters(&*bus, &core)?;
     let stop = Arc::new(AtomicBool::new(false));
     signal_stop(&rt, stop.clone());
     let notifier = Notifier::from_env()?;
@@ -461,7 +461,7 @@ struct RealtimeOutcome {
     core: ControlCore,
     rows: Vec<CycleRow>,
     final_state: SupState,
-    counters: Arc<RuntimeCounters>,
+    counters: Arc<ControlThreadCounters>,
     rows_dropped: u64,
 }
 
@@ -474,10 +474,10 @@ fn run_realtime(
     stop: Arc<AtomicBool>,
     o: RealtimeRun,
 ) -> Result<RealtimeOutcome> {
-    let counters = Arc::new(RuntimeCounters::default());
-    let (etx, erx) = sync_channel::<External>(64);
+    let counters = Arc::new(ControlThreadCounters::default());
+    let (etx, erx) = sync_channel::<ControlEvent>(64);
     let _guard = rt.enter();
-    let state_task = runtime::spawn_state_task(bus.clone(), etx.clone(), stop.clone());
+    let state_task = control_thread::spawn_state_task(bus.clone(), etx.clone(), stop.clone());
     // can.log from a second handle on the same bus, when the transport allows one.
     let recorder = match &o.can_log {
         Some(p) => {
@@ -544,9 +544,9 @@ fn run_realtime(
             cmd_rx,
             move |m| {
                 etx2.try_send(match m {
-                    bridge::ToGateway::Request(r, reply) => External::Request(r, Some(reply)),
-                    bridge::ToGateway::Remote(sp) => External::Remote(sp),
-                    bridge::ToGateway::LinkLost(l) => External::LinkLost(l),
+                    bridge::ToGateway::Request(r, reply) => ControlEvent::Request(r, Some(reply)),
+                    bridge::ToGateway::Remote(sp) => ControlEvent::Remote(sp),
+                    bridge::ToGateway::LinkLost(l) => ControlEvent::LinkLost(l),
                 })
                 .is_ok()
             },
@@ -560,7 +560,7 @@ fn run_realtime(
                 })
             },
         );
-        publisher = Some(wipcar_gateway::telemetry::Publisher::new(tap));
+        publisher = Some(wipcar_gateway::telemetry_tap::Publisher::new(tap));
         service = Some(svc);
     }
     let cycles = Arc::new(AtomicU64::new(0));
@@ -629,7 +629,7 @@ fn run_realtime(
         }
         Ok(rows)
     });
-    let control = runtime::spawn_control_thread(
+    let control = control_thread::spawn_control_thread(
         core,
         bus.clone(),
         clock.clone(),
@@ -726,13 +726,13 @@ struct TrySendErr;
 /// The MAVLink service for a configuration (none without endpoints and without a tlog).
 /// The parameter file, if configured, is loaded first and its values applied to `cfg`.
 fn mavlink_for(cfg: &mut GatewayConfig, tlog: Option<PathBuf>) -> Result<Option<MavlinkParts>> {
-    let mut table = wipcar_gateway::telemetry::param_table(cfg)?;
-    let persist = wipcar_gateway::telemetry::load_params(cfg, &mut table)?;
+    let mut table = wipcar_gateway::telemetry_tap::param_table(cfg)?;
+    let persist = wipcar_gateway::telemetry_tap::load_params(cfg, &mut table)?;
     if cfg.telemetry.mavlink.is_empty() && tlog.is_none() {
         return Ok(None);
     }
     Ok(Some((
-        wipcar_gateway::telemetry::mavlink_config(cfg, tlog),
+        wipcar_gateway::telemetry_tap::mavlink_config(cfg, tlog),
         table,
         persist,
     )))
@@ -781,7 +781,7 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("--out {}", a.out.display()))?;
     let started = std::time::Instant::now();
     let (summary, files) = if a.fast {
-        let mut tel = wipcar_gateway::telemetry::VirtualTelemetry::new(&cfg)?;
+        let mut tel = wipcar_gateway::telemetry_tap::VirtualTelemetry::new(&cfg)?;
         let mut hook = |core: &mut ControlCore, r: &CycleReport| tel.cycle(core, r);
         let r = demo::run_fast(
             &scenario,
@@ -1122,7 +1122,7 @@ fn demo_realtime(
             Arc::new(b)
         }
     };
-    runtime::set_filters(&*bus, &core).ok();
+    control_thread::set_filters(&*bus, &core).ok();
     let outcome = run_realtime(
         &rt,
         core,
@@ -1390,7 +1390,7 @@ fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigu
             })
     });
     let bus = Arc::new(Bus::Inproc(inproc.handle()));
-    runtime::set_filters(&*bus, &core)?;
+    control_thread::set_filters(&*bus, &core)?;
     let cpu0 = thread_cpu_seconds(&["gw-io", "wipcar-control"]);
     let wall0 = std::time::Instant::now();
     let outcome = run_realtime(
@@ -1457,7 +1457,7 @@ fn cmd_bench(o: &BenchOpts) -> Result<()> {
     if o.cpu >= std::thread::available_parallelism().map_or(1, |n| n.get()) {
         bail!("--cpu {}: this machine has no such CPU", o.cpu);
     }
-    let qos = wipcar_gateway::realtime::hold_cpu_latency(&wipcar_gateway::config::RealtimeConfig {
+    let qos = wipcar_gateway::os_tuning::hold_cpu_latency(&wipcar_gateway::config::RealtimeConfig {
         cpu_dma_latency_us: o.cpu_dma_latency_us,
         ..Default::default()
     });

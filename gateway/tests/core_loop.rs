@@ -47,7 +47,7 @@ fn ms(v: u64) -> Duration {
     Duration::from_millis(v)
 }
 
-fn setup() -> (wipcar_gateway::core::ControlCore, Vehicle) {
+fn setup() -> (wipcar_gateway::control_cycle::ControlCore, Vehicle) {
     let scenario = demo::load_scenario(None).unwrap();
     let db = demo::load_dbc(None).unwrap();
     let cfg = demo::demo_config(

@@ -5,11 +5,11 @@
 //! let (tap, feed) = mavlink::telemetry_channel();
 //! let (cmd_tx, cmd_rx) = mavlink::ground_channel();
 //! let svc = MavlinkService::start(&cfg, table, feed, cmd_tx).await?;
-//! // GroundCommand -> the control thread's External queue:
+//! // GroundCommand -> the control thread's ControlEvent queue:
 //! bridge::spawn(cmd_rx, move |m| etx.try_send(match m {
-//!     ToGateway::Request(r, reply) => External::Request(r, Some(reply)),
-//!     ToGateway::Remote(sp) => External::Remote(sp),
-//!     ToGateway::LinkLost(lost) => External::LinkLost(lost),
+//!     ToGateway::Request(r, reply) => ControlEvent::Request(r, Some(reply)),
+//!     ToGateway::Remote(sp) => ControlEvent::Remote(sp),
+//!     ToGateway::LinkLost(lost) => ControlEvent::LinkLost(lost),
 //! }).is_ok(), bridge::params_at_next_start());
 //! // in on_cycle (control thread): every cycle or every N-th
 //! tap.publish(&snapshots.build(report, core.arm_check().is_ok(), loop_stats));
@@ -20,7 +20,7 @@ use std::time::Duration;
 use tokio::sync::{mpsc, oneshot};
 
 use super::interface::*;
-use crate::core::{CycleReport, RemoteDrive, RemoteHeading};
+use crate::control_cycle::{CycleReport, RemoteDrive, RemoteHeading};
 use crate::supervisor::{self, Freshness, Refusal, SupState};
 
 impl From<SupState> for SupervisorState {
@@ -63,7 +63,7 @@ pub fn verdict(result: &Result<SupState, Refusal>) -> Verdict {
     }
 }
 
-/// What the bridge hands to the gateway (the shapes of the control thread's `External`).
+/// What the bridge hands to the gateway (the shapes of the control thread's `ControlEvent`).
 #[derive(Debug)]
 pub enum ToGateway {
     /// A supervisor request and where its answer goes.

@@ -1,4 +1,4 @@
-//! MAVLink telemetry, parameters and commands for ground-station software (issue 5).
+//! MAVLink telemetry, parameters and commands for ground-station software.
 //!
 //! To QGroundControl, MAVProxy, Mission Planner or a pymavlink script the gateway looks like an
 //! autopilot: system `system_id`, component 1, a `MAV_TYPE_GROUND_ROVER` with
@@ -6,12 +6,12 @@
 //!
 //! # Shape
 //! - [`interface`]: the types the gateway and this module exchange.
-//! - [`core`]: the protocol logic, sans-IO (frames, snapshots, events and the time in; frames,
+//! - [`protocol`]: the protocol logic, sans-IO (frames, snapshots, events and the time in; frames,
 //!   requests and notices out). Testable alone, drivable in virtual time.
 //! - [`service`]: the tokio driver ([`MavlinkService`]) with the [`link`]s (udpout, udpin,
 //!   tcpin with fan-out to many clients, serial) and the [`tlog`] writer.
 //! - [`bridge`]: the mapping to the gateway's supervisor and control core (ready-made glue).
-//! - [`params`], [`streams`], [`telemetry`], [`frame`], [`endpoint`]: one concept each.
+//! - [`params`], [`streams`], [`messages`] (the telemetry messages), [`frame`], [`endpoint`]: one concept each.
 //!
 //! # Integration points (for the gateway)
 //! 1. **Parameters.** Build a [`ParamTable`] from the configuration (gains, limits, timeouts,
@@ -56,19 +56,19 @@
 //!   heartbeats keep the link alive. Reads (parameter lists, heartbeats) stay open.
 
 pub mod bridge;
-pub mod core;
 pub mod endpoint;
 pub mod frame;
 pub mod interface;
 pub mod link;
+pub mod messages;
 pub mod offline;
 pub mod params;
+pub mod protocol;
 pub mod service;
 pub mod streams;
-pub mod telemetry;
 pub mod tlog;
 
-pub use self::core::{Core, CoreConfig, CoreStats, Effect};
+pub use protocol::{Core, CoreConfig, CoreStats, Effect};
 pub use endpoint::{DEFAULT_ENDPOINT, Endpoint, EndpointError};
 pub use frame::{FrameCodec, FrameParser, SigningKey};
 pub use interface::*;

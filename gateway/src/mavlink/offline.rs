@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use super::core::{Core, CoreConfig, Effect};
+use super::protocol::{Core, CoreConfig, Effect};
 use super::interface::{FaultCode, SupervisorEvent, SupervisorState, TelemetrySnapshot};
 use super::params::ParamTable;
 use super::tlog;

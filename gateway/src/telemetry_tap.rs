@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::config::GatewayConfig;
-use crate::core::{ControlCore, CycleReport};
+use crate::control_cycle::{ControlCore, CycleReport};
 use crate::mavlink::bridge::SnapshotBuilder;
 use crate::mavlink::offline::TlogRecorder;
 use crate::mavlink::{

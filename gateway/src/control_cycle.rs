@@ -13,7 +13,7 @@
 //! supervisor decide, step the pedals' speed reference and the outer speed loop, run the
 //! controller (Armed only), apply the torque limits, send both wheel commands (E2E), then
 //! GW_STATE at its own cycle time (and at once on a state change); record latency, jitter and
-//! overruns. The same core runs in real time (a control thread, see [`crate::runtime`]) and in
+//! overruns. The same core runs in real time (a control thread, see [`crate::control_thread`]) and in
 //! virtual time in lock step with the simulated vehicle ([`crate::lockstep`]).
 
 use std::time::Duration;

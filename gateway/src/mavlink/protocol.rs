@@ -19,7 +19,7 @@ use super::frame::{self, FrameCodec, Signature, SigningKey};
 use super::interface::*;
 use super::params::{ArmedRule, ParamOwner, ParamSpec, ParamTable};
 use super::streams::{Stream, StreamTable};
-use super::telemetry::{self, LinkHealth};
+use super::messages::{self, LinkHealth};
 
 /// MAV_CMD_COMPONENT_ARM_DISARM param2 value that forces a disarm.
 pub const FORCE_DISARM_MAGIC: f32 = 21196.0;
@@ -210,8 +210,8 @@ impl Core {
     /// STATUSTEXT; a text longer than 50 bytes goes out as several (at most 4), cut at spaces.
     fn text(&mut self, sev: MavSeverity, text: &str, out: &mut Vec<Effect>) {
         tracing::info!(target: "wipcar_gateway::mavlink", severity = ?sev, "{text}");
-        for chunk in telemetry::split_text(text, 4) {
-            self.send(&telemetry::status_text(sev, chunk), out);
+        for chunk in messages::split_text(text, 4) {
+            self.send(&messages::status_text(sev, chunk), out);
         }
     }
 
@@ -296,17 +296,17 @@ impl Core {
         let snap = self.snap;
         match s {
             Stream::Heartbeat => {
-                let m = telemetry::heartbeat(&snap, self.cfg.allow_remote_driving);
+                let m = messages::heartbeat(&snap, self.cfg.allow_remote_driving);
                 self.send(&m, out);
             }
-            Stream::SysStatus => self.send(&telemetry::sys_status(&snap, self.link), out),
-            Stream::SystemTime => self.send(&telemetry::system_time(&snap), out),
-            Stream::Attitude => self.send(&telemetry::attitude(&snap), out),
-            Stream::LocalPositionNed => self.send(&telemetry::local_position(&snap), out),
-            Stream::VfrHud => self.send(&telemetry::vfr_hud(&snap), out),
-            Stream::ActuatorOutputStatus => self.send(&telemetry::actuator_output(&snap), out),
+            Stream::SysStatus => self.send(&messages::sys_status(&snap, self.link), out),
+            Stream::SystemTime => self.send(&messages::system_time(&snap), out),
+            Stream::Attitude => self.send(&messages::attitude(&snap), out),
+            Stream::LocalPositionNed => self.send(&messages::local_position(&snap), out),
+            Stream::VfrHud => self.send(&messages::vfr_hud(&snap), out),
+            Stream::ActuatorOutputStatus => self.send(&messages::actuator_output(&snap), out),
             Stream::NamedValueFloat => {
-                for m in telemetry::named_values(&snap) {
+                for m in messages::named_values(&snap) {
                     self.send(&m, out);
                 }
             }
@@ -445,7 +445,7 @@ impl Core {
                     f64::from(t.vx)
                 } else {
                     // Local NED velocity: its component along our current heading.
-                    let yaw = telemetry::ned_yaw(self.snap.heading);
+                    let yaw = messages::ned_yaw(self.snap.heading);
                     f64::from(t.vx) * yaw.cos() + f64::from(t.vy) * yaw.sin()
                 };
                 let heading = if !mask.contains(M::POSITION_TARGET_TYPEMASK_YAW_IGNORE) {
@@ -712,7 +712,7 @@ impl Core {
                 let id = p[0] as u32;
                 if id == 148 {
                     self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
-                    self.send(&telemetry::autopilot_version(self.cfg.system_id), out);
+                    self.send(&messages::autopilot_version(self.cfg.system_id), out);
                 } else if let Some(s) = Stream::from_message_id(id) {
                     self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
                     self.send_stream(s, out);
@@ -727,7 +727,7 @@ impl Core {
             }
             MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
-                self.send(&telemetry::autopilot_version(self.cfg.system_id), out);
+                self.send(&messages::autopilot_version(self.cfg.system_id), out);
             }
             _ => self.ack(cmd, MavResult::MAV_RESULT_UNSUPPORTED, out),
         }

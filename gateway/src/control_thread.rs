@@ -1,4 +1,4 @@
-//! Real time: the control core on a dedicated thread that reads the bus itself; the other bus
+//! The control thread: the control cycle on a dedicated thread that reads the bus itself; the other bus
 //! work (bus state, MAVLink, logging) in tokio tasks and threads beside it.
 //!
 //! ```text
@@ -26,12 +26,12 @@ use wipcar_dbc::CanFrame;
 use wipcar_drivers::{BusState, CanBus, IdFilter, SharedClock};
 
 use crate::config::RealtimeConfig;
-use crate::core::{ControlCore, RemoteDrive};
+use crate::control_cycle::{ControlCore, RemoteDrive};
 use crate::supervisor::{Refusal, Request, SupState};
 
-/// Requests to the control thread from outside (signals, MAVLink, the bus-state task).
+/// What reaches the control thread from outside (signals, MAVLink, the bus-state task).
 #[derive(Debug)]
-pub enum External {
+pub enum ControlEvent {
     /// A supervisor request; the verdict goes back on the channel when given.
     Request(
         Request,
@@ -47,7 +47,7 @@ pub enum External {
 
 /// Counters of the real-time plumbing.
 #[derive(Debug, Default)]
-pub struct RuntimeCounters {
+pub struct ControlThreadCounters {
     /// Frames the transport dropped before the control thread read them (its receive queue
     /// was full), as it reported them.
     pub rx_overflows: AtomicU64,
@@ -70,7 +70,7 @@ pub struct ControlThreadOptions {
 /// Starts the bus-state watcher: reports bus-off to the control thread (every 20 ms).
 pub fn spawn_state_task<B: CanBus + 'static>(
     bus: Arc<B>,
-    ext: SyncSender<External>,
+    ext: SyncSender<ControlEvent>,
     stop: Arc<AtomicBool>,
 ) -> tokio::task::JoinHandle<()> {
     tokio::spawn(async move {
@@ -84,7 +84,7 @@ pub fn spawn_state_task<B: CanBus + 'static>(
                 } else {
                     tracing::warn!("CAN bus recovered from bus-off");
                 }
-                let _ = ext.try_send(External::BusOff(off));
+                let _ = ext.try_send(ControlEvent::BusOff(off));
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
@@ -109,15 +109,15 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
     mut core: ControlCore,
     bus: Arc<B>,
     clock: SharedClock,
-    ext: Receiver<External>,
+    ext: Receiver<ControlEvent>,
     opts: ControlThreadOptions,
-    counters: Arc<RuntimeCounters>,
-    mut on_cycle: Box<crate::core::SendCycleHook>,
+    counters: Arc<ControlThreadCounters>,
+    mut on_cycle: Box<crate::control_cycle::SendCycleHook>,
 ) -> std::io::Result<JoinHandle<(ControlCore, f64)>> {
     std::thread::Builder::new()
         .name("wipcar-control".into())
         .spawn(move || {
-            for e in crate::realtime::setup_control_thread(&opts.realtime) {
+            for e in crate::os_tuning::setup_control_thread(&opts.realtime) {
                 tracing::warn!(error = %e, "real-time set-up of the control thread: refused, going on without it");
             }
             let period = core.period();
@@ -135,7 +135,7 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                     break;
                 }
                 while let Ok(x) = ext.try_recv() {
-                    apply_external(&mut core, now, x);
+                    apply_event(&mut core, now, x);
                 }
                 let deadline = core.deadline().unwrap_or(now + period);
                 let wait = deadline.saturating_sub(now).min(Duration::from_millis(10));
@@ -204,16 +204,16 @@ pub fn own_cpu_seconds() -> f64 {
     ticks / 100.0
 }
 
-fn apply_external(core: &mut ControlCore, now: Duration, x: External) {
+fn apply_event(core: &mut ControlCore, now: Duration, x: ControlEvent) {
     match x {
-        External::Request(req, reply) => {
+        ControlEvent::Request(req, reply) => {
             let res = core.request(now, req);
             if let Some(r) = reply {
                 let _ = r.send(res);
             }
         }
-        External::BusOff(off) => core.set_bus_off(off),
-        External::Remote(sp) => core.set_remote(sp),
-        External::LinkLost(l) => core.set_link_lost(l),
+        ControlEvent::BusOff(off) => core.set_bus_off(off),
+        ControlEvent::Remote(sp) => core.set_remote(sp),
+        ControlEvent::LinkLost(l) => core.set_link_lost(l),
     }
 }
