@@ -19,9 +19,9 @@
 //!   set-up (through `wipcar_drivers::rt`).
 
 pub mod config;
-pub mod controllers;
 pub mod control_cycle;
 pub mod control_thread;
+pub mod controllers;
 pub mod demo;
 pub mod inputs;
 pub mod limits;

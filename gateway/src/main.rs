@@ -14,10 +14,14 @@ use clap::{Parser, Subcommand};
 use wipcar_controller::ControllerKind;
 use wipcar_drivers::{Bus, BusAddr, MonotonicClock, OpenOptions, SharedClock};
 use wipcar_gateway::config::GatewayConfig;
-use wipcar_gateway::control_cycle::{ControlCore, CoreOptions, CycleReport, HeadingRef, SpeedSource};
+use wipcar_gateway::control_cycle::{
+    ControlCore, CoreOptions, CycleReport, HeadingRef, SpeedSource,
+};
+use wipcar_gateway::control_thread::{
+    self, ControlEvent, ControlThreadCounters, ControlThreadOptions,
+};
 use wipcar_gateway::demo::{self, DemoError, FastOptions};
 use wipcar_gateway::record::{CycleRow, RunCsv, Truth};
-use wipcar_gateway::control_thread::{self, ControlThreadOptions, ControlEvent, ControlThreadCounters};
 use wipcar_gateway::supervisor::SupState;
 use wipcar_gateway::watchdog::Notifier;
 
@@ -1457,10 +1461,11 @@ fn cmd_bench(o: &BenchOpts) -> Result<()> {
     if o.cpu >= std::thread::available_parallelism().map_or(1, |n| n.get()) {
         bail!("--cpu {}: this machine has no such CPU", o.cpu);
     }
-    let qos = wipcar_gateway::os_tuning::hold_cpu_latency(&wipcar_gateway::config::RealtimeConfig {
-        cpu_dma_latency_us: o.cpu_dma_latency_us,
-        ..Default::default()
-    });
+    let qos =
+        wipcar_gateway::os_tuning::hold_cpu_latency(&wipcar_gateway::config::RealtimeConfig {
+            cpu_dma_latency_us: o.cpu_dma_latency_us,
+            ..Default::default()
+        });
     let qos_text = match &qos {
         Ok(Some(g)) => format!("CPU latency held at {} us", g.us()),
         Ok(None) => "idle states left to the OS".to_string(),

@@ -68,10 +68,10 @@ pub mod service;
 pub mod streams;
 pub mod tlog;
 
-pub use protocol::{Core, CoreConfig, CoreStats, Effect};
 pub use endpoint::{DEFAULT_ENDPOINT, Endpoint, EndpointError};
 pub use frame::{FrameCodec, FrameParser, SigningKey};
 pub use interface::*;
 pub use params::{ArmedRule, ParamError, ParamOwner, ParamSpec, ParamTable};
+pub use protocol::{Core, CoreConfig, CoreStats, Effect};
 pub use service::{MavlinkConfig, MavlinkError, MavlinkService, MavlinkStats, ground_channel};
 pub use streams::Stream;

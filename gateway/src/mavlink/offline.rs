@@ -5,9 +5,9 @@
 
 use std::path::Path;
 
-use super::protocol::{Core, CoreConfig, Effect};
 use super::interface::{FaultCode, SupervisorEvent, SupervisorState, TelemetrySnapshot};
 use super::params::ParamTable;
+use super::protocol::{Core, CoreConfig, Effect};
 use super::tlog;
 
 /// Records the telemetry of a run into tlog bytes.

@@ -9,13 +9,13 @@ use tokio::sync::{broadcast, mpsc, oneshot};
 use tokio::task::JoinSet;
 use tokio::time::Instant;
 
-use super::protocol::{Core, CoreConfig, CoreStats, Effect};
 use super::endpoint::{Endpoint, EndpointError};
 use super::frame::{KeyFileError, SigningKey, raw_bytes};
 use super::interface::{GroundCommand, LinkLossAction, TapStats, TelemetryFeed, Verdict};
 use super::link::{self, LinkContext, LinkCounters, LinkError};
-use super::params::ParamTable;
 use super::messages::LinkHealth;
+use super::params::ParamTable;
+use super::protocol::{Core, CoreConfig, CoreStats, Effect};
 use super::tlog::TlogWriter;
 
 /// The MAVLink service's configuration (the gateway fills it from its `[telemetry]` table).
