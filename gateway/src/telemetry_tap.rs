@@ -17,82 +17,139 @@ use crate::mavlink::{
 /// Publish every N-th cycle (500 Hz / 5 = 100 Hz: above every default stream rate).
 pub const PUBLISH_EVERY: u64 = 5;
 
+/// Where a parameter's value lives in the configuration.
+type ConfigField = fn(&mut GatewayConfig) -> &mut f64;
+
+/// One of the gateway's parameters: name, configuration field, range and description.
+struct GatewayParam {
+    name: &'static str,
+    field: ConfigField,
+    min: f32,
+    max: f32,
+    describe: &'static str,
+}
+
+macro_rules! param {
+    ($name:literal, $($field:ident).+, $min:expr, $max:expr, $describe:literal) => {
+        GatewayParam {
+            name: $name,
+            field: |c| &mut c.$($field).+,
+            min: $min,
+            max: $max,
+            describe: $describe,
+        }
+    };
+}
+
+/// The gateway's parameters, every one settable while disarmed only.
+const PARAMS: [GatewayParam; 13] = [
+    param!(
+        "CTL_RATE_HZ",
+        control.rate_hz,
+        50.0,
+        2000.0,
+        "control rate, Hz"
+    ),
+    param!(
+        "LIM_TORQUE",
+        limits.torque_nm,
+        1.0,
+        300.0,
+        "per-wheel torque limit, N m"
+    ),
+    param!(
+        "LIM_SLEW",
+        limits.torque_slew_nm_per_s,
+        10.0,
+        1.0e6,
+        "torque slew limit, N m/s"
+    ),
+    param!(
+        "LIM_FALL_TILT",
+        limits.fall_tilt_rad,
+        0.05,
+        1.5,
+        "fall limit, rad"
+    ),
+    param!(
+        "LIM_SPEED",
+        limits.speed_mps,
+        0.0,
+        10.0,
+        "top speed reference, m/s"
+    ),
+    param!(
+        "LIM_ACCEL",
+        limits.accel_mps2,
+        0.01,
+        10.0,
+        "speed reference acceleration bound, m/s^2"
+    ),
+    param!(
+        "LIM_DECEL",
+        limits.decel_mps2,
+        0.01,
+        10.0,
+        "speed reference deceleration bound, m/s^2"
+    ),
+    param!(
+        "ARM_TILT",
+        arming.tilt_window_rad,
+        0.01,
+        1.0,
+        "arming window, rad"
+    ),
+    param!(
+        "TMO_IMU_MS",
+        timeouts.imu_ms,
+        1.0,
+        1000.0,
+        "IMU timeout, ms"
+    ),
+    param!(
+        "TMO_WHEEL_MS",
+        timeouts.wheel_ms,
+        1.0,
+        1000.0,
+        "wheel status timeout, ms"
+    ),
+    param!(
+        "TMO_PEDAL_MS",
+        timeouts.pedals_ms,
+        1.0,
+        5000.0,
+        "pedal timeout, ms"
+    ),
+    param!(
+        "SPD_KP",
+        controller.speed_loop.kp,
+        0.0,
+        10.0,
+        "speed loop P gain, rad per m/s"
+    ),
+    param!(
+        "SPD_KI",
+        controller.speed_loop.ki,
+        0.0,
+        10.0,
+        "speed loop I gain, rad per m"
+    ),
+];
+
 /// The gateway's parameters as a ground station sees them (the configuration's values; a
 /// change is range-checked, saved to the parameter file and takes effect at the next start).
 pub fn param_table(cfg: &GatewayConfig) -> Result<ParamTable, ParamError> {
-    use ArmedRule::*;
-    let l = &cfg.limits;
-    let t = &cfg.timeouts;
-    ParamTable::new(vec![
-        ParamSpec::new(
-            "CTL_RATE_HZ",
-            cfg.control.rate_hz as f32,
-            50.0,
-            2000.0,
-            DisarmedOnly,
-        )
-        .describe("control rate, Hz"),
-        ParamSpec::new("LIM_TORQUE", l.torque_nm as f32, 1.0, 300.0, DisarmedOnly)
-            .describe("per-wheel torque limit, N m"),
-        ParamSpec::new(
-            "LIM_SLEW",
-            l.torque_slew_nm_per_s as f32,
-            10.0,
-            1.0e6,
-            DisarmedOnly,
-        )
-        .describe("torque slew limit, N m/s"),
-        ParamSpec::new(
-            "LIM_FALL_TILT",
-            l.fall_tilt_rad as f32,
-            0.05,
-            1.5,
-            DisarmedOnly,
-        )
-        .describe("fall limit, rad"),
-        ParamSpec::new("LIM_SPEED", l.speed_mps as f32, 0.0, 10.0, DisarmedOnly)
-            .describe("top speed reference, m/s"),
-        ParamSpec::new("LIM_ACCEL", l.accel_mps2 as f32, 0.01, 10.0, DisarmedOnly)
-            .describe("speed reference acceleration bound, m/s^2"),
-        ParamSpec::new("LIM_DECEL", l.decel_mps2 as f32, 0.01, 10.0, DisarmedOnly)
-            .describe("speed reference deceleration bound, m/s^2"),
-        ParamSpec::new(
-            "ARM_TILT",
-            cfg.arming.tilt_window_rad as f32,
-            0.01,
-            1.0,
-            DisarmedOnly,
-        )
-        .describe("arming window, rad"),
-        ParamSpec::new("TMO_IMU_MS", t.imu_ms as f32, 1.0, 1000.0, DisarmedOnly)
-            .describe("IMU timeout, ms"),
-        ParamSpec::new("TMO_WHEEL_MS", t.wheel_ms as f32, 1.0, 1000.0, DisarmedOnly)
-            .describe("wheel status timeout, ms"),
-        ParamSpec::new(
-            "TMO_PEDAL_MS",
-            t.pedals_ms as f32,
-            1.0,
-            5000.0,
-            DisarmedOnly,
-        )
-        .describe("pedal timeout, ms"),
-        ParamSpec::new(
-            "SPD_KP",
-            cfg.controller.speed_loop.kp as f32,
-            0.0,
-            10.0,
-            DisarmedOnly,
-        )
-        .describe("speed loop P gain, rad per m/s"),
-        ParamSpec::new(
-            "SPD_KI",
-            cfg.controller.speed_loop.ki as f32,
-            0.0,
-            10.0,
-            DisarmedOnly,
-        )
-        .describe("speed loop I gain, rad per m"),
-    ])
+    let mut values = cfg.clone();
+    ParamTable::new(
+        PARAMS
+            .iter()
+            .map(|p| {
+                let value = *(p.field)(&mut values) as f32;
+                ParamSpec::new(p.name, value, p.min, p.max, ArmedRule::DisarmedOnly)
+                    .describe(p.describe)
+            })
+            .collect(),
+    )
 }
 
 /// Loads `[telemetry] params_file` into the table (when configured) and applies the stored
@@ -103,45 +160,10 @@ pub fn load_params(cfg: &mut GatewayConfig, table: &mut ParamTable) -> Result<bo
         return Ok(false);
     };
     table.load_file(&path)?;
-    let v = |name: &str| table.value(name).map(f64::from);
-    if let Some(x) = v("CTL_RATE_HZ") {
-        cfg.control.rate_hz = x;
-    }
-    if let Some(x) = v("LIM_TORQUE") {
-        cfg.limits.torque_nm = x;
-    }
-    if let Some(x) = v("LIM_SLEW") {
-        cfg.limits.torque_slew_nm_per_s = x;
-    }
-    if let Some(x) = v("LIM_FALL_TILT") {
-        cfg.limits.fall_tilt_rad = x;
-    }
-    if let Some(x) = v("LIM_SPEED") {
-        cfg.limits.speed_mps = x;
-    }
-    if let Some(x) = v("LIM_ACCEL") {
-        cfg.limits.accel_mps2 = x;
-    }
-    if let Some(x) = v("LIM_DECEL") {
-        cfg.limits.decel_mps2 = x;
-    }
-    if let Some(x) = v("ARM_TILT") {
-        cfg.arming.tilt_window_rad = x;
-    }
-    if let Some(x) = v("TMO_IMU_MS") {
-        cfg.timeouts.imu_ms = x;
-    }
-    if let Some(x) = v("TMO_WHEEL_MS") {
-        cfg.timeouts.wheel_ms = x;
-    }
-    if let Some(x) = v("TMO_PEDAL_MS") {
-        cfg.timeouts.pedals_ms = x;
-    }
-    if let Some(x) = v("SPD_KP") {
-        cfg.controller.speed_loop.kp = x;
-    }
-    if let Some(x) = v("SPD_KI") {
-        cfg.controller.speed_loop.ki = x;
+    for p in &PARAMS {
+        if let Some(x) = table.value(p.name) {
+            *(p.field)(cfg) = f64::from(x);
+        }
     }
     Ok(true)
 }
