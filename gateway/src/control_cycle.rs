@@ -25,7 +25,7 @@ use wipcar_drivers::{Clock, MonotonicClock};
 use crate::config::GatewayConfig;
 use crate::inputs::{FrameKind, InputCounters, InputSnapshot, Inputs, MappingError};
 use crate::limits::{TorqueLimiter, TorqueLimits};
-use crate::outputs::{EncodeFailed, Outputs, wheel_command};
+use crate::outputs::{EncodeFailed, Outputs};
 use crate::record::CycleRow;
 use crate::speed_ref::{SpeedRef, SpeedRefLimits};
 use crate::stats::CycleTiming;
@@ -453,7 +453,7 @@ impl ControlCore {
         };
         let mut sent = 0u64;
         for (side, tq) in cmd.iter().enumerate() {
-            let f = wheel_command(self.inputs.wheel_node(side), armed, *tq);
+            let f = self.outputs.wheel_command(side, armed, *tq);
             sent += u64::from(send(f, sink));
         }
         let perf_end = self.perf.now();
@@ -548,7 +548,7 @@ impl ControlCore {
         self.limiter.off();
         let mut ok = 0;
         for side in 0..2 {
-            if let Ok(f) = wheel_command(self.inputs.wheel_node(side), false, 0.0)
+            if let Ok(f) = self.outputs.wheel_command(side, false, 0.0)
                 && sink(f)
             {
                 ok += 1;

@@ -1,16 +1,16 @@
-//! The gateway's sending side: both wheel commands and GW_STATE, built by the drivers crate's
-//! node drivers (`WheelNode::command_saturating`, `GatewayStateTx::frame_saturating`: the DBC's
-//! codecs, E2E counter + CRC, buffers allocated once). The gateway clamps rather than refuses:
+//! The gateway's sending side: every frame the gateway sends (both wheel commands and
+//! GW_STATE) is built here, by the drivers crate's node drivers (`WheelNode::command_saturating`,
+//! `GatewayStateTx::frame_saturating`: the DBC's codecs, E2E counter + CRC, buffers allocated
+//! once). GW_STATE's cycle time is the DBC's (GenMsgCycleTime). The gateway clamps rather than refuses:
 //! every cycle must put its frames on the bus, and the torque limiter has already bounded the
 //! values; the clamp only keeps a limit wider than the DBC's from becoming a missing frame.
 
 use std::f64::consts::TAU;
 use std::time::Duration;
 
-use wipcar_dbc::{CanFrame, Database};
-use wipcar_drivers::nodes::{self, GatewayState, GatewayStateTx, WheelMode, WheelNode};
+use wipcar_dbc::{CanFrame, Database, E2eConfig};
+use wipcar_drivers::nodes::{self, GatewayState, GatewayStateTx, SignalMap, WheelMode, WheelNode};
 
-use crate::config::SignalMapping;
 use crate::inputs::MappingError;
 use crate::supervisor::{FaultCode, SupState};
 
@@ -24,46 +24,60 @@ pub struct EncodeFailed {
     pub reason: String,
 }
 
-/// One wheel's command frame from its node driver; `enabled` false sends MODE = DISABLED with
-/// zero torque.
-pub fn wheel_command(
-    node: &mut WheelNode,
-    enabled: bool,
-    torque: f64,
-) -> Result<CanFrame, EncodeFailed> {
-    let (mode, tq) = if enabled {
-        (WheelMode::Torque, torque)
-    } else {
-        (WheelMode::Disabled, 0.0)
-    };
-    node.command_saturating(mode, tq).map_err(|e| EncodeFailed {
-        message: node.command_codec().name().to_string(),
-        reason: e.to_string(),
-    })
-}
-
-/// Builds the GW_STATE frames the gateway sends.
+/// Builds the frames the gateway sends.
 #[derive(Debug)]
 pub struct Outputs {
+    /// The wheels' drivers, for their command messages (their status side is the inputs').
+    wheels: [WheelNode; 2],
     state: GatewayStateTx,
     state_cycle: Duration,
 }
 
 impl Outputs {
-    /// Builds the encoder from the DBC and the mapping (checked by the inputs' mapping check).
-    pub fn new(db: &Database, m: &SignalMapping) -> Result<Self, MappingError> {
-        let names = m.to_signal_map().map_err(MappingError::Names)?;
-        let state =
-            GatewayStateTx::new(db, &names.gateway_state).map_err(|source| MappingError::Node {
+    /// Builds the encoders from the DBC and the mapping (checked by the inputs' mapping check).
+    pub fn new(db: &Database, names: &SignalMap) -> Result<Self, MappingError> {
+        let node = |source| MappingError::Node {
+            dbc: db.origin().to_string(),
+            source,
+        };
+        let wheels = [
+            WheelNode::new(db, &names.wheel_left, E2eConfig::default()).map_err(node)?,
+            WheelNode::new(db, &names.wheel_right, E2eConfig::default()).map_err(node)?,
+        ];
+        let state = GatewayStateTx::new(db, &names.gateway_state).map_err(node)?;
+        let state_cycle = state
+            .codec()
+            .cycle_time()
+            .ok_or_else(|| MappingError::E2e {
                 dbc: db.origin().to_string(),
-                source,
+                message: state.codec().name().to_string(),
+                reason: "no cycle time (GenMsgCycleTime): the gateway sends it at that period"
+                    .into(),
             })?;
         Ok(Outputs {
-            state_cycle: state
-                .codec()
-                .cycle_time()
-                .unwrap_or(Duration::from_millis(10)),
+            wheels,
             state,
+            state_cycle,
+        })
+    }
+
+    /// Wheel `side`'s command frame (0 = left, 1 = right); `enabled` false sends MODE =
+    /// DISABLED with zero torque.
+    pub fn wheel_command(
+        &mut self,
+        side: usize,
+        enabled: bool,
+        torque: f64,
+    ) -> Result<CanFrame, EncodeFailed> {
+        let node = &mut self.wheels[side.min(1)];
+        let (mode, tq) = if enabled {
+            (WheelMode::Torque, torque)
+        } else {
+            (WheelMode::Disabled, 0.0)
+        };
+        node.command_saturating(mode, tq).map_err(|e| EncodeFailed {
+            message: node.command_codec().name().to_string(),
+            reason: e.to_string(),
         })
     }
 

@@ -79,7 +79,10 @@ fn every_documented_form_is_accepted_by_check_and_run() {
     }
     for form in &forms {
         let endpoint = concrete(form);
-        assert!(agree(&endpoint), "documented `{form}` ({endpoint}) is refused");
+        assert!(
+            agree(&endpoint),
+            "documented `{form}` ({endpoint}) is refused"
+        );
     }
 }
 
@@ -101,7 +104,12 @@ fn check_and_run_refuse_the_same_strings() {
     ] {
         assert!(!agree(endpoint), "`{endpoint}` is accepted");
     }
-    for endpoint in ["udpout:", "udpin::14551", "tcpin:[::1]:5760", "udpout:localhost:14550"] {
+    for endpoint in [
+        "udpout:",
+        "udpin::14551",
+        "tcpin:[::1]:5760",
+        "udpout:localhost:14550",
+    ] {
         assert!(agree(endpoint), "`{endpoint}` is refused");
     }
 }

@@ -1,0 +1,154 @@
+#![allow(clippy::unwrap_used)]
+use super::*;
+use std::f64::consts::TAU;
+use wipcar_dbc::E2eSender;
+
+fn db() -> Database {
+    Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/../dbc/wipcar.dbc")).unwrap()
+}
+
+/// Frames of one message with E2E, values set by signal name.
+struct Tx {
+    codec: MessageCodec,
+    e2e: E2eSender,
+    values: Vec<f64>,
+}
+
+impl Tx {
+    fn new(db: &Database, message: &str) -> Tx {
+        let codec = db.message(message).unwrap().clone();
+        Tx {
+            e2e: E2eSender::new(&codec).unwrap(),
+            values: codec.initial_values(),
+            codec,
+        }
+    }
+    fn frame(&mut self, set: &[(&str, f64)]) -> CanFrame {
+        for (name, v) in set {
+            self.values[self.codec.signal_index(name).unwrap()] = *v;
+        }
+        let mut f = self.codec.encode(&self.values).unwrap();
+        self.e2e.protect(&mut f).unwrap();
+        f
+    }
+}
+
+fn inputs(db: &Database) -> Inputs {
+    Inputs::new(db, &SignalMap::default(), TimeoutsConfig::default(), 0.2).unwrap()
+}
+
+#[test]
+fn heading_and_wheel_encoders_unwrap_across_the_turn() {
+    let db = db();
+    let mut inp = inputs(&db);
+    let mut yaw = Tx::new(&db, "IMU_YAW");
+    let mut wheel = Tx::new(&db, "WHEEL_L_STATUS");
+    let mut wheel_r = Tx::new(&db, "WHEEL_R_STATUS");
+    // From 0.1 rad down across 0: the heading goes negative, not to 6.2 rad.
+    let mut t = Duration::ZERO;
+    for h in [0.1, 0.02, 6.25, 6.2] {
+        t += Duration::from_millis(2);
+        let kind = inp.on_frame(&yaw.frame(&[("HEADING", h)]), t, 0.0);
+        assert_eq!(kind, FrameKind::Node);
+    }
+    let s = inp.snapshot(t);
+    assert!(
+        (s.meas.heading - (6.2 - TAU)).abs() < 1e-3,
+        "{}",
+        s.meas.heading
+    );
+    // The first heading is taken on the turn nearest the reference (here 2 turns up).
+    let mut other = inputs(&db);
+    let mut yaw2 = Tx::new(&db, "IMU_YAW");
+    other.on_frame(&yaw2.frame(&[("HEADING", 6.2)]), t, 2.0 * TAU);
+    let h = other.snapshot(t).meas.heading;
+    assert!((h - (6.2 + TAU)).abs() < 1e-3, "{h}");
+    // Encoders from 6.0 rad forward by 0.5 rad per frame: 2 turns later the distance is
+    // r * 4 pi, not what the wrapped angle says.
+    let mut pos: f64 = 6.0;
+    for _ in 0..=(2.0 * TAU / 0.5) as usize {
+        t += Duration::from_millis(2);
+        // Encoder counts 0..4095 (the DBC's resolution).
+        let p = f64::from((pos % TAU * 4096.0 / TAU).round() as u32 % 4096) * TAU / 4096.0;
+        inp.on_frame(&wheel.frame(&[("WHEEL_POS", p)]), t, 0.0);
+        inp.on_frame(&wheel_r.frame(&[("WHEEL_POS", p)]), t, 0.0);
+        pos += 0.5;
+    }
+    let s = inp.snapshot(t);
+    let turns = (2.0 * TAU / 0.5) as usize as f64 * 0.5;
+    assert!(
+        (s.distance - 0.2 * turns).abs() < 0.2 * 0.01,
+        "{} vs {}",
+        s.distance,
+        0.2 * turns
+    );
+}
+
+#[test]
+fn only_a_good_tilt_frame_triggers_and_bad_crcs_make_the_imu_invalid() {
+    let db = db();
+    let mut inp = inputs(&db);
+    let mut tilt = Tx::new(&db, "IMU_TILT");
+    let mut yaw = Tx::new(&db, "IMU_YAW");
+    let mut t = Duration::ZERO;
+    for i in 0..5 {
+        t += Duration::from_millis(2);
+        inp.on_frame(&yaw.frame(&[("HEADING", 0.0)]), t, 0.0);
+        let f = tilt.frame(&[("TILT", 0.001 * f64::from(i))]);
+        assert_eq!(inp.on_frame(&f, t, 0.0), FrameKind::Trigger);
+        assert_eq!(
+            inp.on_frame(&f, t, 0.0),
+            FrameKind::Node,
+            "a repeat is no trigger"
+        );
+    }
+    let s = inp.snapshot(t);
+    assert_eq!(s.health.imu, Freshness::Fresh);
+    assert!((s.meas.tilt - 0.004).abs() < 1e-9);
+    assert_eq!(s.imu_age, Some(Duration::ZERO));
+    for _ in 0..5 {
+        t += Duration::from_millis(2);
+        let mut f = tilt.frame(&[("TILT", 0.1)]);
+        f.data_mut()[0] ^= 0xFF; // CHECKSUM
+        assert_eq!(inp.on_frame(&f, t, 0.0), FrameKind::Node);
+    }
+    let s = inp.snapshot(t);
+    assert_eq!(s.health.imu, Freshness::E2eInvalid);
+    assert!(
+        (s.meas.tilt - 0.004).abs() < 1e-9,
+        "bad frames change nothing"
+    );
+    let c = inp.counters();
+    assert_eq!(c.e2e_errors, 5);
+    assert_eq!(c.timeouts, 1, "one transition to invalid");
+    // Unrelated ids are counted as foreign.
+    let other = CanFrame::new(CanId::standard(0x600).unwrap(), &[0; 8]).unwrap();
+    assert_eq!(inp.on_frame(&other, t, 0.0), FrameKind::Foreign);
+    assert_eq!(inp.counters().foreign, 1);
+}
+
+#[test]
+fn silent_nodes_go_stale_after_their_timeout() {
+    let db = db();
+    let mut inp = inputs(&db);
+    let mut ped = Tx::new(&db, "PEDALS");
+    let t0 = Duration::from_millis(20);
+    for i in 1..=5 {
+        inp.on_frame(
+            &ped.frame(&[("ACCEL_PEDAL", 0.5), ("SW_ESTOP", 1.0)]),
+            t0 * i,
+            0.0,
+        );
+    }
+    let s = inp.snapshot(t0 * 5);
+    assert_eq!(s.health.pedals, Freshness::Fresh);
+    assert_eq!(s.pedals.accel, 0.5);
+    assert_eq!(s.health.imu, Freshness::Missing);
+    let late = t0 * 5
+        + Duration::from_secs_f64(TimeoutsConfig::default().pedals_ms / 1000.0)
+        + Duration::from_millis(1);
+    let s = inp.snapshot(late);
+    assert_eq!(s.health.pedals, Freshness::Stale);
+    assert_eq!(s.pedals.accel, 0.0, "stale pedals drive nothing");
+    assert!(s.pedals.estop, "a pressed e-stop is kept (fail safe)");
+}
