@@ -44,6 +44,10 @@
 //!
 //! # E2E
 //! See the [`e2e`] module for the exact scheme and the receiver's state machine.
+//!
+//! # The vocabulary of wipcar.dbc
+//! [`vocab`] names the messages and signals of `dbc/wipcar.dbc` and defines its value tables as
+//! enums (supervisor state, fault code, motor state, IMU status, ...), checked against the file.
 
 pub mod codec;
 pub mod database;
@@ -51,6 +55,7 @@ pub mod e2e;
 pub mod error;
 pub mod frame;
 mod load;
+pub mod vocab;
 
 pub use codec::{ByteOrder, MessageCodec, Multiplex, SignalCodec, ValueKind};
 pub use database::Database;
