@@ -5,8 +5,8 @@ use std::time::Duration;
 
 use wipcar_dbc::{CanFrame, Database, E2eCheck, E2eConfig, E2eSender, E2eState, MessageCodec};
 use wipcar_drivers::nodes::{
-    GatewayState, GatewayStateTx, Handled, ImuNode, ImuStatus, MotorState, PedalNode, PedalStatus,
-    SignalMap, SupState, WheelMode, WheelNode,
+    FaultCode, FrameCheck, GatewayState, GatewayStateTx, ImuNode, ImuStatus, MotorState, PedalNode,
+    PedalStatus, SignalMap, SupState, WheelMode, WheelNode,
 };
 use wipcar_drivers::{CanBus, Clock, InprocBus, RxFrame, VirtualClock};
 
@@ -67,7 +67,7 @@ fn imu_node_tracks_value_age_and_e2e() {
         .set("LONG_ACCEL", 0.25);
     assert_eq!(
         imu.handle(&at(tilt.frame(), ms(2))),
-        Handled::Checked(E2eCheck::Ok)
+        FrameCheck::Checked(E2eCheck::Ok)
     );
     let l = imu.tilt(ms(3)).unwrap();
     assert!((l.value.tilt - 0.1234).abs() < 1e-9);
@@ -77,7 +77,7 @@ fn imu_node_tracks_value_age_and_e2e() {
     assert!(!l.valid, "one frame is not enough for E2E Valid");
     assert_eq!(
         imu.handle(&at(tilt.frame(), ms(4))),
-        Handled::Checked(E2eCheck::Ok)
+        FrameCheck::Checked(E2eCheck::Ok)
     );
     assert!(imu.tilt(ms(4)).unwrap().valid);
     assert_eq!(imu.tilt_health().state, E2eState::Valid);
@@ -88,7 +88,7 @@ fn imu_node_tracks_value_age_and_e2e() {
     bad.data_mut()[3] ^= 0x01;
     assert_eq!(
         imu.handle(&at(bad, ms(6))),
-        Handled::Checked(E2eCheck::WrongCrc)
+        FrameCheck::Checked(E2eCheck::WrongCrc)
     );
     assert!((imu.tilt(ms(6)).unwrap().value.tilt - 0.1234).abs() < 1e-9);
     assert_eq!(imu.tilt_health().stats.wrong_crc, 1);
@@ -99,7 +99,7 @@ fn imu_node_tracks_value_age_and_e2e() {
         .set("IMU_STATUS", 2.0);
     assert_eq!(
         imu.handle(&at(yaw.frame(), ms(6))),
-        Handled::Checked(E2eCheck::Ok)
+        FrameCheck::Checked(E2eCheck::Ok)
     );
     let y = imu.yaw(ms(6)).unwrap().value;
     assert_eq!(y.status, ImuStatus::Degraded);
@@ -115,7 +115,7 @@ fn imu_node_tracks_value_age_and_e2e() {
 
     // frames of other messages are not the IMU's
     let mut pedals = Ecu::new(&db, "PEDALS");
-    assert_eq!(imu.handle(&at(pedals.frame(), ms(41))), Handled::NotMine);
+    assert_eq!(imu.handle(&at(pedals.frame(), ms(41))), FrameCheck::NotMine);
 }
 
 #[test]
@@ -132,7 +132,7 @@ fn wheel_node_decodes_status_and_builds_commands() {
         .set("FAULT_OVERTEMP", 1.0);
     assert_eq!(
         right.handle(&at(ecu.frame(), ms(2))),
-        Handled::Checked(E2eCheck::Ok)
+        FrameCheck::Checked(E2eCheck::Ok)
     );
     let s = right.status(ms(2)).unwrap().value;
     assert_eq!(s.state, MotorState::Enabled);
@@ -142,7 +142,10 @@ fn wheel_node_decodes_status_and_builds_commands() {
     assert!(s.faults.overtemp && !s.faults.overcurrent && s.faults.any());
     // the left wheel's status is not the right wheel's
     let mut left_ecu = Ecu::new(&db, "WHEEL_L_STATUS");
-    assert_eq!(right.handle(&at(left_ecu.frame(), ms(2))), Handled::NotMine);
+    assert_eq!(
+        right.handle(&at(left_ecu.frame(), ms(2))),
+        FrameCheck::NotMine
+    );
 
     // commands: decodable by the DBC, counter advancing, range-checked
     let cmd_codec = db.message("WHEEL_R_CMD").unwrap();
@@ -190,7 +193,7 @@ fn pedals_and_gateway_state_over_the_inproc_bus() {
     ecu.try_send(
         gws.frame(&GatewayState {
             sup_state: SupState::Armed,
-            fault_code: 0,
+            fault_code: FaultCode::None,
             estop: false,
             speed_ref: 0.0,
             heading_ref: 0.0,
@@ -200,7 +203,7 @@ fn pedals_and_gateway_state_over_the_inproc_bus() {
     .unwrap();
     let rx = gw.try_recv().unwrap().unwrap();
     assert_eq!(gw.try_recv().unwrap(), None, "the filter kept GW_STATE out");
-    assert_eq!(pedals.handle(&rx), Handled::Checked(E2eCheck::Ok));
+    assert_eq!(pedals.handle(&rx), FrameCheck::Checked(E2eCheck::Ok));
     let v = pedals.pedals(clock.now()).unwrap().value;
     assert_eq!(v.status, PedalStatus::Ok);
     assert!((v.accel - 0.25).abs() < 1e-9 && (v.decel - 0.5).abs() < 1e-9);
@@ -211,7 +214,7 @@ fn pedals_and_gateway_state_over_the_inproc_bus() {
     let f = gws
         .frame(&GatewayState {
             sup_state: SupState::Fault,
-            fault_code: 9,
+            fault_code: FaultCode::BusOff,
             estop: true,
             speed_ref: -1.25,
             heading_ref: 3.0,
@@ -300,8 +303,8 @@ fn saturating_encoders_clamp_into_the_dbc_range_and_never_refuse() {
     let mut g = vec![0.0; gcodec.signal_count()];
     let f = gws
         .frame_saturating(&GatewayState {
-            sup_state: SupState::Estop,
-            fault_code: 3,
+            sup_state: SupState::EStop,
+            fault_code: FaultCode::WheelLTimeout,
             estop: true,
             speed_ref: 100.0,
             heading_ref: f64::NAN,
@@ -318,7 +321,7 @@ fn saturating_encoders_clamp_into_the_dbc_range_and_never_refuse() {
     assert!(
         gws.frame(&GatewayState {
             sup_state: SupState::Armed,
-            fault_code: 0,
+            fault_code: FaultCode::None,
             estop: false,
             speed_ref: 100.0,
             heading_ref: 0.0,

@@ -10,7 +10,8 @@ use std::time::Duration;
 
 use wipcar_dbc::{Database, E2eConfig, E2eSender};
 use wipcar_drivers::nodes::{
-    GatewayState, GatewayStateTx, ImuNode, PedalNode, SignalMap, SupState, WheelMode, WheelNode,
+    FaultCode, GatewayState, GatewayStateTx, ImuNode, PedalNode, SignalMap, SupState, WheelMode,
+    WheelNode,
 };
 use wipcar_drivers::{CanBus, Clock, InprocBus, RxFrame, VirtualClock};
 
@@ -65,7 +66,7 @@ fn per_frame_paths_do_not_allocate() {
     }
     let state = GatewayState {
         sup_state: SupState::Armed,
-        fault_code: 0,
+        fault_code: FaultCode::None,
         estop: false,
         speed_ref: 0.5,
         heading_ref: 1.0,
@@ -81,7 +82,7 @@ fn per_frame_paths_do_not_allocate() {
         ecu.try_send(*f).unwrap();
         let rx: RxFrame = gw.try_recv().unwrap().unwrap();
         for handled in [imu.handle(&rx), left.handle(&rx), pedals.handle(&rx)] {
-            if handled != wipcar_drivers::nodes::Handled::NotMine {
+            if handled != wipcar_drivers::nodes::FrameCheck::NotMine {
                 checked += 1;
             }
         }

@@ -15,7 +15,7 @@ use wipcar_controller::Measurement;
 use wipcar_dbc::{CanFrame, CanId, Database, E2eConfig, E2eState, MessageCodec};
 use wipcar_drivers::RxFrame;
 use wipcar_drivers::nodes::{
-    AngleUnwrap, Handled, ImuNode, Latest, MessageHealth, MotorState, PedalNode, PedalStatus,
+    AngleUnwrap, FrameCheck, ImuNode, Latest, MessageHealth, MotorState, PedalNode, PedalStatus,
     SignalMap, WheelNode,
 };
 
@@ -362,7 +362,7 @@ impl Inputs {
             timestamp: at,
         };
         if id == self.ids[0] || id == self.ids[1] {
-            if self.imu.handle(&rx) == Handled::NotMine {
+            if self.imu.handle(&rx) == FrameCheck::NotMine {
                 self.foreign += 1;
                 return FrameKind::Foreign;
             }

@@ -86,9 +86,10 @@ impl Outputs {
                 SupState::Standby => nodes::SupState::Standby,
                 SupState::Armed => nodes::SupState::Armed,
                 SupState::Fault => nodes::SupState::Fault,
-                SupState::EStop => nodes::SupState::Estop,
+                SupState::EStop => nodes::SupState::EStop,
             },
-            fault_code: fault.code(),
+            fault_code: nodes::FaultCode::from_raw(fault.code())
+                .unwrap_or(nodes::FaultCode::Internal),
             estop: state == SupState::EStop,
             speed_ref,
             heading_ref: heading_ref.rem_euclid(TAU),
