@@ -108,7 +108,7 @@ fn encode_bench(n: u32) -> serde_json::Value {
 
 /// The toy supervisor and vehicle state, owned by the loop thread.
 struct Toy {
-    state: SupervisorState,
+    state: SupState,
     fault: FaultCode,
     speed_ref: f64,
     remote: Option<RemoteSetpoint>,
@@ -131,8 +131,8 @@ impl Toy {
                     LinkLossAction::Report => {}
                     LinkLossAction::ZeroSpeed => self.speed_ref = 0.0,
                     LinkLossAction::Disarm => {
-                        if self.state == SupervisorState::Armed {
-                            self.state = SupervisorState::Standby;
+                        if self.state == SupState::Armed {
+                            self.state = SupState::Standby;
                         }
                     }
                 }
@@ -142,7 +142,7 @@ impl Toy {
     }
 
     fn decide(&mut self, request: Request, speed: f64) -> Verdict {
-        use SupervisorState::*;
+        use SupState::*;
         match request {
             Request::Arm => match self.state {
                 Standby => {
@@ -156,7 +156,7 @@ impl Toy {
                 Init => Verdict::temporarily_rejected("starting: nodes not fresh yet"),
                 Fault => Verdict::denied(format!(
                     "fault {} active: clear it, then arm from STANDBY",
-                    self.fault.name()
+                    self.fault.label()
                 )),
                 EStop => Verdict::denied("estop latched: restart to clear"),
             },
@@ -179,7 +179,7 @@ impl Toy {
             }
             Request::SetParam { name, value, .. } => {
                 if name == "SIM_FAULT" {
-                    match FaultCode::from_code(value as u8) {
+                    match FaultCode::from_raw(value as u8) {
                         Some(FaultCode::None) => {
                             self.fault = FaultCode::None;
                             if self.state == Fault {
@@ -264,7 +264,7 @@ fn control_loop(
         cycle_us: Vec::with_capacity(cap.min(1 << 22)),
     };
     let mut toy = Toy {
-        state: SupervisorState::Init,
+        state: SupState::Init,
         fault: FaultCode::None,
         speed_ref: 0.0,
         remote: None,
@@ -291,11 +291,11 @@ fn control_loop(
         }
         if !toy.started && t > 0.2 {
             toy.started = true;
-            if toy.state == SupervisorState::Init {
-                toy.state = SupervisorState::Standby;
+            if toy.state == SupState::Init {
+                toy.state = SupState::Standby;
             }
         }
-        let armed = toy.state == SupervisorState::Armed;
+        let armed = toy.state == SupState::Armed;
         let (target_speed, yaw_rate) = match toy.remote {
             Some(RemoteSetpoint {
                 speed,
@@ -323,7 +323,7 @@ fn control_loop(
             time: woke.duration_since(start),
             state: toy.state,
             fault: toy.fault,
-            arming_checks_ok: toy.state == SupervisorState::Standby,
+            arming_checks_ok: toy.state == SupState::Standby,
             tilt,
             tilt_rate: if armed {
                 0.01 * std::f64::consts::PI * (std::f64::consts::PI * t).cos()

@@ -347,7 +347,7 @@ pub fn fault_entries(scenario: Option<&Scenario>, detected: &[FaultRecord]) -> V
                         detected_t: Some(d.t.as_secs_f64()),
                         action: d.action.name().to_string(),
                         detected_as: Some(d.cause.name().to_string()),
-                        fault_code: Some(d.cause.code().dbc_name().to_string()),
+                        fault_code: Some(d.cause.code().label().to_string()),
                     });
                 }
                 None => out.push(FaultEntry {
@@ -369,7 +369,7 @@ pub fn fault_entries(scenario: Option<&Scenario>, detected: &[FaultRecord]) -> V
                 detected_t: Some(d.t.as_secs_f64()),
                 action: d.action.name().to_string(),
                 detected_as: Some(d.cause.name().to_string()),
-                fault_code: Some(d.cause.code().dbc_name().to_string()),
+                fault_code: Some(d.cause.code().label().to_string()),
             });
         }
     }

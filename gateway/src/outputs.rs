@@ -9,7 +9,7 @@ use std::f64::consts::TAU;
 use std::time::Duration;
 
 use wipcar_dbc::{CanFrame, Database, E2eConfig};
-use wipcar_drivers::nodes::{self, GatewayState, GatewayStateTx, SignalMap, WheelMode, WheelNode};
+use wipcar_drivers::nodes::{GatewayState, GatewayStateTx, SignalMap, WheelMode, WheelNode};
 
 use crate::inputs::MappingError;
 use crate::supervisor::{FaultCode, SupState};
@@ -95,15 +95,8 @@ impl Outputs {
         heading_ref: f64,
     ) -> Result<CanFrame, EncodeFailed> {
         let frame = GatewayState {
-            sup_state: match state {
-                SupState::Init => nodes::SupState::Init,
-                SupState::Standby => nodes::SupState::Standby,
-                SupState::Armed => nodes::SupState::Armed,
-                SupState::Fault => nodes::SupState::Fault,
-                SupState::EStop => nodes::SupState::EStop,
-            },
-            fault_code: nodes::FaultCode::from_raw(fault.code())
-                .unwrap_or(nodes::FaultCode::Internal),
+            sup_state: state,
+            fault_code: fault,
             estop: state == SupState::EStop,
             speed_ref,
             heading_ref: heading_ref.rem_euclid(TAU),

@@ -27,117 +27,9 @@
 use std::fmt;
 use std::time::Duration;
 
-/// Supervisor states, with the numeric values of the DBC's `SUP_STATE` enum.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum SupState {
-    /// Starting: waiting for every node to be heard. Motors disabled.
-    Init = 0,
-    /// Ready, motors disabled.
-    Standby = 1,
-    /// Balancing: torque commands go out.
-    Armed = 2,
-    /// A safety condition tripped: motors disabled until the cause is gone.
-    Fault = 3,
-    /// Emergency stop: motors disabled until released and reset.
-    EStop = 4,
-}
-
-impl SupState {
-    /// Lower-case name (summary.json, run.csv, logs).
-    pub fn name(self) -> &'static str {
-        match self {
-            SupState::Init => "init",
-            SupState::Standby => "standby",
-            SupState::Armed => "armed",
-            SupState::Fault => "fault",
-            SupState::EStop => "estop",
-        }
-    }
-
-    /// The value sent in `SUP_STATE`.
-    pub fn code(self) -> u8 {
-        self as u8
-    }
-}
-
-impl fmt::Display for SupState {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-/// Fault codes, with the numeric values of the DBC's `FAULT_CODE` enum.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-#[allow(missing_docs)]
-pub enum FaultCode {
-    None = 0,
-    ImuTimeout = 1,
-    ImuE2e = 2,
-    WheelLTimeout = 3,
-    WheelRTimeout = 4,
-    WheelLE2e = 5,
-    WheelRE2e = 6,
-    MotorFaultL = 7,
-    MotorFaultR = 8,
-    BusOff = 9,
-    TiltLimit = 10,
-    PedalsTimeout = 11,
-    EstopRequest = 12,
-    Overrun = 13,
-    GcsLinkLoss = 14,
-    Internal = 15,
-}
-
-impl FaultCode {
-    /// Every code, in value order.
-    pub const ALL: [FaultCode; 16] = [
-        FaultCode::None,
-        FaultCode::ImuTimeout,
-        FaultCode::ImuE2e,
-        FaultCode::WheelLTimeout,
-        FaultCode::WheelRTimeout,
-        FaultCode::WheelLE2e,
-        FaultCode::WheelRE2e,
-        FaultCode::MotorFaultL,
-        FaultCode::MotorFaultR,
-        FaultCode::BusOff,
-        FaultCode::TiltLimit,
-        FaultCode::PedalsTimeout,
-        FaultCode::EstopRequest,
-        FaultCode::Overrun,
-        FaultCode::GcsLinkLoss,
-        FaultCode::Internal,
-    ];
-
-    /// The value sent in `FAULT_CODE`.
-    pub fn code(self) -> u8 {
-        self as u8
-    }
-
-    /// The DBC's value-table name (`IMU_TIMEOUT`, ...).
-    pub fn dbc_name(self) -> &'static str {
-        match self {
-            FaultCode::None => "NONE",
-            FaultCode::ImuTimeout => "IMU_TIMEOUT",
-            FaultCode::ImuE2e => "IMU_E2E",
-            FaultCode::WheelLTimeout => "WHEEL_L_TIMEOUT",
-            FaultCode::WheelRTimeout => "WHEEL_R_TIMEOUT",
-            FaultCode::WheelLE2e => "WHEEL_L_E2E",
-            FaultCode::WheelRE2e => "WHEEL_R_E2E",
-            FaultCode::MotorFaultL => "MOTOR_FAULT_L",
-            FaultCode::MotorFaultR => "MOTOR_FAULT_R",
-            FaultCode::BusOff => "BUS_OFF",
-            FaultCode::TiltLimit => "TILT_LIMIT",
-            FaultCode::PedalsTimeout => "PEDALS_TIMEOUT",
-            FaultCode::EstopRequest => "ESTOP_REQUEST",
-            FaultCode::Overrun => "OVERRUN",
-            FaultCode::GcsLinkLoss => "GCS_LINK_LOSS",
-            FaultCode::Internal => "INTERNAL",
-        }
-    }
-}
+/// The supervisor's state and the fault code on the bus: the DBC vocabulary's `SUP_STATE` and
+/// `FAULT_CODE` (lower-case names in logs, run.csv and summary.json; labels on the bus).
+pub use wipcar_dbc::vocab::{FaultCode, SupState};
 
 /// What the supervisor saw: finer than [`FaultCode`] (which is what the bus carries).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -1206,10 +1098,10 @@ mod tests {
     #[test]
     fn codes_match_the_dbc_value_table() {
         for (i, c) in FaultCode::ALL.iter().enumerate() {
-            assert_eq!(usize::from(c.code()), i);
+            assert_eq!(usize::from(c.raw()), i);
         }
-        assert_eq!(FaultCode::Internal.dbc_name(), "INTERNAL");
-        assert_eq!(SupState::EStop.code(), 4);
+        assert_eq!(FaultCode::Internal.label(), "INTERNAL");
+        assert_eq!(SupState::EStop.raw(), 4);
         assert_eq!(SupState::Armed.name(), "armed");
     }
 }

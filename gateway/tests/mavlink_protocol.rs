@@ -62,7 +62,7 @@ fn run(
     (sent, asked, told)
 }
 
-fn snap(state: SupervisorState) -> TelemetrySnapshot {
+fn snap(state: SupState) -> TelemetrySnapshot {
     TelemetrySnapshot {
         state,
         ..TelemetrySnapshot::default()
@@ -104,7 +104,7 @@ proptest! {
     ) {
         let mut core = Core::new(CoreConfig::default(), table(), None);
         let mut fx = Vec::new();
-        let state = if armed { SupervisorState::Armed } else { SupervisorState::Standby };
+        let state = if armed { SupState::Armed } else { SupState::Standby };
         core.tick(Duration::ZERO, &snap(state), &mut fx);
         fx.clear();
         let mut parser = FrameParser::default();
@@ -151,7 +151,7 @@ proptest! {
     ) {
         let mut core = Core::new(CoreConfig::default(), table(), None);
         let mut fx = Vec::new();
-        let state = if armed { SupervisorState::Armed } else { SupervisorState::Standby };
+        let state = if armed { SupState::Armed } else { SupState::Standby };
         core.tick(Duration::ZERO, &snap(state), &mut fx);
         fx.clear();
         let before = core.params().value(name).unwrap();
@@ -393,7 +393,7 @@ fn gcs_heartbeat() -> MAVLinkMessageRaw {
 #[test]
 fn gcs_link_loss_and_recovery() {
     let mut core = Core::new(CoreConfig::default(), table(), None);
-    let s = snap(SupervisorState::Armed);
+    let s = snap(SupState::Armed);
     let mut fx = Vec::new();
     core.tick(Duration::ZERO, &s, &mut fx);
     let (_, _, told) = run(&mut core, std::mem::take(&mut fx), &Verdict::accepted());

@@ -21,25 +21,7 @@ use tokio::sync::{mpsc, oneshot};
 
 use super::interface::*;
 use crate::control_cycle::{CycleReport, RemoteDrive, RemoteHeading};
-use crate::supervisor::{self, Freshness, Refusal, SupState};
-
-impl From<SupState> for SupervisorState {
-    fn from(s: SupState) -> Self {
-        match s {
-            SupState::Init => SupervisorState::Init,
-            SupState::Standby => SupervisorState::Standby,
-            SupState::Armed => SupervisorState::Armed,
-            SupState::Fault => SupervisorState::Fault,
-            SupState::EStop => SupervisorState::EStop,
-        }
-    }
-}
-
-impl From<supervisor::FaultCode> for FaultCode {
-    fn from(f: supervisor::FaultCode) -> Self {
-        FaultCode::from_code(f.code()).unwrap_or(FaultCode::Internal)
-    }
-}
+use crate::supervisor::{self, Freshness, Refusal};
 
 impl From<Freshness> for NodeHealth {
     fn from(f: Freshness) -> Self {
@@ -200,8 +182,8 @@ impl SnapshotBuilder {
         };
         TelemetrySnapshot {
             time: Duration::try_from_secs_f64(row.t).unwrap_or_default(),
-            state: report.decision.state.into(),
-            fault: report.decision.fault_code.into(),
+            state: report.decision.state,
+            fault: report.decision.fault_code,
             nodes: NodeSet {
                 imu,
                 wheel_left: wheel(h.wheel_left, h.motor_fault_left),
@@ -240,17 +222,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn states_faults_and_freshness_map() {
-        for (g, m) in [
-            (SupState::Init, SupervisorState::Init),
-            (SupState::Standby, SupervisorState::Standby),
-            (SupState::Armed, SupervisorState::Armed),
-            (SupState::Fault, SupervisorState::Fault),
-            (SupState::EStop, SupervisorState::EStop),
-        ] {
-            assert_eq!(SupervisorState::from(g), m);
-            assert_eq!(g.code(), m.code());
-        }
+    fn freshness_maps_to_node_health() {
         assert!(NodeHealth::from(Freshness::Fresh).healthy());
         assert!(!NodeHealth::from(Freshness::Stale).healthy());
         assert!(!NodeHealth::from(Freshness::E2eInvalid).e2e_ok);

@@ -13,122 +13,9 @@ use std::time::Duration;
 
 use tokio::sync::oneshot;
 
-/// The supervisor's state (the `SUP_STATE` enum of `GW_STATE` in the DBC).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum SupervisorState {
-    /// Starting up: nodes not yet seen.
-    #[default]
-    Init,
-    /// Motors disabled, ready to arm.
-    Standby,
-    /// Balancing: motors enabled, the controller closes the loop.
-    Armed,
-    /// A fault disabled the motors; recovery through Standby and an explicit re-arm.
-    Fault,
-    /// Emergency stop: motors disabled, latched.
-    EStop,
-}
-
-impl SupervisorState {
-    /// The DBC's numeric value (`SUP_STATE`).
-    pub fn code(self) -> u8 {
-        match self {
-            SupervisorState::Init => 0,
-            SupervisorState::Standby => 1,
-            SupervisorState::Armed => 2,
-            SupervisorState::Fault => 3,
-            SupervisorState::EStop => 4,
-        }
-    }
-
-    /// Upper-case name as in the DBC's value table.
-    pub fn name(self) -> &'static str {
-        match self {
-            SupervisorState::Init => "INIT",
-            SupervisorState::Standby => "STANDBY",
-            SupervisorState::Armed => "ARMED",
-            SupervisorState::Fault => "FAULT",
-            SupervisorState::EStop => "ESTOP",
-        }
-    }
-}
-
-/// The supervisor's fault code (the `FAULT_CODE` enum of `GW_STATE` in the DBC).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-#[allow(missing_docs)] // the variants are the DBC's value table, named as there
-pub enum FaultCode {
-    #[default]
-    None,
-    ImuTimeout,
-    ImuE2e,
-    WheelLeftTimeout,
-    WheelRightTimeout,
-    WheelLeftE2e,
-    WheelRightE2e,
-    MotorFaultLeft,
-    MotorFaultRight,
-    BusOff,
-    TiltLimit,
-    PedalsTimeout,
-    EstopRequest,
-    Overrun,
-    GcsLinkLoss,
-    Internal,
-}
-
-impl FaultCode {
-    /// All codes in DBC order (index = numeric value).
-    pub const ALL: [FaultCode; 16] = [
-        FaultCode::None,
-        FaultCode::ImuTimeout,
-        FaultCode::ImuE2e,
-        FaultCode::WheelLeftTimeout,
-        FaultCode::WheelRightTimeout,
-        FaultCode::WheelLeftE2e,
-        FaultCode::WheelRightE2e,
-        FaultCode::MotorFaultLeft,
-        FaultCode::MotorFaultRight,
-        FaultCode::BusOff,
-        FaultCode::TiltLimit,
-        FaultCode::PedalsTimeout,
-        FaultCode::EstopRequest,
-        FaultCode::Overrun,
-        FaultCode::GcsLinkLoss,
-        FaultCode::Internal,
-    ];
-
-    /// The DBC's numeric value (`FAULT_CODE`).
-    pub fn code(self) -> u8 {
-        Self::ALL.iter().position(|c| *c == self).unwrap_or(15) as u8
-    }
-
-    /// The code for a DBC value, `None` when out of range.
-    pub fn from_code(code: u8) -> Option<FaultCode> {
-        Self::ALL.get(usize::from(code)).copied()
-    }
-
-    /// Upper-case name as in the DBC's value table.
-    pub fn name(self) -> &'static str {
-        match self {
-            FaultCode::None => "NONE",
-            FaultCode::ImuTimeout => "IMU_TIMEOUT",
-            FaultCode::ImuE2e => "IMU_E2E",
-            FaultCode::WheelLeftTimeout => "WHEEL_L_TIMEOUT",
-            FaultCode::WheelRightTimeout => "WHEEL_R_TIMEOUT",
-            FaultCode::WheelLeftE2e => "WHEEL_L_E2E",
-            FaultCode::WheelRightE2e => "WHEEL_R_E2E",
-            FaultCode::MotorFaultLeft => "MOTOR_FAULT_L",
-            FaultCode::MotorFaultRight => "MOTOR_FAULT_R",
-            FaultCode::BusOff => "BUS_OFF",
-            FaultCode::TiltLimit => "TILT_LIMIT",
-            FaultCode::PedalsTimeout => "PEDALS_TIMEOUT",
-            FaultCode::EstopRequest => "ESTOP_REQUEST",
-            FaultCode::Overrun => "OVERRUN",
-            FaultCode::GcsLinkLoss => "GCS_LINK_LOSS",
-            FaultCode::Internal => "INTERNAL",
-        }
-    }
-}
+/// The supervisor's state and fault code are the DBC vocabulary's (`SUP_STATE`, `FAULT_CODE`
+/// of GW_STATE): MAVLink shows their value-table labels.
+pub use wipcar_dbc::vocab::{FaultCode, SupState};
 
 /// Health of one CAN node as the gateway's node driver sees it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -197,7 +84,7 @@ pub struct TelemetrySnapshot {
     /// Gateway time (its clock: real or virtual) of the cycle.
     pub time: Duration,
     /// Supervisor state.
-    pub state: SupervisorState,
+    pub state: SupState,
     /// Latest fault code (`None` when no fault is active).
     pub fault: FaultCode,
     /// Node freshness and E2E health.
@@ -244,9 +131,9 @@ pub struct SupervisorEvent {
     /// Gateway time of the snapshot that showed the change.
     pub time: Duration,
     /// State before.
-    pub from: SupervisorState,
+    pub from: SupState,
     /// State after.
-    pub to: SupervisorState,
+    pub to: SupState,
     /// Fault code after the change.
     pub fault: FaultCode,
 }
@@ -264,7 +151,7 @@ struct Slot {
 pub struct TelemetryTap {
     slot: Arc<Slot>,
     events: SyncSender<SupervisorEvent>,
-    last: (SupervisorState, FaultCode),
+    last: (SupState, FaultCode),
 }
 
 /// The MAVLink service's end of the telemetry channel.
@@ -300,7 +187,7 @@ pub fn telemetry_channel() -> (TelemetryTap, TelemetryFeed) {
         TelemetryTap {
             slot: slot.clone(),
             events: tx,
-            last: (SupervisorState::Init, FaultCode::None),
+            last: (SupState::Init, FaultCode::None),
         },
         TelemetryFeed { slot, events: rx },
     )
@@ -546,16 +433,16 @@ mod tests {
         let mut s = TelemetrySnapshot::default();
         tap.publish(&s);
         tap.publish(&s);
-        s.state = SupervisorState::Armed;
+        s.state = SupState::Armed;
         tap.publish(&s);
-        s.state = SupervisorState::Fault;
+        s.state = SupState::Fault;
         s.fault = FaultCode::TiltLimit;
         tap.publish(&s);
         let evs: Vec<_> = std::iter::from_fn(|| feed.next_event()).collect();
         assert_eq!(evs.len(), 2, "Init -> Init is no change: {evs:?}");
-        assert_eq!(evs[0].to, SupervisorState::Armed);
-        assert_eq!(evs[1].from, SupervisorState::Armed);
-        assert_eq!(evs[1].to, SupervisorState::Fault);
+        assert_eq!(evs[0].to, SupState::Armed);
+        assert_eq!(evs[1].from, SupState::Armed);
+        assert_eq!(evs[1].to, SupState::Fault);
         assert_eq!(evs[1].fault, FaultCode::TiltLimit);
         let (seq, latest) = feed.latest();
         assert_eq!(seq, 4);
@@ -576,9 +463,9 @@ mod tests {
     #[test]
     fn fault_codes_round_trip() {
         for (i, c) in FaultCode::ALL.iter().enumerate() {
-            assert_eq!(usize::from(c.code()), i);
-            assert_eq!(FaultCode::from_code(i as u8), Some(*c));
+            assert_eq!(usize::from(c.raw()), i);
+            assert_eq!(FaultCode::from_raw(i as u8), Some(*c));
         }
-        assert_eq!(FaultCode::from_code(16), None);
+        assert_eq!(FaultCode::from_raw(16), None);
     }
 }

@@ -11,7 +11,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use mavlink::dialects::common::*;
 
-use super::interface::{NodeHealth, SupervisorState, TelemetrySnapshot};
+use super::interface::{NodeHealth, SupState, TelemetrySnapshot};
 
 /// What the service adds to the snapshot for SYS_STATUS.
 #[derive(Debug, Clone, Copy, Default)]
@@ -38,14 +38,14 @@ pub fn heartbeat(s: &TelemetrySnapshot, remote_driving: bool) -> MavMessage {
     let mut mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         | MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED;
-    if s.state == SupervisorState::Armed {
+    if s.state == SupState::Armed {
         mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
     }
     if remote_driving {
         mode |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
     }
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: u32::from(s.state.code()),
+        custom_mode: u32::from(s.state.raw()),
         mavtype: MavType::MAV_TYPE_GROUND_ROVER,
         autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
         base_mode: mode,
@@ -55,13 +55,13 @@ pub fn heartbeat(s: &TelemetrySnapshot, remote_driving: bool) -> MavMessage {
 }
 
 /// MAV_STATE for a supervisor state.
-pub fn system_status(state: SupervisorState) -> MavState {
+pub fn system_status(state: SupState) -> MavState {
     match state {
-        SupervisorState::Init => MavState::MAV_STATE_BOOT,
-        SupervisorState::Standby => MavState::MAV_STATE_STANDBY,
-        SupervisorState::Armed => MavState::MAV_STATE_ACTIVE,
-        SupervisorState::Fault => MavState::MAV_STATE_CRITICAL,
-        SupervisorState::EStop => MavState::MAV_STATE_EMERGENCY,
+        SupState::Init => MavState::MAV_STATE_BOOT,
+        SupState::Standby => MavState::MAV_STATE_STANDBY,
+        SupState::Armed => MavState::MAV_STATE_ACTIVE,
+        SupState::Fault => MavState::MAV_STATE_CRITICAL,
+        SupState::EStop => MavState::MAV_STATE_EMERGENCY,
     }
 }
 
@@ -102,10 +102,10 @@ pub fn sys_status(s: &TelemetrySnapshot, link: LinkHealth) -> MavMessage {
     if n.pedals.healthy() {
         health |= pedals;
     }
-    if s.state == SupervisorState::Armed {
+    if s.state == SupState::Armed {
         enabled |= control;
     }
-    if !matches!(s.state, SupervisorState::Fault | SupervisorState::EStop) {
+    if !matches!(s.state, SupState::Fault | SupState::EStop) {
         health |= control;
     }
     if s.arming_checks_ok {
@@ -313,7 +313,7 @@ mod tests {
                 .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
         );
         assert_eq!(h.system_status, MavState::MAV_STATE_BOOT);
-        s.state = SupervisorState::Armed;
+        s.state = SupState::Armed;
         let MavMessage::HEARTBEAT(h) = heartbeat(&s, true) else {
             panic!("heartbeat")
         };

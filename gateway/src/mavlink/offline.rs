@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use super::interface::{FaultCode, SupervisorEvent, SupervisorState, TelemetrySnapshot};
+use super::interface::{FaultCode, SupState, SupervisorEvent, TelemetrySnapshot};
 use super::params::ParamTable;
 use super::protocol::{Core, CoreConfig, Effect};
 use super::tlog;
@@ -14,7 +14,7 @@ use super::tlog;
 pub struct TlogRecorder {
     core: Core,
     epoch_us: u64,
-    last: (SupervisorState, FaultCode),
+    last: (SupState, FaultCode),
     bytes: Vec<u8>,
     fx: Vec<Effect>,
 }
@@ -26,7 +26,7 @@ impl TlogRecorder {
         TlogRecorder {
             core: Core::new(cfg, params, None),
             epoch_us,
-            last: (SupervisorState::Init, FaultCode::None),
+            last: (SupState::Init, FaultCode::None),
             bytes: Vec::new(),
             fx: Vec::with_capacity(32),
         }
@@ -80,9 +80,9 @@ mod tests {
         for i in 0..5000u64 {
             s.time = Duration::from_millis(2 * i);
             s.state = if i < 100 {
-                SupervisorState::Init
+                SupState::Init
             } else {
-                SupervisorState::Armed
+                SupState::Armed
             };
             r.cycle(&s);
         }

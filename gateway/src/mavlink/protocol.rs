@@ -319,19 +319,19 @@ impl Core {
     /// A supervisor transition: one STATUSTEXT.
     pub fn on_event(&mut self, ev: &SupervisorEvent, out: &mut Vec<Effect>) {
         let sev = match ev.to {
-            SupervisorState::EStop => MavSeverity::MAV_SEVERITY_EMERGENCY,
-            SupervisorState::Fault => MavSeverity::MAV_SEVERITY_CRITICAL,
+            SupState::EStop => MavSeverity::MAV_SEVERITY_EMERGENCY,
+            SupState::Fault => MavSeverity::MAV_SEVERITY_CRITICAL,
             _ if ev.fault != FaultCode::None => MavSeverity::MAV_SEVERITY_WARNING,
             _ => MavSeverity::MAV_SEVERITY_NOTICE,
         };
         let text = if ev.fault == FaultCode::None {
-            format!("{} -> {}", ev.from.name(), ev.to.name())
+            format!("{} -> {}", ev.from.label(), ev.to.label())
         } else {
             format!(
                 "{} -> {}: fault {}",
-                ev.from.name(),
-                ev.to.name(),
-                ev.fault.name()
+                ev.from.label(),
+                ev.to.label(),
+                ev.fault.label()
             )
         };
         self.text(sev, &text, out);

@@ -56,7 +56,7 @@ impl Core {
         if let Err(why) = spec.check(value) {
             return refuse(self, why, out);
         }
-        if spec.rule == ArmedRule::DisarmedOnly && self.snap.state == SupervisorState::Armed {
+        if spec.rule == ArmedRule::DisarmedOnly && self.snap.state == SupState::Armed {
             return refuse(self, format!("{name}: change only when disarmed"), out);
         }
         match spec.owner {
