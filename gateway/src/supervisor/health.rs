@@ -1,0 +1,53 @@
+//! What the supervisor judges each cycle: every node's [`Freshness`] and the [`Health`] the
+//! control loop gathers from the inputs.
+
+/// Freshness and E2E state of one node's messages, as the node driver reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Freshness {
+    /// Never heard (or not yet E2E-valid since start).
+    #[default]
+    Missing,
+    /// Latest valid value younger than the timeout.
+    Fresh,
+    /// Latest valid value older than the timeout.
+    Stale,
+    /// Frames arrive but fail the E2E check.
+    E2eInvalid,
+}
+
+impl Freshness {
+    pub(super) fn ok(self) -> bool {
+        self == Freshness::Fresh
+    }
+}
+
+/// Everything the supervisor judges, gathered by the control loop each cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Health {
+    /// IMU (tilt and heading messages, the worse of the two).
+    pub imu: Freshness,
+    /// IMU_STATUS = FAULT.
+    pub imu_status_fault: bool,
+    /// IMU values frozen.
+    pub imu_stuck: bool,
+    /// Left wheel status.
+    pub wheel_left: Freshness,
+    /// Right wheel status.
+    pub wheel_right: Freshness,
+    /// Left motor reports a fault.
+    pub motor_fault_left: bool,
+    /// Right motor reports a fault.
+    pub motor_fault_right: bool,
+    /// Pedals (status FAULT counts as stale).
+    pub pedals: Freshness,
+    /// Bus-off.
+    pub bus_off: bool,
+    /// Latest valid tilt, rad.
+    pub tilt: Option<f64>,
+    /// The pedal node's e-stop switch.
+    pub estop_switch: bool,
+    /// The seat-occupied switch.
+    pub seat_occupied: bool,
+    /// The overrun counter passed its fault threshold.
+    pub overrun_fault: bool,
+}
