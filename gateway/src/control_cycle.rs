@@ -139,6 +139,19 @@ pub struct CycleReport {
     pub ref_t: f64,
 }
 
+/// One cycle's references.
+#[derive(Debug, Clone, Copy)]
+struct CycleRefs {
+    /// What the controller follows.
+    reference: Reference,
+    /// The speed reference, m/s (NaN without an outer loop).
+    v_ref: f64,
+    /// The heading reference sent in GW_STATE, rad.
+    heading: f64,
+    /// The reference time, s.
+    ref_t: f64,
+}
+
 /// A callback run after every cycle (telemetry, logs); it must not block.
 pub type CycleHook<'a> = dyn FnMut(&mut ControlCore, &CycleReport) + 'a;
 
@@ -339,7 +352,61 @@ impl ControlCore {
         let perf_start = self.perf.now();
         let t = now.as_secs_f64();
         let dt = self.period.as_secs_f64();
+        let (snap, decision) = self.read_and_decide(now);
+        let armed = decision.motors_enabled;
+        let refs = self.references(now, &decision, &snap, dt);
+        let (cmd, internals) = self.control(armed, &snap, &refs.reference, dt);
+        let (tx_failed, perf_end) = self.write(now, &decision, cmd, &refs, sink);
 
+        // Timing: queueing delay on the bus clock + compute time on the performance clock.
+        let queued = trigger_at.map_or(Duration::ZERO, |a| now.saturating_sub(a));
+        let compute = perf_end.saturating_sub(perf_start);
+        let latency = queued + compute;
+        let overran = self.timing.record(now, queued, compute);
+        self.timing.record_trigger(trigger_at);
+        // Log lines only now, after the cycle's frames are out.
+        decision.log(now);
+        if overran {
+            self.consecutive_overruns = self.consecutive_overruns.saturating_add(1);
+        } else {
+            self.consecutive_overruns = 0;
+        }
+        self.schedule_next(now, trigger_at);
+
+        let row = CycleRow {
+            t,
+            state: decision.state.name(),
+            ref_heading: refs.reference.heading,
+            ref_tilt: refs.reference.tilt,
+            ref_speed: refs.v_ref,
+            meas_heading: snap.meas.heading,
+            meas_tilt: snap.meas.tilt,
+            meas_heading_rate: snap.meas.heading_rate,
+            meas_tilt_rate: snap.meas.tilt_rate,
+            meas_speed: snap.meas.speed,
+            truth: None,
+            cmd_torque: cmd,
+            weight_norm_heading: internals.weight_norm_heading,
+            weight_norm_tilt: internals.weight_norm_tilt,
+            cycle_latency_us: latency.as_secs_f64() * 1e6,
+        };
+        let report = CycleReport {
+            row,
+            decision,
+            inputs: snap,
+            internals,
+            triggered: trigger_at.is_some(),
+            overran,
+            tx_failed,
+            ref_t: refs.ref_t,
+        };
+        self.last = Some(report);
+        report
+    }
+
+    /// Read: every node's latest values; decide: the arm switch, the demo's auto-arm and the
+    /// supervisor's update (a new arming resets the controller and the speed loops).
+    fn read_and_decide(&mut self, now: Duration) -> (InputSnapshot, Decision) {
         let mut snap = self.inputs.snapshot(now);
         snap.health.bus_off = self.bus_off;
         snap.health.overrun_fault =
@@ -362,15 +429,25 @@ impl ControlCore {
         if let Some(r) = decision.new_fault {
             self.log_fault(r);
         }
-        let armed = decision.motors_enabled;
-        if armed && self.last_state != SupState::Armed {
+        if decision.motors_enabled && self.last_state != SupState::Armed {
             // A fresh start for every arming: no adapted weights or integrators from before.
             self.ctrl.reset();
             self.speed_loop.reset();
             self.speed_ref.reset(0.0);
         }
+        (snap, decision)
+    }
 
-        // References.
+    /// The heading reference (scenario or remote), the bounded speed reference and, while
+    /// armed, the outer speed loop's tilt reference.
+    fn references(
+        &mut self,
+        now: Duration,
+        decision: &Decision,
+        snap: &InputSnapshot,
+        dt: f64,
+    ) -> CycleRefs {
+        let armed = decision.motors_enabled;
         if armed && self.ref_t0.is_none() {
             self.ref_t0 = Some(now);
         }
@@ -378,7 +455,7 @@ impl ControlCore {
             self.ref_t0
                 .map_or(0.0, |t0| now.saturating_sub(t0).as_secs_f64())
         } else {
-            t
+            now.as_secs_f64()
         };
         let (mut h, mut hd, mut hdd) = self.opts.heading_ref.at(ref_t);
         let mut speed_target = match self.opts.speed_source {
@@ -420,20 +497,46 @@ impl ControlCore {
             }
             _ => {}
         }
+        CycleRefs {
+            reference,
+            v_ref,
+            heading: h,
+            ref_t,
+        }
+    }
 
-        // Control.
-        let (cmd, internals) = if armed {
+    /// The controller's torques through the limiter while armed; zero (and the limiter reset)
+    /// otherwise.
+    fn control(
+        &mut self,
+        armed: bool,
+        snap: &InputSnapshot,
+        reference: &Reference,
+        dt: f64,
+    ) -> ([f64; 2], Internals) {
+        if armed {
             let meas: Measurement = snap.meas;
-            let tq = self.ctrl.step(&meas, &reference, dt);
+            let tq = self.ctrl.step(&meas, reference, dt);
             (
                 self.limiter.apply([tq.left, tq.right], dt),
                 self.ctrl.internals(),
             )
         } else {
             (self.limiter.off(), Internals::default())
-        };
+        }
+    }
 
-        // Outputs: both wheels, then GW_STATE at its cycle (or on a change).
+    /// Write: both wheel commands, then GW_STATE at its cycle time (or at once on a state
+    /// change). Returns the frames that failed and the performance-clock instant after the
+    /// wheel commands (the end of the cycle's latency).
+    fn write(
+        &mut self,
+        now: Duration,
+        decision: &Decision,
+        cmd: [f64; 2],
+        refs: &CycleRefs,
+        sink: &mut dyn FnMut(CanFrame) -> bool,
+    ) -> (u32, Duration) {
         let mut tx_failed = 0u32;
         let mut send = |f: Result<CanFrame, EncodeFailed>,
                         sink: &mut dyn FnMut(CanFrame) -> bool| match f {
@@ -453,7 +556,9 @@ impl ControlCore {
         };
         let mut sent = 0u64;
         for (side, tq) in cmd.iter().enumerate() {
-            let f = self.outputs.wheel_command(side, armed, *tq);
+            let f = self
+                .outputs
+                .wheel_command(side, decision.motors_enabled, *tq);
             sent += u64::from(send(f, sink));
         }
         let perf_end = self.perf.now();
@@ -461,8 +566,16 @@ impl ControlCore {
             now.saturating_sub(last) + Duration::from_micros(100) >= self.outputs.state_cycle()
         }) || decision.state != self.last_state;
         if state_due {
-            let hr = if h.is_finite() { h } else { 0.0 };
-            let vr = if v_ref.is_finite() { v_ref } else { 0.0 };
+            let hr = if refs.heading.is_finite() {
+                refs.heading
+            } else {
+                0.0
+            };
+            let vr = if refs.v_ref.is_finite() {
+                refs.v_ref
+            } else {
+                0.0
+            };
             sent += u64::from(send(
                 self.outputs
                     .state(decision.state, decision.fault_code, vr, hr),
@@ -473,20 +586,12 @@ impl ControlCore {
         self.frames_tx += sent;
         self.tx_errors += u64::from(tx_failed);
         self.last_state = decision.state;
+        (tx_failed, perf_end)
+    }
 
-        // Timing: queueing delay on the bus clock + compute time on the performance clock.
-        let queued = trigger_at.map_or(Duration::ZERO, |a| now.saturating_sub(a));
-        let compute = perf_end.saturating_sub(perf_start);
-        let latency = queued + compute;
-        let overran = self.timing.record(now, queued, compute);
-        self.timing.record_trigger(trigger_at);
-        // Log lines only now, after the cycle's frames are out.
-        decision.log(now);
-        if overran {
-            self.consecutive_overruns = self.consecutive_overruns.saturating_add(1);
-        } else {
-            self.consecutive_overruns = 0;
-        }
+    /// The next fallback deadline: a period and the slack after a triggered cycle; after a
+    /// deadline cycle, the next absolute deadline.
+    fn schedule_next(&mut self, now: Duration, trigger_at: Option<Duration>) {
         self.next_deadline = Some(match trigger_at {
             Some(a) => a + self.period + self.slack,
             None => {
@@ -505,36 +610,6 @@ impl ControlCore {
                 }
             }
         });
-
-        let row = CycleRow {
-            t,
-            state: decision.state.name(),
-            ref_heading: reference.heading,
-            ref_tilt: reference.tilt,
-            ref_speed: v_ref,
-            meas_heading: snap.meas.heading,
-            meas_tilt: snap.meas.tilt,
-            meas_heading_rate: snap.meas.heading_rate,
-            meas_tilt_rate: snap.meas.tilt_rate,
-            meas_speed: snap.meas.speed,
-            truth: None,
-            cmd_torque: cmd,
-            weight_norm_heading: internals.weight_norm_heading,
-            weight_norm_tilt: internals.weight_norm_tilt,
-            cycle_latency_us: latency.as_secs_f64() * 1e6,
-        };
-        let report = CycleReport {
-            row,
-            decision,
-            inputs: snap,
-            internals,
-            triggered: trigger_at.is_some(),
-            overran,
-            tx_failed,
-            ref_t,
-        };
-        self.last = Some(report);
-        report
     }
 
     /// Writes zero torque and disabled motors (and GW_STATE in EStop) now: the shutdown path
