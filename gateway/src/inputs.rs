@@ -15,8 +15,8 @@ use wipcar_controller::Measurement;
 use wipcar_dbc::{CanFrame, CanId, Database, E2eConfig, E2eState, MessageCodec};
 use wipcar_drivers::RxFrame;
 use wipcar_drivers::nodes::{
-    AngleUnwrap, FrameCheck, ImuNode, Latest, MessageHealth, MotorState, PedalNode, PedalStatus,
-    SignalMap, WheelNode,
+    AngleUnwrap, FrameCheck, ImuNode, ImuStatus, ImuTilt, ImuYaw, Latest, MessageHealth,
+    MotorState, PedalNode, PedalStatus, Pedals, SignalMap, WheelNode, WheelStatus,
 };
 
 use crate::config::TimeoutsConfig;
@@ -203,16 +203,28 @@ fn received_at<T>(l: Option<Latest<T>>) -> Option<Duration> {
     l.map(|l| l.received_at)
 }
 
-/// Per received message: the arrival of its last frame (any check result), the node's count of
-/// accepted values at the last look, and whether it was judged stale.
-#[derive(Debug, Clone, Copy, Default)]
+/// Per received message, the one place its freshness is decided: its timeout (the same one its
+/// node's E2E receiver uses), the arrival of its last frame (any check result), the node's count
+/// of accepted values at the last look, and whether it was judged stale. The node driver
+/// contributes the E2E verdict ([`MessageHealth`]) and the arrival of the latest accepted value.
+#[derive(Debug, Clone, Copy)]
 struct MessageFreshness {
+    timeout: Duration,
     last_any: Option<Duration>,
     updates: u64,
     was_stale: bool,
 }
 
 impl MessageFreshness {
+    fn new(timeout: Duration) -> Self {
+        MessageFreshness {
+            timeout,
+            last_any: None,
+            updates: 0,
+            was_stale: false,
+        }
+    }
+
     /// Freshness of the message at `now`, from its node's latest value (`last_ok`) and E2E
     /// health; counts a transition to stale once in `timeouts`.
     fn judge(
@@ -220,9 +232,9 @@ impl MessageFreshness {
         last_ok: Option<Duration>,
         health: &MessageHealth,
         now: Duration,
-        timeout: Duration,
         timeouts: &mut u64,
     ) -> Freshness {
+        let timeout = self.timeout;
         let e2e_errors = health.e2e_errors();
         let f = match last_ok {
             None if self.last_any.is_some() && e2e_errors > 0 => Freshness::E2eInvalid,
@@ -251,6 +263,11 @@ impl MessageFreshness {
         f
     }
 
+    /// When the message goes stale if no newer frame comes, while it is fresh.
+    fn expiry(&self, f: Freshness, last_ok: Option<Duration>) -> Option<Duration> {
+        expiry_of(f, last_ok, self.timeout)
+    }
+
     /// A frame of this message arrived; true when the node took a new value from it.
     fn seen(&mut self, at: Duration, health: &MessageHealth) -> bool {
         self.last_any = Some(at);
@@ -259,6 +276,22 @@ impl MessageFreshness {
         self.updates = u;
         new
     }
+}
+
+/// Every node's latest accepted values at one instant.
+struct NodeValues {
+    tilt: Option<Latest<ImuTilt>>,
+    yaw: Option<Latest<ImuYaw>>,
+    wheels: [Option<Latest<WheelStatus>>; 2],
+    pedals: Option<Latest<Pedals>>,
+}
+
+/// Every node's freshness at one instant (the IMU: the worse of its two messages).
+#[derive(Debug, Clone, Copy)]
+struct NodeFreshness {
+    imu: Freshness,
+    wheels: [Freshness; 2],
+    pedals: Freshness,
 }
 
 /// The receiving side of the gateway.
@@ -274,7 +307,7 @@ pub struct Inputs {
     wheel_fresh: [MessageFreshness; 2],
     pedal_fresh: MessageFreshness,
     wheel_radius: f64,
-    timeouts_cfg: TimeoutsConfig,
+    imu_stuck_frames: u32,
     heading: AngleUnwrap,
     wheel_pos: [AngleUnwrap; 2],
     stuck_last: [u64; 4],
@@ -295,20 +328,23 @@ impl Inputs {
         wheel_radius: f64,
     ) -> Result<Self, MappingError> {
         check_mapping(db, names)?;
-        let e2e = |t_ms: f64| E2eConfig {
-            timeout: Some(Duration::from_secs_f64(t_ms / 1000.0)),
+        let imu_to = Duration::from_secs_f64(timeouts.imu_ms / 1000.0);
+        let wheel_to = Duration::from_secs_f64(timeouts.wheel_ms / 1000.0);
+        let pedals_to = Duration::from_secs_f64(timeouts.pedals_ms / 1000.0);
+        let e2e = |timeout: Duration| E2eConfig {
+            timeout: Some(timeout),
             ..E2eConfig::default()
         };
         let node = |source| MappingError::Node {
             dbc: db.origin().to_string(),
             source,
         };
-        let imu = ImuNode::new(db, &names.imu, e2e(timeouts.imu_ms)).map_err(node)?;
+        let imu = ImuNode::new(db, &names.imu, e2e(imu_to)).map_err(node)?;
         let wheels = [
-            WheelNode::new(db, &names.wheel_left, e2e(timeouts.wheel_ms)).map_err(node)?,
-            WheelNode::new(db, &names.wheel_right, e2e(timeouts.wheel_ms)).map_err(node)?,
+            WheelNode::new(db, &names.wheel_left, e2e(wheel_to)).map_err(node)?,
+            WheelNode::new(db, &names.wheel_right, e2e(wheel_to)).map_err(node)?,
         ];
-        let pedals = PedalNode::new(db, &names.pedals, e2e(timeouts.pedals_ms)).map_err(node)?;
+        let pedals = PedalNode::new(db, &names.pedals, e2e(pedals_to)).map_err(node)?;
         let ids = [
             imu.tilt_codec().id(),
             imu.yaw_codec().id(),
@@ -322,12 +358,12 @@ impl Inputs {
             wheels,
             pedals,
             ids,
-            tilt_fresh: MessageFreshness::default(),
-            yaw_fresh: MessageFreshness::default(),
-            wheel_fresh: [MessageFreshness::default(); 2],
-            pedal_fresh: MessageFreshness::default(),
+            tilt_fresh: MessageFreshness::new(imu_to),
+            yaw_fresh: MessageFreshness::new(imu_to),
+            wheel_fresh: [MessageFreshness::new(wheel_to); 2],
+            pedal_fresh: MessageFreshness::new(pedals_to),
             wheel_radius,
-            timeouts_cfg: timeouts,
+            imu_stuck_frames: timeouts.imu_stuck_frames,
             heading: AngleUnwrap::new(),
             wheel_pos: [AngleUnwrap::new(); 2],
             stuck_last: [u64::MAX; 4],
@@ -418,80 +454,10 @@ impl Inputs {
 
     /// Reads every node at `now`.
     pub fn snapshot(&mut self, now: Duration) -> InputSnapshot {
-        let t = &self.timeouts_cfg;
-        let imu_to = Duration::from_secs_f64(t.imu_ms / 1000.0);
-        let wheel_to = Duration::from_secs_f64(t.wheel_ms / 1000.0);
-        let ped_to = Duration::from_secs_f64(t.pedals_ms / 1000.0);
-        self.imu.poll(now);
-        self.wheels[0].poll(now);
-        self.wheels[1].poll(now);
-        self.pedals.poll(now);
-        let tilt = self.imu.tilt(now);
-        let yaw = self.imu.yaw(now);
-        let ws_l = [self.wheels[0].status(now), self.wheels[1].status(now)];
-        let ped_l = self.pedals.pedals(now);
-        let tilt_ok = received_at(tilt);
-        let tilt_f = self.tilt_fresh.judge(
-            tilt_ok,
-            &self.imu.tilt_health(),
-            now,
-            imu_to,
-            &mut self.timeouts,
-        );
-        let yaw_ok = received_at(yaw);
-        let yaw_f = self.yaw_fresh.judge(
-            yaw_ok,
-            &self.imu.yaw_health(),
-            now,
-            imu_to,
-            &mut self.timeouts,
-        );
-        let imu = worse(tilt_f, yaw_f);
-        let mut wheel_f = [Freshness::Missing; 2];
-        let mut wheel_expiry = [None; 2];
-        for side in 0..2 {
-            let ok = received_at(ws_l[side]);
-            let health = self.wheels[side].status_health();
-            wheel_f[side] =
-                self.wheel_fresh[side].judge(ok, &health, now, wheel_to, &mut self.timeouts);
-            wheel_expiry[side] = expiry_of(wheel_f[side], ok, wheel_to);
-        }
-        let mut ped = self.pedal_fresh.judge(
-            received_at(ped_l),
-            &self.pedals.health(),
-            now,
-            ped_to,
-            &mut self.timeouts,
-        );
-        // The earliest instant an IMU or wheel message fresh now goes stale, if no frame of it
-        // comes: its timeout is a fault while armed, so the cycle then only turns torque off.
-        // (Not the pedals: their loss while armed only ramps the speed reference to zero, so a
-        // cycle at their timeout would be an extra control step; the next cycle sees it.)
-        self.next_expiry = [
-            expiry_of(tilt_f, tilt_ok, imu_to),
-            expiry_of(yaw_f, yaw_ok, imu_to),
-            wheel_expiry[0],
-            wheel_expiry[1],
-        ]
-        .into_iter()
-        .flatten()
-        .min();
-
-        use wipcar_drivers::nodes::ImuStatus;
-        let imu_status_fault = tilt.is_some()
-            && (tilt.is_some_and(|l| l.value.status == ImuStatus::Fault)
-                || yaw.is_some_and(|l| l.value.status == ImuStatus::Fault));
-        if ped == Freshness::Fresh && ped_l.is_some_and(|l| l.value.status == PedalStatus::Fault) {
-            ped = Freshness::Stale;
-        }
-        let motor_fault = |side: usize| {
-            ws_l[side].is_some_and(|l| {
-                matches!(l.value.state, MotorState::Fault | MotorState::Watchdog)
-                    || l.value.faults.any()
-            })
-        };
-        let pedals = match ped_l {
-            Some(l) if ped == Freshness::Fresh => PedalValues {
+        let v = self.latest(now);
+        let fresh = self.judge(now, &v);
+        let pedals = match v.pedals {
+            Some(l) if fresh.pedals == Freshness::Fresh => PedalValues {
                 accel: l.value.accel,
                 decel: l.value.decel,
                 seat: l.value.seat_pos,
@@ -501,54 +467,128 @@ impl Inputs {
             },
             // Stale pedals keep an e-stop that was pressed (fail safe), nothing else.
             _ => PedalValues {
-                estop: ped_l.is_some_and(|l| l.value.estop),
+                estop: v.pedals.is_some_and(|l| l.value.estop),
                 ..PedalValues::default()
             },
         };
-        let ws = [
-            ws_l[0].map_or(0.0, |l| l.value.speed),
-            ws_l[1].map_or(0.0, |l| l.value.speed),
-        ];
-        let tilt_v = tilt.map(|l| l.value.tilt);
-        let health = Health {
-            imu,
-            imu_status_fault,
-            imu_stuck: t.imu_stuck_frames > 0 && self.stuck_count >= t.imu_stuck_frames,
-            wheel_left: wheel_f[0],
-            wheel_right: wheel_f[1],
-            motor_fault_left: motor_fault(0),
-            motor_fault_right: motor_fault(1),
-            pedals: ped,
-            bus_off: false,
-            tilt: tilt_v,
-            estop_switch: pedals.estop,
-            seat_occupied: pedals.seat_occupied,
-            overrun_fault: false,
-        };
+        let speed = |side: usize| v.wheels[side].map_or(0.0, |l| l.value.speed);
+        let ws = [speed(0), speed(1)];
         let r = self.wheel_radius;
         let meas = Measurement {
             heading: self.heading.value().unwrap_or(0.0),
-            heading_rate: yaw.map_or(0.0, |l| l.value.yaw_rate),
-            tilt: tilt_v.unwrap_or(0.0),
-            tilt_rate: tilt.map_or(0.0, |l| l.value.tilt_rate),
+            heading_rate: v.yaw.map_or(0.0, |l| l.value.yaw_rate),
+            tilt: v.tilt.map_or(0.0, |l| l.value.tilt),
+            tilt_rate: v.tilt.map_or(0.0, |l| l.value.tilt_rate),
             speed: r * (ws[0] + ws[1]) / 2.0,
         };
         let distance = match [self.wheel_pos[0].value(), self.wheel_pos[1].value()] {
             [Some(l), Some(rr)] => r * (l + rr) / 2.0,
             _ => 0.0,
         };
+        let torque = |side: usize| v.wheels[side].map_or(0.0, |l| l.value.measured_torque);
         InputSnapshot {
-            health,
+            health: self.health(&v, fresh, &pedals),
             meas,
             pedals,
             distance,
             wheel_speed: ws,
-            wheel_torque: [
-                ws_l[0].map_or(0.0, |l| l.value.measured_torque),
-                ws_l[1].map_or(0.0, |l| l.value.measured_torque),
-            ],
-            long_accel: tilt.map_or(0.0, |l| l.value.long_accel),
-            imu_age: tilt.map(|l| l.age),
+            wheel_torque: [torque(0), torque(1)],
+            long_accel: v.tilt.map_or(0.0, |l| l.value.long_accel),
+            imu_age: v.tilt.map(|l| l.age),
+        }
+    }
+
+    /// Every node's latest accepted values at `now`, after applying the E2E timeouts.
+    fn latest(&mut self, now: Duration) -> NodeValues {
+        self.imu.poll(now);
+        self.wheels[0].poll(now);
+        self.wheels[1].poll(now);
+        self.pedals.poll(now);
+        NodeValues {
+            tilt: self.imu.tilt(now),
+            yaw: self.imu.yaw(now),
+            wheels: [self.wheels[0].status(now), self.wheels[1].status(now)],
+            pedals: self.pedals.pedals(now),
+        }
+    }
+
+    /// Every message's freshness at `now` (counting transitions to stale), and the instant the
+    /// first fresh IMU or wheel message expires ([`Inputs::next_expiry`]). Pedals reporting
+    /// FAULT count as stale.
+    fn judge(&mut self, now: Duration, v: &NodeValues) -> NodeFreshness {
+        let tilt_ok = received_at(v.tilt);
+        let tilt_f =
+            self.tilt_fresh
+                .judge(tilt_ok, &self.imu.tilt_health(), now, &mut self.timeouts);
+        let yaw_ok = received_at(v.yaw);
+        let yaw_f = self
+            .yaw_fresh
+            .judge(yaw_ok, &self.imu.yaw_health(), now, &mut self.timeouts);
+        let mut wheel_f = [Freshness::Missing; 2];
+        let mut wheel_expiry = [None; 2];
+        for side in 0..2 {
+            let ok = received_at(v.wheels[side]);
+            let health = self.wheels[side].status_health();
+            wheel_f[side] = self.wheel_fresh[side].judge(ok, &health, now, &mut self.timeouts);
+            wheel_expiry[side] = self.wheel_fresh[side].expiry(wheel_f[side], ok);
+        }
+        let mut pedals = self.pedal_fresh.judge(
+            received_at(v.pedals),
+            &self.pedals.health(),
+            now,
+            &mut self.timeouts,
+        );
+        // The earliest instant an IMU or wheel message fresh now goes stale, if no frame of it
+        // comes: its timeout is a fault while armed, so the cycle then only turns torque off.
+        // (Not the pedals: their loss while armed only ramps the speed reference to zero, so a
+        // cycle at their timeout would be an extra control step; the next cycle sees it.)
+        self.next_expiry = [
+            self.tilt_fresh.expiry(tilt_f, tilt_ok),
+            self.yaw_fresh.expiry(yaw_f, yaw_ok),
+            wheel_expiry[0],
+            wheel_expiry[1],
+        ]
+        .into_iter()
+        .flatten()
+        .min();
+        if pedals == Freshness::Fresh
+            && v.pedals
+                .is_some_and(|l| l.value.status == PedalStatus::Fault)
+        {
+            pedals = Freshness::Stale;
+        }
+        NodeFreshness {
+            imu: worse(tilt_f, yaw_f),
+            wheels: wheel_f,
+            pedals,
+        }
+    }
+
+    /// What the supervisor judges, from the values and their freshness.
+    fn health(&self, v: &NodeValues, fresh: NodeFreshness, pedals: &PedalValues) -> Health {
+        let imu_status_fault = v.tilt.is_some()
+            && (v.tilt.is_some_and(|l| l.value.status == ImuStatus::Fault)
+                || v.yaw.is_some_and(|l| l.value.status == ImuStatus::Fault));
+        let motor_fault = |side: usize| {
+            v.wheels[side].is_some_and(|l| {
+                matches!(l.value.state, MotorState::Fault | MotorState::Watchdog)
+                    || l.value.faults.any()
+            })
+        };
+        Health {
+            imu: fresh.imu,
+            imu_status_fault,
+            imu_stuck: self.imu_stuck_frames > 0 && self.stuck_count >= self.imu_stuck_frames,
+            wheel_left: fresh.wheels[0],
+            wheel_right: fresh.wheels[1],
+            motor_fault_left: motor_fault(0),
+            motor_fault_right: motor_fault(1),
+            pedals: fresh.pedals,
+            bus_off: false,
+            tilt: v.tilt.map(|l| l.value.tilt),
+            estop_switch: pedals.estop,
+            seat_occupied: pedals.seat_occupied,
+            overrun_fault: false,
         }
     }
 
