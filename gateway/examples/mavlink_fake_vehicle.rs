@@ -249,6 +249,97 @@ struct LoopReport {
     cycle_us: Vec<f64>,
 }
 
+/// The toy vehicle's motion: odometry, heading and speed, stepped each cycle.
+#[derive(Default)]
+struct Motion {
+    x: f64,
+    y: f64,
+    heading: f64,
+    speed: f64,
+}
+
+impl Motion {
+    /// One cycle of `dt` at time `t`: follows the remote setpoint (or a slow circle) while
+    /// armed; returns the snapshot of it (time, load and loop counters left to the caller).
+    fn step(&mut self, toy: &mut Toy, t: f64, dt: f64) -> TelemetrySnapshot {
+        let armed = toy.state == SupState::Armed;
+        let (target_speed, yaw_rate) = match toy.remote {
+            Some(RemoteSetpoint {
+                speed,
+                heading: HeadingSetpoint::Rate(r),
+            }) => (speed, r),
+            Some(RemoteSetpoint {
+                speed,
+                heading: HeadingSetpoint::Absolute(h),
+            }) => (speed, (h - self.heading).clamp(-0.5, 0.5)),
+            None => (if toy.gcs_lost { 0.0 } else { 0.5 }, 0.2),
+        };
+        toy.speed_ref = if armed { target_speed } else { 0.0 };
+        self.speed += (toy.speed_ref - self.speed).clamp(-dt, 0.5 * dt);
+        let yaw_rate = if armed { yaw_rate } else { 0.0 };
+        self.heading += yaw_rate * dt;
+        self.x += self.speed * self.heading.cos() * dt;
+        self.y += self.speed * self.heading.sin() * dt;
+        let tilt = if armed {
+            0.01 * (std::f64::consts::TAU * 0.5 * t).sin()
+        } else {
+            0.0
+        };
+        let torque = |offset: f64| {
+            if armed {
+                10.0 * tilt * 100.0 + offset
+            } else {
+                0.0
+            }
+        };
+        let healthy = NodeHealth {
+            seen: true,
+            fresh: true,
+            e2e_ok: true,
+        };
+        TelemetrySnapshot {
+            state: toy.state,
+            fault: toy.fault,
+            arming_checks_ok: toy.state == SupState::Standby,
+            tilt,
+            tilt_rate: if armed {
+                0.01 * std::f64::consts::PI * (std::f64::consts::PI * t).cos()
+            } else {
+                0.0
+            },
+            heading: self.heading,
+            yaw_rate,
+            speed: self.speed,
+            odom_x: self.x,
+            odom_y: self.y,
+            torque_left: torque(-2.0),
+            torque_right: torque(2.0),
+            accel_pedal: 0.0,
+            decel_pedal: 0.0,
+            speed_ref: toy.speed_ref,
+            heading_ref: self.heading,
+            nodes: NodeSet {
+                imu: NodeHealth {
+                    fresh: toy.fault != FaultCode::ImuTimeout,
+                    e2e_ok: toy.fault != FaultCode::ImuE2e,
+                    ..healthy
+                },
+                wheel_left: healthy,
+                wheel_right: healthy,
+                pedals: healthy,
+            },
+            controller: ControllerInternals {
+                heading_error: 0.0,
+                tilt_error: tilt,
+                speed_error: toy.speed_ref - self.speed,
+                weight_norm_heading: 1.5,
+                weight_norm_tilt: 2.5,
+            },
+            ..TelemetrySnapshot::default()
+        }
+    }
+}
+
 fn control_loop(
     args: &Args,
     mut tap: Option<TelemetryTap>,
@@ -273,7 +364,7 @@ fn control_loop(
     };
     let start = Instant::now();
     let mut next = start + period;
-    let (mut x, mut y, mut heading, mut speed) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let mut motion = Motion::default();
     let dt = period.as_secs_f64();
     while !stop.load(Ordering::Relaxed) {
         let now = Instant::now();
@@ -286,7 +377,7 @@ fn control_loop(
         // --- one cycle: commands, "controller", snapshot ---
         if let Some(rx) = commands.as_mut() {
             while let Ok(cmd) = rx.try_recv() {
-                toy.handle(cmd, speed);
+                toy.handle(cmd, motion.speed);
             }
         }
         if !toy.started && t > 0.2 {
@@ -295,84 +386,10 @@ fn control_loop(
                 toy.state = SupState::Standby;
             }
         }
-        let armed = toy.state == SupState::Armed;
-        let (target_speed, yaw_rate) = match toy.remote {
-            Some(RemoteSetpoint {
-                speed,
-                heading: HeadingSetpoint::Rate(r),
-            }) => (speed, r),
-            Some(RemoteSetpoint {
-                speed,
-                heading: HeadingSetpoint::Absolute(h),
-            }) => (speed, (h - heading).clamp(-0.5, 0.5)),
-            None => (if toy.gcs_lost { 0.0 } else { 0.5 }, 0.2),
-        };
-        toy.speed_ref = if armed { target_speed } else { 0.0 };
-        speed += (toy.speed_ref - speed).clamp(-dt, 0.5 * dt);
-        let yaw_rate = if armed { yaw_rate } else { 0.0 };
-        heading += yaw_rate * dt;
-        x += speed * heading.cos() * dt;
-        y += speed * heading.sin() * dt;
-        let tilt = if armed {
-            0.01 * (std::f64::consts::TAU * 0.5 * t).sin()
-        } else {
-            0.0
-        };
         let w = work(args.work_us, t);
-        let mut snap = TelemetrySnapshot {
-            time: woke.duration_since(start),
-            state: toy.state,
-            fault: toy.fault,
-            arming_checks_ok: toy.state == SupState::Standby,
-            tilt,
-            tilt_rate: if armed {
-                0.01 * std::f64::consts::PI * (std::f64::consts::PI * t).cos()
-            } else {
-                0.0
-            },
-            heading,
-            yaw_rate,
-            speed,
-            odom_x: x,
-            odom_y: y,
-            torque_left: if armed {
-                10.0 * tilt * 100.0 - 2.0
-            } else {
-                0.0
-            },
-            torque_right: if armed {
-                10.0 * tilt * 100.0 + 2.0
-            } else {
-                0.0
-            },
-            accel_pedal: 0.0,
-            decel_pedal: 0.0,
-            speed_ref: toy.speed_ref,
-            heading_ref: heading,
-            ..TelemetrySnapshot::default()
-        };
-        let healthy = NodeHealth {
-            seen: true,
-            fresh: true,
-            e2e_ok: true,
-        };
-        snap.nodes = NodeSet {
-            imu: NodeHealth {
-                fresh: toy.fault != FaultCode::ImuTimeout,
-                e2e_ok: toy.fault != FaultCode::ImuE2e,
-                ..healthy
-            },
-            wheel_left: healthy,
-            wheel_right: healthy,
-            pedals: healthy,
-        };
-        snap.controller = ControllerInternals {
-            heading_error: 0.001 * w.signum(),
-            tilt_error: tilt,
-            speed_error: toy.speed_ref - speed,
-            weight_norm_heading: 1.5,
-            weight_norm_tilt: 2.5,
-        };
+        let mut snap = motion.step(&mut toy, t, dt);
+        snap.time = woke.duration_since(start);
+        snap.controller.heading_error = 0.001 * w.signum();
         snap.loop_stats = LoopStats {
             load: 0.0,
             rate_hz: args.rate,
@@ -419,37 +436,12 @@ async fn main() -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let (tap, feed) = telemetry_channel();
     let (cmd_tx, cmd_rx) = ground_channel();
-    let mut service = None;
-    let mut links = Vec::new();
-    if !args.no_telemetry {
-        let mut table = ParamTable::new(params()).context("parameter table")?;
-        if let Some(p) = &args.params {
-            table.load_file(p).context("parameter file")?;
-        }
-        let mut cfg = MavlinkConfig {
-            key_file: args.key_file.clone(),
-            tlog: args.tlog.clone(),
-            allow_remote_driving: args.allow_remote_driving,
-            gcs_timeout_s: args.gcs_timeout,
-            ..MavlinkConfig::default()
-        };
-        if !args.mavlink.is_empty() {
-            cfg.endpoints = args.mavlink.clone();
-        }
-        let s = MavlinkService::start(&cfg, table, feed, cmd_tx)
-            .await
-            .context("MAVLink service")?;
-        for w in s.warnings() {
-            eprintln!("warning: {w}");
-        }
-        for (ep, local) in s.local_addrs() {
-            links.push(serde_json::json!({
-                "endpoint": ep.to_string(),
-                "local": local.map(|a| a.to_string()),
-            }));
-        }
-        service = Some(s);
-    }
+    let (service, links) = if args.no_telemetry {
+        (None, Vec::new())
+    } else {
+        let (s, links) = start_service(&args, feed, cmd_tx).await?;
+        (Some(s), links)
+    };
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
         .context("SIGTERM handler")?;
     println!("{}", serde_json::json!({"event": "ready", "links": links}));
@@ -480,7 +472,7 @@ async fn main() -> anyhow::Result<()> {
         } => {}
     }
     stop.store(true, Ordering::Relaxed);
-    let mut rep = tokio::task::spawn_blocking(move || handle.join())
+    let rep = tokio::task::spawn_blocking(move || handle.join())
         .await
         .context("join")?
         .map_err(|_| anyhow::anyhow!("control thread panicked"))?;
@@ -492,9 +484,54 @@ async fn main() -> anyhow::Result<()> {
         }
         None => None,
     };
+    print_done(rep, stats.unwrap_or_default(), telemetry);
+    Ok(())
+}
+
+/// Starts the MAVLink service on the example's parameters; returns it and its links (endpoint,
+/// local address) for the ready line.
+async fn start_service(
+    args: &Args,
+    feed: TelemetryFeed,
+    cmd_tx: mpsc::Sender<GroundCommand>,
+) -> anyhow::Result<(MavlinkService, Vec<serde_json::Value>)> {
+    let mut table = ParamTable::new(params()).context("parameter table")?;
+    if let Some(p) = &args.params {
+        table.load_file(p).context("parameter file")?;
+    }
+    let mut cfg = MavlinkConfig {
+        key_file: args.key_file.clone(),
+        tlog: args.tlog.clone(),
+        allow_remote_driving: args.allow_remote_driving,
+        gcs_timeout_s: args.gcs_timeout,
+        ..MavlinkConfig::default()
+    };
+    if !args.mavlink.is_empty() {
+        cfg.endpoints = args.mavlink.clone();
+    }
+    let s = MavlinkService::start(&cfg, table, feed, cmd_tx)
+        .await
+        .context("MAVLink service")?;
+    for w in s.warnings() {
+        eprintln!("warning: {w}");
+    }
+    let links = s
+        .local_addrs()
+        .iter()
+        .map(|(ep, local)| {
+            serde_json::json!({
+                "endpoint": ep.to_string(),
+                "local": local.map(|a| a.to_string()),
+            })
+        })
+        .collect();
+    Ok((s, links))
+}
+
+/// The closing line: loop timing and the service's counters.
+fn print_done(mut rep: LoopReport, st: MavlinkStats, telemetry: bool) {
     rep.wake_us.sort_by(f64::total_cmp);
     rep.cycle_us.sort_by(f64::total_cmp);
-    let st = stats.unwrap_or_default();
     println!(
         "{}",
         serde_json::json!({
@@ -516,5 +553,4 @@ async fn main() -> anyhow::Result<()> {
             },
         })
     );
-    Ok(())
 }

@@ -11,7 +11,7 @@ use crate::mavlink::bridge::SnapshotBuilder;
 use crate::mavlink::offline::TlogRecorder;
 use crate::mavlink::{
     ArmedRule, CoreConfig, LoopStats, MavlinkConfig, ParamError, ParamSpec, ParamTable,
-    TelemetryTap,
+    TelemetrySnapshot, TelemetryTap,
 };
 
 /// Publish every N-th cycle (500 Hz / 5 = 100 Hz: above every default stream rate).
@@ -206,27 +206,32 @@ pub fn loop_stats(core: &ControlCore, report: &CycleReport) -> LoopStats {
 /// every state change). Runs on the control thread: never blocks.
 pub struct Publisher {
     tap: TelemetryTap,
-    builder: SnapshotBuilder,
-    throttle: Throttle,
+    snapshots: SnapshotSchedule,
 }
 
-/// When a cycle's snapshot goes out: every `PUBLISH_EVERY`-th cycle, and at every state change.
-#[derive(Debug, Default)]
-struct Throttle {
+/// Which cycles give a snapshot (every `PUBLISH_EVERY`-th, and at every state change), and
+/// building it.
+#[derive(Default)]
+struct SnapshotSchedule {
+    builder: SnapshotBuilder,
     n: u64,
     last_state: Option<crate::supervisor::SupState>,
 }
 
-impl Throttle {
-    fn due(&mut self, state: crate::supervisor::SupState) -> bool {
+impl SnapshotSchedule {
+    /// This cycle's snapshot, when one is due.
+    fn after(&mut self, core: &ControlCore, report: &CycleReport) -> Option<TelemetrySnapshot> {
+        let state = report.decision.state;
         self.n += 1;
         let changed = self.last_state != Some(state);
-        if self.n.is_multiple_of(PUBLISH_EVERY) || changed {
-            self.last_state = Some(state);
-            true
-        } else {
-            false
+        if !(self.n.is_multiple_of(PUBLISH_EVERY) || changed) {
+            return None;
         }
+        self.last_state = Some(state);
+        Some(
+            self.builder
+                .build(report, core.arm_check().is_ok(), loop_stats(core, report)),
+        )
     }
 }
 
@@ -235,17 +240,13 @@ impl Publisher {
     pub fn new(tap: TelemetryTap) -> Self {
         Publisher {
             tap,
-            builder: SnapshotBuilder::default(),
-            throttle: Throttle::default(),
+            snapshots: SnapshotSchedule::default(),
         }
     }
 
     /// After a cycle.
     pub fn cycle(&mut self, core: &ControlCore, report: &CycleReport) {
-        if self.throttle.due(report.decision.state) {
-            let snap =
-                self.builder
-                    .build(report, core.arm_check().is_ok(), loop_stats(core, report));
+        if let Some(snap) = self.snapshots.after(core, report) {
             self.tap.publish(&snap);
         }
     }
@@ -254,8 +255,7 @@ impl Publisher {
 /// telemetry.tlog in virtual time: what a silent ground station would have logged.
 pub struct VirtualTelemetry {
     rec: TlogRecorder,
-    builder: SnapshotBuilder,
-    throttle: Throttle,
+    snapshots: SnapshotSchedule,
 }
 
 impl VirtualTelemetry {
@@ -267,17 +267,13 @@ impl VirtualTelemetry {
                 param_table(cfg)?,
                 crate::mavlink::tlog::unix_micros(),
             ),
-            builder: SnapshotBuilder::default(),
-            throttle: Throttle::default(),
+            snapshots: SnapshotSchedule::default(),
         })
     }
 
     /// After a cycle.
     pub fn cycle(&mut self, core: &ControlCore, report: &CycleReport) {
-        if self.throttle.due(report.decision.state) {
-            let snap =
-                self.builder
-                    .build(report, core.arm_check().is_ok(), loop_stats(core, report));
+        if let Some(snap) = self.snapshots.after(core, report) {
             self.rec.cycle(&snap);
         }
     }

@@ -114,6 +114,96 @@ async fn udp_answers(sock: &UdpSocket, to: std::net::SocketAddr, value: f32) -> 
     false
 }
 
+/// A stream link answers a PARAM_SET of `value` with its PARAM_VALUE by `deadline` (after
+/// zeros that end any fake long header the fuzz left half-read).
+async fn answers<S>(link: &mut S, value: f32, deadline: tokio::time::Instant, failure: &str)
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
+{
+    link.write_all(&[0u8; 300]).await.unwrap();
+    link.write_all(&param_set(value)).await.unwrap();
+    let mut got = Vec::new();
+    let mut buf = vec![0u8; 8192];
+    while !has_value(&got, value) {
+        match tokio::time::timeout_at(deadline, link.read(&mut buf)).await {
+            Ok(Ok(n)) if n > 0 => {
+                got.extend_from_slice(&buf[..n]);
+                if got.len() > 1 << 20 {
+                    got.drain(..got.len() - 4096);
+                }
+            }
+            other => panic!("{failure}: {other:?}"),
+        }
+    }
+}
+
+/// `cases` runs of 1 to 11 random chunks each.
+fn garbage(cases: u32) -> Vec<Vec<Vec<u8>>> {
+    let mut runner = TestRunner::new(Config {
+        cases,
+        failure_persistence: None,
+        ..Config::default()
+    });
+    let strategy = prop::collection::vec(chunk(), 1..12);
+    (0..cases)
+        .map(|_| strategy.new_tree(&mut runner).unwrap().current())
+        .collect()
+}
+
+/// The service on `endpoints` with one parameter (LIM_SPEED) and remote driving allowed.
+async fn start_service(
+    endpoints: Vec<String>,
+    feed: TelemetryFeed,
+    cmd_tx: tokio::sync::mpsc::Sender<GroundCommand>,
+) -> MavlinkService {
+    let table = ParamTable::new(vec![ParamSpec::new(
+        "LIM_SPEED",
+        3.0,
+        0.0,
+        5.0,
+        ArmedRule::Anytime,
+    )])
+    .unwrap();
+    let cfg = MavlinkConfig {
+        endpoints,
+        allow_remote_driving: true,
+        command_timeout_s: 0.2,
+        ..MavlinkConfig::default()
+    };
+    MavlinkService::start(&cfg, table, feed, cmd_tx)
+        .await
+        .unwrap()
+}
+
+/// A loop-like thread: publishes a snapshot every 1 ms and answers every request (parameter
+/// sets accepted, the rest denied) until `stop`; counts its publishes in `calls`.
+fn spawn_loop(
+    mut tap: TelemetryTap,
+    mut cmd_rx: tokio::sync::mpsc::Receiver<GroundCommand>,
+    stop: Arc<AtomicBool>,
+    calls: Arc<AtomicU64>,
+) -> std::thread::JoinHandle<TapStats> {
+    std::thread::spawn(move || {
+        let mut snap = TelemetrySnapshot::default();
+        while !stop.load(Ordering::Relaxed) {
+            while let Ok(cmd) = cmd_rx.try_recv() {
+                if let GroundCommand::Request { request, reply } = cmd {
+                    let v = match request {
+                        Request::SetParam { .. } => Verdict::accepted(),
+                        _ => Verdict::denied("fuzz"),
+                    };
+                    let _ = reply.send(v);
+                }
+            }
+            snap.time += Duration::from_millis(1);
+            tap.publish(&snap);
+            calls.fetch_add(1, Ordering::Relaxed);
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        tap.stats()
+    })
+}
+
 #[test]
 fn garbage_on_every_endpoint_never_stops_the_service() {
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -127,68 +217,26 @@ fn garbage_on_every_endpoint_never_stops_the_service() {
         let (mut serial, slave) = tokio_serial::SerialStream::pair().unwrap();
         let serial_path = tokio_serial::SerialPort::name(&slave).unwrap();
         drop(slave);
-        let table = ParamTable::new(vec![ParamSpec::new(
-            "LIM_SPEED",
-            3.0,
-            0.0,
-            5.0,
-            ArmedRule::Anytime,
-        )])
-        .unwrap();
-        let (mut tap, feed) = telemetry_channel();
-        let (cmd_tx, mut cmd_rx) = ground_channel();
-        let cfg = MavlinkConfig {
-            endpoints: vec![
-                "udpin:127.0.0.1:0".into(),
-                "tcpin:127.0.0.1:0".into(),
-                format!("udpout:{}", gcs_out.local_addr().unwrap()),
-                format!("serial:{serial_path}:57600"),
-            ],
-            allow_remote_driving: true,
-            command_timeout_s: 0.2,
-            ..MavlinkConfig::default()
-        };
-        let svc = MavlinkService::start(&cfg, table, feed, cmd_tx)
-            .await
-            .unwrap();
+        let (tap, feed) = telemetry_channel();
+        let (cmd_tx, cmd_rx) = ground_channel();
+        let endpoints = vec![
+            "udpin:127.0.0.1:0".into(),
+            "tcpin:127.0.0.1:0".into(),
+            format!("udpout:{}", gcs_out.local_addr().unwrap()),
+            format!("serial:{serial_path}:57600"),
+        ];
+        let svc = start_service(endpoints, feed, cmd_tx).await;
         let udpin = svc.local_addrs()[0].1.unwrap();
         let tcpin = svc.local_addrs()[1].1.unwrap();
 
-        // A loop-like thread: publishes a snapshot every 1 ms and answers every request.
         let stop = Arc::new(AtomicBool::new(false));
         let calls = Arc::new(AtomicU64::new(0));
-        let (stop2, calls2) = (stop.clone(), calls.clone());
-        let looper = std::thread::spawn(move || {
-            let mut snap = TelemetrySnapshot::default();
-            while !stop2.load(Ordering::Relaxed) {
-                while let Ok(cmd) = cmd_rx.try_recv() {
-                    if let GroundCommand::Request { request, reply } = cmd {
-                        let v = match request {
-                            Request::SetParam { .. } => Verdict::accepted(),
-                            _ => Verdict::denied("fuzz"),
-                        };
-                        let _ = reply.send(v);
-                    }
-                }
-                snap.time += Duration::from_millis(1);
-                tap.publish(&snap);
-                calls2.fetch_add(1, Ordering::Relaxed);
-                std::thread::sleep(Duration::from_millis(1));
-            }
-            tap.stats()
-        });
+        let looper = spawn_loop(tap, cmd_rx, stop.clone(), calls.clone());
 
         let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let mut tcp = TcpStream::connect(tcpin).await.unwrap();
-        let mut runner = TestRunner::new(Config {
-            cases: 256,
-            failure_persistence: None,
-            ..Config::default()
-        });
         let mut sent = 0usize;
-        let strategy = prop::collection::vec(chunk(), 1..12);
-        for _ in 0..256 {
-            let chunks = strategy.new_tree(&mut runner).unwrap().current();
+        for chunks in garbage(256) {
             for c in &chunks {
                 udp.send_to(c, udpin).await.unwrap();
                 gcs_out
@@ -211,45 +259,32 @@ fn garbage_on_every_endpoint_never_stops_the_service() {
             udp_answers(&gcs_out, svc.local_addrs()[2].1.unwrap(), 1.5).await,
             "udpout answers after the fuzz"
         );
-        tcp.write_all(&[0u8; 300]).await.unwrap(); // flush any fake long header
-        tcp.write_all(&param_set(1.75)).await.unwrap();
-        let mut got = Vec::new();
-        let mut buf = vec![0u8; 8192];
         let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
-        while !has_value(&got, 1.75) {
-            match tokio::time::timeout_at(deadline, tcp.read(&mut buf)).await {
-                Ok(Ok(n)) if n > 0 => got.extend_from_slice(&buf[..n]),
-                other => panic!("tcpin stopped answering after the fuzz: {other:?}"),
-            }
-        }
+        answers(
+            &mut tcp,
+            1.75,
+            deadline,
+            "tcpin stopped answering after the fuzz",
+        )
+        .await;
         let mut fresh = TcpStream::connect(tcpin).await.unwrap();
-        fresh.write_all(&param_set(2.0)).await.unwrap();
-        let mut got = Vec::new();
-        while !has_value(&got, 2.0) {
-            match tokio::time::timeout_at(deadline + Duration::from_secs(2), fresh.read(&mut buf))
-                .await
-            {
-                Ok(Ok(n)) if n > 0 => got.extend_from_slice(&buf[..n]),
-                other => panic!("a new tcpin client is not served after the fuzz: {other:?}"),
-            }
-        }
-
+        let later = deadline + Duration::from_secs(2);
+        answers(
+            &mut fresh,
+            2.0,
+            later,
+            "a new tcpin client is not served after the fuzz",
+        )
+        .await;
         // The serial link, never read during the fuzz (a stalled radio), still answers.
-        serial.write_all(&[0u8; 300]).await.unwrap();
-        serial.write_all(&param_set(2.25)).await.unwrap();
-        let mut got = Vec::new();
         let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
-        while !has_value(&got, 2.25) {
-            match tokio::time::timeout_at(deadline, serial.read(&mut buf)).await {
-                Ok(Ok(n)) if n > 0 => {
-                    got.extend_from_slice(&buf[..n]);
-                    if got.len() > 1 << 20 {
-                        got.drain(..got.len() - 4096);
-                    }
-                }
-                other => panic!("serial stopped answering after the fuzz: {other:?}"),
-            }
-        }
+        answers(
+            &mut serial,
+            2.25,
+            deadline,
+            "serial stopped answering after the fuzz",
+        )
+        .await;
 
         let st = svc.stats();
         assert!(st.core.rx_frames > 0, "{st:?}");

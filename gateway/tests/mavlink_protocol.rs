@@ -317,22 +317,15 @@ fn non_finite_setpoints_never_reach_the_gateway() {
     });
     let mut fx = Vec::new();
     core.on_frame(Duration::ZERO, &raw(&msg), &mut fx);
-    let (_, _, told) = run(&mut core, fx, &Verdict::accepted());
-    match &told[..] {
-        [
-            GroundCommand::Setpoint(RemoteSetpoint {
-                speed,
-                heading: HeadingSetpoint::Absolute(h),
-            }),
-        ] => {
-            assert!((speed - 0.5).abs() < 1e-6);
-            assert!(
-                (h + 0.25).abs() < 1e-6,
-                "NED yaw 0.25 = heading -0.25 (counter-clockwise positive)"
-            );
-        }
-        other => panic!("{other:?}"),
-    }
+    let (speed, heading) = one_setpoint(&mut core, fx);
+    let HeadingSetpoint::Absolute(h) = heading else {
+        panic!("{heading:?}")
+    };
+    assert!((speed - 0.5).abs() < 1e-6);
+    assert!(
+        (h + 0.25).abs() < 1e-6,
+        "NED yaw 0.25 = heading -0.25 (counter-clockwise positive)"
+    );
 }
 
 #[test]
@@ -381,6 +374,15 @@ fn arm_denial_carries_the_supervisors_reason() {
     core.on_frame(Duration::ZERO, &raw(&msg), &mut fx);
     let (_, asked, _) = run(&mut core, fx, &Verdict::accepted());
     assert_eq!(asked, vec![Request::Disarm { force: true }]);
+}
+
+/// Runs the effects; they must tell the gateway exactly one setpoint: (speed, heading).
+fn one_setpoint(core: &mut Core, fx: Vec<Effect>) -> (f64, HeadingSetpoint) {
+    let (_, _, told) = run(core, fx, &Verdict::accepted());
+    match &told[..] {
+        [GroundCommand::Setpoint(RemoteSetpoint { speed, heading })] => (*speed, *heading),
+        other => panic!("one setpoint expected: {other:?}"),
+    }
 }
 
 fn gcs_heartbeat() -> MAVLinkMessageRaw {
@@ -450,22 +452,15 @@ fn remote_setpoints_only_when_allowed() {
     let mut core = Core::new(cfg, table(), None);
     let mut fx = Vec::new();
     core.on_frame(Duration::ZERO, &stick, &mut fx);
-    let (_, _, told) = run(&mut core, std::mem::take(&mut fx), &Verdict::accepted());
-    match &told[..] {
-        [
-            GroundCommand::Setpoint(RemoteSetpoint {
-                speed,
-                heading: HeadingSetpoint::Rate(r),
-            }),
-        ] => {
-            assert!((speed - 1.0).abs() < 1e-9);
-            assert!(
-                (r - 0.5).abs() < 1e-9,
-                "yaw stick left = counter-clockwise = positive"
-            );
-        }
-        other => panic!("{other:?}"),
-    }
+    let (speed, heading) = one_setpoint(&mut core, std::mem::take(&mut fx));
+    let HeadingSetpoint::Rate(r) = heading else {
+        panic!("{heading:?}")
+    };
+    assert!((speed - 1.0).abs() < 1e-9);
+    assert!(
+        (r - 0.5).abs() < 1e-9,
+        "yaw stick left = counter-clockwise = positive"
+    );
     core.tick(
         Duration::from_millis(1500),
         &TelemetrySnapshot::default(),
