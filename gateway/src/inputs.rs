@@ -151,6 +151,15 @@ pub struct PedalValues {
     pub arm: bool,
 }
 
+/// One wheel's readings.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WheelReading {
+    /// Wheel speed, rad/s.
+    pub speed: f64,
+    /// Measured motor torque, N m.
+    pub torque: f64,
+}
+
 /// Everything read at one cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct InputSnapshot {
@@ -162,10 +171,8 @@ pub struct InputSnapshot {
     pub pedals: PedalValues,
     /// Odometry distance from the wheel encoders, m.
     pub distance: f64,
-    /// Wheel speeds [left, right], rad/s.
-    pub wheel_speed: [f64; 2],
-    /// Measured motor torques [left, right], N m.
-    pub wheel_torque: [f64; 2],
+    /// The wheels [left, right].
+    pub wheels: [WheelReading; 2],
     /// Longitudinal acceleration, m/s^2.
     pub long_accel: f64,
     /// Age of the IMU tilt value.
@@ -278,6 +285,39 @@ impl MessageFreshness {
     }
 }
 
+/// A stuck IMU: this many consecutive accepted tilt frames (0 = off) whose values, with the
+/// latest yaw rate, are bit-identical.
+#[derive(Debug, Clone, Copy)]
+struct StuckImu {
+    limit: u32,
+    last: [u64; 4],
+    repeats: u32,
+}
+
+impl StuckImu {
+    fn new(limit: u32) -> Self {
+        StuckImu {
+            limit,
+            last: [u64::MAX; 4],
+            repeats: 0,
+        }
+    }
+
+    /// An accepted tilt frame's values (as bits).
+    fn see(&mut self, bits: [u64; 4]) {
+        if bits == self.last {
+            self.repeats = self.repeats.saturating_add(1);
+        } else {
+            self.repeats = 0;
+            self.last = bits;
+        }
+    }
+
+    fn stuck(&self) -> bool {
+        self.limit > 0 && self.repeats >= self.limit
+    }
+}
+
 /// Every node's latest accepted values at one instant.
 struct NodeValues {
     tilt: Option<Latest<ImuTilt>>,
@@ -307,11 +347,9 @@ pub struct Inputs {
     wheel_fresh: [MessageFreshness; 2],
     pedal_fresh: MessageFreshness,
     wheel_radius: f64,
-    imu_stuck_frames: u32,
     heading: AngleUnwrap,
     wheel_pos: [AngleUnwrap; 2],
-    stuck_last: [u64; 4],
-    stuck_count: u32,
+    stuck: StuckImu,
     frames_rx: u64,
     foreign: u64,
     timeouts: u64,
@@ -363,11 +401,9 @@ impl Inputs {
             wheel_fresh: [MessageFreshness::new(wheel_to); 2],
             pedal_fresh: MessageFreshness::new(pedals_to),
             wheel_radius,
-            imu_stuck_frames: timeouts.imu_stuck_frames,
             heading: AngleUnwrap::new(),
             wheel_pos: [AngleUnwrap::new(); 2],
-            stuck_last: [u64::MAX; 4],
-            stuck_count: 0,
+            stuck: StuckImu::new(timeouts.imu_stuck_frames),
             frames_rx: 0,
             foreign: 0,
             timeouts: 0,
@@ -444,12 +480,7 @@ impl Inputs {
         });
         let yr = self.imu.yaw(now).map_or(0.0, |l| l.value.yaw_rate);
         let bits = [t.to_bits(), r.to_bits(), a.to_bits(), yr.to_bits()];
-        if bits == self.stuck_last {
-            self.stuck_count = self.stuck_count.saturating_add(1);
-        } else {
-            self.stuck_count = 0;
-            self.stuck_last = bits;
-        }
+        self.stuck.see(bits);
     }
 
     /// Reads every node at `now`.
@@ -471,28 +502,31 @@ impl Inputs {
                 ..PedalValues::default()
             },
         };
-        let speed = |side: usize| v.wheels[side].map_or(0.0, |l| l.value.speed);
-        let ws = [speed(0), speed(1)];
+        let wheel = |side: usize| {
+            v.wheels[side].map_or(WheelReading::default(), |l| WheelReading {
+                speed: l.value.speed,
+                torque: l.value.measured_torque,
+            })
+        };
+        let wheels = [wheel(0), wheel(1)];
         let r = self.wheel_radius;
         let meas = Measurement {
             heading: self.heading.value().unwrap_or(0.0),
             heading_rate: v.yaw.map_or(0.0, |l| l.value.yaw_rate),
             tilt: v.tilt.map_or(0.0, |l| l.value.tilt),
             tilt_rate: v.tilt.map_or(0.0, |l| l.value.tilt_rate),
-            speed: r * (ws[0] + ws[1]) / 2.0,
+            speed: r * (wheels[0].speed + wheels[1].speed) / 2.0,
         };
         let distance = match [self.wheel_pos[0].value(), self.wheel_pos[1].value()] {
             [Some(l), Some(rr)] => r * (l + rr) / 2.0,
             _ => 0.0,
         };
-        let torque = |side: usize| v.wheels[side].map_or(0.0, |l| l.value.measured_torque);
         InputSnapshot {
             health: self.health(&v, fresh, &pedals),
             meas,
             pedals,
             distance,
-            wheel_speed: ws,
-            wheel_torque: [torque(0), torque(1)],
+            wheels,
             long_accel: v.tilt.map_or(0.0, |l| l.value.long_accel),
             imu_age: v.tilt.map(|l| l.age),
         }
@@ -578,7 +612,7 @@ impl Inputs {
         Health {
             imu: fresh.imu,
             imu_status_fault,
-            imu_stuck: self.imu_stuck_frames > 0 && self.stuck_count >= self.imu_stuck_frames,
+            imu_stuck: self.stuck.stuck(),
             wheel_left: fresh.wheels[0],
             wheel_right: fresh.wheels[1],
             motor_fault_left: motor_fault(0),

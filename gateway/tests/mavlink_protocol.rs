@@ -69,6 +69,20 @@ fn snap(state: SupState) -> TelemetrySnapshot {
     }
 }
 
+/// A core that has seen one snapshot, Armed or Standby, and no effects pending.
+fn started(armed: bool) -> (Core, Vec<Effect>) {
+    let mut core = Core::new(CoreConfig::default(), table(), None);
+    let mut fx = Vec::new();
+    let state = if armed {
+        SupState::Armed
+    } else {
+        SupState::Standby
+    };
+    core.tick(Duration::ZERO, &snap(state), &mut fx);
+    fx.clear();
+    (core, fx)
+}
+
 fn command_long(command: u16, p: [f32; 7], target: u8) -> Vec<u8> {
     // Raw payload so that command ids the dialect does not know can be sent too.
     let mut payload = Vec::new();
@@ -102,11 +116,7 @@ proptest! {
         accept in any::<bool>(),
         armed in any::<bool>(),
     ) {
-        let mut core = Core::new(CoreConfig::default(), table(), None);
-        let mut fx = Vec::new();
-        let state = if armed { SupState::Armed } else { SupState::Standby };
-        core.tick(Duration::ZERO, &snap(state), &mut fx);
-        fx.clear();
+        let (mut core, mut fx) = started(armed);
         let mut parser = FrameParser::default();
         parser.push(&command_long(cmd, p, target));
         let f = parser.next_frame().unwrap();
@@ -149,11 +159,7 @@ proptest! {
         armed in any::<bool>(),
         accept in any::<bool>(),
     ) {
-        let mut core = Core::new(CoreConfig::default(), table(), None);
-        let mut fx = Vec::new();
-        let state = if armed { SupState::Armed } else { SupState::Standby };
-        core.tick(Duration::ZERO, &snap(state), &mut fx);
-        fx.clear();
+        let (mut core, mut fx) = started(armed);
         let before = core.params().value(name).unwrap();
         let msg = MavMessage::PARAM_SET(PARAM_SET_DATA {
             param_value: value,
@@ -285,6 +291,20 @@ fn command_int_with_an_empty_payload_gets_an_unsupported_ack() {
     }
 }
 
+/// SET_POSITION_TARGET_LOCAL_NED in the body frame: forward speed `vx` and NED yaw `yaw`.
+fn body_target(vx: f32, yaw: f32) -> MAVLinkMessageRaw {
+    raw(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            vx,
+            yaw,
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_BODY_FRD,
+            ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+        },
+    ))
+}
+
 #[test]
 fn non_finite_setpoints_never_reach_the_gateway() {
     let cfg = CoreConfig {
@@ -293,30 +313,14 @@ fn non_finite_setpoints_never_reach_the_gateway() {
     };
     let mut core = Core::new(cfg, table(), None);
     for (vx, yaw) in [(f32::NAN, 0.0), (1.0, f32::NAN), (f32::INFINITY, 0.0)] {
-        let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-            vx,
-            yaw,
-            target_system: 1,
-            target_component: 1,
-            coordinate_frame: MavFrame::MAV_FRAME_BODY_FRD,
-            ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
-        });
         let mut fx = Vec::new();
-        core.on_frame(Duration::ZERO, &raw(&msg), &mut fx);
+        core.on_frame(Duration::ZERO, &body_target(vx, yaw), &mut fx);
         let (_, _, told) = run(&mut core, fx, &Verdict::accepted());
         assert!(told.is_empty(), "{vx} {yaw}: {told:?}");
     }
     assert_eq!(core.stats().rx_setpoints_ignored, 3);
-    let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-        vx: 0.5,
-        yaw: 0.25,
-        target_system: 1,
-        target_component: 1,
-        coordinate_frame: MavFrame::MAV_FRAME_BODY_FRD,
-        ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
-    });
     let mut fx = Vec::new();
-    core.on_frame(Duration::ZERO, &raw(&msg), &mut fx);
+    core.on_frame(Duration::ZERO, &body_target(0.5, 0.25), &mut fx);
     let (speed, heading) = one_setpoint(&mut core, fx);
     let HeadingSetpoint::Absolute(h) = heading else {
         panic!("{heading:?}")
@@ -328,18 +332,23 @@ fn non_finite_setpoints_never_reach_the_gateway() {
     );
 }
 
-#[test]
-fn arm_denial_carries_the_supervisors_reason() {
-    let mut core = Core::new(CoreConfig::default(), table(), None);
-    let mut fx = Vec::new();
-    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: 1.0,
+/// MAV_CMD_COMPONENT_ARM_DISARM to us with `param1` (1 arm, 0 disarm) and `param2`.
+fn arm_disarm(param1: f32, param2: f32) -> MAVLinkMessageRaw {
+    raw(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1,
+        param2,
         command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
         target_system: 1,
         target_component: 1,
         ..COMMAND_LONG_DATA::default()
-    });
-    core.on_frame(Duration::ZERO, &raw(&msg), &mut fx);
+    }))
+}
+
+#[test]
+fn arm_denial_carries_the_supervisors_reason() {
+    let mut core = Core::new(CoreConfig::default(), table(), None);
+    let mut fx = Vec::new();
+    core.on_frame(Duration::ZERO, &arm_disarm(1.0, 0.0), &mut fx);
     let (sent, asked, _) = run(
         &mut core,
         fx,
@@ -363,15 +372,7 @@ fn arm_denial_carries_the_supervisors_reason() {
     ));
     // Forced disarm is recognised by the magic number.
     let mut fx = Vec::new();
-    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: 0.0,
-        param2: 21196.0,
-        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        target_system: 1,
-        target_component: 1,
-        ..COMMAND_LONG_DATA::default()
-    });
-    core.on_frame(Duration::ZERO, &raw(&msg), &mut fx);
+    core.on_frame(Duration::ZERO, &arm_disarm(0.0, 21196.0), &mut fx);
     let (_, asked, _) = run(&mut core, fx, &Verdict::accepted());
     assert_eq!(asked, vec![Request::Disarm { force: true }]);
 }
