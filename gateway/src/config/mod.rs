@@ -10,7 +10,7 @@
 
 //!
 //! One job per file: [`sections`] (the tables and their defaults), [`mapping`] (the
-//! `[dbc.mapping]` keys onto the node drivers' signal map), [`validate`] (ranges and relations,
+//! `[dbc.mapping]` keys onto the node drivers' signal map), `validate` (ranges and relations,
 //! one function per section) and the TOML error locator.
 
 use std::path::{Path, PathBuf};
