@@ -23,6 +23,9 @@ use wipcar_dbc::{CanFrame, Database};
 use wipcar_drivers::{Clock, MonotonicClock};
 
 use crate::config::GatewayConfig;
+
+mod references;
+
 use crate::inputs::{FrameKind, InputCounters, InputSnapshot, Inputs, MappingError};
 use crate::limits::{TorqueLimiter, TorqueLimits};
 use crate::outputs::{EncodeFailed, Outputs};
@@ -32,64 +35,8 @@ use crate::stats::CycleTiming;
 use crate::supervisor::{
     Decision, FaultCode, FaultRecord, Refusal, Request, SupState, Supervisor, SupervisorConfig,
 };
-
-/// Where the speed reference comes from.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum SpeedSource {
-    /// The pedals, through the bounded speed reference and the outer speed loop (a vehicle).
-    Pedals,
-    /// A fixed speed through the outer loop (a scenario's `reference.speed`).
-    Fixed(f64),
-    /// No outer loop: the tilt reference is `tilt_ref` (the paper's setting: velocity is
-    /// internal dynamics).
-    Off {
-        /// alpha_d, rad.
-        tilt_ref: f64,
-    },
-}
-
-/// theta_d(t) = offset + rate t + amplitude sin(frequency t) (the scenario's form).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct HeadingRef {
-    /// rad.
-    pub offset: f64,
-    /// rad/s.
-    pub rate: f64,
-    /// rad.
-    pub amplitude: f64,
-    /// rad/s.
-    pub frequency: f64,
-}
-
-impl HeadingRef {
-    /// (theta_d, its rate, its acceleration) at t seconds.
-    pub fn at(&self, t: f64) -> (f64, f64, f64) {
-        let (s, c) = (self.frequency * t).sin_cos();
-        (
-            self.offset + self.rate * t + self.amplitude * s,
-            self.rate + self.amplitude * self.frequency * c,
-            -self.amplitude * self.frequency * self.frequency * s,
-        )
-    }
-}
-
-/// A ground-station setpoint in force (when remote driving is allowed).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RemoteDrive {
-    /// Speed, m/s.
-    pub speed: f64,
-    /// Absolute heading, rad, or a turn rate.
-    pub heading: RemoteHeading,
-}
-
-/// Remote heading command.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum RemoteHeading {
-    /// Hold this heading, rad.
-    Absolute(f64),
-    /// Turn at this rate, rad/s.
-    Rate(f64),
-}
+use references::CycleRefs;
+pub use references::{HeadingRef, RemoteDrive, RemoteHeading, SpeedSource};
 
 /// Everything the core needs besides the DBC and the controller.
 #[derive(Debug, Clone)]
@@ -137,19 +84,6 @@ pub struct CycleReport {
     pub tx_failed: u32,
     /// The references' time, s (the clock's, or since the first arming).
     pub ref_t: f64,
-}
-
-/// One cycle's references.
-#[derive(Debug, Clone, Copy)]
-struct CycleRefs {
-    /// What the controller follows.
-    reference: Reference,
-    /// The speed reference, m/s (NaN without an outer loop).
-    v_ref: f64,
-    /// The heading reference sent in GW_STATE, rad.
-    heading: f64,
-    /// The reference time, s.
-    ref_t: f64,
 }
 
 /// A callback run after every cycle (telemetry, logs); it must not block.
@@ -436,73 +370,6 @@ impl ControlCore {
             self.speed_ref.reset(0.0);
         }
         (snap, decision)
-    }
-
-    /// The heading reference (scenario or remote), the bounded speed reference and, while
-    /// armed, the outer speed loop's tilt reference.
-    fn references(
-        &mut self,
-        now: Duration,
-        decision: &Decision,
-        snap: &InputSnapshot,
-        dt: f64,
-    ) -> CycleRefs {
-        let armed = decision.motors_enabled;
-        if armed && self.ref_t0.is_none() {
-            self.ref_t0 = Some(now);
-        }
-        let ref_t = if self.opts.ref_time_from_arming {
-            self.ref_t0
-                .map_or(0.0, |t0| now.saturating_sub(t0).as_secs_f64())
-        } else {
-            now.as_secs_f64()
-        };
-        let (mut h, mut hd, mut hdd) = self.opts.heading_ref.at(ref_t);
-        let mut speed_target = match self.opts.speed_source {
-            SpeedSource::Fixed(v) => Some(v),
-            SpeedSource::Pedals => None,
-            SpeedSource::Off { .. } => None,
-        };
-        if let Some(rd) = self.remote {
-            speed_target = Some(rd.speed);
-            match rd.heading {
-                RemoteHeading::Absolute(a) => {
-                    (h, hd, hdd) = (a, 0.0, 0.0);
-                    self.remote_heading = a;
-                }
-                RemoteHeading::Rate(r) => {
-                    self.remote_heading += r * dt;
-                    (h, hd, hdd) = (self.remote_heading, r, 0.0);
-                }
-            }
-        }
-        let to_zero = decision.speed_to_zero || self.link_lost || !armed;
-        let v_ref = match (self.opts.speed_source, speed_target) {
-            (SpeedSource::Off { .. }, None) => f64::NAN,
-            (_, Some(v)) if !to_zero => self.speed_ref.step_toward(v, dt),
-            _ => self
-                .speed_ref
-                .step(snap.pedals.accel, snap.pedals.decel, to_zero, dt),
-        };
-        let mut reference = Reference {
-            heading: h,
-            heading_rate: hd,
-            heading_accel: hdd,
-            ..Reference::default()
-        };
-        match self.opts.speed_source {
-            SpeedSource::Off { tilt_ref } if speed_target.is_none() => reference.tilt = tilt_ref,
-            _ if armed => {
-                reference = self.speed_loop.step(v_ref, snap.meas.speed, reference, dt);
-            }
-            _ => {}
-        }
-        CycleRefs {
-            reference,
-            v_ref,
-            heading: h,
-            ref_t,
-        }
     }
 
     /// The controller's torques through the limiter while armed; zero (and the limiter reset)
