@@ -58,6 +58,48 @@ fn init_bus_off_is_a_fault() {
     assert_eq!(d.new_fault.unwrap().cause, FaultCause::BusOff);
 }
 
+/// The healthy state with one change.
+fn with(change: fn(&mut Health)) -> Health {
+    let mut h = healthy();
+    change(&mut h);
+    h
+}
+
+/// One unhealthy condition each, with the refusal it gives an arm request.
+fn arm_refusals() -> Vec<(Health, Refusal)> {
+    vec![
+        (
+            with(|h| h.imu = Freshness::Stale),
+            Refusal::NodeNotReady("IMU", Freshness::Stale),
+        ),
+        (
+            with(|h| h.wheel_left = Freshness::E2eInvalid),
+            Refusal::NodeNotReady("left wheel", Freshness::E2eInvalid),
+        ),
+        (
+            with(|h| h.wheel_right = Freshness::Missing),
+            Refusal::NodeNotReady("right wheel", Freshness::Missing),
+        ),
+        (
+            with(|h| h.pedals = Freshness::Stale),
+            Refusal::NodeNotReady("pedals", Freshness::Stale),
+        ),
+        (
+            with(|h| h.motor_fault_right = true),
+            Refusal::MotorFault("right"),
+        ),
+        (with(|h| h.bus_off = true), Refusal::BusOff),
+        (
+            with(|h| h.tilt = Some(-0.25)),
+            Refusal::TiltOutsideWindow(-0.25, 0.2),
+        ),
+        (with(|h| h.tilt = None), Refusal::NoTilt),
+        (with(|h| h.estop_switch = true), Refusal::EstopActive),
+        (with(|h| h.seat_occupied = false), Refusal::SeatEmpty),
+        (with(|h| h.imu_stuck = true), Refusal::ImuUnhealthy),
+    ]
+}
+
 #[test]
 fn arm_checks_each_condition() {
     let mut s = Supervisor::new(SupervisorConfig {
@@ -69,85 +111,7 @@ fn arm_checks_each_condition() {
         Err(Refusal::WrongState(SupState::Init))
     );
     s.update(ms(0), &healthy());
-    let cases: Vec<(Health, Refusal)> = vec![
-        (
-            Health {
-                imu: Freshness::Stale,
-                ..healthy()
-            },
-            Refusal::NodeNotReady("IMU", Freshness::Stale),
-        ),
-        (
-            Health {
-                wheel_left: Freshness::E2eInvalid,
-                ..healthy()
-            },
-            Refusal::NodeNotReady("left wheel", Freshness::E2eInvalid),
-        ),
-        (
-            Health {
-                wheel_right: Freshness::Missing,
-                ..healthy()
-            },
-            Refusal::NodeNotReady("right wheel", Freshness::Missing),
-        ),
-        (
-            Health {
-                pedals: Freshness::Stale,
-                ..healthy()
-            },
-            Refusal::NodeNotReady("pedals", Freshness::Stale),
-        ),
-        (
-            Health {
-                motor_fault_right: true,
-                ..healthy()
-            },
-            Refusal::MotorFault("right"),
-        ),
-        (
-            Health {
-                bus_off: true,
-                ..healthy()
-            },
-            Refusal::BusOff,
-        ),
-        (
-            Health {
-                tilt: Some(-0.25),
-                ..healthy()
-            },
-            Refusal::TiltOutsideWindow(-0.25, 0.2),
-        ),
-        (
-            Health {
-                tilt: None,
-                ..healthy()
-            },
-            Refusal::NoTilt,
-        ),
-        (
-            Health {
-                estop_switch: true,
-                ..healthy()
-            },
-            Refusal::EstopActive,
-        ),
-        (
-            Health {
-                seat_occupied: false,
-                ..healthy()
-            },
-            Refusal::SeatEmpty,
-        ),
-        (
-            Health {
-                imu_stuck: true,
-                ..healthy()
-            },
-            Refusal::ImuUnhealthy,
-        ),
-    ];
+    let cases = arm_refusals();
     for (h, why) in cases {
         let (res, rec) = s.request(ms(5), Request::Arm, &h);
         assert_eq!(res, Err(why), "{h:?}");
@@ -161,114 +125,80 @@ fn arm_checks_each_condition() {
     );
 }
 
-#[test]
-fn each_critical_condition_trips_armed_to_fault_in_the_same_update() {
-    let cases: Vec<(Health, FaultCause, FaultCode)> = vec![
+/// One critical condition each, with the cause it is recorded as and the code on the bus.
+fn critical_conditions() -> Vec<(Health, FaultCause, FaultCode)> {
+    vec![
         (
-            Health {
-                imu: Freshness::Stale,
-                ..healthy()
-            },
+            with(|h| h.imu = Freshness::Stale),
             FaultCause::ImuTimeout,
             FaultCode::ImuTimeout,
         ),
         (
-            Health {
-                imu: Freshness::E2eInvalid,
-                ..healthy()
-            },
+            with(|h| h.imu = Freshness::E2eInvalid),
             FaultCause::ImuE2e,
             FaultCode::ImuE2e,
         ),
         (
-            Health {
-                imu_status_fault: true,
-                ..healthy()
-            },
+            with(|h| h.imu_status_fault = true),
             FaultCause::ImuStatus,
             FaultCode::ImuE2e,
         ),
         (
-            Health {
-                imu_stuck: true,
-                ..healthy()
-            },
+            with(|h| h.imu_stuck = true),
             FaultCause::ImuStuck,
             FaultCode::ImuTimeout,
         ),
         (
-            Health {
-                wheel_left: Freshness::Stale,
-                ..healthy()
-            },
+            with(|h| h.wheel_left = Freshness::Stale),
             FaultCause::WheelLeftTimeout,
             FaultCode::WheelLTimeout,
         ),
         (
-            Health {
-                wheel_right: Freshness::Stale,
-                ..healthy()
-            },
+            with(|h| h.wheel_right = Freshness::Stale),
             FaultCause::WheelRightTimeout,
             FaultCode::WheelRTimeout,
         ),
         (
-            Health {
-                wheel_left: Freshness::E2eInvalid,
-                ..healthy()
-            },
+            with(|h| h.wheel_left = Freshness::E2eInvalid),
             FaultCause::WheelLeftE2e,
             FaultCode::WheelLE2e,
         ),
         (
-            Health {
-                wheel_right: Freshness::E2eInvalid,
-                ..healthy()
-            },
+            with(|h| h.wheel_right = Freshness::E2eInvalid),
             FaultCause::WheelRightE2e,
             FaultCode::WheelRE2e,
         ),
         (
-            Health {
-                motor_fault_left: true,
-                ..healthy()
-            },
+            with(|h| h.motor_fault_left = true),
             FaultCause::MotorLeft,
             FaultCode::MotorFaultL,
         ),
         (
-            Health {
-                motor_fault_right: true,
-                ..healthy()
-            },
+            with(|h| h.motor_fault_right = true),
             FaultCause::MotorRight,
             FaultCode::MotorFaultR,
         ),
         (
-            Health {
-                bus_off: true,
-                ..healthy()
-            },
+            with(|h| h.bus_off = true),
             FaultCause::BusOff,
             FaultCode::BusOff,
         ),
         (
-            Health {
-                tilt: Some(0.61),
-                ..healthy()
-            },
+            with(|h| h.tilt = Some(0.61)),
             FaultCause::TiltLimit,
             FaultCode::TiltLimit,
         ),
         (
-            Health {
-                overrun_fault: true,
-                ..healthy()
-            },
+            with(|h| h.overrun_fault = true),
             FaultCause::Overrun,
             FaultCode::Overrun,
         ),
-    ];
+    ]
+}
+
+#[test]
+fn each_critical_condition_trips_armed_to_fault_in_the_same_update() {
+    let cases = critical_conditions();
     for (h, cause, code) in cases {
         let mut s = armed();
         let d = s.update(ms(100), &h);
