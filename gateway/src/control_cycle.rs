@@ -26,7 +26,7 @@ use crate::config::GatewayConfig;
 
 mod references;
 
-use crate::inputs::{FrameKind, InputCounters, InputSnapshot, Inputs, MappingError};
+use crate::inputs::{FrameKind, InputCounters, InputSnapshot, Inputs, MappingError, check_mapping};
 use crate::limits::{TorqueLimiter, TorqueLimits};
 use crate::outputs::{EncodeFailed, Outputs};
 use crate::record::CycleRow;
@@ -139,6 +139,9 @@ impl ControlCore {
         ctrl: Box<dyn Controller + Send>,
         opts: CoreOptions,
     ) -> Result<Self, CoreError> {
+        // The mapping against the DBC first (errors name the configuration key); then each
+        // direction resolves its own messages and signals.
+        check_mapping(db, &cfg.dbc.mapping)?;
         let inputs = Inputs::new(db, &cfg.dbc.mapping, cfg.timeouts, opts.wheel_radius)?;
         let outputs = Outputs::new(db, &cfg.dbc.mapping)?;
         let period = cfg.period();

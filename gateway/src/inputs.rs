@@ -357,15 +357,15 @@ pub struct Inputs {
 }
 
 impl Inputs {
-    /// Builds every node driver from the DBC and the mapping. `wheel_radius` turns wheel
-    /// speeds into forward speed.
+    /// Builds the receiving node drivers from the DBC and the mapping (which [`check_mapping`]
+    /// checks first, naming the configuration key of a missing name). `wheel_radius` turns
+    /// wheel speeds into forward speed.
     pub fn new(
         db: &Database,
         names: &SignalMap,
         timeouts: TimeoutsConfig,
         wheel_radius: f64,
     ) -> Result<Self, MappingError> {
-        check_mapping(db, names)?;
         let imu_to = Duration::from_secs_f64(timeouts.imu_ms / 1000.0);
         let wheel_to = Duration::from_secs_f64(timeouts.wheel_ms / 1000.0);
         let pedals_to = Duration::from_secs_f64(timeouts.pedals_ms / 1000.0);
