@@ -1,7 +1,7 @@
 //! The gateway's receiving side, on the node drivers of `wipcar-drivers`
 //! ([`ImuNode`], [`WheelNode`], [`PedalNode`]): they do the DBC-driven decode, the E2E check and
 //! keep each message's latest valid value with its arrival time, configured by the drivers'
-//! [`SignalMap`] (built from the configuration's `[dbc.mapping]`, whose TOML keys stay).
+//! [`SignalMap`] (the configuration's `[dbc.mapping]`).
 //!
 //! What is the gateway's own judgement stays here: at each cycle [`Inputs::snapshot`] turns the
 //! nodes' ages, E2E states and counts into [`Freshness`] per node, the [`Health`] the supervisor
@@ -15,11 +15,12 @@ use wipcar_controller::Measurement;
 use wipcar_dbc::{CanFrame, CanId, Database, E2eConfig, E2eState, MessageCodec};
 use wipcar_drivers::RxFrame;
 use wipcar_drivers::nodes::{
-    AngleUnwrap, Handled, ImuNode, Latest, MessageHealth, MotorState, PedalNode, PedalStatus,
-    SignalMap, WheelNode,
+    AngleUnwrap, FrameCheck, ImuNode, ImuStatus, ImuTilt, ImuYaw, Latest, MessageHealth,
+    MotorState, PedalNode, PedalStatus, Pedals, SignalMap, WheelNode, WheelStatus,
 };
 
-use crate::config::{SignalMapping, TimeoutsConfig};
+use crate::config::TimeoutsConfig;
+use crate::config::mapping;
 use crate::supervisor::{Freshness, Health};
 
 /// A DBC that does not fit the configuration's mapping.
@@ -61,9 +62,6 @@ pub enum MappingError {
         /// What is missing.
         reason: String,
     },
-    /// The mapping cannot be expressed as the node drivers' names.
-    #[error("dbc.mapping: {0}")]
-    Names(String),
     /// A node driver does not fit the DBC (e.g. a value-table label it needs is missing).
     #[error("DBC {dbc}: {source}")]
     Node {
@@ -75,23 +73,28 @@ pub enum MappingError {
 }
 
 /// Checks a DBC against a mapping (every message and signal present, E2E layouts usable).
-pub fn check_mapping(db: &Database, mapping: &SignalMapping) -> Result<(), MappingError> {
-    for (key, message, signals) in mapping.messages() {
-        let codec = lookup(db, key, message)?;
+pub fn check_mapping(db: &Database, names: &SignalMap) -> Result<(), MappingError> {
+    for mapping::MappedMessage {
+        key,
+        message,
+        signals,
+    } in mapping::messages(names)
+    {
+        let codec = lookup(db, key, &message)?;
         for (skey, signal) in signals {
-            if codec.signal_index(signal).is_err() {
+            if codec.signal_index(&signal).is_err() {
                 return Err(MappingError::Signal {
                     dbc: db.origin().to_string(),
                     key: key.to_string(),
                     skey: skey.to_string(),
-                    message: message.to_string(),
-                    signal: signal.to_string(),
+                    message: message.clone(),
+                    signal,
                 });
             }
         }
         wipcar_dbc::E2eLayout::from_codec(codec).map_err(|e| MappingError::E2e {
             dbc: db.origin().to_string(),
-            message: message.to_string(),
+            message: message.clone(),
             reason: e.to_string(),
         })?;
     }
@@ -148,6 +151,15 @@ pub struct PedalValues {
     pub arm: bool,
 }
 
+/// One wheel's readings.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WheelReading {
+    /// Wheel speed, rad/s.
+    pub speed: f64,
+    /// Measured motor torque, N m.
+    pub torque: f64,
+}
+
 /// Everything read at one cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct InputSnapshot {
@@ -159,10 +171,8 @@ pub struct InputSnapshot {
     pub pedals: PedalValues,
     /// Odometry distance from the wheel encoders, m.
     pub distance: f64,
-    /// Wheel speeds [left, right], rad/s.
-    pub wheel_speed: [f64; 2],
-    /// Measured motor torques [left, right], N m.
-    pub wheel_torque: [f64; 2],
+    /// The wheels [left, right].
+    pub wheels: [WheelReading; 2],
     /// Longitudinal acceleration, m/s^2.
     pub long_accel: f64,
     /// Age of the IMU tilt value.
@@ -200,16 +210,28 @@ fn received_at<T>(l: Option<Latest<T>>) -> Option<Duration> {
     l.map(|l| l.received_at)
 }
 
-/// Per received message: the arrival of its last frame (any check result), the node's count of
-/// accepted values at the last look, and whether it was judged stale.
-#[derive(Debug, Clone, Copy, Default)]
-struct Track {
+/// Per received message, the one place its freshness is decided: its timeout (the same one its
+/// node's E2E receiver uses), the arrival of its last frame (any check result), the node's count
+/// of accepted values at the last look, and whether it was judged stale. The node driver
+/// contributes the E2E verdict ([`MessageHealth`]) and the arrival of the latest accepted value.
+#[derive(Debug, Clone, Copy)]
+struct MessageFreshness {
+    timeout: Duration,
     last_any: Option<Duration>,
     updates: u64,
     was_stale: bool,
 }
 
-impl Track {
+impl MessageFreshness {
+    fn new(timeout: Duration) -> Self {
+        MessageFreshness {
+            timeout,
+            last_any: None,
+            updates: 0,
+            was_stale: false,
+        }
+    }
+
     /// Freshness of the message at `now`, from its node's latest value (`last_ok`) and E2E
     /// health; counts a transition to stale once in `timeouts`.
     fn judge(
@@ -217,9 +239,9 @@ impl Track {
         last_ok: Option<Duration>,
         health: &MessageHealth,
         now: Duration,
-        timeout: Duration,
         timeouts: &mut u64,
     ) -> Freshness {
+        let timeout = self.timeout;
         let e2e_errors = health.e2e_errors();
         let f = match last_ok {
             None if self.last_any.is_some() && e2e_errors > 0 => Freshness::E2eInvalid,
@@ -248,6 +270,11 @@ impl Track {
         f
     }
 
+    /// When the message goes stale if no newer frame comes, while it is fresh.
+    fn expiry(&self, f: Freshness, last_ok: Option<Duration>) -> Option<Duration> {
+        expiry_of(f, last_ok, self.timeout)
+    }
+
     /// A frame of this message arrived; true when the node took a new value from it.
     fn seen(&mut self, at: Duration, health: &MessageHealth) -> bool {
         self.last_any = Some(at);
@@ -258,6 +285,55 @@ impl Track {
     }
 }
 
+/// A stuck IMU: this many consecutive accepted tilt frames (0 = off) whose values, with the
+/// latest yaw rate, are bit-identical.
+#[derive(Debug, Clone, Copy)]
+struct StuckImu {
+    limit: u32,
+    last: [u64; 4],
+    repeats: u32,
+}
+
+impl StuckImu {
+    fn new(limit: u32) -> Self {
+        StuckImu {
+            limit,
+            last: [u64::MAX; 4],
+            repeats: 0,
+        }
+    }
+
+    /// An accepted tilt frame's values (as bits).
+    fn see(&mut self, bits: [u64; 4]) {
+        if bits == self.last {
+            self.repeats = self.repeats.saturating_add(1);
+        } else {
+            self.repeats = 0;
+            self.last = bits;
+        }
+    }
+
+    fn stuck(&self) -> bool {
+        self.limit > 0 && self.repeats >= self.limit
+    }
+}
+
+/// Every node's latest accepted values at one instant.
+struct NodeValues {
+    tilt: Option<Latest<ImuTilt>>,
+    yaw: Option<Latest<ImuYaw>>,
+    wheels: [Option<Latest<WheelStatus>>; 2],
+    pedals: Option<Latest<Pedals>>,
+}
+
+/// Every node's freshness at one instant (the IMU: the worse of its two messages).
+#[derive(Debug, Clone, Copy)]
+struct NodeFreshness {
+    imu: Freshness,
+    wheels: [Freshness; 2],
+    pedals: Freshness,
+}
+
 /// The receiving side of the gateway.
 #[derive(Debug)]
 pub struct Inputs {
@@ -266,16 +342,14 @@ pub struct Inputs {
     pedals: PedalNode,
     ids: [CanId; 5],
     trigger_cycle: Option<Duration>,
-    tilt_t: Track,
-    yaw_t: Track,
-    wheel_t: [Track; 2],
-    pedal_t: Track,
+    tilt_fresh: MessageFreshness,
+    yaw_fresh: MessageFreshness,
+    wheel_fresh: [MessageFreshness; 2],
+    pedal_fresh: MessageFreshness,
     wheel_radius: f64,
-    timeouts_cfg: TimeoutsConfig,
     heading: AngleUnwrap,
     wheel_pos: [AngleUnwrap; 2],
-    stuck_last: [u64; 4],
-    stuck_count: u32,
+    stuck: StuckImu,
     frames_rx: u64,
     foreign: u64,
     timeouts: u64,
@@ -283,36 +357,32 @@ pub struct Inputs {
 }
 
 impl Inputs {
-    /// Wheel `side`'s node driver (0 = left, 1 = right): the gateway sends its commands through
-    /// the same driver that reads its status.
-    pub fn wheel_node(&mut self, side: usize) -> &mut WheelNode {
-        &mut self.wheels[side.min(1)]
-    }
-
-    /// Builds every node driver from the DBC and the mapping. `wheel_radius` turns wheel
-    /// speeds into forward speed.
+    /// Builds the receiving node drivers from the DBC and the mapping (which [`check_mapping`]
+    /// checks first, naming the configuration key of a missing name). `wheel_radius` turns
+    /// wheel speeds into forward speed.
     pub fn new(
         db: &Database,
-        mapping: &SignalMapping,
+        names: &SignalMap,
         timeouts: TimeoutsConfig,
         wheel_radius: f64,
     ) -> Result<Self, MappingError> {
-        check_mapping(db, mapping)?;
-        let names: SignalMap = mapping.to_signal_map().map_err(MappingError::Names)?;
-        let e2e = |t_ms: f64| E2eConfig {
-            timeout: Some(Duration::from_secs_f64(t_ms / 1000.0)),
+        let imu_to = Duration::from_secs_f64(timeouts.imu_ms / 1000.0);
+        let wheel_to = Duration::from_secs_f64(timeouts.wheel_ms / 1000.0);
+        let pedals_to = Duration::from_secs_f64(timeouts.pedals_ms / 1000.0);
+        let e2e = |timeout: Duration| E2eConfig {
+            timeout: Some(timeout),
             ..E2eConfig::default()
         };
         let node = |source| MappingError::Node {
             dbc: db.origin().to_string(),
             source,
         };
-        let imu = ImuNode::new(db, &names.imu, e2e(timeouts.imu_ms)).map_err(node)?;
+        let imu = ImuNode::new(db, &names.imu, e2e(imu_to)).map_err(node)?;
         let wheels = [
-            WheelNode::new(db, &names.wheel_left, e2e(timeouts.wheel_ms)).map_err(node)?,
-            WheelNode::new(db, &names.wheel_right, e2e(timeouts.wheel_ms)).map_err(node)?,
+            WheelNode::new(db, &names.wheel_left, e2e(wheel_to)).map_err(node)?,
+            WheelNode::new(db, &names.wheel_right, e2e(wheel_to)).map_err(node)?,
         ];
-        let pedals = PedalNode::new(db, &names.pedals, e2e(timeouts.pedals_ms)).map_err(node)?;
+        let pedals = PedalNode::new(db, &names.pedals, e2e(pedals_to)).map_err(node)?;
         let ids = [
             imu.tilt_codec().id(),
             imu.yaw_codec().id(),
@@ -326,16 +396,14 @@ impl Inputs {
             wheels,
             pedals,
             ids,
-            tilt_t: Track::default(),
-            yaw_t: Track::default(),
-            wheel_t: [Track::default(); 2],
-            pedal_t: Track::default(),
+            tilt_fresh: MessageFreshness::new(imu_to),
+            yaw_fresh: MessageFreshness::new(imu_to),
+            wheel_fresh: [MessageFreshness::new(wheel_to); 2],
+            pedal_fresh: MessageFreshness::new(pedals_to),
             wheel_radius,
-            timeouts_cfg: timeouts,
             heading: AngleUnwrap::new(),
             wheel_pos: [AngleUnwrap::new(); 2],
-            stuck_last: [u64::MAX; 4],
-            stuck_count: 0,
+            stuck: StuckImu::new(timeouts.imu_stuck_frames),
             frames_rx: 0,
             foreign: 0,
             timeouts: 0,
@@ -362,17 +430,17 @@ impl Inputs {
             timestamp: at,
         };
         if id == self.ids[0] || id == self.ids[1] {
-            if self.imu.handle(&rx) == Handled::NotMine {
+            if self.imu.handle(&rx) == FrameCheck::NotMine {
                 self.foreign += 1;
                 return FrameKind::Foreign;
             }
             self.frames_rx += 1;
             if id == self.ids[0] {
-                if self.tilt_t.seen(at, &self.imu.tilt_health()) {
+                if self.tilt_fresh.seen(at, &self.imu.tilt_health()) {
                     self.track_stuck(at);
                     return FrameKind::Trigger;
                 }
-            } else if self.yaw_t.seen(at, &self.imu.yaw_health())
+            } else if self.yaw_fresh.seen(at, &self.imu.yaw_health())
                 && let Some(y) = self.imu.yaw(at)
             {
                 let raw = y.value.heading;
@@ -386,7 +454,7 @@ impl Inputs {
             if id == self.ids[2 + side] {
                 self.frames_rx += 1;
                 self.wheels[side].handle(&rx);
-                if self.wheel_t[side].seen(at, &self.wheels[side].status_health())
+                if self.wheel_fresh[side].seen(at, &self.wheels[side].status_health())
                     && let Some(st) = self.wheels[side].status(at)
                 {
                     self.wheel_pos[side].update(st.value.position, 0.0);
@@ -397,7 +465,7 @@ impl Inputs {
         if id == self.ids[4] {
             self.frames_rx += 1;
             self.pedals.handle(&rx);
-            self.pedal_t.seen(at, &self.pedals.health());
+            self.pedal_fresh.seen(at, &self.pedals.health());
             return FrameKind::Node;
         }
         self.foreign += 1;
@@ -412,90 +480,15 @@ impl Inputs {
         });
         let yr = self.imu.yaw(now).map_or(0.0, |l| l.value.yaw_rate);
         let bits = [t.to_bits(), r.to_bits(), a.to_bits(), yr.to_bits()];
-        if bits == self.stuck_last {
-            self.stuck_count = self.stuck_count.saturating_add(1);
-        } else {
-            self.stuck_count = 0;
-            self.stuck_last = bits;
-        }
+        self.stuck.see(bits);
     }
 
     /// Reads every node at `now`.
     pub fn snapshot(&mut self, now: Duration) -> InputSnapshot {
-        let t = &self.timeouts_cfg;
-        let imu_to = Duration::from_secs_f64(t.imu_ms / 1000.0);
-        let wheel_to = Duration::from_secs_f64(t.wheel_ms / 1000.0);
-        let ped_to = Duration::from_secs_f64(t.pedals_ms / 1000.0);
-        self.imu.poll(now);
-        self.wheels[0].poll(now);
-        self.wheels[1].poll(now);
-        self.pedals.poll(now);
-        let tilt = self.imu.tilt(now);
-        let yaw = self.imu.yaw(now);
-        let ws_l = [self.wheels[0].status(now), self.wheels[1].status(now)];
-        let ped_l = self.pedals.pedals(now);
-        let tilt_ok = received_at(tilt);
-        let tilt_f = self.tilt_t.judge(
-            tilt_ok,
-            &self.imu.tilt_health(),
-            now,
-            imu_to,
-            &mut self.timeouts,
-        );
-        let yaw_ok = received_at(yaw);
-        let yaw_f = self.yaw_t.judge(
-            yaw_ok,
-            &self.imu.yaw_health(),
-            now,
-            imu_to,
-            &mut self.timeouts,
-        );
-        let imu = worse(tilt_f, yaw_f);
-        let mut wheel_f = [Freshness::Missing; 2];
-        let mut wheel_expiry = [None; 2];
-        for side in 0..2 {
-            let ok = received_at(ws_l[side]);
-            let health = self.wheels[side].status_health();
-            wheel_f[side] =
-                self.wheel_t[side].judge(ok, &health, now, wheel_to, &mut self.timeouts);
-            wheel_expiry[side] = expiry_of(wheel_f[side], ok, wheel_to);
-        }
-        let mut ped = self.pedal_t.judge(
-            received_at(ped_l),
-            &self.pedals.health(),
-            now,
-            ped_to,
-            &mut self.timeouts,
-        );
-        // The earliest instant an IMU or wheel message fresh now goes stale, if no frame of it
-        // comes: its timeout is a fault while armed, so the cycle then only turns torque off.
-        // (Not the pedals: their loss while armed only ramps the speed reference to zero, so a
-        // cycle at their timeout would be an extra control step; the next cycle sees it.)
-        self.next_expiry = [
-            expiry_of(tilt_f, tilt_ok, imu_to),
-            expiry_of(yaw_f, yaw_ok, imu_to),
-            wheel_expiry[0],
-            wheel_expiry[1],
-        ]
-        .into_iter()
-        .flatten()
-        .min();
-
-        use wipcar_drivers::nodes::ImuStatus;
-        let imu_status_fault = tilt.is_some()
-            && (tilt.is_some_and(|l| l.value.status == ImuStatus::Fault)
-                || yaw.is_some_and(|l| l.value.status == ImuStatus::Fault));
-        if ped == Freshness::Fresh && ped_l.is_some_and(|l| l.value.status == PedalStatus::Fault) {
-            ped = Freshness::Stale;
-        }
-        let motor_fault = |side: usize| {
-            ws_l[side].is_some_and(|l| {
-                matches!(l.value.state, MotorState::Fault | MotorState::Watchdog)
-                    || l.value.faults.any()
-            })
-        };
-        let pedals = match ped_l {
-            Some(l) if ped == Freshness::Fresh => PedalValues {
+        let v = self.latest(now);
+        let fresh = self.judge(now, &v);
+        let pedals = match v.pedals {
+            Some(l) if fresh.pedals == Freshness::Fresh => PedalValues {
                 accel: l.value.accel,
                 decel: l.value.decel,
                 seat: l.value.seat_pos,
@@ -505,54 +498,131 @@ impl Inputs {
             },
             // Stale pedals keep an e-stop that was pressed (fail safe), nothing else.
             _ => PedalValues {
-                estop: ped_l.is_some_and(|l| l.value.estop),
+                estop: v.pedals.is_some_and(|l| l.value.estop),
                 ..PedalValues::default()
             },
         };
-        let ws = [
-            ws_l[0].map_or(0.0, |l| l.value.speed),
-            ws_l[1].map_or(0.0, |l| l.value.speed),
-        ];
-        let tilt_v = tilt.map(|l| l.value.tilt);
-        let health = Health {
-            imu,
-            imu_status_fault,
-            imu_stuck: t.imu_stuck_frames > 0 && self.stuck_count >= t.imu_stuck_frames,
-            wheel_left: wheel_f[0],
-            wheel_right: wheel_f[1],
-            motor_fault_left: motor_fault(0),
-            motor_fault_right: motor_fault(1),
-            pedals: ped,
-            bus_off: false,
-            tilt: tilt_v,
-            estop_switch: pedals.estop,
-            seat_occupied: pedals.seat_occupied,
-            overrun_fault: false,
+        let wheel = |side: usize| {
+            v.wheels[side].map_or(WheelReading::default(), |l| WheelReading {
+                speed: l.value.speed,
+                torque: l.value.measured_torque,
+            })
         };
+        let wheels = [wheel(0), wheel(1)];
         let r = self.wheel_radius;
         let meas = Measurement {
             heading: self.heading.value().unwrap_or(0.0),
-            heading_rate: yaw.map_or(0.0, |l| l.value.yaw_rate),
-            tilt: tilt_v.unwrap_or(0.0),
-            tilt_rate: tilt.map_or(0.0, |l| l.value.tilt_rate),
-            speed: r * (ws[0] + ws[1]) / 2.0,
+            heading_rate: v.yaw.map_or(0.0, |l| l.value.yaw_rate),
+            tilt: v.tilt.map_or(0.0, |l| l.value.tilt),
+            tilt_rate: v.tilt.map_or(0.0, |l| l.value.tilt_rate),
+            speed: r * (wheels[0].speed + wheels[1].speed) / 2.0,
         };
         let distance = match [self.wheel_pos[0].value(), self.wheel_pos[1].value()] {
             [Some(l), Some(rr)] => r * (l + rr) / 2.0,
             _ => 0.0,
         };
         InputSnapshot {
-            health,
+            health: self.health(&v, fresh, &pedals),
             meas,
             pedals,
             distance,
-            wheel_speed: ws,
-            wheel_torque: [
-                ws_l[0].map_or(0.0, |l| l.value.measured_torque),
-                ws_l[1].map_or(0.0, |l| l.value.measured_torque),
-            ],
-            long_accel: tilt.map_or(0.0, |l| l.value.long_accel),
-            imu_age: tilt.map(|l| l.age),
+            wheels,
+            long_accel: v.tilt.map_or(0.0, |l| l.value.long_accel),
+            imu_age: v.tilt.map(|l| l.age),
+        }
+    }
+
+    /// Every node's latest accepted values at `now`, after applying the E2E timeouts.
+    fn latest(&mut self, now: Duration) -> NodeValues {
+        self.imu.poll(now);
+        self.wheels[0].poll(now);
+        self.wheels[1].poll(now);
+        self.pedals.poll(now);
+        NodeValues {
+            tilt: self.imu.tilt(now),
+            yaw: self.imu.yaw(now),
+            wheels: [self.wheels[0].status(now), self.wheels[1].status(now)],
+            pedals: self.pedals.pedals(now),
+        }
+    }
+
+    /// Every message's freshness at `now` (counting transitions to stale), and the instant the
+    /// first fresh IMU or wheel message expires ([`Inputs::next_expiry`]). Pedals reporting
+    /// FAULT count as stale.
+    fn judge(&mut self, now: Duration, v: &NodeValues) -> NodeFreshness {
+        let tilt_ok = received_at(v.tilt);
+        let tilt_f =
+            self.tilt_fresh
+                .judge(tilt_ok, &self.imu.tilt_health(), now, &mut self.timeouts);
+        let yaw_ok = received_at(v.yaw);
+        let yaw_f = self
+            .yaw_fresh
+            .judge(yaw_ok, &self.imu.yaw_health(), now, &mut self.timeouts);
+        let mut wheel_f = [Freshness::Missing; 2];
+        let mut wheel_expiry = [None; 2];
+        for side in 0..2 {
+            let ok = received_at(v.wheels[side]);
+            let health = self.wheels[side].status_health();
+            wheel_f[side] = self.wheel_fresh[side].judge(ok, &health, now, &mut self.timeouts);
+            wheel_expiry[side] = self.wheel_fresh[side].expiry(wheel_f[side], ok);
+        }
+        let mut pedals = self.pedal_fresh.judge(
+            received_at(v.pedals),
+            &self.pedals.health(),
+            now,
+            &mut self.timeouts,
+        );
+        // The earliest instant an IMU or wheel message fresh now goes stale, if no frame of it
+        // comes: its timeout is a fault while armed, so the cycle then only turns torque off.
+        // (Not the pedals: their loss while armed only ramps the speed reference to zero, so a
+        // cycle at their timeout would be an extra control step; the next cycle sees it.)
+        self.next_expiry = [
+            self.tilt_fresh.expiry(tilt_f, tilt_ok),
+            self.yaw_fresh.expiry(yaw_f, yaw_ok),
+            wheel_expiry[0],
+            wheel_expiry[1],
+        ]
+        .into_iter()
+        .flatten()
+        .min();
+        if pedals == Freshness::Fresh
+            && v.pedals
+                .is_some_and(|l| l.value.status == PedalStatus::Fault)
+        {
+            pedals = Freshness::Stale;
+        }
+        NodeFreshness {
+            imu: worse(tilt_f, yaw_f),
+            wheels: wheel_f,
+            pedals,
+        }
+    }
+
+    /// What the supervisor judges, from the values and their freshness.
+    fn health(&self, v: &NodeValues, fresh: NodeFreshness, pedals: &PedalValues) -> Health {
+        let imu_status_fault = v.tilt.is_some()
+            && (v.tilt.is_some_and(|l| l.value.status == ImuStatus::Fault)
+                || v.yaw.is_some_and(|l| l.value.status == ImuStatus::Fault));
+        let motor_fault = |side: usize| {
+            v.wheels[side].is_some_and(|l| {
+                matches!(l.value.state, MotorState::Fault | MotorState::Watchdog)
+                    || l.value.faults.any()
+            })
+        };
+        Health {
+            imu: fresh.imu,
+            imu_status_fault,
+            imu_stuck: self.stuck.stuck(),
+            wheel_left: fresh.wheels[0],
+            wheel_right: fresh.wheels[1],
+            motor_fault_left: motor_fault(0),
+            motor_fault_right: motor_fault(1),
+            pedals: fresh.pedals,
+            bus_off: false,
+            tilt: v.tilt.map(|l| l.value.tilt),
+            estop_switch: pedals.estop,
+            seat_occupied: pedals.seat_occupied,
+            overrun_fault: false,
         }
     }
 
@@ -586,165 +656,4 @@ impl Inputs {
 }
 
 #[cfg(test)]
-mod tests {
-    #![allow(clippy::unwrap_used)]
-    use super::*;
-    use std::f64::consts::TAU;
-    use wipcar_dbc::E2eSender;
-
-    fn db() -> Database {
-        Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/../dbc/wipcar.dbc")).unwrap()
-    }
-
-    /// Frames of one message with E2E, values set by signal name.
-    struct Tx {
-        codec: MessageCodec,
-        e2e: E2eSender,
-        values: Vec<f64>,
-    }
-
-    impl Tx {
-        fn new(db: &Database, message: &str) -> Tx {
-            let codec = db.message(message).unwrap().clone();
-            Tx {
-                e2e: E2eSender::new(&codec).unwrap(),
-                values: codec.initial_values(),
-                codec,
-            }
-        }
-        fn frame(&mut self, set: &[(&str, f64)]) -> CanFrame {
-            for (name, v) in set {
-                self.values[self.codec.signal_index(name).unwrap()] = *v;
-            }
-            let mut f = self.codec.encode(&self.values).unwrap();
-            self.e2e.protect(&mut f).unwrap();
-            f
-        }
-    }
-
-    fn inputs(db: &Database) -> Inputs {
-        Inputs::new(
-            db,
-            &SignalMapping::default(),
-            TimeoutsConfig::default(),
-            0.2,
-        )
-        .unwrap()
-    }
-
-    #[test]
-    fn heading_and_wheel_encoders_unwrap_across_the_turn() {
-        let db = db();
-        let mut inp = inputs(&db);
-        let mut yaw = Tx::new(&db, "IMU_YAW");
-        let mut wheel = Tx::new(&db, "WHEEL_L_STATUS");
-        let mut wheel_r = Tx::new(&db, "WHEEL_R_STATUS");
-        // From 0.1 rad down across 0: the heading goes negative, not to 6.2 rad.
-        let mut t = Duration::ZERO;
-        for h in [0.1, 0.02, 6.25, 6.2] {
-            t += Duration::from_millis(2);
-            let kind = inp.on_frame(&yaw.frame(&[("HEADING", h)]), t, 0.0);
-            assert_eq!(kind, FrameKind::Node);
-        }
-        let s = inp.snapshot(t);
-        assert!(
-            (s.meas.heading - (6.2 - TAU)).abs() < 1e-3,
-            "{}",
-            s.meas.heading
-        );
-        // The first heading is taken on the turn nearest the reference (here 2 turns up).
-        let mut other = inputs(&db);
-        let mut yaw2 = Tx::new(&db, "IMU_YAW");
-        other.on_frame(&yaw2.frame(&[("HEADING", 6.2)]), t, 2.0 * TAU);
-        let h = other.snapshot(t).meas.heading;
-        assert!((h - (6.2 + TAU)).abs() < 1e-3, "{h}");
-        // Encoders from 6.0 rad forward by 0.5 rad per frame: 2 turns later the distance is
-        // r * 4 pi, not what the wrapped angle says.
-        let mut pos: f64 = 6.0;
-        for _ in 0..=(2.0 * TAU / 0.5) as usize {
-            t += Duration::from_millis(2);
-            // Encoder counts 0..4095 (the DBC's resolution).
-            let p = f64::from((pos % TAU * 4096.0 / TAU).round() as u32 % 4096) * TAU / 4096.0;
-            inp.on_frame(&wheel.frame(&[("WHEEL_POS", p)]), t, 0.0);
-            inp.on_frame(&wheel_r.frame(&[("WHEEL_POS", p)]), t, 0.0);
-            pos += 0.5;
-        }
-        let s = inp.snapshot(t);
-        let turns = (2.0 * TAU / 0.5) as usize as f64 * 0.5;
-        assert!(
-            (s.distance - 0.2 * turns).abs() < 0.2 * 0.01,
-            "{} vs {}",
-            s.distance,
-            0.2 * turns
-        );
-    }
-
-    #[test]
-    fn only_a_good_tilt_frame_triggers_and_bad_crcs_make_the_imu_invalid() {
-        let db = db();
-        let mut inp = inputs(&db);
-        let mut tilt = Tx::new(&db, "IMU_TILT");
-        let mut yaw = Tx::new(&db, "IMU_YAW");
-        let mut t = Duration::ZERO;
-        for i in 0..5 {
-            t += Duration::from_millis(2);
-            inp.on_frame(&yaw.frame(&[("HEADING", 0.0)]), t, 0.0);
-            let f = tilt.frame(&[("TILT", 0.001 * f64::from(i))]);
-            assert_eq!(inp.on_frame(&f, t, 0.0), FrameKind::Trigger);
-            assert_eq!(
-                inp.on_frame(&f, t, 0.0),
-                FrameKind::Node,
-                "a repeat is no trigger"
-            );
-        }
-        let s = inp.snapshot(t);
-        assert_eq!(s.health.imu, Freshness::Fresh);
-        assert!((s.meas.tilt - 0.004).abs() < 1e-9);
-        assert_eq!(s.imu_age, Some(Duration::ZERO));
-        for _ in 0..5 {
-            t += Duration::from_millis(2);
-            let mut f = tilt.frame(&[("TILT", 0.1)]);
-            f.data_mut()[0] ^= 0xFF; // CHECKSUM
-            assert_eq!(inp.on_frame(&f, t, 0.0), FrameKind::Node);
-        }
-        let s = inp.snapshot(t);
-        assert_eq!(s.health.imu, Freshness::E2eInvalid);
-        assert!(
-            (s.meas.tilt - 0.004).abs() < 1e-9,
-            "bad frames change nothing"
-        );
-        let c = inp.counters();
-        assert_eq!(c.e2e_errors, 5);
-        assert_eq!(c.timeouts, 1, "one transition to invalid");
-        // Unrelated ids are counted as foreign.
-        let other = CanFrame::new(CanId::standard(0x600).unwrap(), &[0; 8]).unwrap();
-        assert_eq!(inp.on_frame(&other, t, 0.0), FrameKind::Foreign);
-        assert_eq!(inp.counters().foreign, 1);
-    }
-
-    #[test]
-    fn silent_nodes_go_stale_after_their_timeout() {
-        let db = db();
-        let mut inp = inputs(&db);
-        let mut ped = Tx::new(&db, "PEDALS");
-        let t0 = Duration::from_millis(20);
-        for i in 1..=5 {
-            inp.on_frame(
-                &ped.frame(&[("ACCEL_PEDAL", 0.5), ("SW_ESTOP", 1.0)]),
-                t0 * i,
-                0.0,
-            );
-        }
-        let s = inp.snapshot(t0 * 5);
-        assert_eq!(s.health.pedals, Freshness::Fresh);
-        assert_eq!(s.pedals.accel, 0.5);
-        assert_eq!(s.health.imu, Freshness::Missing);
-        let late = t0 * 5
-            + Duration::from_secs_f64(TimeoutsConfig::default().pedals_ms / 1000.0)
-            + Duration::from_millis(1);
-        let s = inp.snapshot(late);
-        assert_eq!(s.health.pedals, Freshness::Stale);
-        assert_eq!(s.pedals.accel, 0.0, "stale pedals drive nothing");
-        assert!(s.pedals.estop, "a pressed e-stop is kept (fail safe)");
-    }
-}
+mod tests;

@@ -11,33 +11,35 @@
 //! - [`stats`]: latency and jitter histograms;
 //! - [`record`]: run.csv, its row and its one writer;
 //! - [`inputs`] / [`outputs`]: the node frames, by the DBC and the signal mapping;
-//! - [`core`]: the control-loop core (steppable, allocation-free per cycle);
+//! - [`control_cycle`]: the control cycle (steppable, allocation-free per cycle);
 //! - [`controllers`]: the configured control law (the one controller factory);
-//! - [`runtime`]: the control thread; [`live_run`]: it and the threads beside it, live on a bus;
+//! - [`control_thread`]: the control cycle on its own real-time thread; [`live_run`]: it and the
+//!   threads beside it, live on a bus;
 //! - [`watchdog`]: systemd notifications (READY, WATCHDOG);
-//! - [`telemetry`]: the tap beside the loop that feeds [`mavlink`];
-//! - [`realtime`]: optional mlockall / SCHED_FIFO / CPU pinning;
+//! - [`telemetry_tap`]: the tap beside the loop that feeds [`mavlink`];
+//! - [`os_tuning`]: optional mlockall, PM QoS CPU latency, and the control thread's real-time
+//!   set-up (through `wipcar_drivers::rt`);
 //! - [`commands`]: `run` and `check`.
 //!
-//! The lab (`lab`): the demo, lock-step and two-process runs, the bench, the offline study,
+//! The lab (`lab`): the demo, lockstep and two-process runs, the bench, the offline study,
 //! summary.json and the figures.
 
 pub mod commands;
 pub mod config;
+pub mod control_cycle;
+pub mod control_thread;
 pub mod controllers;
-pub mod core;
 pub mod inputs;
 #[cfg(feature = "lab")]
 pub mod lab;
 pub mod limits;
 pub mod live_run;
 pub mod mavlink;
+pub mod os_tuning;
 pub mod outputs;
-pub mod realtime;
 pub mod record;
-pub mod runtime;
 pub mod speed_ref;
 pub mod stats;
 pub mod supervisor;
-pub mod telemetry;
+pub mod telemetry_tap;
 pub mod watchdog;

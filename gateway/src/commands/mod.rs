@@ -21,7 +21,7 @@ fn load_config(path: &Path) -> Result<(GatewayConfig, wipcar_dbc::Database)> {
     let db = wipcar_dbc::Database::from_path(&cfg.dbc.path)
         .map_err(|e| anyhow!("dbc.path {}: {}", cfg.dbc.path.display(), e))?;
     crate::inputs::check_mapping(&db, &cfg.dbc.mapping)?;
-    crate::telemetry::check_key_file(&cfg).map_err(|e| anyhow!("telemetry.key_file: {e}"))?;
+    crate::telemetry_tap::check_key_file(&cfg).map_err(|e| anyhow!("telemetry.key_file: {e}"))?;
     Ok((cfg, db))
 }
 

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use anyhow::Result;
 
-use crate::core::{ControlCore, CoreOptions, HeadingRef, SpeedSource};
+use crate::control_cycle::{ControlCore, CoreOptions, HeadingRef, SpeedSource};
 use crate::live_run::{self, LiveRun, mavlink_start};
 use crate::watchdog::Notifier;
 
@@ -17,8 +17,8 @@ pub fn run(path: &Path) -> Result<()> {
     let tlog = cfg.log.dir.as_ref().map(|d| d.join("telemetry.tlog"));
     let mavlink = mavlink_start::parts_for(&mut cfg, tlog)?;
     cfg.validate(path)?;
-    crate::realtime::lock_memory(&cfg.realtime)?;
-    let _cpu_latency = crate::realtime::hold_cpu_latency(&cfg.realtime)?;
+    crate::os_tuning::lock_memory(&cfg.realtime)?;
+    let _cpu_latency = crate::os_tuning::hold_cpu_latency(&cfg.realtime)?;
     let ctrl = super::build_controller(&cfg)?;
     let opts = CoreOptions {
         speed_source: SpeedSource::Pedals,
@@ -38,7 +38,7 @@ pub fn run(path: &Path) -> Result<()> {
         &cfg.bus.interface,
         live.clock.clone(),
     )?);
-    crate::runtime::set_filters(&*bus, &core)?;
+    crate::control_thread::set_filters(&*bus, &core)?;
     let notifier = Notifier::from_env()?;
     let log_dir = cfg.log.dir.clone();
     let outcome = live_run::run_live(

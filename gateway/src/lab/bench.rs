@@ -178,7 +178,7 @@ fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigu
         .spawn(async move { wipcar_sim_ecu::realtime::run(vehicle, vbus, c2, None, sopts).await });
     let flood_thread = (flood > 0).then(|| spawn_flood(inproc.handle(), flood, stop.clone()));
     let bus = Arc::new(Bus::Inproc(inproc.handle()));
-    crate::runtime::set_filters(&*bus, &core)?;
+    crate::control_thread::set_filters(&*bus, &core)?;
     let cpu0 = thread_cpu_seconds(&["gw-io", "wipcar-control"]);
     let wall0 = std::time::Instant::now();
     let outcome = run_live(
@@ -278,7 +278,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     if o.cpu >= std::thread::available_parallelism().map_or(1, |n| n.get()) {
         bail!("--cpu {}: this machine has no such CPU", o.cpu);
     }
-    let qos = crate::realtime::hold_cpu_latency(&crate::config::RealtimeConfig {
+    let qos = crate::os_tuning::hold_cpu_latency(&crate::config::RealtimeConfig {
         cpu_dma_latency_us: o.cpu_dma_latency_us,
         ..Default::default()
     });

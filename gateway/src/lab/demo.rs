@@ -11,7 +11,7 @@ use wipcar_sim_ecu::scenario::Scenario;
 
 use crate::commands::one_line;
 use crate::config::{ConfigError, GatewayConfig};
-use crate::core::{ControlCore, CoreOptions, HeadingRef, SpeedSource};
+use crate::control_cycle::{ControlCore, CoreOptions, HeadingRef, SpeedSource};
 
 /// The paper's scenario, built in (so `demo` runs from any directory).
 pub const PAPER_SCENARIO: &str = wipcar_sim_ecu::scenario::PAPER_TOML;

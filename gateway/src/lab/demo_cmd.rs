@@ -15,7 +15,7 @@ use super::demo;
 use super::lockstep_demo::{self, LockstepOptions};
 use super::summary::Summary;
 use super::summary::print_summary;
-use crate::core::{ControlCore, CycleReport};
+use crate::control_cycle::{ControlCore, CycleReport};
 
 /// The demo's options.
 #[derive(Debug, clap::Args)]
@@ -183,7 +183,7 @@ fn fast(
     cfg: &crate::config::GatewayConfig,
     opts: &LockstepOptions,
 ) -> Result<(Summary, Vec<PathBuf>)> {
-    let mut tel = crate::telemetry::VirtualTelemetry::new(cfg)?;
+    let mut tel = crate::telemetry_tap::VirtualTelemetry::new(cfg)?;
     let mut hook = |core: &mut ControlCore, r: &CycleReport| tel.cycle(core, r);
     let r = lockstep_demo::run_lockstep(scenario, db, cfg, opts, Some(&mut hook))?;
     let tlog = opts.out.join("telemetry.tlog");

@@ -22,7 +22,7 @@ use super::sim_process::{SimArgs, SimProcess};
 use super::summary::{self, ClockBlock, RunIdentity, Summary};
 use super::truth_merge::{merge_truth, read_truth};
 use crate::config::GatewayConfig;
-use crate::core::ControlCore;
+use crate::control_cycle::ControlCore;
 use crate::live_run::{self, LiveOutcome, LiveRun, LiveStart, mavlink_start};
 use crate::record::RunCsv;
 use crate::supervisor::FaultRecord;
@@ -78,7 +78,7 @@ pub fn run(
     let _ = std::fs::remove_file(sim_dir.join("stdout.txt"));
     let addr: BusAddr = a.bus.parse().map_err(|e| anyhow!("--bus: {e}"))?;
     let (bus, sim) = start_vehicle(a, &addr, scenario, db, cfg, duration, &live)?;
-    crate::runtime::set_filters(&*bus, &core).ok();
+    crate::control_thread::set_filters(&*bus, &core).ok();
     let outcome = live_run::run_live(
         &live.rt,
         core,

@@ -22,7 +22,7 @@ use super::pacer::{MonotonicWall, Pacer};
 use super::summary::{ClockBlock, RunIdentity, Summary, summary, write_summary};
 use crate::commands::one_line;
 use crate::config::GatewayConfig;
-use crate::core::CycleReport;
+use crate::control_cycle::CycleReport;
 use crate::record::{CycleRow, RunCsv};
 
 /// A row with the ground truth filled in.
@@ -67,7 +67,7 @@ pub fn run_lockstep(
     db: &Database,
     cfg: &GatewayConfig,
     opts: &LockstepOptions,
-    mut hook: Option<&mut crate::core::CycleHook<'_>>,
+    mut hook: Option<&mut crate::control_cycle::CycleHook<'_>>,
 ) -> Result<LockstepResult, DemoError> {
     let out_err = |path: &Path| {
         let path = path.to_path_buf();

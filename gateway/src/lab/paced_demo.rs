@@ -20,10 +20,10 @@ use wipcar_sim_ecu::scenario::Scenario;
 use super::lockstep_demo::{self, LockstepOptions};
 use super::summary::Summary;
 use crate::config::GatewayConfig;
-use crate::core::{ControlCore, CycleReport};
+use crate::control_cycle::{ControlCore, CycleReport};
+use crate::control_thread::{ControlEvent, apply_event};
 use crate::live_run::monitor::{self, MonitorOptions, StatusSnapshot};
 use crate::live_run::{self, mavlink_start};
-use crate::runtime::{External, apply_external};
 
 /// Ground-station commands queued between two cycles (as many as the live control thread's).
 const EVENT_QUEUE: usize = 64;
@@ -39,7 +39,7 @@ pub fn run(
     // The bridge's tasks are spawned on the I/O runtime.
     let _runtime = live.rt.enter();
     let tlog = opts.out.join("telemetry.tlog");
-    let (events_tx, events) = mpsc::sync_channel::<External>(EVENT_QUEUE);
+    let (events_tx, events) = mpsc::sync_channel::<ControlEvent>(EVENT_QUEUE);
     let parts = mavlink_start::parts_for(&mut cfg.clone(), Some(tlog.clone()))?;
     let (mut publisher, service) = mavlink_start::start(&live.rt, parts, events_tx)?;
     let cycles = AtomicU64::new(0);
@@ -60,7 +60,7 @@ pub fn run(
                     }
                     let now = Duration::from_secs_f64(r.row.t);
                     while let Ok(ev) = events.try_recv() {
-                        apply_external(core, now, ev);
+                        apply_event(core, now, ev);
                     }
                     cycles.fetch_add(1, Ordering::Relaxed);
                     if let Ok(mut g) = last.try_lock() {

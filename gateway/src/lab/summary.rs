@@ -11,7 +11,7 @@ use wipcar_sim_ecu::scenario::Scenario;
 use super::demo::DemoError;
 use super::metrics::{Metrics, RowMetrics};
 use super::pacer::PaceReport;
-use crate::core::ControlCore;
+use crate::control_cycle::ControlCore;
 use crate::supervisor::{FaultRecord, SupState};
 
 /// summary.json.
@@ -158,7 +158,7 @@ pub fn fault_entries(scenario: Option<&Scenario>, detected: &[FaultRecord]) -> V
                         detected_t: Some(d.t.as_secs_f64()),
                         action: d.action.name().to_string(),
                         detected_as: Some(d.cause.name().to_string()),
-                        fault_code: Some(d.cause.code().dbc_name().to_string()),
+                        fault_code: Some(d.cause.code().label().to_string()),
                     });
                 }
                 None => out.push(FaultEntry {
@@ -180,7 +180,7 @@ pub fn fault_entries(scenario: Option<&Scenario>, detected: &[FaultRecord]) -> V
                 detected_t: Some(d.t.as_secs_f64()),
                 action: d.action.name().to_string(),
                 detected_as: Some(d.cause.name().to_string()),
-                fault_code: Some(d.cause.code().dbc_name().to_string()),
+                fault_code: Some(d.cause.code().label().to_string()),
             });
         }
     }

@@ -7,9 +7,9 @@ use std::sync::mpsc::SyncSender;
 
 use super::LiveRunError;
 use crate::config::GatewayConfig;
+use crate::control_thread::ControlEvent;
 use crate::mavlink::{self as mav, MavlinkService, bridge};
-use crate::runtime::External;
-use crate::telemetry::Publisher;
+use crate::telemetry_tap::Publisher;
 
 /// The MAVLink service's configuration, parameter table, and whether sets are persisted.
 pub type MavlinkParts = (mav::MavlinkConfig, mav::ParamTable, bool);
@@ -20,13 +20,13 @@ pub fn parts_for(
     cfg: &mut GatewayConfig,
     tlog: Option<PathBuf>,
 ) -> Result<Option<MavlinkParts>, crate::mavlink::ParamError> {
-    let mut table = crate::telemetry::param_table(cfg)?;
-    let persist = crate::telemetry::load_params(cfg, &mut table)?;
+    let mut table = crate::telemetry_tap::param_table(cfg)?;
+    let persist = crate::telemetry_tap::load_params(cfg, &mut table)?;
     if cfg.telemetry.mavlink.is_empty() && tlog.is_none() {
         return Ok(None);
     }
     Ok(Some((
-        crate::telemetry::mavlink_config(cfg, tlog),
+        crate::telemetry_tap::mavlink_config(cfg, tlog),
         table,
         persist,
     )))
@@ -36,7 +36,7 @@ pub fn parts_for(
 pub fn start(
     rt: &tokio::runtime::Runtime,
     parts: Option<MavlinkParts>,
-    ext: SyncSender<External>,
+    ext: SyncSender<ControlEvent>,
 ) -> Result<(Option<Publisher>, Option<MavlinkService>), LiveRunError> {
     let Some((mcfg, table, params_persist)) = parts else {
         return Ok((None, None));
@@ -53,9 +53,9 @@ pub fn start(
         cmd_rx,
         move |m| {
             ext.try_send(match m {
-                bridge::ToGateway::Request(r, reply) => External::Request(r, Some(reply)),
-                bridge::ToGateway::Remote(sp) => External::Remote(sp),
-                bridge::ToGateway::LinkLost(l) => External::LinkLost(l),
+                bridge::ToGateway::Request(r, reply) => ControlEvent::Request(r, Some(reply)),
+                bridge::ToGateway::Remote(sp) => ControlEvent::Remote(sp),
+                bridge::ToGateway::LinkLost(l) => ControlEvent::LinkLost(l),
             })
             .is_ok()
         },

@@ -1,5 +1,5 @@
 //! The gateway running live on a bus, on the monotonic clock: the control thread
-//! ([`crate::runtime`]) and what runs beside it: can.log from a second handle on the bus
+//! ([`crate::control_thread`]) and what runs beside it: can.log from a second handle on the bus
 //! ([`can_log`]), run.csv and the kept rows ([`row_writer`]), the MAVLink service
 //! ([`mavlink_start`]), the terminal's status line and the systemd watchdog ([`monitor`]).
 //!
@@ -20,9 +20,9 @@ use std::time::Duration;
 use wipcar_drivers::{Bus, OpenOptions, SharedClock};
 
 use crate::config::{GatewayConfig, RealtimeConfig};
-use crate::core::{ControlCore, CycleReport};
+use crate::control_cycle::{ControlCore, CycleReport};
+use crate::control_thread::{self, ControlEvent, ControlThreadCounters, ControlThreadOptions};
 use crate::record::CycleRow;
-use crate::runtime::{self, ControlThreadOptions, External, RuntimeCounters};
 use crate::supervisor::SupState;
 use crate::watchdog::Notifier;
 
@@ -104,7 +104,7 @@ pub struct LiveOutcome {
     /// The supervisor's last state.
     pub final_state: SupState,
     /// The transport's and the control thread's counters.
-    pub counters: Arc<RuntimeCounters>,
+    pub counters: Arc<ControlThreadCounters>,
     /// Rows the writer thread did not keep up with (dropped, counted).
     pub rows_dropped: u64,
 }
@@ -119,10 +119,10 @@ pub fn run_live(
     stop: Arc<AtomicBool>,
     mut o: LiveRun,
 ) -> Result<LiveOutcome, LiveRunError> {
-    let counters = Arc::new(RuntimeCounters::default());
-    let (etx, erx) = sync_channel::<External>(64);
+    let counters = Arc::new(ControlThreadCounters::default());
+    let (etx, erx) = sync_channel::<ControlEvent>(64);
     let _guard = rt.enter();
-    let state_task = runtime::spawn_state_task(bus.clone(), etx.clone(), stop.clone());
+    let state_task = control_thread::spawn_state_task(bus.clone(), etx.clone(), stop.clone());
     let recorder = match &o.can_log {
         Some(p) => can_log::spawn(rt, p, &bus, o.rec_addr.as_deref(), &clock, stop.clone())?,
         None => None,
@@ -152,7 +152,7 @@ pub fn run_live(
         .duration_ref_s
         .map_or(0, |d| ((d + 2.0) * o.control_rate_hz).ceil() as usize);
     let writer = row_writer::spawn(rows_rx, o.csv.clone(), o.keep_rows, rows_hint)?;
-    let control = runtime::spawn_control_thread(
+    let control = control_thread::spawn_control_thread(
         core,
         bus.clone(),
         clock.clone(),

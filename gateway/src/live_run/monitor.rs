@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use super::LiveRun;
-use crate::core::CycleReport;
+use crate::control_cycle::CycleReport;
 use crate::supervisor::SupState;
 use crate::watchdog::Notifier;
 

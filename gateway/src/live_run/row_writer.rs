@@ -12,7 +12,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use super::LiveRunError;
-use crate::core::CycleReport;
+use crate::control_cycle::CycleReport;
 use crate::record::{CycleRow, RunCsv};
 
 /// Rows the queue holds: 16 s at 500 Hz.

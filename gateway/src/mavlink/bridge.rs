@@ -5,11 +5,11 @@
 //! let (tap, feed) = mavlink::telemetry_channel();
 //! let (cmd_tx, cmd_rx) = mavlink::ground_channel();
 //! let svc = MavlinkService::start(&cfg, table, feed, cmd_tx).await?;
-//! // GroundCommand -> the control thread's External queue:
+//! // GroundCommand -> the control thread's ControlEvent queue:
 //! bridge::spawn(cmd_rx, move |m| etx.try_send(match m {
-//!     ToGateway::Request(r, reply) => External::Request(r, Some(reply)),
-//!     ToGateway::Remote(sp) => External::Remote(sp),
-//!     ToGateway::LinkLost(lost) => External::LinkLost(lost),
+//!     ToGateway::Request(r, reply) => ControlEvent::Request(r, Some(reply)),
+//!     ToGateway::Remote(sp) => ControlEvent::Remote(sp),
+//!     ToGateway::LinkLost(lost) => ControlEvent::LinkLost(lost),
 //! }).is_ok(), bridge::params_at_next_start());
 //! // in on_cycle (control thread): every cycle or every N-th
 //! tap.publish(&snapshots.build(report, core.arm_check().is_ok(), loop_stats));
@@ -20,26 +20,8 @@ use std::time::Duration;
 use tokio::sync::{mpsc, oneshot};
 
 use super::interface::*;
-use crate::core::{CycleReport, RemoteDrive, RemoteHeading};
-use crate::supervisor::{self, Freshness, Refusal, SupState};
-
-impl From<SupState> for SupervisorState {
-    fn from(s: SupState) -> Self {
-        match s {
-            SupState::Init => SupervisorState::Init,
-            SupState::Standby => SupervisorState::Standby,
-            SupState::Armed => SupervisorState::Armed,
-            SupState::Fault => SupervisorState::Fault,
-            SupState::EStop => SupervisorState::EStop,
-        }
-    }
-}
-
-impl From<supervisor::FaultCode> for FaultCode {
-    fn from(f: supervisor::FaultCode) -> Self {
-        FaultCode::from_code(f.code()).unwrap_or(FaultCode::Internal)
-    }
-}
+use crate::control_cycle::{CycleReport, RemoteDrive, RemoteHeading};
+use crate::supervisor::{self, Freshness, Refusal};
 
 impl From<Freshness> for NodeHealth {
     fn from(f: Freshness) -> Self {
@@ -63,7 +45,7 @@ pub fn verdict(result: &Result<SupState, Refusal>) -> Verdict {
     }
 }
 
-/// What the bridge hands to the gateway (the shapes of the control thread's `External`).
+/// What the bridge hands to the gateway (the shapes of the control thread's `ControlEvent`).
 #[derive(Debug)]
 pub enum ToGateway {
     /// A supervisor request and where its answer goes.
@@ -200,8 +182,8 @@ impl SnapshotBuilder {
         };
         TelemetrySnapshot {
             time: Duration::try_from_secs_f64(row.t).unwrap_or_default(),
-            state: report.decision.state.into(),
-            fault: report.decision.fault_code.into(),
+            state: report.decision.state,
+            fault: report.decision.fault_code,
             nodes: NodeSet {
                 imu,
                 wheel_left: wheel(h.wheel_left, h.motor_fault_left),
@@ -240,17 +222,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn states_faults_and_freshness_map() {
-        for (g, m) in [
-            (SupState::Init, SupervisorState::Init),
-            (SupState::Standby, SupervisorState::Standby),
-            (SupState::Armed, SupervisorState::Armed),
-            (SupState::Fault, SupervisorState::Fault),
-            (SupState::EStop, SupervisorState::EStop),
-        ] {
-            assert_eq!(SupervisorState::from(g), m);
-            assert_eq!(g.code(), m.code());
-        }
+    fn freshness_maps_to_node_health() {
         assert!(NodeHealth::from(Freshness::Fresh).healthy());
         assert!(!NodeHealth::from(Freshness::Stale).healthy());
         assert!(!NodeHealth::from(Freshness::E2eInvalid).e2e_ok);

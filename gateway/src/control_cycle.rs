@@ -13,8 +13,8 @@
 //! supervisor decide, step the pedals' speed reference and the outer speed loop, run the
 //! controller (Armed only), apply the torque limits, send both wheel commands (E2E), then
 //! GW_STATE at its own cycle time (and at once on a state change); record latency, jitter and
-//! overruns. The same core runs in real time (a control thread, see [`crate::runtime`]) and in
-//! virtual time in lock step with the simulated vehicle (the lab's lock-step run).
+//! overruns. The same core runs in real time (a control thread, see [`crate::control_thread`])
+//! and on simulated time in lockstep with the simulated vehicle (the lab's lockstep run).
 
 use std::time::Duration;
 
@@ -23,73 +23,20 @@ use wipcar_dbc::{CanFrame, Database};
 use wipcar_drivers::{Clock, MonotonicClock};
 
 use crate::config::GatewayConfig;
-use crate::inputs::{FrameKind, InputCounters, InputSnapshot, Inputs, MappingError};
+
+mod references;
+
+use crate::inputs::{FrameKind, InputCounters, InputSnapshot, Inputs, MappingError, check_mapping};
 use crate::limits::{TorqueLimiter, TorqueLimits};
-use crate::outputs::{EncodeFailed, Outputs, wheel_command};
+use crate::outputs::{EncodeFailed, Outputs};
 use crate::record::CycleRow;
 use crate::speed_ref::{SpeedRef, SpeedRefLimits};
 use crate::stats::CycleTiming;
 use crate::supervisor::{
     Decision, FaultCode, FaultRecord, Refusal, Request, SupState, Supervisor, SupervisorConfig,
 };
-
-/// Where the speed reference comes from.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum SpeedSource {
-    /// The pedals, through the bounded speed reference and the outer speed loop (a vehicle).
-    Pedals,
-    /// A fixed speed through the outer loop (a scenario's `reference.speed`).
-    Fixed(f64),
-    /// No outer loop: the tilt reference is `tilt_ref` (the paper's setting: velocity is
-    /// internal dynamics).
-    Off {
-        /// alpha_d, rad.
-        tilt_ref: f64,
-    },
-}
-
-/// theta_d(t) = offset + rate t + amplitude sin(frequency t) (the scenario's form).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct HeadingRef {
-    /// rad.
-    pub offset: f64,
-    /// rad/s.
-    pub rate: f64,
-    /// rad.
-    pub amplitude: f64,
-    /// rad/s.
-    pub frequency: f64,
-}
-
-impl HeadingRef {
-    /// (theta_d, its rate, its acceleration) at t seconds.
-    pub fn at(&self, t: f64) -> (f64, f64, f64) {
-        let (s, c) = (self.frequency * t).sin_cos();
-        (
-            self.offset + self.rate * t + self.amplitude * s,
-            self.rate + self.amplitude * self.frequency * c,
-            -self.amplitude * self.frequency * self.frequency * s,
-        )
-    }
-}
-
-/// A ground-station setpoint in force (when remote driving is allowed).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RemoteDrive {
-    /// Speed, m/s.
-    pub speed: f64,
-    /// Absolute heading, rad, or a turn rate.
-    pub heading: RemoteHeading,
-}
-
-/// Remote heading command.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum RemoteHeading {
-    /// Hold this heading, rad.
-    Absolute(f64),
-    /// Turn at this rate, rad/s.
-    Rate(f64),
-}
+use references::CycleRefs;
+pub use references::{HeadingRef, RemoteDrive, RemoteHeading, SpeedSource};
 
 /// Everything the core needs besides the DBC and the controller.
 #[derive(Debug, Clone)]
@@ -192,6 +139,9 @@ impl ControlCore {
         ctrl: Box<dyn Controller + Send>,
         opts: CoreOptions,
     ) -> Result<Self, CoreError> {
+        // The mapping against the DBC first (errors name the configuration key); then each
+        // direction resolves its own messages and signals.
+        check_mapping(db, &cfg.dbc.mapping)?;
         let inputs = Inputs::new(db, &cfg.dbc.mapping, cfg.timeouts, opts.wheel_radius)?;
         let outputs = Outputs::new(db, &cfg.dbc.mapping)?;
         let period = cfg.period();
@@ -339,7 +289,61 @@ impl ControlCore {
         let perf_start = self.perf.now();
         let t = now.as_secs_f64();
         let dt = self.period.as_secs_f64();
+        let (snap, decision) = self.read_and_decide(now);
+        let armed = decision.motors_enabled;
+        let refs = self.references(now, &decision, &snap, dt);
+        let (cmd, internals) = self.control(armed, &snap, &refs.reference, dt);
+        let (tx_failed, perf_end) = self.write(now, &decision, cmd, &refs, sink);
 
+        // Timing: queueing delay on the bus clock + compute time on the performance clock.
+        let queued = trigger_at.map_or(Duration::ZERO, |a| now.saturating_sub(a));
+        let compute = perf_end.saturating_sub(perf_start);
+        let latency = queued + compute;
+        let overran = self.timing.record(now, queued, compute);
+        self.timing.record_trigger(trigger_at);
+        // Log lines only now, after the cycle's frames are out.
+        decision.log(now);
+        if overran {
+            self.consecutive_overruns = self.consecutive_overruns.saturating_add(1);
+        } else {
+            self.consecutive_overruns = 0;
+        }
+        self.schedule_next(now, trigger_at);
+
+        let row = CycleRow {
+            t,
+            state: decision.state.name(),
+            ref_heading: refs.reference.heading,
+            ref_tilt: refs.reference.tilt,
+            ref_speed: refs.v_ref,
+            meas_heading: snap.meas.heading,
+            meas_tilt: snap.meas.tilt,
+            meas_heading_rate: snap.meas.heading_rate,
+            meas_tilt_rate: snap.meas.tilt_rate,
+            meas_speed: snap.meas.speed,
+            truth: None,
+            cmd_torque: cmd,
+            weight_norm_heading: internals.weight_norm_heading,
+            weight_norm_tilt: internals.weight_norm_tilt,
+            cycle_latency_us: latency.as_secs_f64() * 1e6,
+        };
+        let report = CycleReport {
+            row,
+            decision,
+            inputs: snap,
+            internals,
+            triggered: trigger_at.is_some(),
+            overran,
+            tx_failed,
+            ref_t: refs.ref_t,
+        };
+        self.last = Some(report);
+        report
+    }
+
+    /// Read: every node's latest values; decide: the arm switch, the demo's auto-arm and the
+    /// supervisor's update (a new arming resets the controller and the speed loops).
+    fn read_and_decide(&mut self, now: Duration) -> (InputSnapshot, Decision) {
         let mut snap = self.inputs.snapshot(now);
         snap.health.bus_off = self.bus_off;
         snap.health.overrun_fault =
@@ -362,78 +366,47 @@ impl ControlCore {
         if let Some(r) = decision.new_fault {
             self.log_fault(r);
         }
-        let armed = decision.motors_enabled;
-        if armed && self.last_state != SupState::Armed {
+        if decision.motors_enabled && self.last_state != SupState::Armed {
             // A fresh start for every arming: no adapted weights or integrators from before.
             self.ctrl.reset();
             self.speed_loop.reset();
             self.speed_ref.reset(0.0);
         }
+        (snap, decision)
+    }
 
-        // References.
-        if armed && self.ref_t0.is_none() {
-            self.ref_t0 = Some(now);
-        }
-        let ref_t = if self.opts.ref_time_from_arming {
-            self.ref_t0
-                .map_or(0.0, |t0| now.saturating_sub(t0).as_secs_f64())
-        } else {
-            t
-        };
-        let (mut h, mut hd, mut hdd) = self.opts.heading_ref.at(ref_t);
-        let mut speed_target = match self.opts.speed_source {
-            SpeedSource::Fixed(v) => Some(v),
-            SpeedSource::Pedals => None,
-            SpeedSource::Off { .. } => None,
-        };
-        if let Some(rd) = self.remote {
-            speed_target = Some(rd.speed);
-            match rd.heading {
-                RemoteHeading::Absolute(a) => {
-                    (h, hd, hdd) = (a, 0.0, 0.0);
-                    self.remote_heading = a;
-                }
-                RemoteHeading::Rate(r) => {
-                    self.remote_heading += r * dt;
-                    (h, hd, hdd) = (self.remote_heading, r, 0.0);
-                }
-            }
-        }
-        let to_zero = decision.speed_to_zero || self.link_lost || !armed;
-        let v_ref = match (self.opts.speed_source, speed_target) {
-            (SpeedSource::Off { .. }, None) => f64::NAN,
-            (_, Some(v)) if !to_zero => self.speed_ref.step_toward(v, dt),
-            _ => self
-                .speed_ref
-                .step(snap.pedals.accel, snap.pedals.decel, to_zero, dt),
-        };
-        let mut reference = Reference {
-            heading: h,
-            heading_rate: hd,
-            heading_accel: hdd,
-            ..Reference::default()
-        };
-        match self.opts.speed_source {
-            SpeedSource::Off { tilt_ref } if speed_target.is_none() => reference.tilt = tilt_ref,
-            _ if armed => {
-                reference = self.speed_loop.step(v_ref, snap.meas.speed, reference, dt);
-            }
-            _ => {}
-        }
-
-        // Control.
-        let (cmd, internals) = if armed {
+    /// The controller's torques through the limiter while armed; zero (and the limiter reset)
+    /// otherwise.
+    fn control(
+        &mut self,
+        armed: bool,
+        snap: &InputSnapshot,
+        reference: &Reference,
+        dt: f64,
+    ) -> ([f64; 2], Internals) {
+        if armed {
             let meas: Measurement = snap.meas;
-            let tq = self.ctrl.step(&meas, &reference, dt);
+            let tq = self.ctrl.step(&meas, reference, dt);
             (
                 self.limiter.apply([tq.left, tq.right], dt),
                 self.ctrl.internals(),
             )
         } else {
             (self.limiter.off(), Internals::default())
-        };
+        }
+    }
 
-        // Outputs: both wheels, then GW_STATE at its cycle (or on a change).
+    /// Write: both wheel commands, then GW_STATE at its cycle time (or at once on a state
+    /// change). Returns the frames that failed and the performance-clock instant after the
+    /// wheel commands (the end of the cycle's latency).
+    fn write(
+        &mut self,
+        now: Duration,
+        decision: &Decision,
+        cmd: [f64; 2],
+        refs: &CycleRefs,
+        sink: &mut dyn FnMut(CanFrame) -> bool,
+    ) -> (u32, Duration) {
         let mut tx_failed = 0u32;
         let mut send = |f: Result<CanFrame, EncodeFailed>,
                         sink: &mut dyn FnMut(CanFrame) -> bool| match f {
@@ -453,7 +426,9 @@ impl ControlCore {
         };
         let mut sent = 0u64;
         for (side, tq) in cmd.iter().enumerate() {
-            let f = wheel_command(self.inputs.wheel_node(side), armed, *tq);
+            let f = self
+                .outputs
+                .wheel_command(side, decision.motors_enabled, *tq);
             sent += u64::from(send(f, sink));
         }
         let perf_end = self.perf.now();
@@ -461,8 +436,16 @@ impl ControlCore {
             now.saturating_sub(last) + Duration::from_micros(100) >= self.outputs.state_cycle()
         }) || decision.state != self.last_state;
         if state_due {
-            let hr = if h.is_finite() { h } else { 0.0 };
-            let vr = if v_ref.is_finite() { v_ref } else { 0.0 };
+            let hr = if refs.heading.is_finite() {
+                refs.heading
+            } else {
+                0.0
+            };
+            let vr = if refs.v_ref.is_finite() {
+                refs.v_ref
+            } else {
+                0.0
+            };
             sent += u64::from(send(
                 self.outputs
                     .state(decision.state, decision.fault_code, vr, hr),
@@ -473,20 +456,12 @@ impl ControlCore {
         self.frames_tx += sent;
         self.tx_errors += u64::from(tx_failed);
         self.last_state = decision.state;
+        (tx_failed, perf_end)
+    }
 
-        // Timing: queueing delay on the bus clock + compute time on the performance clock.
-        let queued = trigger_at.map_or(Duration::ZERO, |a| now.saturating_sub(a));
-        let compute = perf_end.saturating_sub(perf_start);
-        let latency = queued + compute;
-        let overran = self.timing.record(now, queued, compute);
-        self.timing.record_trigger(trigger_at);
-        // Log lines only now, after the cycle's frames are out.
-        decision.log(now);
-        if overran {
-            self.consecutive_overruns = self.consecutive_overruns.saturating_add(1);
-        } else {
-            self.consecutive_overruns = 0;
-        }
+    /// The next fallback deadline: a period and the slack after a triggered cycle; after a
+    /// deadline cycle, the next absolute deadline.
+    fn schedule_next(&mut self, now: Duration, trigger_at: Option<Duration>) {
         self.next_deadline = Some(match trigger_at {
             Some(a) => a + self.period + self.slack,
             None => {
@@ -505,36 +480,6 @@ impl ControlCore {
                 }
             }
         });
-
-        let row = CycleRow {
-            t,
-            state: decision.state.name(),
-            ref_heading: reference.heading,
-            ref_tilt: reference.tilt,
-            ref_speed: v_ref,
-            meas_heading: snap.meas.heading,
-            meas_tilt: snap.meas.tilt,
-            meas_heading_rate: snap.meas.heading_rate,
-            meas_tilt_rate: snap.meas.tilt_rate,
-            meas_speed: snap.meas.speed,
-            truth: None,
-            cmd_torque: cmd,
-            weight_norm_heading: internals.weight_norm_heading,
-            weight_norm_tilt: internals.weight_norm_tilt,
-            cycle_latency_us: latency.as_secs_f64() * 1e6,
-        };
-        let report = CycleReport {
-            row,
-            decision,
-            inputs: snap,
-            internals,
-            triggered: trigger_at.is_some(),
-            overran,
-            tx_failed,
-            ref_t,
-        };
-        self.last = Some(report);
-        report
     }
 
     /// Writes zero torque and disabled motors (and GW_STATE in EStop) now: the shutdown path
@@ -548,7 +493,7 @@ impl ControlCore {
         self.limiter.off();
         let mut ok = 0;
         for side in 0..2 {
-            if let Ok(f) = wheel_command(self.inputs.wheel_node(side), false, 0.0)
+            if let Ok(f) = self.outputs.wheel_command(side, false, 0.0)
                 && sink(f)
             {
                 ok += 1;

@@ -17,9 +17,12 @@ use mavlink::dialects::common::*;
 
 use super::frame::{self, FrameCodec, Signature, SigningKey};
 use super::interface::*;
-use super::params::{ArmedRule, ParamOwner, ParamSpec, ParamTable};
+use super::messages::{self, LinkHealth};
+use super::params::{ArmedRule, ParamSpec, ParamTable};
 use super::streams::{Stream, StreamTable};
-use super::telemetry::{self, LinkHealth};
+
+mod requests;
+mod setpoints;
 
 /// MAV_CMD_COMPONENT_ARM_DISARM param2 value that forces a disarm.
 pub const FORCE_DISARM_MAGIC: f32 = 21196.0;
@@ -210,8 +213,8 @@ impl Core {
     /// STATUSTEXT; a text longer than 50 bytes goes out as several (at most 4), cut at spaces.
     fn text(&mut self, sev: MavSeverity, text: &str, out: &mut Vec<Effect>) {
         tracing::info!(target: "wipcar_gateway::mavlink", severity = ?sev, "{text}");
-        for chunk in telemetry::split_text(text, 4) {
-            self.send(&telemetry::status_text(sev, chunk), out);
+        for chunk in messages::split_text(text, 4) {
+            self.send(&messages::status_text(sev, chunk), out);
         }
     }
 
@@ -296,17 +299,17 @@ impl Core {
         let snap = self.snap;
         match s {
             Stream::Heartbeat => {
-                let m = telemetry::heartbeat(&snap, self.cfg.allow_remote_driving);
+                let m = messages::heartbeat(&snap, self.cfg.allow_remote_driving);
                 self.send(&m, out);
             }
-            Stream::SysStatus => self.send(&telemetry::sys_status(&snap, self.link), out),
-            Stream::SystemTime => self.send(&telemetry::system_time(&snap), out),
-            Stream::Attitude => self.send(&telemetry::attitude(&snap), out),
-            Stream::LocalPositionNed => self.send(&telemetry::local_position(&snap), out),
-            Stream::VfrHud => self.send(&telemetry::vfr_hud(&snap), out),
-            Stream::ActuatorOutputStatus => self.send(&telemetry::actuator_output(&snap), out),
+            Stream::SysStatus => self.send(&messages::sys_status(&snap, self.link), out),
+            Stream::SystemTime => self.send(&messages::system_time(&snap), out),
+            Stream::Attitude => self.send(&messages::attitude(&snap), out),
+            Stream::LocalPositionNed => self.send(&messages::local_position(&snap), out),
+            Stream::VfrHud => self.send(&messages::vfr_hud(&snap), out),
+            Stream::ActuatorOutputStatus => self.send(&messages::actuator_output(&snap), out),
             Stream::NamedValueFloat => {
-                for m in telemetry::named_values(&snap) {
+                for m in messages::named_values(&snap) {
                     self.send(&m, out);
                 }
             }
@@ -316,19 +319,19 @@ impl Core {
     /// A supervisor transition: one STATUSTEXT.
     pub fn on_event(&mut self, ev: &SupervisorEvent, out: &mut Vec<Effect>) {
         let sev = match ev.to {
-            SupervisorState::EStop => MavSeverity::MAV_SEVERITY_EMERGENCY,
-            SupervisorState::Fault => MavSeverity::MAV_SEVERITY_CRITICAL,
+            SupState::EStop => MavSeverity::MAV_SEVERITY_EMERGENCY,
+            SupState::Fault => MavSeverity::MAV_SEVERITY_CRITICAL,
             _ if ev.fault != FaultCode::None => MavSeverity::MAV_SEVERITY_WARNING,
             _ => MavSeverity::MAV_SEVERITY_NOTICE,
         };
         let text = if ev.fault == FaultCode::None {
-            format!("{} -> {}", ev.from.name(), ev.to.name())
+            format!("{} -> {}", ev.from.label(), ev.to.label())
         } else {
             format!(
                 "{} -> {}: fault {}",
-                ev.from.name(),
-                ev.to.name(),
-                ev.fault.name()
+                ev.from.label(),
+                ev.to.label(),
+                ev.fault.label()
             )
         };
         self.text(sev, &text, out);
@@ -416,46 +419,9 @@ impl Core {
                     now,
                 );
             }
-            MavMessage::MANUAL_CONTROL(m) => {
-                if m.target != self.cfg.system_id {
-                    return;
-                }
-                let speed =
-                    f64::from(m.x).clamp(-1000.0, 1000.0) / 1000.0 * self.cfg.remote_max_speed;
-                // r > 0 is yaw right (clockwise): a negative heading rate in our convention.
-                let rate =
-                    -f64::from(m.r).clamp(-1000.0, 1000.0) / 1000.0 * self.cfg.remote_max_yaw_rate;
-                self.setpoint(now, speed, HeadingSetpoint::Rate(rate), authentic, out);
-            }
+            MavMessage::MANUAL_CONTROL(m) => self.manual_control(now, &m, authentic, out),
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) => {
-                if !self.for_us(t.target_system, t.target_component) {
-                    return;
-                }
-                type M = PositionTargetTypemask;
-                let mask = t.type_mask;
-                let body = matches!(
-                    t.coordinate_frame,
-                    MavFrame::MAV_FRAME_BODY_NED
-                        | MavFrame::MAV_FRAME_BODY_OFFSET_NED
-                        | MavFrame::MAV_FRAME_BODY_FRD
-                );
-                let speed = if mask.contains(M::POSITION_TARGET_TYPEMASK_VX_IGNORE) {
-                    0.0
-                } else if body {
-                    f64::from(t.vx)
-                } else {
-                    // Local NED velocity: its component along our current heading.
-                    let yaw = telemetry::ned_yaw(self.snap.heading);
-                    f64::from(t.vx) * yaw.cos() + f64::from(t.vy) * yaw.sin()
-                };
-                let heading = if !mask.contains(M::POSITION_TARGET_TYPEMASK_YAW_IGNORE) {
-                    HeadingSetpoint::Absolute(-f64::from(t.yaw))
-                } else if !mask.contains(M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE) {
-                    HeadingSetpoint::Rate(-f64::from(t.yaw_rate))
-                } else {
-                    HeadingSetpoint::Rate(0.0)
-                };
-                self.setpoint(now, speed, heading, authentic, out);
+                self.position_target(now, &t, authentic, out);
             }
             _ => {}
         }
@@ -487,298 +453,5 @@ impl Core {
         out.push(Effect::Send(
             self.codec.encode_unknown_command_ack(command, result as u8),
         ));
-    }
-
-    fn setpoint(
-        &mut self,
-        now: Duration,
-        speed: f64,
-        heading: HeadingSetpoint,
-        authentic: bool,
-        out: &mut Vec<Effect>,
-    ) {
-        if !authentic {
-            self.stats.rx_unsigned_refused += 1;
-            return;
-        }
-        let finite = match heading {
-            HeadingSetpoint::Absolute(h) | HeadingSetpoint::Rate(h) => h.is_finite(),
-        };
-        if !speed.is_finite() || !finite {
-            self.stats.rx_setpoints_ignored += 1;
-            return; // NaN / infinite setpoints never reach the gateway (not even clamped)
-        }
-        let speed = speed.clamp(-self.cfg.remote_max_speed, self.cfg.remote_max_speed);
-        if !self.cfg.allow_remote_driving {
-            self.stats.rx_setpoints_ignored += 1;
-            let note_due = self
-                .last_ignored_note
-                .is_none_or(|t| now.saturating_sub(t) >= Duration::from_secs(10));
-            if note_due {
-                self.last_ignored_note = Some(now);
-                self.text(
-                    MavSeverity::MAV_SEVERITY_WARNING,
-                    "remote driving disabled in the configuration",
-                    out,
-                );
-            }
-            return;
-        }
-        self.last_setpoint = Some(now);
-        out.push(Effect::Tell(GroundCommand::Setpoint(RemoteSetpoint {
-            speed,
-            heading,
-        })));
-    }
-
-    fn param_set(
-        &mut self,
-        name: &str,
-        value: f32,
-        authentic: bool,
-        sig: Signature,
-        out: &mut Vec<Effect>,
-    ) {
-        let Some(index) = self.params.index_of(name) else {
-            self.stats.params_refused += 1;
-            let t: String = name.chars().take(16).collect();
-            self.text(
-                MavSeverity::MAV_SEVERITY_WARNING,
-                &format!("unknown parameter {t}"),
-                out,
-            );
-            return;
-        };
-        let refuse = |core: &mut Core, why: String, out: &mut Vec<Effect>| {
-            core.stats.params_refused += 1;
-            core.text(MavSeverity::MAV_SEVERITY_WARNING, &why, out);
-            core.param_value(index, out);
-        };
-        if !authentic {
-            self.stats.rx_unsigned_refused += u64::from(sig != Signature::Invalid);
-            let what = if sig == Signature::Invalid {
-                "bad signature"
-            } else {
-                "unsigned"
-            };
-            return refuse(self, format!("PARAM_SET {name} refused: {what}"), out);
-        }
-        let Some(spec) = self.params.get(index).cloned() else {
-            return;
-        };
-        if let Err(why) = spec.check(value) {
-            return refuse(self, why, out);
-        }
-        if spec.rule == ArmedRule::DisarmedOnly && self.snap.state == SupervisorState::Armed {
-            return refuse(self, format!("{name}: change only when disarmed"), out);
-        }
-        match spec.owner {
-            ParamOwner::Mavlink => self.param_applied(index, value, out),
-            ParamOwner::Gateway => {
-                let token = self.token(Pending::Param { index, value });
-                out.push(Effect::Ask {
-                    token,
-                    request: Request::SetParam {
-                        index,
-                        name: spec.name,
-                        value,
-                    },
-                });
-            }
-        }
-    }
-
-    fn param_applied(&mut self, index: usize, value: f32, out: &mut Vec<Effect>) {
-        self.stats.params_set += 1;
-        self.params.set_value(index, value);
-        if let Err(e) = self.params.save() {
-            tracing::error!(error = %e, "parameter file not written");
-            self.text(
-                MavSeverity::MAV_SEVERITY_ERROR,
-                "parameter file not written",
-                out,
-            );
-        }
-        self.param_value(index, out);
-    }
-
-    fn token(&mut self, p: Pending) -> u64 {
-        let t = self.next_token;
-        self.next_token += 1;
-        self.pending.insert(t, p);
-        t
-    }
-
-    fn command(&mut self, cmd: MavCmd, p: [f32; 7], authentic: bool, out: &mut Vec<Effect>) {
-        use MavCmd::*;
-        if !authentic {
-            self.stats.rx_unsigned_refused += 1;
-            self.text(
-                MavSeverity::MAV_SEVERITY_WARNING,
-                "command refused: signing required",
-                out,
-            );
-            return self.ack(cmd, MavResult::MAV_RESULT_DENIED, out);
-        }
-        match cmd {
-            MAV_CMD_COMPONENT_ARM_DISARM => {
-                let request = if p[0] == 1.0 {
-                    Request::Arm
-                } else if p[0] == 0.0 {
-                    Request::Disarm {
-                        force: p[1] == FORCE_DISARM_MAGIC,
-                    }
-                } else {
-                    self.text(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        "arm/disarm: param1 must be 0 or 1",
-                        out,
-                    );
-                    return self.ack(cmd, MavResult::MAV_RESULT_DENIED, out);
-                };
-                let token = self.token(Pending::Command(cmd));
-                out.push(Effect::Ask { token, request });
-            }
-            MAV_CMD_DO_FLIGHTTERMINATION => {
-                if p[0] < 0.5 {
-                    self.text(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        "estop cannot be cleared remotely",
-                        out,
-                    );
-                    return self.ack(cmd, MavResult::MAV_RESULT_DENIED, out);
-                }
-                let token = self.token(Pending::Command(cmd));
-                out.push(Effect::Ask {
-                    token,
-                    request: Request::EmergencyStop,
-                });
-            }
-            MAV_CMD_SET_MESSAGE_INTERVAL => {
-                let id = p[0] as u32;
-                let Some(s) = Stream::from_message_id(id).filter(|_| p[0] >= 0.0) else {
-                    self.text(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        &format!("message {id} is not streamed"),
-                        out,
-                    );
-                    return self.ack(cmd, MavResult::MAV_RESULT_DENIED, out);
-                };
-                let now = Duration::ZERO; // due at once: the next tick sends it at the new rate
-                if p[1] == 0.0 {
-                    self.streams.reset(s, now);
-                } else if p[1] < 0.0 {
-                    if s == Stream::Heartbeat {
-                        self.text(
-                            MavSeverity::MAV_SEVERITY_WARNING,
-                            "HEARTBEAT cannot be disabled",
-                            out,
-                        );
-                        return self.ack(cmd, MavResult::MAV_RESULT_DENIED, out);
-                    }
-                    self.streams.set_interval(s, None, now);
-                } else {
-                    let Ok(iv) = Duration::try_from_secs_f64(f64::from(p[1]) * 1e-6) else {
-                        self.text(
-                            MavSeverity::MAV_SEVERITY_WARNING,
-                            "message interval is not a number",
-                            out,
-                        );
-                        return self.ack(cmd, MavResult::MAV_RESULT_DENIED, out);
-                    };
-                    self.streams.set_interval(s, Some(iv), now);
-                }
-                self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
-            }
-            MAV_CMD_GET_MESSAGE_INTERVAL => {
-                let id = p[0] as u32;
-                let interval_us = match Stream::from_message_id(id) {
-                    Some(s) => self
-                        .streams
-                        .interval(s)
-                        .map_or(-1, |d| d.as_micros() as i32),
-                    None => 0,
-                };
-                self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
-                self.send(
-                    &MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
-                        interval_us,
-                        message_id: id as u16,
-                    }),
-                    out,
-                );
-            }
-            MAV_CMD_REQUEST_MESSAGE => {
-                let id = p[0] as u32;
-                if id == 148 {
-                    self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
-                    self.send(&telemetry::autopilot_version(self.cfg.system_id), out);
-                } else if let Some(s) = Stream::from_message_id(id) {
-                    self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
-                    self.send_stream(s, out);
-                } else {
-                    self.text(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        &format!("message {id} cannot be requested"),
-                        out,
-                    );
-                    self.ack(cmd, MavResult::MAV_RESULT_DENIED, out);
-                }
-            }
-            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
-                self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
-                self.send(&telemetry::autopilot_version(self.cfg.system_id), out);
-            }
-            _ => self.ack(cmd, MavResult::MAV_RESULT_UNSUPPORTED, out),
-        }
-    }
-
-    /// The supervisor's verdict on request `token` (unknown tokens are ignored).
-    pub fn complete(&mut self, token: u64, verdict: &Verdict, out: &mut Vec<Effect>) {
-        let Some(p) = self.pending.remove(&token) else {
-            return;
-        };
-        match p {
-            Pending::Command(cmd) => {
-                let result = match verdict.outcome {
-                    Outcome::Accepted => MavResult::MAV_RESULT_ACCEPTED,
-                    Outcome::TemporarilyRejected => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
-                    Outcome::Denied => MavResult::MAV_RESULT_DENIED,
-                    Outcome::Failed => MavResult::MAV_RESULT_FAILED,
-                };
-                if !verdict.reason.is_empty() {
-                    let sev = if verdict.outcome == Outcome::Accepted {
-                        MavSeverity::MAV_SEVERITY_INFO
-                    } else {
-                        MavSeverity::MAV_SEVERITY_WARNING
-                    };
-                    let what = match cmd {
-                        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => "arm/disarm",
-                        MavCmd::MAV_CMD_DO_FLIGHTTERMINATION => "estop",
-                        _ => "command",
-                    };
-                    self.text(sev, &format!("{what}: {}", verdict.reason), out);
-                }
-                self.ack(cmd, result, out);
-            }
-            Pending::Param { index, value } => {
-                if verdict.outcome == Outcome::Accepted {
-                    self.param_applied(index, value, out);
-                } else {
-                    self.stats.params_refused += 1;
-                    let name = self
-                        .params
-                        .get(index)
-                        .map_or("", |p| p.name.as_str())
-                        .to_string();
-                    self.text(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        &format!("{name}: {}", verdict.reason),
-                        out,
-                    );
-                    self.param_value(index, out);
-                }
-            }
-        }
     }
 }
