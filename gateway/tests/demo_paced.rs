@@ -1,0 +1,96 @@
+//! The default demo: lockstep paced to the wall clock. Stopping the whole process for 500 ms
+//! (SIGSTOP, then SIGCONT) pauses the simulated world: the run ends without a fall or a fault,
+//! summary.json counts the stall, and the bus traffic is bit for bit that of the unpaced run.
+//! These run with the production timeouts (10 ms IMU, 20 ms motor watchdog): the point is that
+//! wall-clock stalls cannot reach them.
+#![allow(clippy::unwrap_used)]
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+
+mod common;
+use common::{dir, exe};
+
+fn demo(out: &std::path::Path, extra: &[&str]) -> Command {
+    let mut c = Command::new(exe());
+    c.args(["demo", "--duration", "4", "--log-level", "error"])
+        .args(["--mavlink", "udpout:127.0.0.1:9"])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    c
+}
+
+fn summary(out: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn a_stopped_process_pauses_the_world() {
+    let d = dir("paced", "sigstop");
+    let paced = d.join("paced");
+    let started = Instant::now();
+    let mut child = demo(&paced, &[]).spawn().unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the 4 s paced run ended early"
+    );
+    let pid = Pid::from_raw(i32::try_from(child.id()).unwrap());
+    kill(pid, Signal::SIGSTOP).unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    kill(pid, Signal::SIGCONT).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let wall = started.elapsed();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = summary(&paced);
+    assert_eq!(s["fell"], false, "{s}");
+    assert_eq!(s["faults"].as_array().unwrap().len(), 0, "{s}");
+    assert_eq!(s["final_state"], "armed", "{s}");
+    let c = &s["clock"];
+    assert_eq!(c["mode"], "lockstep");
+    assert_eq!(c["pace"], 1.0);
+    assert!(c["stalls"].as_u64().unwrap() >= 1, "{c}");
+    let longest = c["longest_stall_ms"].as_f64().unwrap();
+    assert!((450.0..2000.0).contains(&longest), "{c}");
+    // 4 s of simulated time plus the 500 ms pause, at real time.
+    assert!(wall >= Duration::from_millis(4400), "{wall:?}");
+
+    let fast = d.join("fast");
+    let status = demo(&fast, &["--fast"]).status().unwrap();
+    assert!(status.success());
+    let a = std::fs::read(paced.join("can.log")).unwrap();
+    let b = std::fs::read(fast.join("can.log")).unwrap();
+    assert!(a.len() > 10_000, "{} bytes", a.len());
+    assert!(a == b, "paced and unpaced runs differ on the bus");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn a_faster_pace_gives_the_same_frames_in_less_time() {
+    let d = dir("paced", "speed");
+    let started = Instant::now();
+    let status = demo(&d.join("x8"), &["--speed", "8"]).status().unwrap();
+    let wall = started.elapsed();
+    assert!(status.success());
+    // 4 s at 8x: 0.5 s of pacing, plus start-up and the figures.
+    assert!(wall >= Duration::from_millis(500), "{wall:?}");
+    let s = summary(&d.join("x8"));
+    assert_eq!(s["clock"]["pace"], 8.0);
+    assert_eq!(s["bus"]["transport"], "inproc");
+    let status = demo(&d.join("fast"), &["--fast"]).status().unwrap();
+    assert!(status.success());
+    let a = std::fs::read(d.join("x8/can.log")).unwrap();
+    let b = std::fs::read(d.join("fast/can.log")).unwrap();
+    assert!(a == b, "--speed 8 and --fast differ on the bus");
+    std::fs::remove_dir_all(&d).unwrap();
+}
