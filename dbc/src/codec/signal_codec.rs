@@ -1,0 +1,303 @@
+//! The compiled description of one signal: its DBC attributes, and the raw <-> physical
+//! conversions and bit insertion that encoding uses.
+
+use std::sync::Arc;
+
+use super::bit_layout::{BitLayout, RawKind};
+use super::{ByteOrder, Multiplex, ValueKind};
+use crate::error::EncodeError;
+
+/// The compiled description of one signal. Read-only; obtained from
+/// [`MessageCodec::signals`](super::MessageCodec::signals) or
+/// [`MessageCodec::signal`](super::MessageCodec::signal).
+#[derive(Debug, Clone)]
+pub struct SignalCodec {
+    pub(crate) name: Arc<str>,
+    pub(crate) start_bit: u16,
+    pub(crate) len: u8,
+    pub(crate) byte_order: ByteOrder,
+    pub(crate) kind: ValueKind,
+    pub(crate) factor: f64,
+    pub(crate) offset: f64,
+    pub(crate) min: Option<f64>,
+    pub(crate) max: Option<f64>,
+    pub(crate) unit: String,
+    pub(crate) multiplex: Multiplex,
+    pub(crate) values: Vec<(i64, String)>,
+    pub(crate) comment: Option<String>,
+    pub(crate) receivers: Vec<String>,
+    /// Shift of the least significant bit in the 64-bit word of this signal's byte order.
+    pub(crate) shift: u8,
+    /// `len` ones.
+    pub(crate) mask: u64,
+}
+
+impl SignalCodec {
+    /// The signal's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// The DBC start bit (LSB for Intel, MSB in sawtooth numbering for Motorola).
+    pub fn start_bit(&self) -> u16 {
+        self.start_bit
+    }
+    /// Length in bits (1..=64).
+    pub fn bit_len(&self) -> u8 {
+        self.len
+    }
+    /// Byte order.
+    pub fn byte_order(&self) -> ByteOrder {
+        self.byte_order
+    }
+    /// Raw value interpretation.
+    pub fn kind(&self) -> ValueKind {
+        self.kind
+    }
+    /// Scale factor: physical = raw * factor + offset.
+    pub fn factor(&self) -> f64 {
+        self.factor
+    }
+    /// Offset: physical = raw * factor + offset.
+    pub fn offset(&self) -> f64 {
+        self.offset
+    }
+    /// DBC minimum, `None` when the DBC range is `[0|0]` (no limit, as in cantools).
+    pub fn minimum(&self) -> Option<f64> {
+        self.min
+    }
+    /// DBC maximum, `None` when the DBC range is `[0|0]` (no limit, as in cantools).
+    pub fn maximum(&self) -> Option<f64> {
+        self.max
+    }
+    /// Unit string (may be empty).
+    pub fn unit(&self) -> &str {
+        &self.unit
+    }
+    /// Multiplexing role.
+    pub fn multiplex(&self) -> Multiplex {
+        self.multiplex
+    }
+    /// Value table (`VAL_`): raw value and its name, in DBC order.
+    pub fn value_table(&self) -> &[(i64, String)] {
+        &self.values
+    }
+    /// The name of a raw value in the value table.
+    pub fn value_name(&self, raw: i64) -> Option<&str> {
+        self.values
+            .iter()
+            .find(|(v, _)| *v == raw)
+            .map(|(_, n)| n.as_str())
+    }
+    /// The physical value of a value-table entry by name (e.g. `"ARMED"` -> 2.0), to look up
+    /// once at start-up and compare decoded values against.
+    pub fn value_of(&self, name: &str) -> Option<f64> {
+        self.values
+            .iter()
+            .find(|(_, n)| n == name)
+            .map(|(v, _)| *v as f64 * self.factor + self.offset)
+    }
+    /// The DBC comment (`CM_ SG_`).
+    pub fn comment(&self) -> Option<&str> {
+        self.comment.as_deref()
+    }
+    /// Receiving nodes.
+    pub fn receivers(&self) -> &[String] {
+        &self.receivers
+    }
+
+    /// The smallest and largest physical values the signal's bits can carry (before the DBC
+    /// range is applied). For float signals this is the float type's finite range.
+    pub fn representable_range(&self) -> (f64, f64) {
+        let (lo, hi) = match self.kind {
+            ValueKind::Unsigned => (0.0, self.mask as f64),
+            ValueKind::Signed => {
+                let half = (1u128 << (self.len - 1)) as f64;
+                (-half, half - 1.0)
+            }
+            ValueKind::Float32 => (f64::from(f32::MIN), f64::from(f32::MAX)),
+            ValueKind::Float64 => (f64::MIN, f64::MAX),
+        };
+        let a = lo * self.factor + self.offset;
+        let b = hi * self.factor + self.offset;
+        if a <= b { (a, b) } else { (b, a) }
+    }
+
+    /// Integer raw values the bits carry: `lo <= raw < end` (both exact powers of two).
+    fn raw_bounds(&self) -> (f64, f64) {
+        match self.kind {
+            ValueKind::Signed => {
+                let half = (1u128 << (self.len - 1)) as f64;
+                (-half, half)
+            }
+            _ => (0.0, (1u128 << self.len) as f64),
+        }
+    }
+
+    /// The encodable physical value nearest to 0.
+    pub(crate) fn nearest_to_zero(&self) -> f64 {
+        let lo = self.min.unwrap_or(f64::NEG_INFINITY);
+        let hi = self.max.unwrap_or(f64::INFINITY);
+        match self.kind {
+            ValueKind::Float32 | ValueKind::Float64 => 0.0f64.clamp(lo, hi),
+            ValueKind::Unsigned | ValueKind::Signed => {
+                // Raw interval allowed by the bits and the DBC range (with cantools' tolerance).
+                let (mut rlo, end) = self.raw_bounds();
+                // The largest integer below `end` that f64 holds (end - 1 unless 64 bits).
+                let mut rhi = (end - 1.0).min(end.next_down());
+                let tol = 1e-6;
+                let a = (lo - self.offset) / self.factor;
+                let b = (hi - self.offset) / self.factor;
+                let (a, b) = if a <= b { (a, b) } else { (b, a) };
+                rlo = rlo.max((a - tol).ceil());
+                rhi = rhi.min((b + tol).floor());
+                if rlo > rhi {
+                    // The DBC range and the bits have nothing in common: nothing encodes;
+                    // give the DBC's bound so that `encode` names the problem.
+                    return if lo.is_finite() { lo } else { self.offset };
+                }
+                let raw = (-self.offset / self.factor)
+                    .round_ties_even()
+                    .max(rlo)
+                    .min(rhi);
+                raw * self.factor + self.offset
+            }
+        }
+    }
+
+    /// The packed layout the decode loop uses.
+    pub(crate) fn layout(&self) -> BitLayout {
+        BitLayout {
+            mask: self.mask,
+            factor: self.factor,
+            offset: self.offset,
+            shift: self.shift,
+            len: self.len,
+            order: self.byte_order,
+            kind: match self.kind {
+                ValueKind::Unsigned if self.len < 64 => RawKind::Unsigned63,
+                ValueKind::Unsigned => RawKind::Unsigned64,
+                ValueKind::Signed => RawKind::Signed,
+                ValueKind::Float32 => RawKind::Float32,
+                ValueKind::Float64 => RawKind::Float64,
+            },
+            mux: self.multiplex,
+        }
+    }
+
+    /// Extracts the raw bits from the two words of [`super::words`].
+    #[inline]
+    pub(crate) fn extract(&self, le: u64, be: u64) -> u64 {
+        self.layout().extract(le, be)
+    }
+
+    /// Writes raw bits into the frame bytes.
+    #[inline]
+    pub(crate) fn insert(&self, data: &mut [u8; 8], raw: u64) {
+        let m = self.mask << self.shift;
+        let v = (raw & self.mask) << self.shift;
+        match self.byte_order {
+            ByteOrder::Intel => {
+                let w = u64::from_le_bytes(*data);
+                *data = ((w & !m) | v).to_le_bytes();
+            }
+            ByteOrder::Motorola => {
+                let w = u64::from_be_bytes(*data);
+                *data = ((w & !m) | v).to_be_bytes();
+            }
+        }
+    }
+
+    /// Bits this signal occupies, as a mask over the little-endian word (bit i = byte i/8,
+    /// bit i%8), whatever its byte order.
+    pub(crate) fn le_bit_mask(&self) -> u64 {
+        let m = self.mask << self.shift;
+        match self.byte_order {
+            ByteOrder::Intel => m,
+            ByteOrder::Motorola => m.swap_bytes(),
+        }
+    }
+
+    /// Raw bits -> physical value.
+    #[inline]
+    pub(crate) fn to_physical(&self, raw: u64) -> f64 {
+        self.layout().physical(raw)
+    }
+
+    /// The integer raw value as i64 (for value tables and multiplexor values).
+    #[inline]
+    pub(crate) fn raw_as_i64(&self, raw: u64) -> i64 {
+        self.layout().raw_as_i64(raw)
+    }
+
+    /// Physical value -> raw bits, with the DBC range and the bit-width checks.
+    pub(crate) fn to_raw(&self, message: &Arc<str>, value: f64) -> Result<u64, EncodeError> {
+        if !value.is_finite() {
+            return Err(EncodeError::NotFinite {
+                message: message.clone(),
+                signal: self.name.clone(),
+                value,
+            });
+        }
+        let scaled = (value - self.offset) / self.factor;
+        let out_of_range = |min: f64, max: f64| EncodeError::OutOfRange {
+            message: message.clone(),
+            signal: self.name.clone(),
+            value,
+            min,
+            max,
+        };
+        let raw = match self.kind {
+            ValueKind::Unsigned | ValueKind::Signed => {
+                let r = scaled.round_ties_even();
+                let (lo, end) = self.raw_bounds();
+                let fits = r >= lo && r < end;
+                let raw = match self.kind {
+                    ValueKind::Signed => (r as i64) as u64 & self.mask,
+                    _ => r as u64,
+                };
+                // A value-table entry is accepted even outside the DBC range (as cantools does).
+                let in_table = fits && self.values.iter().any(|(v, _)| *v == self.raw_as_i64(raw));
+                if !in_table {
+                    self.check_dbc_range(value, &out_of_range)?;
+                }
+                if !fits {
+                    let (a, b) = self.representable_range();
+                    return Err(out_of_range(a, b));
+                }
+                raw
+            }
+            ValueKind::Float32 => {
+                self.check_dbc_range(value, &out_of_range)?;
+                if scaled.abs() > f64::from(f32::MAX) {
+                    let (a, b) = self.representable_range();
+                    return Err(out_of_range(a, b));
+                }
+                u64::from((scaled as f32).to_bits())
+            }
+            ValueKind::Float64 => {
+                self.check_dbc_range(value, &out_of_range)?;
+                if !scaled.is_finite() {
+                    let (a, b) = self.representable_range();
+                    return Err(out_of_range(a, b));
+                }
+                scaled.to_bits()
+            }
+        };
+        Ok(raw)
+    }
+
+    /// The DBC range check, with cantools' tolerance of one millionth of the factor.
+    fn check_dbc_range(
+        &self,
+        value: f64,
+        err: &impl Fn(f64, f64) -> EncodeError,
+    ) -> Result<(), EncodeError> {
+        let tol = self.factor.abs() * 1e-6;
+        let min = self.min.unwrap_or(f64::NEG_INFINITY);
+        let max = self.max.unwrap_or(f64::INFINITY);
+        if value < min - tol || value > max + tol {
+            return Err(err(min, max));
+        }
+        Ok(())
+    }
+}
