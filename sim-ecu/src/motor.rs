@@ -18,44 +18,7 @@
 
 use crate::scenario::{MotorConfig, MotorFaultBit};
 
-/// MOTOR_STATE as the DBC's value table has it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MotorState {
-    /// 0 OFF (not used by the emulation: its motors are always powered).
-    Off,
-    /// 1 READY: powered, torque off, waiting for TORQUE commands.
-    Ready,
-    /// 2 ENABLED: applying the commanded torque.
-    Enabled,
-    /// 3 FAULT: a fault bit is (or was) set; torque off until a DISABLED command.
-    Fault,
-    /// 4 WATCHDOG: commands stopped; torque off until a DISABLED command.
-    Watchdog,
-}
-
-impl MotorState {
-    /// The raw value of MOTOR_STATE (the DBC value table's numbering).
-    pub fn raw(self) -> f64 {
-        match self {
-            MotorState::Off => 0.0,
-            MotorState::Ready => 1.0,
-            MotorState::Enabled => 2.0,
-            MotorState::Fault => 3.0,
-            MotorState::Watchdog => 4.0,
-        }
-    }
-
-    /// Lower-case name for logs and CSV.
-    pub fn name(self) -> &'static str {
-        match self {
-            MotorState::Off => "off",
-            MotorState::Ready => "ready",
-            MotorState::Enabled => "enabled",
-            MotorState::Fault => "fault",
-            MotorState::Watchdog => "watchdog",
-        }
-    }
-}
+pub use wipcar_dbc::vocab::MotorState;
 
 /// The fault bits of the status frame.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

@@ -62,37 +62,23 @@
 //! step). When |tilt| reaches pi/2 the body lies on the ground: the vehicle is marked fallen and
 //! its state frozen.
 
+mod frame_faults;
+mod measure;
+mod messages;
+
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
-use wipcar_dbc::{
-    CanFrame, Database, E2eCheck, E2eConfig, E2eReceiver, E2eSender, LookupError, MessageCodec,
-};
+use wipcar_dbc::vocab::{MotorState, message, signal};
+use wipcar_dbc::{CanFrame, Database, E2eCheck, E2eConfig, LookupError};
 
 use crate::dynamics::{self, State, VehicleParams, WheelTorques};
-use crate::motor::{MotorCommand, MotorState, WheelMotor};
-use crate::scenario::{Fault, FaultKind, Node, PedalPoint, Scenario};
-
-/// DBC message names the emulated nodes send and receive (fixed by the team's design).
-pub mod names {
-    /// IMU -> gateway, tilt.
-    pub const IMU_TILT: &str = "IMU_TILT";
-    /// IMU -> gateway, heading.
-    pub const IMU_YAW: &str = "IMU_YAW";
-    /// Left motor -> gateway.
-    pub const WHEEL_L_STATUS: &str = "WHEEL_L_STATUS";
-    /// Right motor -> gateway.
-    pub const WHEEL_R_STATUS: &str = "WHEEL_R_STATUS";
-    /// Pedal node -> gateway.
-    pub const PEDALS: &str = "PEDALS";
-    /// Gateway -> left motor.
-    pub const WHEEL_L_CMD: &str = "WHEEL_L_CMD";
-    /// Gateway -> right motor.
-    pub const WHEEL_R_CMD: &str = "WHEEL_R_CMD";
-}
+use crate::motor::{MotorCommand, WheelMotor};
+use crate::scenario::{FaultKind, Node, PedalPoint, Scenario};
+use frame_faults::ScheduledFault;
+use messages::{RxCommand, TxMessage, idx, value_of};
 
 /// The emulated vehicle could not be built or stepped.
 #[derive(Debug, thiserror::Error)]
@@ -207,80 +193,6 @@ pub struct VehicleStats {
 
 const SIDES: [Node; 2] = [Node::WheelLeft, Node::WheelRight];
 
-/// What a sent message carries, with its signal indices (looked up once).
-#[derive(Debug, Clone, Copy)]
-enum Payload {
-    ImuTilt {
-        status: usize,
-        tilt: usize,
-        tilt_rate: usize,
-        long_accel: usize,
-    },
-    ImuYaw {
-        status: usize,
-        heading: usize,
-        yaw_rate: usize,
-    },
-    Wheel {
-        side: usize,
-        state: usize,
-        speed: usize,
-        pos: usize,
-        torque: usize,
-        temperature: usize,
-        faults: [usize; 4],
-    },
-    Pedals {
-        status: usize,
-        accel: usize,
-        decel: usize,
-        seat: usize,
-        occupied: usize,
-        estop: usize,
-        arm: usize,
-    },
-}
-
-#[derive(Debug)]
-struct TxMessage {
-    codec: MessageCodec,
-    sender: E2eSender,
-    node: Node,
-    payload: Payload,
-    values: Vec<f64>,
-    frozen: Option<Vec<f64>>,
-    lo: Vec<f64>,
-    hi: Vec<f64>,
-    period_ns: u64,
-    next_ns: u64,
-    last_release_ns: u64,
-}
-
-#[derive(Debug)]
-struct RxCommand {
-    codec: MessageCodec,
-    receiver: E2eReceiver,
-    mode: usize,
-    torque: usize,
-    torque_value: f64,
-    values: Vec<f64>,
-}
-
-#[derive(Debug, Clone, Copy)]
-struct ScheduledFault {
-    fault: Fault,
-    start_ns: u64,
-    end_ns: u64,
-    hit: bool,
-}
-
-impl ScheduledFault {
-    /// Whether the fault applies to a frame (or plant step) at `t_ns`.
-    fn applies(&self, t_ns: u64) -> bool {
-        t_ns >= self.start_ns && (t_ns < self.end_ns || (self.fault.duration == 0.0 && !self.hit))
-    }
-}
-
 /// The emulated WIP-car. See the module documentation.
 #[derive(Debug)]
 pub struct Vehicle {
@@ -304,7 +216,8 @@ pub struct Vehicle {
     seq: u64,
     faults: Vec<ScheduledFault>,
     rng: ChaCha8Rng,
-    motor_state_value: [f64; 5],
+    /// The DBC code of each [`MotorState`], in `MotorState::ALL` order.
+    motor_state_value: [f64; MotorState::ALL.len()],
     stats: VehicleStats,
 }
 
@@ -314,24 +227,6 @@ fn secs_to_ns(s: f64) -> u64 {
 
 fn ns_to_secs(ns: u64) -> f64 {
     ns as f64 / 1e9
-}
-
-fn idx(codec: &MessageCodec, name: &str) -> Result<usize, VehicleError> {
-    Ok(codec.signal_index(name)?)
-}
-
-fn value_of(codec: &MessageCodec, signal: usize, entry: &str) -> Result<f64, VehicleError> {
-    codec
-        .signal(signal)
-        .and_then(|s| s.value_of(entry))
-        .ok_or_else(|| VehicleError::MissingValue {
-            message: codec.name().to_string(),
-            signal: codec
-                .signal(signal)
-                .map(|s| s.name().to_string())
-                .unwrap_or_default(),
-            entry: entry.to_string(),
-        })
 }
 
 impl Vehicle {
@@ -350,28 +245,25 @@ impl Vehicle {
         let step_ns = scenario.sim.plant_step_ns();
         let mut tx = Vec::new();
         for (name, node) in [
-            (names::WHEEL_L_STATUS, Node::WheelLeft),
-            (names::WHEEL_R_STATUS, Node::WheelRight),
-            (names::PEDALS, Node::Pedals),
-            (names::IMU_YAW, Node::Imu),
-            (names::IMU_TILT, Node::Imu),
+            (message::WHEEL_L_STATUS, Node::WheelLeft),
+            (message::WHEEL_R_STATUS, Node::WheelRight),
+            (message::PEDALS, Node::Pedals),
+            (message::IMU_YAW, Node::Imu),
+            (message::IMU_TILT, Node::Imu),
         ] {
-            tx.push(Self::tx_message(db, name, node, step_ns)?);
+            tx.push(TxMessage::new(db, name, node, step_ns)?);
         }
         let e2e = options.e2e.unwrap_or_default();
         let rx = [
-            Self::rx_command(db, names::WHEEL_L_CMD, e2e)?,
-            Self::rx_command(db, names::WHEEL_R_CMD, e2e)?,
+            RxCommand::new(db, message::WHEEL_L_CMD, e2e)?,
+            RxCommand::new(db, message::WHEEL_R_CMD, e2e)?,
         ];
-        let status = db.message(names::WHEEL_L_STATUS)?;
-        let st = idx(status, "MOTOR_STATE")?;
-        let motor_state_value = [
-            value_of(status, st, "OFF")?,
-            value_of(status, st, "READY")?,
-            value_of(status, st, "ENABLED")?,
-            value_of(status, st, "FAULT")?,
-            value_of(status, st, "WATCHDOG")?,
-        ];
+        let status = db.message(message::WHEEL_L_STATUS)?;
+        let st = idx(status, signal::MOTOR_STATE)?;
+        let mut motor_state_value = [0.0; MotorState::ALL.len()];
+        for (v, state) in motor_state_value.iter_mut().zip(MotorState::ALL) {
+            *v = value_of(status, st, state.label())?;
+        }
         let p = scenario.vehicle;
         let s0 = scenario.initial;
         let (d, r) = (p.track_width, p.wheel_radius);
@@ -414,114 +306,6 @@ impl Vehicle {
             rng: ChaCha8Rng::seed_from_u64(options.seed.unwrap_or(scenario.seed)),
             motor_state_value,
             stats: VehicleStats::default(),
-        })
-    }
-
-    fn tx_message(
-        db: &Database,
-        name: &str,
-        node: Node,
-        step_ns: u64,
-    ) -> Result<TxMessage, VehicleError> {
-        let codec = db.message(name)?.clone();
-        let sender = E2eSender::new(&codec)?;
-        let cycle = codec.cycle_time();
-        let period_ns = cycle.map(|c| c.as_nanos() as u64).unwrap_or(0);
-        if period_ns == 0 || period_ns % step_ns != 0 {
-            return Err(VehicleError::CycleTime {
-                message: name.to_string(),
-                cycle,
-                step_us: step_ns / 1000,
-            });
-        }
-        let c = &codec;
-        let payload = match name {
-            names::IMU_TILT => Payload::ImuTilt {
-                status: idx(c, "IMU_STATUS")?,
-                tilt: idx(c, "TILT")?,
-                tilt_rate: idx(c, "TILT_RATE")?,
-                long_accel: idx(c, "LONG_ACCEL")?,
-            },
-            names::IMU_YAW => Payload::ImuYaw {
-                status: idx(c, "IMU_STATUS")?,
-                heading: idx(c, "HEADING")?,
-                yaw_rate: idx(c, "YAW_RATE")?,
-            },
-            names::PEDALS => Payload::Pedals {
-                status: idx(c, "PEDAL_STATUS")?,
-                accel: idx(c, "ACCEL_PEDAL")?,
-                decel: idx(c, "DECEL_PEDAL")?,
-                seat: idx(c, "SEAT_POS")?,
-                occupied: idx(c, "SW_SEAT_OCCUPIED")?,
-                estop: idx(c, "SW_ESTOP")?,
-                arm: idx(c, "SW_ARM")?,
-            },
-            _ => Payload::Wheel {
-                side: usize::from(node == Node::WheelRight),
-                state: idx(c, "MOTOR_STATE")?,
-                speed: idx(c, "WHEEL_SPEED")?,
-                pos: idx(c, "WHEEL_POS")?,
-                torque: idx(c, "MEAS_TORQUE")?,
-                temperature: idx(c, "TEMPERATURE")?,
-                faults: [
-                    idx(c, "FAULT_OVERCURRENT")?,
-                    idx(c, "FAULT_OVERTEMP")?,
-                    idx(c, "FAULT_ENCODER")?,
-                    idx(c, "FAULT_WATCHDOG")?,
-                ],
-            },
-        };
-        let mut values = codec.initial_values();
-        // Status enums start at their OK entry.
-        let ok_entry = match payload {
-            Payload::ImuTilt { status, .. } | Payload::ImuYaw { status, .. } => {
-                Some((status, "OK"))
-            }
-            Payload::Pedals { status, .. } => Some((status, "OK")),
-            Payload::Wheel { .. } => None,
-        };
-        if let Some((i, entry)) = ok_entry {
-            values[i] = value_of(c, i, entry)?;
-        }
-        let (lo, hi): (Vec<f64>, Vec<f64>) = codec
-            .signals()
-            .iter()
-            .map(|s| {
-                let (rlo, rhi) = s.representable_range();
-                let lo = s.minimum().unwrap_or(f64::NEG_INFINITY).max(rlo);
-                let hi = s.maximum().unwrap_or(f64::INFINITY).min(rhi);
-                (lo, hi)
-            })
-            .unzip();
-        Ok(TxMessage {
-            codec,
-            sender,
-            node,
-            payload,
-            values,
-            frozen: None,
-            lo,
-            hi,
-            period_ns,
-            next_ns: 0,
-            last_release_ns: 0,
-        })
-    }
-
-    fn rx_command(db: &Database, name: &str, e2e: E2eConfig) -> Result<RxCommand, VehicleError> {
-        let codec = db.message(name)?.clone();
-        let receiver = E2eReceiver::new(&codec, e2e)?;
-        let mode = idx(&codec, "MODE")?;
-        let torque = idx(&codec, "TORQUE_REQ")?;
-        let torque_value = value_of(&codec, mode, "TORQUE")?;
-        let values = vec![0.0; codec.signal_count()];
-        Ok(RxCommand {
-            codec,
-            receiver,
-            mode,
-            torque,
-            torque_value,
-            values,
         })
     }
 
@@ -740,197 +524,5 @@ impl Vehicle {
             }
         }
         self.plant_ns += self.step_ns;
-    }
-
-    fn noisy(&mut self, x: f64, floor: f64) -> f64 {
-        let n: f64 = self.rng.sample(StandardNormal);
-        x + self.scenario.noise.std_dev(x, floor) * n
-    }
-
-    /// Fills message `i`'s values from the plant at `slot` (noise drawn in a fixed order).
-    fn measure(&mut self, i: usize, slot: u64) {
-        let s = self.state;
-        let z = self.scenario.noise;
-        let payload = self.tx[i].payload;
-        match payload {
-            Payload::ImuTilt {
-                tilt,
-                tilt_rate,
-                long_accel,
-                ..
-            } => {
-                let accel = if self.fallen {
-                    0.0
-                } else {
-                    dynamics::derivatives(&self.params, &s, self.applied, self.disturbance).accel
-                };
-                let a = self.noisy(s.tilt, z.tilt_std);
-                let b = self.noisy(s.tilt_rate, z.tilt_rate_std);
-                let c = self.noisy(accel, 0.0);
-                let v = &mut self.tx[i].values;
-                v[tilt] = a;
-                v[tilt_rate] = b;
-                v[long_accel] = c;
-            }
-            Payload::ImuYaw {
-                heading, yaw_rate, ..
-            } => {
-                let a = self.noisy(s.heading, z.heading_std);
-                let b = self.noisy(s.heading_rate, z.yaw_rate_std);
-                let v = &mut self.tx[i].values;
-                v[heading] = a.rem_euclid(std::f64::consts::TAU);
-                v[yaw_rate] = b;
-            }
-            Payload::Wheel {
-                side,
-                state,
-                speed,
-                pos,
-                torque,
-                temperature,
-                faults,
-            } => {
-                let (wl, wr) = self.params.wheel_speeds(&s);
-                let w = if side == 0 { wl } else { wr };
-                let w = self.noisy(w, z.wheel_speed_std);
-                let (d, r) = (self.params.track_width, self.params.wheel_radius);
-                let sign = if side == 0 { -0.5 } else { 0.5 };
-                let angle = (s.distance + sign * d * s.heading) / r - self.encoder_offset[side];
-                let step = self.tx[i]
-                    .codec
-                    .signal(pos)
-                    .map(|sig| sig.factor())
-                    .unwrap_or(1.0);
-                let counts_per_rev = (std::f64::consts::TAU / step).round();
-                let counts = (angle.rem_euclid(std::f64::consts::TAU) / step)
-                    .floor()
-                    .rem_euclid(counts_per_rev);
-                let m = &self.motors[side];
-                let state_value = self.motor_state_value[match m.state() {
-                    MotorState::Off => 0,
-                    MotorState::Ready => 1,
-                    MotorState::Enabled => 2,
-                    MotorState::Fault => 3,
-                    MotorState::Watchdog => 4,
-                }];
-                let bits = m.faults();
-                let (applied, temp) = (m.applied(), m.temperature());
-                let v = &mut self.tx[i].values;
-                v[state] = state_value;
-                v[speed] = w;
-                v[pos] = counts * step;
-                v[torque] = applied;
-                v[temperature] = temp;
-                for (k, on) in faults.iter().zip([
-                    bits.overcurrent,
-                    bits.overtemp,
-                    bits.encoder,
-                    bits.watchdog,
-                ]) {
-                    v[*k] = f64::from(u8::from(on));
-                }
-            }
-            Payload::Pedals {
-                accel,
-                decel,
-                seat,
-                occupied,
-                estop,
-                arm,
-                ..
-            } => {
-                let p = self.scenario.pedals_at(ns_to_secs(self.scenario_ns(slot)));
-                let v = &mut self.tx[i].values;
-                v[accel] = p.accel;
-                v[decel] = p.decel;
-                v[seat] = p.seat;
-                v[occupied] = f64::from(u8::from(p.seat_occupied));
-                v[estop] = f64::from(u8::from(p.estop));
-                v[arm] = f64::from(u8::from(p.arm));
-            }
-        }
-        // Saturate to the DBC ranges (and keep NaN off the bus).
-        let m = &mut self.tx[i];
-        for ((v, lo), hi) in m.values.iter_mut().zip(&m.lo).zip(&m.hi) {
-            *v = if v.is_nan() { 0.0 } else { v.clamp(*lo, *hi) };
-        }
-    }
-
-    /// Builds, faults and queues message `i`'s frame for `slot`.
-    fn emit(&mut self, i: usize, slot: u64) -> Result<(), VehicleError> {
-        self.measure(i, slot);
-        let node = self.tx[i].node;
-        let scenario_slot = self.scenario_ns(slot);
-        let holding = self.holding;
-        let mut silence = false;
-        let mut stuck = false;
-        let mut bad_crc = false;
-        let mut jump = None;
-        let mut delay_ns = 0u64;
-        for f in &mut self.faults {
-            if holding || f.fault.node() != node || !f.applies(scenario_slot) {
-                continue;
-            }
-            match f.fault.kind {
-                FaultKind::ImuSilence | FaultKind::WheelSilence => silence = true,
-                FaultKind::StuckImu => stuck = true,
-                FaultKind::BadCrc => bad_crc = true,
-                FaultKind::CounterJump => jump = Some(f.fault.jump.unwrap_or(4)),
-                FaultKind::FrameDelay => {
-                    delay_ns = delay_ns.max(secs_to_ns(f.fault.delay_s.unwrap_or(0.0)));
-                }
-                FaultKind::MotorFault => continue,
-            }
-            f.hit = true;
-        }
-        let m = &mut self.tx[i];
-        if stuck {
-            if m.frozen.is_none() {
-                m.frozen = Some(m.values.clone());
-            }
-        } else {
-            m.frozen = None;
-        }
-        if silence {
-            self.stats.frames_silenced += 1;
-            return Ok(());
-        }
-        let values = m.frozen.as_deref().unwrap_or(&m.values);
-        let mut frame = m.codec.encode(values).map_err(|e| VehicleError::Encode {
-            message: m.codec.name().to_string(),
-            reason: e.to_string(),
-        })?;
-        if let Some(j) = jump {
-            // The counter this frame carries: last sent + j, modulo 15 (0..=14). Computed in
-            // u16 so any `jump` of a Scenario built in code (not validated like a file's
-            // 2..=14) cannot overflow.
-            let next = u16::from(m.sender.next_counter());
-            m.sender
-                .set_next_counter(((next + u16::from(j) + 14) % 15) as u8);
-        }
-        m.sender
-            .protect(&mut frame)
-            .map_err(|e| VehicleError::Encode {
-                message: m.codec.name().to_string(),
-                reason: e.to_string(),
-            })?;
-        if bad_crc {
-            let b = m.sender.layout().checksum_byte();
-            if let Some(x) = frame.data_mut().get_mut(b) {
-                *x ^= 0xFF;
-            }
-        }
-        let release = slot.saturating_add(delay_ns).max(m.last_release_ns);
-        m.last_release_ns = release;
-        self.seq += 1;
-        self.pending_frames.insert(
-            (release, self.seq),
-            EmittedFrame {
-                at: Duration::from_nanos(release),
-                frame,
-                node,
-            },
-        );
-        Ok(())
     }
 }
