@@ -28,7 +28,7 @@
 //!
 //! # Frames
 //! Every frame is encoded with the DBC's codecs (ids, lengths, scalings, ranges: nothing is
-//! written here) and protected with [`E2eSender`]; each message goes out every
+//! written here) and protected with [`E2eSender`](wipcar_dbc::E2eSender); each message goes out every
 //! `GenMsgCycleTime`, all phases starting at t = 0. Within one time slot the order is fixed:
 //! `WHEEL_L_STATUS`, `WHEEL_R_STATUS`, `PEDALS`, `IMU_YAW`, `IMU_TILT`: the IMU_TILT frame, which
 //! triggers the gateway's control cycle, is the last of its slot, so every other measurement of
@@ -49,7 +49,7 @@
 //! seed, in a fixed order.
 //!
 //! # Commands
-//! `WHEEL_L_CMD` / `WHEEL_R_CMD` are E2E checked on receipt ([`E2eReceiver`]); only frames
+//! `WHEEL_L_CMD` / `WHEEL_R_CMD` are E2E checked on receipt ([`E2eReceiver`](wipcar_dbc::E2eReceiver)); only frames
 //! whose check is `Ok` reach the motor, at the first plant step at or after their timestamp.
 //!
 //! # Faults
