@@ -18,6 +18,7 @@
 
 use crate::error::{ConfigError, positive};
 use crate::types::{Geometry, Internals, Measurement, Reference, WheelTorques};
+use crate::wheel_command::{inputs_usable, wheel_command};
 use crate::{Controller, HeadingFilter};
 use serde::{Deserialize, Serialize};
 
@@ -175,8 +176,7 @@ impl ComputedTorque {
 
 impl Controller for ComputedTorque {
     fn step(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> WheelTorques {
-        if !(meas.is_finite() && reference.is_finite() && dt.is_finite() && dt > 0.0) {
-            // Never act on (or learn from) a non-finite input: zero torque, state untouched.
+        if !inputs_usable(meas, reference, dt) {
             self.internals = Internals::default();
             return WheelTorques::default();
         }
@@ -208,16 +208,8 @@ impl Controller for ComputedTorque {
             / (cc * ca);
         let tau2 = m.m22() * v_dot + cc * ca * acc3 - cc * sa * ad * ad;
 
-        let raw = m.geometry().wheel_torques(tau1, tau2);
-        let out = raw.clamped(c.torque_limit);
-        self.internals = Internals {
-            filtered_error_heading: r1,
-            filtered_error_tilt: r3,
-            tau_heading: tau1,
-            tau_forward: tau2,
-            saturated: out != raw,
-            ..Internals::default()
-        };
+        let (out, internals) = wheel_command(&m.geometry(), c.torque_limit, [r1, r3], tau1, tau2);
+        self.internals = internals;
         out
     }
 

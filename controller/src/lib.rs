@@ -24,6 +24,7 @@ mod pd;
 mod rbf;
 mod speed;
 mod types;
+mod wheel_command;
 
 pub use computed_torque::{ComputedTorque, ComputedTorqueConfig, ModelParams};
 pub use error::ConfigError;
@@ -97,27 +98,4 @@ impl std::fmt::Display for ControllerKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
     }
-}
-
-/// Builds a controller of `kind` with its default configuration; `model` is used only by
-/// [`ComputedTorque`] (the other two use only its geometry).
-pub fn build(
-    kind: ControllerKind,
-    model: ModelParams,
-) -> Result<Box<dyn Controller + Send>, ConfigError> {
-    let geometry = model.geometry();
-    Ok(match kind {
-        ControllerKind::NeuralAdaptive => Box::new(NeuralAdaptive::new(NeuralAdaptiveConfig {
-            geometry,
-            ..NeuralAdaptiveConfig::default()
-        })?),
-        ControllerKind::Pd => Box::new(Pd::new(PdConfig {
-            geometry,
-            ..PdConfig::default()
-        })?),
-        ControllerKind::ComputedTorque => Box::new(ComputedTorque::new(ComputedTorqueConfig {
-            model,
-            ..ComputedTorqueConfig::default()
-        })?),
-    })
 }

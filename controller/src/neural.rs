@@ -22,6 +22,7 @@ use crate::error::{ConfigError, non_negative, positive};
 use crate::lyapunov::solve_lyapunov;
 use crate::rbf::{GridAxis, RbfGrid};
 use crate::types::{Geometry, Internals, Measurement, Reference, WheelTorques};
+use crate::wheel_command::{inputs_usable, wheel_command};
 use crate::{Controller, HeadingFilter};
 use serde::{Deserialize, Serialize};
 
@@ -396,8 +397,7 @@ impl NeuralAdaptive {
 
 impl Controller for NeuralAdaptive {
     fn step(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> WheelTorques {
-        if !(meas.is_finite() && reference.is_finite() && dt.is_finite() && dt > 0.0) {
-            // Never act on (or learn from) a non-finite input: zero torque, state untouched.
+        if !inputs_usable(meas, reference, dt) {
             self.internals = Internals::default();
             return WheelTorques::default();
         }
@@ -429,20 +429,16 @@ impl Controller for NeuralAdaptive {
         ];
         let tau1 = self.heading.step(h.r, &z1, dt);
         let tau2 = -self.tilt.step(t.r, &z3, dt);
-        let raw = self.geometry.wheel_torques(tau1, tau2);
-        let out = raw.clamped(self.torque_limit);
+        let (out, common) =
+            wheel_command(&self.geometry, self.torque_limit, [h.r, t.r], tau1, tau2);
         self.internals = Internals {
-            filtered_error_heading: h.r,
-            filtered_error_tilt: t.r,
             network_output_heading: self.heading.last.nn,
             network_output_tilt: self.tilt.last.nn,
             weight_norm_heading: self.heading.weight_norm_sq.sqrt(),
             weight_norm_tilt: self.tilt.weight_norm_sq.sqrt(),
             robust_heading: self.heading.last.robust,
             robust_tilt: self.tilt.last.robust,
-            tau_heading: tau1,
-            tau_forward: tau2,
-            saturated: out != raw,
+            ..common
         };
         out
     }

@@ -3,6 +3,7 @@
 
 use crate::error::{ConfigError, non_negative, positive};
 use crate::types::{Geometry, Internals, Measurement, Reference, WheelTorques};
+use crate::wheel_command::{inputs_usable, wheel_command};
 use crate::{Controller, HeadingFilter};
 use serde::{Deserialize, Serialize};
 
@@ -80,8 +81,7 @@ impl Pd {
 
 impl Controller for Pd {
     fn step(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> WheelTorques {
-        if !(meas.is_finite() && reference.is_finite() && dt.is_finite() && dt > 0.0) {
-            // Never act on (or learn from) a non-finite input: zero torque, state untouched.
+        if !inputs_usable(meas, reference, dt) {
             self.internals = Internals::default();
             return WheelTorques::default();
         }
@@ -93,16 +93,8 @@ impl Controller for Pd {
             (meas.tilt_rate - reference.tilt_rate) + c.tilt_lambda * (meas.tilt - reference.tilt);
         let tau1 = -c.heading_kp * r1;
         let tau2 = c.tilt_kp * r3;
-        let raw = c.geometry.wheel_torques(tau1, tau2);
-        let out = raw.clamped(c.torque_limit);
-        self.internals = Internals {
-            filtered_error_heading: r1,
-            filtered_error_tilt: r3,
-            tau_heading: tau1,
-            tau_forward: tau2,
-            saturated: out != raw,
-            ..Internals::default()
-        };
+        let (out, internals) = wheel_command(&c.geometry, c.torque_limit, [r1, r3], tau1, tau2);
+        self.internals = internals;
         out
     }
 
