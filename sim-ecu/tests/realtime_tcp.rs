@@ -4,12 +4,13 @@
 //! sent over TCP reach the motors, and SIGTERM ends the process cleanly.
 #![allow(clippy::unwrap_used)]
 
-use std::collections::HashMap;
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use wipcar_dbc::{CanId, Database, E2eCheck, E2eConfig, E2eReceiver, E2eSender};
+use wipcar_dbc::{Database, E2eSender};
 use wipcar_drivers::{CanBus, MonotonicClock, SocketcandClient};
 
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
@@ -33,8 +34,7 @@ async fn ten_seconds_on_tcp_keep_the_dbc_cycle_times() {
     let st = status.signal_index("MOTOR_STATE").unwrap();
     let enabled = status.signal(st).unwrap().value_of("ENABLED").unwrap();
 
-    let mut rx: HashMap<CanId, (E2eReceiver, Vec<Duration>)> = HashMap::new();
-    let mut buf = vec![0.0; db.max_signal_count()];
+    let mut streams = common::Streams::new(&db);
     let mut first: Option<Duration> = None;
     let mut saw_enabled = false;
     let wall = Instant::now();
@@ -56,22 +56,8 @@ async fn ten_seconds_on_tcp_keep_the_dbc_cycle_times() {
             wall.elapsed() < Duration::from_secs(20),
             "real time, not slower"
         );
-        let codec = db.message_by_id(f.frame.id()).unwrap();
-        codec.decode(&f.frame, &mut buf).unwrap();
-        let (r, times) = rx.entry(f.frame.id()).or_insert_with(|| {
-            (
-                E2eReceiver::new(codec, E2eConfig::default()).unwrap(),
-                Vec::new(),
-            )
-        });
-        assert_eq!(
-            r.check(&f.frame, f.timestamp),
-            E2eCheck::Ok,
-            "{} lost or bad",
-            codec.name()
-        );
-        times.push(f.timestamp);
-        if f.frame.id() == status.id() && buf[st] == enabled {
+        streams.accept(&db, &f.frame, f.timestamp);
+        if f.frame.id() == status.id() && streams.buf[st] == enabled {
             saw_enabled = true;
         }
         // Command both motors (0 N m, enabled) on every IMU_TILT, as a gateway would.
@@ -87,12 +73,13 @@ async fn ten_seconds_on_tcp_keep_the_dbc_cycle_times() {
         }
     }
     assert!(saw_enabled, "commands over TCP enabled the left motor");
+    let rx = &streams.rx;
     assert_eq!(
         rx.len(),
         5,
         "IMU_TILT, IMU_YAW, both wheel statuses, PEDALS"
     );
-    for (id, (_, times)) in &rx {
+    for (id, (_, times)) in rx {
         let codec = db.message_by_id(*id).unwrap();
         let cycle = codec.cycle_time().unwrap().as_secs_f64();
         let n = times.len();

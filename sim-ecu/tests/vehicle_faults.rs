@@ -320,41 +320,33 @@ fn each_fault_kind_produces_exactly_its_frames() {
     let fault = |kind: &str, node: &str, extra: &str| {
         format!("[[fault]]\nt = 1.0\nduration = 0.1\nkind = \"{kind}\"\nnode = \"{node}\"\n{extra}")
     };
+    // (label, fault table, drive the motors, check); the label of a kind's row is the kind.
+    let row = |kind: &'static str, node: &str, extra: &str, drive: bool, check: Check| {
+        (kind, fault(kind, node, extra), drive, check)
+    };
     let table: Vec<(&str, String, bool, Check)> = vec![
-        (
-            "imu_silence",
-            fault("imu_silence", "imu", ""),
-            false,
-            check_imu_silence,
-        ),
-        (
+        row("imu_silence", "imu", "", false, check_imu_silence),
+        row(
             "wheel_silence",
-            fault("wheel_silence", "wheel_left", ""),
+            "wheel_left",
+            "",
             false,
             check_wheel_silence,
         ),
-        ("bad_crc", fault("bad_crc", "imu", ""), false, check_bad_crc),
-        (
+        row("bad_crc", "imu", "", false, check_bad_crc),
+        row(
             "counter_jump",
-            fault("counter_jump", "wheel_right", "jump = 4\n"),
+            "wheel_right",
+            "jump = 4\n",
             false,
             check_counter_jump,
         ),
-        (
-            "stuck_imu",
-            fault("stuck_imu", "imu", ""),
-            false,
-            check_stuck_imu,
-        ),
-        (
-            "motor_fault",
-            fault("motor_fault", "wheel_left", ""),
-            true,
-            check_motor_fault,
-        ),
-        (
+        row("stuck_imu", "imu", "", false, check_stuck_imu),
+        row("motor_fault", "wheel_left", "", true, check_motor_fault),
+        row(
             "frame_delay",
-            fault("frame_delay", "imu", "delay_s = 0.02\n"),
+            "imu",
+            "delay_s = 0.02\n",
             false,
             check_frame_delay,
         ),

@@ -2,10 +2,11 @@
 //! and the slot order, carry the plant's values; the motors obey (and E2E-check) commands.
 #![allow(clippy::unwrap_used)]
 
-use std::collections::HashMap;
+mod common;
+
 use std::time::Duration;
 
-use wipcar_dbc::{CanFrame, CanId, Database, E2eCheck, E2eConfig, E2eReceiver, E2eSender};
+use wipcar_dbc::{CanFrame, CanId, Database, E2eSender};
 use wipcar_sim_ecu::scenario::Scenario;
 use wipcar_sim_ecu::vehicle::{EmittedFrame, Vehicle};
 
@@ -30,26 +31,11 @@ fn every_frame_decodes_and_passes_e2e_at_the_dbc_cycle_time() {
     let db = db();
     let mut v = Vehicle::new(&db, &Scenario::paper().unwrap()).unwrap();
     let frames = run(&mut v, Duration::from_millis(1000));
-    let mut rx: HashMap<CanId, (E2eReceiver, Vec<Duration>)> = HashMap::new();
-    let mut buf = vec![0.0; db.max_signal_count()];
+    let mut streams = common::Streams::new(&db);
     for f in &frames {
-        let codec = db.message_by_id(f.frame.id()).unwrap();
-        codec.decode(&f.frame, &mut buf).unwrap();
-        let (r, times) = rx.entry(f.frame.id()).or_insert_with(|| {
-            (
-                E2eReceiver::new(codec, E2eConfig::default()).unwrap(),
-                Vec::new(),
-            )
-        });
-        assert_eq!(
-            r.check(&f.frame, f.at),
-            E2eCheck::Ok,
-            "{} at {:?}",
-            codec.name(),
-            f.at
-        );
-        times.push(f.at);
+        streams.accept(&db, &f.frame, f.at);
     }
+    let rx = &streams.rx;
     let expect = [
         ("IMU_TILT", 2),
         ("IMU_YAW", 2),
