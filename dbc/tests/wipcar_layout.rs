@@ -29,43 +29,14 @@ const E2E: [Sig; 2] = [
     ("COUNTER", 8, 4, false, 1.0, 0.0, 0.0, 14.0, ""),
 ];
 
+#[rustfmt::skip]
 fn wheel_status() -> Vec<Sig> {
     vec![
         ("MOTOR_STATE", 12, 4, false, 1.0, 0.0, 0.0, 4.0, ""),
-        (
-            "WHEEL_SPEED",
-            16,
-            16,
-            true,
-            0.005,
-            0.0,
-            -160.0,
-            160.0,
-            "rad/s",
-        ),
-        (
-            "WHEEL_POS",
-            32,
-            12,
-            false,
-            std::f64::consts::TAU / 4096.0,
-            0.0,
-            0.0,
-            6.2817,
-            "rad",
-        ),
+        ("WHEEL_SPEED", 16, 16, true, 0.005, 0.0, -160.0, 160.0, "rad/s"),
+        ("WHEEL_POS", 32, 12, false, std::f64::consts::TAU / 4096.0, 0.0, 0.0, 6.2817, "rad"),
         ("MEAS_TORQUE", 44, 10, true, 0.5, 0.0, -256.0, 255.5, "N.m"),
-        (
-            "TEMPERATURE",
-            54,
-            6,
-            false,
-            2.0,
-            -20.0,
-            -20.0,
-            106.0,
-            "degC",
-        ),
+        ("TEMPERATURE", 54, 6, false, 2.0, -20.0, -20.0, 106.0, "degC"),
         ("FAULT_OVERCURRENT", 60, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
         ("FAULT_OVERTEMP", 61, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
         ("FAULT_ENCODER", 62, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
@@ -81,83 +52,40 @@ fn wheel_cmd() -> Vec<Sig> {
 }
 
 /// (id, name, sender, cycle ms, signals after CHECKSUM and COUNTER).
+#[rustfmt::skip]
 fn table() -> Vec<(u16, &'static str, &'static str, u64, Vec<Sig>)> {
     vec![
-        (
-            0x050,
-            "GW_STATE",
-            "GATEWAY",
-            10,
-            vec![
-                ("SUP_STATE", 12, 4, false, 1.0, 0.0, 0.0, 4.0, ""),
-                ("FAULT_CODE", 16, 8, false, 1.0, 0.0, 0.0, 15.0, ""),
-                ("ESTOP", 24, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
-                (
-                    "SPEED_REF",
-                    32,
-                    16,
-                    true,
-                    0.001,
-                    0.0,
-                    -32.768,
-                    32.767,
-                    "m/s",
-                ),
-                (
-                    "HEADING_REF",
-                    48,
-                    16,
-                    false,
-                    0.0001,
-                    0.0,
-                    0.0,
-                    6.2832,
-                    "rad",
-                ),
-            ],
-        ),
-        (
-            0x080,
-            "IMU_TILT",
-            "IMU",
-            2,
-            vec![
-                ("IMU_STATUS", 12, 4, false, 1.0, 0.0, 0.0, 3.0, ""),
-                ("TILT", 16, 16, true, 0.0001, 0.0, -3.2, 3.2, "rad"),
-                ("TILT_RATE", 32, 16, true, 0.0005, 0.0, -16.0, 16.0, "rad/s"),
-                ("LONG_ACCEL", 48, 16, true, 0.001, 0.0, -32.0, 32.0, "m/s^2"),
-            ],
-        ),
-        (
-            0x081,
-            "IMU_YAW",
-            "IMU",
-            2,
-            vec![
-                ("IMU_STATUS", 12, 4, false, 1.0, 0.0, 0.0, 3.0, ""),
-                ("HEADING", 16, 16, false, 0.0001, 0.0, 0.0, 6.2832, "rad"),
-                ("YAW_RATE", 32, 16, true, 0.0005, 0.0, -16.0, 16.0, "rad/s"),
-            ],
-        ),
+        (0x050, "GW_STATE", "GATEWAY", 10, vec![
+            ("SUP_STATE", 12, 4, false, 1.0, 0.0, 0.0, 4.0, ""),
+            ("FAULT_CODE", 16, 8, false, 1.0, 0.0, 0.0, 15.0, ""),
+            ("ESTOP", 24, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
+            ("SPEED_REF", 32, 16, true, 0.001, 0.0, -32.768, 32.767, "m/s"),
+            ("HEADING_REF", 48, 16, false, 0.0001, 0.0, 0.0, 6.2832, "rad"),
+        ]),
+        (0x080, "IMU_TILT", "IMU", 2, vec![
+            ("IMU_STATUS", 12, 4, false, 1.0, 0.0, 0.0, 3.0, ""),
+            ("TILT", 16, 16, true, 0.0001, 0.0, -3.2, 3.2, "rad"),
+            ("TILT_RATE", 32, 16, true, 0.0005, 0.0, -16.0, 16.0, "rad/s"),
+            ("LONG_ACCEL", 48, 16, true, 0.001, 0.0, -32.0, 32.0, "m/s^2"),
+        ]),
+        (0x081, "IMU_YAW", "IMU", 2, vec![
+            ("IMU_STATUS", 12, 4, false, 1.0, 0.0, 0.0, 3.0, ""),
+            ("HEADING", 16, 16, false, 0.0001, 0.0, 0.0, 6.2832, "rad"),
+            ("YAW_RATE", 32, 16, true, 0.0005, 0.0, -16.0, 16.0, "rad/s"),
+        ]),
         (0x110, "WHEEL_L_CMD", "GATEWAY", 2, wheel_cmd()),
         (0x111, "WHEEL_R_CMD", "GATEWAY", 2, wheel_cmd()),
         (0x120, "WHEEL_L_STATUS", "WHEEL_LEFT", 2, wheel_status()),
         (0x121, "WHEEL_R_STATUS", "WHEEL_RIGHT", 2, wheel_status()),
-        (
-            0x200,
-            "PEDALS",
-            "PEDALS",
-            20,
-            vec![
-                ("PEDAL_STATUS", 12, 4, false, 1.0, 0.0, 0.0, 1.0, ""),
-                ("ACCEL_PEDAL", 16, 10, false, 0.001, 0.0, 0.0, 1.0, ""),
-                ("DECEL_PEDAL", 26, 10, false, 0.001, 0.0, 0.0, 1.0, ""),
-                ("SEAT_POS", 36, 12, true, 0.0001, 0.0, -0.2, 0.2, "m"),
-                ("SW_SEAT_OCCUPIED", 48, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
-                ("SW_ESTOP", 49, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
-                ("SW_ARM", 50, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
-            ],
-        ),
+        (0x200, "PEDALS", "PEDALS", 20, vec![
+            ("PEDAL_STATUS", 12, 4, false, 1.0, 0.0, 0.0, 1.0, ""),
+            ("ACCEL_PEDAL", 16, 10, false, 0.001, 0.0, 0.0, 1.0, ""),
+            ("DECEL_PEDAL", 26, 10, false, 0.001, 0.0, 0.0, 1.0, ""),
+            ("SEAT_POS", 36, 12, true, 0.0001, 0.0, -0.2, 0.2, "m"),
+            ("SW_SEAT_OCCUPIED", 48, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
+            ("SW_ESTOP", 49, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
+            ("SW_ARM", 50, 1, false, 1.0, 0.0, 0.0, 1.0, ""),
+        ]),
     ]
 }
 

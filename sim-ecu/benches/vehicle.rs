@@ -28,6 +28,16 @@ fn commands(db: &Database) -> Vec<CanFrame> {
     out
 }
 
+/// One 2 ms slot `k`: both motors' commands of the slot in, the frames due out.
+fn slot(v: &mut Vehicle, cmds: &[CanFrame], k: u64, out: &mut Vec<EmittedFrame>) {
+    let t = Duration::from_millis(2 * k);
+    let i = (k % 15) as usize;
+    v.receive(&cmds[i], t);
+    v.receive(&cmds[15 + i], t);
+    out.clear();
+    v.advance_to(t, out).unwrap();
+}
+
 fn bench(c: &mut Criterion) {
     let db =
         Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/../dbc/wipcar.dbc")).unwrap();
@@ -45,12 +55,7 @@ fn bench(c: &mut Criterion) {
                 fresh,
                 |mut v| {
                     for k in 0..500u64 {
-                        let t = Duration::from_millis(2 * k);
-                        let i = (k % 15) as usize;
-                        v.receive(&cmds[i], t);
-                        v.receive(&cmds[15 + i], t);
-                        out.clear();
-                        v.advance_to(t, &mut out).unwrap();
+                        slot(&mut v, &cmds, k, &mut out);
                     }
                     v
                 },
@@ -64,12 +69,7 @@ fn bench(c: &mut Criterion) {
         "vehicle: one 2 ms slot (2 commands in, 4-5 frames out)",
         |b| {
             b.iter(|| {
-                let t = Duration::from_millis(2 * k);
-                let i = (k % 15) as usize;
-                v.receive(&cmds[i], t);
-                v.receive(&cmds[15 + i], t);
-                out.clear();
-                v.advance_to(t, &mut out).unwrap();
+                slot(&mut v, &cmds, k, &mut out);
                 k += 1;
                 out.len()
             })

@@ -3,6 +3,7 @@
 //! and the paper's figures.
 
 pub mod dynamics;
+pub mod error;
 pub mod lockstep;
 pub mod motor;
 pub mod plot;

@@ -16,22 +16,12 @@ use std::time::Duration;
 
 use wipcar_drivers::{CanBus, Clock, Error as BusError, VirtualClock};
 
+use crate::error::DriverError;
 use crate::truth::TruthWriter;
-use crate::vehicle::{EmittedFrame, GroundTruth, Vehicle, VehicleError};
+use crate::vehicle::{EmittedFrame, GroundTruth, Vehicle};
 
-/// The lock-step driver failed.
-#[derive(Debug, thiserror::Error)]
-pub enum LockstepError {
-    /// The vehicle could not build a frame.
-    #[error(transparent)]
-    Vehicle(#[from] VehicleError),
-    /// The bus refused a frame or failed.
-    #[error("bus: {0}")]
-    Bus(#[from] BusError),
-    /// Writing the truth log failed.
-    #[error("truth log: {0}")]
-    Truth(#[from] std::io::Error),
-}
+/// The lock-step driver's error (both drivers share [`DriverError`]).
+pub type LockstepError = DriverError;
 
 /// Counts of a lock-step run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

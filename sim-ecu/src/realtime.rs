@@ -18,25 +18,12 @@ use std::time::{Duration, Instant};
 
 use wipcar_drivers::{CanBus, Clock, Error as BusError, SharedClock};
 
+use crate::error::DriverError;
 use crate::truth::TruthWriter;
-use crate::vehicle::{EmittedFrame, Vehicle, VehicleError};
+use crate::vehicle::{EmittedFrame, Vehicle};
 
-/// The real-time driver failed.
-#[derive(Debug, thiserror::Error)]
-pub enum RealtimeError {
-    /// The vehicle could not build a frame.
-    #[error(transparent)]
-    Vehicle(#[from] VehicleError),
-    /// The bus failed.
-    #[error("bus: {0}")]
-    Bus(#[from] BusError),
-    /// Writing the truth log failed.
-    #[error("truth log: {0}")]
-    Truth(#[from] std::io::Error),
-    /// The driver thread ended abnormally.
-    #[error("driver thread: {0}")]
-    Thread(String),
-}
+/// The real-time driver's error (both drivers share [`DriverError`]).
+pub type RealtimeError = DriverError;
 
 /// Options of a real-time run.
 #[derive(Debug, Clone)]
@@ -109,7 +96,7 @@ pub async fn run<B: CanBus + 'static>(
     let handle = tokio::runtime::Handle::current();
     tokio::task::spawn_blocking(move || run_blocking(vehicle, bus, clock, truth, options, handle))
         .await
-        .map_err(|e| RealtimeError::Thread(e.to_string()))?
+        .map_err(|e| DriverError::Thread(e.to_string()))?
 }
 
 fn run_blocking<B: CanBus>(
