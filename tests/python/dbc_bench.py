@@ -17,14 +17,7 @@ import time
 
 import cantools
 
-
-def crc8_sae_j1850(data):
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
+from wipcar_e2e import e2e_crc
 
 
 def frames(m):
@@ -40,7 +33,7 @@ def frames(m):
             values[s.name] = round(x / s.scale) * s.scale
         values["COUNTER"] = k
         data = bytearray(m.encode(values, strict=True))
-        data[0] = crc8_sae_j1850(bytes([data_id & 0xFF, data_id >> 8]) + bytes(data[1:]))
+        data[0] = e2e_crc(data_id, data)
         out.append(bytes(data))
     return out
 

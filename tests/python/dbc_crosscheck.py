@@ -25,6 +25,8 @@ import sys
 
 import cantools
 
+from wipcar_e2e import crc8_sae_j1850, e2e_crc
+
 DBCS = ["dbc/wipcar.dbc", "dbc/fixtures/motorola.dbc", "dbc/fixtures/float_signed.dbc",
         "dbc/fixtures/extended_mux.dbc"]
 
@@ -145,15 +147,6 @@ def random_values(m, rng):
     return values
 
 
-def crc8_sae_j1850(data):
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
 class Report:
     def __init__(self):
         self.failures = []
@@ -268,7 +261,7 @@ def e2e_check(rust, path, rng, rep):
             data = bytes.fromhex(r["data"])
             dec = m.decode(data, decode_choices=False)
             rep.check(dec["COUNTER"] == k % 15, f"{m.name}: COUNTER {dec['COUNTER']} != {k % 15}")
-            crc = crc8_sae_j1850(bytes([data_id & 0xFF, data_id >> 8]) + data[1:])
+            crc = e2e_crc(data_id, data)
             rep.check(dec["CHECKSUM"] == crc == data[0],
                       f"{m.name}: CHECKSUM {dec['CHECKSUM']:#04x}, byte 0 {data[0]:#04x}, expected {crc:#04x}")
             for n, v in values.items():

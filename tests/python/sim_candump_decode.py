@@ -16,22 +16,12 @@ import sys
 import can
 import cantools
 
-
-def crc8_sae_j1850(data):
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
-assert crc8_sae_j1850(b"123456789") == 0x4B  # the catalogue's check value
+from wipcar_e2e import e2e_crc
 
 
 def e2e_ok(msg, data):
     data_id = int(msg.dbc.attributes["E2EDataID"].value)
-    return crc8_sae_j1850(bytes([data_id & 0xFF, data_id >> 8]) + bytes(data[1:])) == data[0]
+    return e2e_crc(data_id, data) == data[0]
 
 
 def check_run(db, run_dir):

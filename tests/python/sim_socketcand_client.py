@@ -19,14 +19,15 @@ import time
 import can
 import cantools
 
-from sim_candump_decode import crc8_sae_j1850, e2e_ok
+from sim_candump_decode import e2e_ok
+from wipcar_e2e import e2e_crc
 
 
 def protect(msg, data, counter):
     data = bytearray(data)
     data[1] = (data[1] & 0xF0) | counter
     data_id = int(msg.dbc.attributes["E2EDataID"].value)
-    data[0] = crc8_sae_j1850(bytes([data_id & 0xFF, data_id >> 8]) + bytes(data[1:]))
+    data[0] = e2e_crc(data_id, data)
     return bytes(data)
 
 

@@ -34,6 +34,10 @@ from pathlib import Path
 
 import cantools
 
+# The E2E checksum shared with the Python cross-checks (tests/python/wipcar_e2e.py).
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python"))
+from wipcar_e2e import e2e_crc  # noqa: E402
+
 BOUND_HEADING_RMS = 0.05
 BOUND_TILT_MAX = 0.05
 MIN_BENCH_S = 20.0
@@ -59,15 +63,6 @@ def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
     if not frames:
         raise CheckError(f"{path} holds no frame")
     return frames
-
-
-def crc8_sae_j1850(data: bytes) -> int:
-    crc = 0xFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 def load_db(root: Path):
@@ -98,7 +93,7 @@ def decode_log(db, frames, label: str) -> dict:
         counts[msg.name] = counts.get(msg.name, 0) + 1
         did = e2e_data_id(msg)
         if did is not None:
-            want = crc8_sae_j1850(bytes([did & 0xFF, did >> 8]) + data[1:])
+            want = e2e_crc(did, data)
             if data[0] != want:
                 errors.append(f"t={t:.6f} {msg.name}: CHECKSUM {data[0]:#04x}, expected {want:#04x}")
             counter = data[1] & 0x0F
