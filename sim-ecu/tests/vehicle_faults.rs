@@ -73,6 +73,22 @@ fn of<'a>(db: &Database, frames: &'a [EmittedFrame], names: &[&str]) -> Vec<&'a 
         .collect()
 }
 
+/// The frames of message `n` in the run without and with the fault; the fault lost none.
+fn same_count<'a>(
+    db: &Database,
+    base: &'a [EmittedFrame],
+    got: &'a [EmittedFrame],
+    n: &str,
+) -> (Vec<&'a EmittedFrame>, Vec<&'a EmittedFrame>) {
+    let b = of(db, base, &[n]);
+    let g = of(db, got, &[n]);
+    assert_eq!(b.len(), g.len(), "{n}: nothing lost");
+    (b, g)
+}
+
+/// The IMU's messages.
+const IMU: [&str; 2] = ["IMU_TILT", "IMU_YAW"];
+
 fn in_window(f: &EmittedFrame) -> bool {
     f.at >= T0 && f.at < T1
 }
@@ -118,10 +134,9 @@ fn counter(f: &CanFrame) -> u8 {
 type Check = fn(&Database, &[EmittedFrame], &[EmittedFrame]);
 
 fn check_imu_silence(db: &Database, base: &[EmittedFrame], got: &[EmittedFrame]) {
-    let imu = ["IMU_TILT", "IMU_YAW"];
-    others_identical(db, base, got, &imu);
-    let b = of(db, base, &imu);
-    let g = of(db, got, &imu);
+    others_identical(db, base, got, &IMU);
+    let b = of(db, base, &IMU);
+    let g = of(db, got, &IMU);
     assert!(
         g.iter().all(|f| !in_window(f)),
         "no IMU frame in [1.0, 1.1)"
@@ -151,12 +166,9 @@ fn check_wheel_silence(db: &Database, base: &[EmittedFrame], got: &[EmittedFrame
 }
 
 fn check_bad_crc(db: &Database, base: &[EmittedFrame], got: &[EmittedFrame]) {
-    let imu = ["IMU_TILT", "IMU_YAW"];
-    others_identical(db, base, got, &imu);
-    for n in imu {
-        let b = of(db, base, &[n]);
-        let g = of(db, got, &[n]);
-        assert_eq!(b.len(), g.len(), "{n}: nothing lost");
+    others_identical(db, base, got, &IMU);
+    for n in IMU {
+        let (b, g) = same_count(db, base, got, n);
         for ((bf, gf), (_, check)) in b.iter().zip(&g).zip(e2e_results(db, &g)) {
             assert_eq!(bf.at, gf.at);
             assert_eq!(
@@ -176,9 +188,7 @@ fn check_bad_crc(db: &Database, base: &[EmittedFrame], got: &[EmittedFrame]) {
 
 fn check_counter_jump(db: &Database, base: &[EmittedFrame], got: &[EmittedFrame]) {
     others_identical(db, base, got, &["WHEEL_R_STATUS"]);
-    let b = of(db, base, &["WHEEL_R_STATUS"]);
-    let g = of(db, got, &["WHEEL_R_STATUS"]);
-    assert_eq!(b.len(), g.len());
+    let (b, g) = same_count(db, base, got, "WHEEL_R_STATUS");
     let checks = e2e_results(db, &g);
     for (k, (gf, (_, check))) in g.iter().zip(&checks).enumerate() {
         assert_eq!(
@@ -210,12 +220,9 @@ fn check_counter_jump(db: &Database, base: &[EmittedFrame], got: &[EmittedFrame]
 }
 
 fn check_stuck_imu(db: &Database, base: &[EmittedFrame], got: &[EmittedFrame]) {
-    let imu = ["IMU_TILT", "IMU_YAW"];
-    others_identical(db, base, got, &imu);
-    for n in imu {
-        let b = of(db, base, &[n]);
-        let g = of(db, got, &[n]);
-        assert_eq!(b.len(), g.len());
+    others_identical(db, base, got, &IMU);
+    for n in IMU {
+        let (b, g) = same_count(db, base, got, n);
         assert!(
             e2e_results(db, &g).iter().all(|(_, c)| *c == E2eCheck::Ok),
             "{n}: E2E valid"
@@ -250,9 +257,7 @@ fn check_motor_fault(db: &Database, base: &[EmittedFrame], got: &[EmittedFrame])
     let oc = status.signal_index("FAULT_OVERCURRENT").unwrap();
     let tq = status.signal_index("MEAS_TORQUE").unwrap();
     let val = |n: &str| status.signal(st).unwrap().value_of(n).unwrap();
-    let g = of(db, got, &["WHEEL_L_STATUS"]);
-    let b = of(db, base, &["WHEEL_L_STATUS"]);
-    assert_eq!(b.len(), g.len());
+    let (b, g) = same_count(db, base, got, "WHEEL_L_STATUS");
     let mut buf = vec![0.0; 16];
     for (bf, gf) in b.iter().zip(&g) {
         status.decode(&gf.frame, &mut buf).unwrap();
@@ -276,12 +281,9 @@ fn check_motor_fault(db: &Database, base: &[EmittedFrame], got: &[EmittedFrame])
 }
 
 fn check_frame_delay(db: &Database, base: &[EmittedFrame], got: &[EmittedFrame]) {
-    let imu = ["IMU_TILT", "IMU_YAW"];
-    others_identical(db, base, got, &imu);
-    for n in imu {
-        let b = of(db, base, &[n]);
-        let g = of(db, got, &[n]);
-        assert_eq!(b.len(), g.len(), "{n}: nothing lost");
+    others_identical(db, base, got, &IMU);
+    for n in IMU {
+        let (b, g) = same_count(db, base, got, n);
         let delay = Duration::from_millis(20);
         for (bf, gf) in b.iter().zip(&g) {
             assert_eq!(bf.frame, gf.frame, "same bytes, only later");
