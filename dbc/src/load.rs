@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use can_dbc::{
     AttributeValue, ByteOrder as DbcByteOrder, Comment, Dbc, DbcError, Message, MessageId,
-    MultiplexIndicator, NumericValue, SignalExtendedValueType, ValueDescription, ValueType,
+    MultiplexIndicator, NumericValue, Signal, SignalExtendedValueType, ValueDescription, ValueType,
 };
 
 use crate::codec::{ByteOrder, MessageCodec, MessageInner, Multiplex, SignalCodec, ValueKind};
@@ -317,25 +317,7 @@ fn build_message(
 ) -> Result<MessageCodec, LoadError> {
     let line = idx.message_line(&m.name);
     let err = |reason: String| invalid(origin, line, format!("message {}: {reason}", m.name));
-
-    // can-dbc truncates standard ids to 16 bits: compare with the text.
-    if let Some((_, tok)) = idx.messages.get(m.name.as_str()).and_then(|v| v.first())
-        && let Ok(written) = tok.parse::<u64>()
-        && written != u64::from(m.id.raw())
-    {
-        return Err(err(format!(
-            "id {written} is out of range (standard ids are 0..=2047, extended ids are written with bit 31 set)"
-        )));
-    }
-    let id = match m.id {
-        MessageId::Standard(v) if v <= 0x7FF => CanId::Standard(v),
-        MessageId::Standard(v) => {
-            return Err(err(format!(
-                "standard id {v} is out of range 0..=2047 (write extended ids with bit 31 set)"
-            )));
-        }
-        MessageId::Extended(v) => CanId::Extended(v & 0x1FFF_FFFF),
-    };
+    let id = message_id(m, idx, &err)?;
     if m.size > 8 {
         return Err(err(format!(
             "length {} bytes: only classic CAN frames (at most 8 bytes) are supported",
@@ -360,130 +342,216 @@ fn build_message(
         if !seen.insert(s.name.as_str()) {
             return Err(serr("defined twice in the message".to_owned()));
         }
-        if s.size == 0 || s.size > 64 {
-            return Err(serr(format!("length {} bits is not 1..=64", s.size)));
+        let signal = build_signal(dbc, m, s, len, multiplexor.is_some(), &serr)?;
+        if signal.multiplex == Multiplex::Multiplexor {
+            multiplexor = Some(signals.len());
         }
-        let size = s.size as u8;
-        let kind = match dbc.extended_value_type_for_signal(m.id, &s.name) {
-            Some(SignalExtendedValueType::IEEEfloat32Bit) => ValueKind::Float32,
-            Some(SignalExtendedValueType::IEEEdouble64bit) => ValueKind::Float64,
-            Some(SignalExtendedValueType::SignedOrUnsignedInteger) | None => match s.value_type {
-                ValueType::Signed => ValueKind::Signed,
-                ValueType::Unsigned => ValueKind::Unsigned,
-            },
-        };
-        match kind {
-            ValueKind::Float32 if size != 32 => {
-                return Err(serr(format!(
-                    "IEEE float signal must be 32 bits, not {size}"
-                )));
-            }
-            ValueKind::Float64 if size != 64 => {
-                return Err(serr(format!(
-                    "IEEE double signal must be 64 bits, not {size}"
-                )));
-            }
-            _ => {}
-        }
-        let frame_bits = 8 * len as u64;
-        let (byte_order, shift) = match s.byte_order {
-            DbcByteOrder::LittleEndian => {
-                if s.start_bit.saturating_add(s.size) > frame_bits {
-                    return Err(serr(format!(
-                        "bits {}..{} (Intel) do not fit the {len}-byte frame",
-                        s.start_bit,
-                        s.start_bit.saturating_add(s.size - 1)
-                    )));
-                }
-                (ByteOrder::Intel, s.start_bit as u8)
-            }
-            DbcByteOrder::BigEndian => {
-                // Position counted from the first byte's most significant bit.
-                let msb = (s.start_bit / 8) * 8 + 7 - (s.start_bit % 8);
-                if s.start_bit >= 64 || msb + s.size > frame_bits {
-                    return Err(serr(format!(
-                        "start bit {} with {} bits (Motorola) does not fit the {len}-byte frame",
-                        s.start_bit, s.size
-                    )));
-                }
-                (ByteOrder::Motorola, (63 - (msb + s.size - 1)) as u8)
-            }
-        };
-        if !s.factor.is_finite() || s.factor == 0.0 {
-            return Err(serr(format!(
-                "factor {} must be finite and non-zero",
-                s.factor
-            )));
-        }
-        if !s.offset.is_finite() {
-            return Err(serr(format!("offset {} must be finite", s.offset)));
-        }
-        let (min, max) = (num(&s.min), num(&s.max));
-        if !min.is_finite() || !max.is_finite() {
-            return Err(serr(format!("range [{min}|{max}] must be finite")));
-        }
-        let (min, max) = if min == 0.0 && max == 0.0 {
-            (None, None)
-        } else if min > max {
-            return Err(serr(format!("range [{min}|{max}]: minimum above maximum")));
-        } else {
-            (Some(min), Some(max))
-        };
-        let multiplex = match s.multiplexer_indicator {
-            MultiplexIndicator::Plain => Multiplex::Plain,
-            MultiplexIndicator::Multiplexor => {
-                if multiplexor.is_some() {
-                    return Err(serr(
-                        "a second multiplexor (M) in the message: only simple multiplexing is supported"
-                            .to_owned(),
-                    ));
-                }
-                if matches!(kind, ValueKind::Float32 | ValueKind::Float64) {
-                    return Err(serr("a multiplexor cannot be a float signal".to_owned()));
-                }
-                multiplexor = Some(signals.len());
-                Multiplex::Multiplexor
-            }
-            MultiplexIndicator::MultiplexedSignal(v) => Multiplex::Multiplexed(v),
-            MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => {
+        signals.push(signal);
+    }
+    check_layout(&signals, multiplexor, m, origin, idx)?;
+    let (cycle_time, e2e_data_id) = message_attributes(dbc, m, &err)?;
+
+    let layouts = signals.iter().map(SignalCodec::layout).collect();
+    Ok(MessageCodec {
+        inner: Arc::new(MessageInner {
+            name,
+            id,
+            len,
+            transmitter: m.transmitter.clone(),
+            comment: dbc.message_comment(m.id).map(str::to_owned),
+            cycle_time,
+            e2e_data_id,
+            signals,
+            layouts,
+            multiplexor,
+            decode_errors: AtomicU64::new(0),
+        }),
+    })
+}
+
+/// The message's frame id, checked against the text (can-dbc truncates standard ids to 16 bits).
+fn message_id(
+    m: &Message,
+    idx: &SourceIndex,
+    err: &dyn Fn(String) -> LoadError,
+) -> Result<CanId, LoadError> {
+    if let Some((_, tok)) = idx.messages.get(m.name.as_str()).and_then(|v| v.first())
+        && let Ok(written) = tok.parse::<u64>()
+        && written != u64::from(m.id.raw())
+    {
+        return Err(err(format!(
+            "id {written} is out of range (standard ids are 0..=2047, extended ids are written with bit 31 set)"
+        )));
+    }
+    match m.id {
+        MessageId::Standard(v) if v <= 0x7FF => Ok(CanId::Standard(v)),
+        MessageId::Standard(v) => Err(err(format!(
+            "standard id {v} is out of range 0..=2047 (write extended ids with bit 31 set)"
+        ))),
+        MessageId::Extended(v) => Ok(CanId::Extended(v & 0x1FFF_FFFF)),
+    }
+}
+
+/// One signal of message `m` (a frame of `len` bytes), checked; `has_multiplexor` when an
+/// earlier signal of the message is its multiplexor.
+fn build_signal(
+    dbc: &Dbc,
+    m: &Message,
+    s: &Signal,
+    len: usize,
+    has_multiplexor: bool,
+    serr: &dyn Fn(String) -> LoadError,
+) -> Result<SignalCodec, LoadError> {
+    if s.size == 0 || s.size > 64 {
+        return Err(serr(format!("length {} bits is not 1..=64", s.size)));
+    }
+    let size = s.size as u8;
+    let kind = signal_kind(dbc, m, s, serr)?;
+    let (byte_order, shift) = signal_position(s, len, serr)?;
+    if !s.factor.is_finite() || s.factor == 0.0 {
+        return Err(serr(format!(
+            "factor {} must be finite and non-zero",
+            s.factor
+        )));
+    }
+    if !s.offset.is_finite() {
+        return Err(serr(format!("offset {} must be finite", s.offset)));
+    }
+    let (min, max) = (num(&s.min), num(&s.max));
+    if !min.is_finite() || !max.is_finite() {
+        return Err(serr(format!("range [{min}|{max}] must be finite")));
+    }
+    let (min, max) = if min == 0.0 && max == 0.0 {
+        (None, None)
+    } else if min > max {
+        return Err(serr(format!("range [{min}|{max}]: minimum above maximum")));
+    } else {
+        (Some(min), Some(max))
+    };
+    let multiplex = match s.multiplexer_indicator {
+        MultiplexIndicator::Plain => Multiplex::Plain,
+        MultiplexIndicator::Multiplexor => {
+            if has_multiplexor {
                 return Err(serr(
-                    "nested multiplexing (mNM) is not supported, only simple multiplexing"
+                    "a second multiplexor (M) in the message: only simple multiplexing is supported"
                         .to_owned(),
                 ));
             }
-        };
-        let values = dbc
-            .value_descriptions_for_signal(m.id, &s.name)
-            .map(|v| {
-                v.iter()
-                    .map(|d| (d.id, d.description.clone()))
-                    .collect::<Vec<_>>()
-            })
-            .unwrap_or_default();
-        let mask = if size == 64 {
-            u64::MAX
-        } else {
-            (1u64 << size) - 1
-        };
-        signals.push(SignalCodec {
-            name: Arc::from(s.name.as_str()),
-            start_bit: s.start_bit as u16,
-            len: size,
-            byte_order,
-            kind,
-            factor: s.factor,
-            offset: s.offset,
-            min,
-            max,
-            unit: s.unit.clone(),
-            multiplex,
-            values,
-            comment: dbc.signal_comment(m.id, &s.name).map(str::to_owned),
-            receivers: s.receivers.clone(),
-            shift,
-            mask,
-        });
+            if matches!(kind, ValueKind::Float32 | ValueKind::Float64) {
+                return Err(serr("a multiplexor cannot be a float signal".to_owned()));
+            }
+            Multiplex::Multiplexor
+        }
+        MultiplexIndicator::MultiplexedSignal(v) => Multiplex::Multiplexed(v),
+        MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => {
+            return Err(serr(
+                "nested multiplexing (mNM) is not supported, only simple multiplexing".to_owned(),
+            ));
+        }
+    };
+    let values = dbc
+        .value_descriptions_for_signal(m.id, &s.name)
+        .map(|v| {
+            v.iter()
+                .map(|d| (d.id, d.description.clone()))
+                .collect::<Vec<_>>()
+        })
+        .unwrap_or_default();
+    let mask = if size == 64 {
+        u64::MAX
+    } else {
+        (1u64 << size) - 1
+    };
+    Ok(SignalCodec {
+        name: Arc::from(s.name.as_str()),
+        start_bit: s.start_bit as u16,
+        len: size,
+        byte_order,
+        kind,
+        factor: s.factor,
+        offset: s.offset,
+        min,
+        max,
+        unit: s.unit.clone(),
+        multiplex,
+        values,
+        comment: dbc.signal_comment(m.id, &s.name).map(str::to_owned),
+        receivers: s.receivers.clone(),
+        shift,
+        mask,
+    })
+}
+
+/// The signal's value kind (`SIG_VALTYPE_` or its sign), with the float widths checked.
+fn signal_kind(
+    dbc: &Dbc,
+    m: &Message,
+    s: &Signal,
+    serr: &dyn Fn(String) -> LoadError,
+) -> Result<ValueKind, LoadError> {
+    let kind = match dbc.extended_value_type_for_signal(m.id, &s.name) {
+        Some(SignalExtendedValueType::IEEEfloat32Bit) => ValueKind::Float32,
+        Some(SignalExtendedValueType::IEEEdouble64bit) => ValueKind::Float64,
+        Some(SignalExtendedValueType::SignedOrUnsignedInteger) | None => match s.value_type {
+            ValueType::Signed => ValueKind::Signed,
+            ValueType::Unsigned => ValueKind::Unsigned,
+        },
+    };
+    match kind {
+        ValueKind::Float32 if s.size != 32 => Err(serr(format!(
+            "IEEE float signal must be 32 bits, not {}",
+            s.size
+        ))),
+        ValueKind::Float64 if s.size != 64 => Err(serr(format!(
+            "IEEE double signal must be 64 bits, not {}",
+            s.size
+        ))),
+        _ => Ok(kind),
     }
+}
+
+/// The signal's byte order and the shift of its least significant bit in the 64-bit word of
+/// that order, checked to fit a frame of `len` bytes.
+fn signal_position(
+    s: &Signal,
+    len: usize,
+    serr: &dyn Fn(String) -> LoadError,
+) -> Result<(ByteOrder, u8), LoadError> {
+    let frame_bits = 8 * len as u64;
+    match s.byte_order {
+        DbcByteOrder::LittleEndian => {
+            if s.start_bit.saturating_add(s.size) > frame_bits {
+                return Err(serr(format!(
+                    "bits {}..{} (Intel) do not fit the {len}-byte frame",
+                    s.start_bit,
+                    s.start_bit.saturating_add(s.size - 1)
+                )));
+            }
+            Ok((ByteOrder::Intel, s.start_bit as u8))
+        }
+        DbcByteOrder::BigEndian => {
+            // Position counted from the first byte's most significant bit.
+            let msb = (s.start_bit / 8) * 8 + 7 - (s.start_bit % 8);
+            if s.start_bit >= 64 || msb + s.size > frame_bits {
+                return Err(serr(format!(
+                    "start bit {} with {} bits (Motorola) does not fit the {len}-byte frame",
+                    s.start_bit, s.size
+                )));
+            }
+            Ok((ByteOrder::Motorola, (63 - (msb + s.size - 1)) as u8))
+        }
+    }
+}
+
+/// Multiplexed signals need a multiplexor; signals that can be present together must not
+/// share bits.
+fn check_layout(
+    signals: &[SignalCodec],
+    multiplexor: Option<usize>,
+    m: &Message,
+    origin: &str,
+    idx: &SourceIndex,
+) -> Result<(), LoadError> {
     if multiplexor.is_none()
         && let Some(s) = signals
             .iter()
@@ -498,7 +566,6 @@ fn build_message(
             ),
         ));
     }
-    // Signals that can be present together must not share bits.
     for (i, a) in signals.iter().enumerate() {
         for b in &signals[..i] {
             let together = match (a.multiplex, b.multiplex) {
@@ -517,7 +584,15 @@ fn build_message(
             }
         }
     }
+    Ok(())
+}
 
+/// The message's cycle time and E2E Data ID attributes, checked.
+fn message_attributes(
+    dbc: &Dbc,
+    m: &Message,
+    err: &dyn Fn(String) -> LoadError,
+) -> Result<(Option<Duration>, Option<u16>), LoadError> {
     let cycle_time = match dbc.resolved_message_attribute(m.id, CYCLE_ATTRIBUTE) {
         None => None,
         Some(v) => {
@@ -544,23 +619,7 @@ fn build_message(
             Some(n as u16)
         }
     };
-
-    let layouts = signals.iter().map(SignalCodec::layout).collect();
-    Ok(MessageCodec {
-        inner: Arc::new(MessageInner {
-            name,
-            id,
-            len,
-            transmitter: m.transmitter.clone(),
-            comment: dbc.message_comment(m.id).map(str::to_owned),
-            cycle_time,
-            e2e_data_id,
-            signals,
-            layouts,
-            multiplexor,
-            decode_errors: AtomicU64::new(0),
-        }),
-    })
+    Ok((cycle_time, e2e_data_id))
 }
 
 #[cfg(test)]
