@@ -217,48 +217,7 @@ fn build(dbc: &Dbc, origin: &str, idx: &SourceIndex) -> Result<Database, LoadErr
         .filter(|m| m.name != INDEPENDENT_SIGNALS)
         .collect();
 
-    // Dangling references that would change decoding are errors.
-    for vd in &dbc.value_descriptions {
-        if let ValueDescription::Signal {
-            message_id, name, ..
-        } = vd
-            && dbc.signal_by_name(*message_id, name).is_none()
-        {
-            return Err(invalid(
-                origin,
-                idx.ref_line("VAL_", *message_id, name),
-                format!(
-                    "VAL_ for signal {name} of message id {}, which the DBC does not define",
-                    message_id.raw()
-                ),
-            ));
-        }
-    }
-    for vt in &dbc.signal_extended_value_type_list {
-        if dbc.signal_by_name(vt.message_id, &vt.signal_name).is_none() {
-            return Err(invalid(
-                origin,
-                idx.ref_line("SIG_VALTYPE_", vt.message_id, &vt.signal_name),
-                format!(
-                    "SIG_VALTYPE_ for signal {} of message id {}, which the DBC does not define",
-                    vt.signal_name,
-                    vt.message_id.raw()
-                ),
-            ));
-        }
-    }
-    for c in &dbc.comments {
-        let dangling = match c {
-            Comment::Message { id, .. } => !messages.iter().any(|m| m.id == *id),
-            Comment::Signal {
-                message_id, name, ..
-            } => dbc.signal_by_name(*message_id, name).is_none(),
-            _ => false,
-        };
-        if dangling {
-            tracing::warn!(origin, comment = ?c, "DBC comment for an undefined message or signal ignored");
-        }
-    }
+    check_references(dbc, &messages, origin, idx)?;
 
     let mut codecs = Vec::with_capacity(messages.len());
     let mut by_name = HashMap::new();
@@ -307,6 +266,58 @@ fn build(dbc: &Dbc, origin: &str, idx: &SourceIndex) -> Result<Database, LoadErr
         by_id,
         unknown_ids: Arc::new(AtomicU64::new(0)),
     })
+}
+
+/// Dangling references that would change decoding are errors; dangling comments are logged.
+fn check_references(
+    dbc: &Dbc,
+    messages: &[&Message],
+    origin: &str,
+    idx: &SourceIndex,
+) -> Result<(), LoadError> {
+    // Dangling references that would change decoding are errors.
+    for vd in &dbc.value_descriptions {
+        if let ValueDescription::Signal {
+            message_id, name, ..
+        } = vd
+            && dbc.signal_by_name(*message_id, name).is_none()
+        {
+            return Err(invalid(
+                origin,
+                idx.ref_line("VAL_", *message_id, name),
+                format!(
+                    "VAL_ for signal {name} of message id {}, which the DBC does not define",
+                    message_id.raw()
+                ),
+            ));
+        }
+    }
+    for vt in &dbc.signal_extended_value_type_list {
+        if dbc.signal_by_name(vt.message_id, &vt.signal_name).is_none() {
+            return Err(invalid(
+                origin,
+                idx.ref_line("SIG_VALTYPE_", vt.message_id, &vt.signal_name),
+                format!(
+                    "SIG_VALTYPE_ for signal {} of message id {}, which the DBC does not define",
+                    vt.signal_name,
+                    vt.message_id.raw()
+                ),
+            ));
+        }
+    }
+    for c in &dbc.comments {
+        let dangling = match c {
+            Comment::Message { id, .. } => !messages.iter().any(|m| m.id == *id),
+            Comment::Signal {
+                message_id, name, ..
+            } => dbc.signal_by_name(*message_id, name).is_none(),
+            _ => false,
+        };
+        if dangling {
+            tracing::warn!(origin, comment = ?c, "DBC comment for an undefined message or signal ignored");
+        }
+    }
+    Ok(())
 }
 
 fn build_message(
