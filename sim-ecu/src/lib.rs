@@ -4,6 +4,7 @@
 //! the figures.
 
 pub mod dynamics;
+pub mod error;
 pub mod lockstep;
 pub mod motor;
 pub mod realtime;
