@@ -5,6 +5,8 @@
 #    (wipcar-sim-ecu) nor plotters: only the lab (feature `lab`) reaches them.
 #  - the simulator's normal dependency tree holds no wipcar-controller (it knows dbc and
 #    drivers only).
+#  - no source file (src/, outside test modules in files of their own) is over 700 lines;
+#    functions over 100 lines are refused by clippy's too_many_lines (clippy.toml).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --locked -q --release -p wipcar-gateway --no-default-features
@@ -20,4 +22,11 @@ if grep -qE '^wipcar-controller ' <<<"$sim"; then
   echo "15-layout: wipcar-sim-ecu depends on wipcar-controller" >&2
   exit 1
 fi
-echo "15-layout: the service builds without the lab; no wipcar-sim-ecu or plotters in its tree, no wipcar-controller in the simulator's"
+long=$(find dbc drivers controller sim-ecu gateway tests/src -path '*/src/*' -name '*.rs' \
+  ! -name tests.rs ! -path '*/tests/*' -exec wc -l {} + | awk '$2 != "total" && $1 > 700')
+if [ -n "$long" ]; then
+  echo "15-layout: source files over 700 lines:" >&2
+  echo "$long" >&2
+  exit 1
+fi
+echo "15-layout: the service builds without the lab; no wipcar-sim-ecu or plotters in its tree, no wipcar-controller in the simulator's; no source file over 700 lines"
