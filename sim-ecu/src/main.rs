@@ -254,39 +254,8 @@ async fn run_realtime(
         cpu: args.cpu,
         ..Default::default()
     };
-    let open = OpenOptions {
-        clock: clock.clone(),
-        ..Default::default()
-    };
-    let (vehicle_bus, recorder_bus, server) = match &transport {
-        Transport::Listen(addr) => {
-            let inproc = InprocBus::new(clock.clone());
-            let server = SocketcandServer::bind(addr, inproc.clone(), &args.bus_name).await?;
-            say(&format!("listening tcp://{}", server.local_addr()));
-            let rec = can.as_ref().map(|_| Bus::Inproc(inproc.handle()));
-            (Bus::Inproc(inproc.handle()), rec, Some(Arc::new(server)))
-        }
-        Transport::SocketCan(iface) => {
-            let b = Bus::open(iface, &open)
-                .await
-                .with_context(|| format!("--bus {iface}"))?;
-            let rec = match &can {
-                Some(_) => Some(Bus::open(iface, &open).await?),
-                None => None,
-            };
-            (b, rec, None)
-        }
-        Transport::Connect(addr) => {
-            let b = Bus::open(addr, &open)
-                .await
-                .with_context(|| format!("--bus {addr}"))?;
-            let rec = match &can {
-                Some(_) => Some(Bus::open(addr, &open).await?),
-                None => None,
-            };
-            (b, rec, None)
-        }
-    };
+    let (vehicle_bus, recorder_bus, server) =
+        open_buses(&transport, args, &clock, can.is_some()).await?;
     if let Some(server) = &server
         && !args.no_wait
     {
@@ -333,6 +302,40 @@ async fn run_realtime(
         truth.fallen
     ));
     Ok(())
+}
+
+/// The vehicle's bus, a second handle for the candump recorder when `record`, and the
+/// socketcand server when the vehicle listens on TCP.
+async fn open_buses(
+    transport: &Transport,
+    args: &Args,
+    clock: &SharedClock,
+    record: bool,
+) -> Result<(Bus, Option<Bus>, Option<Arc<SocketcandServer>>)> {
+    let open = OpenOptions {
+        clock: clock.clone(),
+        ..Default::default()
+    };
+    Ok(match transport {
+        Transport::Listen(addr) => {
+            let inproc = InprocBus::new(clock.clone());
+            let server = SocketcandServer::bind(addr, inproc.clone(), &args.bus_name).await?;
+            say(&format!("listening tcp://{}", server.local_addr()));
+            let rec = record.then(|| Bus::Inproc(inproc.handle()));
+            (Bus::Inproc(inproc.handle()), rec, Some(Arc::new(server)))
+        }
+        Transport::SocketCan(addr) | Transport::Connect(addr) => {
+            let b = Bus::open(addr, &open)
+                .await
+                .with_context(|| format!("--bus {addr}"))?;
+            let rec = if record {
+                Some(Bus::open(addr, &open).await?)
+            } else {
+                None
+            };
+            (b, rec, None)
+        }
+    })
 }
 
 /// One line on stdout, flushed. A reader that has gone (a parent that read only the

@@ -108,33 +108,7 @@ fn run_blocking<B: CanBus>(
     handle: tokio::runtime::Handle,
 ) -> Result<(Vehicle, RealtimeReport), RealtimeError> {
     let mut report = RealtimeReport::default();
-    // Wake for a send slot on time (the default 50 us timer slack would make every sleep
-    // late); pinned and SCHED_FIFO when asked, best effort.
-    let setup = wipcar_drivers::rt::setup_realtime_thread(
-        options.cpu,
-        options.fifo_priority.map(|p| p.clamp(1, 99)),
-    );
-    if let Err(e) = setup.slack {
-        tracing::debug!(%e, "sim-ecu timing thread keeps the default timer slack");
-    }
-    match setup.pin {
-        Some((cpu, Ok(()))) => {
-            report.cpu = Some(cpu);
-            tracing::info!(cpu, "sim-ecu timing thread pinned");
-        }
-        Some((cpu, Err(e))) => tracing::warn!(cpu, %e, "sim-ecu timing thread: pinning refused"),
-        None => {}
-    }
-    match setup.fifo {
-        Some((prio, Ok(()))) => {
-            report.fifo = true;
-            tracing::info!(prio, "sim-ecu timing thread: SCHED_FIFO");
-        }
-        Some((prio, Err(e))) => {
-            tracing::warn!(prio, %e, "sim-ecu timing thread: SCHED_FIFO refused, normal scheduling")
-        }
-        None => {}
-    }
+    set_up_thread(&options, &mut report);
     let start = Instant::now();
     let clock0 = clock.now();
     let mut out: Vec<EmittedFrame> = Vec::with_capacity(16);
@@ -161,20 +135,7 @@ fn run_blocking<B: CanBus>(
             std::hint::spin_loop();
         }
         // Commands first, stamped on the vehicle's time base.
-        loop {
-            match bus.try_recv() {
-                Ok(Some(rx)) => {
-                    report.frames_rx += 1;
-                    vehicle.receive(&rx.frame, rx.timestamp.saturating_sub(clock0));
-                }
-                Ok(None) => break,
-                Err(BusError::RxOverflow { dropped }) => {
-                    report.frames_lost += dropped;
-                    tracing::warn!(dropped, "sim-ecu: bus handle lost frames");
-                }
-                Err(e) => return Err(e.into()),
-            }
-        }
+        receive_commands(&*bus, &mut vehicle, clock0, &mut report)?;
         out.clear();
         let now = start.elapsed();
         vehicle.advance_to(now, &mut out)?;
@@ -212,4 +173,60 @@ fn run_blocking<B: CanBus>(
     }
     report.end = vehicle.time();
     Ok((vehicle, report))
+}
+
+/// Timer slack, CPU pin and SCHED_FIFO for the timing thread, as `options` ask, best effort:
+/// a send slot must be woken on time (the default 50 us timer slack would make every sleep
+/// late). What took effect goes into `report`.
+fn set_up_thread(options: &RealtimeOptions, report: &mut RealtimeReport) {
+    let setup = wipcar_drivers::rt::setup_realtime_thread(
+        options.cpu,
+        options.fifo_priority.map(|p| p.clamp(1, 99)),
+    );
+    if let Err(e) = setup.slack {
+        tracing::debug!(%e, "sim-ecu timing thread keeps the default timer slack");
+    }
+    match setup.pin {
+        Some((cpu, Ok(()))) => {
+            report.cpu = Some(cpu);
+            tracing::info!(cpu, "sim-ecu timing thread pinned");
+        }
+        Some((cpu, Err(e))) => tracing::warn!(cpu, %e, "sim-ecu timing thread: pinning refused"),
+        None => {}
+    }
+    match setup.fifo {
+        Some((prio, Ok(()))) => {
+            report.fifo = true;
+            tracing::info!(prio, "sim-ecu timing thread: SCHED_FIFO");
+        }
+        Some((prio, Err(e))) => {
+            tracing::warn!(prio, %e, "sim-ecu timing thread: SCHED_FIFO refused, normal scheduling")
+        }
+        None => {}
+    }
+}
+
+/// Every frame the bus has received, into the vehicle, stamped on its time base (bus time
+/// minus `clock0`).
+fn receive_commands<B: CanBus>(
+    bus: &B,
+    vehicle: &mut Vehicle,
+    clock0: Duration,
+    report: &mut RealtimeReport,
+) -> Result<(), RealtimeError> {
+    loop {
+        match bus.try_recv() {
+            Ok(Some(rx)) => {
+                report.frames_rx += 1;
+                vehicle.receive(&rx.frame, rx.timestamp.saturating_sub(clock0));
+            }
+            Ok(None) => break,
+            Err(BusError::RxOverflow { dropped }) => {
+                report.frames_lost += dropped;
+                tracing::warn!(dropped, "sim-ecu: bus handle lost frames");
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok(())
 }
