@@ -116,6 +116,127 @@ enum Mode {
     Raw,
 }
 
+/// The state of one client's session: its mode, its bus handle once open, and the end of the
+/// wait after entering raw mode.
+struct Session<'a> {
+    peer: SocketAddr,
+    bus: &'a InprocBus,
+    name: &'a str,
+    mode: Mode,
+    handle: Option<InprocHandle>,
+    /// After the `< ok >` that answers `< rawmode >`, frames wait RAW_MODE_GRACE (queued, not
+    /// lost): python-can's handshake reads that `< ok >` with one `recv` and fails if a frame
+    /// came in the same read.
+    hold_frames_until: Option<tokio::time::Instant>,
+}
+
+/// A client broke the protocol: the reply to send it before closing, and why.
+struct Refusal {
+    reply: String,
+    error: Error,
+}
+
+impl Session<'_> {
+    /// Answers one client message into `out`.
+    fn answer(&mut self, msg: &str, out: &mut String) -> Result<Result<(), Refusal>, Error> {
+        let peer = self.peer;
+        match (self.mode, proto::parse_client(msg)) {
+            (_, Err(e)) => {
+                tracing::warn!(%peer, error = %e, "bad command from socketcand client");
+                out.push_str("< error malformed command >");
+            }
+            (Mode::NoBus, Ok(ClientMessage::Open(bus_name))) => {
+                if bus_name != self.name {
+                    return Ok(Err(Refusal {
+                        reply: format!("< error no such bus {bus_name} >"),
+                        error: Error::Closed(format!(
+                            "client {peer} asked for bus {bus_name:?}, this server has {:?}",
+                            self.name
+                        )),
+                    }));
+                }
+                let h = self.bus.handle();
+                // Nothing is forwarded before raw mode.
+                h.set_filters(&[])?;
+                self.handle = Some(h);
+                self.mode = Mode::Bcm;
+                out.push_str("< ok >");
+            }
+            (Mode::NoBus, Ok(ClientMessage::Echo)) => out.push_str("< echo >"),
+            (Mode::NoBus, Ok(_)) => {
+                return Ok(Err(Refusal {
+                    reply: "< error open a bus first >".to_owned(),
+                    error: Error::Closed(format!("client {peer} sent a command before open")),
+                }));
+            }
+            (_, Ok(ClientMessage::Echo)) => out.push_str("< echo >"),
+            (_, Ok(ClientMessage::RawMode)) => {
+                if let Some(h) = &self.handle {
+                    h.set_filters(&[IdFilter::ACCEPT_ALL])?;
+                }
+                self.mode = Mode::Raw;
+                out.push_str("< ok >");
+                self.hold_frames_until = Some(tokio::time::Instant::now() + RAW_MODE_GRACE);
+            }
+            (_, Ok(ClientMessage::BcmMode)) => {
+                if let Some(h) = &self.handle {
+                    h.set_filters(&[])?;
+                    // frames queued before the switch are not forwarded
+                    while let Ok(Some(_)) = h.try_recv() {}
+                }
+                self.mode = Mode::Bcm;
+                out.push_str("< ok >");
+            }
+            (_, Ok(ClientMessage::Send(frame))) => {
+                if let Some(h) = &self.handle {
+                    h.try_send(frame)?;
+                }
+            }
+            (_, Ok(ClientMessage::Open(_))) => out.push_str("< error bus already open >"),
+            (_, Ok(ClientMessage::Other(cmd))) => {
+                tracing::debug!(%peer, %cmd, "unsupported socketcand command");
+                out.push_str("< error unsupported command >");
+            }
+        }
+        Ok(Ok(()))
+    }
+
+    /// Writes `first` and what else the handle holds (at most 1024 frames) into `out` as
+    /// `< frame ... >` messages; a loss is reported as an error frame.
+    fn frames(
+        &self,
+        h: &InprocHandle,
+        first: Result<crate::RxFrame, Error>,
+        out: &mut String,
+    ) -> Result<(), Error> {
+        out.clear();
+        let mut next = Some(first);
+        let mut n = 0;
+        while let Some(item) = next.take() {
+            match item {
+                Ok(rx) => proto::write_frame(out, &rx.frame, rx.timestamp),
+                Err(Error::RxOverflow { dropped }) => {
+                    let peer = self.peer;
+                    tracing::warn!(%peer, dropped, "socketcand client too slow: frames lost");
+                    let t = self.bus.clock().now();
+                    out.push_str(&format!(
+                        "< error {:03X} {}.{:06} >",
+                        err::CRTL,
+                        t.as_secs(),
+                        t.subsec_micros()
+                    ));
+                }
+                Err(e) => return Err(e),
+            }
+            n += 1;
+            if n < 1024 {
+                next = h.try_recv().transpose();
+            }
+        }
+        Ok(())
+    }
+}
+
 async fn serve(
     stream: TcpStream,
     peer: SocketAddr,
@@ -130,14 +251,16 @@ async fn serve(
     let (mut read, mut write) = stream.into_split();
     write.write_all(b"< hi >").await.map_err(io("write"))?;
     let mut split = MessageSplitter::new();
-    let mut mode = Mode::NoBus;
-    let mut handle: Option<InprocHandle> = None;
+    let mut session = Session {
+        peer,
+        bus: &bus,
+        name,
+        mode: Mode::NoBus,
+        handle: None,
+        hold_frames_until: None,
+    };
     let mut buf = vec![0u8; 64 * 1024];
     let mut out = String::with_capacity(64 * 1024);
-    // After the `< ok >` that answers `< rawmode >`, frames wait RAW_MODE_GRACE (queued, not
-    // lost): python-can's handshake reads that `< ok >` with one `recv` and fails if a frame
-    // came in the same read.
-    let mut hold_frames_until: Option<tokio::time::Instant> = None;
     loop {
         // Answer every complete command.
         out.clear();
@@ -151,76 +274,25 @@ async fn serve(
                     continue;
                 }
             };
-            match (mode, proto::parse_client(msg)) {
-                (_, Err(e)) => {
-                    tracing::warn!(%peer, error = %e, "bad command from socketcand client");
-                    out.push_str("< error malformed command >");
-                }
-                (Mode::NoBus, Ok(ClientMessage::Open(bus_name))) => {
-                    if bus_name != name {
-                        write
-                            .write_all(format!("< error no such bus {bus_name} >").as_bytes())
-                            .await
-                            .map_err(io("write"))?;
-                        return Err(Error::Closed(format!(
-                            "client {peer} asked for bus {bus_name:?}, this server has {name:?}"
-                        )));
-                    }
-                    let h = bus.handle();
-                    // Nothing is forwarded before raw mode.
-                    h.set_filters(&[])?;
-                    handle = Some(h);
-                    mode = Mode::Bcm;
-                    out.push_str("< ok >");
-                }
-                (Mode::NoBus, Ok(ClientMessage::Echo)) => out.push_str("< echo >"),
-                (Mode::NoBus, Ok(_)) => {
-                    write
-                        .write_all(b"< error open a bus first >")
-                        .await
-                        .map_err(io("write"))?;
-                    return Err(Error::Closed(format!(
-                        "client {peer} sent a command before open"
-                    )));
-                }
-                (_, Ok(ClientMessage::Echo)) => out.push_str("< echo >"),
-                (_, Ok(ClientMessage::RawMode)) => {
-                    if let Some(h) = &handle {
-                        h.set_filters(&[IdFilter::ACCEPT_ALL])?;
-                    }
-                    mode = Mode::Raw;
-                    out.push_str("< ok >");
-                    hold_frames_until = Some(tokio::time::Instant::now() + RAW_MODE_GRACE);
-                }
-                (_, Ok(ClientMessage::BcmMode)) => {
-                    if let Some(h) = &handle {
-                        h.set_filters(&[])?;
-                        // frames queued before the switch are not forwarded
-                        while let Ok(Some(_)) = h.try_recv() {}
-                    }
-                    mode = Mode::Bcm;
-                    out.push_str("< ok >");
-                }
-                (_, Ok(ClientMessage::Send(frame))) => {
-                    if let Some(h) = &handle {
-                        h.try_send(frame)?;
-                    }
-                }
-                (_, Ok(ClientMessage::Open(_))) => out.push_str("< error bus already open >"),
-                (_, Ok(ClientMessage::Other(cmd))) => {
-                    tracing::debug!(%peer, %cmd, "unsupported socketcand command");
-                    out.push_str("< error unsupported command >");
-                }
+            if let Err(refusal) = session.answer(msg, &mut out)? {
+                write
+                    .write_all(refusal.reply.as_bytes())
+                    .await
+                    .map_err(io("write"))?;
+                return Err(refusal.error);
             }
         }
         if !out.is_empty() {
             write.write_all(out.as_bytes()).await.map_err(io("write"))?;
         }
-        if let Some(t) = hold_frames_until.take() {
+        if let Some(t) = session.hold_frames_until.take() {
             tokio::time::sleep_until(t).await;
         }
 
-        let raw_handle = handle.as_ref().filter(|_| mode == Mode::Raw);
+        let raw_handle = session
+            .handle
+            .as_ref()
+            .filter(|_| session.mode == Mode::Raw);
         tokio::select! {
             n = read.read(&mut buf) => {
                 let n = n.map_err(io("read"))?;
@@ -231,29 +303,7 @@ async fn serve(
             }
             first = async { match raw_handle { Some(h) => h.recv().await, None => std::future::pending().await } } => {
                 let h = raw_handle.ok_or_else(|| Error::Closed("no handle".into()))?;
-                out.clear();
-                let mut next = Some(first);
-                let mut n = 0;
-                while let Some(item) = next.take() {
-                    match item {
-                        Ok(rx) => proto::write_frame(&mut out, &rx.frame, rx.timestamp),
-                        Err(Error::RxOverflow { dropped }) => {
-                            tracing::warn!(%peer, dropped, "socketcand client too slow: frames lost");
-                            let t = bus.clock().now();
-                            out.push_str(&format!(
-                                "< error {:03X} {}.{:06} >",
-                                err::CRTL,
-                                t.as_secs(),
-                                t.subsec_micros()
-                            ));
-                        }
-                        Err(e) => return Err(e),
-                    }
-                    n += 1;
-                    if n < 1024 {
-                        next = h.try_recv().transpose();
-                    }
-                }
+                session.frames(h, first, &mut out)?;
                 write.write_all(out.as_bytes()).await.map_err(io("write"))?;
             }
         }
