@@ -56,126 +56,129 @@ fn syntax_errors_name_line_and_column() {
     assert!(e.to_string().starts_with("<string>:"), "{e}");
 }
 
+/// DBC bodies with one semantic error each: the body, the line the error must name, and words the
+/// message must contain.
+const SEMANTIC_ERRORS: &[(&str, usize, &[&str])] = &[
+    (
+        "BO_ 1 A: 2 TX\n SG_ S : 10|8@1+ (1,0) [0|0] \"\" RX\n",
+        10,
+        &["message A", "signal S", "do not fit the 2-byte frame"],
+    ),
+    (
+        "BO_ 1 A: 2 TX\n SG_ S : 3|16@0+ (1,0) [0|0] \"\" RX\n",
+        10,
+        &["signal S", "Motorola", "does not fit"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ T : 4|8@1+ (1,0) [0|0] \"\" RX\n",
+        11,
+        &["signal T overlaps signal S"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ T : 7|8@0+ (1,0) [0|0] \"\" RX\n",
+        11,
+        &["signal T overlaps signal S"],
+    ),
+    (
+        "BO_ 2048 A: 8 TX\n",
+        9,
+        &["message A", "2048", "out of range"],
+    ),
+    (
+        "BO_ 70000 A: 8 TX\n",
+        9,
+        &["message A", "70000", "out of range"],
+    ),
+    (
+        "BO_ 1 A: 12 TX\n",
+        9,
+        &["message A", "12 bytes", "classic CAN"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\nBO_ 1 B: 8 TX\n",
+        10,
+        &["message B has id 001, already used by message A"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\nBO_ 2 A: 8 TX\n",
+        10,
+        &["message name A defined twice"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ S : 8|8@1+ (1,0) [0|0] \"\" RX\n",
+        10,
+        &["signal S", "defined twice"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n\nVAL_ 1 NOPE 0 \"X\" ;\n",
+        12,
+        &["VAL_", "NOPE", "does not define"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n\nSIG_VALTYPE_ 1 S : 1;\n",
+        10,
+        &["signal S", "32 bits, not 8"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|16@1+ (1,0) [0|0] \"\" RX\n\nSIG_VALTYPE_ 1 Q : 1;\n",
+        12,
+        &["SIG_VALTYPE_", "Q", "does not define"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S m0 : 0|8@1+ (1,0) [0|0] \"\" RX\n",
+        10,
+        &["signal S", "no multiplexor"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ M2 M : 8|8@1+ (1,0) [0|0] \"\" RX\n",
+        11,
+        &["signal M2", "second multiplexor"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ N m1M : 8|8@1+ (1,0) [0|0] \"\" RX\n",
+        11,
+        &["signal N", "nested multiplexing"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (0,0) [0|0] \"\" RX\n",
+        10,
+        &["signal S", "factor 0"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [5|1] \"\" RX\n",
+        10,
+        &["signal S", "minimum above maximum"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|0@1+ (1,0) [0|0] \"\" RX\n",
+        10,
+        &["signal S", "0 bits"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 18446744073709551615|8@1+ (1,0) [0|0] \"\" RX\n",
+        10,
+        &["signal S", "(Intel) do not fit"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 18446744073709551615|8@0+ (1,0) [0|0] \"\" RX\n",
+        10,
+        &["signal S", "(Motorola) does not fit"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n\nBA_DEF_ BO_ \"E2EDataID\" INT 0 100000;\nBA_ \"E2EDataID\" BO_ 1 70000;\n",
+        9,
+        &["message A", "E2EDataID", "0..=65535"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n\nBA_DEF_ BO_ \"GenMsgCycleTime\" STRING ;\nBA_ \"GenMsgCycleTime\" BO_ 1 \"fast\";\n",
+        9,
+        &["message A", "GenMsgCycleTime", "milliseconds"],
+    ),
+];
+
 #[test]
 fn semantic_errors_name_line_message_and_signal() {
-    let cases: &[(&str, usize, &[&str])] = &[
-        (
-            "BO_ 1 A: 2 TX\n SG_ S : 10|8@1+ (1,0) [0|0] \"\" RX\n",
-            10,
-            &["message A", "signal S", "do not fit the 2-byte frame"],
-        ),
-        (
-            "BO_ 1 A: 2 TX\n SG_ S : 3|16@0+ (1,0) [0|0] \"\" RX\n",
-            10,
-            &["signal S", "Motorola", "does not fit"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ T : 4|8@1+ (1,0) [0|0] \"\" RX\n",
-            11,
-            &["signal T overlaps signal S"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ T : 7|8@0+ (1,0) [0|0] \"\" RX\n",
-            11,
-            &["signal T overlaps signal S"],
-        ),
-        (
-            "BO_ 2048 A: 8 TX\n",
-            9,
-            &["message A", "2048", "out of range"],
-        ),
-        (
-            "BO_ 70000 A: 8 TX\n",
-            9,
-            &["message A", "70000", "out of range"],
-        ),
-        (
-            "BO_ 1 A: 12 TX\n",
-            9,
-            &["message A", "12 bytes", "classic CAN"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\nBO_ 1 B: 8 TX\n",
-            10,
-            &["message B has id 001, already used by message A"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\nBO_ 2 A: 8 TX\n",
-            10,
-            &["message name A defined twice"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ S : 8|8@1+ (1,0) [0|0] \"\" RX\n",
-            10,
-            &["signal S", "defined twice"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n\nVAL_ 1 NOPE 0 \"X\" ;\n",
-            12,
-            &["VAL_", "NOPE", "does not define"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n\nSIG_VALTYPE_ 1 S : 1;\n",
-            10,
-            &["signal S", "32 bits, not 8"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 0|16@1+ (1,0) [0|0] \"\" RX\n\nSIG_VALTYPE_ 1 Q : 1;\n",
-            12,
-            &["SIG_VALTYPE_", "Q", "does not define"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S m0 : 0|8@1+ (1,0) [0|0] \"\" RX\n",
-            10,
-            &["signal S", "no multiplexor"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ M2 M : 8|8@1+ (1,0) [0|0] \"\" RX\n",
-            11,
-            &["signal M2", "second multiplexor"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ N m1M : 8|8@1+ (1,0) [0|0] \"\" RX\n",
-            11,
-            &["signal N", "nested multiplexing"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (0,0) [0|0] \"\" RX\n",
-            10,
-            &["signal S", "factor 0"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [5|1] \"\" RX\n",
-            10,
-            &["signal S", "minimum above maximum"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 0|0@1+ (1,0) [0|0] \"\" RX\n",
-            10,
-            &["signal S", "0 bits"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 18446744073709551615|8@1+ (1,0) [0|0] \"\" RX\n",
-            10,
-            &["signal S", "(Intel) do not fit"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n SG_ S : 18446744073709551615|8@0+ (1,0) [0|0] \"\" RX\n",
-            10,
-            &["signal S", "(Motorola) does not fit"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n\nBA_DEF_ BO_ \"E2EDataID\" INT 0 100000;\nBA_ \"E2EDataID\" BO_ 1 70000;\n",
-            9,
-            &["message A", "E2EDataID", "0..=65535"],
-        ),
-        (
-            "BO_ 1 A: 8 TX\n\nBA_DEF_ BO_ \"GenMsgCycleTime\" STRING ;\nBA_ \"GenMsgCycleTime\" BO_ 1 \"fast\";\n",
-            9,
-            &["message A", "GenMsgCycleTime", "milliseconds"],
-        ),
-    ];
-    for (body, line, words) in cases {
+    for (body, line, words) in SEMANTIC_ERRORS {
         let (e, s) = err(body);
         assert_eq!(line_of(&e), Some(*line), "{s}\n--- for ---\n{body}");
         assert!(s.starts_with(&format!("t.dbc:{line}: ")), "{s}");

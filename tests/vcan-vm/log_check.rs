@@ -130,19 +130,12 @@ fn run(o: &Options) -> Result<Vec<String>, Box<dyn Error>> {
                 E2eCheck::WrongSequence => {
                     c.wrong_sequence += 1;
                     if !o.allow_sequence_gaps {
-                        let order = match earlier {
-                            Some(by) => format!(
-                                "; this line is stamped {:.0} us before the latest line above it: \
-                                 delivered out of order by the kernel, not lost",
-                                by.as_secs_f64() * 1e6
-                            ),
-                            None => String::new(),
-                        };
-                        problems.push(format!(
-                            "{}:{line}: {name}: E2E counter jump {} -> {}{order}",
-                            o.log,
-                            before.map_or("-".into(), |c| c.to_string()),
-                            counter.map_or("-".into(), |c| c.to_string()),
+                        problems.push(sequence_problem(
+                            &o.log,
+                            line,
+                            name,
+                            (before, counter),
+                            earlier,
                         ));
                     }
                 }
@@ -153,16 +146,66 @@ fn run(o: &Options) -> Result<Vec<String>, Box<dyn Error>> {
             }
         }
     }
+    let has_e2e: Vec<bool> = receivers.iter().map(Option::is_some).collect();
+    print_report(
+        o,
+        &db,
+        &Report {
+            lines: entries.len(),
+            ignored,
+            counts: &counts,
+            has_e2e: &has_e2e,
+            backwards: &backwards,
+        },
+    );
+    if counts.is_empty() {
+        problems.push(format!("{}: no frame of the DBC in the log", o.log));
+    }
+    Ok(problems)
+}
+
+/// The problem line of an E2E counter jump; `earlier`: how much earlier than the latest line
+/// above it this line is stamped (the kernel delivered it out of order, not lost).
+fn sequence_problem(
+    log: &str,
+    line: usize,
+    name: &str,
+    (before, counter): (Option<u8>, Option<u8>),
+    earlier: Option<std::time::Duration>,
+) -> String {
+    let order = match earlier {
+        Some(by) => format!(
+            "; this line is stamped {:.0} us before the latest line above it: \
+             delivered out of order by the kernel, not lost",
+            by.as_secs_f64() * 1e6
+        ),
+        None => String::new(),
+    };
+    format!(
+        "{log}:{line}: {name}: E2E counter jump {} -> {}{order}",
+        before.map_or("-".into(), |c| c.to_string()),
+        counter.map_or("-".into(), |c| c.to_string()),
+    )
+}
+
+/// What [`run`] found, for the printed report.
+struct Report<'a> {
+    lines: usize,
+    ignored: u64,
+    counts: &'a BTreeMap<usize, Counts>,
+    has_e2e: &'a [bool],
+    backwards: &'a [(usize, std::time::Duration)],
+}
+
+/// Prints the per-message counts and the log's order.
+fn print_report(o: &Options, db: &Database, r: &Report<'_>) {
     println!(
         "vcan_log_check: {} lines of {} read by wipcar_drivers::candump, decoded with {} ({} ignored ids)",
-        entries.len(),
-        o.log,
-        o.dbc,
-        ignored
+        r.lines, o.log, o.dbc, r.ignored
     );
-    for (index, c) in &counts {
+    for (index, c) in r.counts {
         let m = &db.messages()[*index];
-        if receivers[*index].is_some() {
+        if r.has_e2e[*index] {
             println!(
                 "  {:<15} {:>7} frames  E2E ok {} repeated {} jump {} crc {}",
                 m.name(),
@@ -176,21 +219,17 @@ fn run(o: &Options) -> Result<Vec<String>, Box<dyn Error>> {
             println!("  {:<15} {:>7} frames  (no E2E)", m.name(), c.frames);
         }
     }
-    match backwards.first() {
+    match r.backwards.first() {
         None => {
             println!("  log order: every line's kernel timestamp is at or after the one above it")
         }
         Some((line, by)) => println!(
             "  log order: {} line(s) stamped earlier than the line above them (the kernel \
              delivered frames out of order), first at line {line}, {:.0} us earlier",
-            backwards.len(),
+            r.backwards.len(),
             by.as_secs_f64() * 1e6
         ),
     }
-    if counts.is_empty() {
-        problems.push(format!("{}: no frame of the DBC in the log", o.log));
-    }
-    Ok(problems)
 }
 
 fn main() -> ExitCode {

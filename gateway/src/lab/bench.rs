@@ -371,8 +371,10 @@ fn time_fast_demo() -> Result<()> {
     let fig_wall = t1.elapsed().as_secs_f64();
     let _ = std::fs::remove_dir_all(&out);
     println!(
-        "  demo --fast, 30 s paper scenario: {fast_wall:.3} s wall ({} cycles, fell {}), figures {fig_wall:.3} s more",
-        r.summary.timing.cycles, r.summary.fell
+        "  demo --fast, 30 s paper scenario: {fast_wall:.3} s wall, {:.0}x real time ({} cycles, fell {}), figures {fig_wall:.3} s more",
+        r.summary.duration_s / fast_wall,
+        r.summary.timing.cycles,
+        r.summary.fell
     );
     Ok(())
 }
