@@ -3,11 +3,13 @@
 //! In lockstep the simulated vehicle and the gateway advance together on simulated time; nothing
 //! in either reads the wall clock, so how fast the world runs is this module's choice alone:
 //! simulated time `t` is due at wall time `epoch + t / pace`. [`Pacer::wait_for`] sleeps until the
-//! next step is due; when the host was late by [`STALL`] or more (a stopped process, a hypervisor
-//! that did not schedule the VM, a swap storm), the lateness is counted as a stall and the epoch
-//! moves by it: the world paused for the stall, it does not rush to catch up afterwards. Lateness
-//! below [`STALL`] is caught up by not sleeping, so ordinary sleep overshoot does not stretch the
-//! run.
+//! next step is due. A host that was late (a stopped process, a hypervisor that did not schedule
+//! the VM, a swap storm) cannot fire a timeout, because simulated time did not move meanwhile;
+//! lateness of [`STALL`] or more is counted as a stall. The world then catches up (the next steps
+//! run unpaced until it is back on schedule), so ordinary stalls of tens of milliseconds do not
+//! stretch a 30 s run; a stall of [`PAUSE`] or more moves the epoch by it instead: the world
+//! paused for the stall and resumes where it stopped, rather than rushing through seconds of
+//! simulated time.
 //!
 //! Unpaced (`--fast`) runs use [`Pacer::unpaced`], which never sleeps and reports only the
 //! real-time factor achieved.
@@ -16,8 +18,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// The lateness that counts as a host stall (and shifts the epoch).
+/// The lateness that counts as a host stall.
 pub const STALL: Duration = Duration::from_millis(10);
+
+/// The lateness past which the world pauses (the schedule moves by the stall) instead of
+/// catching up.
+pub const PAUSE: Duration = Duration::from_millis(250);
 
 /// The wall clock the pacer reads and sleeps on (the monotonic clock in production; tests
 /// advance a fake by hand).
@@ -86,6 +92,8 @@ pub struct Pacer<C: WallClock> {
     last_sim: Duration,
     stalls: u64,
     longest_stall: Duration,
+    /// The lateness at the previous step (being caught up): a stall is new lateness on top.
+    debt: Duration,
 }
 
 impl<C: WallClock> Pacer<C> {
@@ -101,6 +109,7 @@ impl<C: WallClock> Pacer<C> {
             last_sim: Duration::ZERO,
             stalls: 0,
             longest_stall: Duration::ZERO,
+            debt: Duration::ZERO,
         }
     }
 
@@ -115,12 +124,13 @@ impl<C: WallClock> Pacer<C> {
             last_sim: Duration::ZERO,
             stalls: 0,
             longest_stall: Duration::ZERO,
+            debt: Duration::ZERO,
         }
     }
 
     /// Waits until simulated time `sim` is due on the wall clock (at once when unpaced, or when
-    /// the host is already late); a lateness of [`STALL`] or more is a stall: counted, and the
-    /// epoch moves by it so that the world paused rather than skipped.
+    /// the host is already late); a lateness of [`STALL`] or more is a stall: counted, and from
+    /// [`PAUSE`] on the epoch moves by it, so that the world paused rather than rushed.
     pub fn wait_for(&mut self, sim: Duration) {
         self.last_sim = self.last_sim.max(sim);
         let Some(pace) = self.pace else {
@@ -130,13 +140,19 @@ impl<C: WallClock> Pacer<C> {
         let now = self.clock.now();
         if now >= due {
             let late = now - due;
-            if late >= STALL {
+            if late >= STALL && late > self.debt {
                 self.stalls += 1;
-                self.longest_stall = self.longest_stall.max(late);
+                self.longest_stall = self.longest_stall.max(late - self.debt);
+            }
+            if late >= PAUSE {
                 self.epoch += late;
+                self.debt = Duration::ZERO;
+            } else {
+                self.debt = late;
             }
             return;
         }
+        self.debt = Duration::ZERO;
         self.clock.sleep_until(due);
     }
 
@@ -265,7 +281,7 @@ mod tests {
     }
 
     #[test]
-    fn a_stall_pauses_the_world_and_is_counted() {
+    fn a_long_stall_pauses_the_world_and_is_counted() {
         let wall = FakeWall::default();
         let mut p = Pacer::paced(&wall, 1.0);
         p.wait_for(ms(100));
@@ -282,17 +298,27 @@ mod tests {
     }
 
     #[test]
-    fn lateness_below_the_stall_threshold_is_caught_up() {
+    fn a_short_stall_is_counted_once_and_caught_up() {
         let wall = FakeWall::default();
         let mut p = Pacer::paced(&wall, 1.0);
-        p.wait_for(ms(10));
-        wall.now.set(ms(19)); // a sleep that overshot by 7 ms
+        p.wait_for(ms(100));
+        // 40 ms lost: the next steps run at once until the schedule is met again.
+        wall.now.set(ms(140));
         let sleeps = wall.sleeps.get();
-        p.wait_for(ms(12));
-        assert_eq!(wall.sleeps.get(), sleeps, "late: no sleep");
-        p.wait_for(ms(20));
-        assert_eq!(wall.now.get(), ms(20), "back on the original schedule");
-        assert_eq!(p.report().stalls, 0);
+        for k in 51..=60 {
+            p.wait_for(ms(2 * k));
+            wall.now.set(wall.now.get() + ms(1)); // each step takes 1 ms
+        }
+        assert_eq!(wall.sleeps.get(), sleeps, "caught up without sleeping");
+        let r = p.report();
+        assert_eq!(r.stalls, 1, "one stall, not one per late step");
+        assert_eq!(r.longest_stall, ms(38));
+        // Back on the original schedule: 200 ms of simulated time due at 200 ms.
+        for k in 61..=100 {
+            p.wait_for(ms(2 * k));
+        }
+        assert_eq!(wall.now.get(), ms(200));
+        assert_eq!(p.report().stalls, 1);
     }
 
     #[test]
