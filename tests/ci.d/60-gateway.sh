@@ -49,13 +49,8 @@ with open(d / "run.csv") as f:
     n = sum(1 for row in r if len(row) == len(cols))
 assert n == s["timing"]["cycles"], (n, s["timing"]["cycles"])
 db = cantools.database.load_file("dbc/wipcar.dbc", strict=True)
-def crc8(data):
-    c = 0xFF
-    for b in data:
-        c ^= b
-        for _ in range(8):
-            c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
-    return c ^ 0xFF
+sys.path.insert(0, "tests/python")
+from wipcar_e2e import e2e_crc   # written apart from the Rust crates
 frames = 0
 for line in (d / "can.log").read_text().splitlines():
     _, _, fr = line.split()
@@ -63,7 +58,7 @@ for line in (d / "can.log").read_text().splitlines():
     ident, data = int(ident, 16), bytes.fromhex(data)
     m = db.get_message_by_frame_id(ident)
     m.decode(data)
-    assert crc8(bytes([ident & 0xFF, ident >> 8]) + data[1:]) == data[0], line
+    assert e2e_crc(ident, data) == data[0], line
     frames += 1
 assert frames == s["bus"]["frames_rx"] + s["bus"]["frames_tx"], (frames, s["bus"])
 for png in ("heading.png", "tilt.png", "velocity.png", "torques.png"):

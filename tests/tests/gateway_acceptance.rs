@@ -35,13 +35,8 @@ fn fast(
         &db,
         &cfg,
         &LockstepOptions {
-            out: out.to_path_buf(),
             duration_s: duration,
-            figures: false,
-            can_log: true,
-            progress: None,
-            pace: None,
-            stop: None,
+            ..LockstepOptions::unpaced(out.to_path_buf())
         },
         None,
     )

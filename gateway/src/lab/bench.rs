@@ -354,15 +354,7 @@ fn time_fast_demo() -> Result<()> {
         &scenario,
         &db,
         &cfg,
-        &LockstepOptions {
-            out: out.clone(),
-            duration_s: None,
-            figures: false,
-            can_log: true,
-            progress: None,
-            pace: None,
-            stop: None,
-        },
+        &LockstepOptions::unpaced(out.clone()),
         None,
     )?;
     let fast_wall = t0.elapsed().as_secs_f64();

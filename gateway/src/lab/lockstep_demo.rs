@@ -60,6 +60,22 @@ pub struct LockstepOptions {
     pub stop: Option<Arc<AtomicBool>>,
 }
 
+impl LockstepOptions {
+    /// An unpaced run into `out` of the scenario's length, with can.log and no figures (tests,
+    /// the bench).
+    pub fn unpaced(out: PathBuf) -> Self {
+        LockstepOptions {
+            out,
+            duration_s: None,
+            figures: false,
+            can_log: true,
+            progress: None,
+            pace: None,
+            stop: None,
+        }
+    }
+}
+
 /// The demo in lockstep, paced or not. `hook` runs after every cycle (the MAVLink core in
 /// virtual time, or the live service's snapshot and ground commands).
 pub fn run_lockstep(
