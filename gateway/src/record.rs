@@ -37,18 +37,12 @@ pub const RUN_CSV_COLUMNS: [&str; 26] = [
 /// The simulated vehicle's ground truth at a cycle (absent on a real vehicle).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Truth {
-    /// True heading, rad.
-    pub heading: f64,
-    /// True distance, m.
-    pub distance: f64,
-    /// True tilt, rad.
-    pub tilt: f64,
-    /// True heading rate, rad/s.
-    pub heading_rate: f64,
-    /// True speed, m/s.
-    pub speed: f64,
-    /// True tilt rate, rad/s.
-    pub tilt_rate: f64,
+    /// The true generalised coordinates, the paper's zeta = [heading (rad), distance (m),
+    /// tilt (rad)]: run.csv's true_heading, true_distance, true_tilt.
+    pub zeta: [f64; 3],
+    /// Their rates, zeta_dot = [heading rate (rad/s), speed (m/s), tilt rate (rad/s)]:
+    /// true_heading_rate, true_speed, true_tilt_rate.
+    pub zeta_dot: [f64; 3],
     /// Torques the motors apply [left, right], N m.
     pub applied_torque: [f64; 2],
     /// Disturbances on the [heading, forward, tilt] rows (N m, N, N m).
@@ -120,11 +114,10 @@ impl<W: Write> RunCsv<W> {
             r.meas_speed
         )?;
         match &r.truth {
-            Some(tr) => write!(
-                o,
-                "{},{},{},{},{},{},",
-                tr.heading, tr.distance, tr.tilt, tr.heading_rate, tr.speed, tr.tilt_rate
-            )?,
+            Some(tr) => {
+                let ([h, d, a], [w, v, ad]) = (tr.zeta, tr.zeta_dot);
+                write!(o, "{h},{d},{a},{w},{v},{ad},")?;
+            }
             None => o.write_all(b",,,,,,")?,
         }
         write!(o, "{},{},", r.cmd_torque[0], r.cmd_torque[1])?;
@@ -186,7 +179,7 @@ mod tests {
         };
         w.write(&row).unwrap();
         row.truth = Some(Truth {
-            heading: 0.25,
+            zeta: [0.25, 0.0, 0.0],
             applied_torque: [1.0, 2.0],
             disturbance: [0.5, 0.6, 0.7],
             ..Truth::default()

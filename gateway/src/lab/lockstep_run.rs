@@ -16,6 +16,7 @@ use std::time::Duration;
 use wipcar_dbc::CanFrame;
 use wipcar_drivers::candump::Recorder;
 use wipcar_drivers::{CanBus, Clock, InprocBus, InprocHandle, VirtualClock};
+use wipcar_sim_ecu::dynamics::State;
 use wipcar_sim_ecu::lockstep::{LockstepError, LockstepSim};
 use wipcar_sim_ecu::vehicle::{GroundTruth, Vehicle};
 
@@ -36,15 +37,16 @@ pub enum LockstepRunError {
 
 /// The ground truth in run.csv's form.
 pub fn truth_of(g: &GroundTruth) -> Truth {
+    truth_of_state(&g.state, [g.applied.left, g.applied.right], g.disturbance)
+}
+
+/// run.csv's truth of a plant state, the torques the motors applied and the disturbances.
+pub fn truth_of_state(x: &State, applied_torque: [f64; 2], disturbance: [f64; 3]) -> Truth {
     Truth {
-        heading: g.state.heading,
-        distance: g.state.distance,
-        tilt: g.state.tilt,
-        heading_rate: g.state.heading_rate,
-        speed: g.state.speed,
-        tilt_rate: g.state.tilt_rate,
-        applied_torque: [g.applied.left, g.applied.right],
-        disturbance: g.disturbance,
+        zeta: [x.heading, x.distance, x.tilt],
+        zeta_dot: [x.heading_rate, x.speed, x.tilt_rate],
+        applied_torque,
+        disturbance,
     }
 }
 

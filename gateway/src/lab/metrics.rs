@@ -186,7 +186,7 @@ impl RowMetrics {
     /// study: heading error = heading - theta_d, tilt error = tilt - alpha_d.
     pub fn add(&mut self, r: &CycleRow) {
         let (heading, tilt, speed, torque) = match &r.truth {
-            Some(tr) => (tr.heading, tr.tilt, tr.speed, tr.applied_torque),
+            Some(tr) => (tr.zeta[0], tr.zeta[2], tr.zeta_dot[1], tr.applied_torque),
             None => (r.meas_heading, r.meas_tilt, r.meas_speed, r.cmd_torque),
         };
         if tilt.abs() > self.fall_tilt || !tilt.is_finite() {

@@ -100,25 +100,19 @@ impl<C: WallClock> Pacer<C> {
     /// A pacer at `pace` times real time (`pace` finite and > 0, checked by the caller's option
     /// parsing), with simulated time 0 due now.
     pub fn paced(clock: C, pace: f64) -> Self {
-        let now = clock.now();
-        Pacer {
-            clock,
-            pace: Some(pace),
-            epoch: now,
-            started: now,
-            last_sim: Duration::ZERO,
-            stalls: 0,
-            longest_stall: Duration::ZERO,
-            debt: Duration::ZERO,
-        }
+        Self::new(clock, Some(pace))
     }
 
     /// A pacer that never sleeps (it still measures the real-time factor).
     pub fn unpaced(clock: C) -> Self {
+        Self::new(clock, None)
+    }
+
+    fn new(clock: C, pace: Option<f64>) -> Self {
         let now = clock.now();
         Pacer {
             clock,
-            pace: None,
+            pace,
             epoch: now,
             started: now,
             last_sim: Duration::ZERO,

@@ -28,12 +28,8 @@ pub fn read_truth(path: &Path) -> Result<Vec<(f64, Truth)>, DemoError> {
         out.push((
             v[0],
             Truth {
-                heading: v[1],
-                distance: v[2],
-                tilt: v[3],
-                heading_rate: v[4],
-                speed: v[5],
-                tilt_rate: v[6],
+                zeta: [v[1], v[2], v[3]],
+                zeta_dot: [v[4], v[5], v[6]],
                 applied_torque: [v[9], v[10]],
                 disturbance: [v[11], v[12], v[13]],
             },

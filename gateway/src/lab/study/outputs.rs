@@ -3,7 +3,8 @@
 use std::path::Path;
 
 use super::{Row, RunResult, StudyError};
-use crate::record::{CycleRow, RunCsv, Truth};
+use crate::lab::lockstep_run::truth_of_state;
+use crate::record::{CycleRow, RunCsv};
 use wipcar_sim_ecu::scenario::Scenario;
 
 /// A study row as run.csv's row: state `armed`, or `fault` once fallen; the plant's state as
@@ -21,16 +22,11 @@ pub fn cycle_row(r: &Row) -> CycleRow {
         meas_heading_rate: m.heading_rate,
         meas_tilt_rate: m.tilt_rate,
         meas_speed: m.speed,
-        truth: Some(Truth {
-            heading: x.heading,
-            distance: x.distance,
-            tilt: x.tilt,
-            heading_rate: x.heading_rate,
-            speed: x.speed,
-            tilt_rate: x.tilt_rate,
-            applied_torque: [r.applied.left, r.applied.right],
-            disturbance: r.disturbance,
-        }),
+        truth: Some(truth_of_state(
+            x,
+            [r.applied.left, r.applied.right],
+            r.disturbance,
+        )),
         cmd_torque: [r.cmd.left, r.cmd.right],
         weight_norm_heading: r.weight_norm_heading,
         weight_norm_tilt: r.weight_norm_tilt,
