@@ -3,22 +3,23 @@
 //! In lockstep the simulated vehicle and the gateway advance together on simulated time; nothing
 //! in either reads the wall clock, so how fast the world runs is this module's choice alone:
 //! simulated time `t` is due at wall time `epoch + t / pace`. [`Pacer::wait_for`] sleeps until the
-//! next step is due. A host that was late (a stopped process, a hypervisor that did not schedule
-//! the VM, a swap storm) cannot fire a timeout, because simulated time did not move meanwhile;
-//! lateness of [`STALL`] or more is counted as a stall. The world then catches up (the next steps
-//! run unpaced until it is back on schedule), so ordinary stalls of tens of milliseconds do not
-//! stretch a 30 s run; a stall of [`PAUSE`] or more moves the epoch by it instead: the world
-//! paused for the stall and resumes where it stopped, rather than rushing through seconds of
-//! simulated time.
+//! next step is due. A host that stalls (a stopped process, a hypervisor that did not schedule
+//! the VM, a swap storm) cannot fire a timeout, because simulated time does not move meanwhile.
+//! A stall is [`STALL`] or more of wall time between the return of one wait and the next call
+//! (a slice's own work takes microseconds), or a wake-up that much late; it is counted with its
+//! length. The world then catches up (the next steps run unpaced until it is back on schedule),
+//! so ordinary stalls of tens of milliseconds do not stretch a 30 s run; when the world is
+//! [`PAUSE`] or more behind, the epoch moves by that instead: the world paused for the stall and
+//! resumes where it stopped, rather than rushing through seconds of simulated time.
 //!
-//! Unpaced (`--fast`) runs use [`Pacer::unpaced`], which never sleeps and reports only the
-//! real-time factor achieved.
+//! Unpaced (`--fast`) runs use [`Pacer::unpaced`], which never sleeps; it still counts stalls
+//! and measures the real-time factor achieved.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// The lateness that counts as a host stall.
+/// The wall time away (or the wake-up lateness) that counts as a host stall.
 pub const STALL: Duration = Duration::from_millis(10);
 
 /// The lateness past which the world pauses (the schedule moves by the stall) instead of
@@ -92,8 +93,8 @@ pub struct Pacer<C: WallClock> {
     last_sim: Duration,
     stalls: u64,
     longest_stall: Duration,
-    /// The lateness at the previous step (being caught up): a stall is new lateness on top.
-    debt: Duration,
+    /// Wall time at which the previous wait returned.
+    returned: Duration,
 }
 
 impl<C: WallClock> Pacer<C> {
@@ -118,36 +119,36 @@ impl<C: WallClock> Pacer<C> {
             last_sim: Duration::ZERO,
             stalls: 0,
             longest_stall: Duration::ZERO,
-            debt: Duration::ZERO,
+            returned: now,
         }
     }
 
     /// Waits until simulated time `sim` is due on the wall clock (at once when unpaced, or when
-    /// the host is already late); a lateness of [`STALL`] or more is a stall: counted, and from
-    /// [`PAUSE`] on the epoch moves by it, so that the world paused rather than rushed.
+    /// the host is already late: then the world catches up, or from [`PAUSE`] of lateness on,
+    /// the epoch moves by it, so that the world paused rather than rushed). Counts a stall when
+    /// [`STALL`] or more passed since the previous wait returned.
     pub fn wait_for(&mut self, sim: Duration) {
         self.last_sim = self.last_sim.max(sim);
-        let Some(pace) = self.pace else {
-            return;
-        };
-        let due = self.epoch + sim.div_f64(pace);
         let now = self.clock.now();
-        if now >= due {
-            let late = now - due;
-            if late >= STALL && late > self.debt {
-                self.stalls += 1;
-                self.longest_stall = self.longest_stall.max(late - self.debt);
+        self.count_stall(now.saturating_sub(self.returned));
+        if let Some(pace) = self.pace {
+            let due = self.epoch + sim.div_f64(pace);
+            if now < due {
+                self.clock.sleep_until(due);
+                // A wake-up that late is the host stalling too.
+                self.count_stall(self.clock.now().saturating_sub(due));
+            } else if now - due >= PAUSE {
+                self.epoch += now - due;
             }
-            if late >= PAUSE {
-                self.epoch += late;
-                self.debt = Duration::ZERO;
-            } else {
-                self.debt = late;
-            }
-            return;
         }
-        self.debt = Duration::ZERO;
-        self.clock.sleep_until(due);
+        self.returned = self.clock.now();
+    }
+
+    fn count_stall(&mut self, away: Duration) {
+        if away >= STALL {
+            self.stalls += 1;
+            self.longest_stall = self.longest_stall.max(away);
+        }
     }
 
     /// How time ran so far.
@@ -286,7 +287,7 @@ mod tests {
         // Not slept (late), counted, and the next step is due 2 ms after the stall ended.
         let r = p.report();
         assert_eq!(r.stalls, 1);
-        assert_eq!(r.longest_stall, ms(498));
+        assert_eq!(r.longest_stall, ms(500));
         p.wait_for(ms(104));
         assert_eq!(wall.now.get(), ms(602));
     }
@@ -306,13 +307,38 @@ mod tests {
         assert_eq!(wall.sleeps.get(), sleeps, "caught up without sleeping");
         let r = p.report();
         assert_eq!(r.stalls, 1, "one stall, not one per late step");
-        assert_eq!(r.longest_stall, ms(38));
+        assert_eq!(r.longest_stall, ms(40));
         // Back on the original schedule: 200 ms of simulated time due at 200 ms.
         for k in 61..=100 {
             p.wait_for(ms(2 * k));
         }
         assert_eq!(wall.now.get(), ms(200));
         assert_eq!(p.report().stalls, 1);
+    }
+
+    #[test]
+    fn lateness_below_the_stall_threshold_is_caught_up_and_not_counted() {
+        let wall = FakeWall::default();
+        let mut p = Pacer::paced(&wall, 1.0);
+        p.wait_for(ms(10));
+        wall.now.set(ms(17)); // a slice that took 7 ms
+        let sleeps = wall.sleeps.get();
+        p.wait_for(ms(12));
+        assert_eq!(wall.sleeps.get(), sleeps, "late: no sleep");
+        p.wait_for(ms(20));
+        assert_eq!(wall.now.get(), ms(20), "back on the original schedule");
+        assert_eq!(p.report().stalls, 0);
+    }
+
+    #[test]
+    fn unpaced_runs_count_stalls_too() {
+        let wall = FakeWall::default();
+        let mut p = Pacer::unpaced(&wall);
+        p.wait_for(ms(2));
+        wall.now.set(ms(30));
+        p.wait_for(ms(4));
+        let r = p.report();
+        assert_eq!((r.stalls, r.longest_stall), (1, ms(30)));
     }
 
     #[test]
