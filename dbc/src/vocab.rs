@@ -25,6 +25,8 @@ use std::fmt;
 
 use crate::{Database, LoadError};
 
+pub mod sim;
+
 /// The text of `dbc/wipcar.dbc`, built into the crate.
 pub const WIPCAR_DBC: &str = include_str!("../wipcar.dbc");
 

@@ -36,6 +36,7 @@ pub mod error;
 pub mod frame;
 pub mod inproc;
 pub mod nodes;
+pub mod pacer;
 mod queue;
 pub mod rt;
 pub mod socketcan;

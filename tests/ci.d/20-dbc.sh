@@ -8,6 +8,7 @@ cd "$(dirname "$0")/../.."
 PY=${WIPCAR_PYTHON:?20-dbc: WIPCAR_PYTHON is not set (tests/run-all.sh sets it to the venv python)}
 "$PY" -c 'import cantools' || { echo "20-dbc: cantools missing in $PY" >&2; exit 1; }
 "$PY" -c "import cantools; cantools.database.load_file('dbc/wipcar.dbc', strict=True)"
+"$PY" -c "import cantools; cantools.database.load_file('dbc/sim.dbc', strict=True)"
 cargo build -p wipcar-dbc --example dbc_json --locked --quiet
 TARGET=$(cargo metadata --format-version 1 --no-deps --locked | "$PY" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
 BIN="$TARGET/debug/examples/dbc_json"
