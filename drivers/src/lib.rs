@@ -39,6 +39,7 @@ pub mod nodes;
 pub mod pacer;
 mod queue;
 pub mod rt;
+pub mod sim_link;
 pub mod socketcan;
 pub mod socketcand;
 pub mod state;
