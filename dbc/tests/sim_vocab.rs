@@ -26,7 +26,10 @@ fn messages_and_signals_are_the_dbcs_in_order() {
     let deadline = sync
         .signal(sync.signal_index(sim::signal::SYNC_DEADLINE_US).unwrap())
         .unwrap();
-    assert_eq!(deadline.value_of(sim::DEADLINE_NONE), Some(281_474_976_710_655.0));
+    assert_eq!(
+        deadline.value_of(sim::DEADLINE_NONE),
+        Some(281_474_976_710_655.0)
+    );
 }
 
 #[test]

@@ -116,7 +116,7 @@ const MAX_US: u64 = (1 << 48) - 1;
 
 fn micros(t: Duration) -> Result<u64, SimLinkError> {
     let us = u64::try_from(t.as_micros()).map_err(|_| SimLinkError::NotWholeMicros(t))?;
-    if t.subsec_nanos() % 1000 != 0 || us >= MAX_US {
+    if !t.subsec_nanos().is_multiple_of(1000) || us >= MAX_US {
         return Err(SimLinkError::NotWholeMicros(t));
     }
     Ok(us)
