@@ -13,6 +13,7 @@
 //! - [`inputs`] / [`outputs`]: the node frames, by the DBC and the signal mapping;
 //! - [`control_cycle`]: the control cycle (steppable, allocation-free per cycle);
 //! - [`controllers`]: the configured control law (the one controller factory);
+//! - [`lockstep_step`]: one step of the gateway in lockstep on simulated time;
 //! - [`control_thread`]: the control cycle on its own real-time thread; [`live_run`]: it and the
 //!   threads beside it, live on a bus;
 //! - [`watchdog`]: systemd notifications (READY, WATCHDOG);
@@ -34,6 +35,7 @@ pub mod inputs;
 pub mod lab;
 pub mod limits;
 pub mod live_run;
+pub mod lockstep_step;
 pub mod mavlink;
 pub mod os_tuning;
 pub mod outputs;

@@ -21,6 +21,7 @@ use wipcar_sim_ecu::vehicle::{GroundTruth, Vehicle};
 
 use super::pacer::{Pacer, WallClock};
 use crate::control_cycle::{ControlCore, CycleReport};
+use crate::lockstep_step::{Step, gateway_step};
 use crate::record::Truth;
 
 /// Something went wrong in the lock-step run.
@@ -66,6 +67,7 @@ pub struct LockstepRun<W: Write> {
     clock: VirtualClock,
     recorder: Option<Recorder<InprocHandle, W>>,
     started: bool,
+    frames: Vec<wipcar_drivers::RxFrame>,
 }
 
 impl<W: Write> LockstepRun<W> {
@@ -83,6 +85,7 @@ impl<W: Write> LockstepRun<W> {
             clock,
             recorder,
             started: false,
+            frames: Vec::with_capacity(16),
         }
     }
 
@@ -128,22 +131,33 @@ impl<W: Write> LockstepRun<W> {
                 break;
             }
             self.sim.step_to(t)?;
-            let mut ran = false;
+            self.frames.clear();
             while let Some(rx) = self.gw.try_recv()? {
-                if core.on_frame(&rx.frame, rx.timestamp) {
-                    let report = core.cycle(rx.timestamp, Some(rx.timestamp), &mut sink);
-                    on_cycle(core, &report, &self.sim.truth());
-                    cycles += 1;
-                    ran = true;
-                }
+                self.frames.push(rx);
             }
-            if !ran && core.deadline().is_some_and(|d| d <= t) && t == deadline {
-                if self.clock.now() < deadline {
-                    self.clock.set(deadline)?;
-                }
-                let report = core.cycle(deadline, None, &mut sink);
-                on_cycle(core, &report, &self.sim.truth());
-                cycles += 1;
+            let step = Step {
+                t,
+                planned: deadline,
+                frames: &self.frames,
+            };
+            let clock = &self.clock;
+            let sim = &self.sim;
+            let mut clock_err = None;
+            cycles += gateway_step(
+                core,
+                &step,
+                &mut |d| {
+                    if clock.now() < d
+                        && let Err(e) = clock.set(d)
+                    {
+                        clock_err = Some(e);
+                    }
+                },
+                &mut sink,
+                &mut |core, report| on_cycle(core, report, &sim.truth()),
+            );
+            if let Some(e) = clock_err {
+                return Err(e.into());
             }
             if let Some(r) = &mut self.recorder {
                 r.record_available()?;
