@@ -13,6 +13,8 @@
 //! - [`inputs`] / [`outputs`]: the node frames, by the DBC and the signal mapping;
 //! - [`control_cycle`]: the control cycle (steppable, allocation-free per cycle);
 //! - [`controllers`]: the configured control law (the one controller factory);
+//! - [`bus_clock`]: the control loop on the simulated time the bus publishes (lockstep with a
+//!   simulated vehicle in another process);
 //! - [`lockstep_step`]: one step of the gateway in lockstep on simulated time;
 //! - [`control_thread`]: the control cycle on its own real-time thread; [`live_run`]: it and the
 //!   threads beside it, live on a bus;
@@ -25,6 +27,7 @@
 //! The lab (`lab`): the demo, lockstep and two-process runs, the bench, the offline study,
 //! summary.json and the figures.
 
+pub mod bus_clock;
 pub mod commands;
 pub mod config;
 pub mod control_cycle;

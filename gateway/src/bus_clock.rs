@@ -1,0 +1,180 @@
+//! The bus clock (`[clock] source = "bus"`): the gateway's time is the simulated time the
+//! simulated vehicle publishes on the bus (SIM_CLOCK of `dbc/sim.dbc`), in lockstep with it
+//! across processes, PX4/ArduPilot-SITL style (the protocol: [`wipcar_drivers::sim_link`]).
+//!
+//! The gateway buffers the vehicle frames of a step until its SIM_CLOCK(t, n) arrives, checks n
+//! is the expected step, feeds them to the core stamped t and runs the step
+//! ([`crate::lockstep_step::gateway_step`], the function the in-process lockstep runs), sends
+//! its commands, then SIM_SYNC(n, its next deadline). Every timeout, deadline and rate limit of
+//! the core therefore runs on simulated time: a stalled host pauses the world.
+//!
+//! Only the peer's silence is measured on the wall clock: no SIM_CLOCK for
+//! [`PEER_SILENCE`](wipcar_drivers::sim_link::PEER_SILENCE) ends the run with a one-line error,
+//! never a hang. Every way the loop ends writes the torque-off frames
+//! ([`ControlCore::shutdown_frames`]) to the bus first.
+
+use std::time::{Duration, Instant};
+
+use wipcar_dbc::CanFrame;
+use wipcar_drivers::sim_link::{
+    HELLO_STEP, SimClock, SimLink, SimLinkError, SimMessage, SimSync, StepCounter,
+};
+use wipcar_drivers::{CanBus, RxFrame};
+
+use crate::control_cycle::{ControlCore, CycleReport};
+use crate::lockstep_step::{Step, gateway_step};
+
+/// Why a bus-clock run ended early.
+#[derive(Debug, thiserror::Error)]
+pub enum BusClockError {
+    /// The lockstep protocol failed (a lost or repeated step, a silent peer, a bad frame).
+    #[error("{0}")]
+    Link(#[from] SimLinkError),
+    /// The bus to the simulator failed or closed.
+    #[error("lockstep: the simulator is gone ({0})")]
+    Bus(#[from] wipcar_drivers::Error),
+    /// A frame could not be sent.
+    #[error("lockstep: cannot send to the simulator ({0})")]
+    Send(wipcar_drivers::Error),
+}
+
+/// Options of a bus-clock run.
+#[derive(Debug, Clone, Copy)]
+pub struct BusClockOptions {
+    /// The peer's longest silence on the wall clock.
+    pub silence: Duration,
+}
+
+impl Default for BusClockOptions {
+    fn default() -> Self {
+        BusClockOptions {
+            silence: wipcar_drivers::sim_link::PEER_SILENCE,
+        }
+    }
+}
+
+/// What a bus-clock run did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BusClockReport {
+    /// Simulated time at the end.
+    pub end: Duration,
+    /// Steps run.
+    pub steps: u64,
+    /// Control cycles run.
+    pub cycles: u64,
+}
+
+/// The gateway on the bus clock over `bus` (see the module documentation). `log` sees every
+/// frame of the vehicle's traffic in bus order with its simulated time (the vehicle's frames,
+/// then the gateway's of the same step); `on_cycle` runs after every cycle. Runs until the
+/// simulator's last step; on an error the torque-off frames are sent before it is returned.
+pub fn run_bus_clock<B: CanBus>(
+    core: &mut ControlCore,
+    bus: &B,
+    link: &SimLink,
+    opts: BusClockOptions,
+    log: &mut dyn FnMut(Duration, &CanFrame),
+    on_cycle: &mut dyn FnMut(&mut ControlCore, &CycleReport),
+) -> Result<BusClockReport, BusClockError> {
+    let mut report = BusClockReport::default();
+    let result = steps(core, bus, link, opts, &mut report, log, on_cycle);
+    if result.is_err() {
+        let mut sink = |f: CanFrame| {
+            log(report.end, &f);
+            bus.try_send(f).is_ok()
+        };
+        core.shutdown_frames(report.end, &mut sink);
+    }
+    result.map(|()| report)
+}
+
+fn send(bus: &impl CanBus, frame: CanFrame) -> Result<(), BusClockError> {
+    bus.try_send(frame).map_err(BusClockError::Send)
+}
+
+fn steps<B: CanBus>(
+    core: &mut ControlCore,
+    bus: &B,
+    link: &SimLink,
+    opts: BusClockOptions,
+    report: &mut BusClockReport,
+    log: &mut dyn FnMut(Duration, &CanFrame),
+    on_cycle: &mut dyn FnMut(&mut ControlCore, &CycleReport),
+) -> Result<(), BusClockError> {
+    core.start(Duration::ZERO);
+    let mut planned = core.deadline();
+    let hello = SimSync {
+        step: HELLO_STEP,
+        done: false,
+        deadline: planned,
+    };
+    send(bus, link.sync_frame(&hello)?)?;
+    let mut expected = StepCounter::new("SIM_CLOCK", 0);
+    let mut frames: Vec<RxFrame> = Vec::with_capacity(16);
+    let mut heard = Instant::now();
+    loop {
+        let waited = heard.elapsed();
+        if waited >= opts.silence {
+            return Err(SimLinkError::Silent {
+                peer: "simulator",
+                what: "SIM_CLOCK",
+                waited,
+            }
+            .into());
+        }
+        let Some(rx) = bus.recv_timeout(opts.silence - waited)? else {
+            continue;
+        };
+        let clock = match link.decode(&rx.frame)? {
+            None => {
+                frames.push(rx);
+                continue;
+            }
+            Some(SimMessage::Sync(_)) => continue,
+            Some(SimMessage::Clock(c)) => c,
+        };
+        heard = Instant::now();
+        expected.check(clock.step)?;
+        let SimClock { t, step, last } = clock;
+        report.end = t;
+        report.steps += 1;
+        for rx in &mut frames {
+            rx.timestamp = t;
+            log(t, &rx.frame);
+        }
+        let mut failed = None;
+        let mut sink = |f: CanFrame| {
+            log(t, &f);
+            match bus.try_send(f) {
+                Ok(()) => true,
+                Err(e) => {
+                    failed.get_or_insert(e);
+                    false
+                }
+            }
+        };
+        let s = Step {
+            t,
+            planned: planned.unwrap_or(Duration::MAX),
+            frames: &frames,
+        };
+        report.cycles += gateway_step(core, &s, &mut |_| {}, &mut sink, on_cycle);
+        frames.clear();
+        if last {
+            core.shutdown_frames(t, &mut sink);
+        }
+        if let Some(e) = failed {
+            return Err(BusClockError::Send(e));
+        }
+        planned = if last { None } else { core.deadline() };
+        let sync = SimSync {
+            step,
+            done: last,
+            deadline: planned,
+        };
+        send(bus, link.sync_frame(&sync)?)?;
+        if last {
+            return Ok(());
+        }
+    }
+}
