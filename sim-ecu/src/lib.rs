@@ -3,6 +3,7 @@
 //! (`wipcar-gateway`, feature `lab`) joins it to the gateway, and runs the offline study and
 //! the figures.
 
+pub mod bus_lockstep;
 pub mod dynamics;
 pub mod error;
 pub mod lockstep;

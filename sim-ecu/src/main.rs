@@ -35,6 +35,8 @@ use wipcar_sim_ecu::scenario::Scenario;
 use wipcar_sim_ecu::truth::TruthWriter;
 use wipcar_sim_ecu::vehicle::{Vehicle, VehicleOptions};
 
+mod lockstep_cmd;
+
 /// The WIP-car's ECUs (two wheel motors, IMU, pedals) emulated on a CAN bus.
 #[derive(Debug, Parser)]
 #[command(name = "wipcar-sim-ecu", version)]
@@ -82,6 +84,14 @@ struct Args {
     /// frames delivered out of order: the kernel queues each on the sending CPU.
     #[arg(long)]
     cpu: Option<usize>,
+    /// wall (real time, the default) or lockstep (the vehicle as the step master of a lockstep
+    /// with the gateway across processes, through dbc/sim.dbc's messages on --bus; paced by
+    /// --speed, unpaced with --fast).
+    #[arg(long, default_value = "wall")]
+    clock: String,
+    /// With --clock lockstep: simulated seconds per wall second (default 1).
+    #[arg(long)]
+    speed: Option<f64>,
 }
 
 #[derive(Debug, PartialEq)]
@@ -157,9 +167,15 @@ fn run(args: Args) -> Result<()> {
     };
     let db =
         Database::from_path(&args.dbc).with_context(|| format!("--dbc {}", args.dbc.display()))?;
+    let lockstep = match args.clock.as_str() {
+        "wall" if args.speed.is_some() => bail!("--speed needs --clock lockstep"),
+        "wall" => false,
+        "lockstep" => true,
+        other => bail!("--clock {other}: expected wall or lockstep"),
+    };
     let options = VehicleOptions {
         seed: args.seed,
-        hold_until_enabled: !args.fast && !args.no_hold,
+        hold_until_enabled: !lockstep && !args.fast && !args.no_hold,
         ..Default::default()
     };
     let vehicle = Vehicle::with_options(&db, &scenario, options)?;
@@ -177,6 +193,13 @@ fn run(args: Args) -> Result<()> {
         ),
     };
     let transport = transport(&args.bus, &args.bus_name)?;
+    if lockstep {
+        let Some(end) = duration else {
+            bail!("--clock lockstep needs a finite --duration");
+        };
+        let pace = lockstep_cmd::pace(args.fast, args.speed)?;
+        return lockstep_cmd::run(vehicle, &transport, &args.bus_name, end, pace, args.out.as_deref());
+    }
     let out = match &args.out {
         Some(dir) => Some(create_out(dir)?),
         None => None,
