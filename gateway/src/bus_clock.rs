@@ -28,7 +28,7 @@ use crate::lockstep_step::{Step, gateway_step};
 #[derive(Debug, thiserror::Error)]
 pub enum BusClockError {
     /// The lockstep protocol failed (a lost or repeated step, a silent peer, a bad frame).
-    #[error("{0}")]
+    #[error(transparent)]
     Link(#[from] SimLinkError),
     /// The bus to the simulator failed or closed.
     #[error("lockstep: the simulator is gone ({0})")]

@@ -33,7 +33,7 @@ pub enum BusLockstepError {
     #[error(transparent)]
     Driver(#[from] DriverError),
     /// The protocol failed (a lost or repeated step, a silent gateway, a bad frame).
-    #[error("{0}")]
+    #[error(transparent)]
     Link(#[from] SimLinkError),
     /// The bus failed.
     #[error("bus: {0}")]

@@ -198,7 +198,14 @@ fn run(args: Args) -> Result<()> {
             bail!("--clock lockstep needs a finite --duration");
         };
         let pace = lockstep_cmd::pace(args.fast, args.speed)?;
-        return lockstep_cmd::run(vehicle, &transport, &args.bus_name, end, pace, args.out.as_deref());
+        return lockstep_cmd::run(
+            vehicle,
+            &transport,
+            &args.bus_name,
+            end,
+            pace,
+            args.out.as_deref(),
+        );
     }
     let out = match &args.out {
         Some(dir) => Some(create_out(dir)?),

@@ -112,6 +112,9 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         stop: None,
     };
     let (summary, files) = match mode {
+        Mode::Lockstep { pace } if a.bus != "inproc" => {
+            super::xproc_demo::run(a, &scenario, &db, &cfg, duration, pace)?
+        }
         Mode::Lockstep { pace: None } => fast(&scenario, &db, &cfg, &lockstep(None))?,
         Mode::Lockstep { pace } => super::paced_demo::run(&scenario, &db, &cfg, lockstep(pace))?,
         Mode::Wall => super::live_demo::run(a, &scenario, &db, &cfg, duration)?,
@@ -147,9 +150,9 @@ impl Mode {
                 Ok(Mode::Wall)
             }
             "lockstep" => {
-                if !inproc {
+                if !inproc && a.bus.parse::<wipcar_drivers::BusAddr>().is_err() {
                     bail!(
-                        "--bus {}: lockstep across processes is not built yet; add --clock wall to run the vehicle as a second process on the monotonic clock",
+                        "--bus {}: expected inproc, a SocketCAN interface (vcan0) or tcp://HOST:PORT",
                         a.bus
                     );
                 }

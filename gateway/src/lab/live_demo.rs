@@ -190,6 +190,7 @@ fn start_vehicle(
         dbc: a.dbc.as_deref(),
         cpu: sim_cpu,
         fifo_priority: cfg.realtime.fifo_priority,
+        extra: &[],
     })?;
     let bus = live_run::open_bus(&live.rt, &gw_addr, live.clock.clone())?;
     Ok((Arc::new(bus), SimVehicle::Process(process)))

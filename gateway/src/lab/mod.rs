@@ -4,7 +4,8 @@
 //! - the demo ([`demo_cmd`]): its shared set-up ([`demo`]), in virtual time ([`fast_demo`],
 //!   on [`lockstep_run`]), in real time ([`live_demo`], on the service's [`crate::live_run`]),
 //!   with the vehicle in this process or as a second one ([`sim_process`]), whose ground truth
-//!   is joined to the rows afterwards ([`truth_merge`]);
+//!   is joined to the rows afterwards ([`truth_merge`]); in lockstep across processes
+//!   ([`xproc_demo`], on the service's [`crate::bus_clock`]);
 //! - what a run leaves besides run.csv: summary.json ([`summary`]) and its metrics ([`metrics`]),
 //!   the paper's figures ([`plot`]);
 //! - the bench ([`mod@bench`]) and the offline study ([`study`], `wipcar-gateway study ...`).
@@ -27,6 +28,7 @@ pub mod sim_process;
 pub mod study;
 pub mod summary;
 pub mod truth_merge;
+pub mod xproc_demo;
 
 use wipcar_controller::ModelParams;
 use wipcar_sim_ecu::dynamics::VehicleParams;

@@ -27,6 +27,8 @@ pub struct SimArgs<'a> {
     pub cpu: Option<usize>,
     /// SCHED_FIFO priority it inherits (best effort).
     pub fifo_priority: Option<u8>,
+    /// More arguments (the clock: `--clock lockstep --fast`).
+    pub extra: &'a [String],
 }
 
 /// The simulated vehicle's process and the thread that copies its standard output to
@@ -53,6 +55,7 @@ impl SimProcess {
             .arg(format!("{}", a.duration_s))
             .arg("--out")
             .arg(a.dir)
+            .args(a.extra)
             .stdout(std::process::Stdio::piped());
         if let Some(s) = a.scenario {
             cmd.arg("--scenario").arg(s);
@@ -188,6 +191,27 @@ impl SimProcess {
             tracing::warn!(?status, "wipcar-sim-ecu exited with an error");
         }
         self.stdout_complete();
+        Ok(())
+    }
+}
+
+impl SimProcess {
+    /// The end of a lockstep run: it ends by itself once the gateway acknowledged the last step;
+    /// an exit with an error (its one-line reason is on its standard error) is an error here.
+    pub fn finish_lockstep(mut self) -> Result<()> {
+        let status = match self.wait_for(Duration::from_secs(10))? {
+            Some(st) => st,
+            None => {
+                self.stop(Duration::from_secs(1));
+                return Err(anyhow!(
+                    "wipcar-sim-ecu did not end after the last step: stopped"
+                ));
+            }
+        };
+        self.stdout_complete();
+        if !status.success() {
+            return Err(anyhow!("wipcar-sim-ecu exited with {status}"));
+        }
         Ok(())
     }
 }

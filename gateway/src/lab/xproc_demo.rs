@@ -1,0 +1,198 @@
+//! The demo in lockstep across processes (`--bus tcp://...`, `--bus vcan0`): the simulated
+//! vehicle as a second process (`wipcar-sim-ecu --clock lockstep`, the step master), the
+//! gateway on the bus clock ([`crate::bus_clock`]), through dbc/sim.dbc's SIM_CLOCK/SIM_SYNC on
+//! the bus itself. Paced by the vehicle's pacer (`--speed X`, default 1) or unpaced (`--fast`).
+//!
+//! can.log is written here, from the gateway's side: it sees the vehicle's frames of each step in
+//! bus order with the step's simulated time, then its own, exactly as the in-process recorder
+//! does, so the file is byte-identical to in-process `demo --fast` for one scenario and seed.
+//! The SIM_ frames are not in it. run.csv's ground truth is joined from the vehicle's
+//! truth.csv; summary.json's `clock` block is the vehicle's pacer's (stalls of either process
+//! show there: the world waited for them).
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow};
+use wipcar_dbc::Database;
+use wipcar_drivers::candump::format_line;
+use wipcar_drivers::pacer::PaceReport;
+use wipcar_drivers::sim_link::SimLink;
+use wipcar_drivers::{BusAddr, MonotonicClock};
+use wipcar_sim_ecu::scenario::Scenario;
+
+use super::demo::{self, build_core, demo_core_options};
+use super::demo_cmd::DemoArgs;
+use super::live_demo::transport_name;
+use super::metrics::RowMetrics;
+use super::sim_process::{SimArgs, SimProcess};
+use super::summary::{self, ClockBlock, RunIdentity, Summary};
+use super::truth_merge::{merge_truth, read_truth};
+use crate::bus_clock::{BusClockOptions, run_bus_clock};
+use crate::config::GatewayConfig;
+use crate::control_cycle::{ControlCore, CycleReport};
+use crate::record::{CycleRow, RunCsv};
+
+/// The interface name in can.log (the in-process recorder's).
+const CAN_LOG_IFACE: &str = "can0";
+
+/// Runs the demo in lockstep with the vehicle as a second process; `pace` simulated seconds per
+/// wall second (`None`: unpaced). Returns its summary and the files it wrote.
+pub fn run(
+    a: &DemoArgs,
+    scenario: &Scenario,
+    db: &Database,
+    cfg: &GatewayConfig,
+    duration: f64,
+    pace: Option<f64>,
+) -> Result<(Summary, Vec<PathBuf>)> {
+    let link = SimLink::new()?;
+    let mut core = build_core(cfg, db, demo_core_options(scenario, cfg))?;
+    let addr: BusAddr = a.bus.parse().map_err(|e| anyhow!("--bus: {e}"))?;
+    let sim_dir = a.out.join("sim");
+    std::fs::create_dir_all(&sim_dir)?;
+    let _ = std::fs::remove_file(sim_dir.join("stdout.txt"));
+    let mut clock_args = vec!["--clock".to_string(), "lockstep".to_string()];
+    match pace {
+        None => clock_args.push("--fast".into()),
+        Some(p) => clock_args.extend(["--speed".to_string(), format!("{p}")]),
+    }
+    let (process, gw_addr) = SimProcess::start(&SimArgs {
+        bus_arg: &a.bus,
+        addr: &addr,
+        duration_s: duration,
+        dir: &sim_dir,
+        scenario: a.scenario.as_deref(),
+        dbc: a.dbc.as_deref(),
+        cpu: None,
+        fifo_priority: None,
+        extra: &clock_args,
+    })?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("tokio runtime")?;
+    let bus = crate::live_run::open_bus(&rt, &gw_addr, MonotonicClock::shared())?;
+    let can_path = a.out.join("can.log");
+    let mut can =
+        BufWriter::new(File::create(&can_path).with_context(|| format!("{}", can_path.display()))?);
+    let mut can_err: Option<std::io::Error> = None;
+    let mut line = String::with_capacity(64);
+    let mut log = |t: Duration, f: &wipcar_dbc::CanFrame| {
+        line.clear();
+        format_line(&mut line, t, CAN_LOG_IFACE, f);
+        if can_err.is_none()
+            && let Err(e) = can.write_all(line.as_bytes())
+        {
+            can_err = Some(e);
+        }
+    };
+    let mut tel = crate::telemetry_tap::VirtualTelemetry::new(cfg)?;
+    let mut rows: Vec<CycleRow> = Vec::new();
+    let mut on_cycle = |core: &mut ControlCore, r: &CycleReport| {
+        rows.push(r.row);
+        tel.cycle(core, r);
+    };
+    let outcome = run_bus_clock(
+        &mut core,
+        &bus,
+        &link,
+        BusClockOptions::default(),
+        &mut log,
+        &mut on_cycle,
+    );
+    if let Some(e) = can_err {
+        return Err(anyhow!("{}: {e}", can_path.display()));
+    }
+    can.flush()
+        .with_context(|| format!("{}", can_path.display()))?;
+    // The last frames (torque off, the last SIM_SYNC) out before the connection goes.
+    if let wipcar_drivers::Bus::Socketcand(client) = &bus
+        && let Err(e) = rt.block_on(client.flush())
+    {
+        tracing::warn!(%e, "socketcand: last frames not flushed");
+    }
+    if let Err(e) = outcome {
+        drop(bus);
+        drop(process);
+        return Err(anyhow!("{e}"));
+    }
+    drop(bus);
+    process.finish_lockstep()?;
+    let tlog = a.out.join("telemetry.tlog");
+    tel.write(&tlog)
+        .with_context(|| format!("{}", tlog.display()))?;
+    let pace_report = read_sim_pace(&sim_dir.join("stdout.txt"), pace)?;
+    let transport = transport_name(&addr);
+    let clock = ClockBlock::lockstep(&pace_report);
+    finish(a, scenario, cfg, (duration, clock, transport), &core, rows)
+}
+
+/// The vehicle's pacer, from its closing `done` line.
+fn read_sim_pace(path: &std::path::Path, pace: Option<f64>) -> Result<PaceReport> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    let done = text
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("done "))
+        .ok_or_else(|| anyhow!("{}: no closing line of wipcar-sim-ecu", path.display()))?;
+    let field = |key: &str| -> Result<f64> {
+        done.split_whitespace()
+            .find_map(|w| w.strip_prefix(key))
+            .and_then(|v| v.parse::<f64>().ok())
+            .ok_or_else(|| anyhow!("{}: no {key} in {done:?}", path.display()))
+    };
+    let stalls = field("stalls=")?;
+    Ok(PaceReport {
+        pace,
+        real_time_factor: field("rtf=")?,
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        stalls: stalls as u64,
+        longest_stall: Duration::from_secs_f64(field("longest_stall_ms=")?.max(0.0) / 1e3),
+    })
+}
+
+/// After the run: the truth joined to the rows, run.csv, summary.json, the figures.
+fn finish(
+    a: &DemoArgs,
+    scenario: &Scenario,
+    cfg: &GatewayConfig,
+    (duration, clock, transport): (f64, ClockBlock, &'static str),
+    core: &ControlCore,
+    mut rows: Vec<CycleRow>,
+) -> Result<(Summary, Vec<PathBuf>)> {
+    let truth_path = a.out.join("sim").join("truth.csv");
+    merge_truth(&mut rows, &read_truth(&truth_path)?);
+    let csv_path = a.out.join("run.csv");
+    let mut csv = RunCsv::new(BufWriter::new(File::create(&csv_path)?))?;
+    let mut metrics = RowMetrics::for_scenario(scenario, cfg.limits.fall_tilt_rad);
+    for r in &rows {
+        metrics.add(r);
+        csv.write(r)?;
+    }
+    csv.finish()?;
+    let id = RunIdentity {
+        scenario,
+        duration_s: duration,
+        clock,
+        transport,
+    };
+    let s = summary::summary(&id, core, &metrics, core.faults(), core.state());
+    summary::write_summary(&a.out.join("summary.json"), &s)?;
+    let mut files = vec![
+        a.out.join("summary.json"),
+        csv_path,
+        a.out.join("can.log"),
+        a.out.join("telemetry.tlog"),
+    ];
+    files.extend(demo::figures(
+        &a.out,
+        &format!("gateway {}", core.controller_name()),
+    )?);
+    files.push(truth_path);
+    files.push(a.out.join("sim").join("stdout.txt"));
+    Ok((s, files))
+}
