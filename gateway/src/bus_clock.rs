@@ -23,6 +23,7 @@ use wipcar_drivers::{CanBus, RxFrame};
 
 use crate::control_cycle::{ControlCore, CycleReport};
 use crate::lockstep_step::{Step, gateway_step};
+use crate::supervisor::SupState;
 
 /// Why a bus-clock run ended early.
 #[derive(Debug, thiserror::Error)]
@@ -56,6 +57,8 @@ impl Default for BusClockOptions {
 /// What a bus-clock run did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BusClockReport {
+    /// The supervisor's state after the last step, before the torque-off frames.
+    pub final_state: Option<SupState>,
     /// Simulated time at the end.
     pub end: Duration,
     /// Steps run.
@@ -161,6 +164,7 @@ fn steps<B: CanBus>(
         report.cycles += gateway_step(core, &s, &mut |_| {}, &mut sink, on_cycle);
         frames.clear();
         if last {
+            report.final_state = Some(core.state());
             core.shutdown_frames(t, &mut sink);
         }
         if let Some(e) = failed {

@@ -115,11 +115,14 @@ pub fn run(
     {
         tracing::warn!(%e, "socketcand: last frames not flushed");
     }
-    if let Err(e) = outcome {
-        drop(bus);
-        drop(process);
-        return Err(anyhow!("{e}"));
-    }
+    let final_state = match outcome {
+        Ok(r) => r.final_state.unwrap_or_else(|| core.state()),
+        Err(e) => {
+            drop(bus);
+            drop(process);
+            return Err(anyhow!("{e}"));
+        }
+    };
     drop(bus);
     process.finish_lockstep()?;
     let tlog = a.out.join("telemetry.tlog");
@@ -128,7 +131,14 @@ pub fn run(
     let pace_report = read_sim_pace(&sim_dir.join("stdout.txt"), pace)?;
     let transport = transport_name(&addr);
     let clock = ClockBlock::lockstep(&pace_report);
-    finish(a, scenario, cfg, (duration, clock, transport), &core, rows)
+    finish(
+        a,
+        scenario,
+        cfg,
+        (duration, clock, transport),
+        (&core, final_state),
+        rows,
+    )
 }
 
 /// The vehicle's pacer, from its closing `done` line.
@@ -161,7 +171,7 @@ fn finish(
     scenario: &Scenario,
     cfg: &GatewayConfig,
     (duration, clock, transport): (f64, ClockBlock, &'static str),
-    core: &ControlCore,
+    (core, final_state): (&ControlCore, crate::supervisor::SupState),
     mut rows: Vec<CycleRow>,
 ) -> Result<(Summary, Vec<PathBuf>)> {
     let truth_path = a.out.join("sim").join("truth.csv");
@@ -180,7 +190,7 @@ fn finish(
         clock,
         transport,
     };
-    let s = summary::summary(&id, core, &metrics, core.faults(), core.state());
+    let s = summary::summary(&id, core, &metrics, core.faults(), final_state);
     summary::write_summary(&a.out.join("summary.json"), &s)?;
     let mut files = vec![
         a.out.join("summary.json"),
