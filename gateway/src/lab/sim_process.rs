@@ -122,7 +122,9 @@ impl SimProcess {
             .ok_or_else(|| anyhow!("sim stdout"))?;
         let mut reader = std::io::BufReader::new(out);
         let mut first = String::new();
-        if matches!(a.addr, BusAddr::Socketcand { .. }) {
+        // Over TCP its `listening` line; in lockstep on SocketCAN its `ready IFACE` line (its
+        // socket is open: the gateway's first SIM_SYNC cannot be missed).
+        if matches!(a.addr, BusAddr::Socketcand { .. }) || !a.extra.is_empty() {
             std::io::BufRead::read_line(&mut reader, &mut first)?;
         }
         let stdout_path = a.dir.join("stdout.txt");
