@@ -1,6 +1,6 @@
 //! What every demo mode shares: the built-in scenario and DBC, the gateway configuration a
 //! scenario implies (and a `--config` file laid over it), the core's references for a scenario,
-//! and the figures drawn from run.csv. The modes: [`super::fast_demo`] (virtual time, lock step)
+//! and the figures drawn from run.csv. The modes: [`super::lockstep_demo`] (virtual time, lock step)
 //! and [`super::live_demo`] (real time, in-process or two processes).
 
 use std::path::{Path, PathBuf};

@@ -1,7 +1,7 @@
 //! The lab: everything that joins the simulated vehicle (`wipcar-sim-ecu`) to the gateway, behind
 //! the default feature `lab` (`--no-default-features` builds the service alone, for a vehicle).
 //!
-//! - the demo ([`demo_cmd`]): its shared set-up ([`demo`]), in virtual time ([`fast_demo`],
+//! - the demo ([`demo_cmd`]): its shared set-up ([`demo`]), in virtual time ([`lockstep_demo`],
 //!   on [`lockstep_run`]), in real time ([`live_demo`], on the service's [`crate::live_run`]),
 //!   with the vehicle in this process or as a second one ([`sim_process`]), whose ground truth
 //!   is joined to the rows afterwards ([`truth_merge`]); in lockstep across processes
