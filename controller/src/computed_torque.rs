@@ -17,9 +17,8 @@
 //! default to those of the filtered-error loops of [`crate::Pd`] at the paper's parameters.
 
 use crate::error::{ConfigError, positive};
-use crate::types::{Geometry, Internals, Measurement, Reference, WheelTorques};
-use crate::wheel_command::{inputs_usable, wheel_command};
-use crate::{Controller, HeadingFilter};
+use crate::regulator::{ControlLaw, Forces, Regulator};
+use crate::types::{Geometry, Measurement, Reference};
 use serde::{Deserialize, Serialize};
 
 /// The model [`ComputedTorque`] inverts: the same fields (and `[vehicle]` keys) as the simulator's
@@ -136,13 +135,15 @@ impl Default for ComputedTorqueConfig {
     }
 }
 
-/// Computed-torque control with the exact model.
+/// The computed-torque law: the exact model inverted, no state of its own.
 #[derive(Debug, Clone)]
-pub struct ComputedTorque {
+pub struct ComputedTorqueLaw {
     cfg: ComputedTorqueConfig,
-    filter: HeadingFilter,
-    internals: Internals,
 }
+
+/// Computed-torque control with the exact model: [`ComputedTorqueLaw`] in the shared
+/// [`Regulator`].
+pub type ComputedTorque = Regulator<ComputedTorqueLaw>;
 
 impl ComputedTorque {
     /// Builds the controller, checking the model and gains.
@@ -166,23 +167,27 @@ impl ComputedTorque {
         ] {
             positive(name, v)?;
         }
-        Ok(ComputedTorque {
-            filter: HeadingFilter::new(cfg.heading_filter_s),
-            cfg,
-            internals: Internals::default(),
-        })
+        Ok(Regulator::with_law(
+            ComputedTorqueLaw { cfg },
+            cfg.model.geometry(),
+            cfg.torque_limit,
+            cfg.heading_filter_s,
+        ))
     }
 }
 
-impl Controller for ComputedTorque {
-    fn step(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> WheelTorques {
-        if !inputs_usable(meas, reference, dt) {
-            self.internals = Internals::default();
-            return WheelTorques::default();
-        }
+impl ControlLaw for ComputedTorqueLaw {
+    const NAME: &'static str = "computed-torque";
+
+    fn forces(
+        &mut self,
+        meas: &Measurement,
+        heading: f64,
+        reference: &Reference,
+        _dt: f64,
+    ) -> Forces {
         let c = &self.cfg;
         let m = &c.model;
-        let heading = self.filter.update(meas.heading, meas.heading_rate, dt);
         let (a, w, ad) = (meas.tilt, meas.heading_rate, meas.tilt_rate);
         let p = m.p();
         let pl2 = p * m.com_length * m.com_length;
@@ -208,22 +213,12 @@ impl Controller for ComputedTorque {
             / (cc * ca);
         let tau2 = m.m22() * v_dot + cc * ca * acc3 - cc * sa * ad * ad;
 
-        let (out, internals) = wheel_command(&m.geometry(), c.torque_limit, [r1, r3], tau1, tau2);
-        self.internals = internals;
-        out
-    }
-
-    fn reset(&mut self) {
-        self.filter.reset();
-        self.internals = Internals::default();
-    }
-
-    fn internals(&self) -> Internals {
-        self.internals
-    }
-
-    fn name(&self) -> &'static str {
-        "computed-torque"
+        Forces {
+            filtered_error_heading: r1,
+            filtered_error_tilt: r3,
+            tau_heading: tau1,
+            tau_forward: tau2,
+        }
     }
 }
 
@@ -231,6 +226,7 @@ impl Controller for ComputedTorque {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use crate::{Controller, WheelTorques};
 
     #[test]
     fn holds_the_upright_equilibrium_with_zero_torque() {

@@ -11,7 +11,10 @@
 //! - [`SpeedLoop`]: the outer loop that turns a speed reference (the pedals) into a bounded tilt
 //!   reference, as ArduPilot's balance bot turns throttle into a target pitch.
 //!
-//! All three implement [`Controller`]. The only vehicle knowledge `NeuralAdaptive` and `Pd` use is
+//! Each is a [`ControlLaw`] (the law's math: generalised forces from the filtered measurement,
+//! its own state and reset) inside [`Regulator`], the one implementation of [`Controller`]: the
+//! input check, the heading filter, the clamped wheel torques, the internals, `reset` and `name`
+//! are written once for all three. The only vehicle knowledge `NeuralAdaptive` and `Pd` use is
 //! the input map's geometry ([`Geometry`]: wheel radius and track width, the paper's "known B") and
 //! the sign of the control directions. See `docs/controller.md` for the design and its choices.
 
@@ -22,17 +25,18 @@ mod lyapunov;
 mod neural;
 mod pd;
 mod rbf;
+mod regulator;
 mod speed;
 mod types;
-mod wheel_command;
 
-pub use computed_torque::{ComputedTorque, ComputedTorqueConfig, ModelParams};
+pub use computed_torque::{ComputedTorque, ComputedTorqueConfig, ComputedTorqueLaw, ModelParams};
 pub use error::ConfigError;
 pub use filter::HeadingFilter;
 pub use lyapunov::solve_lyapunov;
-pub use neural::{AdaptiveChannelConfig, NeuralAdaptive, NeuralAdaptiveConfig};
-pub use pd::{Pd, PdConfig};
+pub use neural::{AdaptiveChannelConfig, NeuralAdaptive, NeuralAdaptiveConfig, NeuralAdaptiveLaw};
+pub use pd::{Pd, PdConfig, PdLaw};
 pub use rbf::{GridAxis, RbfGrid};
+pub use regulator::{ControlLaw, Forces, Regulator};
 pub use speed::{SpeedLoop, SpeedLoopConfig};
 pub use types::{Geometry, Internals, Measurement, Reference, WheelTorques};
 

@@ -21,9 +21,8 @@
 use crate::error::{ConfigError, non_negative, positive};
 use crate::lyapunov::solve_lyapunov;
 use crate::rbf::{GridAxis, RbfGrid};
-use crate::types::{Geometry, Internals, Measurement, Reference, WheelTorques};
-use crate::wheel_command::{inputs_usable, wheel_command};
-use crate::{Controller, HeadingFilter};
+use crate::regulator::{ControlLaw, Forces, Regulator};
+use crate::types::{Geometry, Internals, Measurement, Reference};
 use serde::{Deserialize, Serialize};
 
 /// The gains and network of one channel.
@@ -351,16 +350,16 @@ fn axpby_norm_sq(w: &mut [f64], s: &[f64], a: f64, b: f64) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
-/// The neural-adaptive implicit controller (see the module docs and `docs/controller.md`).
+/// The neural-adaptive law: the two adaptive channels (networks, compensators, robust terms).
 #[derive(Debug, Clone)]
-pub struct NeuralAdaptive {
-    geometry: Geometry,
-    torque_limit: f64,
+pub struct NeuralAdaptiveLaw {
     heading: AdaptiveChannel,
     tilt: AdaptiveChannel,
-    filter: HeadingFilter,
-    internals: Internals,
 }
+
+/// The neural-adaptive implicit controller (see the module docs and `docs/controller.md`):
+/// [`NeuralAdaptiveLaw`] in the shared [`Regulator`].
+pub type NeuralAdaptive = Regulator<NeuralAdaptiveLaw>;
 
 impl NeuralAdaptive {
     /// Builds the controller (allocates the networks; `step` never allocates).
@@ -369,39 +368,44 @@ impl NeuralAdaptive {
         positive("geometry.wheel_radius", cfg.geometry.wheel_radius)?;
         positive("geometry.track_width", cfg.geometry.track_width)?;
         non_negative("heading_filter_s", cfg.heading_filter_s)?;
-        Ok(NeuralAdaptive {
-            geometry: cfg.geometry,
-            torque_limit: cfg.torque_limit,
+        let law = NeuralAdaptiveLaw {
             heading: AdaptiveChannel::new(cfg.heading, "heading")?,
             tilt: AdaptiveChannel::new(cfg.tilt, "tilt")?,
-            filter: HeadingFilter::new(cfg.heading_filter_s),
-            internals: Internals::default(),
-        })
+        };
+        Ok(Regulator::with_law(
+            law,
+            cfg.geometry,
+            cfg.torque_limit,
+            cfg.heading_filter_s,
+        ))
     }
 
     /// The heading network's weights.
     pub fn heading_weights(&self) -> &[f64] {
-        &self.heading.weights
+        &self.law.heading.weights
     }
 
     /// The tilt network's weights.
     pub fn tilt_weights(&self) -> &[f64] {
-        &self.tilt.weights
+        &self.law.tilt.weights
     }
 
     /// P12/P11 of the heading and tilt channels' Lyapunov solutions (scaled to P11 = 1).
     pub fn lyapunov_mix(&self) -> (f64, f64) {
-        (self.heading.p12, self.tilt.p12)
+        (self.law.heading.p12, self.law.tilt.p12)
     }
 }
 
-impl Controller for NeuralAdaptive {
-    fn step(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> WheelTorques {
-        if !inputs_usable(meas, reference, dt) {
-            self.internals = Internals::default();
-            return WheelTorques::default();
-        }
-        let heading = self.filter.update(meas.heading, meas.heading_rate, dt);
+impl ControlLaw for NeuralAdaptiveLaw {
+    const NAME: &'static str = "neural-adaptive";
+
+    fn forces(
+        &mut self,
+        meas: &Measurement,
+        heading: f64,
+        reference: &Reference,
+        dt: f64,
+    ) -> Forces {
         let h = errors(
             heading,
             meas.heading_rate,
@@ -427,11 +431,17 @@ impl Controller for NeuralAdaptive {
             meas.tilt,
             meas.tilt_rate,
         ];
-        let tau1 = self.heading.step(h.r, &z1, dt);
-        let tau2 = -self.tilt.step(t.r, &z3, dt);
-        let (out, common) =
-            wheel_command(&self.geometry, self.torque_limit, [h.r, t.r], tau1, tau2);
-        self.internals = Internals {
+        Forces {
+            filtered_error_heading: h.r,
+            filtered_error_tilt: t.r,
+            tau_heading: self.heading.step(h.r, &z1, dt),
+            tau_forward: -self.tilt.step(t.r, &z3, dt),
+        }
+    }
+
+    /// The networks' outputs, weight norms and robust terms of the step just taken.
+    fn internals(&self, common: Internals) -> Internals {
+        Internals {
             network_output_heading: self.heading.last.nn,
             network_output_tilt: self.tilt.last.nn,
             weight_norm_heading: self.heading.weight_norm_sq.sqrt(),
@@ -439,23 +449,13 @@ impl Controller for NeuralAdaptive {
             robust_heading: self.heading.last.robust,
             robust_tilt: self.tilt.last.robust,
             ..common
-        };
-        out
+        }
     }
 
+    /// Weights back to `w0`, compensators to zero.
     fn reset(&mut self) {
         self.heading.reset();
         self.tilt.reset();
-        self.filter.reset();
-        self.internals = Internals::default();
-    }
-
-    fn internals(&self) -> Internals {
-        self.internals
-    }
-
-    fn name(&self) -> &'static str {
-        "neural-adaptive"
     }
 }
 
@@ -463,6 +463,7 @@ impl Controller for NeuralAdaptive {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use crate::Controller;
 
     #[test]
     fn network_sizes_are_the_papers() {

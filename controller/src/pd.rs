@@ -2,9 +2,8 @@
 //! compensator and the robust term switched off: what the adaptation buys.
 
 use crate::error::{ConfigError, non_negative, positive};
-use crate::types::{Geometry, Internals, Measurement, Reference, WheelTorques};
-use crate::wheel_command::{inputs_usable, wheel_command};
-use crate::{Controller, HeadingFilter};
+use crate::regulator::{ControlLaw, Forces, Regulator};
+use crate::types::{Geometry, Measurement, Reference};
 use serde::{Deserialize, Serialize};
 
 /// Configuration of [`Pd`]: `tau1 = -k1 r1`, `tau2 = +k2 r3`.
@@ -52,13 +51,14 @@ impl PdConfig {
     }
 }
 
-/// Filtered-error PD on heading and tilt.
+/// The filtered-error PD law: `tau1 = -k1 r1`, `tau2 = +k2 r3`, no state of its own.
 #[derive(Debug, Clone)]
-pub struct Pd {
+pub struct PdLaw {
     cfg: PdConfig,
-    filter: HeadingFilter,
-    internals: Internals,
 }
+
+/// Filtered-error PD on heading and tilt: [`PdLaw`] in the shared [`Regulator`].
+pub type Pd = Regulator<PdLaw>;
 
 impl Pd {
     /// Builds the controller, checking the gains.
@@ -71,44 +71,36 @@ impl Pd {
         positive("geometry.wheel_radius", cfg.geometry.wheel_radius)?;
         positive("geometry.track_width", cfg.geometry.track_width)?;
         non_negative("heading_filter_s", cfg.heading_filter_s)?;
-        Ok(Pd {
-            filter: HeadingFilter::new(cfg.heading_filter_s),
-            cfg,
-            internals: Internals::default(),
-        })
+        Ok(Regulator::with_law(
+            PdLaw { cfg },
+            cfg.geometry,
+            cfg.torque_limit,
+            cfg.heading_filter_s,
+        ))
     }
 }
 
-impl Controller for Pd {
-    fn step(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> WheelTorques {
-        if !inputs_usable(meas, reference, dt) {
-            self.internals = Internals::default();
-            return WheelTorques::default();
-        }
+impl ControlLaw for PdLaw {
+    const NAME: &'static str = "pd";
+
+    fn forces(
+        &mut self,
+        meas: &Measurement,
+        heading: f64,
+        reference: &Reference,
+        _dt: f64,
+    ) -> Forces {
         let c = &self.cfg;
-        let heading = self.filter.update(meas.heading, meas.heading_rate, dt);
         let r1 = (meas.heading_rate - reference.heading_rate)
             + c.heading_lambda * (heading - reference.heading);
         let r3 =
             (meas.tilt_rate - reference.tilt_rate) + c.tilt_lambda * (meas.tilt - reference.tilt);
-        let tau1 = -c.heading_kp * r1;
-        let tau2 = c.tilt_kp * r3;
-        let (out, internals) = wheel_command(&c.geometry, c.torque_limit, [r1, r3], tau1, tau2);
-        self.internals = internals;
-        out
-    }
-
-    fn reset(&mut self) {
-        self.filter.reset();
-        self.internals = Internals::default();
-    }
-
-    fn internals(&self) -> Internals {
-        self.internals
-    }
-
-    fn name(&self) -> &'static str {
-        "pd"
+        Forces {
+            filtered_error_heading: r1,
+            filtered_error_tilt: r3,
+            tau_heading: -c.heading_kp * r1,
+            tau_forward: c.tilt_kp * r3,
+        }
     }
 }
 
@@ -116,6 +108,7 @@ impl Controller for Pd {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use crate::Controller;
 
     #[test]
     fn pd_law_by_hand() {

@@ -1,0 +1,137 @@
+//! The one [`Controller`] implementation: a [`ControlLaw`] (pure math: generalised forces from
+//! the filtered measurement) inside the runtime every law shares, [`Regulator`].
+//!
+//! Why: the three laws differ only in how they compute the heading torque and the forward force.
+//! The input check of the [`Controller`] contract, the heading filter, the mapping of the forces to
+//! clamped wheel torques, the internals of the last step, `reset` and `name` are the same for all
+//! of them, so they are written once here and a law cannot get them subtly different.
+
+use crate::types::{Geometry, Internals, Measurement, Reference, WheelTorques};
+use crate::{Controller, HeadingFilter};
+
+/// What a [`ControlLaw`] computes in one step: the generalised forces and the filtered errors
+/// that produced them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Forces {
+    /// Filtered heading error r1 (`e_dot + Lambda1 e`), rad/s.
+    pub filtered_error_heading: f64,
+    /// Filtered tilt error r3 (`e_dot + Lambda2 e`), rad/s.
+    pub filtered_error_tilt: f64,
+    /// Heading-row generalised torque tau1, N m.
+    pub tau_heading: f64,
+    /// Forward-row generalised force tau2, N.
+    pub tau_forward: f64,
+}
+
+/// A control law without its runtime: [`Regulator`] checks the inputs, filters the heading, maps
+/// [`Forces`] to clamped wheel torques and keeps the internals, so a law is only its math.
+///
+/// [`ControlLaw::forces`] is called only with finite inputs and `dt > 0`, and MUST NOT allocate,
+/// block or read a clock (it runs inside [`Controller::step`]).
+pub trait ControlLaw {
+    /// The law's short name, returned by [`Controller::name`].
+    const NAME: &'static str;
+
+    /// The generalised forces for the measurement `meas` (whose heading the regulator has
+    /// replaced by the filtered estimate `heading`) and `reference`, `dt` seconds after the
+    /// previous step; a law with state (compensators, adapted weights) advances it here.
+    fn forces(
+        &mut self,
+        meas: &Measurement,
+        heading: f64,
+        reference: &Reference,
+        dt: f64,
+    ) -> Forces;
+
+    /// The law's internal signals added to `common` (the filtered errors, forces and saturation
+    /// of the step just taken); by default none.
+    fn internals(&self, common: Internals) -> Internals {
+        common
+    }
+
+    /// Forgets the law's own state, as at construction; by default it has none.
+    fn reset(&mut self) {}
+}
+
+/// A [`ControlLaw`] in the shared runtime: the public controllers ([`crate::Pd`],
+/// [`crate::ComputedTorque`], [`crate::NeuralAdaptive`]) are this type with their law, and their
+/// `new` checks the configuration and builds it.
+#[derive(Debug, Clone)]
+pub struct Regulator<L> {
+    pub(crate) law: L,
+    geometry: Geometry,
+    torque_limit: f64,
+    filter: HeadingFilter,
+    internals: Internals,
+}
+
+impl<L: ControlLaw> Regulator<L> {
+    /// `law` commanding wheels of `geometry`, each clamped to +-`torque_limit` N m, with a heading
+    /// complementary filter of time constant `heading_filter_s` (0 = raw heading). The caller
+    /// has checked the values.
+    pub(crate) fn with_law(
+        law: L,
+        geometry: Geometry,
+        torque_limit: f64,
+        heading_filter_s: f64,
+    ) -> Self {
+        Regulator {
+            law,
+            geometry,
+            torque_limit,
+            filter: HeadingFilter::new(heading_filter_s),
+            internals: Internals::default(),
+        }
+    }
+}
+
+impl<L: ControlLaw> Controller for Regulator<L> {
+    fn step(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> WheelTorques {
+        if !inputs_usable(meas, reference, dt) {
+            self.internals = Internals::default();
+            return WheelTorques::default();
+        }
+        let heading = self.filter.update(meas.heading, meas.heading_rate, dt);
+        let f = self.law.forces(meas, heading, reference, dt);
+        let (out, common) = wheel_command(&self.geometry, self.torque_limit, &f);
+        self.internals = self.law.internals(common);
+        out
+    }
+
+    fn reset(&mut self) {
+        self.law.reset();
+        self.filter.reset();
+        self.internals = Internals::default();
+    }
+
+    fn internals(&self) -> Internals {
+        self.internals
+    }
+
+    fn name(&self) -> &'static str {
+        L::NAME
+    }
+}
+
+/// Whether a step may act on (and learn from) its inputs: every measurement and reference
+/// finite, and `dt` finite and positive. Otherwise the step gives zero torque and leaves the
+/// state untouched.
+fn inputs_usable(meas: &Measurement, reference: &Reference, dt: f64) -> bool {
+    meas.is_finite() && reference.is_finite() && dt.is_finite() && dt > 0.0
+}
+
+/// The wheel torques of the forces `f`, clamped to +-`torque_limit`, and the internals every law
+/// reports: the filtered errors, the forces and whether a wheel saturated.
+fn wheel_command(geometry: &Geometry, torque_limit: f64, f: &Forces) -> (WheelTorques, Internals) {
+    let raw = geometry.wheel_torques(f.tau_heading, f.tau_forward);
+    let out = raw.clamped(torque_limit);
+    let internals = Internals {
+        filtered_error_heading: f.filtered_error_heading,
+        filtered_error_tilt: f.filtered_error_tilt,
+        tau_heading: f.tau_heading,
+        tau_forward: f.tau_forward,
+        saturated: out != raw,
+        ..Internals::default()
+    };
+    (out, internals)
+}
