@@ -179,13 +179,7 @@ impl ComputedTorque {
 impl ControlLaw for ComputedTorqueLaw {
     const NAME: &'static str = "computed-torque";
 
-    fn forces(
-        &mut self,
-        meas: &Measurement,
-        heading: f64,
-        reference: &Reference,
-        _dt: f64,
-    ) -> Forces {
+    fn forces(&mut self, meas: &Measurement, reference: &Reference, _dt: f64) -> Forces {
         let c = &self.cfg;
         let m = &c.model;
         let (a, w, ad) = (meas.tilt, meas.heading_rate, meas.tilt_rate);
@@ -199,7 +193,7 @@ impl ControlLaw for ComputedTorqueLaw {
             ca
         };
 
-        let e1 = heading - reference.heading;
+        let e1 = meas.heading - reference.heading;
         let e1d = w - reference.heading_rate;
         let r1 = e1d + c.heading_lambda * e1;
         let acc1 = reference.heading_accel - c.heading_lambda * e1d - c.heading_pole * r1;
@@ -226,26 +220,19 @@ impl ControlLaw for ComputedTorqueLaw {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use crate::{Controller, WheelTorques};
+    use crate::WheelTorques;
+    use crate::regulator::test_support::step_tilted;
 
     #[test]
     fn holds_the_upright_equilibrium_with_zero_torque() {
         let mut c = ComputedTorque::new(ComputedTorqueConfig::default()).unwrap();
-        let out = c.step(&Measurement::default(), &Reference::default(), 0.002);
-        assert_eq!(out, WheelTorques::default());
+        assert_eq!(step_tilted(&mut c, 0.0), WheelTorques::default());
     }
 
     #[test]
     fn leaning_forward_pushes_forward() {
         let mut c = ComputedTorque::new(ComputedTorqueConfig::default()).unwrap();
-        let out = c.step(
-            &Measurement {
-                tilt: 0.02,
-                ..Measurement::default()
-            },
-            &Reference::default(),
-            0.002,
-        );
+        let out = step_tilted(&mut c, 0.02);
         assert!(
             out.left > 0.0 && (out.left - out.right).abs() < 1e-9,
             "{out:?}"

@@ -399,15 +399,9 @@ impl NeuralAdaptive {
 impl ControlLaw for NeuralAdaptiveLaw {
     const NAME: &'static str = "neural-adaptive";
 
-    fn forces(
-        &mut self,
-        meas: &Measurement,
-        heading: f64,
-        reference: &Reference,
-        dt: f64,
-    ) -> Forces {
+    fn forces(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> Forces {
         let h = errors(
-            heading,
+            meas.heading,
             meas.heading_rate,
             reference.heading,
             reference.heading_rate,
@@ -464,6 +458,7 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
     use crate::Controller;
+    use crate::regulator::test_support::step_tilted;
 
     #[test]
     fn network_sizes_are_the_papers() {
@@ -523,12 +518,8 @@ mod tests {
     #[test]
     fn reset_restores_the_initial_weights() {
         let mut c = NeuralAdaptive::new(NeuralAdaptiveConfig::default()).unwrap();
-        let meas = Measurement {
-            tilt: 0.1,
-            ..Measurement::default()
-        };
         for _ in 0..100 {
-            c.step(&meas, &Reference::default(), 0.002);
+            step_tilted(&mut c, 0.1);
         }
         assert!(c.tilt_weights().iter().any(|&w| w != 0.1));
         c.reset();
@@ -540,14 +531,7 @@ mod tests {
     fn forward_lean_is_corrected_by_a_forward_push() {
         // Leaning forward (alpha > 0) the wheels must drive forward to get under the body.
         let mut c = NeuralAdaptive::new(NeuralAdaptiveConfig::default()).unwrap();
-        let out = c.step(
-            &Measurement {
-                tilt: 0.05,
-                ..Measurement::default()
-            },
-            &Reference::default(),
-            0.002,
-        );
+        let out = step_tilted(&mut c, 0.05);
         assert!(out.left > 0.0 && out.right > 0.0, "{out:?}");
         // Heading behind the reference (a left turn wanted): right wheel pushes harder.
         let mut c = NeuralAdaptive::new(NeuralAdaptiveConfig::default()).unwrap();

@@ -57,6 +57,24 @@ pub struct PdLaw {
     cfg: PdConfig,
 }
 
+impl ControlLaw for PdLaw {
+    const NAME: &'static str = "pd";
+
+    fn forces(&mut self, meas: &Measurement, reference: &Reference, _dt: f64) -> Forces {
+        let c = &self.cfg;
+        let r1 = (meas.heading_rate - reference.heading_rate)
+            + c.heading_lambda * (meas.heading - reference.heading);
+        let r3 =
+            (meas.tilt_rate - reference.tilt_rate) + c.tilt_lambda * (meas.tilt - reference.tilt);
+        Forces {
+            filtered_error_heading: r1,
+            filtered_error_tilt: r3,
+            tau_heading: -c.heading_kp * r1,
+            tau_forward: c.tilt_kp * r3,
+        }
+    }
+}
+
 /// Filtered-error PD on heading and tilt: [`PdLaw`] in the shared [`Regulator`].
 pub type Pd = Regulator<PdLaw>;
 
@@ -80,35 +98,12 @@ impl Pd {
     }
 }
 
-impl ControlLaw for PdLaw {
-    const NAME: &'static str = "pd";
-
-    fn forces(
-        &mut self,
-        meas: &Measurement,
-        heading: f64,
-        reference: &Reference,
-        _dt: f64,
-    ) -> Forces {
-        let c = &self.cfg;
-        let r1 = (meas.heading_rate - reference.heading_rate)
-            + c.heading_lambda * (heading - reference.heading);
-        let r3 =
-            (meas.tilt_rate - reference.tilt_rate) + c.tilt_lambda * (meas.tilt - reference.tilt);
-        Forces {
-            filtered_error_heading: r1,
-            filtered_error_tilt: r3,
-            tau_heading: -c.heading_kp * r1,
-            tau_forward: c.tilt_kp * r3,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
     use crate::Controller;
+    use crate::regulator::test_support::step_tilted;
 
     #[test]
     fn pd_law_by_hand() {
@@ -139,14 +134,7 @@ mod tests {
     #[test]
     fn torques_are_clamped() {
         let mut c = Pd::new(PdConfig::default()).unwrap();
-        let out = c.step(
-            &Measurement {
-                tilt: 1.0,
-                ..Measurement::default()
-            },
-            &Reference::default(),
-            0.002,
-        );
+        let out = step_tilted(&mut c, 1.0);
         assert_eq!(out.max_abs(), 200.0);
         assert!(c.internals().saturated);
     }

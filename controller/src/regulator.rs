@@ -32,16 +32,10 @@ pub trait ControlLaw {
     /// The law's short name, returned by [`Controller::name`].
     const NAME: &'static str;
 
-    /// The generalised forces for the measurement `meas` (whose heading the regulator has
-    /// replaced by the filtered estimate `heading`) and `reference`, `dt` seconds after the
-    /// previous step; a law with state (compensators, adapted weights) advances it here.
-    fn forces(
-        &mut self,
-        meas: &Measurement,
-        heading: f64,
-        reference: &Reference,
-        dt: f64,
-    ) -> Forces;
+    /// The generalised forces for the filtered measurement `meas` (its heading is the heading
+    /// filter's estimate) and `reference`, `dt` seconds after the previous step; a law with state
+    /// (compensators, adapted weights) advances it here.
+    fn forces(&mut self, meas: &Measurement, reference: &Reference, dt: f64) -> Forces;
 
     /// The law's internal signals added to `common` (the filtered errors, forces and saturation
     /// of the step just taken); by default none.
@@ -91,8 +85,11 @@ impl<L: ControlLaw> Controller for Regulator<L> {
             self.internals = Internals::default();
             return WheelTorques::default();
         }
-        let heading = self.filter.update(meas.heading, meas.heading_rate, dt);
-        let f = self.law.forces(meas, heading, reference, dt);
+        let filtered = Measurement {
+            heading: self.filter.update(meas.heading, meas.heading_rate, dt),
+            ..*meas
+        };
+        let f = self.law.forces(&filtered, reference, dt);
         let (out, common) = wheel_command(&self.geometry, self.torque_limit, &f);
         self.internals = self.law.internals(common);
         out
@@ -134,4 +131,43 @@ fn wheel_command(geometry: &Geometry, torque_limit: f64, f: &Forces) -> (WheelTo
         ..Internals::default()
     };
     (out, internals)
+}
+
+/// Test helpers shared by the laws' unit tests.
+#[cfg(test)]
+pub(crate) mod test_support {
+    use crate::{Controller, Measurement, Reference, WheelTorques};
+
+    /// One 2 ms step of `c` at rest but tilted by `tilt` rad, tracking the zero reference.
+    pub(crate) fn step_tilted(c: &mut dyn Controller, tilt: f64) -> WheelTorques {
+        let meas = Measurement {
+            tilt,
+            ..Measurement::default()
+        };
+        c.step(&meas, &Reference::default(), 0.002)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::test_support::step_tilted;
+    use crate::{Controller, Internals, Measurement, Pd, PdConfig, Reference, WheelTorques};
+
+    /// A non-finite input gives zero torque and clears the last step's internals, whatever the
+    /// law; the name is the law's.
+    #[test]
+    fn unusable_inputs_give_zero_torque_and_default_internals() {
+        let bad = Measurement {
+            tilt: f64::NAN,
+            ..Measurement::default()
+        };
+        let mut c = Pd::new(PdConfig::default()).unwrap();
+        assert_ne!(step_tilted(&mut c, 0.1), WheelTorques::default());
+        assert_ne!(c.internals(), Internals::default());
+        let out = c.step(&bad, &Reference::default(), 0.002);
+        assert_eq!(out, WheelTorques::default());
+        assert_eq!(c.internals(), Internals::default());
+        assert_eq!(c.name(), "pd");
+    }
 }
