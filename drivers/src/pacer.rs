@@ -22,6 +22,9 @@ use std::time::{Duration, Instant};
 /// The wall time away (or the wake-up lateness) that counts as a host stall.
 pub const STALL: Duration = Duration::from_millis(10);
 
+/// The longest single sleep of a wait (the stop flag is looked at in between).
+pub const SLEEP_STEP: Duration = Duration::from_millis(10);
+
 /// The lateness past which the world pauses (the schedule moves by the stall) instead of
 /// catching up.
 pub const PAUSE: Duration = Duration::from_millis(250);
@@ -95,6 +98,8 @@ pub struct Pacer<C: WallClock> {
     longest_stall: Duration,
     /// Wall time at which the previous wait returned.
     returned: Duration,
+    /// Set: waits return at once.
+    stop: Option<Arc<AtomicBool>>,
 }
 
 impl<C: WallClock> Pacer<C> {
@@ -120,6 +125,7 @@ impl<C: WallClock> Pacer<C> {
             stalls: 0,
             longest_stall: Duration::ZERO,
             returned: now,
+            stop: None,
         }
     }
 
@@ -132,9 +138,12 @@ impl<C: WallClock> Pacer<C> {
         let now = self.clock.now();
         self.count_stall(now.saturating_sub(self.returned));
         if let Some(pace) = self.pace {
-            let due = self.epoch + sim.div_f64(pace);
+            // Saturating: a pace the caller did not bound must not panic here.
+            let lag =
+                Duration::try_from_secs_f64(sim.as_secs_f64() / pace).unwrap_or(Duration::MAX);
+            let due = self.epoch.saturating_add(lag);
             if now < due {
-                self.clock.sleep_until(due);
+                self.sleep_until(due);
                 // A wake-up that late is the host stalling too.
                 self.count_stall(self.clock.now().saturating_sub(due));
             } else if now - due >= PAUSE {
@@ -142,6 +151,29 @@ impl<C: WallClock> Pacer<C> {
             }
         }
         self.returned = self.clock.now();
+    }
+
+    /// Sleeps until `due` in steps of at most [`SLEEP_STEP`], returning early once the stop
+    /// flag is set (a slow pace must not hold up Ctrl-C).
+    fn sleep_until(&self, due: Duration) {
+        loop {
+            let now = self.clock.now();
+            if now >= due
+                || self
+                    .stop
+                    .as_ref()
+                    .is_some_and(|s| s.load(Ordering::Relaxed))
+            {
+                return;
+            }
+            self.clock.sleep_until(due.min(now + SLEEP_STEP));
+        }
+    }
+
+    /// Ends every wait early once `stop` is set.
+    pub fn with_stop(mut self, stop: Arc<AtomicBool>) -> Self {
+        self.stop = Some(stop);
+        self
     }
 
     fn count_stall(&mut self, away: Duration) {
@@ -339,6 +371,32 @@ mod tests {
         p.wait_for(ms(4));
         let r = p.report();
         assert_eq!((r.stalls, r.longest_stall), (1, ms(30)));
+    }
+
+    #[test]
+    fn a_set_stop_flag_ends_a_long_wait() {
+        let wall = FakeWall::default();
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut p = Pacer::paced(&wall, 0.001).with_stop(stop.clone());
+        p.wait_for(ms(2));
+        assert_eq!(
+            wall.now.get(),
+            ms(2000),
+            "2 ms at 0.001x: 2 s, in 10 ms sleeps"
+        );
+        assert_eq!(wall.sleeps.get(), 200);
+        stop.store(true, Ordering::Relaxed);
+        p.wait_for(ms(4));
+        assert_eq!(wall.now.get(), ms(2000), "stopped: no sleep");
+    }
+
+    #[test]
+    fn an_absurd_pace_does_not_panic() {
+        let wall = FakeWall::default();
+        let stop = Arc::new(AtomicBool::new(true));
+        let mut p = Pacer::paced(&wall, 1e-300).with_stop(stop);
+        p.wait_for(ms(2));
+        assert_eq!(p.report().stalls, 0);
     }
 
     #[test]

@@ -84,6 +84,8 @@ pub struct CycleReport {
     pub tx_failed: u32,
     /// The references' time, s (the clock's, or since the first arming).
     pub ref_t: f64,
+    /// The clock's time of the cycle (the row's `t`, exactly).
+    pub now: Duration,
 }
 
 /// A callback run after every cycle (telemetry, logs); it must not block.
@@ -336,6 +338,7 @@ impl ControlCore {
             overran,
             tx_failed,
             ref_t: refs.ref_t,
+            now,
         };
         self.last = Some(report);
         report

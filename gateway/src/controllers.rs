@@ -18,19 +18,6 @@ pub struct GainsError {
     pub reason: String,
 }
 
-/// Lays `over` onto `base`: tables merge key by key, any other value replaces (the one TOML
-/// merge: gains over a controller's defaults, the demo's `--config` over its configuration).
-pub fn merge_toml(base: &mut toml::Table, over: &toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_toml(b, o),
-            _ => {
-                base.insert(k.clone(), v.clone());
-            }
-        }
-    }
-}
-
 fn with_gains<T>(default: &T, gains: &toml::Table) -> Result<T, GainsError>
 where
     T: serde::Serialize + serde::de::DeserializeOwned,
@@ -39,7 +26,7 @@ where
         key: String::new(),
         reason: e.to_string(),
     })?;
-    merge_toml(&mut v, gains);
+    crate::config::merge_toml(&mut v, gains);
     let text = toml::to_string(&v).map_err(|e| GainsError {
         key: String::new(),
         reason: e.to_string(),

@@ -36,7 +36,19 @@ fn a_stopped_process_pauses_the_world() {
     let paced = d.join("paced");
     let started = Instant::now();
     let mut child = demo(&paced, &[]).spawn().unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    // run.csv is created when the lockstep run starts: stop the process a little after that,
+    // wherever the run then is (any instant of the run must survive it).
+    let csv = paced.join("run.csv");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !csv.exists() {
+        assert!(Instant::now() < deadline, "the paced run did not start");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the demo ended before its run"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(500));
     assert!(
         child.try_wait().unwrap().is_none(),
         "the 4 s paced run ended early"
@@ -62,7 +74,8 @@ fn a_stopped_process_pauses_the_world() {
     assert!(c["stalls"].as_u64().unwrap() >= 1, "{c}");
     let longest = c["longest_stall_ms"].as_f64().unwrap();
     assert!((450.0..2000.0).contains(&longest), "{c}");
-    // 4 s of simulated time plus the 500 ms pause, at real time.
+    // 4 s of simulated time plus the 500 ms pause (a stall that long pauses the world rather
+    // than being caught up), at real time.
     assert!(wall >= Duration::from_millis(4400), "{wall:?}");
 
     let fast = d.join("fast");

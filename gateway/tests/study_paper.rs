@@ -152,7 +152,9 @@ fn outputs_follow_the_interfaces_note() {
         for key in METRIC_KEYS {
             assert!(sum["metrics"][key].is_number(), "metrics.{key}");
         }
-        assert_eq!(sum["timing"]["clock"], "virtual");
+        assert_eq!(sum["clock"]["mode"], "lockstep");
+        assert!(sum["clock"]["pace"].is_null());
+        assert_eq!(sum["bus"]["transport"], "none");
         assert_eq!(sum["fell"], false);
         let csv = std::fs::read_to_string(dir.join(kind.name()).join("run.csv")).unwrap();
         let mut lines = csv.lines();

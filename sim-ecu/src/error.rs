@@ -1,4 +1,4 @@
-//! The error of the vehicle's drivers ([`crate::lockstep`], [`crate::realtime`]).
+//! The error of the vehicle's drivers ([`crate::lockstep`], [`crate::wall_clock`]).
 
 use wipcar_drivers::Error as BusError;
 

@@ -8,7 +8,7 @@ pub mod dynamics;
 pub mod error;
 pub mod lockstep;
 pub mod motor;
-pub mod realtime;
 pub mod scenario;
 pub mod truth;
 pub mod vehicle;
+pub mod wall_clock;

@@ -30,10 +30,10 @@ use wipcar_drivers::{
     VirtualClock,
 };
 use wipcar_sim_ecu::lockstep::LockstepSim;
-use wipcar_sim_ecu::realtime::{self, RealtimeOptions};
 use wipcar_sim_ecu::scenario::Scenario;
 use wipcar_sim_ecu::truth::TruthWriter;
 use wipcar_sim_ecu::vehicle::{Vehicle, VehicleOptions};
+use wipcar_sim_ecu::wall_clock::{self, RealtimeOptions};
 
 mod lockstep_cmd;
 
@@ -311,7 +311,7 @@ async fn run_realtime(
         (Some(b), Some(c)) => Some(spawn_recorder(Recorder::new(b, c, "vcan0"), stop.clone())),
         _ => None,
     };
-    let result = realtime::run(vehicle, Arc::new(vehicle_bus), clock, truth, opts).await;
+    let result = wall_clock::run(vehicle, Arc::new(vehicle_bus), clock, truth, opts).await;
     stop.store(true, Ordering::Relaxed);
     if let Some(task) = recorder {
         task.await.context("recorder task")??;

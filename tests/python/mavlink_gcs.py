@@ -286,6 +286,9 @@ def main():
     mv = done.get("mavlink", {})
     check(mv.get("params_set", 0) >= 3 and mv.get("params_refused", 0) >= 2,
           f"harness counted sets/refusals ({mv})")
+    # The tlog's writer drops entries (counted) rather than delay the service when the disk
+    # stalls; section 6 needs every entry of this vehicle's log.
+    check(mv.get("tlog_dropped", -1) == 0, f"no tlog entry dropped ({mv.get('tlog_dropped')})")
 
     print("[3] persistence across a restart")
     v = Vehicle("--mavlink", "udpin:127.0.0.1:0", "--params", params_file)

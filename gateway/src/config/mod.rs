@@ -18,10 +18,12 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub mod mapping;
+mod merge;
 pub mod sections;
 mod toml_error;
 mod validate;
 
+pub use merge::merge_toml;
 pub use sections::{
     ArmingConfig, BusConfig, ControlConfig, ControllerConfig, ControllerKind, DbcConfig,
     LimitsConfig, LinkLossAction, LogConfig, RealtimeConfig, TelemetryConfig, TimeoutsConfig,

@@ -166,7 +166,7 @@ fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigu
     let vehicle = rig_vehicle(&db, &scenario)?;
     let stop = Arc::new(AtomicBool::new(false));
     let vbus = Arc::new(inproc.handle());
-    let sopts = wipcar_sim_ecu::realtime::RealtimeOptions {
+    let sopts = wipcar_sim_ecu::wall_clock::RealtimeOptions {
         duration: Some(Duration::from_secs_f64(seconds + 1.0)),
         stop: stop.clone(),
         spin: o.sim_spin,
@@ -174,8 +174,9 @@ fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigu
         ..Default::default()
     };
     let c2 = clock.clone();
-    let sim = sim_rt
-        .spawn(async move { wipcar_sim_ecu::realtime::run(vehicle, vbus, c2, None, sopts).await });
+    let sim = sim_rt.spawn(async move {
+        wipcar_sim_ecu::wall_clock::run(vehicle, vbus, c2, None, sopts).await
+    });
     let flood_thread = (flood > 0).then(|| spawn_flood(inproc.handle(), flood, stop.clone()));
     let bus = Arc::new(Bus::Inproc(inproc.handle()));
     crate::control_thread::set_filters(&*bus, &core)?;

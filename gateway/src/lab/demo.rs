@@ -152,7 +152,7 @@ pub fn overlay_config(cfg: &mut GatewayConfig, path: &Path) -> Result<Vec<String
         key: ".".to_string(),
         reason: format!("the demo's configuration does not serialise: {e}"),
     })?;
-    crate::controllers::merge_toml(&mut base, &over);
+    crate::config::merge_toml(&mut base, &over);
     let merged: GatewayConfig = serde_path_to_error::deserialize(toml::Value::Table(base))
         .map_err(|e| ConfigError::Parse {
             path: path.to_path_buf(),

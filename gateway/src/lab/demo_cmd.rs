@@ -127,6 +127,12 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
 /// time span stops being representable).
 const MAX_DURATION_S: f64 = 365.0 * 86_400.0;
 
+/// The slowest `--speed`: a control period then takes 2 s of wall time.
+const MIN_SPEED: f64 = 1e-3;
+
+/// The fastest `--speed` (beyond what any machine reaches; `--fast` is unpaced).
+const MAX_SPEED: f64 = 1e6;
+
 /// How the demo's time runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Mode {
@@ -157,9 +163,11 @@ impl Mode {
                     );
                 }
                 if let Some(x) = a.speed
-                    && !(x.is_finite() && x > 0.0 && x <= 1e6)
+                    && !(x.is_finite() && (MIN_SPEED..=MAX_SPEED).contains(&x))
                 {
-                    bail!("--speed {x}: must be a positive factor of real time, at most 1e6");
+                    bail!(
+                        "--speed {x}: must be a factor of real time from {MIN_SPEED} to {MAX_SPEED:.0}"
+                    );
                 }
                 if a.sim_cpu.is_some() {
                     bail!(

@@ -163,7 +163,7 @@ fn start_vehicle(
         ));
         let truth = wipcar_sim_ecu::truth::TruthWriter::new(truth_file)?;
         let vbus = Arc::new(inproc.handle());
-        let sopts = wipcar_sim_ecu::realtime::RealtimeOptions {
+        let sopts = wipcar_sim_ecu::wall_clock::RealtimeOptions {
             duration: Some(Duration::from_secs_f64(duration + 0.5)),
             stop: live.stop.clone(),
             cpu: sim_cpu,
@@ -171,7 +171,7 @@ fn start_vehicle(
         };
         let clock = live.clock.clone();
         let task = live.rt.spawn(async move {
-            wipcar_sim_ecu::realtime::run(vehicle, vbus, clock, Some(truth), sopts)
+            wipcar_sim_ecu::wall_clock::run(vehicle, vbus, clock, Some(truth), sopts)
                 .await
                 .map(|_| ())
                 .map_err(|e| e.to_string())

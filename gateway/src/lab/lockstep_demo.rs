@@ -6,6 +6,7 @@
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -120,36 +121,46 @@ pub fn run_lockstep(
         Some(p) => Pacer::paced(MonotonicWall::new(), p),
         None => Pacer::unpaced(MonotonicWall::new()),
     };
+    if let Some(stop) = &opts.stop {
+        pacer = pacer.with_stop(stop.clone());
+    }
     let mut slices = PacedSlices {
         pacer: &mut pacer,
         slice: Duration::from_secs_f64(1.0 / cfg.control.rate_hz),
         stop: opts.stop.as_deref(),
     };
-    run.run_paced(&mut core, end, &mut slices, &mut |core, report, truth| {
-        let row = row_with_truth(report, truth);
-        metrics.add(&row);
-        if err.is_none()
-            && let Err(e) = csv.write(&row)
-        {
-            err = Some(e);
-        }
-        if let Some(h) = hook.as_deref_mut() {
-            h(core, report);
-        }
-        if let Some(p) = opts.progress
-            && row.t >= next_progress
-        {
-            p(row.t, duration);
-            next_progress += 1.0;
-        }
-    })
-    .map_err(|e| DemoError::Run(e.to_string()))?;
+    let ran = catch_unwind(AssertUnwindSafe(|| {
+        run.run_paced(&mut core, end, &mut slices, &mut |core, report, truth| {
+            let row = row_with_truth(report, truth);
+            metrics.add(&row);
+            if err.is_none()
+                && let Err(e) = csv.write(&row)
+            {
+                err = Some(e);
+            }
+            if let Some(h) = hook.as_deref_mut() {
+                h(core, report);
+            }
+            if let Some(p) = opts.progress
+                && row.t >= next_progress
+            {
+                p(row.t, duration);
+                next_progress += 1.0;
+            }
+        })
+    }));
+    // However the run ended (its end, Ctrl-C, an error, a panic), the torque-off frames go on
+    // the bus and into can.log before anything is reported.
+    let final_state = core.state();
+    let shut = run.shutdown(&mut core);
+    match ran {
+        Ok(r) => r.map_err(|e| DemoError::Run(e.to_string()))?,
+        Err(_) => return Err(DemoError::Run("the lockstep run panicked".into())),
+    };
+    shut.map_err(|e| DemoError::Run(e.to_string()))?;
     if let Some(e) = err {
         return Err(out_err(&csv_path)(e));
     }
-    let final_state = core.state();
-    run.shutdown(&mut core)
-        .map_err(|e| DemoError::Run(e.to_string()))?;
     if let Some(mut w) = run.finish() {
         w.flush().map_err(out_err(&can_path))?;
     }

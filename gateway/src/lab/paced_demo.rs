@@ -11,7 +11,6 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Mutex, mpsc};
-use std::time::Duration;
 
 use anyhow::{Result, anyhow};
 use wipcar_dbc::Database;
@@ -58,9 +57,8 @@ pub fn run(
                     if let Some(p) = publisher.as_mut() {
                         p.cycle(core, r);
                     }
-                    let now = Duration::from_secs_f64(r.row.t);
                     while let Ok(ev) = events.try_recv() {
-                        apply_event(core, now, ev);
+                        apply_event(core, r.now, ev);
                     }
                     cycles.fetch_add(1, Ordering::Relaxed);
                     if let Ok(mut g) = last.try_lock() {
@@ -89,11 +87,12 @@ pub fn run(
             .join()
             .map_err(|_| anyhow!("the lockstep thread panicked"))
     })?;
-    let r = result?;
-    // The service's last frames (and the tlog's) out before the runtime goes.
+    // The service's last frames (and the tlog's) out before the runtime goes, also when the run
+    // failed (its torque-off frames were sent by the lockstep run itself).
     if let Some(svc) = service {
         live.rt.block_on(svc.shutdown());
     }
+    let r = result?;
     let mut files = r.files;
     files.insert(3.min(files.len()), tlog);
     Ok((r.summary, files))

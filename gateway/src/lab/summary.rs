@@ -269,7 +269,7 @@ pub fn print_summary(s: &Summary, files: &[PathBuf], wall: Duration) {
     );
     let c = &s.clock;
     println!(
-        "  clock                     {}{}, {:.1}x real time, {} host stalls absorbed (longest {:.0} ms)",
+        "  clock                     {}{}, {:.1}x real time, {} host stalls {} (longest {:.0} ms)",
         c.mode,
         c.pace.map_or(
             if c.mode == "lockstep" {
@@ -281,6 +281,11 @@ pub fn print_summary(s: &Summary, files: &[PathBuf], wall: Duration) {
         ),
         c.real_time_factor,
         c.stalls,
+        if c.mode == "lockstep" {
+            "absorbed"
+        } else {
+            "seen"
+        },
         c.longest_stall_ms
     );
     println!("  fell                      {}", s.fell);

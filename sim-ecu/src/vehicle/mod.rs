@@ -5,7 +5,7 @@
 //! [`Vehicle`] does no I/O and reads no clock. A driver feeds it the frames it receives
 //! ([`Vehicle::receive`], with their timestamps) and advances it to a time
 //! ([`Vehicle::advance_to`]), which returns the frames due by then, each with its due time. The
-//! same type runs under the real-time tokio driver ([`crate::realtime`]) and the virtual-time
+//! same type runs under the wall-clock driver ([`crate::wall_clock`]) and the virtual-time
 //! lock-step driver ([`crate::lockstep`]); given the same inputs at the same times it produces
 //! the same frames, bit for bit.
 //!

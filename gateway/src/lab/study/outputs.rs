@@ -57,8 +57,10 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[i]
 }
 
-/// `summary.json` for a run, in the interfaces note's format (no bus: the bus block is zero; the
-/// timing block measures the controller's compute time, `"clock": "virtual"`).
+/// `summary.json` for a run, in the interfaces note's format (no bus: the bus block is zero and
+/// its transport "none"; the timing block measures the controller's compute time; the clock
+/// block says lockstep, unpaced, its real-time factor null: the offline study does not time the
+/// whole step).
 pub fn summary_json(scenario: &Scenario, r: &RunResult) -> serde_json::Value {
     let mut lat: Vec<f64> = r.rows.iter().map(|x| x.cycle_latency_us).collect();
     lat.sort_by(f64::total_cmp);
@@ -81,9 +83,9 @@ pub fn summary_json(scenario: &Scenario, r: &RunResult) -> serde_json::Value {
             "torque_max_abs_nm": m.torque_max_abs_nm,
             "weight_norm_max": m.weight_norm_max,
         },
-        "bus": {"frames_rx": 0, "frames_tx": 0, "decode_errors": 0, "e2e_errors": 0, "timeouts": 0},
+        "bus": {"transport": "none", "frames_rx": 0, "frames_tx": 0, "decode_errors": 0, "e2e_errors": 0, "timeouts": 0},
+        "clock": {"mode": "lockstep", "pace": null, "real_time_factor": null, "stalls": 0, "longest_stall_ms": 0.0},
         "timing": {
-            "clock": "virtual",
             "control_rate_hz": r.loop_config.control_rate_hz,
             "cycles": r.rows.len(),
             "overruns": 0,
