@@ -8,11 +8,17 @@
 //! its commands, then SIM_SYNC(n, its next deadline). Every timeout, deadline and rate limit of
 //! the core therefore runs on simulated time: a stalled host pauses the world.
 //!
-//! Only the peer's silence is measured on the wall clock: no SIM_CLOCK for
+//! Until the first SIM_CLOCK the gateway repeats its hello every [`HELLO_EVERY`] (on SocketCAN
+//! the simulator may start listening after it) and cannot arm: it has no time to run on. It says
+//! so every [`WAITING_WARN_EVERY`], and gives up after [`BusClockOptions::first_clock`] when one
+//! is set (the demo, which started the simulator itself). Once the simulator has spoken, only
+//! its silence is measured on the wall clock: no SIM_CLOCK for
 //! [`PEER_SILENCE`](wipcar_drivers::sim_link::PEER_SILENCE) ends the run with a one-line error,
-//! never a hang. Every way the loop ends writes the torque-off frames
-//! ([`ControlCore::shutdown_frames`]) to the bus first.
+//! never a hang. Every way the loop ends (the last step, an error, `stop`) writes the torque-off
+//! frames ([`ControlCore::shutdown_frames`]) to the bus first.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use wipcar_dbc::CanFrame;
@@ -37,19 +43,51 @@ pub enum BusClockError {
     /// A frame could not be sent.
     #[error("lockstep: cannot send to the simulator ({0})")]
     Send(wipcar_drivers::Error),
+    /// No SIM_CLOCK came within [`BusClockOptions::first_clock`].
+    #[error("{}", no_clock_message(bus, *waited))]
+    NoClock {
+        /// The bus.
+        bus: String,
+        /// How long it was waited for.
+        waited: Duration,
+    },
 }
 
+/// Why the gateway does not arm without its clock.
+fn no_clock_message(bus: &str, waited: Duration) -> String {
+    format!(
+        "clock.source = bus: no SIM_CLOCK frame on {bus} for {:.0} s: not arming (the time comes from `wipcar-sim-ecu --clock lockstep` on that bus; on a vehicle set [clock] source = \"monotonic\")",
+        waited.as_secs_f64()
+    )
+}
+
+/// How often the hello is repeated until the first SIM_CLOCK, wall clock.
+pub const HELLO_EVERY: Duration = Duration::from_millis(200);
+
+/// How often the gateway says it is waiting for its clock, wall clock.
+pub const WAITING_WARN_EVERY: Duration = Duration::from_secs(5);
+
 /// Options of a bus-clock run.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct BusClockOptions {
-    /// The peer's longest silence on the wall clock.
+    /// The peer's longest silence on the wall clock, once it has spoken.
     pub silence: Duration,
+    /// How long to wait for the first SIM_CLOCK (`None`: until `stop`; a service waits for its
+    /// simulator).
+    pub first_clock: Option<Duration>,
+    /// Ends the run at the next step (or while waiting), with the torque-off frames.
+    pub stop: Option<Arc<AtomicBool>>,
+    /// The bus's name, in the waiting message.
+    pub bus_name: String,
 }
 
 impl Default for BusClockOptions {
     fn default() -> Self {
         BusClockOptions {
             silence: wipcar_drivers::sim_link::PEER_SILENCE,
+            first_clock: Some(wipcar_drivers::sim_link::PEER_SILENCE),
+            stop: None,
+            bus_name: String::new(),
         }
     }
 }
@@ -65,6 +103,8 @@ pub struct BusClockReport {
     pub steps: u64,
     /// Control cycles run.
     pub cycles: u64,
+    /// The run ended on `stop` (SIGINT, SIGTERM) before the simulator's last step.
+    pub stopped: bool,
 }
 
 /// The gateway on the bus clock over `bus` (see the module documentation). `log` sees every
@@ -80,16 +120,29 @@ pub fn run_bus_clock<B: CanBus>(
     on_cycle: &mut dyn FnMut(&mut ControlCore, &CycleReport),
 ) -> Result<BusClockReport, BusClockError> {
     let mut report = BusClockReport::default();
-    let result = steps(core, bus, link, opts, &mut report, log, on_cycle);
-    if result.is_err() {
+    let result = steps(core, bus, link, &opts, &mut report, log, on_cycle);
+    if result.is_err() || report.stopped {
         let mut sink = |f: CanFrame| {
             log(report.end, &f);
             bus.try_send(f).is_ok()
         };
         core.shutdown_frames(report.end, &mut sink);
     }
+    if report.stopped {
+        // The simulator learns at once that the gateway is gone (it ends with that reason).
+        #[allow(clippy::cast_possible_truncation)]
+        let done = SimSync {
+            step: report.steps as u8,
+            done: true,
+            deadline: None,
+        };
+        send(bus, link.sync_frame(&done)?)?;
+    }
     result.map(|()| report)
 }
+
+/// The longest wait between two looks at `stop`.
+const STOP_POLL: Duration = Duration::from_millis(100);
 
 fn send(bus: &impl CanBus, frame: CanFrame) -> Result<(), BusClockError> {
     bus.try_send(frame).map_err(BusClockError::Send)
@@ -99,33 +152,63 @@ fn steps<B: CanBus>(
     core: &mut ControlCore,
     bus: &B,
     link: &SimLink,
-    opts: BusClockOptions,
+    opts: &BusClockOptions,
     report: &mut BusClockReport,
     log: &mut dyn FnMut(Duration, &CanFrame),
     on_cycle: &mut dyn FnMut(&mut ControlCore, &CycleReport),
 ) -> Result<(), BusClockError> {
     core.start(Duration::ZERO);
     let mut planned = core.deadline();
-    let hello = SimSync {
+    let hello = link.sync_frame(&SimSync {
         step: HELLO_STEP,
         done: false,
         deadline: planned,
-    };
-    send(bus, link.sync_frame(&hello)?)?;
+    })?;
+    send(bus, hello)?;
     let mut expected = StepCounter::new("SIM_CLOCK", 0);
     let mut frames: Vec<RxFrame> = Vec::with_capacity(16);
-    let mut heard = Instant::now();
+    let started = Instant::now();
+    let mut heard: Option<Instant> = None;
+    let (mut hello_sent, mut warned) = (started, started);
+    let stopped = || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
     loop {
-        let waited = heard.elapsed();
-        if waited >= opts.silence {
-            return Err(SimLinkError::Silent {
-                peer: "simulator",
-                what: "SIM_CLOCK",
-                waited,
-            }
-            .into());
+        if stopped() {
+            report.stopped = true;
+            return Ok(());
         }
-        let Some(rx) = bus.recv_timeout(opts.silence - waited)? else {
+        let wait = match heard {
+            Some(h) => {
+                let waited = h.elapsed();
+                if waited >= opts.silence {
+                    return Err(SimLinkError::Silent {
+                        peer: "simulator",
+                        what: "SIM_CLOCK",
+                        waited,
+                    }
+                    .into());
+                }
+                (opts.silence - waited).min(STOP_POLL)
+            }
+            None => {
+                let waited = started.elapsed();
+                if opts.first_clock.is_some_and(|limit| waited >= limit) {
+                    return Err(BusClockError::NoClock {
+                        bus: opts.bus_name.clone(),
+                        waited,
+                    });
+                }
+                if warned.elapsed() >= WAITING_WARN_EVERY {
+                    tracing::warn!("{}", no_clock_message(&opts.bus_name, waited));
+                    warned = Instant::now();
+                }
+                if hello_sent.elapsed() >= HELLO_EVERY {
+                    send(bus, hello)?;
+                    hello_sent = Instant::now();
+                }
+                HELLO_EVERY.min(STOP_POLL)
+            }
+        };
+        let Some(rx) = bus.recv_timeout(wait)? else {
             continue;
         };
         let clock = match link.decode(&rx.frame)? {
@@ -136,7 +219,7 @@ fn steps<B: CanBus>(
             Some(SimMessage::Sync(_)) => continue,
             Some(SimMessage::Clock(c)) => c,
         };
-        heard = Instant::now();
+        heard = Some(Instant::now());
         expected.check(clock.step)?;
         let SimClock { t, step, last } = clock;
         report.end = t;

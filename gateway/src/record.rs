@@ -1,8 +1,65 @@
 //! run.csv, one row per control cycle, with exactly the columns of
 //! `shared/notes/interfaces.md`: the row type ([`CycleRow`]) and the one writer ([`RunCsv`]),
-//! used by `run` on a vehicle and by every run of the lab.
+//! used by `run` on a vehicle and by every run of the lab; and can.log written from the
+//! gateway's side of a lockstep on the bus clock ([`SimTimeCanLog`]).
 
-use std::io::{self, Write};
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use wipcar_dbc::CanFrame;
+use wipcar_drivers::candump::format_line;
+
+/// can.log of a run on the bus clock, in candump -l format, each frame stamped with its step's
+/// simulated time, in bus order. (The live recorder, [`crate::live_run::can_log`], stamps the
+/// wall clock instead.) A write error is kept and returned by [`SimTimeCanLog::finish`]: the
+/// control loop never stops for its log.
+pub struct SimTimeCanLog {
+    path: PathBuf,
+    w: BufWriter<File>,
+    line: String,
+    error: Option<io::Error>,
+}
+
+impl SimTimeCanLog {
+    /// The interface name in the lines (the in-process recorder's, so the files compare).
+    pub const IFACE: &'static str = "can0";
+
+    /// Creates `path`.
+    pub fn create(path: &Path) -> io::Result<Self> {
+        let w = BufWriter::new(File::create(path).map_err(|e| with_path(path, e))?);
+        Ok(SimTimeCanLog {
+            path: path.to_path_buf(),
+            w,
+            line: String::with_capacity(64),
+            error: None,
+        })
+    }
+
+    /// Appends one frame at simulated time `t`.
+    pub fn frame(&mut self, t: Duration, f: &CanFrame) {
+        self.line.clear();
+        format_line(&mut self.line, t, Self::IFACE, f);
+        if self.error.is_none()
+            && let Err(e) = self.w.write_all(self.line.as_bytes())
+        {
+            self.error = Some(e);
+        }
+    }
+
+    /// Flushes the file; the first write error, if any, naming the file.
+    pub fn finish(mut self) -> io::Result<()> {
+        if let Some(e) = self.error.take() {
+            return Err(with_path(&self.path, e));
+        }
+        self.w.flush().map_err(|e| with_path(&self.path, e))
+    }
+}
+
+fn with_path(path: &Path, e: io::Error) -> io::Error {
+    io::Error::new(e.kind(), format!("{}: {e}", path.display()))
+}
 
 /// run.csv's columns, in order (the interface users script against).
 pub const RUN_CSV_COLUMNS: [&str; 26] = [

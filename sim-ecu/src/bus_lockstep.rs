@@ -47,8 +47,11 @@ pub struct BusLockstepOptions {
     pub end: Duration,
     /// Simulated seconds per wall second; `None`: unpaced.
     pub pace: Option<f64>,
-    /// The gateway's longest silence on the wall clock.
+    /// The gateway's longest silence on the wall clock, once it has spoken.
     pub silence: Duration,
+    /// How long to wait, wall clock, for the gateway's first SIM_SYNC (a gateway started by
+    /// hand after the simulator).
+    pub wait_gateway: Duration,
 }
 
 /// What a lockstep run across processes did.
@@ -131,14 +134,18 @@ pub fn run<B: CanBus>(
         None => Pacer::unpaced(MonotonicWall::new()),
     };
     let mut syncs = StepCounter::new("SIM_SYNC", HELLO_STEP);
-    let waiter = SyncWaiter {
+    let hello_waiter = SyncWaiter {
         bus: &*inner,
         link,
         pending: &pending,
-        silence: opts.silence,
+        silence: opts.wait_gateway,
     };
     // The gateway speaks first: nothing is sent before it listens.
-    let mut deadline = waiter.wait(&mut syncs, Duration::ZERO)?.deadline;
+    let mut deadline = hello_waiter.wait(&mut syncs, Duration::ZERO, false)?.deadline;
+    let waiter = SyncWaiter {
+        silence: opts.silence,
+        ..hello_waiter
+    };
     let mut report = BusLockstepReport {
         steps: 0,
         frames_tx: 0,
@@ -155,7 +162,9 @@ pub fn run<B: CanBus>(
         pacer.wait_for(t);
         report.frames_tx += sim.step_to(t)? as u64;
         inner.try_send(link.clock_frame(&SimClock { t, step, last })?)?;
-        let sync = waiter.wait(&mut syncs, t)?;
+        // The gateway repeats its hello until it hears step 0 (one may have gone out before
+        // this side listened, on SocketCAN): hellos still on the way are not step 255.
+        let sync = waiter.wait(&mut syncs, t, report.steps == 0)?;
         report.steps += 1;
         if last {
             break;
@@ -185,9 +194,14 @@ struct SyncWaiter<'a, B> {
 }
 
 impl<B: CanBus> SyncWaiter<'_, B> {
-    /// The next SIM_SYNC (checked against `syncs`); the frames before it are kept as received
-    /// at `t`.
-    fn wait(&self, syncs: &mut StepCounter, t: Duration) -> Result<SimSync, BusLockstepError> {
+    /// The next SIM_SYNC (checked against `syncs`; with `skip_hello`, a repeated hello is
+    /// passed over); the frames before it are kept as received at `t`.
+    fn wait(
+        &self,
+        syncs: &mut StepCounter,
+        t: Duration,
+        skip_hello: bool,
+    ) -> Result<SimSync, BusLockstepError> {
         let since = Instant::now();
         loop {
             let waited = since.elapsed();
@@ -211,6 +225,7 @@ impl<B: CanBus> SyncWaiter<'_, B> {
                         frame: rx.frame,
                         timestamp: t,
                     }),
+                Some(SimMessage::Sync(s)) if skip_hello && s.step == HELLO_STEP => {}
                 Some(SimMessage::Sync(s)) => {
                     syncs.check(s.step)?;
                     return Ok(s);

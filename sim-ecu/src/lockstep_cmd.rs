@@ -29,12 +29,13 @@ pub fn pace(fast: bool, speed: Option<f64>) -> Result<Option<f64>> {
     }
 }
 
-/// Runs the vehicle in lockstep on `transport` until `end`.
+/// Runs the vehicle in lockstep on `transport` until `end`, waiting up to `wait_gateway` for the
+/// gateway's first SIM_SYNC.
 pub fn run(
     vehicle: Vehicle,
     transport: &Transport,
     bus_name: &str,
-    end: Duration,
+    (end, wait_gateway): (Duration, Duration),
     pace: Option<f64>,
     out: Option<&Path>,
 ) -> Result<()> {
@@ -63,6 +64,7 @@ pub fn run(
         end,
         pace,
         silence: PEER_SILENCE,
+        wait_gateway,
     };
     // The server (its tasks on the runtime) lives until the run is over.
     let (bus, _server) = match transport {

@@ -92,6 +92,11 @@ struct Args {
     /// With --clock lockstep: simulated seconds per wall second (default 1).
     #[arg(long)]
     speed: Option<f64>,
+    /// With --clock lockstep: how long to wait (wall clock, s) for the gateway's first
+    /// SIM_SYNC, e.g. for a `wipcar-gateway run` started after this; once it has spoken, 5 s of
+    /// silence end the run.
+    #[arg(long, default_value_t = 60.0)]
+    wait_gateway: f64,
 }
 
 #[derive(Debug, PartialEq)]
@@ -198,11 +203,14 @@ fn run(args: Args) -> Result<()> {
             bail!("--clock lockstep needs a finite --duration");
         };
         let pace = lockstep_cmd::pace(args.fast, args.speed)?;
+        if !(args.wait_gateway.is_finite() && args.wait_gateway > 0.0 && args.wait_gateway <= 86_400.0) {
+            bail!("--wait-gateway {}: must be a positive number of seconds, at most 86400", args.wait_gateway);
+        }
         return lockstep_cmd::run(
             vehicle,
             &transport,
             &args.bus_name,
-            end,
+            (end, Duration::from_secs_f64(args.wait_gateway)),
             pace,
             args.out.as_deref(),
         );

@@ -19,6 +19,15 @@ pub fn check(path: &Path) -> Result<()> {
         db.messages().len()
     );
     println!("controller {}: ok", ctrl.name());
+    println!(
+        "clock {}{}",
+        cfg.clock.source,
+        match cfg.clock.source {
+            crate::config::ClockSource::Monotonic => " (the vehicle's)",
+            crate::config::ClockSource::Bus =>
+                " (simulated time from SIM_CLOCK on the bus: arms only in lockstep with wipcar-sim-ecu --clock lockstep)",
+        }
+    );
     println!("bus {bus}");
     Ok(())
 }

@@ -4,6 +4,7 @@
 
 mod check;
 mod run;
+mod run_bus;
 
 pub use check::check;
 pub use run::run;

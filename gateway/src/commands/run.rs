@@ -1,11 +1,14 @@
 //! `wipcar-gateway run --config FILE`: the gateway service on a vehicle, until SIGINT or
-//! SIGTERM; can.log and run.csv in `[log] dir` when set.
+//! SIGTERM; can.log and run.csv in `[log] dir` when set. On the monotonic clock (the default,
+//! `[clock] source = "monotonic"`) or, against a simulated vehicle in lockstep, on the bus
+//! clock (`source = "bus"`, [`super::run_bus`]).
 
 use std::path::Path;
 use std::sync::Arc;
 
 use anyhow::Result;
 
+use crate::config::ClockSource;
 use crate::control_cycle::{ControlCore, CoreOptions, HeadingRef, SpeedSource};
 use crate::live_run::{self, LiveRun, mavlink_start};
 use crate::watchdog::Notifier;
@@ -32,6 +35,10 @@ pub fn run(path: &Path) -> Result<()> {
         ref_time_from_arming: true,
     };
     let core = ControlCore::new(&cfg, &db, ctrl, opts)?;
+    eprintln!("clock.source = {}", cfg.clock.source);
+    if cfg.clock.source == ClockSource::Bus {
+        return super::run_bus::run_on_bus_clock(&cfg, core, mavlink);
+    }
     let live = live_run::start(&cfg)?;
     let bus = Arc::new(live_run::open_bus(
         &live.rt,

@@ -26,7 +26,7 @@ mod validate;
 pub use merge::merge_toml;
 pub use sections::{
     ArmingConfig, BusConfig, ControlConfig, ControllerConfig, ControllerKind, DbcConfig,
-    LimitsConfig, LinkLossAction, LogConfig, RealtimeConfig, TelemetryConfig, TimeoutsConfig,
+    ClockConfig, ClockSource, LimitsConfig, LinkLossAction, LogConfig, RealtimeConfig, TelemetryConfig, TimeoutsConfig,
 };
 
 use toml_error::toml_error;
@@ -103,6 +103,9 @@ pub struct GatewayConfig {
     /// Optional real-time scheduling and locked memory.
     #[serde(default)]
     pub realtime: RealtimeConfig,
+    /// Where time comes from (monotonic on a vehicle, the bus in lockstep simulation).
+    #[serde(default)]
+    pub clock: ClockConfig,
 }
 
 impl GatewayConfig {
@@ -125,6 +128,7 @@ impl GatewayConfig {
             telemetry: TelemetryConfig::default(),
             log: LogConfig::default(),
             realtime: RealtimeConfig::default(),
+            clock: ClockConfig::default(),
         }
     }
 

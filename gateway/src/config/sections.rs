@@ -223,6 +223,37 @@ pub struct LogConfig {
     pub dir: Option<PathBuf>,
 }
 
+/// `[clock]`: where the gateway's time comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClockConfig {
+    /// `monotonic` (the default: a vehicle) or `bus` (a simulated vehicle in lockstep: the
+    /// simulator's SIM_CLOCK frames of `dbc/sim.dbc` are the clock; without them the gateway
+    /// never arms). See `docs/clocks.md`.
+    pub source: ClockSource,
+}
+
+/// `clock.source`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockSource {
+    /// The host's monotonic clock, free-running control thread (a vehicle, HIL with real ECUs).
+    #[default]
+    Monotonic,
+    /// Simulated time from SIM_CLOCK frames on the bus, in lockstep with `wipcar-sim-ecu
+    /// --clock lockstep`.
+    Bus,
+}
+
+impl std::fmt::Display for ClockSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ClockSource::Monotonic => "monotonic",
+            ClockSource::Bus => "bus",
+        })
+    }
+}
+
 /// `[realtime]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]

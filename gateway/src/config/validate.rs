@@ -46,7 +46,18 @@ impl GatewayConfig {
         self.check_timeouts(&c)?;
         self.check_arming(&c)?;
         self.check_telemetry(&c)?;
-        self.check_realtime(&c)
+        self.check_realtime(&c)?;
+        self.check_clock(&c)
+    }
+
+    fn check_clock(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
+        if self.clock.source == super::ClockSource::Bus && self.bus.interface.trim() == "inproc" {
+            return Err(c.bad(
+                "clock.source",
+                "\"bus\" takes the time from the simulator's SIM_CLOCK frames, and `run` on inproc has no other node: use a SocketCAN interface or tcp://HOST:PORT that wipcar-sim-ecu --clock lockstep is on",
+            ));
+        }
+        Ok(())
     }
 
     fn check_bus_and_dbc(&self, c: &Checker<'_>) -> Result<(), ConfigError> {

@@ -16,15 +16,13 @@ use wipcar_sim_ecu::scenario::Scenario;
 
 use super::demo::{self, DemoError};
 use super::demo_cmd::DemoArgs;
-use super::metrics::RowMetrics;
 use super::pacer::StallDetector;
 use super::sim_process::{SimArgs, SimProcess};
-use super::summary::{self, ClockBlock, RunIdentity, Summary};
-use super::truth_merge::{merge_truth, read_truth};
+use super::summary::{ClockBlock, RunIdentity, Summary};
+use super::truth_merge::{GatewaySide, finish_two_process};
 use crate::config::GatewayConfig;
 use crate::control_cycle::ControlCore;
 use crate::live_run::{self, LiveOutcome, LiveRun, LiveStart, mavlink_start};
-use crate::record::RunCsv;
 use crate::supervisor::FaultRecord;
 
 /// The simulated vehicle of a real-time demo: a task on the gateway's runtime, or a process.
@@ -196,7 +194,7 @@ fn start_vehicle(
     Ok((Arc::new(bus), SimVehicle::Process(process)))
 }
 
-/// After the run: the truth joined to the rows, run.csv, summary.json, the figures.
+/// After the run: the faults on the scenario's clock, then run.csv, summary.json, the figures.
 fn finish(
     a: &DemoArgs,
     scenario: &Scenario,
@@ -205,17 +203,6 @@ fn finish(
     outcome: LiveOutcome,
     sim_dir: &std::path::Path,
 ) -> Result<(Summary, Vec<PathBuf>)> {
-    let truth_path = sim_dir.join("truth.csv");
-    let mut rows = outcome.rows;
-    merge_truth(&mut rows, &read_truth(&truth_path)?);
-    let csv_path = a.out.join("run.csv");
-    let mut csv = RunCsv::new(std::io::BufWriter::new(std::fs::File::create(&csv_path)?))?;
-    let mut metrics = RowMetrics::for_scenario(scenario, cfg.limits.fall_tilt_rad);
-    for r in &rows {
-        metrics.add(r);
-        csv.write(r)?;
-    }
-    csv.finish()?;
     let core = outcome.core;
     // The faults' times on the scenario's clock (the rows' t): time since the first arming.
     let origin = core.ref_origin().unwrap_or_default();
@@ -228,13 +215,6 @@ fn finish(
             ..*d
         })
         .collect();
-    let id = RunIdentity {
-        scenario,
-        duration_s: duration,
-        clock,
-        transport,
-    };
-    let s = summary::summary(&id, &core, &metrics, &detected, outcome.final_state);
     let dropped = outcome.counters.rx_overflows.load(Ordering::Relaxed);
     if dropped > 0 || outcome.rows_dropped > 0 {
         tracing::warn!(
@@ -243,21 +223,22 @@ fn finish(
             "frames or rows dropped"
         );
     }
-    summary::write_summary(&a.out.join("summary.json"), &s)?;
-    let mut files = vec![
-        a.out.join("summary.json"),
-        csv_path,
-        a.out.join("can.log"),
-        a.out.join("telemetry.tlog"),
-    ];
-    files.extend(demo::figures(
+    let id = RunIdentity {
+        scenario,
+        duration_s: duration,
+        clock,
+        transport,
+    };
+    finish_two_process(
         &a.out,
-        &format!("gateway {}", core.controller_name()),
-    )?);
-    files.push(truth_path);
-    let sim_stdout = sim_dir.join("stdout.txt");
-    if sim_stdout.exists() {
-        files.push(sim_stdout);
-    }
-    Ok((s, files))
+        sim_dir,
+        cfg,
+        &id,
+        GatewaySide {
+            core: &core,
+            faults: &detected,
+            final_state: outcome.final_state,
+            rows: outcome.rows,
+        },
+    )
 }

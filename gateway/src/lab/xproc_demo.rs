@@ -10,33 +10,28 @@
 //! truth.csv; summary.json's `clock` block is the vehicle's pacer's (stalls of either process
 //! show there: the world waited for them).
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow};
 use wipcar_dbc::Database;
-use wipcar_drivers::candump::format_line;
 use wipcar_drivers::pacer::PaceReport;
 use wipcar_drivers::sim_link::SimLink;
 use wipcar_drivers::{BusAddr, MonotonicClock};
 use wipcar_sim_ecu::scenario::Scenario;
 
-use super::demo::{self, build_core, demo_core_options};
+use super::demo::{build_core, demo_core_options};
 use super::demo_cmd::DemoArgs;
 use super::live_demo::transport_name;
-use super::metrics::RowMetrics;
 use super::sim_process::{SimArgs, SimProcess};
-use super::summary::{self, ClockBlock, RunIdentity, Summary};
-use super::truth_merge::{merge_truth, read_truth};
+use super::summary::{ClockBlock, RunIdentity, Summary};
+use super::truth_merge::{GatewaySide, finish_two_process};
 use crate::bus_clock::{BusClockOptions, run_bus_clock};
 use crate::config::GatewayConfig;
 use crate::control_cycle::{ControlCore, CycleReport};
-use crate::record::{CycleRow, RunCsv};
-
-/// The interface name in can.log (the in-process recorder's).
-const CAN_LOG_IFACE: &str = "can0";
+use crate::record::{CycleRow, SimTimeCanLog};
 
 /// Runs the demo in lockstep with the vehicle as a second process; `pace` simulated seconds per
 /// wall second (`None`: unpaced). Returns its summary and the files it wrote.
@@ -76,20 +71,11 @@ pub fn run(
         .build()
         .context("tokio runtime")?;
     let bus = crate::live_run::open_bus(&rt, &gw_addr, MonotonicClock::shared())?;
-    let can_path = a.out.join("can.log");
-    let mut can =
-        BufWriter::new(File::create(&can_path).with_context(|| format!("{}", can_path.display()))?);
-    let mut can_err: Option<std::io::Error> = None;
-    let mut line = String::with_capacity(64);
-    let mut log = |t: Duration, f: &wipcar_dbc::CanFrame| {
-        line.clear();
-        format_line(&mut line, t, CAN_LOG_IFACE, f);
-        if can_err.is_none()
-            && let Err(e) = can.write_all(line.as_bytes())
-        {
-            can_err = Some(e);
-        }
-    };
+    // Ctrl-C ends the run at the next step with the torque-off frames.
+    let stop = Arc::new(AtomicBool::new(false));
+    crate::live_run::stop_on_signal(&rt, stop.clone());
+    let mut can = SimTimeCanLog::create(&a.out.join("can.log"))?;
+    let mut log = |t: Duration, f: &wipcar_dbc::CanFrame| can.frame(t, f);
     let mut tel = crate::telemetry_tap::VirtualTelemetry::new(cfg)?;
     let mut rows: Vec<CycleRow> = Vec::new();
     let mut on_cycle = |core: &mut ControlCore, r: &CycleReport| {
@@ -100,15 +86,15 @@ pub fn run(
         &mut core,
         &bus,
         &link,
-        BusClockOptions::default(),
+        BusClockOptions {
+            stop: Some(stop),
+            bus_name: a.bus.clone(),
+            ..BusClockOptions::default()
+        },
         &mut log,
         &mut on_cycle,
     );
-    if let Some(e) = can_err {
-        return Err(anyhow!("{}: {e}", can_path.display()));
-    }
-    can.flush()
-        .with_context(|| format!("{}", can_path.display()))?;
+    can.finish()?;
     // The last frames (torque off, the last SIM_SYNC) out before the connection goes.
     if let wipcar_drivers::Bus::Socketcand(client) = &bus
         && let Err(e) = rt.block_on(client.flush())
@@ -165,44 +151,32 @@ fn read_sim_pace(path: &std::path::Path, pace: Option<f64>) -> Result<PaceReport
     })
 }
 
-/// After the run: the truth joined to the rows, run.csv, summary.json, the figures.
+/// After the run: run.csv, summary.json and the figures (the faults are on the scenario's clock
+/// already: simulated time is the scenario's).
 fn finish(
     a: &DemoArgs,
     scenario: &Scenario,
     cfg: &GatewayConfig,
     (duration, clock, transport): (f64, ClockBlock, &'static str),
     (core, final_state): (&ControlCore, crate::supervisor::SupState),
-    mut rows: Vec<CycleRow>,
+    rows: Vec<CycleRow>,
 ) -> Result<(Summary, Vec<PathBuf>)> {
-    let truth_path = a.out.join("sim").join("truth.csv");
-    merge_truth(&mut rows, &read_truth(&truth_path)?);
-    let csv_path = a.out.join("run.csv");
-    let mut csv = RunCsv::new(BufWriter::new(File::create(&csv_path)?))?;
-    let mut metrics = RowMetrics::for_scenario(scenario, cfg.limits.fall_tilt_rad);
-    for r in &rows {
-        metrics.add(r);
-        csv.write(r)?;
-    }
-    csv.finish()?;
     let id = RunIdentity {
         scenario,
         duration_s: duration,
         clock,
         transport,
     };
-    let s = summary::summary(&id, core, &metrics, core.faults(), final_state);
-    summary::write_summary(&a.out.join("summary.json"), &s)?;
-    let mut files = vec![
-        a.out.join("summary.json"),
-        csv_path,
-        a.out.join("can.log"),
-        a.out.join("telemetry.tlog"),
-    ];
-    files.extend(demo::figures(
+    finish_two_process(
         &a.out,
-        &format!("gateway {}", core.controller_name()),
-    )?);
-    files.push(truth_path);
-    files.push(a.out.join("sim").join("stdout.txt"));
-    Ok((s, files))
+        &a.out.join("sim"),
+        cfg,
+        &id,
+        GatewaySide {
+            core,
+            faults: core.faults(),
+            final_state,
+            rows,
+        },
+    )
 }

@@ -1,0 +1,150 @@
+//! `run` with `[clock] source = "bus"`: the gateway on the bus clock ([`crate::bus_clock`]), in
+//! lockstep with `wipcar-sim-ecu --clock lockstep` on the configured bus. The vehicle's code
+//! path (the same core, supervisor, MAVLink service, can.log and run.csv in `[log] dir`) on
+//! simulated time: every timeout, deadline and rate limit runs on the simulator's clock, so a
+//! stalled host pauses the world. Without SIM_CLOCK frames the gateway never arms and says why
+//! every few seconds; it ends at the simulator's last step, on SIGINT/SIGTERM (torque off, then
+//! SIM_SYNC "done" so the simulator stops too), or when the simulator goes silent.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, mpsc};
+
+use anyhow::{Context, Result, anyhow};
+use wipcar_drivers::sim_link::SimLink;
+use wipcar_drivers::{CanBus, IdFilter};
+
+use crate::bus_clock::{BusClockOptions, run_bus_clock};
+use crate::config::GatewayConfig;
+use crate::control_cycle::{ControlCore, CycleReport};
+use crate::control_thread::{ControlEvent, apply_event};
+use crate::live_run::monitor::{self, MonitorOptions, StatusSnapshot};
+use crate::live_run::{self, MavlinkParts};
+use crate::record::{RunCsv, SimTimeCanLog};
+use crate::watchdog::Notifier;
+
+/// Ground-station commands queued between two cycles (as many as the live control thread's).
+const EVENT_QUEUE: usize = 64;
+
+/// Runs `core` on the bus clock until the simulator's last step or a signal.
+pub fn run_on_bus_clock(
+    cfg: &GatewayConfig,
+    mut core: ControlCore,
+    mavlink: Option<MavlinkParts>,
+) -> Result<()> {
+    let link = SimLink::new()?;
+    let live = live_run::start(cfg)?;
+    let _runtime = live.rt.enter();
+    let bus = live_run::open_bus(&live.rt, &cfg.bus.interface, live.clock.clone())?;
+    let mut filters: Vec<IdFilter> = core.rx_ids().iter().map(|id| IdFilter::exact(*id)).collect();
+    filters.push(IdFilter::exact(link.clock_id()));
+    bus.set_filters(&filters)
+        .with_context(|| format!("bus.interface {}: kernel filters", cfg.bus.interface))?;
+    let (mut can, mut csv) = match &cfg.log.dir {
+        Some(dir) => {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("log.dir {}: cannot create", dir.display()))?;
+            let csv_path = dir.join("run.csv");
+            let f = File::create(&csv_path)
+                .with_context(|| format!("{}: cannot create", csv_path.display()))?;
+            (
+                Some(SimTimeCanLog::create(&dir.join("can.log"))?),
+                Some(RunCsv::new(BufWriter::new(f))?),
+            )
+        }
+        None => (None, None),
+    };
+    let (events_tx, events) = mpsc::sync_channel::<ControlEvent>(EVENT_QUEUE);
+    let (mut publisher, service) = live_run::mavlink_start::start(&live.rt, mavlink, events_tx)?;
+    let notifier = Notifier::from_env()?;
+    let cycles = AtomicU64::new(0);
+    let last = Mutex::new(StatusSnapshot::INIT);
+    let mut csv_error: Option<std::io::Error> = None;
+    let opts = BusClockOptions {
+        first_clock: None,
+        stop: Some(live.stop.clone()),
+        bus_name: cfg.bus.interface.clone(),
+        ..BusClockOptions::default()
+    };
+    let (cycles, last, bus, link) = (&cycles, &last, &bus, &link);
+    let (can_ref, csv_ref, csv_error_ref) = (&mut can, &mut csv, &mut csv_error);
+    let (outcome, core) = std::thread::scope(|s| {
+        let world = std::thread::Builder::new()
+            .name("gw-bus-clock".into())
+            .spawn_scoped(s, move || {
+                let mut log = |t, f: &wipcar_dbc::CanFrame| {
+                    if let Some(c) = can_ref.as_mut() {
+                        c.frame(t, f);
+                    }
+                };
+                let mut hook = |core: &mut ControlCore, r: &CycleReport| {
+                    if let Some(p) = publisher.as_mut() {
+                        p.cycle(core, r);
+                    }
+                    while let Ok(ev) = events.try_recv() {
+                        apply_event(core, r.now, ev);
+                    }
+                    if let Some(w) = csv_ref.as_mut()
+                        && csv_error_ref.is_none()
+                        && let Err(e) = w.write(&r.row)
+                    {
+                        *csv_error_ref = Some(e);
+                    }
+                    cycles.fetch_add(1, Ordering::Relaxed);
+                    if let Ok(mut g) = last.try_lock() {
+                        let ic = core.input_counters();
+                        *g = StatusSnapshot::of(
+                            r,
+                            core.timing().rate_hz(),
+                            ic.e2e_errors + ic.decode_errors,
+                        );
+                    }
+                };
+                let r = run_bus_clock(&mut core, bus, link, opts, &mut log, &mut hook);
+                (r, core)
+            })?;
+        monitor::watch(
+            || world.is_finished(),
+            cycles,
+            last,
+            &MonitorOptions {
+                notifier: Some(&notifier),
+                progress_total: None,
+                control_rate_hz: cfg.control.rate_hz,
+                status_period: cfg.control.status_period_s,
+            },
+        );
+        world
+            .join()
+            .map_err(|_| anyhow!("the bus-clock thread panicked"))
+    })?;
+    // The last frames (torque off, SIM_SYNC) out before the connection goes.
+    if let wipcar_drivers::Bus::Socketcand(client) = &bus
+        && let Err(e) = live.rt.block_on(client.flush())
+    {
+        tracing::warn!(%e, "socketcand: last frames not flushed");
+    }
+    if let Some(svc) = service {
+        live.rt.block_on(svc.shutdown());
+    }
+    if let Some(c) = can {
+        c.finish()?;
+    }
+    if let Some(e) = csv_error {
+        return Err(anyhow!("run.csv: {e}"));
+    }
+    if let Some(w) = csv {
+        w.finish().context("run.csv")?;
+    }
+    let report = outcome.map_err(|e| anyhow!("{e}"))?;
+    eprintln!(
+        "stopped after {} cycles ({} steps, simulated time {:.3} s{}), final state {}",
+        report.cycles,
+        report.steps,
+        report.end.as_secs_f64(),
+        if report.stopped { ", by signal" } else { "" },
+        report.final_state.unwrap_or_else(|| core.state())
+    );
+    Ok(())
+}
