@@ -122,6 +122,9 @@ pub fn run_bus_clock<B: CanBus>(
     let mut report = BusClockReport::default();
     let result = steps(core, bus, link, &opts, &mut report, log, on_cycle);
     if result.is_err() || report.stopped {
+        if report.final_state.is_none() {
+            report.final_state = Some(core.state());
+        }
         let mut sink = |f: CanFrame| {
             log(report.end, &f);
             bus.try_send(f).is_ok()
@@ -170,7 +173,11 @@ fn steps<B: CanBus>(
     let started = Instant::now();
     let mut heard: Option<Instant> = None;
     let (mut hello_sent, mut warned) = (started, started);
-    let stopped = || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
+    let stopped = || {
+        opts.stop
+            .as_ref()
+            .is_some_and(|s| s.load(Ordering::Relaxed))
+    };
     loop {
         if stopped() {
             report.stopped = true;

@@ -129,10 +129,6 @@ pub fn run<B: CanBus>(
     if let Some(w) = truth {
         sim = sim.with_truth_log(w).map_err(DriverError::Truth)?;
     }
-    let mut pacer = match opts.pace {
-        Some(p) => Pacer::paced(MonotonicWall::new(), p),
-        None => Pacer::unpaced(MonotonicWall::new()),
-    };
     let mut syncs = StepCounter::new("SIM_SYNC", HELLO_STEP);
     let hello_waiter = SyncWaiter {
         bus: &*inner,
@@ -141,10 +137,17 @@ pub fn run<B: CanBus>(
         silence: opts.wait_gateway,
     };
     // The gateway speaks first: nothing is sent before it listens.
-    let mut deadline = hello_waiter.wait(&mut syncs, Duration::ZERO, false)?.deadline;
+    let mut deadline = hello_waiter
+        .wait(&mut syncs, Duration::ZERO, false)?
+        .deadline;
     let waiter = SyncWaiter {
         silence: opts.silence,
         ..hello_waiter
+    };
+    // Simulated time starts now: the wait for the gateway is not a stall of the world.
+    let mut pacer = match opts.pace {
+        Some(p) => Pacer::paced(MonotonicWall::new(), p),
+        None => Pacer::unpaced(MonotonicWall::new()),
     };
     let mut report = BusLockstepReport {
         steps: 0,

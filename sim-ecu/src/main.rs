@@ -203,8 +203,14 @@ fn run(args: Args) -> Result<()> {
             bail!("--clock lockstep needs a finite --duration");
         };
         let pace = lockstep_cmd::pace(args.fast, args.speed)?;
-        if !(args.wait_gateway.is_finite() && args.wait_gateway > 0.0 && args.wait_gateway <= 86_400.0) {
-            bail!("--wait-gateway {}: must be a positive number of seconds, at most 86400", args.wait_gateway);
+        if !(args.wait_gateway.is_finite()
+            && args.wait_gateway > 0.0
+            && args.wait_gateway <= 86_400.0)
+        {
+            bail!(
+                "--wait-gateway {}: must be a positive number of seconds, at most 86400",
+                args.wait_gateway
+            );
         }
         return lockstep_cmd::run(
             vehicle,

@@ -37,7 +37,11 @@ pub fn run_on_bus_clock(
     let live = live_run::start(cfg)?;
     let _runtime = live.rt.enter();
     let bus = live_run::open_bus(&live.rt, &cfg.bus.interface, live.clock.clone())?;
-    let mut filters: Vec<IdFilter> = core.rx_ids().iter().map(|id| IdFilter::exact(*id)).collect();
+    let mut filters: Vec<IdFilter> = core
+        .rx_ids()
+        .iter()
+        .map(|id| IdFilter::exact(*id))
+        .collect();
     filters.push(IdFilter::exact(link.clock_id()));
     bus.set_filters(&filters)
         .with_context(|| format!("bus.interface {}: kernel filters", cfg.bus.interface))?;

@@ -25,8 +25,9 @@ mod validate;
 
 pub use merge::merge_toml;
 pub use sections::{
-    ArmingConfig, BusConfig, ControlConfig, ControllerConfig, ControllerKind, DbcConfig,
-    ClockConfig, ClockSource, LimitsConfig, LinkLossAction, LogConfig, RealtimeConfig, TelemetryConfig, TimeoutsConfig,
+    ArmingConfig, BusConfig, ClockConfig, ClockSource, ControlConfig, ControllerConfig,
+    ControllerKind, DbcConfig, LimitsConfig, LinkLossAction, LogConfig, RealtimeConfig,
+    TelemetryConfig, TimeoutsConfig,
 };
 
 use toml_error::toml_error;

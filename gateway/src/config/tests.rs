@@ -262,3 +262,19 @@ fn mapping_serialises_under_its_keys_and_reads_back() {
         "{err}"
     );
 }
+
+#[test]
+fn clock_source_is_monotonic_unless_set_and_bus_needs_a_shared_bus() {
+    assert_eq!(parse(MINIMAL).unwrap().clock.source, ClockSource::Monotonic);
+    let tcp = "[bus]\ninterface = \"tcp://127.0.0.1:29536\"\n[dbc]\npath = \"wipcar.dbc\"\n";
+    let cfg = parse(&format!("{tcp}[clock]\nsource = \"bus\"\n")).unwrap();
+    assert_eq!(cfg.clock.source, ClockSource::Bus);
+    let err = parse(&format!("{MINIMAL}[clock]\nsource = \"bus\"\n"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("clock.source") && err.contains("inproc"), "{err}");
+    let err = parse(&format!("{MINIMAL}[clock]\nsource = \"gps\"\n"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("clock.source") && err.contains("monotonic"), "{err}");
+}

@@ -87,6 +87,10 @@ const OVERLAY_REFUSED: &[(&str, &str)] = &[
     ("vehicle", "the demo's vehicle model comes from --scenario"),
     ("log", "the demo writes its files to --out"),
     (
+        "clock",
+        "the demo's clock is set by --clock (lockstep, the default, or wall)",
+    ),
+    (
         "controller.kind",
         "the demo's controller is set by --controller",
     ),

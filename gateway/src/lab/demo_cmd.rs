@@ -93,11 +93,6 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
             }
         );
     }
-    if cfg.clock.source != crate::config::ClockSource::Monotonic {
-        bail!(
-            "--config: [clock] source is `run`'s setting; the demo's clock is --clock (lockstep, the default, or wall)"
-        );
-    }
     cfg.telemetry.mavlink = if a.mavlink.is_empty() {
         vec!["udpout:127.0.0.1:14550".to_string()]
     } else {
