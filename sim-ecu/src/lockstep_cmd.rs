@@ -38,8 +38,17 @@ pub fn run(
     (end, wait_gateway): (Duration, Duration),
     pace: Option<f64>,
     out: Option<&Path>,
+    cpu: Option<usize>,
 ) -> Result<()> {
     let link = SimLink::new()?;
+    // Every frame goes out from this thread. On vcan the kernel queues a frame on the CPU that
+    // sent it, so a sender that moves between CPUs can have a step's frames overtaken by its
+    // SIM_CLOCK: pinned, it cannot (best effort: a refusal is a warning).
+    if let Some(c) = cpu
+        && let Err(e) = wipcar_drivers::rt::pin_to_cpu(c)
+    {
+        say(&format!("warning: --cpu {c}: not pinned ({e})"));
+    }
     let truth: Option<Box<dyn Write + Send>> = match out {
         Some(dir) => {
             std::fs::create_dir_all(dir)
@@ -86,7 +95,7 @@ pub fn run(
     let (sim, report) = bus_lockstep::run(vehicle, bus, &link, truth, opts)?;
     let truth = sim.truth();
     say(&format!(
-        "done t={:.3}s steps={} frames_tx={} frames_rx={} rtf={:.2} stalls={} longest_stall_ms={:.1} fell={}",
+        "done t={:.3}s steps={} frames_tx={} frames_rx={} rtf={:.2} stalls={} longest_stall_ms={:.1} cpu={} fell={}",
         truth.t,
         report.steps,
         report.frames_tx,
@@ -94,6 +103,7 @@ pub fn run(
         report.pace.real_time_factor,
         report.pace.stalls,
         report.pace.longest_stall.as_secs_f64() * 1e3,
+        cpu.map_or("-".to_string(), |c| c.to_string()),
         truth.fallen
     ));
     Ok(())

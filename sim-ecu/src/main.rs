@@ -219,6 +219,7 @@ fn run(args: Args) -> Result<()> {
             (end, Duration::from_secs_f64(args.wait_gateway)),
             pace,
             args.out.as_deref(),
+            args.cpu,
         );
     }
     let out = match &args.out {

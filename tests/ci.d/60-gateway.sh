@@ -6,9 +6,11 @@
 #    checks every E2E checksum; pymavlink's mavlogdump reads telemetry.tlog (HEARTBEAT,
 #    ATTITUDE present); the four figures are PNG files.
 #  - the demo over the socketcand TCP bus with the vehicle as a second process
-#    (wipcar-sim-ecu), real time, 20 s: completes, no lost frame (every E2E counter in sequence),
-#    no fault while armed, within the paper's bounds. It runs here, alone, rather than in the
-#    parallel nextest run, where other tests' CPU load would be what it measures.
+#    (wipcar-sim-ecu), in lockstep with the production timeouts: can.log identical to the
+#    in-process run's, within the paper's bounds, no lost frame;
+#  - the same on the wall clock as a timing benchmark (figures printed; fails only on a
+#    functional error). It runs here, alone, rather than in the parallel nextest run, where
+#    other tests' CPU load would be what it measures.
 #  - `wipcar-gateway check` on a good and a bad configuration.
 #  - `wipcar-gateway bench` in check mode (debug build, 1 s runs: it runs end to end and prints
 #    its figures; nothing is asserted on wall-clock time; bench/gateway.sh gives the release
@@ -71,48 +73,55 @@ grep -q HEARTBEAT "$OUT/tlog.txt"
 grep -q ATTITUDE "$OUT/tlog.txt"
 echo "60-gateway: mavlogdump read $(wc -l < "$OUT/tlog.txt") HEARTBEAT/ATTITUDE messages from telemetry.tlog"
 
-# The CI machine has 2 shared cores and no real-time kernel, and this run is a debug build of
-# two processes talking socketcand over TCP (four threads on the frame's path). The host stops
-# now and then for tens of ms (cyclictest here: max 12.7 ms in 30 s; can.log gaps of 37 and 46 ms
-# in 8 runs of this demo; 40-100 ms seen in the QEMU guest). Such a stop trips the default 10 ms
-# IMU timeout of the gateway and the simulated motors' 20 ms watchdog (one CI run: the left motor's
-# watchdog at 7.2 s, the gateway faulted MOTOR_FAULT_L, the car fell; with 40 ms timeouts 1 of 3
-# runs here still faulted, on a 46 ms stop). This run checks the two-process TCP path (no frame
-# lost, the paper's bounds), not the host's scheduling, so both ends allow 200 ms: the gateway's
-# IMU and wheel timeouts (--config, printed by the demo; the 20 ms pedals 300 ms, as in the vcan
-# VM) and the motors' watchdog (the paper scenario plus `[motors] watchdog_s = 0.2`). The fault tests run with the default timeouts in
-# virtual time, and bench/gateway.sh measures the loop's timing. The largest gap between IMU_TILT
-# frames is printed, so a host stop shows in the log.
-cat > "$OUT/tcp-timeouts.toml" <<'TOML'
-[timeouts]
-imu_ms = 200.0
-wheel_ms = 200.0
-pedals_ms = 300.0
-TOML
-{ cat scenarios/paper.toml; printf '\n[motors]\nwatchdog_s = 0.2\n'; } > "$OUT/paper-tcp.toml"
-"$GW" demo --clock wall --bus tcp://127.0.0.1:0 --duration 20 --scenario "$OUT/paper-tcp.toml" \
-  --mavlink udpout:127.0.0.1:9 --out "$OUT/tcp" --config "$OUT/tcp-timeouts.toml" \
+# The demo over the socketcand TCP bus with the vehicle as a second process (wipcar-sim-ecu), in
+# lockstep on the bus (SIM_CLOCK/SIM_SYNC of dbc/sim.dbc), unpaced, with the production timeouts
+# (10 ms IMU, 20 ms motor watchdog) and no rerun: a host stall pauses both processes, so this is
+# a functional check. Its can.log must be byte for byte the in-process --fast demo's above.
+"$GW" demo --fast --bus tcp://127.0.0.1:0 --out "$OUT/tcp" --mavlink udpout:127.0.0.1:9 \
   --log-level error > "$OUT/tcp.txt"
-grep "sets timeouts" "$OUT/tcp.txt" || { echo "60-gateway: --config did not take effect"; exit 1; }
+cmp "$OUT/demo/can.log" "$OUT/tcp/can.log" \
+  || { echo "60-gateway: TCP lockstep can.log differs from the in-process --fast can.log"; exit 1; }
 "$PY" - "$OUT/tcp" <<'PYEOF'
 import json, sys, pathlib
 d = pathlib.Path(sys.argv[1])
 s = json.loads((d / "summary.json").read_text())
 m, b = s["metrics"], s["bus"]
-assert s["clock"]["mode"] == "wall" and s["bus"]["transport"] == "tcp", (s["clock"], s["bus"])
-assert s["fell"] is False, s
+assert s["clock"]["mode"] == "lockstep" and s["clock"]["pace"] is None and b["transport"] == "tcp", (s["clock"], b)
+assert s["fell"] is False and s["faults"] == [], s
 assert m["heading_rms_error_rad"] < 0.05 and m["tilt_max_abs_rad"] < 0.05, m
+assert b["e2e_errors"] == 0 and b["decode_errors"] == 0 and b["timeouts"] == 0, b
+print(f"60-gateway: TCP lockstep demo (two processes, production timeouts): can.log identical to in-process, "
+      f"heading RMS {m['heading_rms_error_rad']:.4f} rad, {b['frames_rx']} frames in, {b['frames_tx']} out, "
+      f"{s['clock']['real_time_factor']:.1f}x real time")
+PYEOF
+
+# The same two processes on the wall clock (--clock wall: free-running threads, the vehicle's
+# timing), 20 s, as a timing benchmark: it prints latency, jitter, overruns and the host stalls
+# its independent stall detector saw (summary.json clock.stalls, >= 10 ms). With the production
+# timeouts a host stall here is a real IMU or motor timeout, so it fails only on a functional
+# error: a lost or corrupt frame (E2E, decode), a crash, or a fall or fault while no stall was
+# seen.
+"$GW" demo --clock wall --bus tcp://127.0.0.1:0 --duration 20 --out "$OUT/wall" \
+  --mavlink udpout:127.0.0.1:9 --log-level error > "$OUT/wall.txt"
+"$PY" - "$OUT/wall" <<'PYEOF'
+import json, sys, pathlib
+d = pathlib.Path(sys.argv[1])
+s = json.loads((d / "summary.json").read_text())
+m, b, t, c = s["metrics"], s["bus"], s["timing"], s["clock"]
+assert c["mode"] == "wall" and b["transport"] == "tcp", (c, b)
 assert b["e2e_errors"] == 0 and b["decode_errors"] == 0, b   # a lost frame breaks its E2E counter sequence
-assert s["faults"] == [], s["faults"]
-assert s["timing"]["cycles"] >= 9900, s["timing"]
-assert s["scenario"] == "paper", s["scenario"]
 tilt = [float(l.split()[0][1:-1]) for l in (d / "can.log").read_text().splitlines() if " 080#" in l]
 gap = max(b - a for a, b in zip(tilt, tilt[1:]))
-for f in ("run.csv", "can.log", "telemetry.tlog", "heading.png"):
-    assert (d / f).stat().st_size > 0, f
-print(f"60-gateway: TCP two-process demo, 20 s real time: heading RMS {m['heading_rms_error_rad']:.4f} rad, "
-      f"max |tilt| {m['tilt_max_abs_rad']:.5f} rad, {b['frames_rx']} frames in, {b['frames_tx']} out, none lost; "
-      f"latency p99 {s['timing']['latency_us_p99']:.0f} us; largest IMU_TILT gap {gap * 1e3:.1f} ms")
+print(f"60-gateway: bench, TCP two-process demo on the wall clock, 20 s, production timeouts: "
+      f"latency p50 {t['latency_us_p50']:.0f} us, p99 {t['latency_us_p99']:.0f} us, max {t['latency_us_max']:.0f} us, "
+      f"jitter p99 {t['jitter_us_p99']:.0f} us, {t['overruns']} overruns in {t['cycles']} cycles; "
+      f"host stalls seen {c['stalls']} (longest {c['longest_stall_ms']:.1f} ms); largest IMU_TILT gap {gap * 1e3:.1f} ms; "
+      f"fell {s['fell']}, faults {[f['kind'] for f in s['faults']]}")
+if c["stalls"] == 0:
+    assert s["fell"] is False and s["faults"] == [], "a fall or fault with no host stall seen"
+    assert m["heading_rms_error_rad"] < 0.05 and m["tilt_max_abs_rad"] < 0.05, m
+elif s["fell"] or s["faults"]:
+    print("60-gateway: bench: the host stalled, and the gateway reacted as on a vehicle; not a functional error")
 PYEOF
 
 cat > "$OUT/good.toml" <<TOML
@@ -132,4 +141,4 @@ grep -q "limits.torque" "$OUT/bad.txt"
 "$GW" bench --seconds 1 --repeat 1 --log-level error > "$OUT/bench.txt"
 cat "$OUT/bench.txt"
 grep -q "demo --fast, 30 s paper scenario" "$OUT/bench.txt"
-echo "60-gateway: 5 passed, 0 failed"
+echo "60-gateway: 6 passed, 0 failed"

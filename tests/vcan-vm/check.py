@@ -4,16 +4,25 @@
 For each part named on the command line it prints one verdict line `CHECK <part> ok ...` or
 `CHECK <part> <reason>` (to stdout and the report file), after the figures it measured:
 
-- bench: the gateway's summary.json is within the demo's bounds (no fall, heading RMS error and
-  max |tilt| after settle_s below 0.05 rad, no decode/E2E errors, >= 20 s run); the independent
-  candump log of the bus decodes with cantools (dbc/wipcar.dbc, strict) with no error, every
-  E2E-protected frame's CRC-8/SAE-J1850 and counter check out, every message of the DBC was seen;
-- fault: IMU silence: the gateway's summary lists the fault with a detection time and the action
-  torque_off, and in the candump log GW_STATE reports FAULT and the first zero-torque disabled
-  wheel command comes within one control period after the IMU timeout in force (the VM config
-  tests/vcan-vm/gateway-vm.toml, which the gateway must have reported), and every wheel command
-  while the fault lasts requests zero torque with the motors disabled;
-- latency: the gateway's IMU_TILT -> last wheel command latency (bench log; only cycles that the
+- bench (lockstep on vcan0, production timeouts): the gateway's summary.json is within the
+  demo's bounds (no fall, heading RMS error and max |tilt| after settle_s below 0.05 rad, no
+  decode/E2E errors, >= 20 s run, clock lockstep, transport socketcan); the gateway's can.log is
+  byte for byte the host's in-process `demo --fast` can.log of the same scenario and length; the
+  independent candump log of the bus decodes with cantools (dbc/wipcar.dbc strict, the
+  SIM_CLOCK/SIM_SYNC frames of dbc/sim.dbc counted apart) with no error, every E2E-protected
+  frame's CRC-8/SAE-J1850 and counter check out, every message of the DBC was seen, and it holds,
+  id by id, exactly the gateway's recording;
+- fault (lockstep, production timeouts): IMU silence: the summary lists the fault with a
+  detection time and torque_off; on the gateway's can.log (simulated time, so exact) GW_STATE
+  reports FAULT and the first zero-torque disabled wheel command comes within one control period
+  after the 10 ms IMU timeout, every wheel command while the fault lasts requests zero torque with
+  the motors disabled; can.log identical to the host's in-process run; candump's log decodes;
+- wallbench (the wall clock, a timing benchmark): the same bench with free-running threads and
+  the relaxed tolerances of tests/vcan-vm/gateway-vm.toml (printed beside the figures, and
+  required to be what the gateway reported in force). It fails only on a functional error: a
+  lost, corrupt or reordered frame (E2E, decode, the recordings differ), or a bound missed while
+  the gateway's stall detector saw no host stall;
+- latency: the gateway's IMU_TILT -> last wheel command latency (wallbench log; only cycles that the
   gateway started idle, i.e. with the previous cycle's commands already on the bus, so the
   pairing is causal) and vcan_echo's request -> reply latency (latency log), both from candump's
   kernel timestamps, and their ratio; the share of cycles left out and the gateway's overruns
@@ -63,6 +72,85 @@ def read_candump(path: Path) -> list[tuple[float, int, bytes]]:
     if not frames:
         raise CheckError(f"{path} holds no frame")
     return frames
+
+
+# SIM_CLOCK / SIM_SYNC (dbc/sim.dbc): the lockstep's own frames, on the bus beside the vehicle's.
+SIM_CLOCK_ID, SIM_SYNC_ID = 0x7F0, 0x7F1
+
+
+def split_sim(frames):
+    """(the vehicle's frames, SIM_CLOCK count, SIM_SYNC count)."""
+    veh = [f for f in frames if f[1] not in (SIM_CLOCK_ID, SIM_SYNC_ID)]
+    return veh, sum(1 for f in frames if f[1] == SIM_CLOCK_ID), sum(1 for f in frames if f[1] == SIM_SYNC_ID)
+
+
+def same_as_host(part_dir: Path, host: Path, part: str, out: list[str]) -> str | None:
+    """The guest's can.log against the host's in-process `demo --fast` of the same run: None if
+    byte-identical, else the problem."""
+    mine, ref = part_dir / "gateway" / "can.log", host / part / "can.log"
+    if not ref.is_file():
+        return f"no host reference {ref}"
+    if not mine.is_file():
+        return f"{mine} is missing"
+    a, b = mine.read_bytes(), ref.read_bytes()
+    if a != b:
+        la, lb = a.decode().splitlines(), b.decode().splitlines()
+        first = next((i for i, (x, y) in enumerate(zip(la, lb)) if x != y), min(len(la), len(lb)))
+        return (
+            f"can.log differs from the host's in-process run ({len(la)} vs {len(lb)} lines; first difference "
+            f"at line {first + 1}: {la[first] if first < len(la) else 'end'!r} vs {lb[first] if first < len(lb) else 'end'!r})"
+        )
+    out.append(f"{part}: can.log ({len(a.splitlines())} frames) byte-identical to the host's in-process demo --fast")
+    return None
+
+
+def lockstep_in_force(part_dir: Path, out: list[str]) -> None:
+    """A lockstep part runs with the production timeouts: the gateway's --config may set no
+    timeout (only the CPU of its sending thread)."""
+    said_path = part_dir / "config-in-force.txt"
+    said = said_path.read_text().strip() if said_path.is_file() else ""
+    if not said:
+        raise CheckError(f"{said_path}: the gateway reported no --config in force")
+    if "timeouts." in said or "watchdog" in said:
+        raise CheckError(f"a lockstep part ran with changed timeouts: {said}")
+    out.append(f"{part_dir.name}: production timeouts, {said}")
+
+
+def recordings_match(db, own_path: Path, frames, problems: list[str], out: list[str], label: str) -> None:
+    """Nothing lost between the two recorders: the project's recording of the bus must be, id by
+    id, exactly the stretch of candump's log that it covers, frame for frame, in order. (Across
+    ids two sockets may see a different interleaving: with 2 CPUs, frames sent from different
+    CPUs reach the sockets through per-CPU queues.)"""
+    if not own_path.is_file():
+        problems.append(f"{own_path} is missing (the demo's can.log)")
+        return
+    own_by_id: dict[int, list[bytes]] = {}
+    dump_by_id: dict[int, list[bytes]] = {}
+    for _, fid, data in read_candump(own_path):
+        own_by_id.setdefault(fid, []).append(data)
+    for _, fid, data in frames:
+        dump_by_id.setdefault(fid, []).append(data)
+    bad_ids = []
+    for fid, seq in own_by_id.items():
+        dseq = dump_by_id.get(fid, [])
+        k = min(8, len(seq))
+        # (Repeating payloads, e.g. zero-torque commands whose counter wraps every 15 frames,
+        # match at several offsets: any offset where the whole recording fits will do.)
+        fits = any(
+            dseq[i : i + k] == seq[:k] and dseq[i : i + len(seq)] == seq
+            for i in range(len(dseq) - len(seq) + 1)
+        )
+        if not fits:
+            name = db.get_message_by_frame_id(fid).name if fid in {m.frame_id for m in db.messages} else hex(fid)
+            bad_ids.append(f"{name} ({len(seq)} recorded, {len(dseq)} in candump's log)")
+    n_own = sum(len(v) for v in own_by_id.values())
+    if bad_ids:
+        problems.append(f"{label}: the project's recording differs from candump's for " + ", ".join(bad_ids))
+    else:
+        out.append(
+            f"{label}: the project's recording of the bus ({n_own} frames) matches candump's log "
+            "frame for frame, id by id"
+        )
 
 
 def load_db(root: Path):
@@ -132,9 +220,8 @@ def pct(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(math.ceil(q / 100.0 * len(s))) - 1)]
 
 
-def check_bench(root: Path, res: Path, out: list[str]) -> str:
-    d = res / "bench"
-    vm_timing(root, d, out)
+def bench_figures(root: Path, d: Path, label: str, out: list[str]):
+    """What both benches check: returns (summary, functional problems, bound problems)."""
     spath = d / "summary.json"
     s = load_summary(spath)
     fell = get(s, "fell", spath)
@@ -143,88 +230,97 @@ def check_bench(root: Path, res: Path, out: list[str]) -> str:
     dec = get(s, "bus.decode_errors", spath)
     e2e = get(s, "bus.e2e_errors", spath)
     dur = get(s, "duration_s", spath)
+    t, c = s.get("timing", {}), s.get("clock", {})
     out.append(
-        f"bench summary: fell={fell} heading_rms_error_rad={hr:.4f} tilt_max_abs_rad={tm:.4f} "
+        f"{label} summary: fell={fell} heading_rms_error_rad={hr:.4f} tilt_max_abs_rad={tm:.4f} "
         f"decode_errors={dec} e2e_errors={e2e} duration_s={dur} "
         f"frames_rx={s.get('bus', {}).get('frames_rx')} frames_tx={s.get('bus', {}).get('frames_tx')} "
-        f"latency_us_p50={s.get('timing', {}).get('latency_us_p50')} "
-        f"latency_us_p99={s.get('timing', {}).get('latency_us_p99')} "
-        f"overruns={s.get('timing', {}).get('overruns')}"
+        f"latency_us_p50={t.get('latency_us_p50')} latency_us_p99={t.get('latency_us_p99')} "
+        f"overruns={t.get('overruns')} clock={json.dumps(c)}"
     )
-    problems = []
-    # The vehicle process's closing line (frames, lateness of its slots, SCHED_FIFO, CPU), kept
-    # by the demo in sim/stdout.txt; the guest pins it to vCPU 0 (demo --sim-cpu 0), so each
-    # sender stays on one CPU and vcan keeps its frames in order (docs/vcan-vm.md).
+    problems, bounds = [], []
+    # The vehicle process's closing line, kept by the demo in sim/stdout.txt; the guest pins its
+    # sending thread to vCPU 0 (demo --sim-cpu 0), so each sender stays on one CPU and vcan keeps
+    # its frames in order (docs/vcan-vm.md).
     sim_out = d / "gateway" / "sim" / "stdout.txt"
     done = [l for l in sim_out.read_text().splitlines() if l.startswith("done t=")] if sim_out.is_file() else []
     if done:
-        out.append(f"bench vehicle (wipcar-sim-ecu): {done[-1]}")
+        out.append(f"{label} vehicle (wipcar-sim-ecu): {done[-1]}")
         if " cpu=0 " not in done[-1]:
-            problems.append(f"the vehicle's timing thread was not pinned to vCPU 0: {done[-1]}")
+            problems.append(f"the vehicle's sending thread was not pinned to vCPU 0: {done[-1]}")
     else:
         problems.append(f"no closing line of the vehicle in {sim_out}")
     if fell:
-        problems.append("the vehicle fell")
+        bounds.append("the vehicle fell")
     if not hr < BOUND_HEADING_RMS:
-        problems.append(f"heading RMS error {hr:.4f} rad >= {BOUND_HEADING_RMS}")
+        bounds.append(f"heading RMS error {hr:.4f} rad >= {BOUND_HEADING_RMS}")
     if not tm < BOUND_TILT_MAX:
-        problems.append(f"max |tilt| {tm:.4f} rad >= {BOUND_TILT_MAX}")
+        bounds.append(f"max |tilt| {tm:.4f} rad >= {BOUND_TILT_MAX}")
     if dec != 0 or e2e != 0:
         problems.append(f"gateway counted {dec} decode and {e2e} E2E errors")
     if dur < MIN_BENCH_S:
         problems.append(f"run of {dur} s < {MIN_BENCH_S} s")
     db = load_db(root)
-    frames = read_candump(d / "candump.log")
+    frames, clocks, syncs = split_sim(read_candump(d / "candump.log"))
     span = frames[-1][0] - frames[0][0]
-    counts = decode_log(db, frames, "bench candump.log")
+    counts = decode_log(db, frames, f"{label} candump.log")
     out.append(
-        f"bench candump.log: {len(frames)} frames over {span:.1f} s decode with cantools, E2E ok; "
-        + ", ".join(f"{k}={v}" for k, v in sorted(counts.items()))
+        f"{label} candump.log: {len(frames)} vehicle frames over {span:.1f} s decode with cantools, E2E ok "
+        f"(+ {clocks} SIM_CLOCK, {syncs} SIM_SYNC); " + ", ".join(f"{k}={v}" for k, v in sorted(counts.items()))
     )
-    # Nothing lost between the two recorders: the simulated vehicle's own recording of the bus
-    # (the project's Recorder on a second SocketCAN socket, copied by the demo to can.log) must be,
-    # id by id, exactly the stretch of candump's log that it covers, frame for frame, in order.
-    # (Across ids two sockets may see a different interleaving: with 2 CPUs, frames sent from
-    # different CPUs reach the sockets through per-CPU queues.)
-    own_path = d / "gateway" / "can.log"
-    if own_path.is_file():
-        own_by_id: dict[int, list[bytes]] = {}
-        dump_by_id: dict[int, list[bytes]] = {}
-        for _, fid, data in read_candump(own_path):
-            own_by_id.setdefault(fid, []).append(data)
-        for _, fid, data in frames:
-            dump_by_id.setdefault(fid, []).append(data)
-        bad_ids = []
-        for fid, seq in own_by_id.items():
-            dseq = dump_by_id.get(fid, [])
-            k = min(8, len(seq))
-            # (Repeating payloads, e.g. zero-torque commands whose counter wraps every 15 frames,
-            # match at several offsets: any offset where the whole recording fits will do.)
-            fits = any(
-                dseq[i : i + k] == seq[:k] and dseq[i : i + len(seq)] == seq
-                for i in range(len(dseq) - len(seq) + 1)
-            )
-            if not fits:
-                name = db.get_message_by_frame_id(fid).name if fid in {m.frame_id for m in db.messages} else hex(fid)
-                bad_ids.append(f"{name} ({len(seq)} recorded, {len(dseq)} in candump's log)")
-        n_own = sum(len(v) for v in own_by_id.values())
-        if bad_ids:
-            problems.append("the project's recording differs from candump's for " + ", ".join(bad_ids))
-        else:
-            out.append(
-                f"bench: the project's recording of the bus ({n_own} frames) matches candump's log "
-                "frame for frame, id by id"
-            )
-    else:
-        problems.append(f"{own_path} is missing (the demo's can.log)")
+    recordings_match(db, d / "gateway" / "can.log", frames, problems, out, label)
     unseen = sorted(m.name for m in db.messages if m.name not in counts)
     if unseen:
         problems.append(f"candump log has no {', '.join(unseen)}")
     if span < MIN_BENCH_S:
         problems.append(f"candump log spans {span:.1f} s < {MIN_BENCH_S} s")
+    return s, problems, bounds, (len(frames), span)
+
+
+def check_bench(root: Path, res: Path, out: list[str], host: Path) -> str:
+    d = res / "bench"
+    lockstep_in_force(d, out)
+    s, problems, bounds, (n, span) = bench_figures(root, d, "bench", out)
+    c = s.get("clock", {})
+    if c.get("mode") != "lockstep" or s.get("bus", {}).get("transport") != "socketcan":
+        problems.append(f"not a lockstep run on SocketCAN: clock {c}, bus {s.get('bus')}")
+    out.append(
+        f"bench: vcan lockstep, unpaced: {c.get('real_time_factor')}x real time in the guest "
+        f"(stalls {c.get('stalls')}, longest {c.get('longest_stall_ms')} ms, absorbed)"
+    )
+    differs = same_as_host(d, host, "bench", out)
+    if differs:
+        problems.append(differs)
+    problems += bounds
     if problems:
         return "; ".join(problems)
-    return f"ok ({len(frames)} frames over {span:.1f} s decoded by cantools, within the demo bounds)"
+    return (
+        f"ok ({n} frames over {span:.1f} s decoded by cantools, within the demo bounds, can.log identical to the "
+        f"host's in-process run; {c.get('real_time_factor')}x real time)"
+    )
+
+
+def check_wallbench(root: Path, res: Path, out: list[str], host: Path) -> str:
+    d = res / "wallbench"
+    vm_timing(root, d, out)
+    s, problems, bounds, (n, span) = bench_figures(root, d, "wallbench", out)
+    c = s.get("clock", {})
+    if c.get("mode") != "wall":
+        problems.append(f"not a wall-clock run: clock {c}")
+    stalls = c.get("stalls")
+    if bounds and stalls == 0:
+        problems += [f"{b} with no host stall seen" for b in bounds]
+    elif bounds:
+        out.append(
+            f"wallbench: {'; '.join(bounds)}, with {stalls} host stall(s) seen (longest {c.get('longest_stall_ms')} ms): "
+            "the gateway reacted to the emulated CPU's stall as on a vehicle; a figure, not a functional error"
+        )
+    if problems:
+        return "; ".join(problems)
+    return (
+        f"ok ({n} frames over {span:.1f} s decoded by cantools, no frame lost; host stalls seen {stalls}, "
+        f"bounds {'met' if not bounds else 'missed under a stall: ' + '; '.join(bounds)})"
+    )
 
 
 VM_CONFIG = Path("tests/vcan-vm/gateway-vm.toml")
@@ -252,9 +348,14 @@ def vm_timing(root: Path, part_dir: Path, out: list[str]) -> tuple[float, float]
     return imu_ms, period_ms
 
 
-def check_fault(root: Path, res: Path, out: list[str]) -> str:
+# The production timing the lockstep fault part runs with (gateway defaults).
+IMU_TIMEOUT_MS, CONTROL_PERIOD_MS = 10.0, 2.0
+
+
+def check_fault(root: Path, res: Path, out: list[str], host: Path) -> str:
     d = res / "fault"
-    imu_ms, period_ms = vm_timing(root, d, out)
+    lockstep_in_force(d, out)
+    imu_ms, period_ms = IMU_TIMEOUT_MS, CONTROL_PERIOD_MS
     spath = d / "summary.json"
     s = load_summary(spath)
     faults = get(s, "faults", spath)
@@ -265,9 +366,17 @@ def check_fault(root: Path, res: Path, out: list[str]) -> str:
     f0 = imu[0]
     if f0.get("detected_t") is None or "torque_off" not in str(f0.get("action", "")):
         return f"IMU fault not detected with torque_off: {json.dumps(f0)}"
+    if s.get("clock", {}).get("mode") != "lockstep":
+        return f"not a lockstep run: clock {s.get('clock')}"
     db = load_db(root)
-    frames = read_candump(d / "candump.log")
-    decode_log(db, frames, "fault candump.log")
+    dump, _, _ = split_sim(read_candump(d / "candump.log"))
+    decode_log(db, dump, "fault candump.log")
+    differs = same_as_host(d, host, "fault", out)
+    if differs:
+        return differs
+    # The timing on the gateway's can.log: simulated time, every frame stamped with its step's
+    # instant, so the bounds below are exact.
+    frames = read_candump(d / "gateway" / "can.log")
     tilt = db.get_message_by_name("IMU_TILT")
     cmds = {db.get_message_by_name(n).frame_id: db.get_message_by_name(n) for n in ("WHEEL_L_CMD", "WHEEL_R_CMD")}
     gw = db.get_message_by_name("GW_STATE")
@@ -275,7 +384,7 @@ def check_fault(root: Path, res: Path, out: list[str]) -> str:
     tt = [t for t, fid, _ in frames if fid == tilt.frame_id]
     gaps = [(b - a, a) for a, b in zip(tt, tt[1:])]
     gap, gap_start = max(gaps)
-    out.append(f"fault candump.log: longest IMU_TILT gap {gap * 1000:.1f} ms from t={gap_start - frames[0][0]:.3f} s")
+    out.append(f"fault can.log (simulated time): longest IMU_TILT gap {gap * 1000:.1f} ms from t={gap_start - frames[0][0]:.3f} s")
     if gap < 0.05:
         return f"no IMU silence on the bus (longest IMU_TILT gap {gap * 1000:.1f} ms)"
     # The gateway must have been armed (torque on) when the silence began, else an earlier fault
@@ -334,7 +443,7 @@ def check_fault(root: Path, res: Path, out: list[str]) -> str:
     lo, hi = imu_ms - 1.0, imu_ms + period_ms
     out.append(
         f"fault: FAULT and zero torque due {lo:.1f}..{hi:.1f} ms after the last IMU frame "
-        f"(IMU timeout {imu_ms:g} ms from {VM_CONFIG} + one {period_ms:g} ms control period)"
+        f"(the production IMU timeout {imu_ms:g} ms + one {period_ms:g} ms control period)"
     )
     if off_ms is None:
         return "no zero-torque disabled wheel command after the IMU silence"
@@ -425,25 +534,25 @@ def echo_latencies(frames, rx_id=0x7F0, tx_id=0x7F1) -> list[float]:
     return lat
 
 
-def check_latency(root: Path, res: Path, out: list[str]) -> str:
+def check_latency(root: Path, res: Path, out: list[str], host: Path) -> str:
     db = load_db(root)
-    bench_log = res / "bench" / "candump.log"
+    bench_log = res / "wallbench" / "candump.log"
     echo_log = res / "latency" / "candump.log"
-    g = gateway_latencies(db, read_candump(bench_log))
+    g = gateway_latencies(db, split_sim(read_candump(bench_log))[0])
     gw = g["idle"]
     ef = read_candump(echo_log)
     ec = echo_latencies(ef)
     sent = sum(1 for _, fid, _ in ef if fid == 0x7F0)
     if len(ec) < 0.99 * sent or not ec:
         return f"vcan_echo answered {len(ec)} of {sent} requests"
-    spath = res / "bench" / "summary.json"
+    spath = res / "wallbench" / "summary.json"
     timing = load_summary(spath).get("timing", {})
     cycles, overruns = timing.get("cycles") or 0, timing.get("overruns") or 0
     answered = len(g["all"])
     queued_share = g["queued"] / answered if answered else 1.0
     overrun_share = overruns / cycles if cycles else 1.0
     out.append(
-        f"latency pairing (bench log): {g['tilts']} IMU_TILT frames, {answered} answered "
+        f"latency pairing (wallbench log): {g['tilts']} IMU_TILT frames, {answered} answered "
         f"(first in, first out), {len(gw)} of them by a cycle started idle, {g['queued']} "
         f"({100 * queued_share:.1f} %) queued behind an earlier unanswered one; "
         f"{g['timer_pairs']} deadline-timer cycles; {g['unanswered']} unanswered at the end; "
@@ -485,14 +594,15 @@ def main() -> int:
     ap.add_argument("--root", type=Path, required=True)
     ap.add_argument("--results", type=Path, required=True)
     ap.add_argument("--report", type=Path, required=True)
-    ap.add_argument("parts", nargs="+", choices=["bench", "fault", "latency"])
+    ap.add_argument("--host", type=Path, required=True, help="the host's in-process reference runs, one directory per part")
+    ap.add_argument("parts", nargs="+", choices=["bench", "fault", "wallbench", "latency"])
     a = ap.parse_args()
     lines: list[str] = []
     failed = False
     for part in a.parts:
-        fn = {"bench": check_bench, "fault": check_fault, "latency": check_latency}[part]
+        fn = {"bench": check_bench, "fault": check_fault, "wallbench": check_wallbench, "latency": check_latency}[part]
         try:
-            verdict = fn(a.root, a.results, lines)
+            verdict = fn(a.root, a.results, lines, a.host)
         except CheckError as e:
             verdict = str(e)
         except Exception as e:  # noqa: BLE001 - report, never crash without a verdict

@@ -2,7 +2,7 @@
 # The vcan VM harness: proves the project's SocketCAN path on a real Linux kernel, on a machine
 # whose own kernel has no CAN. One command, Debian packages only:
 #
-#   bash tests/vcan-vm/run.sh [--tests probe,drivers,bench,fault,latency] [--timeout SECS]
+#   bash tests/vcan-vm/run.sh [--tests probe,drivers,bench,fault,wallbench,latency] [--timeout SECS]
 #                             [--verbose] [--keep]
 #
 # 1. installs what is missing (qemu-system-x86, busybox-static, cpio, can-utils, iproute2) with
@@ -16,7 +16,8 @@
 #    and runs each test, printing "WIPCAR-TEST-BEGIN name" / "WIPCAR-TEST-END name rc=N" on the
 #    serial console, ships the result files out over a second serial port, and powers off;
 # 5. turns the markers into an exit status, checks the result files on the host
-#    (tests/vcan-vm/check.py: summary bounds, cantools decode of the candump logs, latency ratio),
+#    (tests/vcan-vm/check.py: summary bounds, can.log identity with the host's in-process runs,
+#    cantools decode of the candump logs, latency ratio),
 #    prints a table of which parts ran and passed, and the guest's console on any failure.
 # The whole guest run is bounded by `timeout`. Results stay in out/vcan-vm/ (ignored by git).
 set -euo pipefail
@@ -24,7 +25,7 @@ HERE="$(cd "$(dirname "$0")" && pwd)"
 ROOT="$(cd "$HERE/../.." && pwd)"
 cd "$ROOT"
 
-ALL_TESTS="probe drivers bench fault latency"
+ALL_TESTS="probe drivers bench fault wallbench latency"
 TESTS="$ALL_TESTS"
 TIMEOUT=""
 VERBOSE=0
@@ -40,7 +41,7 @@ while [ $# -gt 0 ]; do
   esac
 done
 case " $TESTS " in *" latency "*)
-  case " $TESTS " in *" bench "*) ;; *) echo "vcan-vm: --tests latency needs bench too (the gateway's latency comes from the bench's bus log)" >&2; exit 2 ;; esac ;;
+  case " $TESTS " in *" wallbench "*) ;; *) echo "vcan-vm: --tests latency needs wallbench too (the gateway's latency comes from the wall-clock bench's bus log)" >&2; exit 2 ;; esac ;;
 esac
 for t in $TESTS; do
   case " $ALL_TESTS " in *" $t "*) ;; *) echo "vcan-vm: unknown test '$t' (known: $ALL_TESTS)" >&2; exit 2 ;; esac
@@ -160,7 +161,7 @@ EOF
 }
 
 need_bins=0
-for t in $TESTS; do case "$t" in probe|bench|fault|latency) need_bins=1 ;; esac; done
+for t in $TESTS; do case "$t" in probe|bench|fault|wallbench|latency) need_bins=1 ;; esac; done
 declare -A BIN
 if [ "$need_bins" = 1 ]; then
   stamp "cargo build --release (wipcar-sim-ecu, wipcar-gateway, vcan_echo, vcan_log_check)"
@@ -194,7 +195,7 @@ for t in $TESTS; do
   case "$t" in
     probe) have_bin vcan_echo || why="vcan_echo did not build ($OUT/build-bins.log)" ;;
     drivers) [ -n "$DRIVERS_TEST" ] || why="wipcar-drivers --features vcan-tests gave no test binary ($OUT/build-drivers.log: $(grep -m1 -E '^error' "$OUT/build-drivers.log" 2>/dev/null || echo 'no error line'))" ;;
-    bench|fault)
+    bench|fault|wallbench)
       for b in wipcar-sim-ecu wipcar-gateway vcan_log_check; do have_bin "$b" || why="$why $b did not build;"; done
       scen="$(sh "$HERE/guest/tests/$t.sh" --scenario 2>/dev/null || true)"
       [ -n "$scen" ] && [ -f "$ROOT/$scen" ] || why="$why scenario file ${scen:-?} is missing;" ;;
@@ -258,6 +259,17 @@ if [ -n "$GUEST_TESTS" ]; then
   fi
   # The release build and the initramfs leave hundreds of MiB of dirty pages; their writeback
   # during the real-time parts would compete with QEMU for the host's I/O and CPU. Flush first.
+  # The host's references for the lockstep parts: the same scenario and length in-process,
+  # `demo --fast`, whose can.log the guest's must equal byte for byte (check.py).
+  for t in $GUEST_TESTS; do
+    case "$t" in bench|fault)
+      scen="$(sh "$HERE/guest/tests/$t.sh" --scenario)"; dur="$(sh "$HERE/guest/tests/$t.sh" --duration)"
+      stamp "host reference for $t: wipcar-gateway demo --fast --scenario $scen --duration $dur"
+      "${BIN[wipcar-gateway]}" demo --fast --scenario "$scen" --duration "$dur" --out "$OUT/host/$t" \
+        --mavlink udpout:127.0.0.1:9 --log-level error >"$OUT/host-$t.txt" 2>&1 \
+        || { echo "vcan-vm: the host reference run for $t failed:" >&2; tail -n 5 "$OUT/host-$t.txt" >&2; } ;;
+    esac
+  done
   stamp "sync (write back the build's files before the real-time parts)"
   sync
   stamp "booting the guest (qemu-system-x86_64 -accel tcg, timeout ${TIMEOUT}s)"
@@ -309,11 +321,11 @@ if [ -n "$GUEST_TESTS" ]; then
   done
   # Host-side checks of the result files (bounds, cantools, latency ratio).
   checks=""
-  for t in $GUEST_TESTS; do case "$t" in bench|fault|latency) checks="$checks $t" ;; esac; done
+  for t in $GUEST_TESTS; do case "$t" in bench|fault|wallbench|latency) checks="$checks $t" ;; esac; done
   if [ -n "$checks" ]; then
     stamp "host checks:$checks"
     # shellcheck disable=SC2086
-    "$PY" "$HERE/check.py" --root "$ROOT" --results "$OUT/guest" --report "$OUT/host-checks.txt" $checks \
+    "$PY" "$HERE/check.py" --root "$ROOT" --results "$OUT/guest" --host "$OUT/host" --report "$OUT/host-checks.txt" $checks \
       || true
     for t in $checks; do
       verdict="$(sed -n "s/^CHECK $t \(.*\)$/\1/p" "$OUT/host-checks.txt" 2>/dev/null | tail -n1)"

@@ -272,9 +272,15 @@ fn clock_source_is_monotonic_unless_set_and_bus_needs_a_shared_bus() {
     let err = parse(&format!("{MINIMAL}[clock]\nsource = \"bus\"\n"))
         .unwrap_err()
         .to_string();
-    assert!(err.contains("clock.source") && err.contains("inproc"), "{err}");
+    assert!(
+        err.contains("clock.source") && err.contains("inproc"),
+        "{err}"
+    );
     let err = parse(&format!("{MINIMAL}[clock]\nsource = \"gps\"\n"))
         .unwrap_err()
         .to_string();
-    assert!(err.contains("clock.source") && err.contains("monotonic"), "{err}");
+    assert!(
+        err.contains("clock.source") && err.contains("monotonic"),
+        "{err}"
+    );
 }

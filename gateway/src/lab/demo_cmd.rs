@@ -58,7 +58,8 @@ pub struct DemoArgs {
     pub config: Option<PathBuf>,
     /// Pin the simulated vehicle's timing thread (in-process, or in the wipcar-sim-ecu this
     /// starts) to this CPU, best effort (default: the control thread's `[realtime] cpu`, when
-    /// set). Real time only.
+    /// set). Real time, or lockstep with the vehicle as a second process (on vcan a sender kept
+    /// on one CPU keeps its frames in order).
     #[arg(long)]
     pub sim_cpu: Option<usize>,
 }
@@ -169,9 +170,9 @@ impl Mode {
                         "--speed {x}: must be a factor of real time from {MIN_SPEED} to {MAX_SPEED:.0}"
                     );
                 }
-                if a.sim_cpu.is_some() {
+                if a.sim_cpu.is_some() && inproc {
                     bail!(
-                        "--sim-cpu pins the vehicle's timing thread of a wall-clock run: add --clock wall"
+                        "--sim-cpu pins the vehicle process's sending thread: it needs --bus vcan0 or tcp://, or --clock wall"
                     );
                 }
                 Ok(Mode::Lockstep {

@@ -61,7 +61,7 @@ pub fn run(
         dir: &sim_dir,
         scenario: a.scenario.as_deref(),
         dbc: a.dbc.as_deref(),
-        cpu: None,
+        cpu: a.sim_cpu,
         fifo_priority: None,
         extra: &clock_args,
     })?;
@@ -74,6 +74,13 @@ pub fn run(
     // Ctrl-C ends the run at the next step with the torque-off frames.
     let stop = Arc::new(AtomicBool::new(false));
     crate::live_run::stop_on_signal(&rt, stop.clone());
+    // This thread sends every frame of the gateway (see `wipcar-sim-ecu --cpu`): on the control
+    // thread's CPU when `[realtime] cpu` is set.
+    if let Some(c) = cfg.realtime.cpu
+        && let Err(e) = wipcar_drivers::rt::pin_to_cpu(c)
+    {
+        tracing::warn!(cpu = c, error = %e, "lockstep thread not pinned");
+    }
     let mut can = SimTimeCanLog::create(&a.out.join("can.log"))?;
     let mut log = |t: Duration, f: &wipcar_dbc::CanFrame| can.frame(t, f);
     let mut tel = crate::telemetry_tap::VirtualTelemetry::new(cfg)?;

@@ -87,3 +87,41 @@ run_bench() {
   echo "$name: vcan_log_check --dbc dbc/wipcar.dbc $out/candump.log $*"
   vcan_log_check --dbc dbc/wipcar.dbc "$out/candump.log" "$@" || { echo "$name: FAIL: the project's reader refused the candump log"; return 1; }
 }
+
+# run_lockstep OUTDIR NAME SCENARIO DURATION [vcan_log_check options]: the gateway's demo on vcan0
+# in LOCKSTEP, unpaced (`wipcar-gateway demo --fast --bus vcan0`): the demo starts the simulated
+# vehicle as the step master (`wipcar-sim-ecu --bus vcan0 --clock lockstep --fast`), and both
+# step together through SIM_CLOCK/SIM_SYNC (dbc/sim.dbc) on the bus itself; candump -l records
+# the bus as a third process. The production timeouts: $LOCKSTEP_CONFIG only pins the gateway's
+# sending thread to vCPU 1 and --sim-cpu 0 the vehicle's to vCPU 0 (an ordering fix for vcan,
+# not a tolerance: see tests/vcan-vm/gateway-vm.toml). Leaves OUTDIR/summary.json,
+# OUTDIR/candump.log (with the SIM_ frames), OUTDIR/gateway/ (the demo's files: can.log on
+# simulated time, without them).
+LOCKSTEP_CONFIG=tests/vcan-vm/lockstep-vm.toml
+run_lockstep() {
+  out="$1"; name="$2"; scenario="$3"; duration="$4"; shift 4
+  [ -f "$scenario" ] || { echo "$name: FAIL: scenario $scenario is not in the guest"; return 1; }
+  [ -f "$LOCKSTEP_CONFIG" ] || { echo "$name: FAIL: $LOCKSTEP_CONFIG is not in the guest"; return 1; }
+  start_candump "$out" || return 1
+  t0=$(date +%s)
+  echo "$name: wipcar-gateway demo --fast --bus vcan0 --scenario $scenario --duration $duration --config $LOCKSTEP_CONFIG --sim-cpu 0 --out $out/gateway"
+  wipcar-gateway demo --fast --bus vcan0 --scenario "$scenario" --duration "$duration" --out "$out/gateway" \
+    --dbc dbc/wipcar.dbc --mavlink udpout:127.0.0.1:14550 --config "$LOCKSTEP_CONFIG" --sim-cpu 0 \
+    >"$out/gateway.txt" 2>&1
+  gw_rc=$?
+  echo "$name: the demo took $(( $(date +%s) - t0 )) s of wall time for $duration s of simulated time"
+  stop_candump "$out"
+  echo "---- $name: gateway output (exit status $gw_rc, last lines) ----"
+  tr '\r' '\n' <"$out/gateway.txt" | grep -v '^ *$' | tail -n 30
+  echo "---- end of gateway output ----"
+  [ "$gw_rc" = 0 ] || { echo "$name: FAIL: wipcar-gateway demo exited with status $gw_rc"; return 1; }
+  [ -f "$out/gateway/summary.json" ] || { echo "$name: FAIL: the gateway wrote no summary.json"; return 1; }
+  grep "^wipcar-gateway demo: --config $LOCKSTEP_CONFIG sets " "$out/gateway.txt" >"$out/config-in-force.txt" \
+    || { echo "$name: FAIL: the gateway did not report $LOCKSTEP_CONFIG in force"; return 1; }
+  cat "$out/config-in-force.txt"
+  cp "$out/gateway/summary.json" "$out/summary.json"
+  rm -f "$out"/gateway/*.png "$out"/gateway/telemetry.tlog "$out"/gateway/run.csv
+  echo "$name: vcan_log_check --dbc dbc/wipcar.dbc $out/candump.log --ignore-id 7F0 --ignore-id 7F1 $*"
+  vcan_log_check --dbc dbc/wipcar.dbc "$out/candump.log" --ignore-id 7F0 --ignore-id 7F1 "$@" \
+    || { echo "$name: FAIL: the project's reader refused the candump log"; return 1; }
+}
