@@ -282,7 +282,12 @@ if [ -n "$GUEST_TESTS" ]; then
   NICE=""
   if [ "$(id -u)" -eq 0 ] && [ "${WIPCAR_VCAN_NICE:--10}" != 0 ]; then NICE="nice -n ${WIPCAR_VCAN_NICE:--10}"; fi
   # WIPCAR_VCAN_SMP: the guest's vCPUs (default 2).
-  $NICE timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 $ACCEL -smp "${WIPCAR_VCAN_SMP:-2}" -m 1024 \
+  # -cpu max: QEMU 7.2's TCG emulates AVX2 and FMA, so glibc's libm picks the same variants of
+  # sin/cos/exp in the guest as on a host that has them. With the default qemu64 CPU it takes
+  # the SSE2 variants, whose results differ in the last bit now and then: the simulated vehicle
+  # then parts from the host's by one sensor LSB after some seconds (seen at 7.28 s of the
+  # paper scenario), and the lockstep parts' can.log could not equal the host's.
+  $NICE timeout --kill-after=10 "$TIMEOUT" qemu-system-x86_64 $ACCEL -cpu "${WIPCAR_VCAN_CPU:-max}" -smp "${WIPCAR_VCAN_SMP:-2}" -m 1024 \
     -nographic -no-reboot -nodefaults \
     -kernel "$KDIR/vmlinuz" -initrd "$STAGE/initramfs.cpio" \
     -append "console=ttyS0 quiet loglevel=3 panic=-1 rdinit=/init mitigations=off clocksource=tsc tsc=reliable" \

@@ -60,8 +60,8 @@ run_bench() {
   # The gateway's control thread on vCPU 1 ([realtime] cpu in $VM_CONFIG), the vehicle's timing
   # thread on vCPU 0 (--sim-cpu): each sender stays on one CPU, so vcan keeps its frames in order
   # (docs/vcan-vm.md), and neither waits for the other's CPU.
-  echo "$name: wipcar-gateway demo --bus vcan0 --scenario $scenario --duration $duration --config $VM_CONFIG --sim-cpu 0 --out $out/gateway"
-  wipcar-gateway demo --bus vcan0 --scenario "$scenario" --duration "$duration" --out "$out/gateway" \
+  echo "$name: wipcar-gateway demo --clock wall --bus vcan0 --scenario $scenario --duration $duration --config $VM_CONFIG --sim-cpu 0 --out $out/gateway"
+  wipcar-gateway demo --clock wall --bus vcan0 --scenario "$scenario" --duration "$duration" --out "$out/gateway" \
     --dbc dbc/wipcar.dbc --mavlink udpout:127.0.0.1:14550 --config "$VM_CONFIG" --sim-cpu 0 \
     >"$out/gateway.txt" 2>&1
   gw_rc=$?
