@@ -17,6 +17,7 @@
 //! never a hang. Every way the loop ends (the last step, an error, `stop`) writes the torque-off
 //! frames ([`ControlCore::shutdown_frames`]) to the bus first.
 
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -44,19 +45,38 @@ pub enum BusClockError {
     #[error("lockstep: cannot send to the simulator ({0})")]
     Send(wipcar_drivers::Error),
     /// No SIM_CLOCK came within [`BusClockOptions::first_clock`].
-    #[error("{}", no_clock_message(bus, *waited))]
+    #[error("{}", no_clock_message(bus, *waited, *other_frames))]
     NoClock {
         /// The bus.
         bus: String,
         /// How long it was waited for.
         waited: Duration,
+        /// Frames seen meanwhile that were not the lockstep's.
+        other_frames: u64,
+    },
+    /// More vehicle frames than any step holds came without a SIM_CLOCK.
+    #[error(
+        "lockstep: {0} frames without a SIM_CLOCK: something on the bus sends on its own clock (a vehicle, or wipcar-sim-ecu without --clock lockstep)"
+    )]
+    NotAStep(usize),
+    /// A step (the core, or the caller's `on_cycle`) panicked; the torque-off frames were sent.
+    #[error("lockstep: the control step panicked (torque-off frames sent)")]
+    Panicked,
+    /// The run failed, and the torque-off frames after it could not be sent either (the bus is
+    /// gone: the motors' own command watchdog turns them off).
+    #[error("{error}; the torque-off frames could not be sent ({send})")]
+    TorqueOffLost {
+        /// Why the run ended.
+        error: Box<BusClockError>,
+        /// Why the frames could not be sent.
+        send: wipcar_drivers::Error,
     },
 }
 
 /// Why the gateway does not arm without its clock.
-fn no_clock_message(bus: &str, waited: Duration) -> String {
+fn no_clock_message(bus: &str, waited: Duration, other_frames: u64) -> String {
     format!(
-        "clock.source = bus: no SIM_CLOCK frame on {bus} for {:.0} s: not arming (the time comes from `wipcar-sim-ecu --clock lockstep` on that bus; on a vehicle set [clock] source = \"monotonic\")",
+        "no SIM_CLOCK frame on {bus} for {:.0} s ({other_frames} other frames seen): not arming, the gateway's time comes from `wipcar-sim-ecu --clock lockstep` on that bus (with `run`: [clock] source = \"bus\"; on a vehicle use \"monotonic\")",
         waited.as_secs_f64()
     )
 }
@@ -66,6 +86,13 @@ pub const HELLO_EVERY: Duration = Duration::from_millis(200);
 
 /// How often the gateway says it is waiting for its clock, wall clock.
 pub const WAITING_WARN_EVERY: Duration = Duration::from_secs(5);
+
+/// The longest wait between two looks at `stop` (and between two hellos).
+const STOP_POLL: Duration = Duration::from_millis(100);
+
+/// Vehicle frames buffered for one step at most: beyond, the frames are not a simulator's step
+/// (a vehicle, or a simulator on the wall clock, sharing the bus after the lockstep began).
+const MAX_STEP_FRAMES: usize = 10_000;
 
 /// Options of a bus-clock run.
 #[derive(Debug, Clone)]
@@ -110,7 +137,9 @@ pub struct BusClockReport {
 /// The gateway on the bus clock over `bus` (see the module documentation). `log` sees every
 /// frame of the vehicle's traffic in bus order with its simulated time (the vehicle's frames,
 /// then the gateway's of the same step); `on_cycle` runs after every cycle. Runs until the
-/// simulator's last step; on an error the torque-off frames are sent before it is returned.
+/// simulator's last step. However it ends early (an error, `stop`, a panic in a step or in
+/// `on_cycle`), the torque-off frames are sent first; on `stop` a SIM_SYNC "done" follows, so
+/// the simulator ends at once.
 pub fn run_bus_clock<B: CanBus>(
     core: &mut ControlCore,
     bus: &B,
@@ -120,18 +149,41 @@ pub fn run_bus_clock<B: CanBus>(
     on_cycle: &mut dyn FnMut(&mut ControlCore, &CycleReport),
 ) -> Result<BusClockReport, BusClockError> {
     let mut report = BusClockReport::default();
-    let result = steps(core, bus, link, &opts, &mut report, log, on_cycle);
+    let ran = catch_unwind(AssertUnwindSafe(|| {
+        steps(core, bus, link, &opts, &mut report, log, on_cycle)
+    }));
+    let result = match ran {
+        Ok(r) => r,
+        Err(_) => Err(BusClockError::Panicked),
+    };
     if result.is_err() || report.stopped {
         if report.final_state.is_none() {
             report.final_state = Some(core.state());
         }
+        let mut failed = None;
         let mut sink = |f: CanFrame| {
             log(report.end, &f);
-            bus.try_send(f).is_ok()
+            match bus.try_send(f) {
+                Ok(()) => true,
+                Err(e) => {
+                    failed.get_or_insert(e);
+                    false
+                }
+            }
         };
         core.shutdown_frames(report.end, &mut sink);
+        if let Some(send) = failed {
+            // The run's own error first, the lost torque-off frames in the same line.
+            return Err(match result {
+                Ok(()) => BusClockError::Send(send),
+                Err(error) => BusClockError::TorqueOffLost {
+                    error: Box::new(error),
+                    send,
+                },
+            });
+        }
     }
-    if report.stopped {
+    if report.stopped && result.is_ok() {
         // The simulator learns at once that the gateway is gone (it ends with that reason).
         #[allow(clippy::cast_possible_truncation)]
         let done = SimSync {
@@ -144,11 +196,106 @@ pub fn run_bus_clock<B: CanBus>(
     result.map(|()| report)
 }
 
-/// The longest wait between two looks at `stop`.
-const STOP_POLL: Duration = Duration::from_millis(100);
-
 fn send(bus: &impl CanBus, frame: CanFrame) -> Result<(), BusClockError> {
     bus.try_send(frame).map_err(BusClockError::Send)
+}
+
+/// Waiting for the simulator's next SIM_CLOCK, buffering the vehicle frames before it.
+struct ClockWait<'a, B> {
+    bus: &'a B,
+    link: &'a SimLink,
+    opts: &'a BusClockOptions,
+    hello: CanFrame,
+    started: Instant,
+    /// When the last SIM_CLOCK came (`None`: before the first).
+    heard: Option<Instant>,
+    hello_sent: Instant,
+    warned: Instant,
+    /// Frames seen before the first SIM_CLOCK, for the waiting message.
+    other_frames: u64,
+}
+
+impl<B: CanBus> ClockWait<'_, B> {
+    /// The next SIM_CLOCK, its step's vehicle frames in `frames`; `None` when `stop` was set.
+    fn next(&mut self, frames: &mut Vec<RxFrame>) -> Result<Option<SimClock>, BusClockError> {
+        loop {
+            if self
+                .opts
+                .stop
+                .as_ref()
+                .is_some_and(|s| s.load(Ordering::Relaxed))
+            {
+                return Ok(None);
+            }
+            let wait = match self.heard {
+                Some(h) => self.opts.silence.saturating_sub(h.elapsed()).min(STOP_POLL),
+                None => self.before_first_clock()?,
+            };
+            let received = self.bus.recv_timeout(wait)?;
+            let timed_out = received.is_none();
+            if let Some(rx) = received {
+                match self.link.decode(&rx.frame)? {
+                    Some(SimMessage::Clock(c)) => {
+                        self.heard = Some(Instant::now());
+                        return Ok(Some(c));
+                    }
+                    Some(SimMessage::Sync(_)) => {}
+                    None if self.heard.is_none() => {
+                        // Step 0's frames come just before its SIM_CLOCK; a flood of frames
+                        // without one is not a step: kept up to the bound, then dropped.
+                        self.other_frames += 1;
+                        if frames.len() >= MAX_STEP_FRAMES {
+                            frames.clear();
+                        }
+                        frames.push(rx);
+                    }
+                    None => {
+                        if frames.len() >= MAX_STEP_FRAMES {
+                            return Err(BusClockError::NotAStep(frames.len()));
+                        }
+                        frames.push(rx);
+                    }
+                }
+            }
+            // Silence is judged only with nothing left to read: a gateway that was itself
+            // stopped finds the simulator's next step waiting, not a dead peer.
+            if let Some(h) = self.heard
+                && timed_out
+                && h.elapsed() >= self.opts.silence
+            {
+                return Err(SimLinkError::Silent {
+                    peer: "simulator",
+                    what: "SIM_CLOCK",
+                    waited: h.elapsed(),
+                }
+                .into());
+            }
+        }
+    }
+
+    /// Before the first SIM_CLOCK: the limit, the warning, the repeated hello; how long to wait.
+    fn before_first_clock(&mut self) -> Result<Duration, BusClockError> {
+        let waited = self.started.elapsed();
+        if self.opts.first_clock.is_some_and(|limit| waited >= limit) {
+            return Err(BusClockError::NoClock {
+                bus: self.opts.bus_name.clone(),
+                waited,
+                other_frames: self.other_frames,
+            });
+        }
+        if self.warned.elapsed() >= WAITING_WARN_EVERY {
+            tracing::warn!(
+                "clock.source = bus: {}",
+                no_clock_message(&self.opts.bus_name, waited, self.other_frames)
+            );
+            self.warned = Instant::now();
+        }
+        if self.hello_sent.elapsed() >= HELLO_EVERY {
+            send(self.bus, self.hello)?;
+            self.hello_sent = Instant::now();
+        }
+        Ok(STOP_POLL)
+    }
 }
 
 fn steps<B: CanBus>(
@@ -168,65 +315,25 @@ fn steps<B: CanBus>(
         deadline: planned,
     })?;
     send(bus, hello)?;
+    let started = Instant::now();
+    let mut waiter = ClockWait {
+        bus,
+        link,
+        opts,
+        hello,
+        started,
+        heard: None,
+        hello_sent: started,
+        warned: started,
+        other_frames: 0,
+    };
     let mut expected = StepCounter::new("SIM_CLOCK", 0);
     let mut frames: Vec<RxFrame> = Vec::with_capacity(16);
-    let started = Instant::now();
-    let mut heard: Option<Instant> = None;
-    let (mut hello_sent, mut warned) = (started, started);
-    let stopped = || {
-        opts.stop
-            .as_ref()
-            .is_some_and(|s| s.load(Ordering::Relaxed))
-    };
     loop {
-        if stopped() {
+        let Some(clock) = waiter.next(&mut frames)? else {
             report.stopped = true;
             return Ok(());
-        }
-        let wait = match heard {
-            Some(h) => {
-                let waited = h.elapsed();
-                if waited >= opts.silence {
-                    return Err(SimLinkError::Silent {
-                        peer: "simulator",
-                        what: "SIM_CLOCK",
-                        waited,
-                    }
-                    .into());
-                }
-                (opts.silence - waited).min(STOP_POLL)
-            }
-            None => {
-                let waited = started.elapsed();
-                if opts.first_clock.is_some_and(|limit| waited >= limit) {
-                    return Err(BusClockError::NoClock {
-                        bus: opts.bus_name.clone(),
-                        waited,
-                    });
-                }
-                if warned.elapsed() >= WAITING_WARN_EVERY {
-                    tracing::warn!("{}", no_clock_message(&opts.bus_name, waited));
-                    warned = Instant::now();
-                }
-                if hello_sent.elapsed() >= HELLO_EVERY {
-                    send(bus, hello)?;
-                    hello_sent = Instant::now();
-                }
-                HELLO_EVERY.min(STOP_POLL)
-            }
         };
-        let Some(rx) = bus.recv_timeout(wait)? else {
-            continue;
-        };
-        let clock = match link.decode(&rx.frame)? {
-            None => {
-                frames.push(rx);
-                continue;
-            }
-            Some(SimMessage::Sync(_)) => continue,
-            Some(SimMessage::Clock(c)) => c,
-        };
-        heard = Some(Instant::now());
         expected.check(clock.step)?;
         let SimClock { t, step, last } = clock;
         report.end = t;

@@ -93,9 +93,19 @@ pub fn spawn_state_task<B: CanBus + 'static>(
 
 /// Restricts the bus to the core's ids (an unrelated flood never reaches the loop).
 pub fn set_filters<B: CanBus>(bus: &B, core: &ControlCore) -> Result<(), wipcar_drivers::Error> {
+    set_filters_with(bus, core, &[])
+}
+
+/// [`set_filters`] with `more` ids accepted too (the bus clock's SIM_CLOCK).
+pub fn set_filters_with<B: CanBus>(
+    bus: &B,
+    core: &ControlCore,
+    more: &[wipcar_dbc::CanId],
+) -> Result<(), wipcar_drivers::Error> {
     let filters: Vec<IdFilter> = core
         .rx_ids()
         .iter()
+        .chain(more)
         .map(|id| IdFilter::exact(*id))
         .collect();
     bus.set_filters(&filters)

@@ -17,8 +17,39 @@ use wipcar_dbc::{CanFrame, CanId, Database};
 mod common;
 use common::{dir, exe, root};
 
-/// Starts the simulator serving socketcand on a free port; returns it and its address.
-fn simulator(out: &Path, args: &[&str]) -> (Child, String) {
+/// A simulator process serving socketcand, with the thread that keeps its output.
+struct Sim {
+    child: Child,
+    addr: String,
+    output: std::thread::JoinHandle<String>,
+}
+
+impl Sim {
+    /// Waits (at most `limit`) for it to end; its exit success and its output after `listening`
+    /// (stdout, then stderr).
+    fn finish(mut self, limit: Duration) -> (bool, String) {
+        let ok = wait_at_most(&mut self.child, limit);
+        (ok, self.output.join().unwrap())
+    }
+}
+
+/// Waits for `child` at most `limit` (then kills it and fails the test); its exit success.
+fn wait_at_most(child: &mut Child, limit: Duration) -> bool {
+    let t0 = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status.success();
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            panic!("process {} still running after {limit:?}", child.id());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Starts the simulator serving socketcand on a free port.
+fn simulator(out: &Path, args: &[&str]) -> Sim {
     let sim = Path::new(exe()).with_file_name("wipcar-sim-ecu");
     let mut child = Command::new(sim)
         .current_dir(root())
@@ -26,9 +57,11 @@ fn simulator(out: &Path, args: &[&str]) -> (Child, String) {
         .arg(out)
         .args(args)
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let errors = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
     let addr = loop {
         let line = lines
@@ -39,13 +72,35 @@ fn simulator(out: &Path, args: &[&str]) -> (Child, String) {
             break a.trim().to_string();
         }
     };
-    // The rest of its output (the closing `done` line) to a file the test reads.
-    let log = out.join("stdout.txt");
-    std::thread::spawn(move || {
+    // The rest of its output (the closing `done` line), for the test.
+    let output = std::thread::spawn(move || {
         let text: Vec<String> = lines.map_while(Result::ok).collect();
-        std::fs::write(log, text.join("\n")).unwrap();
+        text.join("\n") + "\n" + &errors.join().unwrap()
     });
-    (child, addr)
+    Sim {
+        child,
+        addr,
+        output,
+    }
+}
+
+/// Starts the gateway's `run` with `config`, its stderr read line by line into the channel.
+fn gateway_run(config: &Path) -> (Child, std::sync::mpsc::Receiver<String>) {
+    let mut gw = Command::new(exe())
+        .args(["run", "--config"])
+        .arg(config)
+        .env_remove("RUST_LOG")
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = gw.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for l in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(l);
+        }
+    });
+    (gw, rx)
 }
 
 fn config(d: &Path, bus: &str) -> PathBuf {
@@ -111,26 +166,24 @@ fn wheel_commands(frames: &[CanFrame]) -> Vec<(&'static str, f64, f64)> {
 #[test]
 fn run_follows_the_simulators_clock_and_ends_with_torque_off() {
     let d = dir("run-bus-clock", "lockstep");
-    let (mut sim, addr) = simulator(
+    let sim = simulator(
         &d.join("sim"),
         &["--clock", "lockstep", "--fast", "--duration", "3"],
     );
-    let out = Command::new(exe())
-        .args(["run", "--config"])
-        .arg(config(&d, &addr))
-        .env_remove("RUST_LOG")
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "gateway: {err}");
-    assert!(sim.wait().unwrap().success());
+    let (mut gw, rx) = gateway_run(&config(&d, &sim.addr));
+    assert!(
+        wait_at_most(&mut gw, Duration::from_secs(60)),
+        "gateway failed"
+    );
+    let err: Vec<String> = rx.iter().collect();
+    let err = err.join("\n");
+    let (sim_ok, done) = sim.finish(Duration::from_secs(10));
+    assert!(sim_ok, "{done}");
     assert!(err.contains("clock.source = bus"), "{err}");
     assert!(
         err.contains("simulated time 3.000 s), final state armed"),
         "{err}"
     );
-    std::thread::sleep(Duration::from_millis(200));
-    let done = std::fs::read_to_string(d.join("sim/stdout.txt")).unwrap();
     assert!(done.contains("fell=false"), "{done}");
     // One run.csv row per 2 ms cycle of the 3 s, and the vehicle upright at the end.
     let csv = std::fs::read_to_string(d.join("log/run.csv")).unwrap();
@@ -151,21 +204,8 @@ fn run_follows_the_simulators_clock_and_ends_with_torque_off() {
 fn without_clock_frames_it_never_arms_and_says_why() {
     let d = dir("run-bus-clock", "no-clock");
     // A simulator on the wall clock: the vehicle's frames, but no SIM_CLOCK.
-    let (mut sim, addr) = simulator(&d.join("sim"), &["--clock", "wall", "--duration", "0"]);
-    let mut gw = Command::new(exe())
-        .args(["run", "--config"])
-        .arg(config(&d, &addr))
-        .env_remove("RUST_LOG")
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = gw.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for l in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = tx.send(l);
-        }
-    });
+    let sim = simulator(&d.join("sim"), &["--clock", "wall", "--duration", "0"]);
+    let (mut gw, rx) = gateway_run(&config(&d, &sim.addr));
     // The first warning comes after 5 s of waiting (WAITING_WARN_EVERY).
     let t0 = Instant::now();
     let mut seen = Vec::new();
@@ -188,19 +228,19 @@ fn without_clock_frames_it_never_arms_and_says_why() {
         "{warning}"
     );
     assert!(
-        warning.contains("[clock] source = \"monotonic\""),
+        warning.contains("on a vehicle use \"monotonic\""),
         "{warning}"
     );
     kill(Pid::from_raw(gw.id() as i32), Signal::SIGINT).unwrap();
-    assert!(gw.wait().unwrap().success());
+    assert!(wait_at_most(&mut gw, Duration::from_secs(10)));
     let rest: Vec<String> = rx.try_iter().collect();
     assert!(
         rest.iter()
             .any(|l| l.contains("final state init") || l.contains("final state standby")),
         "{seen:?} {rest:?}"
     );
-    kill(Pid::from_raw(sim.id() as i32), Signal::SIGINT).unwrap();
-    let _ = sim.wait();
+    kill(Pid::from_raw(sim.child.id() as i32), Signal::SIGINT).unwrap();
+    let _ = sim.finish(Duration::from_secs(10));
     // On the bus (the simulator's candump log): no wheel command but torque off.
     let cmds = wheel_commands(&frames(&d.join("sim/can.log")));
     assert!(
@@ -209,5 +249,50 @@ fn without_clock_frames_it_never_arms_and_says_why() {
     );
     for c in &cmds {
         assert_eq!((c.1, c.2), (0.0, 0.0), "{c:?}");
+    }
+}
+
+#[test]
+fn sigint_mid_run_ends_both_with_torque_off() {
+    let d = dir("run-bus-clock", "sigint");
+    // Paced at real time, 30 s: the gateway is stopped long before the end.
+    let sim = simulator(
+        &d.join("sim"),
+        &["--clock", "lockstep", "--speed", "1", "--duration", "30"],
+    );
+    let (mut gw, rx) = gateway_run(&config(&d, &sim.addr));
+    // Armed and balancing first (the status line says so once a second).
+    let t0 = Instant::now();
+    while !rx
+        .recv_timeout(Duration::from_secs(10))
+        .expect("no status line")
+        .contains("state armed")
+    {
+        assert!(t0.elapsed() < Duration::from_secs(10), "never armed");
+    }
+    kill(Pid::from_raw(gw.id() as i32), Signal::SIGINT).unwrap();
+    assert!(
+        wait_at_most(&mut gw, Duration::from_secs(10)),
+        "gateway failed on SIGINT"
+    );
+    let err: Vec<String> = rx.iter().collect();
+    let last = err.last().unwrap();
+    assert!(last.contains(", by signal), final state armed"), "{err:?}");
+    // The simulator ends at once with the gateway's reason, not a lost step or a silence.
+    let (sim_ok, done) = sim.finish(Duration::from_secs(10));
+    assert!(
+        !sim_ok,
+        "the simulator must fail: its run did not reach its end"
+    );
+    assert!(done.contains("the gateway ended at step"), "{done}");
+    // The last commands on the bus (the gateway's can.log, simulated time): torque off.
+    let cmds = wheel_commands(&frames(&d.join("log/can.log")));
+    assert!(
+        cmds.iter().any(|c| c.1.abs() > 0.1 && c.2 == 1.0),
+        "it drove before the signal"
+    );
+    for side in ["left", "right"] {
+        let c = cmds.iter().rev().find(|c| c.0 == side).unwrap();
+        assert_eq!((c.1, c.2), (0.0, 0.0), "last {side} command");
     }
 }

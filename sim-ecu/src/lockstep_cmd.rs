@@ -29,26 +29,33 @@ pub fn pace(fast: bool, speed: Option<f64>) -> Result<Option<f64>> {
     }
 }
 
-/// Runs the vehicle in lockstep on `transport` until `end`, waiting up to `wait_gateway` for the
-/// gateway's first SIM_SYNC.
-pub fn run(
-    vehicle: Vehicle,
-    transport: &Transport,
-    bus_name: &str,
-    (end, wait_gateway): (Duration, Duration),
-    pace: Option<f64>,
-    out: Option<&Path>,
-    cpu: Option<usize>,
-) -> Result<()> {
+/// How a lockstep run goes.
+pub struct LockstepArgs<'a> {
+    /// The socketcand bus name served or joined.
+    pub bus_name: &'a str,
+    /// The run's end, simulated time.
+    pub end: Duration,
+    /// How long to wait for the gateway's first SIM_SYNC, wall clock.
+    pub wait_gateway: Duration,
+    /// Simulated seconds per wall second; `None`: unpaced.
+    pub pace: Option<f64>,
+    /// Where truth.csv goes.
+    pub out: Option<&'a Path>,
+    /// The CPU of the thread that sends every frame.
+    pub cpu: Option<usize>,
+}
+
+/// Runs the vehicle in lockstep on `transport` as `a` says.
+pub fn run(vehicle: Vehicle, transport: &Transport, a: &LockstepArgs<'_>) -> Result<()> {
+    let LockstepArgs {
+        bus_name,
+        end,
+        wait_gateway,
+        pace,
+        out,
+        cpu,
+    } = *a;
     let link = SimLink::new()?;
-    // Every frame goes out from this thread. On vcan the kernel queues a frame on the CPU that
-    // sent it, so a sender that moves between CPUs can have a step's frames overtaken by its
-    // SIM_CLOCK: pinned, it cannot (best effort: a refusal is a warning).
-    if let Some(c) = cpu
-        && let Err(e) = wipcar_drivers::rt::pin_to_cpu(c)
-    {
-        say(&format!("warning: --cpu {c}: not pinned ({e})"));
-    }
     let truth: Option<Box<dyn Write + Send>> = match out {
         Some(dir) => {
             std::fs::create_dir_all(dir)
@@ -91,6 +98,17 @@ pub fn run(
             (b, None)
         }
     };
+    // Every frame goes out from this thread. On vcan the kernel queues a frame on the CPU that
+    // sent it, so a sender that moves between CPUs can have a step's frames overtaken by its
+    // SIM_CLOCK: pinned, it cannot (best effort: a refusal is a warning, and `done` says
+    // `cpu=-`). Pinned after the runtime is built, so its I/O worker stays free to run anywhere.
+    let pinned = cpu.and_then(|c| match wipcar_drivers::rt::pin_to_cpu(c) {
+        Ok(()) => Some(c),
+        Err(e) => {
+            say(&format!("warning: --cpu {c}: not pinned ({e})"));
+            None
+        }
+    });
     let _rt = rt.enter();
     let (sim, report) = bus_lockstep::run(vehicle, bus, &link, truth, opts)?;
     let truth = sim.truth();
@@ -103,7 +121,7 @@ pub fn run(
         report.pace.real_time_factor,
         report.pace.stalls,
         report.pace.longest_stall.as_secs_f64() * 1e3,
-        cpu.map_or("-".to_string(), |c| c.to_string()),
+        pinned.map_or("-".to_string(), |c| c.to_string()),
         truth.fallen
     ));
     Ok(())

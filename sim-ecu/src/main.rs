@@ -79,8 +79,8 @@ struct Args {
     /// CAP_SYS_NICE: the run goes on with normal scheduling); 0 = normal scheduling.
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u8).range(0..=99))]
     rt_priority: u8,
-    /// Pin the real-time timing thread (the one that sends every frame) to this CPU, best
-    /// effort (a refusal is a warning). On vcan a sender that moves between CPUs can have its
+    /// Pin the thread that sends every frame (the real-time timing thread, or the lockstep
+    /// thread with --clock lockstep) to this CPU, best effort (a refusal is a warning). On vcan a sender that moves between CPUs can have its
     /// frames delivered out of order: the kernel queues each on the sending CPU.
     #[arg(long)]
     cpu: Option<usize>,
@@ -198,28 +198,30 @@ fn run(args: Args) -> Result<()> {
         ),
     };
     let transport = transport(&args.bus, &args.bus_name)?;
+    if !(args.wait_gateway.is_finite() && args.wait_gateway > 0.0 && args.wait_gateway <= 86_400.0)
+    {
+        bail!(
+            "--wait-gateway {}: must be a positive number of seconds, at most 86400",
+            args.wait_gateway
+        );
+    }
+    let wait_gateway = Duration::from_secs_f64(args.wait_gateway);
     if lockstep {
         let Some(end) = duration else {
             bail!("--clock lockstep needs a finite --duration");
         };
         let pace = lockstep_cmd::pace(args.fast, args.speed)?;
-        if !(args.wait_gateway.is_finite()
-            && args.wait_gateway > 0.0
-            && args.wait_gateway <= 86_400.0)
-        {
-            bail!(
-                "--wait-gateway {}: must be a positive number of seconds, at most 86400",
-                args.wait_gateway
-            );
-        }
         return lockstep_cmd::run(
             vehicle,
             &transport,
-            &args.bus_name,
-            (end, Duration::from_secs_f64(args.wait_gateway)),
-            pace,
-            args.out.as_deref(),
-            args.cpu,
+            &lockstep_cmd::LockstepArgs {
+                bus_name: &args.bus_name,
+                end,
+                wait_gateway,
+                pace,
+                out: args.out.as_deref(),
+                cpu: args.cpu,
+            },
         );
     }
     let out = match &args.out {

@@ -23,6 +23,7 @@ GW=${CARGO_TARGET_DIR:-target}/debug/wipcar-gateway
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 
+"$PY" tests/python/wipcar_summary.py
 "$GW" demo --fast --out "$OUT/demo" --log-level error > "$OUT/demo.txt"
 grep -q "heading RMS error" "$OUT/demo.txt"
 
@@ -110,6 +111,7 @@ s = json.loads((d / "summary.json").read_text())
 m, b, t, c = s["metrics"], s["bus"], s["timing"], s["clock"]
 assert c["mode"] == "wall" and b["transport"] == "tcp", (c, b)
 assert b["e2e_errors"] == 0 and b["decode_errors"] == 0, b   # a lost frame breaks its E2E counter sequence
+assert t["cycles"] >= 9900, t   # the 20 s ran to the end (a fault keeps the fallback cycle going)
 tilt = [float(l.split()[0][1:-1]) for l in (d / "can.log").read_text().splitlines() if " 080#" in l]
 gap = max(b - a for a, b in zip(tilt, tilt[1:]))
 print(f"60-gateway: bench, TCP two-process demo on the wall clock, 20 s, production timeouts: "

@@ -46,6 +46,7 @@ import cantools
 # The E2E checksum shared with the Python cross-checks (tests/python/wipcar_e2e.py).
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python"))
 from wipcar_e2e import e2e_crc  # noqa: E402
+from wipcar_summary import clock_block  # noqa: E402  (old summaries' clock strings too)
 
 BOUND_HEADING_RMS = 0.05
 BOUND_TILT_MAX = 0.05
@@ -111,8 +112,8 @@ def lockstep_in_force(part_dir: Path, out: list[str]) -> None:
     said = said_path.read_text().strip() if said_path.is_file() else ""
     if not said:
         raise CheckError(f"{said_path}: the gateway reported no --config in force")
-    if "timeouts." in said or "watchdog" in said:
-        raise CheckError(f"a lockstep part ran with changed timeouts: {said}")
+    if not said.endswith("sets realtime.cpu = 1"):
+        raise CheckError(f"a lockstep part must run with the production timing, its --config pinning the CPU only: {said}")
     out.append(f"{part_dir.name}: production timeouts, {said}")
 
 
@@ -230,7 +231,7 @@ def bench_figures(root: Path, d: Path, label: str, out: list[str]):
     dec = get(s, "bus.decode_errors", spath)
     e2e = get(s, "bus.e2e_errors", spath)
     dur = get(s, "duration_s", spath)
-    t, c = s.get("timing", {}), s.get("clock", {})
+    t, c = s.get("timing", {}), clock_block(s)
     out.append(
         f"{label} summary: fell={fell} heading_rms_error_rad={hr:.4f} tilt_max_abs_rad={tm:.4f} "
         f"decode_errors={dec} e2e_errors={e2e} duration_s={dur} "
@@ -272,8 +273,14 @@ def bench_figures(root: Path, d: Path, label: str, out: list[str]):
     unseen = sorted(m.name for m in db.messages if m.name not in counts)
     if unseen:
         problems.append(f"candump log has no {', '.join(unseen)}")
+    # The run's length on its own clock: candump's wall-clock stamps on the wall clock, the
+    # gateway's can.log (simulated time) in lockstep, whatever the pace.
+    own = d / "gateway" / "can.log"
+    if clock_block(s).get("mode") == "lockstep" and own.is_file():
+        sim = read_candump(own)
+        span = sim[-1][0] - sim[0][0]
     if span < MIN_BENCH_S:
-        problems.append(f"candump log spans {span:.1f} s < {MIN_BENCH_S} s")
+        problems.append(f"the run spans {span:.1f} s < {MIN_BENCH_S} s")
     return s, problems, bounds, (len(frames), span)
 
 
@@ -281,7 +288,7 @@ def check_bench(root: Path, res: Path, out: list[str], host: Path) -> str:
     d = res / "bench"
     lockstep_in_force(d, out)
     s, problems, bounds, (n, span) = bench_figures(root, d, "bench", out)
-    c = s.get("clock", {})
+    c = clock_block(s)
     if c.get("mode") != "lockstep" or s.get("bus", {}).get("transport") != "socketcan":
         problems.append(f"not a lockstep run on SocketCAN: clock {c}, bus {s.get('bus')}")
     out.append(
@@ -304,11 +311,13 @@ def check_wallbench(root: Path, res: Path, out: list[str], host: Path) -> str:
     d = res / "wallbench"
     vm_timing(root, d, out)
     s, problems, bounds, (n, span) = bench_figures(root, d, "wallbench", out)
-    c = s.get("clock", {})
+    c = clock_block(s)
     if c.get("mode") != "wall":
         problems.append(f"not a wall-clock run: clock {c}")
     stalls = c.get("stalls")
-    if bounds and stalls == 0:
+    if not isinstance(stalls, int):
+        problems.append(f"summary.json has no host-stall count: clock {c}")
+    elif bounds and stalls == 0:
         problems += [f"{b} with no host stall seen" for b in bounds]
     elif bounds:
         out.append(
@@ -348,16 +357,17 @@ def vm_timing(root: Path, part_dir: Path, out: list[str]) -> tuple[float, float]
     return imu_ms, period_ms
 
 
-# The production timing the lockstep fault part runs with (gateway defaults).
-IMU_TIMEOUT_MS, CONTROL_PERIOD_MS = 10.0, 2.0
+# The production IMU timeout the lockstep fault part runs with (the gateway's default; the part's
+# --config may set nothing else than the CPU, see lockstep_in_force).
+IMU_TIMEOUT_MS = 10.0
 
 
 def check_fault(root: Path, res: Path, out: list[str], host: Path) -> str:
     d = res / "fault"
     lockstep_in_force(d, out)
-    imu_ms, period_ms = IMU_TIMEOUT_MS, CONTROL_PERIOD_MS
     spath = d / "summary.json"
     s = load_summary(spath)
+    imu_ms, period_ms = IMU_TIMEOUT_MS, 1000.0 / float(get(s, "timing.control_rate_hz", spath))
     faults = get(s, "faults", spath)
     out.append(f"fault summary: faults={json.dumps(faults)} final_state={s.get('final_state')}")
     imu = [f for f in faults if "imu" in str(f.get("kind", "")).lower()]
@@ -366,7 +376,7 @@ def check_fault(root: Path, res: Path, out: list[str], host: Path) -> str:
     f0 = imu[0]
     if f0.get("detected_t") is None or "torque_off" not in str(f0.get("action", "")):
         return f"IMU fault not detected with torque_off: {json.dumps(f0)}"
-    if s.get("clock", {}).get("mode") != "lockstep":
+    if clock_block(s).get("mode") != "lockstep":
         return f"not a lockstep run: clock {s.get('clock')}"
     db = load_db(root)
     dump, _, _ = split_sim(read_candump(d / "candump.log"))
@@ -390,6 +400,8 @@ def check_fault(root: Path, res: Path, out: list[str], host: Path) -> str:
     # The gateway must have been armed (torque on) when the silence began, else an earlier fault
     # (for instance a spurious timeout on a stalled guest) already had the torque off.
     before = [(t, data) for t, fid, data in frames if fid == gw.frame_id and t <= gap_start]
+    if not before:
+        return "no GW_STATE before the IMU silence: the gateway's state when it began is unknown"
     if before:
         st = gw.decode(before[-1][1], decode_choices=False)
         if st["SUP_STATE"] != 2:
@@ -435,25 +447,25 @@ def check_fault(root: Path, res: Path, out: list[str], host: Path) -> str:
     )
     if bad:
         return f"{len(bad)} wheel command(s) after FAULT are not zero/disabled: {'; '.join(bad[:3])}"
-    # On time. The timeout in force: no zero-torque command before imu_ms after the last IMU
-    # frame (else another timeout was in force). Torque zeroed by the cycle the gateway runs when
-    # the timeout expires: every wheel command later than imu_ms (+0.5 ms for the two sockets' clocks)
-    # is zero torque, disabled, with GW_STATE FAULT in that same cycle; and that cycle comes
-    # within one control period after the timeout (the gateway issue's bound, unchanged here).
-    lo, hi = imu_ms - 1.0, imu_ms + period_ms
+    # On time, on simulated time (one clock, exact). No zero-torque command before imu_ms after
+    # the last IMU frame (else another timeout was in force). Torque zeroed by the cycle the
+    # gateway runs when the timeout expires: every wheel command later than imu_ms is zero
+    # torque, disabled, with GW_STATE FAULT in that same cycle; and that cycle comes within one
+    # control period after the timeout.
+    lo, hi = imu_ms, imu_ms + period_ms
     out.append(
         f"fault: FAULT and zero torque due {lo:.1f}..{hi:.1f} ms after the last IMU frame "
         f"(the production IMU timeout {imu_ms:g} ms + one {period_ms:g} ms control period)"
     )
     if off_ms is None:
         return "no zero-torque disabled wheel command after the IMU silence"
-    if off_ms < lo:
+    if off_ms < lo - 1e-6:
         return f"torque zeroed {off_ms:.1f} ms after the last IMU frame, before the {imu_ms:g} ms timeout in force"
-    if abs(detect_ms - off_ms) > 1.0:
+    if abs(detect_ms - off_ms) > 1e-6:
         return f"GW_STATE FAULT ({detect_ms:.1f} ms) and the first zero-torque command ({off_ms:.1f} ms) not in one cycle"
     late_on = []
     for t, fid, data in frames:
-        if fid in cmds and gap_start + (imu_ms + 0.5) / 1000 < t < fault_end:
+        if fid in cmds and gap_start + imu_ms / 1000 + 1e-9 < t < fault_end:
             v = cmds[fid].decode(data, decode_choices=False)
             if v["TORQUE_REQ"] != 0 or v["MODE"] != 0:
                 late_on.append(f"{(t - gap_start) * 1000:.1f} ms {cmds[fid].name} TORQUE_REQ={v['TORQUE_REQ']}")

@@ -257,8 +257,6 @@ if [ -n "$GUEST_TESTS" ]; then
     TIMEOUT=30
     for t in $GUEST_TESTS; do TIMEOUT=$(( TIMEOUT + $(sh "$HERE/guest/tests/$t.sh" --budget) + 10 )); done
   fi
-  # The release build and the initramfs leave hundreds of MiB of dirty pages; their writeback
-  # during the real-time parts would compete with QEMU for the host's I/O and CPU. Flush first.
   # The host's references for the lockstep parts: the same scenario and length in-process,
   # `demo --fast`, whose can.log the guest's must equal byte for byte (check.py).
   for t in $GUEST_TESTS; do
@@ -270,6 +268,8 @@ if [ -n "$GUEST_TESTS" ]; then
         || { echo "vcan-vm: the host reference run for $t failed:" >&2; tail -n 5 "$OUT/host-$t.txt" >&2; } ;;
     esac
   done
+  # The release build and the initramfs leave hundreds of MiB of dirty pages; their writeback
+  # during the real-time parts would compete with QEMU for the host's I/O and CPU. Flush first.
   stamp "sync (write back the build's files before the real-time parts)"
   sync
   stamp "booting the guest (qemu-system-x86_64 -accel tcg, timeout ${TIMEOUT}s)"
@@ -296,6 +296,13 @@ if [ -n "$GUEST_TESTS" ]; then
   qemu_rc=$?
   set -e
   tr -d '\r' <"$OUT/console.log" >"$OUT/console.txt"
+  # The lockstep parts' can.log equals the host's only if both take the same libm variants
+  # (see the -cpu comment above): say so when the CPU features differ.
+  host_flags="$(grep -m1 -o -w -E 'fma|avx2' /proc/cpuinfo | tr '\n' ' ')"
+  guest_flags="$(sed -n 's/^WIPCAR-VM-CPUFLAGS //p' "$OUT/console.txt" | tail -n1)"
+  if [ "$host_flags" != "$guest_flags" ]; then
+    echo "vcan-vm: warning: host CPU flags [$host_flags] differ from the guest's [$guest_flags]: libm may differ in the last bit, and the lockstep can.log with it" >&2
+  fi
   stamp "guest finished in $(( $(date +%s) - boot_start ))s (qemu exit status $qemu_rc)"
   [ "$qemu_rc" = 124 ] && echo "vcan-vm: the guest run hit the ${TIMEOUT}s timeout" >&2
 

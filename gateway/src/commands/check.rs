@@ -7,6 +7,8 @@ use std::time::Duration;
 use anyhow::{Result, anyhow, bail};
 use wipcar_drivers::BusAddr;
 
+use crate::config::ClockSource;
+
 /// Checks the configuration at `path` and prints what it found.
 pub fn check(path: &Path) -> Result<()> {
     let (cfg, db) = super::load_config(path)?;
@@ -23,8 +25,8 @@ pub fn check(path: &Path) -> Result<()> {
         "clock {}{}",
         cfg.clock.source,
         match cfg.clock.source {
-            crate::config::ClockSource::Monotonic => " (the vehicle's)",
-            crate::config::ClockSource::Bus =>
+            ClockSource::Monotonic => " (the vehicle's)",
+            ClockSource::Bus =>
                 " (simulated time from SIM_CLOCK on the bus: arms only in lockstep with wipcar-sim-ecu --clock lockstep)",
         }
     );

@@ -13,7 +13,6 @@ use std::sync::{Mutex, mpsc};
 
 use anyhow::{Context, Result, anyhow};
 use wipcar_drivers::sim_link::SimLink;
-use wipcar_drivers::{CanBus, IdFilter};
 
 use crate::bus_clock::{BusClockOptions, run_bus_clock};
 use crate::config::GatewayConfig;
@@ -27,6 +26,49 @@ use crate::watchdog::Notifier;
 /// Ground-station commands queued between two cycles (as many as the live control thread's).
 const EVENT_QUEUE: usize = 64;
 
+/// run.csv's path (only called with `[log] dir` set).
+fn csv_path_of(cfg: &GatewayConfig) -> std::path::PathBuf {
+    cfg.log.dir.clone().unwrap_or_default().join("run.csv")
+}
+
+/// can.log and run.csv in `[log] dir`, when set.
+type Logs = (Option<SimTimeCanLog>, Option<RunCsv<BufWriter<File>>>);
+
+fn open_logs(cfg: &GatewayConfig) -> Result<Logs> {
+    let Some(dir) = &cfg.log.dir else {
+        return Ok((None, None));
+    };
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("log.dir {}: cannot create", dir.display()))?;
+    let csv_path = csv_path_of(cfg);
+    let f = File::create(&csv_path)
+        .with_context(|| format!("{}: cannot create", csv_path.display()))?;
+    Ok((
+        Some(SimTimeCanLog::create(&dir.join("can.log"))?),
+        Some(RunCsv::new(BufWriter::new(f)).with_context(|| format!("{}", csv_path.display()))?),
+    ))
+}
+
+/// Flushes the logs; the first write error, naming its file.
+fn finish_logs(
+    cfg: &GatewayConfig,
+    can: Option<SimTimeCanLog>,
+    csv: Option<RunCsv<BufWriter<File>>>,
+    csv_error: Option<std::io::Error>,
+) -> Result<()> {
+    if let Some(c) = can {
+        c.finish()?;
+    }
+    if let Some(e) = csv_error {
+        return Err(anyhow!("{}: {e}", csv_path_of(cfg).display()));
+    }
+    if let Some(w) = csv {
+        w.finish()
+            .with_context(|| format!("{}", csv_path_of(cfg).display()))?;
+    }
+    Ok(())
+}
+
 /// Runs `core` on the bus clock until the simulator's last step or a signal.
 pub fn run_on_bus_clock(
     cfg: &GatewayConfig,
@@ -37,28 +79,9 @@ pub fn run_on_bus_clock(
     let live = live_run::start(cfg)?;
     let _runtime = live.rt.enter();
     let bus = live_run::open_bus(&live.rt, &cfg.bus.interface, live.clock.clone())?;
-    let mut filters: Vec<IdFilter> = core
-        .rx_ids()
-        .iter()
-        .map(|id| IdFilter::exact(*id))
-        .collect();
-    filters.push(IdFilter::exact(link.clock_id()));
-    bus.set_filters(&filters)
+    crate::control_thread::set_filters_with(&bus, &core, &[link.clock_id()])
         .with_context(|| format!("bus.interface {}: kernel filters", cfg.bus.interface))?;
-    let (mut can, mut csv) = match &cfg.log.dir {
-        Some(dir) => {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("log.dir {}: cannot create", dir.display()))?;
-            let csv_path = dir.join("run.csv");
-            let f = File::create(&csv_path)
-                .with_context(|| format!("{}: cannot create", csv_path.display()))?;
-            (
-                Some(SimTimeCanLog::create(&dir.join("can.log"))?),
-                Some(RunCsv::new(BufWriter::new(f))?),
-            )
-        }
-        None => (None, None),
-    };
+    let (mut can, mut csv) = open_logs(cfg)?;
     let (events_tx, events) = mpsc::sync_channel::<ControlEvent>(EVENT_QUEUE);
     let (mut publisher, service) = live_run::mavlink_start::start(&live.rt, mavlink, events_tx)?;
     let notifier = Notifier::from_env()?;
@@ -77,6 +100,10 @@ pub fn run_on_bus_clock(
         let world = std::thread::Builder::new()
             .name("gw-bus-clock".into())
             .spawn_scoped(s, move || {
+                // This thread sends every frame: the control thread's CPU and priority.
+                for e in crate::os_tuning::setup_control_thread(&cfg.realtime) {
+                    tracing::warn!(error = %e, "real-time set-up of the bus-clock thread: refused, going on without it");
+                }
                 let mut log = |t, f: &wipcar_dbc::CanFrame| {
                     if let Some(c) = can_ref.as_mut() {
                         c.frame(t, f);
@@ -123,25 +150,18 @@ pub fn run_on_bus_clock(
             .join()
             .map_err(|_| anyhow!("the bus-clock thread panicked"))
     })?;
-    // The last frames (torque off, SIM_SYNC) out before the connection goes.
-    if let wipcar_drivers::Bus::Socketcand(client) = &bus
-        && let Err(e) = live.rt.block_on(client.flush())
-    {
-        tracing::warn!(%e, "socketcand: last frames not flushed");
-    }
+    // The last frames (torque off, SIM_SYNC) out before the connection goes; then the run's own
+    // error first, the logs' after it.
+    let flushed = match &bus {
+        wipcar_drivers::Bus::Socketcand(client) => live.rt.block_on(client.flush()),
+        _ => Ok(()),
+    };
     if let Some(svc) = service {
         live.rt.block_on(svc.shutdown());
     }
-    if let Some(c) = can {
-        c.finish()?;
-    }
-    if let Some(e) = csv_error {
-        return Err(anyhow!("run.csv: {e}"));
-    }
-    if let Some(w) = csv {
-        w.finish().context("run.csv")?;
-    }
     let report = outcome.map_err(|e| anyhow!("{e}"))?;
+    flushed.map_err(|e| anyhow!("the last frames (torque off) were not sent: {e}"))?;
+    finish_logs(cfg, can, csv, csv_error)?;
     eprintln!(
         "stopped after {} cycles ({} steps, simulated time {:.3} s{}), final state {}",
         report.cycles,

@@ -41,18 +41,18 @@ pub fn finish_two_process(
     let mut rows = gw.rows;
     merge_truth(&mut rows, &read_truth(&truth_path)?);
     let csv_path = out.join("run.csv");
-    let mut csv = RunCsv::new(BufWriter::new(File::create(&csv_path).map_err(|e| {
-        DemoError::Output {
-            path: csv_path.clone(),
-            reason: e.to_string(),
-        }
-    })?))?;
+    let named = |e: std::io::Error| DemoError::Output {
+        path: csv_path.clone(),
+        reason: e.to_string(),
+    };
+    let mut csv =
+        RunCsv::new(BufWriter::new(File::create(&csv_path).map_err(named)?)).map_err(named)?;
     let mut metrics = RowMetrics::for_scenario(id.scenario, cfg.limits.fall_tilt_rad);
     for r in &rows {
         metrics.add(r);
-        csv.write(r)?;
+        csv.write(r).map_err(named)?;
     }
-    csv.finish()?;
+    csv.finish().map_err(named)?;
     let s = summary::summary(id, gw.core, &metrics, gw.faults, gw.final_state);
     summary::write_summary(&out.join("summary.json"), &s)?;
     let mut files = vec![
@@ -79,6 +79,13 @@ pub fn read_truth(path: &Path) -> Result<Vec<(f64, Truth)>, DemoError> {
         path: path.to_path_buf(),
         reason: e.to_string(),
     })?;
+    let columns = text.lines().next().map_or(0, |h| h.split(',').count());
+    if columns < 14 {
+        return Err(DemoError::Output {
+            path: path.to_path_buf(),
+            reason: format!("header: {columns} columns, expected at least 14"),
+        });
+    }
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
         let bad = |reason: String| DemoError::Output {
@@ -96,8 +103,9 @@ pub fn read_truth(path: &Path) -> Result<Vec<(f64, Truth)>, DemoError> {
                     .map_err(|_| bad(format!("column {}: {x:?} is not a number", c + 1)))
             })
             .collect::<Result<Vec<f64>, DemoError>>()?;
-        if v.len() < 14 {
-            return Err(bad(format!("{} columns, expected at least 14", v.len())));
+        let n = line.split(',').count();
+        if n != columns {
+            return Err(bad(format!("{n} columns, the header has {columns}")));
         }
         out.push((
             v[0],

@@ -101,21 +101,32 @@ pub fn run(
         &mut log,
         &mut on_cycle,
     );
-    can.finish()?;
-    // The last frames (torque off, the last SIM_SYNC) out before the connection goes.
-    if let wipcar_drivers::Bus::Socketcand(client) = &bus
-        && let Err(e) = rt.block_on(client.flush())
-    {
-        tracing::warn!(%e, "socketcand: last frames not flushed");
-    }
-    let final_state = match outcome {
-        Ok(r) => r.final_state.unwrap_or_else(|| core.state()),
+    // The last frames (torque off, the last SIM_SYNC) out before the connection goes; then the
+    // run's own error first, the logs' after it.
+    let flushed = match &bus {
+        wipcar_drivers::Bus::Socketcand(client) => rt.block_on(client.flush()),
+        _ => Ok(()),
+    };
+    let can_written = can.finish();
+    let report = match outcome {
+        Ok(r) => r,
         Err(e) => {
             drop(bus);
             drop(process);
             return Err(anyhow!("{e}"));
         }
     };
+    flushed.map_err(|e| anyhow!("the last frames (torque off) were not sent: {e}"))?;
+    can_written?;
+    if report.stopped {
+        drop(bus);
+        drop(process);
+        return Err(anyhow!(
+            "stopped by signal at t = {:.3} s of simulated time: torque off sent, the vehicle process ended; can.log written, no summary",
+            report.end.as_secs_f64()
+        ));
+    }
+    let final_state = report.final_state.unwrap_or_else(|| core.state());
     drop(bus);
     process.finish_lockstep()?;
     let tlog = a.out.join("telemetry.tlog");

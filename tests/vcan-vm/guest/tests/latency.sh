@@ -2,7 +2,7 @@
 # 8 bytes, incrementing payload) every 2 ms, the IMU_TILT rate, for 5 s; vcan_echo answers each
 # with 0x7F1 and the same payload; candump -l records both as an independent third process.
 # The host (check.py) takes request -> reply from candump's kernel timestamps, the same way it
-# takes IMU_TILT -> last wheel command from the bench's candump log, and prints the ratio.
+# takes IMU_TILT -> last wheel command from the wallbench's candump log, and prints the ratio.
 # Usage: sh latency.sh OUTDIR | --budget
 [ "$1" = --budget ] && { echo 25; exit 0; }
 out="$1"
