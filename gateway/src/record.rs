@@ -1,11 +1,14 @@
 //! run.csv, one row per control cycle, with exactly the columns of
 //! `shared/notes/interfaces.md`: the row type ([`CycleRow`]) and the one writer ([`RunCsv`]),
 //! used by `run` on a vehicle and by every run of the lab; and can.log written from the
-//! gateway's side of a lockstep on the bus clock ([`SimTimeCanLog`]).
+//! gateway's side of a lockstep ([`SimTimeCanLog`]); and a writer thread ([`WriterThread`])
+//! that formats and writes either off the simulation's thread.
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{SyncSender, sync_channel};
+use std::thread::JoinHandle;
 use std::time::Duration;
 
 use wipcar_dbc::CanFrame;
@@ -54,6 +57,117 @@ impl SimTimeCanLog {
             return Err(with_path(&self.path, e));
         }
         self.w.flush().map_err(|e| with_path(&self.path, e))
+    }
+}
+
+/// What a [`WriterThread`] does with each item, and at the end.
+pub trait Sink<T>: Send + 'static {
+    /// Formats and writes one item.
+    fn put(&mut self, item: &T) -> io::Result<()>;
+    /// Flushes and closes.
+    fn close(self) -> io::Result<()>;
+}
+
+impl Sink<(Duration, CanFrame)> for SimTimeCanLog {
+    fn put(&mut self, (t, f): &(Duration, CanFrame)) -> io::Result<()> {
+        self.frame(*t, f);
+        Ok(())
+    }
+    fn close(self) -> io::Result<()> {
+        self.finish()
+    }
+}
+
+impl<W: Write + Send + 'static> Sink<CycleRow> for RunCsv<W> {
+    fn put(&mut self, row: &CycleRow) -> io::Result<()> {
+        self.write(row)
+    }
+    fn close(self) -> io::Result<()> {
+        self.finish().map(drop)
+    }
+}
+
+/// Items a [`WriterThread`] takes at a time.
+const WRITER_BATCH: usize = 512;
+
+/// Batches queued to a [`WriterThread`] at most; a full queue blocks the sender (backpressure:
+/// an unpaced run waits for its logs, nothing is dropped).
+const WRITER_QUEUE: usize = 64;
+
+/// A thread that formats and writes items (run.csv rows, can.log frames) off the caller's
+/// thread: in an unpaced lockstep run the formatting of floats is most of the work, and the
+/// simulation's thread need not wait for it. Items go in batches over a bounded channel. A
+/// write error ends the thread; [`WriterThread::finish`] returns it.
+pub struct WriterThread<T: Send + 'static> {
+    tx: Option<SyncSender<Vec<T>>>,
+    batch: Vec<T>,
+    handle: Option<JoinHandle<io::Result<()>>>,
+}
+
+impl<T: Send + 'static> WriterThread<T> {
+    /// Starts the thread `name` writing into `sink`.
+    pub fn spawn<S: Sink<T>>(name: &str, mut sink: S) -> io::Result<Self> {
+        let (tx, rx) = sync_channel::<Vec<T>>(WRITER_QUEUE);
+        let handle = std::thread::Builder::new()
+            .name(name.to_string())
+            .spawn(move || {
+                for batch in rx {
+                    for item in &batch {
+                        sink.put(item)?;
+                    }
+                }
+                sink.close()
+            })?;
+        Ok(WriterThread {
+            tx: Some(tx),
+            batch: Vec::with_capacity(WRITER_BATCH),
+            handle: Some(handle),
+        })
+    }
+
+    /// Queues one item.
+    pub fn push(&mut self, item: T) {
+        self.batch.push(item);
+        if self.batch.len() >= WRITER_BATCH {
+            self.send_batch();
+        }
+    }
+
+    fn send_batch(&mut self) {
+        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(WRITER_BATCH));
+        // A send fails only when the thread ended on a write error, which finish() returns.
+        if let Some(tx) = &self.tx
+            && tx.send(batch).is_err()
+        {
+            self.tx = None;
+        }
+    }
+
+    /// Writes what is queued, closes the sink, ends the thread; its first error.
+    pub fn finish(mut self) -> io::Result<()> {
+        self.close()
+    }
+
+    fn close(&mut self) -> io::Result<()> {
+        if !self.batch.is_empty() {
+            self.send_batch();
+        }
+        self.tx = None;
+        match self.handle.take() {
+            Some(h) => h
+                .join()
+                .unwrap_or_else(|_| Err(io::Error::other("the writer thread panicked"))),
+            None => Ok(()),
+        }
+    }
+}
+
+impl<T: Send + 'static> Drop for WriterThread<T> {
+    fn drop(&mut self) {
+        // Not finished (an early return): what was queued is still written.
+        if let Err(e) = self.close() {
+            tracing::warn!(error = %e, "writer thread");
+        }
     }
 }
 

@@ -21,7 +21,7 @@ use common::{dir, exe, root};
 struct Sim {
     child: Child,
     addr: String,
-    output: std::thread::JoinHandle<String>,
+    output: Option<std::thread::JoinHandle<String>>,
 }
 
 impl Sim {
@@ -29,7 +29,25 @@ impl Sim {
     /// (stdout, then stderr).
     fn finish(mut self, limit: Duration) -> (bool, String) {
         let ok = wait_at_most(&mut self.child, limit);
-        (ok, self.output.join().unwrap())
+        (ok, self.output.take().unwrap().join().unwrap())
+    }
+}
+
+impl Drop for Sim {
+    /// A failed test leaves no simulator running.
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A gateway process, killed if the test fails before it ends.
+struct Gateway(Child);
+
+impl Drop for Gateway {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
     }
 }
 
@@ -80,12 +98,12 @@ fn simulator(out: &Path, args: &[&str]) -> Sim {
     Sim {
         child,
         addr,
-        output,
+        output: Some(output),
     }
 }
 
 /// Starts the gateway's `run` with `config`, its stderr read line by line into the channel.
-fn gateway_run(config: &Path) -> (Child, std::sync::mpsc::Receiver<String>) {
+fn gateway_run(config: &Path) -> (Gateway, std::sync::mpsc::Receiver<String>) {
     let mut gw = Command::new(exe())
         .args(["run", "--config"])
         .arg(config)
@@ -100,7 +118,7 @@ fn gateway_run(config: &Path) -> (Child, std::sync::mpsc::Receiver<String>) {
             let _ = tx.send(l);
         }
     });
-    (gw, rx)
+    (Gateway(gw), rx)
 }
 
 fn config(d: &Path, bus: &str) -> PathBuf {
@@ -172,7 +190,7 @@ fn run_follows_the_simulators_clock_and_ends_with_torque_off() {
     );
     let (mut gw, rx) = gateway_run(&config(&d, &sim.addr));
     assert!(
-        wait_at_most(&mut gw, Duration::from_secs(60)),
+        wait_at_most(&mut gw.0, Duration::from_secs(60)),
         "gateway failed"
     );
     let err: Vec<String> = rx.iter().collect();
@@ -231,8 +249,8 @@ fn without_clock_frames_it_never_arms_and_says_why() {
         warning.contains("on a vehicle use \"monotonic\""),
         "{warning}"
     );
-    kill(Pid::from_raw(gw.id() as i32), Signal::SIGINT).unwrap();
-    assert!(wait_at_most(&mut gw, Duration::from_secs(10)));
+    kill(Pid::from_raw(gw.0.id() as i32), Signal::SIGINT).unwrap();
+    assert!(wait_at_most(&mut gw.0, Duration::from_secs(10)));
     let rest: Vec<String> = rx.try_iter().collect();
     assert!(
         rest.iter()
@@ -270,9 +288,9 @@ fn sigint_mid_run_ends_both_with_torque_off() {
     {
         assert!(t0.elapsed() < Duration::from_secs(10), "never armed");
     }
-    kill(Pid::from_raw(gw.id() as i32), Signal::SIGINT).unwrap();
+    kill(Pid::from_raw(gw.0.id() as i32), Signal::SIGINT).unwrap();
     assert!(
-        wait_at_most(&mut gw, Duration::from_secs(10)),
+        wait_at_most(&mut gw.0, Duration::from_secs(10)),
         "gateway failed on SIGINT"
     );
     let err: Vec<String> = rx.iter().collect();

@@ -12,7 +12,7 @@ use wipcar_drivers::{Bus, MonotonicClock, SharedClock};
 
 use super::demo;
 use super::live_demo::{live_core, rig_vehicle};
-use super::lockstep_demo::{self, LockstepOptions};
+use super::lockstep_demo::LockstepOptions;
 use crate::live_run::{LiveRun, io_runtime, run_live};
 
 /// The bench's options.
@@ -343,31 +343,51 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Times the `--fast` demo of the 30 s paper scenario, then its figures apart (their drawing is
-/// not the loop), and prints both.
+/// Times the `--fast` demo of the 30 s paper scenario (its run, run.csv, can.log,
+/// telemetry.tlog and summary.json, as `demo --fast` writes them), then its figures apart (their
+/// drawing is not the loop); then the whole `demo --fast --bus tcp://127.0.0.1:0` command (the
+/// vehicle as a second process, lockstep over socketcand), and prints the three.
 fn time_fast_demo() -> Result<()> {
     let scenario = demo::load_scenario(None)?;
     let db = demo::load_dbc(None)?;
     let cfg = demo::demo_config(&scenario, "inproc", ControllerKind::NeuralAdaptive);
     let out = std::env::temp_dir().join(format!("wipcar-bench-{}", std::process::id()));
     let t0 = std::time::Instant::now();
-    let r = lockstep_demo::run_lockstep(
-        &scenario,
-        &db,
-        &cfg,
-        &LockstepOptions::unpaced(out.clone()),
-        None,
-    )?;
+    let (summary, _) =
+        super::demo_cmd::fast(&scenario, &db, &cfg, &LockstepOptions::unpaced(out.clone()))?;
     let fast_wall = t0.elapsed().as_secs_f64();
     let t1 = std::time::Instant::now();
     let _ = demo::figures(&out, "bench");
     let fig_wall = t1.elapsed().as_secs_f64();
-    let _ = std::fs::remove_dir_all(&out);
     println!(
-        "  demo --fast, 30 s paper scenario: {fast_wall:.3} s wall, {:.0}x real time ({} cycles, fell {}), figures {fig_wall:.3} s more",
-        r.summary.duration_s / fast_wall,
-        r.summary.timing.cycles,
-        r.summary.fell
+        "  demo --fast, 30 s paper scenario: {fast_wall:.3} s wall, {:.0}x real time ({} cycles, fell {}), figures {fig_wall:.3} s more (target: >= 200x)",
+        summary.duration_s / fast_wall,
+        summary.timing.cycles,
+        summary.fell
+    );
+    let tcp = out.join("tcp");
+    let t2 = std::time::Instant::now();
+    let status = std::process::Command::new(std::env::current_exe()?)
+        .args([
+            "demo",
+            "--fast",
+            "--bus",
+            "tcp://127.0.0.1:0",
+            "--log-level",
+            "error",
+        ])
+        .args(["--mavlink", "udpout:127.0.0.1:9", "--out"])
+        .arg(&tcp)
+        .stdout(std::process::Stdio::null())
+        .status()?;
+    let tcp_wall = t2.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&out);
+    if !status.success() {
+        anyhow::bail!("demo --fast --bus tcp://127.0.0.1:0: {status}");
+    }
+    println!(
+        "  demo --fast --bus tcp://127.0.0.1:0 (two processes, lockstep over socketcand), the whole command: {tcp_wall:.3} s wall, {:.1}x real time (target: >= 10x)",
+        summary.duration_s / tcp_wall
     );
     Ok(())
 }

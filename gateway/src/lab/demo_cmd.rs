@@ -189,7 +189,7 @@ impl Mode {
 }
 
 /// The unpaced lockstep demo: telemetry.tlog written by the MAVLink core on simulated time.
-fn fast(
+pub fn fast(
     scenario: &wipcar_sim_ecu::scenario::Scenario,
     db: &wipcar_dbc::Database,
     cfg: &crate::config::GatewayConfig,

@@ -5,7 +5,7 @@
 //! bit for bit at any pace, and a stalled host pauses the world instead of starving a timeout.
 
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::BufWriter;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -24,7 +24,7 @@ use super::summary::{ClockBlock, RunIdentity, Summary, summary, write_summary};
 use crate::commands::one_line;
 use crate::config::GatewayConfig;
 use crate::control_cycle::CycleReport;
-use crate::record::{CycleRow, RunCsv};
+use crate::record::{CycleRow, RunCsv, SimTimeCanLog, WriterThread};
 
 /// A row with the ground truth filled in.
 pub fn row_with_truth(report: &CycleReport, truth: &GroundTruth) -> CycleRow {
@@ -99,21 +99,19 @@ pub fn run_lockstep(
         Vehicle::new(db, scenario).map_err(|e| DemoError::Dbc(one_line(&e.to_string())))?;
     let can_path = opts.out.join("can.log");
     let can = if opts.can_log {
-        Some(BufWriter::new(
-            File::create(&can_path).map_err(out_err(&can_path))?,
-        ))
+        Some(SimTimeCanLog::create(&can_path).map_err(out_err(&can_path))?)
     } else {
         None
     };
-    let mut run = LockstepRun::new(vehicle, can);
+    let mut run = LockstepRun::new(vehicle, can).map_err(out_err(&can_path))?;
     let csv_path = opts.out.join("run.csv");
     let mut csv = File::create(&csv_path)
         .map(BufWriter::new)
         .and_then(RunCsv::new)
+        .and_then(|w| WriterThread::spawn("gw-run-csv", w))
         .map_err(out_err(&csv_path))?;
     let mut metrics = RowMetrics::for_scenario(scenario, cfg.limits.fall_tilt_rad);
     let duration = opts.duration_s.unwrap_or(scenario.duration_s);
-    let mut err: Option<std::io::Error> = None;
     let mut next_progress = 1.0;
     let end = Duration::try_from_secs_f64(duration)
         .map_err(|_| DemoError::Run(format!("run length {duration} s: not a time span")))?;
@@ -133,11 +131,7 @@ pub fn run_lockstep(
         run.run_paced(&mut core, end, &mut slices, &mut |core, report, truth| {
             let row = row_with_truth(report, truth);
             metrics.add(&row);
-            if err.is_none()
-                && let Err(e) = csv.write(&row)
-            {
-                err = Some(e);
-            }
+            csv.push(row);
             if let Some(h) = hook.as_deref_mut() {
                 h(core, report);
             }
@@ -158,12 +152,7 @@ pub fn run_lockstep(
         Err(_) => return Err(DemoError::Run("the lockstep run panicked".into())),
     };
     shut.map_err(|e| DemoError::Run(e.to_string()))?;
-    if let Some(e) = err {
-        return Err(out_err(&csv_path)(e));
-    }
-    if let Some(mut w) = run.finish() {
-        w.flush().map_err(out_err(&can_path))?;
-    }
+    run.finish().map_err(out_err(&can_path))?;
     csv.finish().map_err(out_err(&csv_path))?;
     let id = RunIdentity {
         scenario,

@@ -7,14 +7,12 @@
 //! vehicle sends what is due (the clock set to each frame's due time); the gateway reads its
 //! frames, and each accepted IMU_TILT frame runs a cycle stamped with that frame's time; when the
 //! deadline comes first, the clock is set to it and that cycle runs.
-//! A recorder handle on the same bus writes can.log.
+//! A recorder handle on the same bus feeds can.log, formatted and written on a writer thread.
 
-use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use wipcar_dbc::CanFrame;
-use wipcar_drivers::candump::Recorder;
 use wipcar_drivers::{CanBus, Clock, InprocBus, InprocHandle, VirtualClock};
 use wipcar_sim_ecu::dynamics::State;
 use wipcar_sim_ecu::lockstep::{LockstepError, LockstepSim};
@@ -23,7 +21,7 @@ use wipcar_sim_ecu::vehicle::{GroundTruth, Vehicle};
 use super::pacer::{Pacer, WallClock};
 use crate::control_cycle::{ControlCore, CycleReport};
 use crate::lockstep_step::{Step, gateway_step};
-use crate::record::Truth;
+use crate::record::{SimTimeCanLog, Truth, WriterThread};
 
 /// Something went wrong in the lock-step run.
 #[derive(Debug, thiserror::Error)]
@@ -62,33 +60,56 @@ pub struct PacedSlices<'a, C: WallClock> {
     pub stop: Option<&'a AtomicBool>,
 }
 
+/// can.log's recorder: a handle on the bus, its frames to the writer thread.
+struct CanRecorder {
+    bus: InprocHandle,
+    out: WriterThread<(Duration, CanFrame)>,
+}
+
+impl CanRecorder {
+    /// Every frame on the bus since the last call, with its time (a frame lost by the handle's
+    /// queue is an error: can.log never leaves one out silently).
+    fn record_available(&mut self) -> Result<(), wipcar_drivers::Error> {
+        while let Some(rx) = self.bus.try_recv()? {
+            self.out.push((rx.timestamp, rx.frame));
+        }
+        Ok(())
+    }
+}
+
 /// The vehicle, the gateway core and a bus recorder in lock step.
-pub struct LockstepRun<W: Write> {
+pub struct LockstepRun {
     sim: LockstepSim<InprocHandle>,
     gw: InprocHandle,
     clock: VirtualClock,
-    recorder: Option<Recorder<InprocHandle, W>>,
+    recorder: Option<CanRecorder>,
     started: bool,
     frames: Vec<wipcar_drivers::RxFrame>,
 }
 
-impl<W: Write> LockstepRun<W> {
+impl LockstepRun {
     /// Puts `vehicle` and a gateway handle on a new in-process bus with a virtual clock; with
-    /// `can_log`, a recorder writes every frame in candump -l format.
-    pub fn new(vehicle: Vehicle, can_log: Option<W>) -> Self {
+    /// `can_log`, a recorder writes every frame in candump -l format (on a writer thread).
+    pub fn new(vehicle: Vehicle, can_log: Option<SimTimeCanLog>) -> std::io::Result<Self> {
         let clock = VirtualClock::new();
         let bus = InprocBus::with_capacity(clock.shared(), 1 << 16);
         let sim = LockstepSim::new(vehicle, bus.handle(), clock.clone());
         let gw = bus.handle();
-        let recorder = can_log.map(|w| Recorder::new(bus.handle(), w, "can0"));
-        LockstepRun {
+        let recorder = match can_log {
+            Some(log) => Some(CanRecorder {
+                bus: bus.handle(),
+                out: WriterThread::spawn("gw-can-log", log)?,
+            }),
+            None => None,
+        };
+        Ok(LockstepRun {
             sim,
             gw,
             clock,
             recorder,
             started: false,
             frames: Vec::with_capacity(16),
-        }
+        })
     }
 
     /// The virtual time now.
@@ -203,8 +224,11 @@ impl<W: Write> LockstepRun<W> {
         Ok(n)
     }
 
-    /// Flushes and returns the can.log writer.
-    pub fn finish(self) -> Option<W> {
-        self.recorder.map(|r| r.into_inner())
+    /// Writes the rest of can.log and closes it (its first write error).
+    pub fn finish(self) -> std::io::Result<()> {
+        match self.recorder {
+            Some(r) => r.out.finish(),
+            None => Ok(()),
+        }
     }
 }
