@@ -8,7 +8,10 @@
 #    frames' own), CPU % of one core of the gateway's threads (control thread + its tokio I/O
 #    thread; the simulated vehicle's threads excluded); REPEAT pairs of runs, quiet and with a
 #    flood of 10,000 frames/s of unrelated ids, and their medians; one run not pinned;
-#  - `demo --fast` of the 30 s paper scenario: wall time (without drawing the figures).
+#  - `demo --fast` of the 30 s paper scenario: wall time (its outputs, without drawing the
+#    figures; target >= 200x real time), and the whole `demo --fast --bus tcp://127.0.0.1:0`
+#    command (the vehicle as a second process in lockstep over socketcand, figures included;
+#    target >= 10x).
 # Usage: bash bench/gateway.sh [SECONDS_PER_RUN] [REPEAT]     (default 10 3)
 # Needs root for SCHED_FIFO, pinning and /dev/cpu_dma_latency (it says so when refused).
 set -euo pipefail
@@ -19,7 +22,7 @@ if ! command -v cyclictest >/dev/null; then
     echo "installing rt-tests (cyclictest)..."
     if [ "$(id -u)" = 0 ]; then apt-get install -y -q rt-tests >/dev/null; else sudo apt-get install -y -q rt-tests >/dev/null; fi
 fi
-cargo build --release --locked -q -p wipcar-gateway
+cargo build --release --locked -q -p wipcar-gateway -p wipcar-sim-ecu
 TARGET_DIR=${CARGO_TARGET_DIR:-target}
 
 echo "cyclictest (rt-tests $(dpkg-query -W -f='${Version}' rt-tests 2>/dev/null || echo '?')), ${SECONDS_PER_RUN} s: one SCHED_FIFO 10 thread on CPU 0 waking every 2 ms"

@@ -62,6 +62,10 @@ pub enum BusClockError {
     /// A step (the core, or the caller's `on_cycle`) panicked; the torque-off frames were sent.
     #[error("lockstep: the control step panicked (torque-off frames sent)")]
     Panicked,
+    /// Stopped by a signal, and the torque-off frames could not be sent (the motors' own
+    /// command watchdog turns them off).
+    #[error("stopped by signal; the torque-off frames could not be sent ({0})")]
+    StoppedTorqueOffLost(wipcar_drivers::Error),
     /// The run failed, and the torque-off frames after it could not be sent either (the bus is
     /// gone: the motors' own command watchdog turns them off).
     #[error("{error}; the torque-off frames could not be sent ({send})")]
@@ -161,21 +165,22 @@ pub fn run_bus_clock<B: CanBus>(
             report.final_state = Some(core.state());
         }
         let mut failed = None;
-        let mut sink = |f: CanFrame| {
-            log(report.end, &f);
-            match bus.try_send(f) {
-                Ok(()) => true,
-                Err(e) => {
-                    failed.get_or_insert(e);
-                    false
-                }
+        // Logged once on the bus (can.log holds what went out, as the in-process recorder's).
+        let mut sink = |f: CanFrame| match bus.try_send(f) {
+            Ok(()) => {
+                log(report.end, &f);
+                true
+            }
+            Err(e) => {
+                failed.get_or_insert(e);
+                false
             }
         };
         core.shutdown_frames(report.end, &mut sink);
         if let Some(send) = failed {
             // The run's own error first, the lost torque-off frames in the same line.
             return Err(match result {
-                Ok(()) => BusClockError::Send(send),
+                Ok(()) => BusClockError::StoppedTorqueOffLost(send),
                 Err(error) => BusClockError::TorqueOffLost {
                     error: Box::new(error),
                     send,
@@ -228,7 +233,12 @@ impl<B: CanBus> ClockWait<'_, B> {
                 return Ok(None);
             }
             let wait = match self.heard {
-                Some(h) => self.opts.silence.saturating_sub(h.elapsed()).min(STOP_POLL),
+                // Past the limit, one more full poll before silence is declared: after a stop
+                // of this process the peer's frame may still be on its way to the queue.
+                Some(h) => match self.opts.silence.checked_sub(h.elapsed()) {
+                    Some(left) if !left.is_zero() => left.min(STOP_POLL),
+                    _ => STOP_POLL,
+                },
                 None => self.before_first_clock()?,
             };
             let received = self.bus.recv_timeout(wait)?;
@@ -270,6 +280,14 @@ impl<B: CanBus> ClockWait<'_, B> {
                 }
                 .into());
             }
+        }
+    }
+
+    /// The gateway has answered a step: the simulator's silence counts from now (a gateway that
+    /// spent long in its own step must not blame the simulator).
+    fn answered(&mut self) {
+        if self.heard.is_some() {
+            self.heard = Some(Instant::now());
         }
     }
 
@@ -343,14 +361,14 @@ fn steps<B: CanBus>(
             log(t, &rx.frame);
         }
         let mut failed = None;
-        let mut sink = |f: CanFrame| {
-            log(t, &f);
-            match bus.try_send(f) {
-                Ok(()) => true,
-                Err(e) => {
-                    failed.get_or_insert(e);
-                    false
-                }
+        let mut sink = |f: CanFrame| match bus.try_send(f) {
+            Ok(()) => {
+                log(t, &f);
+                true
+            }
+            Err(e) => {
+                failed.get_or_insert(e);
+                false
             }
         };
         let s = Step {
@@ -374,6 +392,7 @@ fn steps<B: CanBus>(
             deadline: planned,
         };
         send(bus, link.sync_frame(&sync)?)?;
+        waiter.answered();
         if last {
             return Ok(());
         }

@@ -6,7 +6,7 @@
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::mpsc::{SyncSender, sync_channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -14,12 +14,11 @@ use std::time::Duration;
 use wipcar_dbc::CanFrame;
 use wipcar_drivers::candump::format_line;
 
-/// can.log of a run on the bus clock, in candump -l format, each frame stamped with its step's
-/// simulated time, in bus order. (The live recorder, [`crate::live_run::can_log`], stamps the
+/// can.log of a lockstep run (in-process through a [`WriterThread`], or on the bus clock), in
+/// candump -l format, each frame stamped with its step's simulated time, in bus order. (The live recorder, [`crate::live_run::can_log`], stamps the
 /// wall clock instead.) A write error is kept and returned by [`SimTimeCanLog::finish`]: the
 /// control loop never stops for its log.
 pub struct SimTimeCanLog {
-    path: PathBuf,
     w: BufWriter<File>,
     line: String,
     error: Option<io::Error>,
@@ -31,9 +30,8 @@ impl SimTimeCanLog {
 
     /// Creates `path`.
     pub fn create(path: &Path) -> io::Result<Self> {
-        let w = BufWriter::new(File::create(path).map_err(|e| with_path(path, e))?);
+        let w = BufWriter::new(File::create(path)?);
         Ok(SimTimeCanLog {
-            path: path.to_path_buf(),
             w,
             line: String::with_capacity(64),
             error: None,
@@ -51,12 +49,12 @@ impl SimTimeCanLog {
         }
     }
 
-    /// Flushes the file; the first write error, if any, naming the file.
+    /// Flushes the file; the first write error, if any (the caller names the file).
     pub fn finish(mut self) -> io::Result<()> {
         if let Some(e) = self.error.take() {
-            return Err(with_path(&self.path, e));
+            return Err(e);
         }
-        self.w.flush().map_err(|e| with_path(&self.path, e))
+        self.w.flush()
     }
 }
 
@@ -71,7 +69,11 @@ pub trait Sink<T>: Send + 'static {
 impl Sink<(Duration, CanFrame)> for SimTimeCanLog {
     fn put(&mut self, (t, f): &(Duration, CanFrame)) -> io::Result<()> {
         self.frame(*t, f);
-        Ok(())
+        match &self.error {
+            // The thread stops at the first write error; finish() names the file.
+            Some(e) => Err(io::Error::new(e.kind(), e.to_string())),
+            None => Ok(()),
+        }
     }
     fn close(self) -> io::Result<()> {
         self.finish()
@@ -97,8 +99,10 @@ const WRITER_QUEUE: usize = 64;
 /// A thread that formats and writes items (run.csv rows, can.log frames) off the caller's
 /// thread: in an unpaced lockstep run the formatting of floats is most of the work, and the
 /// simulation's thread need not wait for it. Items go in batches over a bounded channel. A
-/// write error ends the thread; [`WriterThread::finish`] returns it.
+/// write error ends the thread (later items are not written); [`WriterThread::finish`]
+/// returns it.
 pub struct WriterThread<T: Send + 'static> {
+    name: String,
     tx: Option<SyncSender<Vec<T>>>,
     batch: Vec<T>,
     handle: Option<JoinHandle<io::Result<()>>>,
@@ -119,6 +123,7 @@ impl<T: Send + 'static> WriterThread<T> {
                 sink.close()
             })?;
         Ok(WriterThread {
+            name: name.to_string(),
             tx: Some(tx),
             batch: Vec::with_capacity(WRITER_BATCH),
             handle: Some(handle),
@@ -156,7 +161,7 @@ impl<T: Send + 'static> WriterThread<T> {
         match self.handle.take() {
             Some(h) => h
                 .join()
-                .unwrap_or_else(|_| Err(io::Error::other("the writer thread panicked"))),
+                .unwrap_or_else(|_| Err(io::Error::other(format!("{} panicked", self.name)))),
             None => Ok(()),
         }
     }
@@ -166,13 +171,9 @@ impl<T: Send + 'static> Drop for WriterThread<T> {
     fn drop(&mut self) {
         // Not finished (an early return): what was queued is still written.
         if let Err(e) = self.close() {
-            tracing::warn!(error = %e, "writer thread");
+            tracing::warn!(error = %e, thread = %self.name, "writer thread");
         }
     }
-}
-
-fn with_path(path: &Path, e: io::Error) -> io::Error {
-    io::Error::new(e.kind(), format!("{}: {e}", path.display()))
 }
 
 /// run.csv's columns, in order (the interface users script against).

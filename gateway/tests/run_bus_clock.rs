@@ -251,7 +251,8 @@ fn without_clock_frames_it_never_arms_and_says_why() {
     );
     kill(Pid::from_raw(gw.0.id() as i32), Signal::SIGINT).unwrap();
     assert!(wait_at_most(&mut gw.0, Duration::from_secs(10)));
-    let rest: Vec<String> = rx.try_iter().collect();
+    // (The reader thread ends with the gateway's stderr.)
+    let rest: Vec<String> = rx.iter().collect();
     assert!(
         rest.iter()
             .any(|l| l.contains("final state init") || l.contains("final state standby")),

@@ -35,7 +35,6 @@ pub fn run(path: &Path) -> Result<()> {
         ref_time_from_arming: true,
     };
     let core = ControlCore::new(&cfg, &db, ctrl, opts)?;
-    eprintln!("clock.source = {}", cfg.clock.source);
     if cfg.clock.source == ClockSource::Bus {
         return super::run_bus::run_on_bus_clock(&cfg, core, mavlink);
     }

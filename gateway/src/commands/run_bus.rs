@@ -8,7 +8,7 @@
 
 use std::fs::File;
 use std::io::BufWriter;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::AtomicU64;
 use std::sync::{Mutex, mpsc};
 
 use anyhow::{Context, Result, anyhow};
@@ -17,8 +17,8 @@ use wipcar_drivers::sim_link::SimLink;
 use crate::bus_clock::{BusClockOptions, run_bus_clock};
 use crate::config::GatewayConfig;
 use crate::control_cycle::{ControlCore, CycleReport};
-use crate::control_thread::{ControlEvent, apply_event};
-use crate::live_run::monitor::{self, MonitorOptions, StatusSnapshot};
+use crate::control_thread::ControlEvent;
+use crate::live_run::monitor::{self, MonitorOptions, SimTimeSide, StatusSnapshot};
 use crate::live_run::{self, MavlinkParts};
 use crate::record::{RunCsv, SimTimeCanLog};
 use crate::watchdog::Notifier;
@@ -44,7 +44,10 @@ fn open_logs(cfg: &GatewayConfig) -> Result<Logs> {
     let f = File::create(&csv_path)
         .with_context(|| format!("{}: cannot create", csv_path.display()))?;
     Ok((
-        Some(SimTimeCanLog::create(&dir.join("can.log"))?),
+        Some(
+            SimTimeCanLog::create(&dir.join("can.log"))
+                .with_context(|| format!("{}", dir.join("can.log").display()))?,
+        ),
         Some(RunCsv::new(BufWriter::new(f)).with_context(|| format!("{}", csv_path.display()))?),
     ))
 }
@@ -57,7 +60,8 @@ fn finish_logs(
     csv_error: Option<std::io::Error>,
 ) -> Result<()> {
     if let Some(c) = can {
-        c.finish()?;
+        let path = cfg.log.dir.clone().unwrap_or_default().join("can.log");
+        c.finish().with_context(|| format!("{}", path.display()))?;
     }
     if let Some(e) = csv_error {
         return Err(anyhow!("{}: {e}", csv_path_of(cfg).display()));
@@ -81,9 +85,13 @@ pub fn run_on_bus_clock(
     let bus = live_run::open_bus(&live.rt, &cfg.bus.interface, live.clock.clone())?;
     crate::control_thread::set_filters_with(&bus, &core, &[link.clock_id()])
         .with_context(|| format!("bus.interface {}: kernel filters", cfg.bus.interface))?;
+    eprintln!(
+        "clock.source = bus: stepping on the SIM_CLOCK frames on {}",
+        cfg.bus.interface
+    );
     let (mut can, mut csv) = open_logs(cfg)?;
     let (events_tx, events) = mpsc::sync_channel::<ControlEvent>(EVENT_QUEUE);
-    let (mut publisher, service) = live_run::mavlink_start::start(&live.rt, mavlink, events_tx)?;
+    let (publisher, service) = live_run::mavlink_start::start(&live.rt, mavlink, events_tx)?;
     let notifier = Notifier::from_env()?;
     let cycles = AtomicU64::new(0);
     let last = Mutex::new(StatusSnapshot::INIT);
@@ -109,27 +117,19 @@ pub fn run_on_bus_clock(
                         c.frame(t, f);
                     }
                 };
+                let mut side = SimTimeSide {
+                    publisher,
+                    events,
+                    cycles,
+                    last,
+                };
                 let mut hook = |core: &mut ControlCore, r: &CycleReport| {
-                    if let Some(p) = publisher.as_mut() {
-                        p.cycle(core, r);
-                    }
-                    while let Ok(ev) = events.try_recv() {
-                        apply_event(core, r.now, ev);
-                    }
+                    side.cycle(core, r);
                     if let Some(w) = csv_ref.as_mut()
                         && csv_error_ref.is_none()
                         && let Err(e) = w.write(&r.row)
                     {
                         *csv_error_ref = Some(e);
-                    }
-                    cycles.fetch_add(1, Ordering::Relaxed);
-                    if let Ok(mut g) = last.try_lock() {
-                        let ic = core.input_counters();
-                        *g = StatusSnapshot::of(
-                            r,
-                            core.timing().rate_hz(),
-                            ic.e2e_errors + ic.decode_errors,
-                        );
                     }
                 };
                 let r = run_bus_clock(&mut core, bus, link, opts, &mut log, &mut hook);

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use wipcar_controller::ControllerKind;
 use wipcar_drivers::{Bus, MonotonicClock, SharedClock};
 
@@ -338,7 +338,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     );
     time_fast_demo()?;
     println!(
-        "targets: latency p99 < 50 us, jitter p99 < 100 us, CPU < 10 %, --fast < 1 s, flood change < 20 %"
+        "targets: latency p99 < 50 us, jitter p99 < 100 us, CPU < 10 %, flood change < 20 %, --fast >= 200x, --fast over TCP >= 10x"
     );
     Ok(())
 }
@@ -351,13 +351,14 @@ fn time_fast_demo() -> Result<()> {
     let scenario = demo::load_scenario(None)?;
     let db = demo::load_dbc(None)?;
     let cfg = demo::demo_config(&scenario, "inproc", ControllerKind::NeuralAdaptive);
-    let out = std::env::temp_dir().join(format!("wipcar-bench-{}", std::process::id()));
+    let dir = TempDir(std::env::temp_dir().join(format!("wipcar-bench-{}", std::process::id())));
+    let out = &dir.0;
     let t0 = std::time::Instant::now();
     let (summary, _) =
         super::demo_cmd::fast(&scenario, &db, &cfg, &LockstepOptions::unpaced(out.clone()))?;
     let fast_wall = t0.elapsed().as_secs_f64();
     let t1 = std::time::Instant::now();
-    let _ = demo::figures(&out, "bench");
+    let _ = demo::figures(out, "bench");
     let fig_wall = t1.elapsed().as_secs_f64();
     println!(
         "  demo --fast, 30 s paper scenario: {fast_wall:.3} s wall, {:.0}x real time ({} cycles, fell {}), figures {fig_wall:.3} s more (target: >= 200x)",
@@ -365,29 +366,42 @@ fn time_fast_demo() -> Result<()> {
         summary.timing.cycles,
         summary.fell
     );
-    let tcp = out.join("tcp");
+    let exe = std::env::current_exe().context("bench: this binary's path")?;
     let t2 = std::time::Instant::now();
-    let status = std::process::Command::new(std::env::current_exe()?)
+    let status = std::process::Command::new(&exe)
+        .args(["demo", "--fast", "--bus", "tcp://127.0.0.1:0"])
         .args([
-            "demo",
-            "--fast",
-            "--bus",
-            "tcp://127.0.0.1:0",
             "--log-level",
             "error",
+            "--mavlink",
+            "udpout:127.0.0.1:9",
+            "--out",
         ])
-        .args(["--mavlink", "udpout:127.0.0.1:9", "--out"])
-        .arg(&tcp)
+        .arg(out.join("tcp"))
         .stdout(std::process::Stdio::null())
-        .status()?;
+        .status()
+        .with_context(|| {
+            format!(
+                "bench: {} demo --fast --bus tcp://127.0.0.1:0",
+                exe.display()
+            )
+        })?;
     let tcp_wall = t2.elapsed().as_secs_f64();
-    let _ = std::fs::remove_dir_all(&out);
     if !status.success() {
-        anyhow::bail!("demo --fast --bus tcp://127.0.0.1:0: {status}");
+        bail!("bench: demo --fast --bus tcp://127.0.0.1:0: {status}");
     }
     println!(
-        "  demo --fast --bus tcp://127.0.0.1:0 (two processes, lockstep over socketcand), the whole command: {tcp_wall:.3} s wall, {:.1}x real time (target: >= 10x)",
+        "  demo --fast --bus tcp://127.0.0.1:0 (two processes, lockstep over socketcand), the whole command with its figures: {tcp_wall:.3} s wall, {:.1}x real time (target: >= 10x)",
         summary.duration_s / tcp_wall
     );
     Ok(())
+}
+
+/// A directory removed when dropped (the bench's outputs, however it ends).
+struct TempDir(std::path::PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }

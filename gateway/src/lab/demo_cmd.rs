@@ -202,6 +202,6 @@ pub fn fast(
     tel.write(&tlog)
         .with_context(|| format!("{}", tlog.display()))?;
     let mut files = r.files;
-    files.insert(3, tlog);
+    files.insert(3.min(files.len()), tlog);
     Ok((r.summary, files))
 }

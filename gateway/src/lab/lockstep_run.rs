@@ -32,6 +32,9 @@ pub enum LockstepRunError {
     /// The bus failed.
     #[error("bus: {0}")]
     Bus(#[from] wipcar_drivers::Error),
+    /// can.log's recorder lost frames (its queue overflowed).
+    #[error("can.log: the recorder lost {0} frame(s) of the bus")]
+    CanLogLost(u64),
 }
 
 /// The ground truth in run.csv's form.
@@ -67,11 +70,20 @@ struct CanRecorder {
 }
 
 impl CanRecorder {
-    /// Every frame on the bus since the last call, with its time (a frame lost by the handle's
-    /// queue is an error: can.log never leaves one out silently).
-    fn record_available(&mut self) -> Result<(), wipcar_drivers::Error> {
-        while let Some(rx) = self.bus.try_recv()? {
-            self.out.push((rx.timestamp, rx.frame));
+    /// Every frame on the bus since the last call, with its time. A frame lost by the handle's
+    /// queue is an error (can.log never leaves one out silently), after the rest is recorded.
+    fn record_available(&mut self) -> Result<(), LockstepRunError> {
+        let mut lost = 0;
+        loop {
+            match self.bus.try_recv() {
+                Ok(Some(rx)) => self.out.push((rx.timestamp, rx.frame)),
+                Ok(None) => break,
+                Err(wipcar_drivers::Error::RxOverflow { dropped }) => lost += dropped,
+                Err(e) => return Err(e.into()),
+            }
+        }
+        if lost > 0 {
+            return Err(LockstepRunError::CanLogLost(lost));
         }
         Ok(())
     }

@@ -9,7 +9,7 @@
 //! `clock.stalls`) and can never look like a silent IMU.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::AtomicU64;
 use std::sync::{Mutex, mpsc};
 
 use anyhow::{Result, anyhow};
@@ -20,8 +20,8 @@ use super::lockstep_demo::{self, LockstepOptions};
 use super::summary::Summary;
 use crate::config::GatewayConfig;
 use crate::control_cycle::{ControlCore, CycleReport};
-use crate::control_thread::{ControlEvent, apply_event};
-use crate::live_run::monitor::{self, MonitorOptions, StatusSnapshot};
+use crate::control_thread::ControlEvent;
+use crate::live_run::monitor::{self, MonitorOptions, SimTimeSide, StatusSnapshot};
 use crate::live_run::{self, mavlink_start};
 
 /// Ground-station commands queued between two cycles (as many as the live control thread's).
@@ -40,7 +40,7 @@ pub fn run(
     let tlog = opts.out.join("telemetry.tlog");
     let (events_tx, events) = mpsc::sync_channel::<ControlEvent>(EVENT_QUEUE);
     let parts = mavlink_start::parts_for(&mut cfg.clone(), Some(tlog.clone()))?;
-    let (mut publisher, service) = mavlink_start::start(&live.rt, parts, events_tx)?;
+    let (publisher, service) = mavlink_start::start(&live.rt, parts, events_tx)?;
     let cycles = AtomicU64::new(0);
     let last = Mutex::new(StatusSnapshot::INIT);
     let duration = opts.duration_s.unwrap_or(scenario.duration_s);
@@ -53,23 +53,13 @@ pub fn run(
         let world = std::thread::Builder::new()
             .name("gw-lockstep".into())
             .spawn_scoped(s, move || {
-                let mut hook = |core: &mut ControlCore, r: &CycleReport| {
-                    if let Some(p) = publisher.as_mut() {
-                        p.cycle(core, r);
-                    }
-                    while let Ok(ev) = events.try_recv() {
-                        apply_event(core, r.now, ev);
-                    }
-                    cycles.fetch_add(1, Ordering::Relaxed);
-                    if let Ok(mut g) = last.try_lock() {
-                        let ic = core.input_counters();
-                        *g = StatusSnapshot::of(
-                            r,
-                            core.timing().rate_hz(),
-                            ic.e2e_errors + ic.decode_errors,
-                        );
-                    }
+                let mut side = SimTimeSide {
+                    publisher,
+                    events,
+                    cycles,
+                    last,
                 };
+                let mut hook = |core: &mut ControlCore, r: &CycleReport| side.cycle(core, r);
                 lockstep_demo::run_lockstep(scenario, db, cfg, opts, Some(&mut hook))
             })?;
         monitor::watch(

@@ -81,7 +81,9 @@ pub fn run(
     {
         tracing::warn!(cpu = c, error = %e, "lockstep thread not pinned");
     }
-    let mut can = SimTimeCanLog::create(&a.out.join("can.log"))?;
+    let can_path = a.out.join("can.log");
+    let mut can =
+        SimTimeCanLog::create(&can_path).with_context(|| format!("{}", can_path.display()))?;
     let mut log = |t: Duration, f: &wipcar_dbc::CanFrame| can.frame(t, f);
     let mut tel = crate::telemetry_tap::VirtualTelemetry::new(cfg)?;
     let mut rows: Vec<CycleRow> = Vec::new();
@@ -117,7 +119,7 @@ pub fn run(
         }
     };
     flushed.map_err(|e| anyhow!("the last frames (torque off) were not sent: {e}"))?;
-    can_written?;
+    can_written.with_context(|| format!("{}", can_path.display()))?;
     if report.stopped {
         drop(bus);
         drop(process);

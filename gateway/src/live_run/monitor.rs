@@ -151,3 +151,34 @@ fn progress_bar(done: f64, total: f64, line: &str) {
         line
     );
 }
+
+/// What runs beside a loop on simulated time, on the loop's own thread after each cycle (the
+/// paced lockstep demo, `run` on the bus clock): the MAVLink publisher, the ground stations'
+/// commands applied at the cycle's time, and the numbers the monitor shows.
+pub struct SimTimeSide<'a> {
+    /// The MAVLink service's publisher, when it runs.
+    pub publisher: Option<crate::telemetry_tap::Publisher>,
+    /// Ground-station commands for the core.
+    pub events: std::sync::mpsc::Receiver<crate::control_thread::ControlEvent>,
+    /// Cycles run, for the monitor.
+    pub cycles: &'a AtomicU64,
+    /// The last cycle's numbers, for the monitor.
+    pub last: &'a Mutex<StatusSnapshot>,
+}
+
+impl SimTimeSide<'_> {
+    /// After one cycle (non-blocking: `try_recv`, `try_lock`).
+    pub fn cycle(&mut self, core: &mut crate::control_cycle::ControlCore, r: &CycleReport) {
+        if let Some(p) = self.publisher.as_mut() {
+            p.cycle(core, r);
+        }
+        while let Ok(ev) = self.events.try_recv() {
+            crate::control_thread::apply_event(core, r.now, ev);
+        }
+        self.cycles.fetch_add(1, Ordering::Relaxed);
+        if let Ok(mut g) = self.last.try_lock() {
+            let ic = core.input_counters();
+            *g = StatusSnapshot::of(r, core.timing().rate_hz(), ic.e2e_errors + ic.decode_errors);
+        }
+    }
+}
