@@ -3,7 +3,8 @@
 //! SIM_CLOCK/SIM_SYNC. With the production timeouts (10 ms IMU, 20 ms motor watchdog) and no
 //! rerun: the bus traffic is byte for byte that of in-process `demo --fast`; the vehicle process
 //! stopped for 500 ms pauses the world; the vehicle process killed ends the gateway within
-//! seconds with a one-line error and torque off.
+//! seconds with a one-line error and torque off (on the bus, or, with the connection already
+//! gone, said in that line).
 #![allow(clippy::unwrap_used)]
 
 use std::path::Path;
@@ -161,16 +162,22 @@ fn a_killed_vehicle_process_ends_the_run_with_torque_off() {
     let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
     assert_eq!(lines.len(), 1, "{err}");
     assert!(lines[0].contains("simulator"), "{err}");
-    // The last frames on the bus: both wheels disabled at zero torque, then GW_STATE.
+    // The torque-off frames: on the bus (the last frames of can.log: both wheels disabled at
+    // zero torque, then GW_STATE), or, when the connection to the dead vehicle is already gone,
+    // said in that one line (can.log holds only what went out).
     let log = std::fs::read_to_string(d.join("can.log")).unwrap();
-    let tail: Vec<&str> = log.lines().rev().take(3).collect();
-    assert!(tail[0].contains(" 050#"), "{tail:?}");
-    for (line, id) in [(tail[2], "110#"), (tail[1], "111#")] {
-        let data = line.split_once(id).unwrap_or_else(|| panic!("{tail:?}")).1;
-        // Byte 0 CHECKSUM; byte 1: MODE (high nibble) = DISABLED, COUNTER (low nibble);
-        // bytes 2-3 TORQUE_REQ = 0.
-        assert_eq!(&data[2..3], "0", "{tail:?}");
-        assert_eq!(&data[4..8], "0000", "{tail:?}");
+    if lines[0].contains("the torque-off frames could not be sent") {
+        assert!(lines[0].contains("socketcand"), "{err}");
+    } else {
+        let tail: Vec<&str> = log.lines().rev().take(3).collect();
+        assert!(tail[0].contains(" 050#"), "{tail:?} {err}");
+        for (line, id) in [(tail[2], "110#"), (tail[1], "111#")] {
+            let data = line.split_once(id).unwrap_or_else(|| panic!("{tail:?}")).1;
+            // Byte 0 CHECKSUM; byte 1: MODE (high nibble) = DISABLED, COUNTER (low nibble);
+            // bytes 2-3 TORQUE_REQ = 0.
+            assert_eq!(&data[2..3], "0", "{tail:?}");
+            assert_eq!(&data[4..8], "0000", "{tail:?}");
+        }
     }
     std::fs::remove_dir_all(&d).unwrap();
 }
