@@ -367,7 +367,8 @@ def check_fault(root: Path, res: Path, out: list[str], host: Path) -> str:
     lockstep_in_force(d, out)
     spath = d / "summary.json"
     s = load_summary(spath)
-    imu_ms, period_ms = IMU_TIMEOUT_MS, 1000.0 / float(get(s, "timing.control_rate_hz", spath))
+    # The configured period: the rate rounded to whole Hz (summary.json has the achieved rate).
+    imu_ms, period_ms = IMU_TIMEOUT_MS, 1000.0 / round(float(get(s, "timing.control_rate_hz", spath)))
     faults = get(s, "faults", spath)
     out.append(f"fault summary: faults={json.dumps(faults)} final_state={s.get('final_state')}")
     imu = [f for f in faults if "imu" in str(f.get("kind", "")).lower()]
