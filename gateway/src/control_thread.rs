@@ -16,6 +16,7 @@
 //! GW_STATE(ESTOP) with the blocking `send`, so those frames are on the bus before the process
 //! exits.
 
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender};
@@ -136,7 +137,10 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
             core.start(start);
             let tx_bus = bus.clone();
             let mut sink = move |f: CanFrame| tx_bus.try_send(f).is_ok();
-            loop {
+            // A panic anywhere in the loop (the core, the controller, `on_cycle`) still ends
+            // with the torque-off frames below; the panic is passed on after them, so the
+            // thread's join reports it.
+            let ran = catch_unwind(AssertUnwindSafe(|| loop {
                 if opts.stop.load(Ordering::Relaxed) {
                     break;
                 }
@@ -177,7 +181,7 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                         break;
                     }
                 }
-            }
+            }));
             // Zero torque + motors disabled + GW_STATE(ESTOP), with the blocking send: these
             // frames are on the bus (queued to the transport) before the thread returns.
             let handle = opts.handle.clone();
@@ -191,6 +195,10 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                 if let Err(e) = handle.block_on(bus.send(f)) {
                     tracing::error!(error = %e, "could not send a shutdown frame");
                 }
+            }
+            if let Err(panic) = ran {
+                tracing::error!("the control loop panicked: torque zero, motors disabled sent");
+                std::panic::resume_unwind(panic);
             }
             tracing::info!("control thread stopped: torque zero, motors disabled");
             (core, own_cpu_seconds())
