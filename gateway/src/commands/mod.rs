@@ -7,7 +7,7 @@ mod run;
 mod run_bus;
 
 pub use check::check;
-pub use run::run;
+pub use run::{run, service_core};
 
 use std::path::Path;
 

@@ -8,21 +8,15 @@ use std::sync::Arc;
 
 use anyhow::Result;
 
-use crate::config::ClockSource;
+use crate::config::{ClockSource, GatewayConfig};
 use crate::control_cycle::{ControlCore, CoreOptions, HeadingRef, SpeedSource};
 use crate::live_run::{self, LiveRun, mavlink_start};
 use crate::watchdog::Notifier;
 
-/// Runs the gateway with the configuration at `path`.
-pub fn run(path: &Path) -> Result<()> {
-    let (mut cfg, db) = super::load_config(path)?;
-    // Parameters a ground station saved win over the file's values (then checked again).
-    let tlog = cfg.log.dir.as_ref().map(|d| d.join("telemetry.tlog"));
-    let mavlink = mavlink_start::parts_for(&mut cfg, tlog)?;
-    cfg.validate(path)?;
-    crate::os_tuning::lock_memory(&cfg.realtime)?;
-    let _cpu_latency = crate::os_tuning::hold_cpu_latency(&cfg.realtime)?;
-    let ctrl = super::build_controller(&cfg)?;
+/// The service's control core for a checked configuration: its controller, the pedals as the
+/// speed source, the configured heading reference, references timed from arming.
+pub fn service_core(cfg: &GatewayConfig, db: &wipcar_dbc::Database) -> Result<ControlCore> {
+    let ctrl = super::build_controller(cfg)?;
     let opts = CoreOptions {
         speed_source: SpeedSource::Pedals,
         heading_ref: HeadingRef {
@@ -34,7 +28,19 @@ pub fn run(path: &Path) -> Result<()> {
         speed_loop: cfg.controller.speed_loop,
         ref_time_from_arming: true,
     };
-    let core = ControlCore::new(&cfg, &db, ctrl, opts)?;
+    Ok(ControlCore::new(cfg, db, ctrl, opts)?)
+}
+
+/// Runs the gateway with the configuration at `path`.
+pub fn run(path: &Path) -> Result<()> {
+    let (mut cfg, db) = super::load_config(path)?;
+    // Parameters a ground station saved win over the file's values (then checked again).
+    let tlog = cfg.log.dir.as_ref().map(|d| d.join("telemetry.tlog"));
+    let mavlink = mavlink_start::parts_for(&mut cfg, tlog)?;
+    cfg.validate(path)?;
+    crate::os_tuning::lock_memory(&cfg.realtime)?;
+    let _cpu_latency = crate::os_tuning::hold_cpu_latency(&cfg.realtime)?;
+    let core = service_core(&cfg, &db)?;
     if cfg.clock.source == ClockSource::Bus {
         return super::run_bus::run_on_bus_clock(&cfg, core, mavlink);
     }

@@ -5,6 +5,15 @@ use std::path::Path;
 use super::{ConfigError, GatewayConfig, mapping};
 use crate::mavlink::Endpoint;
 
+/// The slowest control rate accepted, Hz.
+const MIN_RATE_HZ: f64 = 1.0;
+
+/// The longest node timeout accepted, ms (a minute: far beyond any node's period).
+const MAX_TIMEOUT_MS: f64 = 60_000.0;
+
+/// The longest hold or period accepted, s (a day).
+const MAX_SPAN_S: f64 = 86_400.0;
+
 /// Builds the errors of one file.
 struct Checker<'a> {
     path: &'a Path,
@@ -24,6 +33,16 @@ impl Checker<'_> {
             Ok(())
         } else {
             Err(self.bad(key, format!("must be a positive number (got {v})")))
+        }
+    }
+
+    /// `v` at most `max` (the keys whose values become time spans: beyond, a value is a typo
+    /// and would not be representable).
+    fn at_most(&self, key: &str, v: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
+        if v <= max {
+            Ok(())
+        } else {
+            Err(self.bad(key, format!("must be at most {max} {unit} (got {v:e})")))
         }
     }
 
@@ -92,6 +111,15 @@ impl GatewayConfig {
     fn check_control(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
         let ctl = &self.control;
         c.positive("control.rate_hz", ctl.rate_hz)?;
+        if ctl.rate_hz < MIN_RATE_HZ {
+            return Err(c.bad(
+                "control.rate_hz",
+                format!(
+                    "{:e} Hz is too slow to balance a vehicle (at least {MIN_RATE_HZ})",
+                    ctl.rate_hz
+                ),
+            ));
+        }
         if ctl.rate_hz > 10_000.0 {
             return Err(c.bad(
                 "control.rate_hz",
@@ -114,7 +142,8 @@ impl GatewayConfig {
         if !ctl.heading_ref_rate.is_finite() {
             return Err(c.bad("control.heading_ref_rate", "must be finite"));
         }
-        c.non_negative("control.status_period_s", ctl.status_period_s)
+        c.non_negative("control.status_period_s", ctl.status_period_s)?;
+        c.at_most("control.status_period_s", ctl.status_period_s, MAX_SPAN_S, "s")
     }
 
     fn check_limits(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
@@ -136,16 +165,21 @@ impl GatewayConfig {
 
     fn check_timeouts(&self, c: &Checker<'_>) -> Result<(), ConfigError> {
         let t = &self.timeouts;
-        c.positive("timeouts.imu_ms", t.imu_ms)?;
-        c.positive("timeouts.wheel_ms", t.wheel_ms)?;
-        c.positive("timeouts.pedals_ms", t.pedals_ms)?;
+        for (key, v) in [
+            ("timeouts.imu_ms", t.imu_ms),
+            ("timeouts.wheel_ms", t.wheel_ms),
+            ("timeouts.pedals_ms", t.pedals_ms),
+        ] {
+            c.positive(key, v)?;
+            c.at_most(key, v, MAX_TIMEOUT_MS, "ms")?;
+        }
         let period_ms = 1000.0 / self.control.rate_hz;
         if t.imu_ms < period_ms {
             return Err(c.bad(
                 "timeouts.imu_ms",
                 format!(
-                    "{} ms is shorter than one control period ({period_ms} ms)",
-                    t.imu_ms
+                    "{} ms is shorter than one control period ({period_ms} ms at control.rate_hz = {})",
+                    t.imu_ms, self.control.rate_hz
                 ),
             ));
         }
@@ -164,7 +198,8 @@ impl GatewayConfig {
                 ),
             ));
         }
-        c.non_negative("arming.recovery_hold_s", a.recovery_hold_s)
+        c.non_negative("arming.recovery_hold_s", a.recovery_hold_s)?;
+        c.at_most("arming.recovery_hold_s", a.recovery_hold_s, MAX_SPAN_S, "s")
     }
 
     /// The endpoints go through [`Endpoint::parse`], the parser the MAVLink service starts its
