@@ -600,9 +600,21 @@ impl Inputs {
 
     /// What the supervisor judges, from the values and their freshness.
     fn health(&self, v: &NodeValues, fresh: NodeFreshness, pedals: &PedalValues) -> Health {
-        let imu_status_fault = v.tilt.is_some()
-            && (v.tilt.is_some_and(|l| l.value.status == ImuStatus::Fault)
-                || v.yaw.is_some_and(|l| l.value.status == ImuStatus::Fault));
+        // Only an IMU that says OK, with numbers in its frames, is used (the DBC: only OK
+        // measurements are used): INITIALISING, DEGRADED, FAULT, or a non-finite value (a float
+        // signal of another vehicle's DBC) make the measurement unusable: never armed on, a
+        // fault while armed.
+        let tilt_bad = v.tilt.is_some_and(|l| {
+            l.value.status != ImuStatus::Ok
+                || !(l.value.tilt.is_finite()
+                    && l.value.tilt_rate.is_finite()
+                    && l.value.long_accel.is_finite())
+        });
+        let yaw_bad = v.yaw.is_some_and(|l| {
+            l.value.status != ImuStatus::Ok
+                || !(l.value.heading.is_finite() && l.value.yaw_rate.is_finite())
+        });
+        let imu_status_fault = v.tilt.is_some() && (tilt_bad || yaw_bad);
         let motor_fault = |side: usize| {
             v.wheels[side].is_some_and(|l| {
                 matches!(l.value.state, MotorState::Fault | MotorState::Watchdog)

@@ -143,7 +143,12 @@ impl GatewayConfig {
             return Err(c.bad("control.heading_ref_rate", "must be finite"));
         }
         c.non_negative("control.status_period_s", ctl.status_period_s)?;
-        c.at_most("control.status_period_s", ctl.status_period_s, MAX_SPAN_S, "s")
+        c.at_most(
+            "control.status_period_s",
+            ctl.status_period_s,
+            MAX_SPAN_S,
+            "s",
+        )
     }
 
     fn check_limits(&self, c: &Checker<'_>) -> Result<(), ConfigError> {

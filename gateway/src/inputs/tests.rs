@@ -152,3 +152,74 @@ fn silent_nodes_go_stale_after_their_timeout() {
     assert_eq!(s.pedals.accel, 0.0, "stale pedals drive nothing");
     assert!(s.pedals.estop, "a pressed e-stop is kept (fail safe)");
 }
+
+#[test]
+fn an_imu_that_is_not_ok_is_unusable() {
+    let db = db();
+    for (status, label) in [(1.0, "INITIALISING"), (2.0, "DEGRADED"), (3.0, "FAULT")] {
+        let mut inp = inputs(&db);
+        let mut tilt = Tx::new(&db, "IMU_TILT");
+        let mut yaw = Tx::new(&db, "IMU_YAW");
+        let t = Duration::from_millis(2);
+        inp.on_frame(&yaw.frame(&[("HEADING", 0.0)]), t, 0.0);
+        inp.on_frame(&tilt.frame(&[("TILT", 0.001)]), t, 0.0);
+        assert!(!inp.snapshot(t).health.imu_status_fault, "OK is usable");
+        let t = t + Duration::from_millis(2);
+        inp.on_frame(
+            &tilt.frame(&[("TILT", 0.001), ("IMU_STATUS", status)]),
+            t,
+            0.0,
+        );
+        assert!(
+            inp.snapshot(t).health.imu_status_fault,
+            "{label} is not usable"
+        );
+        // Back to OK: usable again (the supervisor's recovery hold decides when to re-arm).
+        let t = t + Duration::from_millis(2);
+        inp.on_frame(&tilt.frame(&[("TILT", 0.001), ("IMU_STATUS", 0.0)]), t, 0.0);
+        assert!(
+            !inp.snapshot(t).health.imu_status_fault,
+            "after {label}, OK again"
+        );
+        let t = t + Duration::from_millis(2);
+        inp.on_frame(&yaw.frame(&[("IMU_STATUS", status)]), t, 0.0);
+        assert!(
+            inp.snapshot(t).health.imu_status_fault,
+            "IMU_YAW {label} is not usable"
+        );
+    }
+}
+
+#[test]
+fn a_non_finite_imu_value_is_unusable() {
+    // wipcar.dbc's IMU signals are integers; another vehicle's DBC may carry floats, NaN
+    // among them. Judged on the decoded values themselves.
+    let db = db();
+    let inp = inputs(&db);
+    let latest = |tilt: f64| Latest {
+        value: ImuTilt {
+            status: ImuStatus::Ok,
+            tilt,
+            tilt_rate: 0.0,
+            long_accel: 0.0,
+        },
+        received_at: Duration::ZERO,
+        age: Duration::ZERO,
+        valid: true,
+    };
+    let fresh = NodeFreshness {
+        imu: Freshness::Fresh,
+        wheels: [Freshness::Fresh; 2],
+        pedals: Freshness::Fresh,
+    };
+    for (tilt, usable) in [(0.01, true), (f64::NAN, false), (f64::INFINITY, false)] {
+        let v = NodeValues {
+            tilt: Some(latest(tilt)),
+            yaw: None,
+            wheels: [None, None],
+            pedals: None,
+        };
+        let h = inp.health(&v, fresh, &PedalValues::default());
+        assert_eq!(h.imu_status_fault, !usable, "tilt {tilt}");
+    }
+}

@@ -13,7 +13,7 @@ pub enum FaultCause {
     ImuTimeout,
     /// IMU frames failing the E2E check (CRC or counter).
     ImuE2e,
-    /// The IMU reports IMU_STATUS = FAULT.
+    /// The IMU's measurement is unusable: IMU_STATUS other than OK, or a non-finite value.
     ImuStatus,
     /// IMU values bit-identical for too many frames while the counter runs.
     ImuStuck,

@@ -26,7 +26,8 @@ impl Freshness {
 pub struct Health {
     /// IMU (tilt and heading messages, the worse of the two).
     pub imu: Freshness,
-    /// IMU_STATUS = FAULT.
+    /// The IMU's measurement is unusable: IMU_STATUS other than OK (INITIALISING, DEGRADED,
+    /// FAULT) or a value that is not a finite number.
     pub imu_status_fault: bool,
     /// IMU values frozen.
     pub imu_stuck: bool,
