@@ -91,6 +91,24 @@ def wait(m, type_, timeout=5.0, cond=lambda x: True):
     return None
 
 
+def tlog_types(path):
+    """Message counts by type of a tlog, read record by record (8-byte big-endian timestamp,
+    then one MAVLink 2 packet, signed or not); a malformed record is an error."""
+    from pymavlink.dialects.v20 import common
+    data = open(path, "rb").read()
+    counts, i = {}, 0
+    while i < len(data):
+        i += 8
+        if data[i] != 0xFD:
+            raise SystemExit(f"{path}: no MAVLink 2 packet at byte {i}")
+        length, incompat = data[i + 1], data[i + 2]
+        msgid = int.from_bytes(data[i + 7:i + 10], "little")
+        name = common.mavlink_map[msgid].msgname if msgid in common.mavlink_map else f"UNKNOWN_{msgid}"
+        counts[name] = counts.get(name, 0) + 1
+        i += 10 + length + 2 + (13 if incompat & 1 else 0)
+    return counts
+
+
 def fetch_params(m, timeout=5.0):
     m.mav.param_request_list_send(1, 1)
     got = {}
@@ -384,8 +402,11 @@ def main():
     check(mv.get("rx_bad_signature", 0) >= 1, f"wrong signatures counted ({mv.get('rx_bad_signature')})")
 
     print("[6] telemetry.tlog read by mavlogdump.py")
+    # As a tlog (each record an 8-byte timestamp, then the packet). (With --no-timestamps
+    # mavlogdump reads the timestamps as stream bytes: a 0xFD among them starts a bogus packet
+    # that swallows real ones, which made single messages go missing now and then.)
     out = subprocess.run([sys.executable, os.path.join(os.path.dirname(sys.executable), "mavlogdump.py"),
-                          "--no-timestamps", tlog], capture_output=True, text=True, timeout=120)
+                          tlog], capture_output=True, text=True, timeout=120)
     types = {}
     for t in re.findall(r"^[^{]*?: ([A-Z0-9_]+) \{", out.stdout, re.M):
         types[t] = types.get(t, 0) + 1
@@ -394,6 +415,11 @@ def main():
         check(types.get(t, 0) > 0, f"tlog has sent {t} ({types.get(t, 0)})")
     for t in ("PARAM_SET", "COMMAND_LONG", "PARAM_REQUEST_LIST"):
         check(types.get(t, 0) > 0, f"tlog has received {t} ({types.get(t, 0)})")
+    # Record by record, read here strictly: mavlogdump saw every message, and nothing else.
+    own = tlog_types(tlog)
+    diff = {k: (types.get(k, 0), own.get(k, 0)) for k in set(types) | set(own) if types.get(k, 0) != own.get(k, 0)}
+    check(not diff, f"mavlogdump read every one of the tlog's {sum(own.values())} records and nothing else "
+          f"(differences, mavlogdump vs records: {diff})")
     with open(tlog, "rb") as f:
         head = f.read(9)
     ts = int.from_bytes(head[:8], "big")
