@@ -153,38 +153,33 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                 }
                 let deadline = core.deadline().unwrap_or(now + period);
                 let wait = deadline.saturating_sub(now).min(Duration::from_millis(10));
-                let triggered = match bus.recv_timeout(wait) {
+                match bus.recv_timeout(wait) {
                     Ok(Some(rx)) => {
-                        let accepted = core.on_frame(&rx.frame, rx.timestamp);
-                        if accepted {
+                        if core.on_frame(&rx.frame, rx.timestamp) {
                             let now = clock.now();
                             let report = core.cycle(now, Some(rx.timestamp), &mut sink);
                             on_cycle(&mut core, &report);
                         }
-                        accepted
                     }
-                    Ok(None) => false,
+                    Ok(None) => {
+                        let now = clock.now();
+                        if now >= deadline {
+                            if now.saturating_sub(deadline) > period {
+                                counters.late_cycles.fetch_add(1, Ordering::Relaxed);
+                                core.count_overrun();
+                            }
+                            let report = core.cycle(now, None, &mut sink);
+                            on_cycle(&mut core, &report);
+                        }
+                    }
                     Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
                         counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
                         tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");
-                        false
                     }
                     Err(e) => {
                         tracing::error!(error = %e, "bus receive failed: stopping");
                         break;
                     }
-                };
-                // The deadline is honoured whatever arrives: frames that start no cycle (any
-                // accepted id but IMU_TILT, however many) never hold off the fallback cycle,
-                // so a silent IMU is a fault in time even under a flood.
-                let now = clock.now();
-                if !triggered && now >= deadline {
-                    if now.saturating_sub(deadline) > period {
-                        counters.late_cycles.fetch_add(1, Ordering::Relaxed);
-                        core.count_overrun();
-                    }
-                    let report = core.cycle(now, None, &mut sink);
-                    on_cycle(&mut core, &report);
                 }
             }));
             // Zero torque + motors disabled + GW_STATE(ESTOP), with the blocking send: these
