@@ -15,7 +15,7 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
 mod common;
-use common::{dir, exe, root};
+use common::{assert_paused_through_the_stall, dir, exe, pause, root, summary};
 
 fn demo(out: &Path, extra: &[&str]) -> Command {
     let mut c = Command::new(exe());
@@ -27,10 +27,6 @@ fn demo(out: &Path, extra: &[&str]) -> Command {
         .stdout(Stdio::null())
         .stderr(Stdio::piped());
     c
-}
-
-fn summary(out: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
 }
 
 /// The pid of `parent`'s child process named `name` (waits up to 5 s for it).
@@ -118,27 +114,10 @@ fn a_stopped_vehicle_process_pauses_the_world() {
     let child = demo(&d, &args).spawn().unwrap();
     let sim = child_named(child.id(), "wipcar-sim-ecu");
     std::thread::sleep(Duration::from_millis(1500));
-    kill(sim, Signal::SIGSTOP).unwrap();
-    std::thread::sleep(Duration::from_millis(500));
-    kill(sim, Signal::SIGCONT).unwrap();
+    pause(sim, 500);
     let out = child.wait_with_output().unwrap();
     let wall = started.elapsed();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let s = summary(&d);
-    assert_eq!(s["fell"], false, "{s}");
-    assert_eq!(s["faults"].as_array().unwrap().len(), 0, "{s}");
-    assert_eq!(s["final_state"], "armed", "{s}");
-    let c = &s["clock"];
-    assert_eq!(c["mode"], "lockstep");
-    assert_eq!(c["pace"], 1.0);
-    assert!(c["stalls"].as_u64().unwrap() >= 1, "{c}");
-    let longest = c["longest_stall_ms"].as_f64().unwrap();
-    assert!((450.0..2000.0).contains(&longest), "{c}");
-    assert!(wall >= Duration::from_millis(4400), "{wall:?}");
+    assert_paused_through_the_stall(&out, &summary(&d), wall);
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -8,11 +8,10 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
 mod common;
-use common::{dir, exe};
+use common::{assert_paused_through_the_stall, dir, exe, pause, summary};
 
 fn demo(out: &std::path::Path, extra: &[&str]) -> Command {
     let mut c = Command::new(exe());
@@ -24,10 +23,6 @@ fn demo(out: &std::path::Path, extra: &[&str]) -> Command {
         .stdout(Stdio::null())
         .stderr(Stdio::piped());
     c
-}
-
-fn summary(out: &std::path::Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
 }
 
 #[test]
@@ -53,30 +48,10 @@ fn a_stopped_process_pauses_the_world() {
         child.try_wait().unwrap().is_none(),
         "the 4 s paced run ended early"
     );
-    let pid = Pid::from_raw(i32::try_from(child.id()).unwrap());
-    kill(pid, Signal::SIGSTOP).unwrap();
-    std::thread::sleep(Duration::from_millis(500));
-    kill(pid, Signal::SIGCONT).unwrap();
+    pause(Pid::from_raw(i32::try_from(child.id()).unwrap()), 500);
     let out = child.wait_with_output().unwrap();
     let wall = started.elapsed();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let s = summary(&paced);
-    assert_eq!(s["fell"], false, "{s}");
-    assert_eq!(s["faults"].as_array().unwrap().len(), 0, "{s}");
-    assert_eq!(s["final_state"], "armed", "{s}");
-    let c = &s["clock"];
-    assert_eq!(c["mode"], "lockstep");
-    assert_eq!(c["pace"], 1.0);
-    assert!(c["stalls"].as_u64().unwrap() >= 1, "{c}");
-    let longest = c["longest_stall_ms"].as_f64().unwrap();
-    assert!((450.0..2000.0).contains(&longest), "{c}");
-    // 4 s of simulated time plus the 500 ms pause (a stall that long pauses the world rather
-    // than being caught up), at real time.
-    assert!(wall >= Duration::from_millis(4400), "{wall:?}");
+    assert_paused_through_the_stall(&out, &summary(&paced), wall);
 
     let fast = d.join("fast");
     let status = demo(&fast, &["--fast"]).status().unwrap();
