@@ -22,18 +22,12 @@ def clock_block(summary: dict) -> dict:
     raise ValueError(f"summary.json: clock {c!r} is neither a clock block nor an old 'virtual'/'real'")
 
 
-def transport(summary: dict) -> str | None:
-    """bus.transport, or None for a summary older than it."""
-    return summary.get("bus", {}).get("transport")
-
-
 if __name__ == "__main__":
     # Self-check (run by CI stage 60): both forms, and a bad one refused.
     new = {"clock": {"mode": "wall", "pace": None, "real_time_factor": 1.0, "stalls": 2, "longest_stall_ms": 12.0}}
     assert clock_block(new) is new["clock"]
     assert clock_block({"clock": "virtual"})["mode"] == "lockstep"
     assert clock_block({"clock": "real"})["mode"] == "wall" and clock_block({"clock": "real"})["stalls"] is None
-    assert transport({"bus": {}}) is None and transport({"bus": {"transport": "tcp"}}) == "tcp"
     try:
         clock_block({"clock": "sundial"})
     except ValueError as e:
