@@ -94,6 +94,16 @@ impl InprocBus {
         &self.shared.clock
     }
 
+    /// Reports a CAN controller error to every handle, as a controller's error frame
+    /// (`linux/can/error.h` class bits and data) reaches every socket of its interface: the
+    /// in-process bus then shows error-passive, bus-off or a recovery in every handle's
+    /// [`CanBus::status`], like a real controller. For simulations and fault-injection tests.
+    pub fn report_error(&self, class: u32, data: &[u8; 8]) {
+        for m in lock(&self.shared.members).iter() {
+            m.queue.with_tracker(|t| t.apply_error_frame(class, data));
+        }
+    }
+
     /// How many handles are open.
     pub fn handle_count(&self) -> usize {
         lock(&self.shared.members).len()

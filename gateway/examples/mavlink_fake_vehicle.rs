@@ -158,7 +158,7 @@ impl Toy {
                     "fault {} active: clear it, then arm from STANDBY",
                     self.fault.label()
                 )),
-                EStop => Verdict::denied("estop latched: restart to clear"),
+                EStop => Verdict::denied("estop latched: reset it first (flight termination 0)"),
             },
             Request::Disarm { force } => {
                 if self.state != Armed {
@@ -175,6 +175,14 @@ impl Toy {
             Request::EmergencyStop => {
                 self.state = EStop;
                 self.fault = FaultCode::EstopRequest;
+                Verdict::accepted()
+            }
+            Request::ResetEstop => {
+                if self.state != EStop {
+                    return Verdict::denied("no e-stop to reset");
+                }
+                self.state = Standby;
+                self.fault = FaultCode::None;
                 Verdict::accepted()
             }
             Request::SetParam { name, value, .. } => {

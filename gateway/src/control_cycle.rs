@@ -20,7 +20,7 @@ use std::time::Duration;
 
 use wipcar_controller::{Controller, Internals, Measurement, Reference, SpeedLoop};
 use wipcar_dbc::{CanFrame, Database};
-use wipcar_drivers::{Clock, MonotonicClock};
+use wipcar_drivers::{BusState, Clock, MonotonicClock};
 
 use crate::config::GatewayConfig;
 
@@ -125,7 +125,7 @@ pub struct ControlCore {
     faults_dropped: u64,
     frames_tx: u64,
     tx_errors: u64,
-    bus_off: bool,
+    bus_state: BusState,
     consecutive_overruns: u32,
     overrun_fault_count: u32,
     last_health: crate::supervisor::Health,
@@ -188,7 +188,7 @@ impl ControlCore {
             faults_dropped: 0,
             frames_tx: 0,
             tx_errors: 0,
-            bus_off: false,
+            bus_state: BusState::ErrorActive,
             consecutive_overruns: 0,
             overrun_fault_count: cfg.control.overrun_fault_count,
             last_health: crate::supervisor::Health::default(),
@@ -230,9 +230,45 @@ impl ControlCore {
         self.next_deadline = Some(t + self.period + self.slack);
     }
 
-    /// Tells the core the bus went bus-off (or recovered).
-    pub fn set_bus_off(&mut self, off: bool) {
-        self.bus_off = off;
+    /// The CAN controller's state at `now`, read by the driver before every cycle: bus-off is
+    /// a fault in that cycle; error-passive (the controller still takes part, an error
+    /// counter is at 128 or more) is logged and reported (health, telemetry), not a fault.
+    pub fn set_bus_state(&mut self, state: BusState, now: Duration) {
+        if state != self.bus_state {
+            let t = now.as_secs_f64();
+            match state {
+                BusState::BusOff => {
+                    tracing::error!(t, "CAN bus is bus-off: torque off (fault BUS_OFF)")
+                }
+                BusState::ErrorPassive => {
+                    tracing::warn!(
+                        t,
+                        "CAN controller is error-passive (error counter at 128 or more)"
+                    )
+                }
+                BusState::ErrorActive => {
+                    tracing::info!(t, from = ?self.bus_state, "CAN controller back to error-active")
+                }
+            }
+            self.bus_state = state;
+        }
+    }
+
+    /// The CAN controller's state as last set.
+    pub fn bus_state(&self) -> BusState {
+        self.bus_state
+    }
+
+    /// The encoders of the frames the core sends (the torque-off gate clones them).
+    pub fn outputs(&self) -> &Outputs {
+        &self.outputs
+    }
+
+    /// The end of a live run: the supervisor to EStop, the limiter off, without frames (the
+    /// driver's torque-off gate sends them).
+    pub fn shutdown(&mut self, now: Duration) {
+        self.sup.shutdown(now);
+        self.limiter.off();
     }
 
     /// Sets or clears a remote-driving setpoint (ignored unless remote driving is allowed).
@@ -291,10 +327,25 @@ impl ControlCore {
         let perf_start = self.perf.now();
         let t = now.as_secs_f64();
         let dt = self.period.as_secs_f64();
-        let (snap, decision) = self.read_and_decide(now);
+        let (snap, mut decision) = self.read_and_decide(now);
         let armed = decision.motors_enabled;
         let refs = self.references(now, &decision, &snap, dt);
-        let (cmd, internals) = self.control(armed, &snap, &refs.reference, dt);
+        let (mut cmd, internals) = self.control(armed, &snap, &refs.reference, dt);
+        if armed && !cmd.iter().all(|t| t.is_finite()) {
+            // The controller failed (a non-finite torque): the gateway's own fault, torque off
+            // in this very cycle.
+            if let Some(r) = self.sup.internal_fault(now) {
+                self.log_fault(r);
+                decision.new_fault = Some(r);
+                let from = decision.transition.map_or(SupState::Armed, |(f, _)| f);
+                decision.transition = Some((from, self.sup.state()));
+            }
+            decision.state = self.sup.state();
+            decision.fault_code = self.sup.fault_code();
+            decision.motors_enabled = false;
+            decision.speed_to_zero = false;
+            cmd = self.limiter.off();
+        }
         let (tx_failed, perf_end) = self.write(now, &decision, cmd, &refs, sink);
 
         // Timing: queueing delay on the bus clock + compute time on the performance clock.
@@ -348,7 +399,10 @@ impl ControlCore {
     /// supervisor's update (a new arming resets the controller and the speed loops).
     fn read_and_decide(&mut self, now: Duration) -> (InputSnapshot, Decision) {
         let mut snap = self.inputs.snapshot(now);
-        snap.health.bus_off = self.bus_off;
+        snap.health.bus_off = self.bus_state == BusState::BusOff;
+        snap.health.bus_error_passive = self.bus_state == BusState::ErrorPassive;
+        snap.health.speed = Some(snap.meas.speed).filter(|v| v.is_finite());
+        snap.health.gcs_link_lost = self.link_lost;
         snap.health.overrun_fault =
             self.overrun_fault_count > 0 && self.consecutive_overruns >= self.overrun_fault_count;
         self.last_health = snap.health;

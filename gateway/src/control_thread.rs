@@ -1,34 +1,40 @@
-//! The control thread: the control cycle on a dedicated thread that reads the bus itself; the other bus
-//! work (bus state, MAVLink, logging) in tokio tasks and threads beside it.
+//! The control thread: the control cycle on a dedicated thread that reads the bus itself, with
+//! its loop watchdog beside it; the other bus work (MAVLink, logging) in tokio tasks and
+//! threads.
 //!
 //! ```text
 //!  control thread: bus.recv_timeout(until deadline) ──▶ core.on_frame / core.cycle
-//!                  bus.try_send(wheel L, wheel R, GW_STATE)
+//!                  bus.state() every cycle (bus-off: a fault in that cycle)
+//!                  gate.send(wheel L, wheel R, GW_STATE)    (try_send)
 //!                  on_cycle: try_send rows, try_lock telemetry
-//!  tokio: state task ── bus-off ──▶ ext channel ──▶ control thread (try_recv each turn)
+//!  watchdog thread: no cycle for [control] watchdog_ms ──▶ torque-off frames (FAULT, INTERNAL)
+//!  MAVLink, signals ── ext channel ──▶ control thread (try_recv each turn)
 //! ```
 //! The control thread never awaits anything and never waits for a lock held by slow work: it
 //! blocks only in the transport's `recv_timeout` until the next frame or its absolute deadline
 //! (the frame is handed to it directly by the sender's wake-up, with no thread in between),
 //! sends with the non-blocking `try_send`, and hands rows and telemetry on with
-//! `try_send`/`try_lock` (a full queue drops the row, counted, never a cycle). At the end
-//! (duration, SIGINT/SIGTERM, a closed bus) it writes zero torque + disabled motors +
-//! GW_STATE(ESTOP) with the blocking `send`, so those frames are on the bus before the process
-//! exits.
+//! `try_send`/`try_lock` (a full queue drops the row, counted, never a cycle). The fallback
+//! deadline holds whatever arrives: past it, the frames queued before it are read and the
+//! cycle runs, however many frames of other ids keep coming. Every way the loop ends
+//! (duration, SIGINT/SIGTERM, a closed bus, a panic) writes zero torque + disabled motors +
+//! GW_STATE through the [`TorqueOffGate`], so those frames are on the bus before the thread
+//! returns; a stalled loop gets them from the watchdog ([`crate::torque_off`]).
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender};
+use std::sync::mpsc::Receiver;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
 use wipcar_dbc::CanFrame;
-use wipcar_drivers::{BusState, CanBus, IdFilter, SharedClock};
+use wipcar_drivers::{CanBus, IdFilter, RxFrame, SharedClock};
 
 use crate::config::RealtimeConfig;
 use crate::control_cycle::{ControlCore, RemoteDrive};
 use crate::supervisor::{Refusal, Request, SupState};
+use crate::torque_off::{LoopWatchdog, TorqueOffGate, Trip, spawn_loop_watchdog};
 
 /// What reaches the control thread from outside (signals, MAVLink, the bus-state task).
 #[derive(Debug)]
@@ -38,8 +44,6 @@ pub enum ControlEvent {
         Request,
         Option<tokio::sync::oneshot::Sender<Result<SupState, Refusal>>>,
     ),
-    /// The bus went bus-off or recovered.
-    BusOff(bool),
     /// A remote-driving setpoint, or its release.
     Remote(Option<RemoteDrive>),
     /// The ground link was lost / regained.
@@ -66,30 +70,8 @@ pub struct ControlThreadOptions {
     pub realtime: RealtimeConfig,
     /// Tokio handle for the final blocking sends.
     pub handle: tokio::runtime::Handle,
-}
-
-/// Starts the bus-state watcher: reports bus-off to the control thread (every 20 ms).
-pub fn spawn_state_task<B: CanBus + 'static>(
-    bus: Arc<B>,
-    ext: SyncSender<ControlEvent>,
-    stop: Arc<AtomicBool>,
-) -> tokio::task::JoinHandle<()> {
-    tokio::spawn(async move {
-        let mut off = false;
-        while !stop.load(Ordering::Relaxed) {
-            let now_off = bus.state() == BusState::BusOff;
-            if now_off != off {
-                off = now_off;
-                if off {
-                    tracing::error!("CAN bus is bus-off: torque off (fault BUS_OFF)");
-                } else {
-                    tracing::warn!("CAN bus recovered from bus-off");
-                }
-                let _ = ext.try_send(ControlEvent::BusOff(off));
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    })
+    /// The loop watchdog trips when no cycle completed for this long (`[control] watchdog_ms`).
+    pub watchdog: Duration,
 }
 
 /// Restricts the bus to the core's ids (an unrelated flood never reaches the loop).
@@ -112,9 +94,18 @@ pub fn set_filters_with<B: CanBus>(
     bus.set_filters(&filters)
 }
 
-/// Starts the control thread. `on_cycle` runs after every cycle on that thread and must not
-/// block (use `try_send` / `try_lock`). Returns the core and the thread's CPU seconds when it
-/// ends.
+/// What the control thread returns when it ends (a panic is passed on to its join instead).
+pub struct ControlThreadEnd {
+    /// The core, after the run.
+    pub core: ControlCore,
+    /// CPU seconds the thread used.
+    pub cpu_s: f64,
+    /// Set when the loop watchdog fired: the loop stalled and the watchdog turned torque off.
+    pub watchdog_tripped: bool,
+}
+
+/// Starts the control thread and its loop watchdog ([`crate::torque_off`]). `on_cycle` runs
+/// after every cycle on that thread and must not block (use `try_send` / `try_lock`).
 #[allow(clippy::too_many_arguments)]
 pub fn spawn_control_thread<B: CanBus + 'static>(
     mut core: ControlCore,
@@ -124,7 +115,23 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
     opts: ControlThreadOptions,
     counters: Arc<ControlThreadCounters>,
     mut on_cycle: Box<crate::control_cycle::SendCycleHook>,
-) -> std::io::Result<JoinHandle<(ControlCore, f64)>> {
+) -> std::io::Result<JoinHandle<ControlThreadEnd>> {
+    let gate = Arc::new(TorqueOffGate::new(core.outputs().clone()));
+    let progress = Arc::new(AtomicU64::new(0));
+    let done = Arc::new(AtomicBool::new(false));
+    let watchdog = spawn_loop_watchdog(
+        gate.clone(),
+        bus.clone(),
+        clock.clone(),
+        opts.handle.clone(),
+        LoopWatchdog {
+            limit: opts.watchdog,
+            progress: progress.clone(),
+            done: done.clone(),
+            stop: opts.stop.clone(),
+            fifo_priority: opts.realtime.fifo_priority,
+        },
+    )?;
     std::thread::Builder::new()
         .name("wipcar-control".into())
         .spawn(move || {
@@ -135,13 +142,26 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
             let start = clock.now();
             let end = opts.duration.map(|d| start + d);
             core.start(start);
-            let tx_bus = bus.clone();
-            let mut sink = move |f: CanFrame| tx_bus.try_send(f).is_ok();
+            let (tx_bus, tx_gate) = (bus.clone(), gate.clone());
+            let mut sink = move |f: CanFrame| tx_gate.send(&*tx_bus, f);
+            let mut cycle = |core: &mut ControlCore,
+                             now: Duration,
+                             trigger: Option<Duration>,
+                             sink: &mut dyn FnMut(CanFrame) -> bool| {
+                // The controller's state every cycle (a non-blocking read of the latest the
+                // transport knows): bus-off is a fault in the same cycle.
+                core.set_bus_state(bus.state(), now);
+                let report = core.cycle(now, trigger, sink);
+                on_cycle(core, &report);
+                progress.fetch_add(1, Ordering::Release);
+            };
+            // A frame read while draining for a deadline that came after it: handled next.
+            let mut held: Option<RxFrame> = None;
             // A panic anywhere in the loop (the core, the controller, `on_cycle`) still ends
             // with the torque-off frames below; the panic is passed on after them, so the
             // thread's join reports it.
             let ran = catch_unwind(AssertUnwindSafe(|| loop {
-                if opts.stop.load(Ordering::Relaxed) {
+                if opts.stop.load(Ordering::Relaxed) || gate.tripped().is_some() {
                     break;
                 }
                 let now = clock.now();
@@ -152,24 +172,41 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                     apply_event(&mut core, now, x);
                 }
                 let deadline = core.deadline().unwrap_or(now + period);
-                let wait = deadline.saturating_sub(now).min(Duration::from_millis(10));
-                match bus.recv_timeout(wait) {
+                let next = match held.take() {
+                    Some(rx) => Ok(Some(rx)),
+                    None => {
+                        let wait = deadline.saturating_sub(now).min(Duration::from_millis(10));
+                        bus.recv_timeout(wait)
+                    }
+                };
+                match next {
                     Ok(Some(rx)) => {
                         if core.on_frame(&rx.frame, rx.timestamp) {
-                            let now = clock.now();
-                            let report = core.cycle(now, Some(rx.timestamp), &mut sink);
-                            on_cycle(&mut core, &report);
+                            cycle(&mut core, clock.now(), Some(rx.timestamp), &mut sink);
+                            continue;
+                        }
+                        let now = clock.now();
+                        if now < deadline {
+                            continue;
+                        }
+                        // The deadline passed while frames of other ids kept coming (a flood
+                        // must not starve the fallback cycle). What was queued before the
+                        // deadline is read first (an IMU frame that came in time behind the
+                        // flood keeps its node fresh and runs its own cycle); the first frame
+                        // stamped after it waits for after the deadline's cycle.
+                        match drain_until(&*bus, &mut core, deadline, &mut held, &counters) {
+                            Ok(Some(trigger)) => cycle(&mut core, clock.now(), Some(trigger), &mut sink),
+                            Ok(None) => deadline_cycle(&mut core, now, deadline, period, &counters, &mut cycle, &mut sink),
+                            Err(e) => {
+                                tracing::error!(error = %e, "bus receive failed: stopping");
+                                break;
+                            }
                         }
                     }
                     Ok(None) => {
                         let now = clock.now();
                         if now >= deadline {
-                            if now.saturating_sub(deadline) > period {
-                                counters.late_cycles.fetch_add(1, Ordering::Relaxed);
-                                core.count_overrun();
-                            }
-                            let report = core.cycle(now, None, &mut sink);
-                            on_cycle(&mut core, &report);
+                            deadline_cycle(&mut core, now, deadline, period, &counters, &mut cycle, &mut sink);
                         }
                     }
                     Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
@@ -182,27 +219,79 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                     }
                 }
             }));
-            // Zero torque + motors disabled + GW_STATE(ESTOP), with the blocking send: these
+            done.store(true, Ordering::Release);
+            // Zero torque + motors disabled + GW_STATE, through the gate (after a watchdog
+            // trip: again, with the next counters), waiting for room in the transmit queue: these
             // frames are on the bus (queued to the transport) before the thread returns.
-            let handle = opts.handle.clone();
-            let now = clock.now();
-            let mut frames_out: Vec<CanFrame> = Vec::with_capacity(3);
-            core.shutdown_frames(now, &mut |f| {
-                frames_out.push(f);
-                true
-            });
-            for f in frames_out {
-                if let Err(e) = handle.block_on(bus.send(f)) {
-                    tracing::error!(error = %e, "could not send a shutdown frame");
-                }
-            }
+            let why = if ran.is_err() { Trip::Panic } else { Trip::Shutdown };
+            core.shutdown(clock.now());
+            let sent = gate.trip(&*bus, &opts.handle, why);
+            let watchdog_tripped = watchdog.join().unwrap_or(false);
             if let Err(panic) = ran {
-                tracing::error!("the control loop panicked: torque zero, motors disabled sent");
+                tracing::error!(frames = sent, "the control loop panicked: torque zero, motors disabled sent (fault INTERNAL)");
                 std::panic::resume_unwind(panic);
             }
-            tracing::info!("control thread stopped: torque zero, motors disabled");
-            (core, own_cpu_seconds())
+            tracing::info!(frames = sent, "control thread stopped: torque zero, motors disabled");
+            ControlThreadEnd {
+                core,
+                cpu_s: own_cpu_seconds(),
+                watchdog_tripped,
+            }
         })
+}
+
+/// Reads the frames already queued that arrived by `deadline`, feeding each to the core, until
+/// one asks for a cycle (its arrival time is returned) or the queue is empty. The first frame
+/// that arrived after the deadline goes to `held`. Bounded: a flood cannot keep it reading,
+/// since every frame it reads arrived before it began.
+fn drain_until<B: CanBus + ?Sized>(
+    bus: &B,
+    core: &mut ControlCore,
+    deadline: Duration,
+    held: &mut Option<RxFrame>,
+    counters: &ControlThreadCounters,
+) -> Result<Option<Duration>, wipcar_drivers::Error> {
+    loop {
+        match bus.try_recv() {
+            Ok(Some(rx)) if rx.timestamp <= deadline => {
+                if core.on_frame(&rx.frame, rx.timestamp) {
+                    return Ok(Some(rx.timestamp));
+                }
+            }
+            Ok(Some(rx)) => {
+                *held = Some(rx);
+                return Ok(None);
+            }
+            Ok(None) => return Ok(None),
+            Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
+                counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
+                tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// The fallback cycle at `now` for `deadline` (counted late when over a period behind it).
+fn deadline_cycle(
+    core: &mut ControlCore,
+    now: Duration,
+    deadline: Duration,
+    period: Duration,
+    counters: &ControlThreadCounters,
+    cycle: &mut impl FnMut(
+        &mut ControlCore,
+        Duration,
+        Option<Duration>,
+        &mut dyn FnMut(CanFrame) -> bool,
+    ),
+    sink: &mut dyn FnMut(CanFrame) -> bool,
+) {
+    if now.saturating_sub(deadline) > period {
+        counters.late_cycles.fetch_add(1, Ordering::Relaxed);
+        core.count_overrun();
+    }
+    cycle(core, now, None, sink);
 }
 
 /// CPU seconds (user + system) the calling thread has used, from /proc/thread-self/stat
@@ -232,7 +321,6 @@ pub fn apply_event(core: &mut ControlCore, now: Duration, x: ControlEvent) {
                 let _ = r.send(res);
             }
         }
-        ControlEvent::BusOff(off) => core.set_bus_off(off),
         ControlEvent::Remote(sp) => core.set_remote(sp),
         ControlEvent::LinkLost(l) => core.set_link_lost(l),
     }

@@ -621,19 +621,27 @@ impl Inputs {
                     || l.value.faults.any()
             })
         };
+        let motor_enabled =
+            |side: usize| v.wheels[side].is_some_and(|l| l.value.state == MotorState::Enabled);
         Health {
             imu: fresh.imu,
             imu_status_fault,
             imu_stuck: self.stuck.stuck(),
             wheel_left: fresh.wheels[0],
             wheel_right: fresh.wheels[1],
+            motor_enabled_left: motor_enabled(0),
+            motor_enabled_right: motor_enabled(1),
             motor_fault_left: motor_fault(0),
             motor_fault_right: motor_fault(1),
             pedals: fresh.pedals,
             bus_off: false,
+            bus_error_passive: false,
             tilt: v.tilt.map(|l| l.value.tilt),
             estop_switch: pedals.estop,
             seat_occupied: pedals.seat_occupied,
+            arm_switch: pedals.arm,
+            speed: None,
+            gcs_link_lost: false,
             overrun_fault: false,
         }
     }

@@ -18,6 +18,8 @@
 //! - [`lockstep_step`]: one step of the gateway in lockstep on simulated time;
 //! - [`control_thread`]: the control cycle on its own real-time thread; [`live_run`]: it and the
 //!   threads beside it, live on a bus;
+//! - [`torque_off`]: the gate every live frame goes through and the loop watchdog that turns
+//!   torque off when the control thread stalls;
 //! - [`watchdog`]: systemd notifications (READY, WATCHDOG);
 //! - [`telemetry_tap`]: the tap beside the loop that feeds [`mavlink`];
 //! - [`os_tuning`]: optional mlockall, PM QoS CPU latency, and the control thread's real-time
@@ -47,4 +49,5 @@ pub mod speed_ref;
 pub mod stats;
 pub mod supervisor;
 pub mod telemetry_tap;
+pub mod torque_off;
 pub mod watchdog;

@@ -25,7 +25,7 @@ pub struct EncodeFailed {
 }
 
 /// Builds the frames the gateway sends.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Outputs {
     /// The wheels' drivers, for their command messages (their status side is the inputs').
     wheels: [WheelNode; 2],
@@ -79,6 +79,28 @@ impl Outputs {
             message: node.command_codec().name().to_string(),
             reason: e.to_string(),
         })
+    }
+
+    /// The ids of the frames built here: left command, right command, GW_STATE.
+    pub fn ids(&self) -> [wipcar_dbc::CanId; 3] {
+        [
+            self.wheels[0].command_codec().id(),
+            self.wheels[1].command_codec().id(),
+            self.state.codec().id(),
+        ]
+    }
+
+    /// Makes the next frame of `last`'s message follow it (its E2E COUNTER plus one): a second
+    /// `Outputs`, such as the watchdog's, then continues the sequence another one sent, and
+    /// the motors' E2E check accepts its frames. A frame of another id changes nothing.
+    pub fn follow(&mut self, last: &CanFrame) {
+        let [l, r, g] = self.ids();
+        match last.id() {
+            id if id == l => self.wheels[0].follow_command(last),
+            id if id == r => self.wheels[1].follow_command(last),
+            id if id == g => self.state.follow(last),
+            _ => {}
+        }
     }
 
     /// GW_STATE's cycle time (from the DBC).

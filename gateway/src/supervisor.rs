@@ -19,8 +19,23 @@
 //!   vehicle never arms on a node that just came back; |tilt| in Standby only refuses arming.
 //! - Recovery: Fault -> Standby once the cause has been gone for `recovery_hold_s`; never
 //!   straight back to Armed: that takes a new, explicit arm request.
-//! - Pedals lost while Armed is not a reason to drop a balancing vehicle: the supervisor stays
-//!   Armed, reports PEDALS_TIMEOUT and asks for the speed reference to go to zero.
+//! - A motor that does not report ENABLED within [`MOTOR_ENABLE_GRACE`] of arming (OFF or
+//!   READY while armed: it does not apply the torque the controller counts on) is a motor
+//!   fault.
+//! - Pedals lost while Armed (the driver's e-stop switch is gone with them): a balancing car is
+//!   not dropped at speed; the supervisor reports PEDALS_TIMEOUT, the speed reference ramps to
+//!   zero, and once the car has stood still ([`STANDSTILL_SPEED`]) for [`STANDSTILL_HOLD`],
+//!   or at the latest [`PEDAL_LOSS_LIMIT`] after the loss, it goes to Fault (torque off at
+//!   standstill: a controlled stop). Pedals back before that: normal driving again.
+//! - Ground link lost while Armed (when `telemetry.link_loss` asks for zero speed or a
+//!   disarm): GCS_LINK_LOSS reported, speed reference to zero; back: cleared.
+//! - Disarm from a ground station while Armed is refused (it would drop a balancing car and
+//!   its driver) unless forced (MAV_CMD_COMPONENT_ARM_DISARM param2 = 21196).
+//! - E-stop (switch or command) latches. It clears only by a deliberate sequence: the e-stop
+//!   switch released, then either a reset from a ground station (MAV_CMD_DO_FLIGHTTERMINATION
+//!   param1 = 0) or, on the pedals, the arm switch turned off and then held on for
+//!   [`RESET_HOLD`]. Either goes to Standby, never to Armed: arming then takes a new rising
+//!   edge of the arm switch or an arm command.
 //!
 //! Nothing here reads a clock: time comes in with every call.
 
@@ -36,6 +51,18 @@ mod health;
 
 pub use faults::{FaultAction, FaultCause, FaultRecord};
 pub use health::{Freshness, Health};
+
+/// A motor must report ENABLED this long after arming at the latest.
+pub const MOTOR_ENABLE_GRACE: Duration = Duration::from_millis(50);
+/// The arm switch held on this long (after the e-stop switch was released and the arm switch
+/// off) resets an e-stop from the pedals.
+pub const RESET_HOLD: Duration = Duration::from_secs(2);
+/// |speed| below this, m/s, is standstill (the controlled stop after a pedal loss).
+pub const STANDSTILL_SPEED: f64 = 0.05;
+/// Standstill held this long after a pedal loss: torque off (Fault PEDALS_TIMEOUT).
+pub const STANDSTILL_HOLD: Duration = Duration::from_secs(1);
+/// A pedal loss while armed ends in Fault this long after it at the latest, moving or not.
+pub const PEDAL_LOSS_LIMIT: Duration = Duration::from_secs(15);
 
 /// Supervisor parameters (from the configuration).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -66,8 +93,12 @@ impl Default for SupervisorConfig {
 pub enum Request {
     /// Start balancing (Standby -> Armed, after the checks).
     Arm,
-    /// Stop balancing (Armed -> Standby).
-    Disarm,
+    /// Stop balancing (Armed -> Standby). Refused while Armed unless `force` (a balancing
+    /// car without torque falls with its driver).
+    Disarm {
+        /// Disarm even while balancing (MAVLink's force value 21196).
+        force: bool,
+    },
     /// Emergency stop (any state -> EStop).
     EStop,
     /// Leave EStop (-> Standby), once the e-stop switch is released.
@@ -95,6 +126,8 @@ pub enum Refusal {
     SeatEmpty,
     /// The IMU reports a fault or is stuck.
     ImuUnhealthy,
+    /// A disarm while balancing, not forced.
+    Balancing,
 }
 
 impl fmt::Display for Refusal {
@@ -115,6 +148,9 @@ impl fmt::Display for Refusal {
             Refusal::EstopActive => f.write_str("e-stop switch is pressed"),
             Refusal::SeatEmpty => f.write_str("seat is not occupied"),
             Refusal::ImuUnhealthy => f.write_str("IMU reports a fault or is stuck"),
+            Refusal::Balancing => f.write_str(
+                "the vehicle is balancing: a disarm drops it with its driver (force with param2 = 21196)",
+            ),
         }
     }
 }
@@ -169,8 +205,18 @@ pub struct Supervisor {
     fault_code: FaultCode,
     /// Since when every critical condition has been clear (in Fault).
     clear_since: Option<Duration>,
-    /// Pedal loss already recorded for the current episode.
-    pedals_lost: bool,
+    /// Since when the pedals are lost in Armed (the episode recorded once).
+    pedals_lost: Option<Duration>,
+    /// Since when the car stands still during a pedal loss.
+    standstill_since: Option<Duration>,
+    /// Ground link loss recorded for the current episode.
+    link_lost: bool,
+    /// When the current arming began (the motors' enable grace).
+    armed_at: Duration,
+    /// The pedal reset of an e-stop: the arm switch seen off (with the e-stop switch
+    /// released) since the e-stop, and since when it is held on after that.
+    reset_off_seen: bool,
+    reset_held_since: Option<Duration>,
     /// Estop latched by a command (released only by Reset).
     estop_commanded: bool,
 }
@@ -183,7 +229,12 @@ impl Supervisor {
             state: SupState::Init,
             fault_code: FaultCode::None,
             clear_since: None,
-            pedals_lost: false,
+            pedals_lost: None,
+            standstill_since: None,
+            link_lost: false,
+            armed_at: Duration::ZERO,
+            reset_off_seen: false,
+            reset_held_since: None,
             estop_commanded: false,
         }
     }
@@ -200,7 +251,7 @@ impl Supervisor {
 
     /// The first critical condition in `h`, in priority order (bus first, then IMU, wheels,
     /// motors, tilt, overrun). `armed` enables the tilt check.
-    fn critical(&self, h: &Health, armed: bool) -> Option<FaultCause> {
+    fn critical(&self, t: Duration, h: &Health, armed: bool) -> Option<FaultCause> {
         if h.bus_off {
             return Some(FaultCause::BusOff);
         }
@@ -230,6 +281,14 @@ impl Supervisor {
         }
         if h.motor_fault_right {
             return Some(FaultCause::MotorRight);
+        }
+        if armed && t.saturating_sub(self.armed_at) > MOTOR_ENABLE_GRACE {
+            if !h.motor_enabled_left {
+                return Some(FaultCause::MotorLeft);
+            }
+            if !h.motor_enabled_right {
+                return Some(FaultCause::MotorRight);
+            }
         }
         if armed {
             match h.tilt {
@@ -265,7 +324,7 @@ impl Supervisor {
         let mut new_fault = None;
         if self.estop_active(h) && self.state != SupState::EStop {
             new_fault = Some(self.record(t, FaultCause::EstopRequest, FaultAction::Estop));
-            self.state = SupState::EStop;
+            self.enter_estop();
         }
         match self.state {
             SupState::Init => {
@@ -273,39 +332,27 @@ impl Supervisor {
                     new_fault = Some(self.record(t, FaultCause::BusOff, FaultAction::TorqueOff));
                     self.state = SupState::Fault;
                     self.clear_since = None;
-                } else if self.critical(h, false).is_none() && h.pedals.ok() {
+                } else if self.critical(t, h, false).is_none() && h.pedals.ok() {
                     self.state = SupState::Standby;
                     self.fault_code = FaultCode::None;
                 }
             }
             SupState::Standby | SupState::Armed => {
                 let armed = self.state == SupState::Armed;
-                if let Some(cause) = self.critical(h, armed) {
+                if let Some(cause) = self.critical(t, h, armed) {
                     new_fault = Some(self.record(t, cause, FaultAction::TorqueOff));
-                    self.state = SupState::Fault;
-                    self.clear_since = None;
-                    self.pedals_lost = false;
-                } else if armed && !h.pedals.ok() {
-                    if !self.pedals_lost {
-                        self.pedals_lost = true;
-                        new_fault = Some(self.record(
-                            t,
-                            FaultCause::PedalsTimeout,
-                            FaultAction::SpeedToZero,
-                        ));
-                    }
-                } else if self.pedals_lost && h.pedals.ok() {
-                    self.pedals_lost = false;
-                    self.fault_code = FaultCode::None;
-                } else if !armed && !h.pedals.ok() {
+                    self.enter_fault();
+                } else if armed {
+                    new_fault = self.degraded(t, h);
+                } else if !h.pedals.ok() {
                     // Disarmed: pedals only matter for arming.
                     self.fault_code = FaultCode::PedalsTimeout;
-                } else if !armed {
+                } else {
                     self.fault_code = FaultCode::None;
                 }
             }
             SupState::Fault => {
-                if self.critical(h, false).is_none() && h.pedals.ok() {
+                if self.critical(t, h, false).is_none() && h.pedals.ok() {
                     let since = *self.clear_since.get_or_insert(t);
                     if t.saturating_sub(since) >= self.cfg.recovery_hold {
                         self.state = SupState::Standby;
@@ -316,17 +363,125 @@ impl Supervisor {
                     self.clear_since = None;
                 }
             }
-            SupState::EStop => {}
+            SupState::EStop => self.pedal_reset(t, h),
         }
         let state = self.state;
         Decision {
             state,
             fault_code: self.fault_code,
             motors_enabled: state == SupState::Armed,
-            speed_to_zero: state == SupState::Armed && self.pedals_lost,
+            speed_to_zero: state == SupState::Armed
+                && (self.pedals_lost.is_some() || self.link_lost),
             new_fault,
             transition: (before != state).then_some((before, state)),
         }
+    }
+
+    fn enter_fault(&mut self) {
+        self.state = SupState::Fault;
+        self.clear_since = None;
+        self.pedals_lost = None;
+        self.standstill_since = None;
+        self.link_lost = false;
+    }
+
+    /// Armed without a critical condition: the degraded modes (pedals lost, ground link lost),
+    /// each recorded once per episode, and the controlled stop that ends a pedal loss.
+    fn degraded(&mut self, t: Duration, h: &Health) -> Option<FaultRecord> {
+        let mut rec = None;
+        if !h.pedals.ok() {
+            let since = match self.pedals_lost {
+                Some(s) => s,
+                None => {
+                    rec = Some(self.record(t, FaultCause::PedalsTimeout, FaultAction::SpeedToZero));
+                    *self.pedals_lost.insert(t)
+                }
+            };
+            let still = h.speed.is_some_and(|v| v.abs() < STANDSTILL_SPEED);
+            let still_since = if still {
+                Some(*self.standstill_since.get_or_insert(t))
+            } else {
+                self.standstill_since = None;
+                None
+            };
+            if still_since.is_some_and(|s| t.saturating_sub(s) >= STANDSTILL_HOLD)
+                || t.saturating_sub(since) >= PEDAL_LOSS_LIMIT
+            {
+                tracing::warn!(
+                    t = t.as_secs_f64(),
+                    lost_s = t.saturating_sub(since).as_secs_f64(),
+                    "pedals still lost: controlled stop, torque off (fault PEDALS_TIMEOUT)"
+                );
+                let r = self.record(t, FaultCause::PedalsTimeout, FaultAction::TorqueOff);
+                self.enter_fault();
+                return Some(r);
+            }
+        } else if self.pedals_lost.take().is_some() {
+            self.standstill_since = None;
+            self.fault_code = FaultCode::None;
+        }
+        if h.gcs_link_lost && !self.link_lost {
+            self.link_lost = true;
+            let r = self.record(t, FaultCause::GcsLinkLoss, FaultAction::SpeedToZero);
+            rec = rec.or(Some(r));
+        } else if !h.gcs_link_lost && self.link_lost {
+            self.link_lost = false;
+            if self.pedals_lost.is_none() {
+                self.fault_code = FaultCode::None;
+            }
+        }
+        rec
+    }
+
+    /// The pedals' e-stop reset (in EStop): the e-stop switch released, the arm switch off,
+    /// then held on for [`RESET_HOLD`]: Standby.
+    fn pedal_reset(&mut self, t: Duration, h: &Health) {
+        if h.estop_switch || !h.pedals.ok() {
+            self.reset_off_seen = false;
+            self.reset_held_since = None;
+            return;
+        }
+        if !h.arm_switch {
+            self.reset_off_seen = true;
+            self.reset_held_since = None;
+            return;
+        }
+        if !self.reset_off_seen {
+            return;
+        }
+        let since = *self.reset_held_since.get_or_insert(t);
+        if t.saturating_sub(since) >= RESET_HOLD {
+            tracing::info!(t = t.as_secs_f64(), "e-stop reset from the pedals: standby");
+            self.leave_estop();
+        }
+    }
+
+    fn enter_estop(&mut self) {
+        self.state = SupState::EStop;
+        self.reset_off_seen = false;
+        self.reset_held_since = None;
+        self.pedals_lost = None;
+        self.standstill_since = None;
+        self.link_lost = false;
+    }
+
+    fn leave_estop(&mut self) {
+        self.estop_commanded = false;
+        self.state = SupState::Standby;
+        self.fault_code = FaultCode::None;
+        self.reset_off_seen = false;
+        self.reset_held_since = None;
+    }
+
+    /// A failure of the gateway itself (a non-finite torque from the controller): Fault
+    /// INTERNAL at once, from any state but EStop. Returns the record.
+    pub fn internal_fault(&mut self, t: Duration) -> Option<FaultRecord> {
+        if matches!(self.state, SupState::EStop | SupState::Fault) {
+            return None;
+        }
+        let r = self.record(t, FaultCause::Internal, FaultAction::TorqueOff);
+        self.enter_fault();
+        Some(r)
     }
 
     /// Why arming would be refused now, if it would.
@@ -375,7 +530,7 @@ impl Supervisor {
     pub fn shutdown(&mut self, t: Duration) {
         tracing::info!(t = t.as_secs_f64(), from = %self.state, "shutdown: e-stop, torque off");
         self.estop_commanded = true;
-        self.state = SupState::EStop;
+        self.enter_estop();
         self.fault_code = FaultCode::EstopRequest;
     }
 
@@ -393,7 +548,10 @@ impl Supervisor {
                     tracing::info!(t = t.as_secs_f64(), "armed");
                     self.state = SupState::Armed;
                     self.fault_code = FaultCode::None;
-                    self.pedals_lost = false;
+                    self.pedals_lost = None;
+                    self.standstill_since = None;
+                    self.link_lost = false;
+                    self.armed_at = t;
                     (Ok(self.state), None)
                 }
                 Err(r) => {
@@ -401,11 +559,23 @@ impl Supervisor {
                     (Err(r), None)
                 }
             },
-            Request::Disarm => match self.state {
+            Request::Disarm { force } => match self.state {
+                SupState::Armed if !force => {
+                    tracing::warn!(
+                        t = t.as_secs_f64(),
+                        "disarm refused: balancing (not forced)"
+                    );
+                    (Err(Refusal::Balancing), None)
+                }
                 SupState::Armed => {
-                    tracing::info!(t = t.as_secs_f64(), "disarmed");
+                    tracing::warn!(
+                        t = t.as_secs_f64(),
+                        "forced disarm: torque off while balancing"
+                    );
                     self.state = SupState::Standby;
-                    self.pedals_lost = false;
+                    self.pedals_lost = None;
+                    self.standstill_since = None;
+                    self.link_lost = false;
                     self.fault_code = FaultCode::None;
                     (Ok(self.state), None)
                 }
@@ -419,7 +589,7 @@ impl Supervisor {
                 }
                 let rec = self.record(t, FaultCause::EstopRequest, FaultAction::Estop);
                 tracing::warn!(t = t.as_secs_f64(), from = %rec.from, "e-stop commanded: torque off");
-                self.state = SupState::EStop;
+                self.enter_estop();
                 (Ok(self.state), Some(rec))
             }
             Request::Reset => {
@@ -430,9 +600,7 @@ impl Supervisor {
                     return (Err(Refusal::EstopActive), None);
                 }
                 tracing::info!(t = t.as_secs_f64(), "e-stop reset: standby");
-                self.estop_commanded = false;
-                self.state = SupState::Standby;
-                self.fault_code = FaultCode::None;
+                self.leave_estop();
                 (Ok(self.state), None)
             }
         }

@@ -159,6 +159,13 @@ impl TxChannel {
         self.values[idx] = v;
     }
 
+    /// Makes the next frame follow `last` (a frame of this message that another encoder sent):
+    /// its COUNTER is `last`'s plus one, as the receiver's E2E check expects.
+    pub(crate) fn follow(&mut self, last: &CanFrame) {
+        let c = self.e2e.layout().counter(last);
+        self.e2e.set_next_counter(c.wrapping_add(1));
+    }
+
     pub(crate) fn build(&mut self) -> Result<CanFrame, Error> {
         self.codec.encode_into(&self.values, &mut self.frame)?;
         self.e2e.protect(&mut self.frame)?;

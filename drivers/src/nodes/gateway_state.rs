@@ -79,6 +79,12 @@ impl GatewayStateTx {
         self.tx.values[i[2]] = if state.estop { 1.0 } else { 0.0 };
     }
 
+    /// Makes the next frame follow `last`, a GW_STATE frame another encoder sent (its COUNTER
+    /// plus one), so the nodes' E2E sequence check passes.
+    pub fn follow(&mut self, last: &CanFrame) {
+        self.tx.follow(last);
+    }
+
     /// The GW_STATE codec.
     pub fn codec(&self) -> &MessageCodec {
         &self.tx.codec

@@ -140,6 +140,13 @@ impl WheelNode {
         &self.cmd.codec
     }
 
+    /// Makes the next command frame follow `last`, a command frame another encoder of this
+    /// message sent (its COUNTER plus one): a second sender, such as a watchdog's torque-off,
+    /// then passes the motor's E2E sequence check.
+    pub fn follow_command(&mut self, last: &CanFrame) {
+        self.cmd.follow(last);
+    }
+
     /// The next command frame (range-checked, COUNTER and CHECKSUM filled). Allocation-free.
     pub fn command(&mut self, mode: WheelMode, torque: f64) -> Result<CanFrame, Error> {
         self.cmd.values[self.i_mode] = self.mode_codes.encode(mode);

@@ -5,6 +5,7 @@
 
 use std::path::Path;
 use std::sync::Arc;
+use std::time::Duration;
 
 use anyhow::Result;
 
@@ -63,6 +64,7 @@ pub fn run(path: &Path) -> Result<()> {
             duration_ref_s: None,
             max_wall: None,
             realtime: cfg.realtime,
+            watchdog: Duration::from_secs_f64(cfg.control.watchdog_ms / 1e3),
             control_rate_hz: cfg.control.rate_hz,
             status_period: cfg.control.status_period_s,
             progress_total: None,

@@ -78,6 +78,9 @@ pub struct ControlConfig {
     pub overrun_fault_count: u32,
     /// Period of the one-line status on the terminal, s (0 = off).
     pub status_period_s: f64,
+    /// The loop watchdog turns torque off when no control cycle completed for this long, ms
+    /// (at least two periods; live runs only: simulated time has no stalls to catch).
+    pub watchdog_ms: f64,
 }
 
 impl Default for ControlConfig {
@@ -89,6 +92,7 @@ impl Default for ControlConfig {
             heading_ref_rate: 0.0,
             overrun_fault_count: 0,
             status_period_s: 1.0,
+            watchdog_ms: 20.0,
         }
     }
 }

@@ -142,6 +142,16 @@ impl GatewayConfig {
         if !ctl.heading_ref_rate.is_finite() {
             return Err(c.bad("control.heading_ref_rate", "must be finite"));
         }
+        let w = ctl.watchdog_ms;
+        let two_periods_ms = 2e3 / ctl.rate_hz;
+        if !(w.is_finite() && w >= two_periods_ms && w <= 10_000.0) {
+            return Err(c.bad(
+                "control.watchdog_ms",
+                format!(
+                    "must be from two control periods ({two_periods_ms} ms) to 10000 ms (got {w})"
+                ),
+            ));
+        }
         c.non_negative("control.status_period_s", ctl.status_period_s)?;
         c.at_most(
             "control.status_period_s",

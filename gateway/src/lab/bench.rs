@@ -192,6 +192,7 @@ fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigu
             duration_ref_s: Some(seconds),
             max_wall: Some(Duration::from_secs_f64(seconds + 15.0)),
             realtime: cfg.realtime,
+            watchdog: Duration::from_secs_f64(cfg.control.watchdog_ms / 1e3),
             control_rate_hz: cfg.control.rate_hz,
             status_period: 0.0,
             progress_total: None,

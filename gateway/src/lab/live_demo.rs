@@ -87,6 +87,7 @@ pub fn run(
             duration_ref_s: Some(duration),
             max_wall: Some(Duration::from_secs_f64(duration + 15.0)),
             realtime: cfg.realtime,
+            watchdog: Duration::from_secs_f64(cfg.control.watchdog_ms / 1e3),
             control_rate_hz: cfg.control.rate_hz,
             status_period: 1.0,
             progress_total: Some(duration),

@@ -63,6 +63,12 @@ pub enum LiveRunError {
     /// A thread panicked.
     #[error("{0} thread panicked")]
     Panicked(&'static str),
+    /// The loop watchdog fired: no control cycle completed within `[control] watchdog_ms`.
+    #[error(
+        "the control loop stalled (no cycle within control.watchdog_ms = {} ms): the watchdog sent torque off (fault INTERNAL)",
+        .0.as_secs_f64() * 1e3
+    )]
+    Stalled(Duration),
 }
 
 /// What a live run does beside the control loop.
@@ -73,6 +79,8 @@ pub struct LiveRun {
     pub max_wall: Option<Duration>,
     /// The control thread's real-time scheduling.
     pub realtime: RealtimeConfig,
+    /// The loop watchdog's limit (`[control] watchdog_ms`).
+    pub watchdog: Duration,
     /// The configured control rate, Hz (sizes the kept rows, paces the progress bar).
     pub control_rate_hz: f64,
     /// Seconds between status lines on stderr (0: none).
@@ -122,7 +130,6 @@ pub fn run_live(
     let counters = Arc::new(ControlThreadCounters::default());
     let (etx, erx) = sync_channel::<ControlEvent>(64);
     let _guard = rt.enter();
-    let state_task = control_thread::spawn_state_task(bus.clone(), etx.clone(), stop.clone());
     let recorder = match &o.can_log {
         Some(p) => can_log::spawn(rt, p, &bus, o.rec_addr.as_deref(), &clock, stop.clone())?,
         None => None,
@@ -162,6 +169,7 @@ pub fn run_live(
             stop: stop.clone(),
             realtime: o.realtime,
             handle: rt.handle().clone(),
+            watchdog: o.watchdog,
         },
         counters.clone(),
         on_cycle,
@@ -176,9 +184,10 @@ pub fn run_live(
         &last_state,
         &MonitorOptions::of(&o),
     );
-    let (core, control_cpu_s) = control
+    let end = control
         .join()
         .map_err(|_| LiveRunError::Panicked("control"))?;
+    let (core, control_cpu_s, stalled) = (end.core, end.cpu_s, end.watchdog_tripped);
     stop.store(true, Ordering::Relaxed);
     let final_state = last_state.lock().map(|g| g.state).unwrap_or(SupState::Init);
     let rows = writer
@@ -188,11 +197,13 @@ pub fn run_live(
         let _ = r.join();
     }
     rt.block_on(async {
-        let _ = state_task.await;
         if let Some(svc) = service {
             svc.shutdown().await;
         }
     });
+    if stalled {
+        return Err(LiveRunError::Stalled(o.watchdog));
+    }
     Ok(LiveOutcome {
         control_cpu_s,
         core,

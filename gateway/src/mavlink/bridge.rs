@@ -90,8 +90,9 @@ pub fn spawn(
                 GroundCommand::Request { request, reply } => {
                     let req = match request {
                         Request::Arm => supervisor::Request::Arm,
-                        Request::Disarm { .. } => supervisor::Request::Disarm,
+                        Request::Disarm { force } => supervisor::Request::Disarm { force },
                         Request::EmergencyStop => supervisor::Request::EStop,
+                        Request::ResetEstop => supervisor::Request::Reset,
                         Request::SetParam { name, value, .. } => {
                             let _ = reply.send(params(&name, value));
                             continue;
@@ -132,7 +133,11 @@ pub fn spawn(
                     }
                     LinkLossAction::Disarm => {
                         let (tx, _answer) = oneshot::channel();
-                        forward(ToGateway::Request(supervisor::Request::Disarm, tx));
+                        // Configured as the link-loss action (bench use): forced.
+                        forward(ToGateway::Request(
+                            supervisor::Request::Disarm { force: true },
+                            tx,
+                        ));
                         forward(ToGateway::LinkLost(true));
                     }
                 },

@@ -334,6 +334,10 @@ pub enum Request {
     /// MAV_CMD_DO_FLIGHTTERMINATION param1 = 1: emergency stop (torque off, motors disabled,
     /// state EStop). The supervisor should always accept.
     EmergencyStop,
+    /// MAV_CMD_DO_FLIGHTTERMINATION param1 = 0 (as ArduPlane clears a termination): leave a
+    /// latched e-stop for Standby, accepted only once the e-stop switch is released; never
+    /// arms.
+    ResetEstop,
     /// PARAM_SET of a gateway-owned parameter that passed the range and armed checks.
     SetParam {
         /// Index in the [`ParamTable`](super::ParamTable).

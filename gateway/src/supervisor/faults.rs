@@ -39,6 +39,11 @@ pub enum FaultCause {
     EstopRequest,
     /// Too many consecutive control-cycle overruns.
     Overrun,
+    /// The ground-station link is lost while armed (speed to zero; `telemetry.link_loss`).
+    GcsLinkLoss,
+    /// The gateway's own failure: a non-finite torque from the controller (in the core); a
+    /// panic or a stalled loop (in the torque-off gate, [`crate::torque_off`]).
+    Internal,
 }
 
 impl FaultCause {
@@ -58,6 +63,8 @@ impl FaultCause {
             FaultCause::PedalsTimeout => FaultCode::PedalsTimeout,
             FaultCause::EstopRequest => FaultCode::EstopRequest,
             FaultCause::Overrun => FaultCode::Overrun,
+            FaultCause::GcsLinkLoss => FaultCode::GcsLinkLoss,
+            FaultCause::Internal => FaultCode::Internal,
         }
     }
 
@@ -79,6 +86,8 @@ impl FaultCause {
             FaultCause::PedalsTimeout => "pedals_timeout",
             FaultCause::EstopRequest => "estop_request",
             FaultCause::Overrun => "overrun",
+            FaultCause::GcsLinkLoss => "gcs_link_loss",
+            FaultCause::Internal => "internal",
         }
     }
 }

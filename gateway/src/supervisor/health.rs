@@ -35,6 +35,10 @@ pub struct Health {
     pub wheel_left: Freshness,
     /// Right wheel status.
     pub wheel_right: Freshness,
+    /// Left motor reports ENABLED (it applies the torque commanded).
+    pub motor_enabled_left: bool,
+    /// Right motor reports ENABLED.
+    pub motor_enabled_right: bool,
     /// Left motor reports a fault.
     pub motor_fault_left: bool,
     /// Right motor reports a fault.
@@ -43,12 +47,21 @@ pub struct Health {
     pub pedals: Freshness,
     /// Bus-off.
     pub bus_off: bool,
+    /// The CAN controller is error-passive (reported, not a fault).
+    pub bus_error_passive: bool,
     /// Latest valid tilt, rad.
     pub tilt: Option<f64>,
     /// The pedal node's e-stop switch.
     pub estop_switch: bool,
     /// The seat-occupied switch.
     pub seat_occupied: bool,
+    /// The pedal node's arm switch (also the e-stop reset: see the supervisor).
+    pub arm_switch: bool,
+    /// Measured forward speed, m/s (the controlled stop after a pedal loss waits for
+    /// standstill).
+    pub speed: Option<f64>,
+    /// The ground-station link is lost (and `telemetry.link_loss` asks for more than a report).
+    pub gcs_link_lost: bool,
     /// The overrun counter passed its fault threshold.
     pub overrun_fault: bool,
 }

@@ -13,6 +13,9 @@ fn healthy() -> Health {
         pedals: Freshness::Fresh,
         tilt: Some(0.05),
         seat_occupied: true,
+        motor_enabled_left: true,
+        motor_enabled_right: true,
+        speed: Some(0.8),
         ..Health::default()
     }
 }
@@ -340,15 +343,36 @@ fn estop_command_latches_until_reset() {
     assert_eq!(s.update(ms(14), &healthy()).state, SupState::Standby);
 }
 
+const DISARM: Request = Request::Disarm { force: false };
+const FORCED_DISARM: Request = Request::Disarm { force: true };
+
+#[test]
+fn a_disarm_while_balancing_is_refused_unless_forced() {
+    let mut s = armed();
+    assert_eq!(
+        s.request(ms(5), DISARM, &healthy()).0,
+        Err(Refusal::Balancing)
+    );
+    assert!(Refusal::Balancing.to_string().contains("21196"));
+    assert_eq!(s.update(ms(6), &healthy()).state, SupState::Armed);
+    assert_eq!(
+        s.request(ms(7), FORCED_DISARM, &healthy()).0,
+        Ok(SupState::Standby)
+    );
+    let d = s.update(ms(8), &healthy());
+    assert_eq!(d.state, SupState::Standby);
+    assert!(!d.motors_enabled);
+}
+
 #[test]
 fn disarm_only_from_armed_or_standby() {
     let mut s = armed();
     assert_eq!(
-        s.request(ms(5), Request::Disarm, &healthy()).0,
+        s.request(ms(5), FORCED_DISARM, &healthy()).0,
         Ok(SupState::Standby)
     );
     assert_eq!(
-        s.request(ms(6), Request::Disarm, &healthy()).0,
+        s.request(ms(6), DISARM, &healthy()).0,
         Ok(SupState::Standby)
     );
     let mut f = armed();
@@ -360,7 +384,7 @@ fn disarm_only_from_armed_or_standby() {
         },
     );
     assert_eq!(
-        f.request(ms(8), Request::Disarm, &healthy()).0,
+        f.request(ms(8), FORCED_DISARM, &healthy()).0,
         Err(Refusal::WrongState(SupState::Fault))
     );
     assert_eq!(
@@ -392,6 +416,170 @@ fn pedal_loss_keeps_balancing_and_ramps_speed_to_zero() {
     assert!(!back.speed_to_zero);
     assert_eq!(back.fault_code, FaultCode::None);
     assert!(back.motors_enabled);
+}
+
+/// Pedals lost, at `speed` m/s.
+fn lost_at(speed: f64) -> Health {
+    Health {
+        pedals: Freshness::Stale,
+        speed: Some(speed),
+        ..healthy()
+    }
+}
+
+#[test]
+fn pedal_loss_ends_in_a_controlled_stop_at_standstill() {
+    let mut s = armed();
+    // Lost at 100 ms while moving; the speed comes down; standstill from 2.0 s.
+    assert!(s.update(ms(100), &lost_at(1.5)).speed_to_zero);
+    assert_eq!(s.update(ms(1500), &lost_at(0.4)).state, SupState::Armed);
+    assert_eq!(s.update(ms(2000), &lost_at(0.03)).state, SupState::Armed);
+    let d = s.update(ms(2999), &lost_at(-0.02));
+    assert_eq!(d.state, SupState::Armed, "standstill not yet held for 1 s");
+    let d = s.update(ms(3000), &lost_at(0.01));
+    assert_eq!(d.state, SupState::Fault, "standstill held 1 s: torque off");
+    assert!(!d.motors_enabled);
+    assert_eq!(d.fault_code, FaultCode::PedalsTimeout);
+    let rec = d.new_fault.unwrap();
+    assert_eq!(
+        (rec.cause, rec.action),
+        (FaultCause::PedalsTimeout, FaultAction::TorqueOff)
+    );
+    // Moving again in between restarts the standstill hold.
+    let mut s = armed();
+    s.update(ms(100), &lost_at(0.0));
+    s.update(ms(900), &lost_at(0.3));
+    assert_eq!(s.update(ms(1500), &lost_at(0.0)).state, SupState::Armed);
+    assert_eq!(s.update(ms(2499), &lost_at(0.0)).state, SupState::Armed);
+    assert_eq!(s.update(ms(2500), &lost_at(0.0)).state, SupState::Fault);
+}
+
+#[test]
+fn pedal_loss_ends_at_the_latest_after_its_limit() {
+    let mut s = armed();
+    s.update(ms(100), &lost_at(2.0));
+    let limit = PEDAL_LOSS_LIMIT.as_millis() as u64;
+    assert_eq!(
+        s.update(ms(99 + limit), &lost_at(2.0)).state,
+        SupState::Armed
+    );
+    assert_eq!(
+        s.update(ms(100 + limit), &lost_at(2.0)).state,
+        SupState::Fault,
+        "still moving, but the limit has passed"
+    );
+}
+
+#[test]
+fn a_lost_ground_link_is_reported_and_zeroes_the_speed() {
+    let mut s = armed();
+    let lost = Health {
+        gcs_link_lost: true,
+        ..healthy()
+    };
+    let d = s.update(ms(10), &lost);
+    assert_eq!(d.state, SupState::Armed);
+    assert!(d.speed_to_zero && d.motors_enabled);
+    assert_eq!(d.fault_code, FaultCode::GcsLinkLoss);
+    let rec = d.new_fault.unwrap();
+    assert_eq!(
+        (rec.cause, rec.action),
+        (FaultCause::GcsLinkLoss, FaultAction::SpeedToZero)
+    );
+    assert!(s.update(ms(12), &lost).new_fault.is_none(), "recorded once");
+    let back = s.update(ms(20), &healthy());
+    assert!(!back.speed_to_zero);
+    assert_eq!(back.fault_code, FaultCode::None);
+}
+
+#[test]
+fn a_motor_that_does_not_report_enabled_after_arming_is_a_fault() {
+    let grace = MOTOR_ENABLE_GRACE.as_millis() as u64;
+    for (side, cause) in [(0, FaultCause::MotorLeft), (1, FaultCause::MotorRight)] {
+        let ready = with(if side == 0 {
+            |h: &mut Health| h.motor_enabled_left = false
+        } else {
+            |h: &mut Health| h.motor_enabled_right = false
+        });
+        let mut s = armed(); // armed at 1 ms
+        assert_eq!(s.update(ms(1 + grace), &ready).state, SupState::Armed);
+        let d = s.update(ms(2 + grace), &ready);
+        assert_eq!(d.state, SupState::Fault, "side {side}");
+        assert_eq!(d.new_fault.unwrap().cause, cause);
+    }
+    // Disarmed, a motor that is READY is what it should be.
+    let mut s = Supervisor::new(SupervisorConfig::default());
+    let ready = with(|h| {
+        h.motor_enabled_left = false;
+        h.motor_enabled_right = false;
+    });
+    assert_eq!(s.update(ms(0), &ready).state, SupState::Standby);
+    assert_eq!(s.update(ms(500), &ready).state, SupState::Standby);
+}
+
+/// The pedals' switches: e-stop, arm.
+fn switches(estop: bool, arm: bool) -> Health {
+    Health {
+        estop_switch: estop,
+        arm_switch: arm,
+        ..healthy()
+    }
+}
+
+#[test]
+fn the_pedals_reset_an_estop_only_by_the_documented_sequence() {
+    let hold = RESET_HOLD.as_millis() as u64;
+    let mut s = armed();
+    // E-stop pressed while the arm switch is on.
+    assert_eq!(
+        s.update(ms(10), &switches(true, true)).state,
+        SupState::EStop
+    );
+    // Released, arm switch still on: held for long, no reset (it was never off).
+    for t in (20..20 + 2 * hold).step_by(100) {
+        assert_eq!(
+            s.update(ms(t), &switches(false, true)).state,
+            SupState::EStop
+        );
+    }
+    // Arm switch off, then on: held just short of the hold, released: nothing.
+    let t0 = 20 + 2 * hold;
+    s.update(ms(t0), &switches(false, false));
+    s.update(ms(t0 + 10), &switches(false, true));
+    assert_eq!(
+        s.update(ms(t0 + 9 + hold), &switches(false, true)).state,
+        SupState::EStop
+    );
+    // E-stop pressed during the hold: the sequence starts again.
+    s.update(ms(t0 + 9 + hold), &switches(true, true));
+    let t1 = t0 + 2 * hold;
+    s.update(ms(t1), &switches(false, false));
+    s.update(ms(t1 + 10), &switches(false, true));
+    assert_eq!(
+        s.update(ms(t1 + 9 + hold), &switches(false, true)).state,
+        SupState::EStop
+    );
+    let d = s.update(ms(t1 + 10 + hold), &switches(false, true));
+    assert_eq!(d.state, SupState::Standby, "off, then on for the hold");
+    assert!(!d.motors_enabled, "a reset never arms");
+    assert_eq!(d.fault_code, FaultCode::None);
+}
+
+#[test]
+fn an_internal_fault_turns_torque_off_at_once() {
+    let mut s = armed();
+    let rec = s.internal_fault(ms(5)).unwrap();
+    assert_eq!(
+        (rec.cause, rec.action, rec.from),
+        (
+            FaultCause::Internal,
+            FaultAction::TorqueOff,
+            SupState::Armed
+        )
+    );
+    assert_eq!(s.state(), SupState::Fault);
+    assert_eq!(s.fault_code(), FaultCode::Internal);
+    assert!(s.internal_fault(ms(6)).is_none(), "once");
 }
 
 #[test]

@@ -133,19 +133,20 @@ impl Core {
                 out.push(Effect::Ask { token, request });
             }
             MAV_CMD_DO_FLIGHTTERMINATION => {
-                if p[0] < 0.5 {
+                let request = if p[0] >= 0.5 {
+                    Request::EmergencyStop
+                } else if p[0] == 0.0 {
+                    Request::ResetEstop
+                } else {
                     self.text(
                         MavSeverity::MAV_SEVERITY_WARNING,
-                        "estop cannot be cleared remotely",
+                        "flight termination: param1 must be 1 (e-stop) or 0 (reset)",
                         out,
                     );
                     return self.ack(cmd, MavResult::MAV_RESULT_DENIED, out);
-                }
+                };
                 let token = self.token(Pending::Command(cmd));
-                out.push(Effect::Ask {
-                    token,
-                    request: Request::EmergencyStop,
-                });
+                out.push(Effect::Ask { token, request });
             }
             MAV_CMD_SET_MESSAGE_INTERVAL => self.set_message_interval(cmd, p, out),
             MAV_CMD_GET_MESSAGE_INTERVAL => {

@@ -1,0 +1,224 @@
+//! Torque off however the live control loop stops: the [`TorqueOffGate`] every frame of the
+//! loop goes through, and the [`spawn_loop_watchdog`] thread that trips it when the loop stalls.
+//!
+//! ```text
+//!  control thread ── cycle frames ──▶ gate.send ──▶ bus      (refused once the gate tripped)
+//!        │ cycles completed (atomic)
+//!        ▼
+//!  watchdog thread: no cycle for `limit` ──▶ gate.trip(Watchdog): zero torque, MODE DISABLED,
+//!                                            GW_STATE(FAULT, INTERNAL) ──▶ bus
+//!  control thread end (stop, duration, error, panic) ──▶ gate.trip(...) ──▶ the same frames
+//! ```
+//!
+//! The gate keeps a second set of encoders ([`Outputs`], cloned at start) and the last frame of
+//! each message the loop sent, so the torque-off frames carry the next E2E counter of each
+//! message: the motors' sequence check accepts them whoever sends them. Once tripped the gate
+//! refuses every later frame of the loop, so a control thread that wakes up after its watchdog
+//! fired cannot put torque back on the bus. The motors' own command watchdog (a motor that gets
+//! no valid command for its timeout disables itself) stays the last line for what no thread of
+//! this process can answer: SIGKILL, a kernel hang, power loss.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use wipcar_dbc::{CanFrame, CanId};
+use wipcar_drivers::{CanBus, SharedClock};
+
+use crate::outputs::Outputs;
+use crate::supervisor::{FaultCode, SupState};
+
+/// Why the gate tripped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Trip {
+    /// The loop ended normally (duration, SIGINT/SIGTERM, a closed bus): GW_STATE(ESTOP).
+    Shutdown,
+    /// The loop panicked: GW_STATE(FAULT, INTERNAL).
+    Panic,
+    /// No cycle completed within the watchdog's limit: GW_STATE(FAULT, INTERNAL).
+    Watchdog,
+}
+
+impl Trip {
+    /// The state and fault code GW_STATE carries in the torque-off frames.
+    pub fn state(self) -> (SupState, FaultCode) {
+        match self {
+            Trip::Shutdown => (SupState::EStop, FaultCode::EstopRequest),
+            Trip::Panic | Trip::Watchdog => (SupState::Fault, FaultCode::Internal),
+        }
+    }
+}
+
+struct Gate {
+    outputs: Outputs,
+    ids: [CanId; 3],
+    last: [Option<CanFrame>; 3],
+    tripped: Option<Trip>,
+}
+
+/// The one way the live loop's frames reach the bus; see the module docs.
+pub struct TorqueOffGate {
+    inner: Mutex<Gate>,
+}
+
+/// How long a torque-off frame may wait for room in the transmit queue.
+const SEND_TIMEOUT: Duration = Duration::from_millis(100);
+
+impl TorqueOffGate {
+    /// A gate whose torque-off frames are built by `outputs` (a clone of the core's).
+    pub fn new(outputs: Outputs) -> Self {
+        let ids = outputs.ids();
+        TorqueOffGate {
+            inner: Mutex::new(Gate {
+                outputs,
+                ids,
+                last: [None; 3],
+                tripped: None,
+            }),
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Gate> {
+        // A panic while the lock was held (in a transport's try_send) must not stop the
+        // torque-off: the gate's data stays consistent (a frame is recorded only once sent).
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The loop's send: `try_send` of `frame`, refused (false) once the gate has tripped.
+    /// Allocation-free; an uncontended lock.
+    pub fn send<B: CanBus + ?Sized>(&self, bus: &B, frame: CanFrame) -> bool {
+        let mut g = self.lock();
+        if g.tripped.is_some() {
+            return false;
+        }
+        let ok = bus.try_send(frame).is_ok();
+        if ok && let Some(i) = g.ids.iter().position(|id| *id == frame.id()) {
+            g.last[i] = Some(frame);
+        }
+        ok
+    }
+
+    /// Why the gate tripped, if it did.
+    pub fn tripped(&self) -> Option<Trip> {
+        self.lock().tripped
+    }
+
+    /// Trips the gate (the first reason stays) and sends zero torque with MODE DISABLED to
+    /// both wheels and GW_STATE with `why`'s state, each following the last frame the loop sent
+    /// of its message. A full transmit queue is waited for up to [`SEND_TIMEOUT`] per frame
+    /// through `handle`. Returns the frames sent. Sending again after a trip repeats the
+    /// torque-off frames (with the next counters): the end of a loop whose watchdog fired
+    /// sends them once more.
+    pub fn trip<B: CanBus + ?Sized>(
+        &self,
+        bus: &B,
+        handle: &tokio::runtime::Handle,
+        why: Trip,
+    ) -> usize {
+        let mut g = self.lock();
+        let why = *g.tripped.get_or_insert(why);
+        let Gate { outputs, last, .. } = &mut *g;
+        for f in last.iter().flatten() {
+            outputs.follow(f);
+        }
+        let (state, fault) = why.state();
+        let frames = [
+            outputs.wheel_command(0, false, 0.0),
+            outputs.wheel_command(1, false, 0.0),
+            outputs.state(state, fault, 0.0, 0.0),
+        ];
+        let mut sent = 0;
+        for f in frames {
+            let f = match f {
+                Ok(f) => f,
+                Err(e) => {
+                    tracing::error!(error = %e, "cannot encode a torque-off frame");
+                    continue;
+                }
+            };
+            let ok = bus.try_send(f).is_ok()
+                || matches!(
+                    handle
+                        .block_on(async { tokio::time::timeout(SEND_TIMEOUT, bus.send(f)).await }),
+                    Ok(Ok(()))
+                );
+            if ok {
+                sent += 1;
+                if let Some(i) = g.ids.iter().position(|id| *id == f.id()) {
+                    g.last[i] = Some(f);
+                }
+            } else {
+                tracing::error!(id = f.id().raw(), "could not send a torque-off frame");
+            }
+        }
+        sent
+    }
+}
+
+/// Options of [`spawn_loop_watchdog`].
+pub struct LoopWatchdog {
+    /// Trip when no cycle completed for this long.
+    pub limit: Duration,
+    /// Cycles the control thread completed (it adds one after every cycle).
+    pub progress: Arc<AtomicU64>,
+    /// Set when the control thread has ended (the watchdog then ends too).
+    pub done: Arc<AtomicBool>,
+    /// Set by the watchdog when it trips (the run then stops).
+    pub stop: Arc<AtomicBool>,
+    /// SCHED_FIFO priority (the control thread's), best effort.
+    pub fifo_priority: Option<u8>,
+}
+
+/// Starts the loop watchdog: an independent thread that checks every `limit / 4` that the
+/// control thread completed a cycle, and when none completed for `limit` on `clock`, trips the
+/// gate (torque-off frames with GW_STATE(FAULT, INTERNAL)), sets `stop` and ends. Its join
+/// returns whether it tripped.
+///
+/// A watchdog that itself woke more than `limit / 2` late (the whole process was stopped or
+/// starved, not the loop alone) takes a fresh look instead of judging the loop on a time it
+/// did not watch: a loop that is really stalled is caught one `limit` later.
+pub fn spawn_loop_watchdog<B: CanBus + 'static>(
+    gate: Arc<TorqueOffGate>,
+    bus: Arc<B>,
+    clock: SharedClock,
+    handle: tokio::runtime::Handle,
+    w: LoopWatchdog,
+) -> std::io::Result<JoinHandle<bool>> {
+    std::thread::Builder::new()
+        .name("wipcar-watchdog".into())
+        .spawn(move || {
+            if let Some(p) = w.fifo_priority
+                && let Err(e) = wipcar_drivers::rt::set_fifo(p)
+            {
+                tracing::debug!(error = %e, "loop watchdog stays at normal priority");
+            }
+            let tick = (w.limit / 4).max(Duration::from_micros(200));
+            let mut seen = w.progress.load(Ordering::Acquire);
+            let mut since = clock.now();
+            let mut woke = since;
+            while !w.done.load(Ordering::Acquire) {
+                std::thread::sleep(tick);
+                let now = clock.now();
+                let late = now.saturating_sub(woke) > tick + w.limit / 2;
+                woke = now;
+                let p = w.progress.load(Ordering::Acquire);
+                if p != seen || late {
+                    seen = p;
+                    since = now;
+                    continue;
+                }
+                if now.saturating_sub(since) >= w.limit && !w.done.load(Ordering::Acquire) {
+                    let sent = gate.trip(&*bus, &handle, Trip::Watchdog);
+                    tracing::error!(
+                        stalled_ms = now.saturating_sub(since).as_secs_f64() * 1e3,
+                        frames = sent,
+                        "loop watchdog: no control cycle completed in time: torque off (fault INTERNAL)"
+                    );
+                    w.stop.store(true, Ordering::Release);
+                    return true;
+                }
+            }
+            false
+        })
+}
