@@ -132,9 +132,18 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
             fifo_priority: opts.realtime.fifo_priority,
         },
     )?;
+    install_panic_hook();
     std::thread::Builder::new()
         .name("wipcar-control".into())
         .spawn(move || {
+            // A panic on this thread sends the torque-off frames from the panic hook, before
+            // the hook prints (a backtrace takes tens of ms) and before the unwinding.
+            let (pbus, pgate, phandle) = (bus.clone(), gate.clone(), opts.handle.clone());
+            ON_PANIC.with(|f| {
+                *f.borrow_mut() = Some(Box::new(move || {
+                    pgate.trip(&*pbus, &phandle, Trip::Panic);
+                }));
+            });
             for e in crate::os_tuning::setup_control_thread(&opts.realtime) {
                 tracing::warn!(error = %e, "real-time set-up of the control thread: refused, going on without it");
             }
@@ -238,6 +247,31 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                 watchdog_tripped,
             }
         })
+}
+
+thread_local! {
+    /// What a panic on this thread does first (the control thread: torque off).
+    static ON_PANIC: std::cell::RefCell<Option<Box<dyn Fn()>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Installs (once per process) a panic hook that runs the panicking thread's [`ON_PANIC`]
+/// before the hook that was there (which prints the message and backtrace).
+fn install_panic_hook() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            let _ = ON_PANIC.try_with(|f| {
+                if let Ok(f) = f.try_borrow()
+                    && let Some(f) = f.as_ref()
+                {
+                    f();
+                }
+            });
+            previous(info);
+        }));
+    });
 }
 
 /// Reads the frames already queued that arrived by `deadline`, feeding each to the core, until

@@ -1,0 +1,515 @@
+//! The live control thread (the vehicle's code path: the monotonic clock, the real tokio
+//! runtime, the torque-off gate and the loop watchdog) ends with torque off on the bus however
+//! it stops, and sees the faults it must see under hostile input:
+//! - a panic injected through its per-cycle hook (the test's hook; release builds have none);
+//! - a stall of the loop (the hook blocks): the watchdog thread sends the torque-off frames,
+//!   with E2E counters the motors accept, and the loop sends nothing after them;
+//! - bus-off injected through the transport (the in-process bus's controller error report):
+//!   a fault in the first cycle that starts after it;
+//! - a silent IMU during a 10 kHz flood of an accepted id: IMU_TIMEOUT on time, torque off.
+#![allow(clippy::unwrap_used)]
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use wipcar_dbc::{CanFrame, Database, E2eCheck, E2eConfig, E2eReceiver, MessageCodec};
+use wipcar_drivers::{CanBus, InprocBus, InprocHandle, MonotonicClock, SharedClock};
+use wipcar_gateway::config::{GatewayConfig, RealtimeConfig};
+use wipcar_gateway::control_cycle::{ControlCore, CycleReport, SendCycleHook};
+use wipcar_gateway::control_thread::{
+    ControlThreadCounters, ControlThreadEnd, ControlThreadOptions, spawn_control_thread,
+};
+use wipcar_gateway::lab::{demo, live_demo};
+use wipcar_gateway::supervisor::{FaultCause, FaultCode, SupState};
+use wipcar_sim_ecu::scenario::Scenario;
+
+/// What one cycle reported.
+#[derive(Debug, Clone, Copy)]
+struct Seen {
+    now: Duration,
+    state: SupState,
+    bus_off: bool,
+    motors_enabled: bool,
+}
+
+struct Rig {
+    rt: tokio::runtime::Runtime,
+    db: Database,
+    cfg: GatewayConfig,
+    clock: SharedClock,
+    bus: InprocBus,
+    /// Everything on the bus, in order (a handle that receives every frame).
+    watch: InprocHandle,
+}
+
+impl Rig {
+    fn new(scenario: &Scenario) -> Rig {
+        let db = demo::load_dbc(None).unwrap();
+        let cfg = demo::demo_config(
+            scenario,
+            "inproc",
+            wipcar_controller::ControllerKind::NeuralAdaptive,
+        );
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let clock = MonotonicClock::shared();
+        // Queues big enough for every frame of a run, the flood's too (the watching handle
+        // reads them only at the end).
+        let bus = InprocBus::with_capacity(clock.clone(), 1 << 20);
+        let watch = bus.handle();
+        Rig {
+            rt,
+            db,
+            cfg,
+            clock,
+            bus,
+            watch,
+        }
+    }
+
+    fn core(&self, scenario: &Scenario) -> ControlCore {
+        live_demo::live_core(scenario, &self.db, &self.cfg).unwrap()
+    }
+
+    /// Starts the control thread; `hook` runs after every cycle, with the cycle's index.
+    fn start(
+        &self,
+        core: ControlCore,
+        stop: Arc<AtomicBool>,
+        seen: Arc<Mutex<Vec<Seen>>>,
+        mut hook: impl FnMut(u64) + Send + 'static,
+    ) -> JoinHandle<ControlThreadEnd> {
+        let (_tx, ext) = mpsc::sync_channel(4);
+        let n = AtomicU64::new(0);
+        let on_cycle: Box<SendCycleHook> = Box::new(move |_: &mut ControlCore, r: &CycleReport| {
+            seen.lock().unwrap().push(Seen {
+                now: r.now,
+                state: r.decision.state,
+                bus_off: r.inputs.health.bus_off,
+                motors_enabled: r.decision.motors_enabled,
+            });
+            hook(n.fetch_add(1, Ordering::Relaxed));
+        });
+        let handle = self.bus.handle();
+        wipcar_gateway::control_thread::set_filters(&handle, &core).unwrap();
+        spawn_control_thread(
+            core,
+            Arc::new(handle),
+            self.clock.clone(),
+            ext,
+            ControlThreadOptions {
+                duration: Some(Duration::from_secs(20)),
+                stop,
+                realtime: RealtimeConfig::default(),
+                handle: self.rt.handle().clone(),
+                watchdog: Duration::from_secs_f64(self.cfg.control.watchdog_ms / 1e3),
+            },
+            Arc::new(ControlThreadCounters::default()),
+            on_cycle,
+        )
+        .unwrap()
+    }
+
+    /// Every frame the gateway sent (GW_STATE and the wheel commands), with their bus time.
+    fn gateway_frames(&self) -> Vec<(Duration, CanFrame)> {
+        let ids = [
+            self.msg("WHEEL_L_CMD").id(),
+            self.msg("WHEEL_R_CMD").id(),
+            self.msg("GW_STATE").id(),
+        ];
+        let mut out = Vec::new();
+        while let Ok(Some(rx)) = self.watch.try_recv() {
+            if ids.contains(&rx.frame.id()) {
+                out.push((rx.timestamp, rx.frame));
+            }
+        }
+        out
+    }
+
+    fn msg(&self, name: &str) -> &MessageCodec {
+        self.db.message(name).unwrap()
+    }
+
+    fn signal(&self, f: &CanFrame, name: &str) -> f64 {
+        let m = self
+            .db
+            .messages()
+            .iter()
+            .find(|m| m.id() == f.id())
+            .unwrap();
+        m.decode_signal(f, m.signal_index(name).unwrap()).unwrap()
+    }
+
+    /// Checks the last three frames are the torque-off frames with GW_STATE `state`/`fault`,
+    /// and that every frame of each message passes a receiver's E2E check in sequence (what
+    /// the motors run): the torque-off frames continue the loop's counters.
+    fn assert_ends_with_torque_off(
+        &self,
+        frames: &[(Duration, CanFrame)],
+        state: SupState,
+        fault: FaultCode,
+    ) {
+        let n = frames.len();
+        assert!(n > 3, "{n} frames: the loop's own before the torque-off");
+        let ids: Vec<_> = frames[n - 3..].iter().map(|(_, f)| f.id()).collect();
+        let (l, r, g) = (
+            self.msg("WHEEL_L_CMD"),
+            self.msg("WHEEL_R_CMD"),
+            self.msg("GW_STATE"),
+        );
+        assert_eq!(
+            ids,
+            [l.id(), r.id(), g.id()],
+            "the torque-off frames come last"
+        );
+        for (_, f) in &frames[n - 3..n - 1] {
+            assert_eq!(
+                (self.signal(f, "TORQUE_REQ"), self.signal(f, "MODE")),
+                (0.0, 0.0),
+                "zero torque, DISABLED"
+            );
+        }
+        let gw = &frames[n - 1].1;
+        assert_eq!(self.signal(gw, "SUP_STATE"), f64::from(state.raw()));
+        assert_eq!(self.signal(gw, "FAULT_CODE"), f64::from(fault.raw()));
+        for m in [l, r, g] {
+            let mut rx = E2eReceiver::new(m, E2eConfig::default()).unwrap();
+            for (t, f) in frames.iter().filter(|(_, f)| f.id() == m.id()) {
+                let c = rx.check(f, *t);
+                assert_eq!(c, E2eCheck::Ok, "{}: E2E sequence at {t:?}", m.name());
+            }
+        }
+    }
+}
+
+fn paper_scenario() -> Scenario {
+    demo::load_scenario(None).unwrap()
+}
+
+#[test]
+fn a_panic_in_the_loop_puts_torque_off_on_the_bus() {
+    let s = paper_scenario();
+    let rig = Rig::new(&s);
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    // The bus stays silent: the loop runs its fallback cycles; the 20th's hook (after the
+    // cycle's frames are out) panics.
+    let began = Arc::new(Mutex::new(None));
+    let (began_c, clock) = (began.clone(), rig.clock.clone());
+    let thread = rig.start(
+        rig.core(&s),
+        Arc::new(AtomicBool::new(false)),
+        seen.clone(),
+        move |n| {
+            if n == 19 {
+                *began_c.lock().unwrap() = Some(clock.now());
+                panic!("injected panic in the control loop");
+            }
+        },
+    );
+    assert!(thread.join().is_err(), "the panic reaches the join");
+    assert_eq!(seen.lock().unwrap().len(), 20);
+    let frames = rig.gateway_frames();
+    rig.assert_ends_with_torque_off(&frames, SupState::Fault, FaultCode::Internal);
+    // After the panic, only torque-off frames: the panic hook's (before it prints), the
+    // watchdog's when printing the backtrace outlasts its limit, then the end of the thread's.
+    let panicked_at = began.lock().unwrap().unwrap();
+    let after: Vec<_> = frames.iter().filter(|(t, _)| *t > panicked_at).collect();
+    let gw = rig.msg("GW_STATE").id();
+    assert!(after.len() >= 6 && after.len() % 3 == 0, "{after:?}");
+    for (_, f) in &after {
+        if f.id() == gw {
+            assert_eq!(
+                rig.signal(f, "FAULT_CODE"),
+                f64::from(FaultCode::Internal.raw())
+            );
+        } else {
+            assert_eq!(rig.signal(f, "MODE"), 0.0, "DISABLED");
+        }
+    }
+    println!(
+        "panic: torque off {:.3} ms after the panic",
+        (after[0].0 - panicked_at).as_secs_f64() * 1e3
+    );
+}
+
+#[test]
+fn a_stalled_loop_gets_torque_off_from_the_watchdog() {
+    let s = paper_scenario();
+    let rig = Rig::new(&s);
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let stop = Arc::new(AtomicBool::new(false));
+    let limit = Duration::from_secs_f64(rig.cfg.control.watchdog_ms / 1e3);
+    // The 50th cycle's hook (after that cycle's frames are out) blocks for 20 watchdog limits:
+    // a loop stuck in a call.
+    let began = Arc::new(Mutex::new(None));
+    let (began_c, clock) = (began.clone(), rig.clock.clone());
+    let thread = rig.start(rig.core(&s), stop.clone(), seen.clone(), move |n| {
+        if n == 49 {
+            *began_c.lock().unwrap() = Some(clock.now());
+            std::thread::sleep(limit * 20);
+        }
+    });
+    let end = thread.join().unwrap();
+    assert!(end.watchdog_tripped, "the watchdog fired");
+    assert!(stop.load(Ordering::Relaxed), "and stopped the run");
+    let seen = seen.lock().unwrap();
+    assert_eq!(seen.len(), 50, "no cycle after the stall: the run ends");
+    let frames = rig.gateway_frames();
+    let stalled_at = began.lock().unwrap().unwrap();
+    // The watchdog's frames: the first after the stalled cycle's, FAULT/INTERNAL.
+    let after: Vec<_> = frames.iter().filter(|(t, _)| *t > stalled_at).collect();
+    assert!(after.len() >= 3, "{after:?}");
+    // The watchdog counts from the last cycle that completed (the 49th, which began before
+    // it completed): no trip before `limit` after that.
+    let first = after[0].0;
+    let waited = first - seen[48].now;
+    println!(
+        "watchdog: torque off {:.1} ms after the last completed cycle began (limit {:.0} ms)",
+        waited.as_secs_f64() * 1e3,
+        limit.as_secs_f64() * 1e3
+    );
+    assert!(
+        waited >= limit,
+        "the watchdog fired after {waited:?}, before its limit"
+    );
+    for (_, f) in &after[..2] {
+        assert_eq!(rig.signal(f, "MODE"), 0.0, "DISABLED");
+    }
+    assert_eq!(
+        rig.signal(&after[2].1, "FAULT_CODE"),
+        f64::from(FaultCode::Internal.raw())
+    );
+    // The loop, when it woke, sent no torque: only torque-off frames after the stall (the
+    // end of the loop repeats them, with the next counters).
+    for (_, f) in &after {
+        if f.id() != rig.msg("GW_STATE").id() {
+            assert_eq!(rig.signal(f, "MODE"), 0.0, "no torque after the watchdog");
+        }
+    }
+    rig.assert_ends_with_torque_off(&frames, SupState::Fault, FaultCode::Internal);
+}
+
+#[test]
+fn bus_off_reported_by_the_transport_is_a_fault_in_the_next_cycle() {
+    let s = paper_scenario();
+    let rig = Rig::new(&s);
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let stop = Arc::new(AtomicBool::new(false));
+    let injected = Arc::new(Mutex::new(None));
+    let (bus, clock, inj, stop_c) = (
+        rig.bus.clone(),
+        rig.clock.clone(),
+        injected.clone(),
+        stop.clone(),
+    );
+    // After the 100th cycle the controller reports bus-off; 100 cycles later the run stops.
+    let thread = rig.start(rig.core(&s), stop.clone(), seen.clone(), move |n| {
+        if n == 99 {
+            *inj.lock().unwrap() = Some(clock.now());
+            bus.report_error(wipcar_drivers::state::err::BUSOFF, &[0; 8]);
+        }
+        if n == 199 {
+            stop_c.store(true, Ordering::Relaxed);
+        }
+    });
+    let end = thread.join().unwrap();
+    let at = injected.lock().unwrap().unwrap();
+    let seen = seen.lock().unwrap();
+    let next = seen.iter().find(|c| c.now > at).unwrap();
+    assert!(
+        next.bus_off,
+        "the first cycle after the injection sees bus-off"
+    );
+    assert_eq!(next.state, SupState::Fault);
+    assert!(
+        seen.iter()
+            .filter(|c| c.now > at)
+            .all(|c| c.bus_off && !c.motors_enabled),
+        "every later cycle: bus-off, motors off"
+    );
+    assert!(seen.iter().filter(|c| c.now < at).all(|c| !c.bus_off));
+    let fault = end
+        .core
+        .faults()
+        .iter()
+        .find(|f| f.cause == FaultCause::BusOff);
+    let fault = fault.unwrap();
+    assert_eq!(fault.t, next.now, "recorded in that cycle");
+    // On the bus: GW_STATE(FAULT, BUS_OFF) in that cycle, before any later cycle's frames.
+    let frames = rig.gateway_frames();
+    let gw = rig.msg("GW_STATE").id();
+    let (t, f) = frames
+        .iter()
+        .find(|(t, f)| f.id() == gw && *t >= next.now)
+        .unwrap();
+    assert_eq!(
+        rig.signal(f, "FAULT_CODE"),
+        f64::from(FaultCode::BusOff.raw())
+    );
+    let following = seen.iter().find(|c| c.now > next.now).unwrap();
+    assert!(*t <= following.now, "GW_STATE of the detecting cycle");
+}
+
+#[test]
+fn a_silent_imu_during_a_flood_faults_on_time() {
+    // The paper's vehicle on its stand, armed; its IMU goes silent at 2.0 s while another
+    // node's id floods the bus at 10 kHz from 1.0 s to 3.5 s.
+    let mut s = paper_scenario();
+    s.fault =
+        toml::from_str::<FaultList>("[[fault]]\nt = 2.0\nkind = \"imu_silence\"\nduration = 1.0\n")
+            .unwrap()
+            .fault;
+    let rig = Rig::new(&s);
+    let vehicle = live_demo::rig_vehicle(&rig.db, &s).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    // The vehicle hears only the gateway's frames (as its ECUs' acceptance filters would): the
+    // flood is the gateway's problem, not the simulated IMU's timing.
+    let vbus = rig.bus.handle();
+    let gw_ids: Vec<_> = ["WHEEL_L_CMD", "WHEEL_R_CMD", "GW_STATE"]
+        .iter()
+        .map(|n| wipcar_drivers::IdFilter::exact(rig.msg(n).id()))
+        .collect();
+    vbus.set_filters(&gw_ids).unwrap();
+    let vbus = Arc::new(vbus);
+    let sim = {
+        let (clock, stop) = (rig.clock.clone(), stop.clone());
+        rig.rt.spawn(async move {
+            let opts = wipcar_sim_ecu::wall_clock::RealtimeOptions {
+                duration: Some(Duration::from_secs(5)),
+                stop,
+                ..Default::default()
+            };
+            wipcar_sim_ecu::wall_clock::run(vehicle, vbus, clock, None, opts)
+                .await
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        })
+    };
+    // The flood: copies of the latest PEDALS frame (an accepted id; a repeated counter is
+    // stale data, not an error), 10 per ms.
+    let flood_sent = Arc::new(AtomicU64::new(0));
+    let flood = {
+        let (bus, clock, sent) = (rig.bus.clone(), rig.clock.clone(), flood_sent.clone());
+        let pedals = rig.msg("PEDALS").id();
+        std::thread::spawn(move || {
+            let tap = bus.handle();
+            let tx = bus.handle();
+            let mut last = None;
+            let start = clock.now();
+            loop {
+                let t = clock.now() - start;
+                if t > Duration::from_millis(3500) {
+                    break;
+                }
+                while let Ok(Some(rx)) = tap.try_recv() {
+                    if rx.frame.id() == pedals {
+                        last = Some(rx.frame);
+                    }
+                }
+                // 10 frames per ms since 1.0 s, caught up after each sleep (a sleep that
+                // overran sends a burst: the rate holds).
+                let due = t.saturating_sub(Duration::from_millis(1000)).as_micros() as u64 / 100;
+                if let Some(f) = last {
+                    while sent.load(Ordering::Relaxed) < due {
+                        tx.try_send(f).unwrap();
+                        sent.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        })
+    };
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let stop_c = stop.clone();
+    let clock = rig.clock.clone();
+    let t0 = clock.now();
+    let thread = rig.start(rig.core(&s), stop.clone(), seen.clone(), move |_| {
+        if clock.now() - t0 > Duration::from_millis(4000) {
+            stop_c.store(true, Ordering::Relaxed);
+        }
+    });
+    let end = thread.join().unwrap();
+    flood.join().unwrap();
+    stop.store(true, Ordering::Relaxed);
+    rig.rt.block_on(sim).unwrap().unwrap();
+    let flood_frames = flood_sent.load(Ordering::Relaxed);
+    assert!(
+        flood_frames >= 24_000,
+        "the flood sent {flood_frames} frames"
+    );
+    let fault = end
+        .core
+        .faults()
+        .iter()
+        .find(|f| f.cause == FaultCause::ImuTimeout)
+        .copied()
+        .unwrap_or_else(|| panic!("no IMU timeout: faults {:?}", end.core.faults()));
+    assert_eq!(
+        fault.from,
+        SupState::Armed,
+        "armed when the IMU went silent"
+    );
+    // The IMU's silence: the first gap between IMU_TILT frames longer than the timeout; the
+    // node expired at its start plus the timeout.
+    let frames: Vec<_> = std::iter::from_fn(|| rig.watch.try_recv().unwrap()).collect();
+    let tilt = rig.msg("IMU_TILT").id();
+    let imu: Vec<Duration> = frames
+        .iter()
+        .filter(|rx| rx.frame.id() == tilt)
+        .map(|rx| rx.timestamp)
+        .collect();
+    let timeout = Duration::from_secs_f64(rig.cfg.timeouts.imu_ms / 1e3);
+    let period = Duration::from_secs_f64(1.0 / rig.cfg.control.rate_hz);
+    let last_imu = imu
+        .windows(2)
+        .find(|w| w[1] - w[0] > timeout)
+        .map(|w| w[0])
+        .unwrap();
+    assert!(
+        last_imu > t0 + Duration::from_millis(1100),
+        "the IMU went silent at {last_imu:?}, before the flood began (t0 {t0:?})"
+    );
+    let late = fault.t.saturating_sub(last_imu + timeout);
+    let seen = seen.lock().unwrap();
+    // While the IMU is silent only the fallback deadline makes cycles: under the flood they
+    // must keep coming, one per period (a starved deadline made none at all). Counted over
+    // the second after the fault, half the periods at least (a loaded host may delay some).
+    let window = |c: &&Seen| c.now > fault.t && c.now <= fault.t + Duration::from_secs(1);
+    let cycles = seen.iter().filter(window).count();
+    let periods = (1.0 / period.as_secs_f64()) as usize;
+    println!(
+        "flood of {flood_frames} frames: IMU timeout detected {:.3} ms after it was due; \
+         {cycles} cycles in the second after it ({periods} periods)",
+        late.as_secs_f64() * 1e3
+    );
+    assert!(
+        cycles >= periods / 2,
+        "{cycles} deadline cycles in 1 s under the flood"
+    );
+    assert!(
+        fault.t > last_imu + timeout,
+        "not before the timeout: {fault:?}, last IMU frame {last_imu:?}"
+    );
+    // Detected by the first cycle after the timeout was due (the expiry cycle), however many
+    // flood frames came in between.
+    let first_after = seen.iter().find(|c| c.now > last_imu + timeout).unwrap();
+    assert_eq!(first_after.now, fault.t, "the first cycle after the expiry");
+    assert_eq!(first_after.state, SupState::Fault);
+    // Torque off in the detecting cycle: the next wheel commands say DISABLED.
+    let cmd = rig.msg("WHEEL_L_CMD").id();
+    let next_cmd = frames
+        .iter()
+        .find(|rx| rx.frame.id() == cmd && rx.timestamp >= fault.t)
+        .unwrap();
+    assert_eq!(rig.signal(&next_cmd.frame, "MODE"), 0.0);
+}
+
+#[derive(serde::Deserialize)]
+struct FaultList {
+    fault: Vec<wipcar_sim_ecu::scenario::Fault>,
+}
