@@ -181,51 +181,10 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                     apply_event(&mut core, now, x);
                 }
                 let deadline = core.deadline().unwrap_or(now + period);
-                let next = match held.take() {
-                    Some(rx) => Ok(Some(rx)),
-                    None => {
-                        let wait = deadline.saturating_sub(now).min(Duration::from_millis(10));
-                        bus.recv_timeout(wait)
-                    }
-                };
-                match next {
-                    Ok(Some(rx)) => {
-                        if core.on_frame(&rx.frame, rx.timestamp) {
-                            cycle(&mut core, clock.now(), Some(rx.timestamp), &mut sink);
-                            continue;
-                        }
-                        let now = clock.now();
-                        if now < deadline {
-                            continue;
-                        }
-                        // The deadline passed while frames of other ids kept coming (a flood
-                        // must not starve the fallback cycle). What was queued before the
-                        // deadline is read first (an IMU frame that came in time behind the
-                        // flood keeps its node fresh and runs its own cycle); the first frame
-                        // stamped after it waits for after the deadline's cycle.
-                        match drain_until(&*bus, &mut core, deadline, &mut held, &counters) {
-                            Ok(Some(trigger)) => cycle(&mut core, clock.now(), Some(trigger), &mut sink),
-                            Ok(None) => deadline_cycle(&mut core, now, deadline, period, &counters, &mut cycle, &mut sink),
-                            Err(e) => {
-                                tracing::error!(error = %e, "bus receive failed: stopping");
-                                break;
-                            }
-                        }
-                    }
-                    Ok(None) => {
-                        let now = clock.now();
-                        if now >= deadline {
-                            deadline_cycle(&mut core, now, deadline, period, &counters, &mut cycle, &mut sink);
-                        }
-                    }
-                    Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
-                        counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
-                        tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");
-                    }
-                    Err(e) => {
-                        tracing::error!(error = %e, "bus receive failed: stopping");
-                        break;
-                    }
+                if !turn(
+                    &*bus, &mut core, &clock, deadline, &mut held, &counters, &mut cycle, &mut sink,
+                ) {
+                    break;
                 }
             }));
             done.store(true, Ordering::Release);
@@ -272,6 +231,75 @@ fn install_panic_hook() {
             previous(info);
         }));
     });
+}
+
+/// One turn of the loop: the next frame (a held one first) or, by `deadline`, none; then the
+/// cycle it calls for, if any. False when the loop must stop (the bus failed).
+#[allow(clippy::too_many_arguments)]
+fn turn<B: CanBus + ?Sized>(
+    bus: &B,
+    core: &mut ControlCore,
+    clock: &SharedClock,
+    deadline: Duration,
+    held: &mut Option<RxFrame>,
+    counters: &ControlThreadCounters,
+    cycle: &mut impl FnMut(
+        &mut ControlCore,
+        Duration,
+        Option<Duration>,
+        &mut dyn FnMut(CanFrame) -> bool,
+    ),
+    sink: &mut dyn FnMut(CanFrame) -> bool,
+) -> bool {
+    let period = core.period();
+    let next = match held.take() {
+        Some(rx) => Ok(Some(rx)),
+        None => {
+            let wait = deadline
+                .saturating_sub(clock.now())
+                .min(Duration::from_millis(10));
+            bus.recv_timeout(wait)
+        }
+    };
+    match next {
+        Ok(Some(rx)) => {
+            if core.on_frame(&rx.frame, rx.timestamp) {
+                cycle(core, clock.now(), Some(rx.timestamp), sink);
+                return true;
+            }
+            let now = clock.now();
+            if now < deadline {
+                return true;
+            }
+            // The deadline passed while frames of other ids kept coming (a flood must not
+            // starve the fallback cycle). What was queued before the deadline is read first (an
+            // IMU frame that came in time behind the flood keeps its node fresh and runs its own
+            // cycle); the first frame stamped after it waits for after the deadline's cycle.
+            match drain_until(bus, core, deadline, held, counters) {
+                Ok(Some(trigger)) => cycle(core, clock.now(), Some(trigger), sink),
+                Ok(None) => deadline_cycle(core, now, deadline, period, counters, cycle, sink),
+                Err(e) => {
+                    tracing::error!(error = %e, "bus receive failed: stopping");
+                    return false;
+                }
+            }
+        }
+        Ok(None) => {
+            let now = clock.now();
+            if now >= deadline {
+                deadline_cycle(core, now, deadline, period, counters, cycle, sink);
+            }
+        }
+        Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
+            counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
+            tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");
+        }
+        Err(e) => {
+            tracing::error!(error = %e, "bus receive failed: stopping");
+            return false;
+        }
+    }
+    true
 }
 
 /// Reads the frames already queued that arrived by `deadline`, feeding each to the core, until

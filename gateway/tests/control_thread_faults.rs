@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex, mpsc};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use wipcar_dbc::{CanFrame, Database, E2eCheck, E2eConfig, E2eReceiver, MessageCodec};
+use wipcar_dbc::{CanFrame, Database, E2eCheck, E2eConfig, E2eReceiver, E2eSender, MessageCodec};
 use wipcar_drivers::{CanBus, InprocBus, InprocHandle, MonotonicClock, SharedClock};
 use wipcar_gateway::config::{GatewayConfig, RealtimeConfig};
 use wipcar_gateway::control_cycle::{ControlCore, CycleReport, SendCycleHook};
@@ -76,10 +76,25 @@ impl Rig {
         live_demo::live_core(scenario, &self.db, &self.cfg).unwrap()
     }
 
-    /// Starts the control thread; `hook` runs after every cycle, with the cycle's index.
+    /// Starts the control thread on a handle of its own; `hook` runs after every cycle, with
+    /// the cycle's index.
     fn start(
         &self,
         core: ControlCore,
+        stop: Arc<AtomicBool>,
+        seen: Arc<Mutex<Vec<Seen>>>,
+        hook: impl FnMut(u64) + Send + 'static,
+    ) -> JoinHandle<ControlThreadEnd> {
+        let handle = self.bus.handle();
+        wipcar_gateway::control_thread::set_filters(&handle, &core).unwrap();
+        self.start_on(core, Arc::new(handle), stop, seen, hook)
+    }
+
+    /// [`Rig::start`] on `handle`.
+    fn start_on(
+        &self,
+        core: ControlCore,
+        handle: Arc<InprocHandle>,
         stop: Arc<AtomicBool>,
         seen: Arc<Mutex<Vec<Seen>>>,
         mut hook: impl FnMut(u64) + Send + 'static,
@@ -95,11 +110,9 @@ impl Rig {
             });
             hook(n.fetch_add(1, Ordering::Relaxed));
         });
-        let handle = self.bus.handle();
-        wipcar_gateway::control_thread::set_filters(&handle, &core).unwrap();
         spawn_control_thread(
             core,
-            Arc::new(handle),
+            handle,
             self.clock.clone(),
             ext,
             ControlThreadOptions {
@@ -355,161 +368,200 @@ fn bus_off_reported_by_the_transport_is_a_fault_in_the_next_cycle() {
     assert!(*t <= following.now, "GW_STATE of the detecting cycle");
 }
 
+/// The vehicle's nodes played by the test, frame by frame, on a virtual clock: every frame E2E
+/// protected in sequence, values at rest (IMU OK, level; motors ENABLED; pedals OK, released).
+struct Nodes {
+    clock: wipcar_drivers::VirtualClock,
+    tx: InprocHandle,
+    msgs: Vec<(MessageCodec, E2eSender, Vec<f64>)>,
+}
+
+impl Nodes {
+    fn new(rig: &Rig, clock: wipcar_drivers::VirtualClock) -> Nodes {
+        let msgs = [
+            "IMU_TILT",
+            "IMU_YAW",
+            "WHEEL_L_STATUS",
+            "WHEEL_R_STATUS",
+            "PEDALS",
+        ]
+        .iter()
+        .map(|n| {
+            let m = rig.msg(n).clone();
+            let mut v = m.initial_values();
+            if let Ok(i) = m.signal_index("MOTOR_STATE") {
+                v[i] = 2.0; // ENABLED
+            }
+            let e2e = E2eSender::new(&m).unwrap();
+            (m, e2e, v)
+        })
+        .collect();
+        Nodes {
+            clock,
+            tx: rig.bus.handle(),
+            msgs,
+        }
+    }
+
+    /// Sends message `i` (the order of [`Nodes::new`]) at virtual time `t`.
+    fn send(&mut self, i: usize, t: Duration) -> CanFrame {
+        self.clock.set(t).unwrap();
+        let (m, e2e, v) = &mut self.msgs[i];
+        // A real IMU's values are never bit-identical frame after frame (that is a stuck IMU):
+        // a few 1e-4 rad of sensor noise.
+        let wiggle = ((t.as_millis() % 7) as f64 - 3.0) * 1e-4;
+        for name in ["TILT", "YAW_RATE"] {
+            if let Ok(k) = m.signal_index(name) {
+                v[k] = wiggle;
+            }
+        }
+        let mut f = m.encode(v).unwrap();
+        e2e.protect(&mut f).unwrap();
+        self.tx.try_send(f).unwrap();
+        f
+    }
+}
+
 #[test]
 fn a_silent_imu_during_a_flood_faults_on_time() {
-    // The paper's vehicle on its stand, armed; its IMU goes silent at 2.0 s while another
-    // node's id floods the bus at 10 kHz from 1.0 s to 3.5 s.
-    let mut s = paper_scenario();
-    s.fault =
-        toml::from_str::<FaultList>("[[fault]]\nt = 2.0\nkind = \"imu_silence\"\nduration = 1.0\n")
-            .unwrap()
-            .fault;
-    let rig = Rig::new(&s);
-    let vehicle = live_demo::rig_vehicle(&rig.db, &s).unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    // The vehicle hears only the gateway's frames (as its ECUs' acceptance filters would): the
-    // flood is the gateway's problem, not the simulated IMU's timing.
-    let vbus = rig.bus.handle();
-    let gw_ids: Vec<_> = ["WHEEL_L_CMD", "WHEEL_R_CMD", "GW_STATE"]
-        .iter()
-        .map(|n| wipcar_drivers::IdFilter::exact(rig.msg(n).id()))
-        .collect();
-    vbus.set_filters(&gw_ids).unwrap();
-    let vbus = Arc::new(vbus);
-    let sim = {
-        let (clock, stop) = (rig.clock.clone(), stop.clone());
-        rig.rt.spawn(async move {
-            let opts = wipcar_sim_ecu::wall_clock::RealtimeOptions {
-                duration: Some(Duration::from_secs(5)),
-                stop,
-                ..Default::default()
-            };
-            wipcar_sim_ecu::wall_clock::run(vehicle, vbus, clock, None, opts)
-                .await
-                .map(|_| ())
-                .map_err(|e| e.to_string())
-        })
-    };
-    // The flood: copies of the latest PEDALS frame (an accepted id; a repeated counter is
-    // stale data, not an error), 10 per ms.
-    let flood_sent = Arc::new(AtomicU64::new(0));
-    let flood = {
-        let (bus, clock, sent) = (rig.bus.clone(), rig.clock.clone(), flood_sent.clone());
-        let pedals = rig.msg("PEDALS").id();
-        std::thread::spawn(move || {
-            let tap = bus.handle();
-            let tx = bus.handle();
-            let mut last = None;
-            let start = clock.now();
-            loop {
-                let t = clock.now() - start;
-                if t > Duration::from_millis(3500) {
-                    break;
-                }
-                while let Ok(Some(rx)) = tap.try_recv() {
-                    if rx.frame.id() == pedals {
-                        last = Some(rx.frame);
-                    }
-                }
-                // 10 frames per ms since 1.0 s, caught up after each sleep (a sleep that
-                // overran sends a burst: the rate holds).
-                let due = t.saturating_sub(Duration::from_millis(1000)).as_micros() as u64 / 100;
-                if let Some(f) = last {
-                    while sent.load(Ordering::Relaxed) < due {
-                        tx.try_send(f).unwrap();
-                        sent.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
-                std::thread::sleep(Duration::from_millis(1));
-            }
-        })
-    };
+    // On a virtual clock the test sets: the nodes at their cycle times (IMU, wheels every 2 ms,
+    // pedals every 20 ms), the car armed; from 1.0 s a 10 kHz flood of an accepted id (copies of
+    // the last PEDALS frame: a repeated counter is stale data, not an error); from 1.5 s the IMU
+    // silent. The test waits for the control thread to take each frame before it moves the
+    // clock on, so the loop sees every instant at most one flood step (0.1 ms) late, however
+    // slow the host: the result is exact, not a wall-clock race.
+    let s = paper_scenario();
+    let mut rig = Rig::new(&s);
+    let vclock = wipcar_drivers::VirtualClock::new();
+    rig.clock = vclock.shared();
+    rig.bus = InprocBus::with_capacity(rig.clock.clone(), 1 << 20);
+    rig.watch = rig.bus.handle();
+    let mut nodes = Nodes::new(&rig, vclock.clone());
     let seen = Arc::new(Mutex::new(Vec::new()));
-    let stop_c = stop.clone();
-    let clock = rig.clock.clone();
-    let t0 = clock.now();
-    let thread = rig.start(rig.core(&s), stop.clone(), seen.clone(), move |_| {
-        if clock.now() - t0 > Duration::from_millis(4000) {
-            stop_c.store(true, Ordering::Relaxed);
-        }
-    });
-    let end = thread.join().unwrap();
-    flood.join().unwrap();
-    stop.store(true, Ordering::Relaxed);
-    rig.rt.block_on(sim).unwrap().unwrap();
-    let flood_frames = flood_sent.load(Ordering::Relaxed);
-    assert!(
-        flood_frames >= 24_000,
-        "the flood sent {flood_frames} frames"
+    let stop = Arc::new(AtomicBool::new(false));
+    let core = rig.core(&s);
+    let gw = rig.bus.handle();
+    wipcar_gateway::control_thread::set_filters(&gw, &core).unwrap();
+    let gw = Arc::new(gw);
+    let thread = rig.start_on(core, gw.clone(), stop.clone(), seen.clone(), |_| {});
+    let (step, flood_step) = (Duration::from_millis(2), Duration::from_micros(100));
+    let (flood_from, silent_from, end) = (
+        Duration::from_millis(1000),
+        Duration::from_millis(1500),
+        Duration::from_millis(2500),
     );
-    let fault = end
+    let (flood_frames, last_imu) =
+        play_flood(&mut nodes, &vclock, &gw, [flood_from, silent_from, end]);
+    stop.store(true, Ordering::Relaxed);
+    let end_state = thread.join().unwrap();
+    let fault = end_state
         .core
         .faults()
         .iter()
         .find(|f| f.cause == FaultCause::ImuTimeout)
         .copied()
-        .unwrap_or_else(|| panic!("no IMU timeout: faults {:?}", end.core.faults()));
+        .unwrap_or_else(|| panic!("no IMU timeout: faults {:?}", end_state.core.faults()));
     assert_eq!(
         fault.from,
         SupState::Armed,
         "armed when the IMU went silent"
     );
-    // The IMU's silence: the first gap between IMU_TILT frames longer than the timeout; the
-    // node expired at its start plus the timeout.
-    let frames: Vec<_> = std::iter::from_fn(|| rig.watch.try_recv().unwrap()).collect();
-    let tilt = rig.msg("IMU_TILT").id();
-    let imu: Vec<Duration> = frames
+    // The first fault that turned torque off (copies of a PEDALS frame make the pedal data
+    // stale: a pedal loss, speed to zero, before it).
+    let first_off = end_state
+        .core
+        .faults()
         .iter()
-        .filter(|rx| rx.frame.id() == tilt)
-        .map(|rx| rx.timestamp)
-        .collect();
+        .find(|f| f.action == wipcar_gateway::supervisor::FaultAction::TorqueOff);
+    assert_eq!(first_off, Some(&fault), "the first torque-off fault");
     let timeout = Duration::from_secs_f64(rig.cfg.timeouts.imu_ms / 1e3);
     let period = Duration::from_secs_f64(1.0 / rig.cfg.control.rate_hz);
-    let last_imu = imu
-        .windows(2)
-        .find(|w| w[1] - w[0] > timeout)
-        .map(|w| w[0])
-        .unwrap();
-    assert!(
-        last_imu > t0 + Duration::from_millis(1100),
-        "the IMU went silent at {last_imu:?}, before the flood began (t0 {t0:?})"
-    );
-    let late = fault.t.saturating_sub(last_imu + timeout);
+    let due = last_imu + timeout;
+    let late = fault.t.saturating_sub(due);
     let seen = seen.lock().unwrap();
-    // While the IMU is silent only the fallback deadline makes cycles: under the flood they
-    // must keep coming, one per period (a starved deadline made none at all). Counted over
-    // the second after the fault, half the periods at least (a loaded host may delay some).
-    let window = |c: &&Seen| c.now > fault.t && c.now <= fault.t + Duration::from_secs(1);
-    let cycles = seen.iter().filter(window).count();
-    let periods = (1.0 / period.as_secs_f64()) as usize;
+    let cycles = seen
+        .iter()
+        .filter(|c| c.now > fault.t && c.now <= fault.t + Duration::from_millis(500))
+        .count();
     println!(
         "flood of {flood_frames} frames: IMU timeout detected {:.3} ms after it was due; \
-         {cycles} cycles in the second after it ({periods} periods)",
+         {cycles} cycles in the 0.5 s after it",
         late.as_secs_f64() * 1e3
     );
     assert!(
-        cycles >= periods / 2,
-        "{cycles} deadline cycles in 1 s under the flood"
+        fault.t > due,
+        "not before the timeout: {fault:?}, due {due:?}"
     );
+    let flood_s = (end + step - flood_from).as_secs_f64();
+    assert_eq!(flood_frames, (flood_s * 1e4).round() as u64, "10 kHz");
     assert!(
-        fault.t > last_imu + timeout,
-        "not before the timeout: {fault:?}, last IMU frame {last_imu:?}"
+        late <= 3 * flood_step,
+        "detected {late:?} after the timeout was due (one flood step is {flood_step:?})"
     );
-    // Detected by the first cycle after the timeout was due (the expiry cycle), however many
-    // flood frames came in between.
-    let first_after = seen.iter().find(|c| c.now > last_imu + timeout).unwrap();
-    assert_eq!(first_after.now, fault.t, "the first cycle after the expiry");
-    assert_eq!(first_after.state, SupState::Fault);
-    // Torque off in the detecting cycle: the next wheel commands say DISABLED.
+    // Only the fallback deadline makes cycles while the IMU is silent: under the flood, one per
+    // period (a starved deadline made none).
+    let periods = (0.5 / period.as_secs_f64()) as usize;
+    assert!(
+        cycles.abs_diff(periods) <= 2,
+        "{cycles} deadline cycles in 0.5 s under the flood, {periods} periods"
+    );
+    // Torque off in the detecting cycle: its wheel commands say DISABLED.
+    let frames: Vec<_> = std::iter::from_fn(|| rig.watch.try_recv().unwrap()).collect();
     let cmd = rig.msg("WHEEL_L_CMD").id();
     let next_cmd = frames
         .iter()
         .find(|rx| rx.frame.id() == cmd && rx.timestamp >= fault.t)
         .unwrap();
     assert_eq!(rig.signal(&next_cmd.frame, "MODE"), 0.0);
+    assert!(next_cmd.timestamp - fault.t <= flood_step);
 }
 
-#[derive(serde::Deserialize)]
-struct FaultList {
-    fault: Vec<wipcar_sim_ecu::scenario::Fault>,
+/// Plays the nodes every 2 ms up to `end`, the IMU silent from `silent_from`, the 10 kHz flood
+/// from `flood_from`, each frame taken by the gateway (`gw`) before the clock moves on.
+/// Returns the flood's frame count and the last IMU_TILT's time.
+fn play_flood(
+    nodes: &mut Nodes,
+    vclock: &wipcar_drivers::VirtualClock,
+    gw: &InprocHandle,
+    [flood_from, silent_from, end]: [Duration; 3],
+) -> (u64, Duration) {
+    let (step, flood_step) = (Duration::from_millis(2), Duration::from_micros(100));
+    let wait_taken = || {
+        while gw.pending() > 0 {
+            std::thread::yield_now();
+        }
+    };
+    let mut flood_frames = 0u64;
+    let mut last_pedals = None;
+    let mut last_imu = Duration::ZERO;
+    let mut t = step;
+    while t <= end {
+        // IMU_YAW while the IMU speaks, the wheels always.
+        for i in [1, 2, 3] {
+            if i > 1 || t < silent_from {
+                nodes.send(i, t);
+                wait_taken();
+            }
+        }
+        if t.as_millis().is_multiple_of(20) {
+            last_pedals = Some(nodes.send(4, t));
+            wait_taken();
+        }
+        if t < silent_from {
+            nodes.send(0, t); // IMU_TILT last: the trigger
+            last_imu = t;
+            wait_taken();
+        }
+        // The flood fills the step, one frame per 0.1 ms.
+        let mut ft = t;
+        while t >= flood_from && ft < t + step {
+            vclock.set(ft).unwrap();
+            nodes.tx.try_send(last_pedals.unwrap()).unwrap();
+            flood_frames += 1;
+            wait_taken();
+            ft += flood_step;
+        }
+        t += step;
+    }
+    (flood_frames, last_imu)
 }
