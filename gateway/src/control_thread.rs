@@ -24,7 +24,6 @@
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::Receiver;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -32,7 +31,8 @@ use wipcar_dbc::CanFrame;
 use wipcar_drivers::{CanBus, IdFilter, RxFrame, SharedClock};
 
 use crate::config::RealtimeConfig;
-use crate::control_cycle::{ControlCore, RemoteDrive};
+use crate::control_cycle::ControlCore;
+use crate::inbox::Inbox;
 use crate::supervisor::{Refusal, Request, SupState};
 use crate::torque_off::{LoopWatchdog, TorqueOffGate, Trip, spawn_loop_watchdog};
 
@@ -44,10 +44,6 @@ pub enum ControlEvent {
         Request,
         Option<tokio::sync::oneshot::Sender<Result<SupState, Refusal>>>,
     ),
-    /// A remote-driving setpoint, or its release.
-    Remote(Option<RemoteDrive>),
-    /// The ground link was lost / regained.
-    LinkLost(bool),
 }
 
 /// Counters of the real-time plumbing.
@@ -111,7 +107,7 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
     mut core: ControlCore,
     bus: Arc<B>,
     clock: SharedClock,
-    ext: Receiver<ControlEvent>,
+    mut inbox: Inbox,
     opts: ControlThreadOptions,
     counters: Arc<ControlThreadCounters>,
     mut on_cycle: Box<crate::control_cycle::SendCycleHook>,
@@ -177,9 +173,7 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                 if end.is_some_and(|e| now >= e) {
                     break;
                 }
-                while let Ok(x) = ext.try_recv() {
-                    apply_event(&mut core, now, x);
-                }
+                inbox.drain(&mut core, now);
                 let deadline = core.deadline().unwrap_or(now + period);
                 if !turn(
                     &*bus, &mut core, &clock, deadline, &mut held, &counters, &mut cycle, &mut sink,
@@ -383,7 +377,5 @@ pub fn apply_event(core: &mut ControlCore, now: Duration, x: ControlEvent) {
                 let _ = r.send(res);
             }
         }
-        ControlEvent::Remote(sp) => core.set_remote(sp),
-        ControlEvent::LinkLost(l) => core.set_link_lost(l),
     }
 }

@@ -11,6 +11,7 @@
 //! - [`stats`]: latency and jitter histograms;
 //! - [`record`]: run.csv, its row and its one writer;
 //! - [`inputs`] / [`outputs`]: the node frames, by the DBC and the signal mapping;
+//! - [`inbox`]: requests and ground-link states delivered to the loop without loss;
 //! - [`control_cycle`]: the control cycle (steppable, allocation-free per cycle);
 //! - [`controllers`]: the configured control law (the one controller factory);
 //! - [`bus_clock`]: the control loop on the simulated time the bus publishes (lockstep with a
@@ -35,6 +36,7 @@ pub mod config;
 pub mod control_cycle;
 pub mod control_thread;
 pub mod controllers;
+pub mod inbox;
 pub mod inputs;
 #[cfg(feature = "lab")]
 pub mod lab;

@@ -10,7 +10,7 @@
 #![allow(clippy::unwrap_used)]
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, mpsc};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -99,7 +99,7 @@ impl Rig {
         seen: Arc<Mutex<Vec<Seen>>>,
         mut hook: impl FnMut(u64) + Send + 'static,
     ) -> JoinHandle<ControlThreadEnd> {
-        let (_tx, ext) = mpsc::sync_channel(4);
+        let (_out, ext) = wipcar_gateway::inbox::inbox(4);
         let n = AtomicU64::new(0);
         let on_cycle: Box<SendCycleHook> = Box::new(move |_: &mut ControlCore, r: &CycleReport| {
             seen.lock().unwrap().push(Seen {
@@ -406,6 +406,13 @@ impl Nodes {
     /// Sends message `i` (the order of [`Nodes::new`]) at virtual time `t`.
     fn send(&mut self, i: usize, t: Duration) -> CanFrame {
         self.clock.set(t).unwrap();
+        let f = self.frame(i, t);
+        self.tx.try_send(f).unwrap();
+        f
+    }
+
+    /// Message `i`'s next frame, for time `t`.
+    fn frame(&mut self, i: usize, t: Duration) -> CanFrame {
         let (m, e2e, v) = &mut self.msgs[i];
         // A real IMU's values are never bit-identical frame after frame (that is a stuck IMU):
         // a few 1e-4 rad of sensor noise.
@@ -417,7 +424,6 @@ impl Nodes {
         }
         let mut f = m.encode(v).unwrap();
         e2e.protect(&mut f).unwrap();
-        self.tx.try_send(f).unwrap();
         f
     }
 }
@@ -514,6 +520,62 @@ fn a_silent_imu_during_a_flood_faults_on_time() {
         .unwrap();
     assert_eq!(rig.signal(&next_cmd.frame, "MODE"), 0.0);
     assert!(next_cmd.timestamp - fault.t <= flood_step);
+}
+
+#[test]
+fn a_lost_ground_link_reaches_the_loop_even_when_the_request_queue_is_full() {
+    // The core alone, fed the nodes' frames directly every 2 ms until it armed (auto-arm).
+    let s = paper_scenario();
+    let rig = Rig::new(&s);
+    let mut nodes = Nodes::new(&rig, wipcar_drivers::VirtualClock::new());
+    let mut core = rig.core(&s);
+    let mut sink = |_: CanFrame| true;
+    let mut t = Duration::ZERO;
+    core.start(t);
+    while core.state() != SupState::Armed {
+        t += Duration::from_millis(2);
+        assert!(
+            t < Duration::from_secs(1),
+            "never armed: {:?}",
+            core.faults()
+        );
+        for i in [1, 2, 3, 4, 0] {
+            let f = nodes.frame(i, t);
+            if core.on_frame(&f, t) {
+                core.cycle(t, Some(t), &mut sink);
+            }
+        }
+    }
+    let (out, mut inbox) = wipcar_gateway::inbox::inbox(1);
+    let ask = || {
+        wipcar_gateway::control_thread::ControlEvent::Request(
+            wipcar_gateway::supervisor::Request::Arm,
+            None,
+        )
+    };
+    assert!(out.request(ask()), "the first request is queued");
+    assert!(!out.request(ask()), "a full queue refuses, and says so");
+    // The link lost (action: disarm), then many setpoint changes: the loss is not lost.
+    out.set_link_lost(true, true);
+    for _ in 0..100 {
+        out.set_remote(None);
+    }
+    inbox.drain(&mut core, t);
+    assert_eq!(
+        core.state(),
+        SupState::Standby,
+        "the link-loss disarm (forced) applied"
+    );
+    t += Duration::from_millis(2);
+    let r = core.cycle(t, None, &mut sink);
+    assert!(
+        r.inputs.health.gcs_link_lost,
+        "the loss is in the loop's health"
+    );
+    out.set_link_lost(false, false);
+    inbox.drain(&mut core, t);
+    t += Duration::from_millis(2);
+    assert!(!core.cycle(t, None, &mut sink).inputs.health.gcs_link_lost);
 }
 
 /// Plays the nodes every 2 ms up to `end`, the IMU silent from `silent_from`, the 10 kHz flood

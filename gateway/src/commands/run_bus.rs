@@ -8,8 +8,8 @@
 
 use std::fs::File;
 use std::io::BufWriter;
+use std::sync::Mutex;
 use std::sync::atomic::AtomicU64;
-use std::sync::{Mutex, mpsc};
 
 use anyhow::{Context, Result, anyhow};
 use wipcar_drivers::sim_link::SimLink;
@@ -17,7 +17,6 @@ use wipcar_drivers::sim_link::SimLink;
 use crate::bus_clock::{BusClockOptions, run_bus_clock};
 use crate::config::GatewayConfig;
 use crate::control_cycle::{ControlCore, CycleReport};
-use crate::control_thread::ControlEvent;
 use crate::live_run::monitor::{self, MonitorOptions, SimTimeSide, StatusSnapshot};
 use crate::live_run::{self, MavlinkParts};
 use crate::record::{RunCsv, SimTimeCanLog};
@@ -90,7 +89,7 @@ pub fn run_on_bus_clock(
         cfg.bus.interface
     );
     let (mut can, mut csv) = open_logs(cfg)?;
-    let (events_tx, events) = mpsc::sync_channel::<ControlEvent>(EVENT_QUEUE);
+    let (events_tx, events) = crate::inbox::inbox(EVENT_QUEUE);
     let (publisher, service) = live_run::mavlink_start::start(&live.rt, mavlink, events_tx)?;
     let notifier = Notifier::from_env()?;
     let cycles = AtomicU64::new(0);

@@ -9,8 +9,8 @@
 //! `clock.stalls`) and can never look like a silent IMU.
 
 use std::path::PathBuf;
+use std::sync::Mutex;
 use std::sync::atomic::AtomicU64;
-use std::sync::{Mutex, mpsc};
 
 use anyhow::{Result, anyhow};
 use wipcar_dbc::Database;
@@ -20,7 +20,6 @@ use super::lockstep_demo::{self, LockstepOptions};
 use super::summary::Summary;
 use crate::config::GatewayConfig;
 use crate::control_cycle::{ControlCore, CycleReport};
-use crate::control_thread::ControlEvent;
 use crate::live_run::monitor::{self, MonitorOptions, SimTimeSide, StatusSnapshot};
 use crate::live_run::{self, mavlink_start};
 
@@ -38,7 +37,7 @@ pub fn run(
     // The bridge's tasks are spawned on the I/O runtime.
     let _runtime = live.rt.enter();
     let tlog = opts.out.join("telemetry.tlog");
-    let (events_tx, events) = mpsc::sync_channel::<ControlEvent>(EVENT_QUEUE);
+    let (events_tx, events) = crate::inbox::inbox(EVENT_QUEUE);
     let parts = mavlink_start::parts_for(&mut cfg.clone(), Some(tlog.clone()))?;
     let (publisher, service) = mavlink_start::start(&live.rt, parts, events_tx)?;
     let cycles = AtomicU64::new(0);

@@ -1,9 +1,8 @@
 //! The MAVLink service of a live run: started on the run's tokio runtime; ground-station
-//! commands go into the control thread's queue through the bridge, and the control thread's
+//! commands reach the control loop through the bridge and the [`crate::inbox`], and the control thread's
 //! snapshots reach the service through a non-blocking [`Publisher`].
 
 use std::path::PathBuf;
-use std::sync::mpsc::SyncSender;
 
 use super::LiveRunError;
 use crate::config::GatewayConfig;
@@ -36,7 +35,7 @@ pub fn parts_for(
 pub fn start(
     rt: &tokio::runtime::Runtime,
     parts: Option<MavlinkParts>,
-    ext: SyncSender<ControlEvent>,
+    ext: crate::inbox::Outbox,
 ) -> Result<(Option<Publisher>, Option<MavlinkService>), LiveRunError> {
     let Some((mcfg, table, params_persist)) = parts else {
         return Ok((None, None));
@@ -51,13 +50,18 @@ pub fn start(
     }
     bridge::spawn(
         cmd_rx,
-        move |m| {
-            ext.try_send(match m {
-                bridge::ToGateway::Request(r, reply) => ControlEvent::Request(r, Some(reply)),
-                bridge::ToGateway::Remote(sp) => ControlEvent::Remote(sp),
-                bridge::ToGateway::LinkLost(l) => ControlEvent::LinkLost(l),
-            })
-            .is_ok()
+        move |m| match m {
+            bridge::ToGateway::Request(r, reply) => {
+                ext.request(ControlEvent::Request(r, Some(reply)))
+            }
+            bridge::ToGateway::Remote(sp) => {
+                ext.set_remote(sp);
+                true
+            }
+            bridge::ToGateway::LinkLost { lost, disarm } => {
+                ext.set_link_lost(lost, disarm);
+                true
+            }
         },
         if params_persist {
             bridge::params_at_next_start()

@@ -14,14 +14,13 @@ pub mod row_writer;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::sync_channel;
 use std::time::Duration;
 
 use wipcar_drivers::{Bus, OpenOptions, SharedClock};
 
 use crate::config::{GatewayConfig, RealtimeConfig};
 use crate::control_cycle::{ControlCore, CycleReport};
-use crate::control_thread::{self, ControlEvent, ControlThreadCounters, ControlThreadOptions};
+use crate::control_thread::{self, ControlThreadCounters, ControlThreadOptions};
 use crate::record::CycleRow;
 use crate::supervisor::SupState;
 use crate::watchdog::Notifier;
@@ -128,7 +127,7 @@ pub fn run_live(
     mut o: LiveRun,
 ) -> Result<LiveOutcome, LiveRunError> {
     let counters = Arc::new(ControlThreadCounters::default());
-    let (etx, erx) = sync_channel::<ControlEvent>(64);
+    let (etx, erx) = crate::inbox::inbox(64);
     let _guard = rt.enter();
     let recorder = match &o.can_log {
         Some(p) => can_log::spawn(rt, p, &bus, o.rec_addr.as_deref(), &clock, stop.clone())?,

@@ -159,7 +159,7 @@ pub struct SimTimeSide<'a> {
     /// The MAVLink service's publisher, when it runs.
     pub publisher: Option<crate::telemetry_tap::Publisher>,
     /// Ground-station commands for the core.
-    pub events: std::sync::mpsc::Receiver<crate::control_thread::ControlEvent>,
+    pub events: crate::inbox::Inbox,
     /// Cycles run, for the monitor.
     pub cycles: &'a AtomicU64,
     /// The last cycle's numbers, for the monitor.
@@ -172,9 +172,7 @@ impl SimTimeSide<'_> {
         if let Some(p) = self.publisher.as_mut() {
             p.cycle(core, r);
         }
-        while let Ok(ev) = self.events.try_recv() {
-            crate::control_thread::apply_event(core, r.now, ev);
-        }
+        self.events.drain(core, r.now);
         self.cycles.fetch_add(1, Ordering::Relaxed);
         if let Ok(mut g) = self.last.try_lock() {
             let ic = core.input_counters();

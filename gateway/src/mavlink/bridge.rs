@@ -55,8 +55,14 @@ pub enum ToGateway {
     ),
     /// A remote setpoint, or its release.
     Remote(Option<RemoteDrive>),
-    /// The ground link was lost (true) / regained (false).
-    LinkLost(bool),
+    /// The ground link was lost / regained; `disarm`: the link-loss action is a (forced)
+    /// disarm.
+    LinkLost {
+        /// Lost (true) or regained.
+        lost: bool,
+        /// Disarm, forced, on the loss.
+        disarm: bool,
+    },
 }
 
 /// Decides a gateway-owned PARAM_SET (name, checked value) -> verdict.
@@ -129,20 +135,24 @@ pub fn spawn(
                 GroundCommand::GcsLinkLost { action } => match action {
                     LinkLossAction::Report => {}
                     LinkLossAction::ZeroSpeed => {
-                        forward(ToGateway::LinkLost(true));
+                        forward(ToGateway::LinkLost {
+                            lost: true,
+                            disarm: false,
+                        });
                     }
                     LinkLossAction::Disarm => {
-                        let (tx, _answer) = oneshot::channel();
                         // Configured as the link-loss action (bench use): forced.
-                        forward(ToGateway::Request(
-                            supervisor::Request::Disarm { force: true },
-                            tx,
-                        ));
-                        forward(ToGateway::LinkLost(true));
+                        forward(ToGateway::LinkLost {
+                            lost: true,
+                            disarm: true,
+                        });
                     }
                 },
                 GroundCommand::GcsLinkRegained => {
-                    forward(ToGateway::LinkLost(false));
+                    forward(ToGateway::LinkLost {
+                        lost: false,
+                        disarm: false,
+                    });
                 }
             }
         }
