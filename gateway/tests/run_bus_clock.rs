@@ -3,6 +3,8 @@
 //! balances on the simulator's clock, with the production timeouts, and ends at the
 //! simulator's last step with torque off; with a simulator that sends no SIM_CLOCK (one on the
 //! wall clock, as a vehicle would be) it never arms, says why, and on SIGINT leaves torque off.
+//! On the monotonic clock (a vehicle's `run`) against the simulator in real time, SIGTERM ends
+//! the service with the torque-off frames on the bus.
 #![allow(clippy::unwrap_used)]
 
 use std::io::{BufRead, BufReader};
@@ -122,11 +124,16 @@ fn gateway_run(config: &Path) -> (Gateway, std::sync::mpsc::Receiver<String>) {
 }
 
 fn config(d: &Path, bus: &str) -> PathBuf {
+    config_on(d, bus, "bus")
+}
+
+/// [`config`] with `[clock] source = source`.
+fn config_on(d: &Path, bus: &str, source: &str) -> PathBuf {
     let p = d.join("gateway.toml");
     std::fs::write(
         &p,
         format!(
-            "[bus]\ninterface = \"{bus}\"\n[dbc]\npath = \"{}\"\n[clock]\nsource = \"bus\"\n\
+            "[bus]\ninterface = \"{bus}\"\n[dbc]\npath = \"{}\"\n[clock]\nsource = \"{source}\"\n\
              [arming]\nauto_arm = true\n[log]\ndir = \"{}\"\n[telemetry]\nmavlink = []\n",
             root().join("dbc/wipcar.dbc").display(),
             d.join("log").display()
@@ -313,5 +320,55 @@ fn sigint_mid_run_ends_both_with_torque_off() {
     for side in ["left", "right"] {
         let c = cmds.iter().rev().find(|c| c.0 == side).unwrap();
         assert_eq!((c.1, c.2), (0.0, 0.0), "last {side} command");
+    }
+}
+
+#[test]
+fn sigterm_on_the_monotonic_clock_puts_torque_off_on_the_bus() {
+    let d = dir("run-bus-clock", "sigterm-monotonic");
+    // The simulated vehicle in real time (as a vehicle's ECUs), 30 s: stopped long before.
+    let sim = simulator(&d.join("sim"), &["--clock", "wall", "--duration", "30"]);
+    let (mut gw, rx) = gateway_run(&config_on(&d, &sim.addr, "monotonic"));
+    let t0 = Instant::now();
+    let mut seen = Vec::new();
+    loop {
+        let l = rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("no line from the gateway");
+        let armed = l.contains(" armed") && !l.contains("refused");
+        seen.push(l);
+        if armed {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "never armed: {seen:?}"
+        );
+    }
+    // Balancing for a while, then SIGTERM.
+    std::thread::sleep(Duration::from_millis(500));
+    kill(Pid::from_raw(gw.0.id() as i32), Signal::SIGTERM).unwrap();
+    assert!(
+        wait_at_most(&mut gw.0, Duration::from_secs(10)),
+        "gateway failed on SIGTERM"
+    );
+    let err: Vec<String> = rx.iter().collect();
+    assert!(
+        err.iter()
+            .any(|l| l.contains("SIGTERM: stopping (torque off)")),
+        "{err:?}"
+    );
+    kill(Pid::from_raw(sim.child.id() as i32), Signal::SIGINT).unwrap();
+    let _ = sim.finish(Duration::from_secs(10));
+    // What was on the bus (the simulator's candump log): driving commands, then the last of
+    // each side zero torque, DISABLED.
+    let cmds = wheel_commands(&frames(&d.join("sim/can.log")));
+    assert!(
+        cmds.iter().any(|c| c.2 == 1.0),
+        "the gateway enabled the motors before the signal"
+    );
+    for side in ["left", "right"] {
+        let c = cmds.iter().rev().find(|c| c.0 == side).unwrap();
+        assert_eq!((c.1, c.2), (0.0, 0.0), "last {side} command on the bus");
     }
 }
