@@ -377,6 +377,41 @@ fn arm_denial_carries_the_supervisors_reason() {
     assert_eq!(asked, vec![Request::Disarm { force: true }]);
 }
 
+fn flight_termination(param1: f32) -> MAVLinkMessageRaw {
+    raw(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1,
+        command: MavCmd::MAV_CMD_DO_FLIGHTTERMINATION,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::default()
+    }))
+}
+
+#[test]
+fn flight_termination_stops_and_its_zero_resets_the_estop() {
+    let mut core = Core::new(CoreConfig::default(), table(), None);
+    for (p1, expected) in [
+        (1.0, vec![Request::EmergencyStop]),
+        (0.0, vec![Request::ResetEstop]),
+        (0.3, vec![]),
+    ] {
+        let mut fx = Vec::new();
+        core.on_frame(Duration::ZERO, &flight_termination(p1), &mut fx);
+        let (sent, asked, _) = run(&mut core, fx, &Verdict::accepted());
+        assert_eq!(asked, expected, "param1 {p1}");
+        let result = sent.iter().find_map(|m| match m {
+            MavMessage::COMMAND_ACK(a) => Some(a.result),
+            _ => None,
+        });
+        let want = if expected.is_empty() {
+            MavResult::MAV_RESULT_DENIED
+        } else {
+            MavResult::MAV_RESULT_ACCEPTED
+        };
+        assert_eq!(result, Some(want), "param1 {p1}");
+    }
+}
+
 /// Runs the effects; they must tell the gateway exactly one setpoint: (speed, heading).
 fn one_setpoint(core: &mut Core, fx: Vec<Effect>) -> (f64, HeadingSetpoint) {
     let (_, _, told) = run(core, fx, &Verdict::accepted());

@@ -206,6 +206,7 @@ impl SnapshotBuilder {
                 pedals: h.pedals.into(),
             },
             bus_off: h.bus_off,
+            bus_error_passive: h.bus_error_passive,
             arming_checks_ok,
             tilt: row.meas_tilt,
             tilt_rate: row.meas_tilt_rate,

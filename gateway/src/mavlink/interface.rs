@@ -91,6 +91,9 @@ pub struct TelemetrySnapshot {
     pub nodes: NodeSet,
     /// The CAN bus is bus-off.
     pub bus_off: bool,
+    /// The CAN controller is error-passive (an error counter at 128 or more: still on the
+    /// bus, but its errors are no longer flagged actively; reported, not a fault).
+    pub bus_error_passive: bool,
     /// Every arming check passes right now (nodes healthy, tilt inside the arming window).
     pub arming_checks_ok: bool,
     /// Tilt `alpha`, rad.

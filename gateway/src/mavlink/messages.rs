@@ -121,7 +121,12 @@ pub fn sys_status(s: &TelemetrySnapshot, link: LinkHealth) -> MavMessage {
         drop_rate_comm: link.drop_rate,
         errors_comm: link.errors,
         errors_count1: s.loop_stats.overruns.min(u64::from(u16::MAX)) as u16,
-        errors_count2: 0,
+        // The CAN controller: 0 error-active, 1 error-passive, 2 bus-off.
+        errors_count2: if s.bus_off {
+            2
+        } else {
+            u16::from(s.bus_error_passive)
+        },
         errors_count3: 0,
         errors_count4: 0,
         battery_remaining: -1,
@@ -323,6 +328,24 @@ mod tests {
         );
         assert_eq!(h.mavtype, MavType::MAV_TYPE_GROUND_ROVER);
         assert_eq!(h.custom_mode, 2);
+    }
+
+    #[test]
+    fn sys_status_reports_the_can_controllers_state() {
+        let count2 = |passive: bool, off: bool| {
+            let s = TelemetrySnapshot {
+                bus_error_passive: passive,
+                bus_off: off,
+                ..TelemetrySnapshot::default()
+            };
+            let MavMessage::SYS_STATUS(m) = sys_status(&s, LinkHealth::default()) else {
+                panic!("sys_status")
+            };
+            m.errors_count2
+        };
+        assert_eq!(count2(false, false), 0);
+        assert_eq!(count2(true, false), 1, "error-passive");
+        assert_eq!(count2(true, true), 2, "bus-off");
     }
 
     #[test]
