@@ -550,6 +550,7 @@ fn print_done(mut rep: LoopReport, st: MavlinkStats, telemetry: bool) {
                 "params_set": st.core.params_set, "params_refused": st.core.params_refused,
                 "tap_published": st.tap.published, "tap_skipped": st.tap.skipped,
                 "tlog_dropped": st.tlog_dropped,
+                "tcp_evicted": st.tcp_evicted, "tcp_stalled": st.tcp_stalled,
             },
         })
     );

@@ -4,7 +4,8 @@
 # loop-like thread, a toy supervisor, the real service and links).
 # - tests/python/mavlink_gcs.py (pymavlink): heartbeat fields, parameter list/set/read/refusals/
 #   persistence, arm accepted / denied with reason, estop, UNSUPPORTED, message interval changed
-#   and measured, REQUEST_DATA_STREAM, two tcpin clients, serial over a pty, signed link,
+#   and measured, REQUEST_DATA_STREAM, two tcpin clients, a HEARTBEAT within 5 s behind 20 idle
+#   tcpin clients, serial over a pty, signed link,
 #   telemetry.tlog read back by mavlogdump.py;
 # - tests/python/mavlink_mavproxy.py: MAVProxy headless connects, goes online, downloads and
 #   saves every parameter with no error line.

@@ -2,8 +2,8 @@
 """Ground-station checks of the wipcar MAVLink service with pymavlink, a real client.
 
 Runs the fake-vehicle harness (gateway/examples/mavlink_fake_vehicle.rs) or any binary that
-prints the same ready line, talks to it over udpin, tcpin (two clients at once), a pty "serial"
-link and a signed link, and checks: heartbeat fields; the whole parameter list; set, read back,
+prints the same ready line, talks to it over udpin, tcpin (two clients at once; one behind 20
+idle clients that never read or write), a pty "serial" link and a signed link, and checks: heartbeat fields; the whole parameter list; set, read back,
 refusals, persistence across a restart; arm accepted when healthy and denied with the reason when
 faulted; emergency stop; unknown commands answered UNSUPPORTED; message interval changed and
 measured; legacy REQUEST_DATA_STREAM; signed link (unsigned / wrongly signed PARAM_SET refused,
@@ -16,6 +16,7 @@ import json
 import os
 import pty
 import re
+import socket
 import subprocess
 import sys
 import time
@@ -293,6 +294,20 @@ def main():
     c1.close()
     c2.close()
 
+    print("[2b] tcpin: 20 idle clients (never read, never write) do not lock out a ground station")
+    host, port = v.links["tcpin"].rsplit(":", 1)
+    idle = [socket.create_connection((host, int(port))) for _ in range(20)]
+    t0 = time.time()
+    g = connect("tcp:" + v.links["tcpin"])
+    gcs_heartbeat(g)
+    hb = wait(g, "HEARTBEAT", 5, lambda h: h.get_srcSystem() == 1)
+    took = time.time() - t0
+    check(hb is not None and took <= 5.0,
+          f"pymavlink behind 20 idle TCP clients gets a HEARTBEAT within 5 s ({took:.2f} s)")
+    g.close()
+    for s in idle:
+        s.close()
+
     ack = command(m, mavutil.mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1)
     check(ack is not None and ack.result == 0, "emergency stop (DO_FLIGHTTERMINATION 1) accepted")
     check(wait(m, "HEARTBEAT", 3, lambda h: h.system_status == mavutil.mavlink.MAV_STATE_EMERGENCY)
@@ -304,6 +319,8 @@ def main():
     mv = done.get("mavlink", {})
     check(mv.get("params_set", 0) >= 3 and mv.get("params_refused", 0) >= 2,
           f"harness counted sets/refusals ({mv})")
+    # 2 + 20 + 1 clients over the run, at most 16 at once: at least 5 closed to make room.
+    check(mv.get("tcp_evicted", 0) >= 5, f"harness counted idle TCP clients evicted ({mv.get('tcp_evicted')})")
     # The tlog's writer drops entries (counted) rather than delay the service when the disk
     # stalls; section 6 needs every entry of this vehicle's log.
     check(mv.get("tlog_dropped", -1) == 0, f"no tlog entry dropped ({mv.get('tlog_dropped')})")

@@ -2,7 +2,18 @@
 //! outgoing frames, all feeding one queue of received frames. A link that cannot keep up lags
 //! behind the broadcast queue and loses the oldest frames (counted in [`LinkCounters`]); nothing
 //! upstream ever waits for a link.
+//!
+//! A `tcpin` endpoint serves at most [`MAX_CLIENTS`] clients. Idle or hostile peers must not
+//! lock a real ground station out, so a new connection is never refused: when the endpoint is
+//! full, the client that has gone longest without sending a valid MAVLink frame is closed to make
+//! room (clients that never sent one go first, oldest connection first; a ground station sends a
+//! HEARTBEAT every second, so it is the last to go). A client whose socket has not taken a single
+//! frame for [`WRITE_STALL`] (it stopped reading) is closed as well. Both are counted
+//! ([`LinkCounters::tcp_evicted`], [`LinkCounters::tcp_stalled`]). A peer that keeps sending
+//! valid frames cannot be told from a ground station at this layer: against such peers use a
+//! signing key and a firewall.
 
+use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -17,8 +28,13 @@ use tokio::task::JoinSet;
 use super::endpoint::Endpoint;
 use super::frame::FrameParser;
 
-/// Most TCP clients served at once per `tcpin` endpoint (and UDP peers per `udpin`).
+/// Most TCP clients served at once per `tcpin` endpoint (and UDP peers per `udpin`); one more
+/// connection closes the client silent longest (see the module documentation).
 pub const MAX_CLIENTS: usize = 16;
+/// A `tcpin` client whose socket takes no frame for this long (its peer stopped reading and the
+/// socket buffer is full) is closed. A live ground station reads continuously, so 10 s of no
+/// progress at all means the peer is gone or hung.
+pub const WRITE_STALL: Duration = Duration::from_secs(10);
 /// A `udpin` peer silent this long stops receiving telemetry.
 pub const PEER_EXPIRY: Duration = Duration::from_secs(30);
 
@@ -35,8 +51,10 @@ pub struct LinkCounters {
     pub rx_bytes: AtomicU64,
     /// TCP clients connected now.
     pub tcp_clients: AtomicU64,
-    /// TCP clients refused because [`MAX_CLIENTS`] were connected.
-    pub tcp_refused: AtomicU64,
+    /// TCP clients closed to make room for a new one ([`MAX_CLIENTS`] were connected).
+    pub tcp_evicted: AtomicU64,
+    /// TCP clients closed because their socket took no frame for [`WRITE_STALL`].
+    pub tcp_stalled: AtomicU64,
 }
 
 /// A received frame and the link it came from.
@@ -72,8 +90,16 @@ fn count(c: &AtomicU64, n: u64) {
     c.fetch_add(n, Ordering::Relaxed);
 }
 
-async fn deliver(ctx: &LinkContext, link: usize, parser: &mut FrameParser) -> bool {
+/// Hands every complete frame of `parser` to the service; `false` when the service is gone.
+/// `heard` is called once per valid frame (a TCP client's activity, see [`Activity`]).
+async fn deliver(
+    ctx: &LinkContext,
+    link: usize,
+    parser: &mut FrameParser,
+    heard: &mut impl FnMut(),
+) -> bool {
     while let Some(frame) = parser.next_frame() {
+        heard();
         if ctx.inbound.send(Inbound { link, frame }).await.is_err() {
             return false;
         }
@@ -126,7 +152,8 @@ pub async fn open(
                 .open_native_async()
                 .map_err(|e| fail(std::io::Error::other(e.to_string())))?;
             let rx = ctx.out.subscribe();
-            tasks.spawn(stream_task(port, rx, link, ctx.clone()));
+            // A radio has no peer to evict and may legitimately block on flow control.
+            tasks.spawn(stream_task(port, rx, link, ctx.clone(), None, || ()));
             Ok(None)
         }
     }
@@ -172,7 +199,7 @@ async fn udp_task(sock: UdpSocket, target: Option<SocketAddr>, link: usize, ctx:
                 // Datagrams carry whole frames: a fresh parser per datagram keeps peers apart.
                 let mut parser = FrameParser::default();
                 parser.push(&buf[..n]);
-                if !deliver(&ctx, link, &mut parser).await {
+                if !deliver(&ctx, link, &mut parser, &mut || ()).await {
                     return;
                 }
             }
@@ -180,40 +207,128 @@ async fn udp_task(sock: UdpSocket, target: Option<SocketAddr>, link: usize, ctx:
     }
 }
 
+/// When a `tcpin` client last sent a valid MAVLink frame, written by its task and read by the
+/// listener when it must choose whom to evict.
+struct Activity {
+    /// The listener's start.
+    epoch: Instant,
+    /// Milliseconds from `epoch` to the last valid frame, plus one; 0 = none yet.
+    last_valid_ms: AtomicU64,
+}
+
+impl Activity {
+    fn heard(&self) {
+        let ms = u64::try_from(self.epoch.elapsed().as_millis()).unwrap_or(u64::MAX - 1);
+        self.last_valid_ms.store(ms + 1, Ordering::Relaxed);
+    }
+}
+
+/// One connected `tcpin` client, as the listener sees it.
+struct Client {
+    peer: SocketAddr,
+    /// Milliseconds from the listener's start to the connection.
+    connected_ms: u64,
+    activity: Arc<Activity>,
+    abort: tokio::task::AbortHandle,
+}
+
+impl Client {
+    /// Eviction order, smallest first: clients that never sent a valid frame (oldest
+    /// connection first), then the one whose last valid frame is oldest.
+    fn eviction_rank(&self) -> (bool, u64) {
+        match self.activity.last_valid_ms.load(Ordering::Relaxed) {
+            0 => (false, self.connected_ms),
+            t => (true, t - 1),
+        }
+    }
+}
+
+/// Which client to close to make room: the smallest [`Client::eviction_rank`].
+fn eviction_victim(clients: &HashMap<tokio::task::Id, Client>) -> Option<tokio::task::Id> {
+    clients
+        .iter()
+        .min_by_key(|(_, c)| c.eviction_rank())
+        .map(|(id, _)| *id)
+}
+
+/// Decrements [`LinkCounters::tcp_clients`] when a client's task ends, also when it is aborted.
+struct ClientGuard(Arc<LinkCounters>);
+
+impl Drop for ClientGuard {
+    fn drop(&mut self) {
+        self.0.tcp_clients.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
 async fn tcp_listener(listener: TcpListener, link: usize, ctx: LinkContext) {
-    let mut clients = JoinSet::new();
+    let epoch = Instant::now();
+    let mut tasks = JoinSet::new();
+    let mut clients: HashMap<tokio::task::Id, Client> = HashMap::new();
     loop {
         tokio::select! {
             r = listener.accept() => {
-                let Ok((stream, peer)) = r else { continue };
-                if clients.len() >= MAX_CLIENTS {
-                    count(&ctx.counters.tcp_refused, 1);
-                    tracing::warn!(%peer, "MAVLink TCP client refused: {MAX_CLIENTS} connected");
-                    continue;
+                let (stream, peer) = match r {
+                    Ok(c) => c,
+                    Err(e) => {
+                        // Out of file descriptors or similar: do not spin on the error.
+                        tracing::warn!(error = %e, "MAVLink TCP accept failed");
+                        tokio::time::sleep(Duration::from_millis(50)).await;
+                        continue;
+                    }
+                };
+                while clients.len() >= MAX_CLIENTS {
+                    let Some(id) = eviction_victim(&clients) else { break };
+                    if let Some(old) = clients.remove(&id) {
+                        old.abort.abort();
+                        count(&ctx.counters.tcp_evicted, 1);
+                        tracing::warn!(
+                            evicted = %old.peer,
+                            new = %peer,
+                            "MAVLink TCP client closed to make room ({MAX_CLIENTS} connected; it was silent longest)"
+                        );
+                    }
                 }
                 let _ = stream.set_nodelay(true);
                 tracing::info!(%peer, "MAVLink TCP client connected");
                 let rx = ctx.out.subscribe();
                 let ctx2 = ctx.clone();
                 count(&ctx.counters.tcp_clients, 1);
-                clients.spawn(async move {
-                    stream_task(stream, rx, link, ctx2.clone()).await;
-                    ctx2.counters.tcp_clients.fetch_sub(1, Ordering::Relaxed);
+                let activity = Arc::new(Activity {
+                    epoch,
+                    last_valid_ms: AtomicU64::new(0),
+                });
+                let act = activity.clone();
+                let guard = ClientGuard(ctx.counters.clone());
+                let abort = tasks.spawn(async move {
+                    let _guard = guard;
+                    stream_task(stream, rx, link, ctx2, Some(WRITE_STALL), move || act.heard())
+                        .await;
                     tracing::info!(%peer, "MAVLink TCP client gone");
                 });
+                let connected_ms = u64::try_from(epoch.elapsed().as_millis()).unwrap_or(u64::MAX);
+                clients.insert(abort.id(), Client { peer, connected_ms, activity, abort });
             }
-            Some(_) = clients.join_next(), if !clients.is_empty() => {}
+            Some(done) = tasks.join_next_with_id(), if !tasks.is_empty() => {
+                let id = match done {
+                    Ok((id, ())) => id,
+                    Err(e) => e.id(),
+                };
+                clients.remove(&id);
+            }
         }
     }
 }
 
 /// A byte stream (TCP client, serial port): reader and writer run side by side; the link ends
-/// when either side fails.
+/// when either side fails, or when one frame cannot be written within `stall` (when given).
+/// `heard` is called for each valid frame received.
 async fn stream_task<S: AsyncRead + AsyncWrite + Send + 'static>(
     stream: S,
     mut rx: broadcast::Receiver<Arc<[u8]>>,
     link: usize,
     ctx: LinkContext,
+    stall: Option<Duration>,
+    mut heard: impl FnMut() + Send,
 ) {
     let (mut rd, mut wr) = tokio::io::split(stream);
     let counters = ctx.counters.clone();
@@ -222,9 +337,24 @@ async fn stream_task<S: AsyncRead + AsyncWrite + Send + 'static>(
             match rx.recv().await {
                 Ok(frame) => {
                     count(&counters.tx_frames, 1);
-                    if wr.write_all(&frame).await.is_err() {
-                        count(&counters.tx_errors, 1);
-                        return;
+                    let written = match stall {
+                        Some(limit) => tokio::time::timeout(limit, wr.write_all(&frame)).await,
+                        None => Ok(wr.write_all(&frame).await),
+                    };
+                    match written {
+                        Ok(Ok(())) => {}
+                        Ok(Err(_)) => {
+                            count(&counters.tx_errors, 1);
+                            return;
+                        }
+                        Err(_) => {
+                            count(&counters.tcp_stalled, 1);
+                            tracing::warn!(
+                                "MAVLink TCP client closed: it took no data for {limit:?}",
+                                limit = stall.unwrap_or_default()
+                            );
+                            return;
+                        }
                     }
                 }
                 Err(broadcast::error::RecvError::Lagged(n)) => count(&counters.tx_dropped, n),
@@ -241,7 +371,7 @@ async fn stream_task<S: AsyncRead + AsyncWrite + Send + 'static>(
                 Ok(n) => {
                     count(&ctx.counters.rx_bytes, n as u64);
                     parser.push(&buf[..n]);
-                    if !deliver(&ctx, link, &mut parser).await {
+                    if !deliver(&ctx, link, &mut parser, &mut heard).await {
                         return;
                     }
                 }
@@ -251,5 +381,88 @@ async fn stream_task<S: AsyncRead + AsyncWrite + Send + 'static>(
     tokio::select! {
         _ = writer => {}
         _ = reader => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn context() -> (LinkContext, mpsc::Receiver<Inbound>) {
+        let (out, _) = broadcast::channel(16);
+        let (inbound, rx) = mpsc::channel(16);
+        let ctx = LinkContext {
+            out,
+            inbound,
+            counters: Arc::new(LinkCounters::default()),
+        };
+        (ctx, rx)
+    }
+
+    #[tokio::test]
+    async fn the_client_silent_longest_is_the_one_evicted() {
+        let epoch = Instant::now();
+        let mut tasks = JoinSet::new();
+        let mut clients = HashMap::new();
+        // (connected at ms, last valid frame at ms: 0 = never, else t + 1)
+        let shapes = [(10, 0), (20, 0), (5, 3_001), (30, 1_001), (1, 2_001)];
+        let mut ids = Vec::new();
+        for (connected_ms, last) in shapes {
+            let abort = tasks.spawn(std::future::pending::<()>());
+            ids.push(abort.id());
+            let activity = Arc::new(Activity {
+                epoch,
+                last_valid_ms: AtomicU64::new(last),
+            });
+            let peer: SocketAddr = "127.0.0.1:1".parse().unwrap();
+            clients.insert(
+                abort.id(),
+                Client {
+                    peer,
+                    connected_ms,
+                    activity,
+                    abort,
+                },
+            );
+        }
+        // Never heard from: the oldest connection (10 ms) goes first, then the one of 20 ms.
+        let order: Vec<_> = std::iter::from_fn(|| {
+            let id = eviction_victim(&clients)?;
+            clients.remove(&id);
+            Some(id)
+        })
+        .collect();
+        // Then by the age of the last valid frame: 1 s, 2 s, 3 s.
+        assert_eq!(order, vec![ids[0], ids[1], ids[3], ids[4], ids[2]]);
+        tasks.abort_all();
+    }
+
+    #[tokio::test]
+    async fn a_peer_that_stops_reading_is_closed_and_counted() {
+        let (ctx, _inbound) = context();
+        // A 64-byte pipe whose far end is never read: the second frame cannot be written.
+        let (near, _far) = tokio::io::duplex(64);
+        let rx = ctx.out.subscribe();
+        let counters = ctx.counters.clone();
+        let out = ctx.out.clone();
+        let task = tokio::spawn(stream_task(
+            near,
+            rx,
+            0,
+            ctx,
+            Some(Duration::from_millis(50)),
+            || (),
+        ));
+        for _ in 0..4 {
+            out.send(Arc::from(vec![0u8; 100].into_boxed_slice()))
+                .unwrap();
+        }
+        tokio::time::timeout(Duration::from_secs(10), task)
+            .await
+            .expect("the link ends once a frame could not be written")
+            .unwrap();
+        assert_eq!(counters.tcp_stalled.load(Ordering::Relaxed), 1);
+        assert_eq!(counters.tx_errors.load(Ordering::Relaxed), 0);
     }
 }

@@ -111,6 +111,10 @@ pub struct MavlinkStats {
     pub rx_bytes: u64,
     /// TCP clients connected now.
     pub tcp_clients: u64,
+    /// TCP clients closed to make room for a new one (a `tcpin` endpoint was full).
+    pub tcp_evicted: u64,
+    /// TCP clients closed because their socket took no data for [`link::WRITE_STALL`].
+    pub tcp_stalled: u64,
     /// Telemetry channel counters.
     pub tap: TapStats,
     /// tlog entries dropped.
@@ -424,6 +428,8 @@ impl Runner {
             tx_errors: c.tx_errors.load(Relaxed),
             rx_bytes: c.rx_bytes.load(Relaxed),
             tcp_clients: c.tcp_clients.load(Relaxed),
+            tcp_evicted: c.tcp_evicted.load(Relaxed),
+            tcp_stalled: c.tcp_stalled.load(Relaxed),
             tap: self.feed.stats(),
             tlog_dropped: self.tlog.as_ref().map_or(0, TlogWriter::dropped),
             notices_dropped: self.notices_dropped,
