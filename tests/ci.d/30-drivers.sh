@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Stage 30, wipcar-drivers: python-can's socketcand client against our socketcand server
-# (frames both ways, a Rust peer on the in-process bus, a burst, a candump log decoded by
+# (frames both ways, a Rust peer on the in-process bus, a burst, python-can joining behind 1,000
+# idle TCP clients, a candump log decoded by
 # cantools and read by can-utils' log2long (canplayer's frame parser; canplayer itself needs
 # AF_CAN), a can-utils candump file replayed over tcp:// by the candump_replay example).
 # The Rust tests of the crate run in the nextest step; the SocketCAN tests run in the vcan VM

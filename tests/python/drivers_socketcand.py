@@ -10,6 +10,8 @@ responder and a candump log), reads the port it reports, then checks with two py
   * the Rust responder on the in-process bus answers each request frame (both directions
     through the server, ordered);
   * 2,000 frames in a burst arrive complete and in order;
+  * 1,000 idle TCP clients (connect, never read or write) do not lock python-can out: a third
+    python-can bus still joins and exchanges frames with the first two, which keep their place;
   * the `candump_replay` example replays a can-utils candump file onto the server over
     tcp:// (Bus::open + Replayer in another process) and python-can receives its frames;
   * the server's candump log is accepted by cantools' `decode` and decodes a DBC message
@@ -20,6 +22,8 @@ Prints "N passed, N failed" and exits non-zero on any failure.
 
 import logging
 import os
+import resource
+import socket
 import subprocess
 import sys
 import tempfile
@@ -62,11 +66,15 @@ def main():
     server_bin, dbc_path, replay_bin, fixture = sys.argv[1:5]
     tmp = tempfile.mkdtemp(prefix="wipcar-socketcand-")
     log_path = os.path.join(tmp, "bus.log")
+    # The server runs with 256 file descriptors: were it to keep every one of the 1,000 idle
+    # clients below, it would run out and stop accepting (it keeps at most 64).
     server = subprocess.Popen(
         [server_bin, "--listen", "127.0.0.1:0", "--bus", "can0", "--responder", "--log", log_path],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
+        preexec_fn=lambda: resource.setrlimit(
+            resource.RLIMIT_NOFILE, (256, resource.getrlimit(resource.RLIMIT_NOFILE)[1])),
     )
     line = server.stdout.readline().strip()
     if not line.startswith("listening "):
@@ -142,11 +150,48 @@ def main():
                 got = recv(bus, f"replayed {wid:#x}")
                 assert (got.arbitration_id, got.is_extended_id, bytes(got.data).hex()) == (wid, ext, data), got
 
+    def idle_clients_do_not_lock_out_python_can():
+        n_idle = 1000
+        need = n_idle + 100
+        soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+        if soft < need:
+            assert hard >= need, f"needs {need} file descriptors, the hard limit is {hard} (ulimit -Hn)"
+            resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
+        idle = [socket.create_connection((host, port)) for _ in range(n_idle)]
+        try:
+            # python-can's handshake would wait for ever on a server that stopped accepting:
+            # its socket gets a timeout (receiving goes through select, unaffected).
+            socket.setdefaulttimeout(RECV_TIMEOUT)
+            try:
+                t0 = time.time()
+                c = can.Bus(interface="socketcand", channel="can0", host=host, port=port)
+                joined = time.time() - t0
+            finally:
+                socket.setdefaulttimeout(None)
+            try:
+                hello = can.Message(arbitration_id=0x5A0, data=b"\x01\x02\x03", is_extended_id=False)
+                c.send(hello)
+                same_frame(recv(a, "the new client's frame at A"), hello)
+                same_frame(recv(b, "the new client's frame at B"), hello)
+                back = can.Message(arbitration_id=0x5A1, data=b"\x04", is_extended_id=False)
+                a.send(back)
+                same_frame(recv(c, "A's frame at the new client"), back)
+                same_frame(recv(b, "A's frame at B"), back)
+            finally:
+                c.shutdown()
+            print(f"     python-can joined behind {n_idle} idle TCP clients in {joined * 1000:.1f} ms",
+                  flush=True)
+        finally:
+            for s in idle:
+                s.close()
+
     check("frames pass between two python-can clients, never echoed", a_to_b)
     check("rust responder on the in-process bus answers through the server", rust_responder_answers)
     check("2000-frame burst arrives complete and in order", burst_2000_in_order)
     check("a DBC frame encoded by cantools crosses the bus unchanged", dbc_frame_through_bus)
     check("a can-utils candump file replays onto the server over tcp://", replay_a_can_utils_log)
+    check("1,000 idle TCP clients: python-can still joins and exchanges frames",
+          idle_clients_do_not_lock_out_python_can)
 
     a.shutdown()
     b.shutdown()
@@ -156,8 +201,8 @@ def main():
     def log_decodes_in_cantools():
         with open(log_path) as f:
             lines = f.read().splitlines()
-        # every frame above: 4 + 1 + 32 + 2000 + 1 + 5 replayed
-        assert len(lines) == 4 + 1 + 32 + 2000 + 1 + 5, len(lines)
+        # every frame above: 4 + 1 + 32 + 2000 + 1 + 5 replayed + 2 beside the idle clients
+        assert len(lines) == 4 + 1 + 32 + 2000 + 1 + 5 + 2, len(lines)
         assert lines[0].endswith(" can0 123#11223344"), lines[0]
         pedal_lines = [l for l in lines if " can0 200#" in l]
         assert len(pedal_lines) == 1, pedal_lines

@@ -3,8 +3,8 @@
 
 Runs the fake-vehicle harness (gateway/examples/mavlink_fake_vehicle.rs) or any binary that
 prints the same ready line, talks to it over udpin, tcpin (two clients at once; one behind 20
-idle clients that never read or write), a pty "serial" link and a signed link, and checks: heartbeat fields; the whole parameter list; set, read back,
-refusals, persistence across a restart; arm accepted when healthy and denied with the reason when
+idle clients that never read or write), a pty "serial" link and a signed link, and checks:
+heartbeat fields; the whole parameter list; set, read back, refusals, persistence across a restart; arm accepted when healthy and denied with the reason when
 faulted; emergency stop; unknown commands answered UNSUPPORTED; message interval changed and
 measured; legacy REQUEST_DATA_STREAM; signed link (unsigned / wrongly signed PARAM_SET refused,
 signed accepted); telemetry.tlog read back by mavlogdump.py.

@@ -7,14 +7,26 @@
 //! the bus clock. BCM jobs (`add`, `subscribe`, `filter`, ...) are answered with
 //! `< error ... >`. When a client's queue overflows (it reads too slowly), the loss is reported
 //! to it as a controller-problem error frame `< error 004 SECS.USECS >` and logged.
+//!
+//! Idle or hostile peers cannot lock real clients out nor exhaust the process's file
+//! descriptors: at most [`MAX_CLIENTS`] are served at once, and a new connection is never
+//! refused: when the server is full, the client silent longest is closed to make room (clients
+//! that never opened the bus go first, oldest connection first; then the one whose last message
+//! is oldest). A client that has not opened the bus within [`HANDSHAKE_TIMEOUT`] is closed, and
+//! so is one whose socket takes no data for [`WRITE_STALL`] (it stopped reading). Each is
+//! counted in [`ServerStats`].
 
+use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::tcp::OwnedWriteHalf;
 use tokio::net::{TcpListener, TcpStream};
 use tokio::task::{JoinHandle, JoinSet};
+use tokio::time::Instant;
 
 use super::proto::{self, ClientMessage, MessageSplitter};
 use crate::Error;
@@ -23,11 +35,42 @@ use crate::frame::IdFilter;
 use crate::inproc::{InprocBus, InprocHandle};
 use crate::state::err;
 
+/// Most clients served at once. Each holds a socket (a file descriptor) and about 128 KiB of
+/// buffers; a real bus has a handful of clients (the gateway, a logger, a test tool).
+pub const MAX_CLIENTS: usize = 64;
+/// A client that has not opened the bus (`< open BUS >`) this long after connecting is closed.
+/// Real clients send the handshake at once.
+pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
+/// A client whose socket takes no data for this long (its peer stopped reading and the socket
+/// buffer is full) is closed.
+pub const WRITE_STALL: Duration = Duration::from_secs(10);
+
+/// What the server has done with its clients.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ServerStats {
+    /// Clients connected now.
+    pub connected: usize,
+    /// Clients closed to make room for a new one ([`MAX_CLIENTS`] were connected).
+    pub evicted: u64,
+    /// Clients closed because they had not opened the bus within [`HANDSHAKE_TIMEOUT`].
+    pub handshake_timeouts: u64,
+    /// Clients closed because their socket took no data for [`WRITE_STALL`].
+    pub stalled: u64,
+}
+
+#[derive(Debug, Default)]
+struct Counters {
+    connected: AtomicUsize,
+    evicted: AtomicU64,
+    handshake_timeouts: AtomicU64,
+    stalled: AtomicU64,
+}
+
 /// A running socketcand server. Dropping it stops the server and closes its connections.
 #[derive(Debug)]
 pub struct SocketcandServer {
     local_addr: SocketAddr,
-    clients: Arc<AtomicUsize>,
+    counters: Arc<Counters>,
     task: JoinHandle<()>,
 }
 
@@ -47,17 +90,17 @@ impl SocketcandServer {
         let local_addr = listener
             .local_addr()
             .map_err(|e| Error::io("socketcand server: local address", e))?;
-        let clients = Arc::new(AtomicUsize::new(0));
+        let counters = Arc::new(Counters::default());
         let task = tokio::spawn(accept_loop(
             listener,
             bus,
             bus_name.to_string(),
-            clients.clone(),
+            counters.clone(),
         ));
         tracing::info!(%local_addr, bus_name, "socketcand server listening");
         Ok(SocketcandServer {
             local_addr,
-            clients,
+            counters,
             task,
         })
     }
@@ -69,39 +112,130 @@ impl SocketcandServer {
 
     /// Clients connected right now.
     pub fn connected_clients(&self) -> usize {
-        self.clients.load(Ordering::Acquire)
+        self.counters.connected.load(Ordering::Acquire)
+    }
+
+    /// The client counters now.
+    pub fn stats(&self) -> ServerStats {
+        let c = &self.counters;
+        ServerStats {
+            connected: c.connected.load(Ordering::Acquire),
+            evicted: c.evicted.load(Ordering::Relaxed),
+            handshake_timeouts: c.handshake_timeouts.load(Ordering::Relaxed),
+            stalled: c.stalled.load(Ordering::Relaxed),
+        }
     }
 }
 
-async fn accept_loop(
-    listener: TcpListener,
-    bus: InprocBus,
-    name: String,
-    clients: Arc<AtomicUsize>,
-) {
+/// What a client's task tells the accept loop about it, for choosing whom to evict.
+#[derive(Debug)]
+struct Activity {
+    /// The accept loop's start.
+    epoch: Instant,
+    /// Whether the client has opened the bus.
+    opened: AtomicBool,
+    /// Milliseconds from `epoch` to the last message received (or the connection).
+    last_ms: AtomicU64,
+}
+
+impl Activity {
+    fn new(epoch: Instant) -> Activity {
+        let a = Activity {
+            epoch,
+            opened: AtomicBool::new(false),
+            last_ms: AtomicU64::new(0),
+        };
+        a.heard();
+        a
+    }
+
+    fn heard(&self) {
+        let ms = u64::try_from(self.epoch.elapsed().as_millis()).unwrap_or(u64::MAX);
+        self.last_ms.store(ms, Ordering::Relaxed);
+    }
+
+    /// Eviction order, smallest first: clients that never opened the bus, then by the age of
+    /// their last message (for a client that never sent one: its connection).
+    fn eviction_rank(&self) -> (bool, u64) {
+        (
+            self.opened.load(Ordering::Relaxed),
+            self.last_ms.load(Ordering::Relaxed),
+        )
+    }
+}
+
+/// One connected client, as the accept loop sees it.
+struct Client {
+    peer: SocketAddr,
+    activity: Arc<Activity>,
+    abort: tokio::task::AbortHandle,
+}
+
+/// Which client to close to make room: the smallest [`Activity::eviction_rank`].
+fn eviction_victim(clients: &HashMap<tokio::task::Id, Client>) -> Option<tokio::task::Id> {
+    clients
+        .iter()
+        .min_by_key(|(_, c)| c.activity.eviction_rank())
+        .map(|(id, _)| *id)
+}
+
+/// Decrements the connected count when a client's task ends, also when it is aborted.
+struct ConnectedGuard(Arc<Counters>);
+
+impl Drop for ConnectedGuard {
+    fn drop(&mut self) {
+        self.0.connected.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+async fn accept_loop(listener: TcpListener, bus: InprocBus, name: String, counters: Arc<Counters>) {
+    let epoch = Instant::now();
     let mut conns = JoinSet::new();
+    let mut clients: HashMap<tokio::task::Id, Client> = HashMap::new();
     loop {
         tokio::select! {
             accepted = listener.accept() => match accepted {
                 Ok((stream, peer)) => {
+                    while clients.len() >= MAX_CLIENTS {
+                        let Some(id) = eviction_victim(&clients) else { break };
+                        if let Some(old) = clients.remove(&id) {
+                            old.abort.abort();
+                            counters.evicted.fetch_add(1, Ordering::Relaxed);
+                            tracing::warn!(
+                                evicted = %old.peer,
+                                new = %peer,
+                                "socketcand client closed to make room ({MAX_CLIENTS} connected; it was silent longest)"
+                            );
+                        }
+                    }
                     let bus = bus.clone();
                     let name = name.clone();
-                    let clients = clients.clone();
-                    clients.fetch_add(1, Ordering::AcqRel);
-                    conns.spawn(async move {
-                        match serve(stream, peer, bus, &name).await {
+                    let activity = Arc::new(Activity::new(epoch));
+                    let act = activity.clone();
+                    counters.connected.fetch_add(1, Ordering::AcqRel);
+                    let guard = ConnectedGuard(counters.clone());
+                    let c = counters.clone();
+                    let abort = conns.spawn(async move {
+                        let _guard = guard;
+                        match serve(stream, peer, bus, &name, &act, &c).await {
                             Ok(()) => tracing::info!(%peer, "socketcand client left"),
                             Err(e) => tracing::warn!(%peer, error = %e, "socketcand client dropped"),
                         }
-                        clients.fetch_sub(1, Ordering::AcqRel);
                     });
+                    clients.insert(abort.id(), Client { peer, activity, abort });
                 }
                 Err(e) => {
                     tracing::warn!(error = %e, "socketcand server: accept failed");
-                    tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+                    tokio::time::sleep(Duration::from_millis(10)).await;
                 }
             },
-            Some(_) = conns.join_next(), if !conns.is_empty() => {}
+            Some(done) = conns.join_next_with_id(), if !conns.is_empty() => {
+                let id = match done {
+                    Ok((id, ())) => id,
+                    Err(e) => e.id(),
+                };
+                clients.remove(&id);
+            }
         }
     }
 }
@@ -237,19 +371,41 @@ impl Session<'_> {
     }
 }
 
+/// Writes all of `bytes` to the client, or fails if its socket takes nothing for
+/// [`WRITE_STALL`] (counted).
+async fn send_all(
+    write: &mut OwnedWriteHalf,
+    bytes: &[u8],
+    peer: SocketAddr,
+    counters: &Counters,
+) -> Result<(), Error> {
+    match tokio::time::timeout(WRITE_STALL, write.write_all(bytes)).await {
+        Ok(r) => r.map_err(|e| Error::io(format!("socketcand server, client {peer}: write"), e)),
+        Err(_) => {
+            counters.stalled.fetch_add(1, Ordering::Relaxed);
+            Err(Error::Closed(format!(
+                "client {peer} took no data for {WRITE_STALL:?}: closed"
+            )))
+        }
+    }
+}
+
 async fn serve(
     stream: TcpStream,
     peer: SocketAddr,
     bus: InprocBus,
     name: &str,
+    activity: &Activity,
+    counters: &Counters,
 ) -> Result<(), Error> {
     let io = |what: &str| {
         let what = format!("socketcand server, client {peer}: {what}");
         move |e| Error::io(what, e)
     };
     stream.set_nodelay(true).map_err(io("TCP_NODELAY"))?;
+    let handshake_deadline = Instant::now() + HANDSHAKE_TIMEOUT;
     let (mut read, mut write) = stream.into_split();
-    write.write_all(b"< hi >").await.map_err(io("write"))?;
+    send_all(&mut write, b"< hi >", peer, counters).await?;
     let mut split = MessageSplitter::new();
     let mut session = Session {
         peer,
@@ -274,16 +430,17 @@ async fn serve(
                     continue;
                 }
             };
+            activity.heard();
             if let Err(refusal) = session.answer(msg, &mut out)? {
-                write
-                    .write_all(refusal.reply.as_bytes())
-                    .await
-                    .map_err(io("write"))?;
+                send_all(&mut write, refusal.reply.as_bytes(), peer, counters).await?;
                 return Err(refusal.error);
+            }
+            if session.mode != Mode::NoBus {
+                activity.opened.store(true, Ordering::Relaxed);
             }
         }
         if !out.is_empty() {
-            write.write_all(out.as_bytes()).await.map_err(io("write"))?;
+            send_all(&mut write, out.as_bytes(), peer, counters).await?;
         }
         if let Some(t) = session.hold_frames_until.take() {
             tokio::time::sleep_until(t).await;
@@ -304,7 +461,13 @@ async fn serve(
             first = async { match raw_handle { Some(h) => h.recv().await, None => std::future::pending().await } } => {
                 let h = raw_handle.ok_or_else(|| Error::Closed("no handle".into()))?;
                 session.frames(h, first, &mut out)?;
-                write.write_all(out.as_bytes()).await.map_err(io("write"))?;
+                send_all(&mut write, out.as_bytes(), peer, counters).await?;
+            }
+            _ = tokio::time::sleep_until(handshake_deadline), if session.mode == Mode::NoBus => {
+                counters.handshake_timeouts.fetch_add(1, Ordering::Relaxed);
+                return Err(Error::Closed(format!(
+                    "client {peer} did not open the bus within {HANDSHAKE_TIMEOUT:?}: closed"
+                )));
             }
         }
     }
