@@ -4,10 +4,11 @@
 Runs the fake-vehicle harness (gateway/examples/mavlink_fake_vehicle.rs) or any binary that
 prints the same ready line, talks to it over udpin, tcpin (two clients at once; one behind 20
 idle clients that never read or write), a pty "serial" link and a signed link, and checks:
-heartbeat fields; the whole parameter list; set, read back, refusals, persistence across a restart; arm accepted when healthy and denied with the reason when
-faulted; emergency stop; unknown commands answered UNSUPPORTED; message interval changed and
-measured; legacy REQUEST_DATA_STREAM; signed link (unsigned / wrongly signed PARAM_SET refused,
-signed accepted); telemetry.tlog read back by mavlogdump.py.
+heartbeat fields; the whole parameter list; set, read back, refusals, persistence across a
+restart; arm accepted when healthy and denied with the reason when faulted; emergency stop;
+unknown commands answered UNSUPPORTED; message interval changed and measured; legacy
+REQUEST_DATA_STREAM; signed link (unsigned / wrongly signed PARAM_SET refused, signed accepted);
+telemetry.tlog read back by mavlogdump.py.
 
 Usage: mavlink_gcs.py HARNESS_BINARY WORKDIR
 Exit status 0 when every check passed; each failure is printed with what was expected.
