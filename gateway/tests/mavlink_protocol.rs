@@ -1,5 +1,6 @@
 //! The sans-IO protocol core: properties (every COMMAND_LONG gets exactly one COMMAND_ACK, every
-//! PARAM_SET of a known name gets a PARAM_VALUE with the value in force) and the flows the
+//! PARAM_SET of a known name gets a PARAM_VALUE with the value in force, also when the gateway
+//! saves the change for its next start) and the flows the
 //! gateway relies on (verdict reasons, link loss, remote driving).
 #![allow(clippy::unwrap_used)]
 
@@ -157,7 +158,7 @@ proptest! {
         name in prop::sample::select(vec!["CTL_K_TILT", "LIM_SPEED", "CTL_RATE_HZ", "GCS_TIMEOUT"]),
         value in prop_oneof![Just(f32::NAN), Just(f32::INFINITY), Just(2.5f32), Just(600.0f32), -1e5f32..1e5f32],
         armed in any::<bool>(),
-        accept in any::<bool>(),
+        answer in 0u8..3,
     ) {
         let (mut core, mut fx) = started(armed);
         let before = core.params().value(name).unwrap();
@@ -169,25 +170,44 @@ proptest! {
             param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
         });
         core.on_frame(Duration::from_millis(1), &raw(&msg), &mut fx);
-        let verdict = if accept { Verdict::accepted() } else { Verdict::denied("gateway says no") };
+        // The gateway applies it now, refuses it, or saves it for its next start.
+        let verdict = match answer {
+            0 => Verdict::accepted(),
+            1 => Verdict::denied("gateway says no"),
+            _ => Verdict::pending("applies at the next start"),
+        };
         let (sent, _, _) = run(&mut core, fx, &verdict);
         let values: Vec<_> = sent.iter().filter_map(|m| match m {
             MavMessage::PARAM_VALUE(v) => Some(v.clone()),
+            _ => None,
+        }).collect();
+        let texts: Vec<String> = sent.iter().filter_map(|m| match m {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
             _ => None,
         }).collect();
         prop_assert_eq!(values.len(), 1);
         let after = core.params().value(name).unwrap();
         prop_assert_eq!(values[0].param_value.to_bits(), after.to_bits());
         prop_assert_eq!(values[0].param_id.to_str().unwrap(), name);
-        let spec = core.params().get(core.params().index_of(name).unwrap()).unwrap().clone();
-        let allowed = spec.check(value).is_ok()
-            && !(armed && spec.rule == ArmedRule::DisarmedOnly)
-            && (accept || spec.owner == ParamOwner::Mavlink);
-        if allowed {
+        let index = core.params().index_of(name).unwrap();
+        let spec = core.params().get(index).unwrap().clone();
+        let checks_pass = spec.check(value).is_ok() && !(armed && spec.rule == ArmedRule::DisarmedOnly);
+        let gateway = spec.owner == ParamOwner::Gateway;
+        if checks_pass && (!gateway || answer == 0) {
             prop_assert_eq!(after, value);
+            prop_assert_eq!(core.params().pending(index), None);
+        } else if checks_pass && answer == 2 {
+            // Saved, not in force: the answer carries the old value and the text says so.
+            prop_assert_eq!(after.to_bits(), before.to_bits());
+            if value != before {
+                prop_assert_eq!(core.params().pending(index), Some(value));
+                prop_assert!(texts.iter().any(|t| t.contains("pending")), "{:?}", texts);
+            }
+            prop_assert_eq!(core.stats().params_pending, 1);
         } else {
             prop_assert_eq!(after.to_bits(), before.to_bits());
-            prop_assert!(sent.iter().any(|m| matches!(m, MavMessage::STATUSTEXT(_))), "a refusal says why");
+            prop_assert_eq!(core.params().pending(index), None);
+            prop_assert!(!texts.is_empty(), "a refusal says why");
         }
     }
 

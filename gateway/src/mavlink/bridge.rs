@@ -63,12 +63,11 @@ pub enum ToGateway {
 pub type ParamHook = Box<dyn FnMut(&str, f32) -> Verdict + Send>;
 
 /// A [`ParamHook`] for a gateway that reads parameters only at start: every checked change is
-/// accepted (so it is persisted) and the operator is told it applies at the next start.
+/// saved to the parameter file and answered [`Outcome::Pending`], so the ground station sees
+/// the value still in force (PARAM_VALUE) and a STATUSTEXT that the new one applies at the next
+/// start; nothing claims a value is in force before it is.
 pub fn params_at_next_start() -> ParamHook {
-    Box::new(|name, _| Verdict {
-        outcome: Outcome::Accepted,
-        reason: format!("{name} saved: takes effect at the next start").into(),
-    })
+    Box::new(|_, _| Verdict::pending("applies at the next start"))
 }
 
 /// How long the bridge waits for the supervisor (the service's own timeout is the bound the

@@ -293,6 +293,14 @@ impl Verdict {
         }
     }
 
+    /// Saved for later (a PARAM_SET the gateway applies at its next start), with when.
+    pub fn pending(reason: impl Into<Cow<'static, str>>) -> Verdict {
+        Verdict {
+            outcome: Outcome::Pending,
+            reason: reason.into(),
+        }
+    }
+
     /// Failed with a reason.
     pub fn failed(reason: impl Into<Cow<'static, str>>) -> Verdict {
         Verdict {
@@ -313,6 +321,11 @@ pub enum Outcome {
     Denied,
     /// MAV_RESULT_FAILED: tried and failed.
     Failed,
+    /// For a PARAM_SET only: the value is valid and saved to the parameter file, but the gateway
+    /// applies it at its next start, not now. The PARAM_VALUE answer carries the value still in
+    /// force, and a STATUSTEXT says the new one is pending. A command answered so is acked
+    /// MAV_RESULT_FAILED (a command cannot wait for a restart).
+    Pending,
 }
 
 /// The supervisor's answer channel for one request. Answer it once; dropping it unanswered makes

@@ -30,7 +30,9 @@
 //!      answer `reply.send(Verdict::accepted())` or `Verdict::denied("tilt 0.3 rad outside the
 //!      arming window")`. The COMMAND_ACK result comes from [`Outcome`], the text goes out as
 //!      STATUSTEXT. An unanswered request times out after `command_timeout_s` (FAILED).
-//!      `SetParam` takes effect only when accepted (then it is persisted).
+//!      `SetParam` takes effect only when accepted (then it is persisted); a gateway that
+//!      applies parameters only at start answers [`Verdict::pending`] (persisted, the value in
+//!      force is still the one reported).
 //!    - [`GroundCommand::Setpoint`] / [`GroundCommand::SetpointReleased`] (only when
 //!      `allow_remote_driving`), [`GroundCommand::GcsLinkLost`] /
 //!      [`GroundCommand::GcsLinkRegained`] (apply the [`LinkLossAction`]; default: speed
@@ -50,7 +52,8 @@
 //!   ids: UNSUPPORTED). Emergency stop = MAV_CMD_DO_FLIGHTTERMINATION param1 = 1;
 //!   MAV_CMD_COMPONENT_ARM_DISARM param1 = 0 with param2 = 21196 is a *forced* disarm.
 //! - Every PARAM_SET of a known name is answered by PARAM_VALUE with the value in force
-//!   (the old one when refused, with a STATUSTEXT saying why).
+//!   (the old one when refused, with a STATUSTEXT saying why, and when pending, with a
+//!   STATUSTEXT saying it applies at the next start).
 //! - With a key: unsigned or wrongly signed COMMAND_*, PARAM_SET, REQUEST_DATA_STREAM,
 //!   MANUAL_CONTROL and SET_POSITION_TARGET_LOCAL_NED are refused and counted; only signed GCS
 //!   heartbeats keep the link alive. Reads (parameter lists, heartbeats) stay open.

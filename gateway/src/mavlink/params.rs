@@ -7,7 +7,9 @@
 //!   change only while the motors are disabled (any state but Armed); [`ArmedRule::Anytime`]
 //!   parameters (limits that only tighten or loosen a bound smoothly) may change while balancing;
 //! - an accepted change is written to the parameter file at once (write to a temporary file,
-//!   then rename), and the next start loads the file over the configured defaults.
+//!   then rename), and the next start loads the file over the configured defaults;
+//! - a change the gateway applies only at its next start is *pending*: the file holds the new
+//!   value, the table (and so every PARAM_VALUE) the value in force ([`ParamTable::pending`]).
 //!
 //! The file is MAVProxy's `param save` format: one `NAME VALUE` per line, `#` comments. Names in
 //! the file that the table does not know are kept (rewritten unchanged) and warned about, so an
@@ -147,6 +149,8 @@ pub struct ParamTable {
     entries: Vec<ParamSpec>,
     /// Lines of the file with names the table does not know, kept verbatim.
     foreign: Vec<(String, String)>,
+    /// Values saved for the next start, by index, that differ from the value in force.
+    pending: Vec<(usize, f32)>,
     path: Option<PathBuf>,
 }
 
@@ -157,6 +161,7 @@ impl ParamTable {
         let mut t = ParamTable {
             entries: Vec::with_capacity(entries.len()),
             foreign: Vec::new(),
+            pending: Vec::new(),
             path: None,
         };
         for e in entries {
@@ -237,11 +242,34 @@ impl ParamTable {
         self.index_of(name).map(|i| self.entries[i].value)
     }
 
-    /// Store an already-checked value (the caller applied the rules).
+    /// Store an already-checked value, in force now (the caller applied the rules); a pending
+    /// value of that parameter is dropped.
     pub(crate) fn set_value(&mut self, index: usize, value: f32) {
         if let Some(e) = self.entries.get_mut(index) {
             e.value = value;
+            self.pending.retain(|(i, _)| *i != index);
         }
+    }
+
+    /// Record an already-checked value for the next start: saved to the file, not in force
+    /// ([`ParamTable::value`] is unchanged). The value in force itself clears what was pending.
+    pub(crate) fn set_pending(&mut self, index: usize, value: f32) {
+        let Some(e) = self.entries.get(index) else {
+            return;
+        };
+        self.pending.retain(|(i, _)| *i != index);
+        if value != e.value {
+            self.pending.push((index, value));
+        }
+    }
+
+    /// The value saved for the next start of the parameter at `index`, when it differs from
+    /// the one in force.
+    pub fn pending(&self, index: usize) -> Option<f32> {
+        self.pending
+            .iter()
+            .find(|(i, _)| *i == index)
+            .map(|(_, v)| *v)
     }
 
     /// The file this table persists to, if any.
@@ -298,6 +326,7 @@ impl ParamTable {
         for (i, v) in &staged {
             self.entries[*i].value = *v;
         }
+        self.pending.clear();
         self.foreign = foreign;
         Ok(staged.len())
     }
@@ -309,8 +338,13 @@ impl ParamTable {
         };
         let mut text =
             String::from("# wipcar-gateway parameters (NAME VALUE), written on every change\n");
-        for e in &self.entries {
-            let _ = writeln!(text, "{:<16} {}", e.name, e.value);
+        for (i, e) in self.entries.iter().enumerate() {
+            let _ = writeln!(
+                text,
+                "{:<16} {}",
+                e.name,
+                self.pending(i).unwrap_or(e.value)
+            );
         }
         for (name, value) in &self.foreign {
             let _ = writeln!(text, "{name:<16} {value}  # unknown to this build, kept");
@@ -409,6 +443,44 @@ mod tests {
                 .to_string()
                 .contains("not a number")
         );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_pending_value_is_saved_but_not_in_force() {
+        let dir =
+            std::env::temp_dir().join(format!("wipcar-params-pending-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("params.txt");
+        let mut t = table();
+        t.load_file(&path).unwrap();
+        t.set_pending(1, 2.5);
+        assert_eq!(
+            t.value("LIM_SPEED"),
+            Some(3.0),
+            "the value in force is unchanged"
+        );
+        assert_eq!(t.pending(1), Some(2.5));
+        t.save().unwrap();
+        let mut next = table();
+        next.load_file(&path).unwrap();
+        assert_eq!(
+            next.value("LIM_SPEED"),
+            Some(2.5),
+            "the next start has it in force"
+        );
+        assert_eq!(next.pending(1), None);
+        // Asking for the value in force again drops the pending one, in the file too.
+        t.set_pending(1, 3.0);
+        assert_eq!(t.pending(1), None);
+        t.save().unwrap();
+        let mut next = table();
+        next.load_file(&path).unwrap();
+        assert_eq!(next.value("LIM_SPEED"), Some(3.0));
+        // A value applied at once also replaces a pending one.
+        t.set_pending(0, 1000.0);
+        t.set_value(0, 1100.0);
+        assert_eq!((t.value("CTL_K_TILT"), t.pending(0)), (Some(1100.0), None));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

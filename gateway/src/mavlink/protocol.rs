@@ -93,8 +93,10 @@ pub struct CoreStats {
     pub tx_frames: u64,
     /// COMMAND_ACKs sent.
     pub acks: u64,
-    /// PARAM_SETs accepted.
+    /// PARAM_SETs accepted and in force.
     pub params_set: u64,
+    /// PARAM_SETs saved for the gateway's next start (not in force yet).
+    pub params_pending: u64,
     /// PARAM_SETs refused (range, armed rule, signing, gateway's verdict).
     pub params_refused: u64,
 }

@@ -89,6 +89,32 @@ impl Core {
         self.param_value(index, out);
     }
 
+    /// A change the gateway saved for its next start: the file gets the new value, the table and
+    /// the PARAM_VALUE answer keep the value in force, and a STATUSTEXT says what is pending.
+    fn param_pending(&mut self, index: usize, value: f32, when: &str, out: &mut Vec<Effect>) {
+        let Some(p) = self.params.get(index) else {
+            return;
+        };
+        let (name, in_force) = (p.name.clone(), p.value);
+        self.stats.params_pending += 1;
+        self.params.set_pending(index, value);
+        let text = if value == in_force {
+            format!("{name} {in_force} is in force; nothing pending")
+        } else {
+            format!("{name} {value} pending: {when}; {in_force} in force until then")
+        };
+        self.text(MavSeverity::MAV_SEVERITY_NOTICE, &text, out);
+        if let Err(e) = self.params.save() {
+            tracing::error!(error = %e, "parameter file not written");
+            self.text(
+                MavSeverity::MAV_SEVERITY_ERROR,
+                "parameter file not written",
+                out,
+            );
+        }
+        self.param_value(index, out);
+    }
+
     fn token(&mut self, p: Pending) -> u64 {
         let t = self.next_token;
         self.next_token += 1;
@@ -244,7 +270,7 @@ impl Core {
                     Outcome::Accepted => MavResult::MAV_RESULT_ACCEPTED,
                     Outcome::TemporarilyRejected => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
                     Outcome::Denied => MavResult::MAV_RESULT_DENIED,
-                    Outcome::Failed => MavResult::MAV_RESULT_FAILED,
+                    Outcome::Failed | Outcome::Pending => MavResult::MAV_RESULT_FAILED,
                 };
                 if !verdict.reason.is_empty() {
                     let sev = if verdict.outcome == Outcome::Accepted {
@@ -264,6 +290,8 @@ impl Core {
             Pending::Param { index, value } => {
                 if verdict.outcome == Outcome::Accepted {
                     self.param_applied(index, value, out);
+                } else if verdict.outcome == Outcome::Pending {
+                    self.param_pending(index, value, &verdict.reason, out);
                 } else {
                     self.stats.params_refused += 1;
                     let name = self
