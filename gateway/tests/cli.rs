@@ -241,3 +241,53 @@ fn run_loads_the_parameter_file_and_the_signing_key_file_at_start() {
     assert!(!format!("{out}{err}").contains(&secret), "{out}{err}");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// `key_file = "$CREDENTIALS_DIRECTORY/NAME"` (the systemd unit's `LoadCredential=`): read from
+/// the directory systemd names, by `check` and `run` alike; without that directory, one line
+/// saying what is missing.
+#[test]
+fn the_signing_key_can_come_from_systemd_credentials() {
+    let d = dir("credentials");
+    let dbc = root().join("dbc/wipcar.dbc");
+    let creds = d.join("creds");
+    std::fs::create_dir_all(&creds).unwrap();
+    let tele = "[telemetry]\nkey_file = \"$CREDENTIALS_DIRECTORY/mavlink.key\"\n";
+    let p = config(&d, "inproc", &dbc, tele);
+    let p = p.to_str().unwrap();
+    let with_creds = |cmd: &str, dir: Option<&Path>| {
+        let mut c = std::process::Command::new(common::exe());
+        c.args([cmd, "--config", p]).env_remove("RUST_LOG");
+        match dir {
+            Some(d) => c.env("CREDENTIALS_DIRECTORY", d),
+            None => c.env_remove("CREDENTIALS_DIRECTORY"),
+        };
+        let out = c.output().unwrap();
+        (
+            out.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    // No credentials directory: one line naming the key and the variable.
+    for cmd in ["check", "run"] {
+        let (code, _, err) = with_creds(cmd, None);
+        assert_ne!(code, 0);
+        let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert_eq!(lines.len(), 1, "{cmd}: {err}");
+        assert!(
+            lines[0].contains("telemetry.key_file") && lines[0].contains("CREDENTIALS_DIRECTORY"),
+            "{cmd}: {err}"
+        );
+    }
+    // The directory, without the credential: the missing file is named.
+    let (code, _, err) = with_creds("check", Some(&creds));
+    assert_ne!(code, 0);
+    assert!(err.contains("creds/mavlink.key"), "{err}");
+    // With the credential, `check` passes and never prints the key.
+    let secret = "b2".repeat(32);
+    std::fs::write(creds.join("mavlink.key"), format!("{secret}\n")).unwrap();
+    let (code, out, err) = with_creds("check", Some(&creds));
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(!format!("{out}{err}").contains(&secret));
+    std::fs::remove_dir_all(&d).unwrap();
+}

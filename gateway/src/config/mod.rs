@@ -68,6 +68,35 @@ pub enum ConfigError {
     },
 }
 
+/// A `telemetry.key_file` starting with this names a systemd credential: the unit's
+/// `LoadCredential=NAME:/etc/wipcar/mavlink.key` has systemd (as root) read the root-owned 0600
+/// key and hand a copy to the service, which runs as a dynamic user that could not read the
+/// original, in the directory `$CREDENTIALS_DIRECTORY`; `key_file =
+/// "$CREDENTIALS_DIRECTORY/NAME"` reads it there (deploy/wipcar-gateway.service).
+pub const CREDENTIALS_PREFIX: &str = "$CREDENTIALS_DIRECTORY/";
+
+/// The path of the systemd credential `name` (see [`CREDENTIALS_PREFIX`]).
+fn credential(name: &str, config: &Path) -> Result<PathBuf, ConfigError> {
+    let bad = |reason: String| ConfigError::Invalid {
+        path: config.to_path_buf(),
+        key: "telemetry.key_file".into(),
+        reason,
+    };
+    if name.is_empty() || name.contains('/') {
+        return Err(bad(format!(
+            "`{CREDENTIALS_PREFIX}{name}`: name one credential, e.g. {CREDENTIALS_PREFIX}mavlink.key"
+        )));
+    }
+    match std::env::var_os("CREDENTIALS_DIRECTORY") {
+        Some(dir) if !dir.is_empty() => Ok(PathBuf::from(dir).join(name)),
+        _ => Err(bad(format!(
+            "`{CREDENTIALS_PREFIX}{name}` names a systemd credential, but CREDENTIALS_DIRECTORY \
+             is not set (run under a unit with LoadCredential={name}:/path/to/key, or give the \
+             key file's path)"
+        ))),
+    }
+}
+
 /// The whole configuration file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -155,10 +184,12 @@ impl GatewayConfig {
         {
             *f = base.join(&*f);
         }
-        if let Some(f) = cfg.telemetry.key_file.as_mut()
-            && f.is_relative()
-        {
-            *f = base.join(&*f);
+        if let Some(f) = cfg.telemetry.key_file.as_mut() {
+            if let Some(name) = f.to_str().and_then(|s| s.strip_prefix(CREDENTIALS_PREFIX)) {
+                *f = credential(name, path)?;
+            } else if f.is_relative() {
+                *f = base.join(&*f);
+            }
         }
         Ok(cfg)
     }
