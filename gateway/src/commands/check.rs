@@ -1,5 +1,6 @@
 //! `wipcar-gateway check --config FILE`: the configuration, the DBC and the mapping, the
-//! controller, and that the bus exists and is up, without sending a frame.
+//! controller, that the bus exists and is up, and that every MAVLink endpoint can be opened,
+//! without sending a frame.
 
 use std::path::Path;
 use std::time::Duration;
@@ -14,6 +15,7 @@ pub fn check(path: &Path) -> Result<()> {
     let (cfg, db) = super::load_config(path)?;
     let ctrl = super::build_controller(&cfg)?;
     let bus = check_bus(&cfg.bus.interface)?;
+    let links = check_mavlink(&cfg.telemetry.mavlink)?;
     println!("config {}: ok", path.display());
     println!(
         "dbc {}: ok ({} messages, mapping complete)",
@@ -31,7 +33,25 @@ pub fn check(path: &Path) -> Result<()> {
         }
     );
     println!("bus {bus}");
+    for l in links {
+        println!("mavlink {l}: can be opened");
+    }
     Ok(())
+}
+
+/// Whether every MAVLink endpoint can be opened as `run` opens it (a listening address on this
+/// machine and free, a serial device that exists), without sending anything; the error is the
+/// one `run` would stop with.
+fn check_mavlink(endpoints: &[String]) -> Result<Vec<String>> {
+    endpoints
+        .iter()
+        .map(|text| {
+            let ep = crate::mavlink::Endpoint::parse(text)
+                .map_err(|e| anyhow!("telemetry.mavlink: {e}"))?;
+            crate::mavlink::link::probe(&ep).map_err(|e| anyhow!("telemetry.mavlink: {e}"))?;
+            Ok(ep.to_string())
+        })
+        .collect()
 }
 
 /// Whether the bus exists and is up, without sending a frame.

@@ -159,6 +159,29 @@ pub async fn open(
     }
 }
 
+/// Whether `ep` can be opened now, without sending anything: a listening endpoint (`udpin`,
+/// `tcpin`) is bound for a moment and released, a serial device must exist; a `udpout` needs
+/// only an ephemeral port. `check` runs this so that it passes only configurations whose links
+/// `run` can open ([`open`] fails the same way); the error text is [`LinkError`]'s.
+pub fn probe(ep: &Endpoint) -> Result<(), LinkError> {
+    let fail = |source| LinkError {
+        endpoint: ep.to_string(),
+        source,
+    };
+    match ep {
+        Endpoint::UdpOut(_) => Ok(()),
+        Endpoint::UdpIn(bind) => std::net::UdpSocket::bind(bind).map(drop).map_err(fail),
+        Endpoint::TcpIn(bind) => std::net::TcpListener::bind(bind).map(drop).map_err(fail),
+        // Opening a tty can reset what is attached (DTR): only its existence is checked. The
+        // text is worded as tokio-serial's in `open` ("No such file or directory").
+        Endpoint::Serial { device, .. } => std::fs::metadata(device).map(drop).map_err(|e| {
+            let text = e.to_string();
+            let text = text.split(" (os error").next().unwrap_or(&text).to_string();
+            fail(std::io::Error::other(text))
+        }),
+    }
+}
+
 /// `udpout` (fixed `target`) or `udpin` (peers learnt from what they send).
 async fn udp_task(sock: UdpSocket, target: Option<SocketAddr>, link: usize, ctx: LinkContext) {
     let mut rx = ctx.out.subscribe();
