@@ -136,14 +136,18 @@ struct Activity {
     opened: AtomicBool,
     /// Milliseconds from `epoch` to the last message received (or the connection).
     last_ms: AtomicU64,
+    /// The connection's number (0, 1, ...): the order of connections, exact even when many
+    /// arrive within one millisecond.
+    seq: u64,
 }
 
 impl Activity {
-    fn new(epoch: Instant) -> Activity {
+    fn new(epoch: Instant, seq: u64) -> Activity {
         let a = Activity {
             epoch,
             opened: AtomicBool::new(false),
             last_ms: AtomicU64::new(0),
+            seq,
         };
         a.heard();
         a
@@ -154,13 +158,15 @@ impl Activity {
         self.last_ms.store(ms, Ordering::Relaxed);
     }
 
-    /// Eviction order, smallest first: clients that never opened the bus, then by the age of
-    /// their last message (for a client that never sent one: its connection).
-    fn eviction_rank(&self) -> (bool, u64) {
-        (
-            self.opened.load(Ordering::Relaxed),
-            self.last_ms.load(Ordering::Relaxed),
-        )
+    /// Eviction order, smallest first: clients that never opened the bus, oldest connection
+    /// first (whatever else they sent), then the one whose last message is oldest (ties:
+    /// oldest connection first).
+    fn eviction_rank(&self) -> (bool, u64, u64) {
+        if self.opened.load(Ordering::Relaxed) {
+            (true, self.last_ms.load(Ordering::Relaxed), self.seq)
+        } else {
+            (false, 0, self.seq)
+        }
     }
 }
 
@@ -192,6 +198,7 @@ async fn accept_loop(listener: TcpListener, bus: InprocBus, name: String, counte
     let epoch = Instant::now();
     let mut conns = JoinSet::new();
     let mut clients: HashMap<tokio::task::Id, Client> = HashMap::new();
+    let mut next_seq = 0u64;
     loop {
         tokio::select! {
             accepted = listener.accept() => match accepted {
@@ -210,7 +217,8 @@ async fn accept_loop(listener: TcpListener, bus: InprocBus, name: String, counte
                     }
                     let bus = bus.clone();
                     let name = name.clone();
-                    let activity = Arc::new(Activity::new(epoch));
+                    let activity = Arc::new(Activity::new(epoch, next_seq));
+                    next_seq += 1;
                     let act = activity.clone();
                     counters.connected.fetch_add(1, Ordering::AcqRel);
                     let guard = ConnectedGuard(counters.clone());
@@ -470,5 +478,53 @@ async fn serve(
                 )));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[tokio::test]
+    async fn clients_are_evicted_never_opened_first_then_silent_longest() {
+        let epoch = Instant::now();
+        let mut tasks = JoinSet::new();
+        let mut clients = HashMap::new();
+        // (connection number, opened the bus, last message at ms)
+        let shapes = [
+            (0, true, 500),
+            (1, false, 900),
+            (2, false, 100),
+            (3, true, 200),
+            (4, true, 200),
+        ];
+        let mut ids = Vec::new();
+        for (seq, opened, last) in shapes {
+            let abort = tasks.spawn(std::future::pending::<()>());
+            ids.push(abort.id());
+            let activity = Arc::new(Activity::new(epoch, seq));
+            activity.opened.store(opened, Ordering::Relaxed);
+            activity.last_ms.store(last, Ordering::Relaxed);
+            let peer: SocketAddr = "127.0.0.1:1".parse().unwrap();
+            clients.insert(
+                abort.id(),
+                Client {
+                    peer,
+                    activity,
+                    abort,
+                },
+            );
+        }
+        let order: Vec<_> = std::iter::from_fn(|| {
+            let id = eviction_victim(&clients)?;
+            clients.remove(&id);
+            Some(id)
+        })
+        .collect();
+        // Never opened, by connection (what they sent does not count); then opened, by the age
+        // of their last message, a tie going to the older connection.
+        assert_eq!(order, vec![ids[1], ids[2], ids[3], ids[4], ids[0]]);
+        tasks.abort_all();
     }
 }

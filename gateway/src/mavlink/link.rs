@@ -249,19 +249,21 @@ impl Activity {
 /// One connected `tcpin` client, as the listener sees it.
 struct Client {
     peer: SocketAddr,
-    /// Milliseconds from the listener's start to the connection.
-    connected_ms: u64,
+    /// The connection's number on this endpoint (0, 1, ...): the order of connections, exact
+    /// even when many arrive within one millisecond.
+    seq: u64,
     activity: Arc<Activity>,
     abort: tokio::task::AbortHandle,
 }
 
 impl Client {
     /// Eviction order, smallest first: clients that never sent a valid frame (oldest
-    /// connection first), then the one whose last valid frame is oldest.
-    fn eviction_rank(&self) -> (bool, u64) {
+    /// connection first), then the one whose last valid frame is oldest (ties: oldest
+    /// connection first).
+    fn eviction_rank(&self) -> (bool, u64, u64) {
         match self.activity.last_valid_ms.load(Ordering::Relaxed) {
-            0 => (false, self.connected_ms),
-            t => (true, t - 1),
+            0 => (false, 0, self.seq),
+            t => (true, t - 1, self.seq),
         }
     }
 }
@@ -287,6 +289,7 @@ async fn tcp_listener(listener: TcpListener, link: usize, ctx: LinkContext) {
     let epoch = Instant::now();
     let mut tasks = JoinSet::new();
     let mut clients: HashMap<tokio::task::Id, Client> = HashMap::new();
+    let mut next_seq = 0u64;
     loop {
         tokio::select! {
             r = listener.accept() => {
@@ -328,8 +331,8 @@ async fn tcp_listener(listener: TcpListener, link: usize, ctx: LinkContext) {
                         .await;
                     tracing::info!(%peer, "MAVLink TCP client gone");
                 });
-                let connected_ms = u64::try_from(epoch.elapsed().as_millis()).unwrap_or(u64::MAX);
-                clients.insert(abort.id(), Client { peer, connected_ms, activity, abort });
+                clients.insert(abort.id(), Client { peer, seq: next_seq, activity, abort });
+                next_seq += 1;
             }
             Some(done) = tasks.join_next_with_id(), if !tasks.is_empty() => {
                 let id = match done {
@@ -428,10 +431,10 @@ mod tests {
         let epoch = Instant::now();
         let mut tasks = JoinSet::new();
         let mut clients = HashMap::new();
-        // (connected at ms, last valid frame at ms: 0 = never, else t + 1)
-        let shapes = [(10, 0), (20, 0), (5, 3_001), (30, 1_001), (1, 2_001)];
+        // (connection number, last valid frame at ms: 0 = never, else t + 1)
+        let shapes = [(1, 0), (2, 0), (0, 3_001), (3, 1_001), (4, 1_001)];
         let mut ids = Vec::new();
-        for (connected_ms, last) in shapes {
+        for (seq, last) in shapes {
             let abort = tasks.spawn(std::future::pending::<()>());
             ids.push(abort.id());
             let activity = Arc::new(Activity {
@@ -443,20 +446,21 @@ mod tests {
                 abort.id(),
                 Client {
                     peer,
-                    connected_ms,
+                    seq,
                     activity,
                     abort,
                 },
             );
         }
-        // Never heard from: the oldest connection (10 ms) goes first, then the one of 20 ms.
+        // Never heard from: the oldest connection (number 1) goes first, then number 2.
         let order: Vec<_> = std::iter::from_fn(|| {
             let id = eviction_victim(&clients)?;
             clients.remove(&id);
             Some(id)
         })
         .collect();
-        // Then by the age of the last valid frame: 1 s, 2 s, 3 s.
+        // Then by the age of the last valid frame (1 s, a tie broken by the older connection,
+        // then 3 s).
         assert_eq!(order, vec![ids[0], ids[1], ids[3], ids[4], ids[2]]);
         tasks.abort_all();
     }
