@@ -376,6 +376,8 @@ fn steps<B: CanBus>(
             planned: planned.unwrap_or(Duration::MAX),
             frames: &frames,
         };
+        // The controller's state every step, as the live loop reads it every cycle.
+        core.set_bus_state(bus.state(), t);
         report.cycles += gateway_step(core, &s, &mut |_| {}, &mut sink, on_cycle);
         frames.clear();
         if last {
