@@ -64,6 +64,8 @@ pub struct TorqueOffGate {
 
 /// How long a torque-off frame may wait for room in the transmit queue.
 const SEND_TIMEOUT: Duration = Duration::from_millis(100);
+/// How long a trip waits for the gate's lock (held only for one `try_send` of the loop).
+const LOCK_WAIT: Duration = Duration::from_millis(5);
 
 impl TorqueOffGate {
     /// A gate whose torque-off frames are built by `outputs` (a clone of the core's).
@@ -83,6 +85,26 @@ impl TorqueOffGate {
         // A panic while the lock was held (in a transport's try_send) must not stop the
         // torque-off: the gate's data stays consistent (a frame is recorded only once sent).
         self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The lock, waited for at most [`LOCK_WAIT`]: a trip never blocks for good on a thread
+    /// stuck inside `send` (a transport's `try_send` that hangs), nor deadlocks when the panic
+    /// hook runs on the thread that holds the lock (a panic inside `try_send`: the end of the
+    /// control thread then trips the gate, after the unwinding released it).
+    fn lock_within(&self) -> Option<MutexGuard<'_, Gate>> {
+        let until = std::time::Instant::now() + LOCK_WAIT;
+        loop {
+            match self.inner.try_lock() {
+                Ok(g) => return Some(g),
+                Err(std::sync::TryLockError::Poisoned(p)) => return Some(p.into_inner()),
+                Err(std::sync::TryLockError::WouldBlock) => {
+                    if std::time::Instant::now() >= until {
+                        return None;
+                    }
+                    std::thread::yield_now();
+                }
+            }
+        }
     }
 
     /// The loop's send: `try_send` of `frame`, refused (false) once the gate has tripped.
@@ -109,14 +131,20 @@ impl TorqueOffGate {
     /// of its message. A full transmit queue is waited for up to [`SEND_TIMEOUT`] per frame
     /// through `handle`. Returns the frames sent. Sending again after a trip repeats the
     /// torque-off frames (with the next counters): the end of a loop whose watchdog fired
-    /// sends them once more.
+    /// sends them once more. When the lock cannot be had within [`LOCK_WAIT`] (the loop is stuck
+    /// inside a send, or this is the panic hook of the thread that holds it) nothing is sent and
+    /// 0 returned: the caller that comes next (the end of the thread, the motors' own command
+    /// watchdog) is the line then.
     pub fn trip<B: CanBus + ?Sized>(
         &self,
         bus: &B,
         handle: &tokio::runtime::Handle,
         why: Trip,
     ) -> usize {
-        let mut g = self.lock();
+        let Some(mut g) = self.lock_within() else {
+            tracing::error!(why = ?why, "torque-off gate busy (a send that does not return): no frames from here");
+            return 0;
+        };
         let why = *g.tripped.get_or_insert(why);
         let Gate { outputs, last, .. } = &mut *g;
         for f in last.iter().flatten() {
