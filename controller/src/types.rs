@@ -75,17 +75,58 @@ pub struct WheelTorques {
 }
 
 impl WheelTorques {
-    /// Both torques clamped to +-`limit`.
+    /// Both torques within +-`limit`, balance first: see [`WheelTorques::within`].
     pub fn clamped(self, limit: f64) -> WheelTorques {
+        let bound = WheelTorques {
+            left: limit,
+            right: limit,
+        };
+        self.within(-bound, bound)
+    }
+
+    /// The torques brought inside the box `low..=high` (per wheel), balance first.
+    ///
+    /// The common-mode torque (the mean of the two wheels, which drives the forward row and so
+    /// balances the tilt) is kept as close to the request as the box allows; the differential
+    /// torque (half the difference, the heading row) gets only what is left. Clamping each wheel
+    /// on its own instead cuts the common mode whenever the heading asks for more than the
+    /// wheels give: a heading loop asking +-300 N m of a 10 N m motor with 6 N m of balance
+    /// torque gets -10/+10, common mode 0, and the car falls while it turns. This way it gets
+    /// 2/10: the 6 N m of balance whole, 4 N m of turn.
+    ///
+    /// The box is every wheel's torque limit, or (the gateway's limiter) the intersection of the
+    /// limit with what the slew rate allows from the last output. `low <= high` per wheel is the
+    /// caller's to ensure; a non-finite request gives the point of the box nearest zero in
+    /// common mode.
+    pub fn within(self, low: WheelTorques, high: WheelTorques) -> WheelTorques {
+        let finite = |x: f64| if x.is_finite() { x } else { 0.0 };
+        let (left, right) = (finite(self.left), finite(self.right));
+        // Common mode first: anything between the box's lowest and highest mean is reachable.
+        let common = (0.5 * (left + right))
+            .clamp(0.5 * (low.left + low.right), 0.5 * (high.left + high.right));
+        // Then the differential d with left = common - d and right = common + d inside the box.
+        let d_low = (common - high.left).max(low.right - common);
+        let d_high = (common - low.left).min(high.right - common);
+        let differential = (0.5 * (right - left)).clamp(d_low, d_high.max(d_low));
         WheelTorques {
-            left: self.left.clamp(-limit, limit),
-            right: self.right.clamp(-limit, limit),
+            left: (common - differential).clamp(low.left, high.left),
+            right: (common + differential).clamp(low.right, high.right),
         }
     }
 
     /// The larger magnitude of the two.
     pub fn max_abs(self) -> f64 {
         self.left.abs().max(self.right.abs())
+    }
+}
+
+impl std::ops::Neg for WheelTorques {
+    type Output = WheelTorques;
+    fn neg(self) -> WheelTorques {
+        WheelTorques {
+            left: -self.left,
+            right: -self.right,
+        }
     }
 }
 
@@ -146,4 +187,66 @@ pub struct Internals {
     pub tau_forward: f64,
     /// Whether a wheel command was clamped at the torque limit this step.
     pub saturated: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::WheelTorques;
+
+    fn t(left: f64, right: f64) -> WheelTorques {
+        WheelTorques { left, right }
+    }
+
+    #[test]
+    fn within_the_limit_nothing_changes() {
+        assert_eq!(t(3.0, -4.0).clamped(10.0), t(3.0, -4.0));
+    }
+
+    #[test]
+    fn the_common_mode_keeps_priority_over_the_heading() {
+        // Balance asks 6 N m on both wheels, the heading loop +-300 N m: the common mode stays
+        // whole, the differential gets the 4 N m left (a wheel-by-wheel clamp gave -10/+10,
+        // common mode 0).
+        assert_eq!(t(6.0 - 300.0, 6.0 + 300.0).clamped(10.0), t(2.0, 10.0));
+        assert_eq!(t(-6.0 + 300.0, -6.0 - 300.0).clamped(10.0), t(-2.0, -10.0));
+        // A common mode beyond the limit is cut to it and leaves no room to turn.
+        assert_eq!(t(40.0, 20.0).clamped(10.0), t(10.0, 10.0));
+        // Non-finite requests count as zero.
+        assert_eq!(t(f64::NAN, f64::INFINITY).clamped(10.0), t(0.0, 0.0));
+    }
+
+    #[test]
+    fn an_uneven_box_keeps_the_common_mode_it_can() {
+        // The slew box of a limiter at (-10, 10) moving at most 1 per step, limit 10: the right
+        // wheel cannot rise, so the common mode asked (+1) is approached with the left wheel
+        // alone, by +1 (common +0.5, the mean of the box's highest corner).
+        let (low, high) = (t(-11.0, 9.0), t(-9.0, 10.0));
+        assert_eq!(t(1.0, 1.0).within(low, high), t(-9.0, 10.0));
+        // The heading reversing against the same box: common mode 0 kept, the turn eases.
+        assert_eq!(t(10.0, -10.0).within(low, high), t(-9.0, 9.0));
+    }
+
+    #[test]
+    fn every_output_is_in_the_box_and_keeps_the_best_common_mode() {
+        let mut x = 0.123_f64;
+        let mut next = || {
+            x = (x * 7919.0 + 0.37).fract();
+            x
+        };
+        for _ in 0..10_000 {
+            let req = t(800.0 * (next() - 0.5), 800.0 * (next() - 0.5));
+            let (a, b) = (50.0 * (next() - 0.5), 50.0 * (next() - 0.5));
+            let (c, d) = (a + 30.0 * next(), b + 30.0 * next());
+            let (low, high) = (t(a, b), t(c, d));
+            let out = req.within(low, high);
+            assert!(
+                out.left >= a && out.left <= c && out.right >= b && out.right <= d,
+                "{req:?} in {low:?}..{high:?} gave {out:?}"
+            );
+            // No point of the box has a common mode closer to the request's.
+            let want = (0.5 * (req.left + req.right)).clamp(0.5 * (a + b), 0.5 * (c + d));
+            let got = 0.5 * (out.left + out.right);
+            assert!((got - want).abs() < 1e-9, "{req:?}: common {got} vs {want}");
+        }
+    }
 }
