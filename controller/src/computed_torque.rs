@@ -116,6 +116,9 @@ pub struct ComputedTorqueConfig {
     /// |cos(alpha)| below which the tilt inversion is held at this value (it is singular at
     /// +-90 degrees).
     pub min_cos_tilt: f64,
+    /// Bound on the heading error the law sees, rad: a reference further away is approached
+    /// at about `heading_lambda` x this (see `heading_error_limited`).
+    pub max_heading_error: f64,
 }
 
 impl Default for ComputedTorqueConfig {
@@ -131,6 +134,7 @@ impl Default for ComputedTorqueConfig {
             tilt_pole: 141.0,
             heading_filter_s: 0.5,
             min_cos_tilt: 0.2,
+            max_heading_error: crate::regulator::DEFAULT_MAX_HEADING_ERROR,
         }
     }
 }
@@ -164,6 +168,7 @@ impl ComputedTorque {
             ("tilt_lambda", cfg.tilt_lambda),
             ("tilt_pole", cfg.tilt_pole),
             ("min_cos_tilt", cfg.min_cos_tilt),
+            ("max_heading_error", cfg.max_heading_error),
         ] {
             positive(name, v)?;
         }
@@ -172,6 +177,7 @@ impl ComputedTorque {
             cfg.model.geometry(),
             cfg.torque_limit,
             cfg.heading_filter_s,
+            cfg.max_heading_error,
         ))
     }
 }

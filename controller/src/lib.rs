@@ -36,7 +36,9 @@ pub use lyapunov::solve_lyapunov;
 pub use neural::{AdaptiveChannelConfig, NeuralAdaptive, NeuralAdaptiveConfig, NeuralAdaptiveLaw};
 pub use pd::{Pd, PdConfig, PdLaw};
 pub use rbf::{GridAxis, RbfGrid};
-pub use regulator::{ControlLaw, Forces, Regulator};
+pub use regulator::{
+    ControlLaw, DEFAULT_MAX_HEADING_ERROR, Forces, Regulator, heading_error_limited,
+};
 pub use speed::{SpeedLoop, SpeedLoopConfig};
 pub use types::{Geometry, Internals, Measurement, Reference, WheelTorques};
 

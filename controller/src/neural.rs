@@ -137,6 +137,9 @@ pub struct NeuralAdaptiveConfig {
     pub tilt: AdaptiveChannelConfig,
     /// Time constant of the heading complementary filter, s (0 = use the raw heading).
     pub heading_filter_s: f64,
+    /// Bound on the heading error the law sees, rad: a reference further away is approached
+    /// at about `heading.lambda` x this (see `heading_error_limited`).
+    pub max_heading_error: f64,
 }
 
 impl NeuralAdaptiveConfig {
@@ -197,6 +200,7 @@ impl Default for NeuralAdaptiveConfig {
                 width_scale: 1.0,
             },
             heading_filter_s: 0.5,
+            max_heading_error: crate::regulator::DEFAULT_MAX_HEADING_ERROR,
         }
     }
 }
@@ -368,6 +372,7 @@ impl NeuralAdaptive {
         positive("geometry.wheel_radius", cfg.geometry.wheel_radius)?;
         positive("geometry.track_width", cfg.geometry.track_width)?;
         non_negative("heading_filter_s", cfg.heading_filter_s)?;
+        positive("max_heading_error", cfg.max_heading_error)?;
         let law = NeuralAdaptiveLaw {
             heading: AdaptiveChannel::new(cfg.heading, "heading")?,
             tilt: AdaptiveChannel::new(cfg.tilt, "tilt")?,
@@ -377,6 +382,7 @@ impl NeuralAdaptive {
             cfg.geometry,
             cfg.torque_limit,
             cfg.heading_filter_s,
+            cfg.max_heading_error,
         ))
     }
 

@@ -24,6 +24,9 @@ pub struct PdConfig {
     pub tilt_lambda: f64,
     /// Heading complementary filter time constant, s (0 = raw heading).
     pub heading_filter_s: f64,
+    /// Bound on the heading error the law sees, rad: a reference further away is approached
+    /// at about `heading_lambda` x this (see `heading_error_limited`).
+    pub max_heading_error: f64,
 }
 
 impl Default for PdConfig {
@@ -37,6 +40,7 @@ impl Default for PdConfig {
             tilt_kp: 1000.0,
             tilt_lambda: 10.0,
             heading_filter_s: 0.5,
+            max_heading_error: crate::regulator::DEFAULT_MAX_HEADING_ERROR,
         }
     }
 }
@@ -89,11 +93,13 @@ impl Pd {
         positive("geometry.wheel_radius", cfg.geometry.wheel_radius)?;
         positive("geometry.track_width", cfg.geometry.track_width)?;
         non_negative("heading_filter_s", cfg.heading_filter_s)?;
+        positive("max_heading_error", cfg.max_heading_error)?;
         Ok(Regulator::with_law(
             PdLaw { cfg },
             cfg.geometry,
             cfg.torque_limit,
             cfg.heading_filter_s,
+            cfg.max_heading_error,
         ))
     }
 }

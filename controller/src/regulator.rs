@@ -23,6 +23,11 @@ pub struct Forces {
     pub tau_forward: f64,
 }
 
+/// The default bound on the heading error a law sees, rad: with the default Lambda1 = 5 a far
+/// heading reference is approached at about 5 x 0.3 = 1.5 rad/s, and the paper's scenario
+/// (0.2 rad of initial heading error) is not touched by it.
+pub const DEFAULT_MAX_HEADING_ERROR: f64 = 0.3;
+
 /// A control law without its runtime: [`Regulator`] checks the inputs, filters the heading, maps
 /// [`Forces`] to clamped wheel torques and keeps the internals, so a law is only its math.
 ///
@@ -55,24 +60,28 @@ pub struct Regulator<L> {
     pub(crate) law: L,
     geometry: Geometry,
     torque_limit: f64,
+    max_heading_error: f64,
     filter: HeadingFilter,
     internals: Internals,
 }
 
 impl<L: ControlLaw> Regulator<L> {
-    /// `law` commanding wheels of `geometry`, each clamped to +-`torque_limit` N m, with a heading
-    /// complementary filter of time constant `heading_filter_s` (0 = raw heading). The caller
-    /// has checked the values.
+    /// `law` commanding wheels of `geometry`, each within +-`torque_limit` N m (balance first,
+    /// [`WheelTorques::clamped`]), with a heading complementary filter of time constant
+    /// `heading_filter_s` (0 = raw heading) and the heading error the law sees limited to
+    /// +-`max_heading_error` rad ([`heading_error_limited`]). The caller has checked the values.
     pub(crate) fn with_law(
         law: L,
         geometry: Geometry,
         torque_limit: f64,
         heading_filter_s: f64,
+        max_heading_error: f64,
     ) -> Self {
         Regulator {
             law,
             geometry,
             torque_limit,
+            max_heading_error,
             filter: HeadingFilter::new(heading_filter_s),
             internals: Internals::default(),
         }
@@ -89,7 +98,8 @@ impl<L: ControlLaw> Controller for Regulator<L> {
             heading: self.filter.update(meas.heading, meas.heading_rate, dt),
             ..*meas
         };
-        let f = self.law.forces(&filtered, reference, dt);
+        let reference = heading_error_limited(filtered.heading, reference, self.max_heading_error);
+        let f = self.law.forces(&filtered, &reference, dt);
         let (out, common) = wheel_command(&self.geometry, self.torque_limit, &f);
         self.internals = self.law.internals(common);
         out
@@ -117,8 +127,34 @@ fn inputs_usable(meas: &Measurement, reference: &Reference, dt: f64) -> bool {
     meas.is_finite() && reference.is_finite() && dt.is_finite() && dt > 0.0
 }
 
-/// The wheel torques of the forces `f`, clamped to +-`torque_limit`, and the internals every law
-/// reports: the filtered errors, the forces and whether a wheel saturated.
+/// `reference` with its heading moved so that the heading error `heading - reference.heading`
+/// is the shortest way round, in (-pi, pi], and at most `max_error` rad either way.
+///
+/// Why: the measured heading is unwrapped (it counts whole turns) and the reference may be any
+/// number, so without the wrap a reference 6 rad "ahead" would be chased the long way round.
+/// And a law fed the whole error of a far reference (pi rad: a filtered error of Lambda1 pi,
+/// thousands of N m asked of the heading) saturates the wheels and spins the car at the motors'
+/// limit (11.6 rad/s measured on the paper's vehicle) with a person on the seat. With the error
+/// limited, a far reference is approached at a steady turn rate of about Lambda1 `max_error`
+/// (1.5 rad/s with the default gains): the filtered error `e_dot + Lambda1 e` settles at zero
+/// once `e_dot = -Lambda1 max_error`. Only the heading itself moves: its rate and acceleration
+/// (the reference's own turn) are kept, and an error within the bound is not touched.
+pub fn heading_error_limited(heading: f64, reference: &Reference, max_error: f64) -> Reference {
+    use std::f64::consts::{PI, TAU};
+    let mut e = (heading - reference.heading).rem_euclid(TAU);
+    if e > PI {
+        e -= TAU;
+    }
+    let e = e.clamp(-max_error, max_error);
+    Reference {
+        heading: heading - e,
+        ..*reference
+    }
+}
+
+/// The wheel torques of the forces `f` within +-`torque_limit`, the balance (common mode) first,
+/// and the internals every law reports: the filtered errors, the forces and whether a wheel
+/// saturated.
 fn wheel_command(geometry: &Geometry, torque_limit: f64, f: &Forces) -> (WheelTorques, Internals) {
     let raw = geometry.wheel_torques(f.tau_heading, f.tau_forward);
     let out = raw.clamped(torque_limit);
@@ -151,6 +187,7 @@ pub(crate) mod test_support {
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
+    use super::heading_error_limited;
     use super::test_support::step_tilted;
     use crate::{Controller, Internals, Measurement, Pd, PdConfig, Reference, WheelTorques};
 
@@ -169,5 +206,64 @@ mod tests {
         assert_eq!(out, WheelTorques::default());
         assert_eq!(c.internals(), Internals::default());
         assert_eq!(c.name(), "pd");
+    }
+
+    fn limited(heading: f64, reference: f64, max: f64) -> f64 {
+        let r = Reference {
+            heading: reference,
+            heading_rate: 0.3,
+            heading_accel: -0.1,
+            ..Reference::default()
+        };
+        let out = heading_error_limited(heading, &r, max);
+        assert_eq!(
+            (out.heading_rate, out.heading_accel),
+            (0.3, -0.1),
+            "rates kept"
+        );
+        heading - out.heading
+    }
+
+    #[test]
+    fn the_heading_error_is_the_shortest_way_round_and_limited() {
+        use std::f64::consts::PI;
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        // Within the bound: untouched.
+        assert!(close(limited(0.1, 0.0, 0.3), 0.1));
+        assert!(close(limited(-0.25, 0.0, 0.3), -0.25));
+        // Beyond it, either side: cut to the bound with the sign kept.
+        assert!(close(limited(2.6, 0.0, 0.3), 0.3));
+        assert!(close(limited(-2.6, 0.0, 0.3), -0.3));
+        // Whole turns do not count: 6 rad ahead is 0.28 rad behind.
+        assert!(close(limited(6.0, 0.0, 10.0), 6.0 - 2.0 * PI));
+        assert!(close(limited(0.0, 4.0 * PI + 0.2, 10.0), -0.2));
+        // Exactly pi away: +pi (the interval is (-pi, pi]); pi - eps and -pi + eps keep their
+        // side.
+        assert!(close(limited(PI, 0.0, 10.0), PI));
+        assert!(close(limited(-PI, 0.0, 10.0), PI));
+        assert!(close(limited(PI - 1e-3, 0.0, 10.0), PI - 1e-3));
+        assert!(close(limited(-PI + 1e-3, 0.0, 10.0), -PI + 1e-3));
+    }
+
+    /// A reference pi - 0.1 rad away: the law sees at most the bound (PD's heading torque is
+    /// -k1P (e_dot + Lambda1 e): 200 x 5 x 0.3 = 300 N m from rest, not 3000).
+    #[test]
+    fn a_far_reference_asks_only_the_limited_error() {
+        let mut c = Pd::new(PdConfig {
+            heading_filter_s: 0.0,
+            ..PdConfig::default()
+        })
+        .unwrap();
+        let far = Reference {
+            heading: std::f64::consts::PI - 0.1,
+            ..Reference::default()
+        };
+        c.step(&Measurement::default(), &far, 0.002);
+        let i = c.internals();
+        assert!(
+            (i.filtered_error_heading + 5.0 * 0.3).abs() < 1e-12,
+            "{i:?}"
+        );
+        assert!((i.tau_heading - 300.0).abs() < 1e-9, "{i:?}");
     }
 }
