@@ -131,6 +131,8 @@ pub struct ControlCore {
     last_health: crate::supervisor::Health,
     last: Option<CycleReport>,
     ref_t0: Option<Duration>,
+    /// The origin of a heading reference taken at arming ([`HeadingRef::from_arming`]).
+    heading_origin: references::HeadingOrigin,
 }
 
 impl ControlCore {
@@ -194,6 +196,7 @@ impl ControlCore {
             last_health: crate::supervisor::Health::default(),
             last: None,
             ref_t0: None,
+            heading_origin: references::HeadingOrigin::new(),
         })
     }
 

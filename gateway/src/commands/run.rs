@@ -14,7 +14,8 @@ use crate::live_run::{self, LiveRun, mavlink_start};
 use crate::watchdog::Notifier;
 
 /// The service's control core for a checked configuration: its controller, the pedals as the
-/// speed source, the configured heading reference, references timed from arming.
+/// speed source, the heading reference taken at arming (the heading measured then, plus
+/// `[control] heading_ref_rad`, turning at `heading_ref_rate`), references timed from arming.
 pub fn service_core(cfg: &GatewayConfig, db: &wipcar_dbc::Database) -> Result<ControlCore> {
     let ctrl = super::build_controller(cfg)?;
     let opts = CoreOptions {
@@ -22,6 +23,7 @@ pub fn service_core(cfg: &GatewayConfig, db: &wipcar_dbc::Database) -> Result<Co
         heading_ref: HeadingRef {
             offset: cfg.control.heading_ref_rad,
             rate: cfg.control.heading_ref_rate,
+            from_arming: true,
             ..HeadingRef::default()
         },
         wheel_radius: cfg.vehicle.wheel_radius,

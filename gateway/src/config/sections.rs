@@ -70,9 +70,14 @@ pub struct ControlConfig {
     /// as a fraction of the period (the cycle then runs on the stale data and the supervisor
     /// sees the timeout on time).
     pub deadline_slack: f64,
-    /// Heading reference at start, rad.
+    /// Heading reference of `run`, rad, relative to the heading at arming: at every arming the
+    /// car takes the heading it stands at (a running estimate of the IMU's heading) and holds
+    /// it plus this; 0 (the default) holds the heading it was armed at, anything else is a
+    /// turn by that much after arming (approached at the controllers' bounded turn rate, about
+    /// 1.5 rad/s). Not an absolute heading: an IMU's heading has no fixed origin.
     pub heading_ref_rad: f64,
-    /// Heading reference rate, rad/s (theta_d = heading_ref_rad + heading_ref_rate * t).
+    /// Heading reference rate, rad/s, from arming (theta_d = heading at arming +
+    /// heading_ref_rad + heading_ref_rate * time since arming).
     pub heading_ref_rate: f64,
     /// Consecutive overruns that make a fault (0 = overruns are only counted).
     pub overrun_fault_count: u32,

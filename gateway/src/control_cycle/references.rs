@@ -3,11 +3,11 @@
 
 use std::time::Duration;
 
-use wipcar_controller::Reference;
+use wipcar_controller::{HeadingFilter, Reference};
 
 use super::ControlCore;
 use crate::inputs::InputSnapshot;
-use crate::supervisor::Decision;
+use crate::supervisor::{Decision, SupState};
 
 /// Where the speed reference comes from.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,7 +24,23 @@ pub enum SpeedSource {
     },
 }
 
-/// theta_d(t) = offset + rate t + amplitude sin(frequency t) (the scenario's form).
+/// theta_d(t) = offset + rate t + amplitude sin(frequency t) (the scenario's form), either
+/// absolute (`from_arming` false: a scenario's reference, in the simulated vehicle's frame, on
+/// the references' time) or taken at arming (`from_arming` true: the service `run`).
+///
+/// Taken at arming, theta_d(t) = theta_arm + offset + rate (t - t_arm) + amplitude
+/// sin(frequency (t - t_arm)), with theta_arm the heading at the instant the supervisor armed
+/// and t_arm that instant, anew at every arming; before arming (and while not armed) it is the
+/// current heading plus `offset`, what arming now would take. The heading is a running
+/// estimate (the measured heading corrected by the integrated yaw rate, time constant 0.5 s),
+/// not the one IMU sample of the arm instant: with the simulator's heading noise (5 % of the
+/// heading) one sample was 0.18 rad off where the car stood, and the car turned there. Why: a
+/// vehicle's IMU heading has no fixed origin (a gyro integrated from power-up, or a compass
+/// that points wherever the car was parked), so an absolute reference from the configuration
+/// could be anything up to pi from where the driver armed, and the car would swing round at
+/// arming. With the reference taken at arming the car holds the heading it was armed at, and
+/// `offset` is a deliberate turn from there (approached at the controllers' bounded turn rate,
+/// see `wipcar_controller::heading_error_limited`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct HeadingRef {
     /// rad.
@@ -35,6 +51,8 @@ pub struct HeadingRef {
     pub amplitude: f64,
     /// rad/s.
     pub frequency: f64,
+    /// Relative to the heading measured at arming, on the time since arming (see above).
+    pub from_arming: bool,
 }
 
 impl HeadingRef {
@@ -46,6 +64,29 @@ impl HeadingRef {
             self.rate + self.amplitude * self.frequency * c,
             -self.amplitude * self.frequency * self.frequency * s,
         )
+    }
+}
+
+/// Time constant of the heading estimate a reference taken at arming starts from, s: the
+/// controllers' default heading filter (a gyro-corrected blend, so one noisy IMU sample at the
+/// arm instant does not become the heading the car then holds).
+const ARM_HEADING_FILTER_S: f64 = 0.5;
+
+/// The origin of a heading reference taken at arming: a running heading estimate (the
+/// measured heading blended with the integrated yaw rate, [`HeadingFilter`]) and the instant
+/// and estimate of the latest arming.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct HeadingOrigin {
+    estimate: HeadingFilter,
+    arm: Option<(Duration, f64)>,
+}
+
+impl HeadingOrigin {
+    pub(super) fn new() -> Self {
+        HeadingOrigin {
+            estimate: HeadingFilter::new(ARM_HEADING_FILTER_S),
+            arm: None,
+        }
     }
 }
 
@@ -81,6 +122,38 @@ pub(super) struct CycleRefs {
 }
 
 impl ControlCore {
+    /// theta_d and its two derivatives from the configured [`HeadingRef`] (before a remote
+    /// setpoint): absolute on the references' time `ref_t`, or taken at arming (the heading
+    /// estimate and the instant of the latest arming recorded here, at the cycle the supervisor
+    /// arms; the estimate runs every cycle, `dt` apart).
+    fn heading_reference(
+        &mut self,
+        now: Duration,
+        armed: bool,
+        snap: &InputSnapshot,
+        ref_t: f64,
+        dt: f64,
+    ) -> (f64, f64, f64) {
+        let href = self.opts.heading_ref;
+        if !href.from_arming {
+            return href.at(ref_t);
+        }
+        let o = &mut self.heading_origin;
+        let estimate = o
+            .estimate
+            .update(snap.meas.heading, snap.meas.heading_rate, dt);
+        if armed && self.last_state != SupState::Armed {
+            o.arm = Some((now, estimate));
+        }
+        match o.arm {
+            Some((t_arm, theta_arm)) if armed => {
+                let (h, hd, hdd) = href.at(now.saturating_sub(t_arm).as_secs_f64());
+                (theta_arm + h, hd, hdd)
+            }
+            _ => (estimate + href.at(0.0).0, 0.0, 0.0),
+        }
+    }
+
     /// The heading reference (scenario or remote), the bounded speed reference and, while
     /// armed, the outer speed loop's tilt reference.
     pub(super) fn references(
@@ -100,7 +173,7 @@ impl ControlCore {
         } else {
             now.as_secs_f64()
         };
-        let (mut h, mut hd, mut hdd) = self.opts.heading_ref.at(ref_t);
+        let (mut h, mut hd, mut hdd) = self.heading_reference(now, armed, snap, ref_t, dt);
         let mut speed_target = match self.opts.speed_source {
             SpeedSource::Fixed(v) => Some(v),
             SpeedSource::Pedals => None,

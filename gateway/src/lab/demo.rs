@@ -205,6 +205,7 @@ pub fn demo_core_options(scenario: &Scenario, cfg: &GatewayConfig) -> CoreOption
             rate: r.heading_rate,
             amplitude: r.heading_amplitude,
             frequency: r.heading_frequency,
+            from_arming: false,
         },
         wheel_radius: cfg.vehicle.wheel_radius,
         speed_loop: cfg.controller.speed_loop,
