@@ -90,6 +90,7 @@ macro_rules! scenarios {
 }
 
 scenarios! {
+    armed_facing_away => "armed-facing-away",
     faults_bad_crc => "faults-bad-crc",
     faults_counter_jump => "faults-counter-jump",
     faults_frame_delay => "faults-frame-delay",

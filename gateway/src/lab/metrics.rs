@@ -59,12 +59,23 @@ pub const METRIC_KEYS: [&str; 9] = [
     "weight_norm_max",
 ];
 
+/// An angle in (-pi, pi], the same angle less whole turns (a non-finite one as it is).
+fn shortest_way_round(x: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    if !x.is_finite() {
+        return x;
+    }
+    let e = x.rem_euclid(TAU);
+    if e > PI { e - TAU } else { e }
+}
+
 /// One sample of what summary.json's `metrics` are computed from.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct MetricSample {
     /// Time of the sample, s.
     pub t: f64,
-    /// heading - theta_d, rad.
+    /// heading - theta_d, rad (counted the shortest way round, in (-pi, pi], as the
+    /// controllers count it: a car that turned to the reference plus a whole turn is on it).
     pub heading_error: f64,
     /// tilt - alpha_d, rad.
     pub tilt_error: f64,
@@ -111,10 +122,11 @@ impl MetricsAccumulator {
         }
         let m = &mut self.m;
         self.n += 1;
-        self.heading_sq += s.heading_error * s.heading_error;
+        let heading_error = shortest_way_round(s.heading_error);
+        self.heading_sq += heading_error * heading_error;
         self.tilt_sq += s.tilt_error * s.tilt_error;
         self.speed_sq += s.speed_error * s.speed_error;
-        m.heading_max_abs_error_rad = m.heading_max_abs_error_rad.max(s.heading_error.abs());
+        m.heading_max_abs_error_rad = m.heading_max_abs_error_rad.max(heading_error.abs());
         m.tilt_max_abs_rad = m.tilt_max_abs_rad.max(s.tilt_error.abs());
         m.speed_max_abs_mps = m.speed_max_abs_mps.max(s.speed.abs());
         m.torque_max_abs_nm = m
@@ -247,5 +259,23 @@ mod tests {
         assert_eq!(m.settle_s, 5.0);
         let empty = RowMetrics::new(5.0, 0.6, 0.0).metrics();
         assert!(empty.heading_rms_error_rad.is_infinite());
+    }
+
+    /// A car on its reference plus whole turns has no heading error; 4 rad off is 2.28 the
+    /// other way.
+    #[test]
+    fn heading_errors_count_the_shortest_way_round() {
+        let mut acc = MetricsAccumulator::new(0.0);
+        let at = |t: f64, heading_error: f64| MetricSample {
+            t,
+            heading_error,
+            ..MetricSample::default()
+        };
+        acc.add(&at(0.0, 2.0 * std::f64::consts::TAU + 0.01));
+        acc.add(&at(1.0, -std::f64::consts::TAU - 0.02));
+        assert!((acc.m.heading_max_abs_error_rad - 0.02).abs() < 1e-12);
+        acc.add(&at(2.0, 4.0));
+        let m = acc.m.heading_max_abs_error_rad;
+        assert!((m - (std::f64::consts::TAU - 4.0)).abs() < 1e-12, "{m}");
     }
 }
