@@ -2,9 +2,10 @@
 //! the filtered measurement) inside the runtime every law shares, [`Regulator`].
 //!
 //! Why: the three laws differ only in how they compute the heading torque and the forward force.
-//! The input check of the [`Controller`] contract, the heading filter, the mapping of the forces to
-//! clamped wheel torques, the internals of the last step, `reset` and `name` are the same for all
-//! of them, so they are written once here and a law cannot get them subtly different.
+//! The input check of the [`Controller`] contract, the heading filter, the heading error's wrap
+//! and bound, the mapping of the forces to wheel torques clamped balance first, the internals of
+//! the last step, `reset` and `name` are the same for all of them, so they are written once here
+//! and a law cannot get them subtly different.
 
 use crate::types::{Geometry, Internals, Measurement, Reference, WheelTorques};
 use crate::{Controller, HeadingFilter};
