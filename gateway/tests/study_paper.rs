@@ -28,13 +28,18 @@ fn neural_adaptive_meets_the_acceptance_bounds_and_beats_pd() {
     assert_eq!(na.rows.len(), 15_001, "ran the whole 30 s at 500 Hz");
     assert_eq!(m.outside_bounds(), None);
     // Bounded: weights inside their projection balls, torques within the rating, speed sane.
+    // The speed peaks while the initial 10 degrees are recovered: 2.01 m/s at 0.032 s measured
+    // here. The balance-first allocation raised it (in `study paper`'s run from 1.78 to 2.10
+    // m/s): the heading's 0.2 rad initial error used to take up to 200 N m of differential
+    // torque and with it common mode; now the balance gets the whole 200 N m on both wheels,
+    // and the tilt is back sooner (max |tilt| after 0.5 s 1.6e-3 -> 1.3e-3 rad).
     let cfg = NeuralAdaptiveConfig::default();
     for r in &na.rows {
         assert!(r.weight_norm_heading <= cfg.heading.w_max + 1e-9);
         assert!(r.weight_norm_tilt <= cfg.tilt.w_max + 1e-9);
         assert!(r.applied.left.abs() <= 200.0 + 1e-9 && r.applied.right.abs() <= 200.0 + 1e-9);
         assert!(
-            r.truth.speed.abs() < 2.0,
+            r.truth.speed.abs() < 2.5,
             "speed {} at {}",
             r.truth.speed,
             r.t
