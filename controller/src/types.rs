@@ -95,22 +95,27 @@ impl WheelTorques {
     /// 2/10: the 6 N m of balance whole, 4 N m of turn.
     ///
     /// The box is every wheel's torque limit, or (the gateway's limiter) the intersection of the
-    /// limit with what the slew rate allows from the last output. `low <= high` per wheel is the
-    /// caller's to ensure; a non-finite request gives the point of the box nearest zero in
-    /// common mode.
+    /// limit with what the slew rate allows from the last output, with `low <= high` per wheel
+    /// (otherwise the output is still finite, not meaningful, and there is no panic). A
+    /// non-finite request counts as zero.
     pub fn within(self, low: WheelTorques, high: WheelTorques) -> WheelTorques {
+        // `x.max(lo).min(hi)` rather than `clamp`, which panics on lo > hi or a NaN bound.
+        let limit = |x: f64, lo: f64, hi: f64| x.max(lo).min(hi);
         let finite = |x: f64| if x.is_finite() { x } else { 0.0 };
         let (left, right) = (finite(self.left), finite(self.right));
         // Common mode first: anything between the box's lowest and highest mean is reachable.
-        let common = (0.5 * (left + right))
-            .clamp(0.5 * (low.left + low.right), 0.5 * (high.left + high.right));
+        let common = limit(
+            0.5 * (left + right),
+            0.5 * (low.left + low.right),
+            0.5 * (high.left + high.right),
+        );
         // Then the differential d with left = common - d and right = common + d inside the box.
         let d_low = (common - high.left).max(low.right - common);
         let d_high = (common - low.left).min(high.right - common);
-        let differential = (0.5 * (right - left)).clamp(d_low, d_high.max(d_low));
+        let differential = limit(0.5 * (right - left), d_low, d_high);
         WheelTorques {
-            left: (common - differential).clamp(low.left, high.left),
-            right: (common + differential).clamp(low.right, high.right),
+            left: limit(common - differential, low.left, high.left),
+            right: limit(common + differential, low.right, high.right),
         }
     }
 
@@ -213,6 +218,14 @@ mod tests {
         assert_eq!(t(40.0, 20.0).clamped(10.0), t(10.0, 10.0));
         // Non-finite requests count as zero.
         assert_eq!(t(f64::NAN, f64::INFINITY).clamped(10.0), t(0.0, 0.0));
+    }
+
+    #[test]
+    fn a_box_upside_down_or_with_nan_gives_a_finite_answer_not_a_panic() {
+        let out = t(5.0, 5.0).within(t(10.0, 10.0), t(-10.0, -10.0));
+        assert!(out.left.is_finite() && out.right.is_finite(), "{out:?}");
+        let out = t(5.0, -5.0).within(t(f64::NAN, -1.0), t(1.0, f64::NAN));
+        assert!(out.left.is_finite() && out.right.is_finite(), "{out:?}");
     }
 
     #[test]
