@@ -49,6 +49,23 @@ enum Start {
     /// Upright at rest with no disturbance (it stays up without torque: a car on its stand),
     /// armed by a request after 1 s of standby, as a driver would.
     UprightArmedAfter1s,
+    /// The same, then disarmed at 4 s and armed again at 4.1 s.
+    UprightArmedTwice,
+}
+
+impl Start {
+    /// The requests of the run: (simulated time, ms; request).
+    fn requests(self) -> &'static [(u64, Request)] {
+        match self {
+            Start::PaperAutoArm => &[],
+            Start::UprightArmedAfter1s => &[(1000, Request::Arm)],
+            Start::UprightArmedTwice => &[
+                (1000, Request::Arm),
+                (4000, Request::Disarm),
+                (4100, Request::Arm),
+            ],
+        }
+    }
 }
 
 /// The service core with `heading_ref_rad` = `offset` for `seconds` of simulated time.
@@ -57,7 +74,7 @@ fn run_service(start: Start, offset: f64, seconds: f64) -> Vec<Row> {
     s.initial.heading = PARKED;
     let db = load_dbc(None).unwrap();
     let mut cfg = demo_config(&s, "inproc", ControllerKind::NeuralAdaptive);
-    if start == Start::UprightArmedAfter1s {
+    if start != Start::PaperAutoArm {
         s.initial.tilt = 0.0;
         s.initial.speed = 0.0;
         s.disturbance.clear();
@@ -86,8 +103,10 @@ fn run_service(start: Start, offset: f64, seconds: f64) -> Vec<Row> {
                 true_heading_rate: tr.zeta_dot[0],
                 true_tilt: tr.zeta[2],
             });
-            if start == Start::UprightArmedAfter1s && report.now == Duration::from_secs(1) {
-                core.request(report.now, Request::Arm).unwrap();
+            for (ms, req) in start.requests() {
+                if report.now == Duration::from_millis(*ms) {
+                    core.request(report.now, *req).unwrap();
+                }
             }
         },
     )
@@ -95,8 +114,8 @@ fn run_service(start: Start, offset: f64, seconds: f64) -> Vec<Row> {
     rows
 }
 
-/// The first armed cycle; the reference stays where it was taken from there on (no
-/// `heading_ref_rate`), and before arming it is the heading estimate plus the offset: within
+/// The first armed cycle; the reference stays where it was taken while the car stays armed
+/// (no `heading_ref_rate`), and before arming it is the heading estimate plus the offset: within
 /// `noise` of the measurement plus the offset.
 fn assert_reference_taken_at_arming(rows: &[Row], offset: f64, noise: f64) -> usize {
     let first = rows.iter().position(|r| r.armed).expect("never armed");
@@ -105,8 +124,9 @@ fn assert_reference_taken_at_arming(rows: &[Row], offset: f64, noise: f64) -> us
     assert!(
         rows[first..]
             .iter()
-            .all(|r| !r.armed || r.ref_heading == arm.ref_heading),
-        "the reference moved after arming"
+            .take_while(|r| r.armed)
+            .all(|r| r.ref_heading == arm.ref_heading),
+        "the reference moved while armed"
     );
     let worst = max_from(&rows[..first], 0.0, |r| {
         r.ref_heading - (r.meas_heading + offset)
@@ -194,4 +214,29 @@ fn an_offset_is_a_turn_from_the_heading_at_arming() {
     eprintln!("heading error over the last second {end:.3e} rad, max turn rate {rate:.3} rad/s");
     assert!(end < 1.4e-2, "heading error at the end {end} rad");
     assert!(rate < 3.0, "turned at {rate} rad/s");
+}
+
+/// Every arming takes the reference anew: armed with `heading_ref_rad = -1.5`, turned, disarmed
+/// at 4 s and armed again at 4.1 s, the car takes the heading it has turned to and turns by 1.5
+/// rad once more. Measured: the second reference 1.4983 rad past the first (the car stood
+/// 1.7e-3 rad short of the first when it was disarmed), the car within 4.2e-4 rad of it in the
+/// last second.
+#[test]
+fn every_arming_takes_the_reference_anew() {
+    let rows = run_service(Start::UprightArmedTwice, -1.5, 8.0);
+    let first = assert_reference_taken_at_arming(&rows, -1.5, 0.6);
+    let disarmed = first + rows[first..].iter().position(|r| !r.armed).unwrap();
+    let second = disarmed + rows[disarmed..].iter().position(|r| r.armed).unwrap();
+    assert!((rows[disarmed].t - 4.0).abs() < 0.01 && (rows[second].t - 4.1).abs() < 0.01);
+    assert!(rows[second..].iter().all(|r| r.armed), "fell or faulted");
+    let (r1, r2) = (rows[first].ref_heading, rows[second].ref_heading);
+    let step = r2 - r1;
+    let end = max_from(&rows, 7.0, |r| wrap(r.true_heading - r2));
+    eprintln!("second reference - first {step:.4} rad, last second {end:.3e} rad");
+    assert!(
+        (step + 1.5).abs() < 5e-3,
+        "second reference {step} rad from the first"
+    );
+    assert!(rows[second..].iter().all(|r| r.ref_heading == r2));
+    assert!(end < 1.3e-3, "heading error at the end {end} rad");
 }
