@@ -218,9 +218,9 @@ fn an_offset_is_a_turn_from_the_heading_at_arming() {
 
 /// Every arming takes the reference anew: armed with `heading_ref_rad = -1.5`, turned, disarmed
 /// at 4 s and armed again at 4.1 s, the car takes the heading it has turned to and turns by 1.5
-/// rad once more. Measured: the second reference 1.4983 rad past the first (the car stood
-/// 1.7e-3 rad short of the first when it was disarmed), the car within 4.2e-4 rad of it in the
-/// last second.
+/// rad once more. Measured: the second reference 1.4983 rad past the first (the heading
+/// estimate at the second arming was 1.7e-3 rad off the first reference), the car within 4.2e-4
+/// rad of the second in the last second.
 #[test]
 fn every_arming_takes_the_reference_anew() {
     let rows = run_service(Start::UprightArmedTwice, -1.5, 8.0);
