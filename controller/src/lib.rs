@@ -14,9 +14,10 @@
 //! Each is a [`ControlLaw`] (the law's math: generalised forces from the filtered measurement,
 //! its own state and reset) inside [`Regulator`], the one implementation of [`Controller`]: the
 //! input check, the heading filter, the bounded heading error, the wheel torques clamped balance
-//! first, the internals, `reset` and `name` are written once for all three. The only vehicle knowledge `NeuralAdaptive` and `Pd` use is
-//! the input map's geometry ([`Geometry`]: wheel radius and track width, the paper's "known B") and
-//! the sign of the control directions. See `docs/controller.md` for the design and its choices.
+//! first, the internals, `reset` and `name` are written once for all three. The only vehicle
+//! knowledge `NeuralAdaptive` and `Pd` use is the input map's geometry ([`Geometry`]: wheel radius
+//! and track width, the paper's "known B") and the sign of the control directions. See
+//! `docs/controller.md` for the design and its choices.
 
 mod computed_torque;
 mod error;

@@ -175,9 +175,9 @@ fn armed_at_once_the_car_holds_the_heading_it_was_armed_at() {
 /// Armed after 1 s of standby with `heading_ref_rad = 0`: the estimate has averaged the IMU's
 /// noise, and the reference is where the car stood. Measured: the reference 9.2e-4 rad from the
 /// true heading, the car back within 9.3e-3 rad of it in the last second; in standby the
-/// reference (the estimate) was up to 0.43 rad from the single samples it averages. On the way the car
-/// swung by up to 0.15 rad: the controller's own heading filter starts again at arming, from
-/// one noisy sample (0.145 rad standard deviation here), and needs its 0.5 s to settle.
+/// reference (the estimate) was up to 0.43 rad from the single samples it averages. On the way
+/// the car swung by up to 0.15 rad: the controller's own heading filter starts again at arming,
+/// from one noisy sample (0.145 rad standard deviation here), and needs its 0.5 s to settle.
 #[test]
 fn armed_after_standby_the_car_holds_where_it_stood() {
     let rows = run_service(Start::UprightArmedAfter1s, 0.0, 5.0);
