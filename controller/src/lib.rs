@@ -13,10 +13,11 @@
 //!
 //! Each is a [`ControlLaw`] (the law's math: generalised forces from the filtered measurement,
 //! its own state and reset) inside [`Regulator`], the one implementation of [`Controller`]: the
-//! input check, the heading filter, the clamped wheel torques, the internals, `reset` and `name`
-//! are written once for all three. The only vehicle knowledge `NeuralAdaptive` and `Pd` use is
-//! the input map's geometry ([`Geometry`]: wheel radius and track width, the paper's "known B") and
-//! the sign of the control directions. See `docs/controller.md` for the design and its choices.
+//! input check, the heading filter, the bounded heading error, the wheel torques clamped balance
+//! first, the internals, `reset` and `name` are written once for all three. The only vehicle
+//! knowledge `NeuralAdaptive` and `Pd` use is the input map's geometry ([`Geometry`]: wheel radius
+//! and track width, the paper's "known B") and the sign of the control directions. See
+//! `docs/controller.md` for the design and its choices.
 
 mod computed_torque;
 mod error;
@@ -36,7 +37,9 @@ pub use lyapunov::solve_lyapunov;
 pub use neural::{AdaptiveChannelConfig, NeuralAdaptive, NeuralAdaptiveConfig, NeuralAdaptiveLaw};
 pub use pd::{Pd, PdConfig, PdLaw};
 pub use rbf::{GridAxis, RbfGrid};
-pub use regulator::{ControlLaw, Forces, Regulator};
+pub use regulator::{
+    ControlLaw, DEFAULT_MAX_HEADING_ERROR, Forces, Regulator, heading_error_limited,
+};
 pub use speed::{SpeedLoop, SpeedLoopConfig};
 pub use types::{Geometry, Internals, Measurement, Reference, WheelTorques};
 
