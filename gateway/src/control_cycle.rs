@@ -157,6 +157,7 @@ impl ControlCore {
                 fall_tilt_rad: l.fall_tilt_rad,
                 tilt_window_rad: cfg.arming.tilt_window_rad,
                 recovery_hold: Duration::from_secs_f64(cfg.arming.recovery_hold_s),
+                motor_enable_grace: Duration::from_secs_f64(cfg.arming.motor_enable_grace_ms / 1e3),
                 require_seat_occupied: cfg.arming.require_seat_occupied,
             }),
             ctrl,
@@ -265,6 +266,14 @@ impl ControlCore {
     /// The encoders of the frames the core sends (the torque-off gate clones them).
     pub fn outputs(&self) -> &Outputs {
         &self.outputs
+    }
+
+    /// The gateway's own failure outside a cycle (a panic, a stalled loop): Fault INTERNAL
+    /// recorded, as a non-finite torque is in a cycle.
+    pub fn internal_fault(&mut self, now: Duration) {
+        if let Some(r) = self.sup.internal_fault(now) {
+            self.log_fault(r);
+        }
     }
 
     /// The end of a live run: the supervisor to EStop, the limiter off, without frames (the
@@ -425,6 +434,11 @@ impl ControlCore {
         let decision = self.sup.update(now, &snap.health);
         if let Some(r) = decision.new_fault {
             self.log_fault(r);
+        }
+        if decision.state == SupState::EStop {
+            // An e-stop ends the demo's one-shot auto-arm for good: a reset goes to Standby and
+            // stays there until someone arms.
+            self.auto_arm = false;
         }
         if decision.motors_enabled && self.last_state != SupState::Armed {
             // A fresh start for every arming: no adapted weights or integrators from before.

@@ -119,7 +119,6 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
         gate.clone(),
         bus.clone(),
         clock.clone(),
-        opts.handle.clone(),
         LoopWatchdog {
             limit: opts.watchdog,
             progress: progress.clone(),
@@ -129,15 +128,16 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
         },
     )?;
     install_panic_hook();
-    std::thread::Builder::new()
+    let stop_watchdog = done.clone();
+    let spawned = std::thread::Builder::new()
         .name("wipcar-control".into())
         .spawn(move || {
             // A panic on this thread sends the torque-off frames from the panic hook, before
             // the hook prints (a backtrace takes tens of ms) and before the unwinding.
-            let (pbus, pgate, phandle) = (bus.clone(), gate.clone(), opts.handle.clone());
+            let (pbus, pgate) = (bus.clone(), gate.clone());
             ON_PANIC.with(|f| {
                 *f.borrow_mut() = Some(Box::new(move || {
-                    pgate.trip(&*pbus, &phandle, Trip::Panic);
+                    pgate.trip(&*pbus, Trip::Panic);
                 }));
             });
             for e in crate::os_tuning::setup_control_thread(&opts.realtime) {
@@ -166,7 +166,7 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
             // with the torque-off frames below; the panic is passed on after them, so the
             // thread's join reports it.
             let ran = catch_unwind(AssertUnwindSafe(|| loop {
-                if opts.stop.load(Ordering::Relaxed) || gate.tripped().is_some() {
+                if opts.stop.load(Ordering::Relaxed) || gate.is_tripped() {
                     break;
                 }
                 let now = clock.now();
@@ -186,8 +186,14 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
             // trip: again, with the next counters), waiting for room in the transmit queue: these
             // frames are on the bus (queued to the transport) before the thread returns.
             let why = if ran.is_err() { Trip::Panic } else { Trip::Shutdown };
-            core.shutdown(clock.now());
-            let sent = gate.trip(&*bus, &opts.handle, why);
+            let now = clock.now();
+            let watchdog_fired = gate.is_tripped();
+            if ran.is_err() || watchdog_fired {
+                // The gateway's own failure, in the core's record too (summary, logs).
+                core.internal_fault(now);
+            }
+            core.shutdown(now);
+            let sent = gate.trip(&*bus, why);
             let watchdog_tripped = watchdog.join().unwrap_or(false);
             if let Err(panic) = ran {
                 tracing::error!(frames = sent, "the control loop panicked: torque zero, motors disabled sent (fault INTERNAL)");
@@ -199,7 +205,12 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                 cpu_s: own_cpu_seconds(),
                 watchdog_tripped,
             }
-        })
+        });
+    if spawned.is_err() {
+        // No loop to watch: the watchdog ends without judging.
+        stop_watchdog.store(true, Ordering::Release);
+    }
+    spawned
 }
 
 thread_local! {
@@ -269,7 +280,7 @@ fn turn<B: CanBus + ?Sized>(
             // starve the fallback cycle). What was queued before the deadline is read first (an
             // IMU frame that came in time behind the flood keeps its node fresh and runs its own
             // cycle); the first frame stamped after it waits for after the deadline's cycle.
-            match drain_until(bus, core, deadline, held, counters) {
+            match drain_until(bus, core, clock, deadline, held, counters) {
                 Ok(Some(trigger)) => cycle(core, clock.now(), Some(trigger), sink),
                 Ok(None) => deadline_cycle(core, now, deadline, period, counters, cycle, sink),
                 Err(e) => {
@@ -298,16 +309,22 @@ fn turn<B: CanBus + ?Sized>(
 
 /// Reads the frames already queued that arrived by `deadline`, feeding each to the core, until
 /// one asks for a cycle (its arrival time is returned) or the queue is empty. The first frame
-/// that arrived after the deadline goes to `held`. Bounded: a flood cannot keep it reading,
-/// since every frame it reads arrived before it began.
+/// that arrived after the deadline goes to `held`. Bounded: every frame it reads arrived before
+/// the deadline, and a backlog that takes it past a whole period after the deadline (a loop
+/// that cannot keep up) is left for after the cycle, which then runs late but runs.
 fn drain_until<B: CanBus + ?Sized>(
     bus: &B,
     core: &mut ControlCore,
+    clock: &SharedClock,
     deadline: Duration,
     held: &mut Option<RxFrame>,
     counters: &ControlThreadCounters,
 ) -> Result<Option<Duration>, wipcar_drivers::Error> {
+    let give_up = deadline + core.period();
     loop {
+        if clock.now() > give_up {
+            return Ok(None);
+        }
         match bus.try_recv() {
             Ok(Some(rx)) if rx.timestamp <= deadline => {
                 if core.on_frame(&rx.frame, rx.timestamp) {

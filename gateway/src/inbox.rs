@@ -82,7 +82,9 @@ impl Outbox {
     pub fn set_link_lost(&self, lost: bool, disarm: bool) {
         self.write(|g| {
             g.link_lost = lost;
-            g.disarm_pending = lost && disarm;
+            // Sticky until the loop carries it out: a loss and a regain within one turn of the
+            // loop still disarm, as the configured action says.
+            g.disarm_pending |= lost && disarm;
         });
     }
 

@@ -19,7 +19,7 @@
 //!   vehicle never arms on a node that just came back; |tilt| in Standby only refuses arming.
 //! - Recovery: Fault -> Standby once the cause has been gone for `recovery_hold_s`; never
 //!   straight back to Armed: that takes a new, explicit arm request.
-//! - A motor that does not report ENABLED within [`MOTOR_ENABLE_GRACE`] of arming (OFF or
+//! - A motor that does not report ENABLED within `[arming] motor_enable_grace_ms` of arming (OFF or
 //!   READY while armed: it does not apply the torque the controller counts on) is a motor
 //!   fault.
 //! - Pedals lost while Armed (the driver's e-stop switch is gone with them): a balancing car is
@@ -27,7 +27,7 @@
 //!   zero, and once the car has stood still ([`STANDSTILL_SPEED`]) for [`STANDSTILL_HOLD`],
 //!   or at the latest [`PEDAL_LOSS_LIMIT`] after the loss, it goes to Fault (torque off at
 //!   standstill: a controlled stop). Pedals back before that: normal driving again.
-//! - Ground link lost while Armed (when `telemetry.link_loss` asks for zero speed or a
+//! - Ground link lost while Armed (when `telemetry.link_loss_action` asks for zero speed or a
 //!   disarm): GCS_LINK_LOSS reported, speed reference to zero; back: cleared.
 //! - Disarm from a ground station while Armed is refused (it would drop a balancing car and
 //!   its driver) unless forced (MAV_CMD_COMPONENT_ARM_DISARM param2 = 21196).
@@ -52,7 +52,7 @@ mod health;
 pub use faults::{FaultAction, FaultCause, FaultRecord};
 pub use health::{Freshness, Health};
 
-/// A motor must report ENABLED this long after arming at the latest.
+/// The default of [`SupervisorConfig::motor_enable_grace`] (`[arming] motor_enable_grace_ms`).
 pub const MOTOR_ENABLE_GRACE: Duration = Duration::from_millis(50);
 /// The arm switch held on this long (after the e-stop switch was released and the arm switch
 /// off) resets an e-stop from the pedals.
@@ -73,6 +73,8 @@ pub struct SupervisorConfig {
     pub tilt_window_rad: f64,
     /// Fault -> Standby after the cause has been gone this long.
     pub recovery_hold: Duration,
+    /// A motor must report ENABLED this long after arming at the latest.
+    pub motor_enable_grace: Duration,
     /// Require the seat switch for arming.
     pub require_seat_occupied: bool,
 }
@@ -83,6 +85,7 @@ impl Default for SupervisorConfig {
             fall_tilt_rad: 0.6,
             tilt_window_rad: 0.2,
             recovery_hold: Duration::from_secs(1),
+            motor_enable_grace: MOTOR_ENABLE_GRACE,
             require_seat_occupied: false,
         }
     }
@@ -282,7 +285,7 @@ impl Supervisor {
         if h.motor_fault_right {
             return Some(FaultCause::MotorRight);
         }
-        if armed && t.saturating_sub(self.armed_at) > MOTOR_ENABLE_GRACE {
+        if armed && t.saturating_sub(self.armed_at) > self.cfg.motor_enable_grace {
             if !h.motor_enabled_left {
                 return Some(FaultCause::MotorLeft);
             }
@@ -418,25 +421,33 @@ impl Supervisor {
             }
         } else if self.pedals_lost.take().is_some() {
             self.standstill_since = None;
-            self.fault_code = FaultCode::None;
         }
-        if h.gcs_link_lost && !self.link_lost {
+        // A link loss is recorded in its own update (one record per update: when the pedals
+        // were recorded in this one, the link's comes in the next).
+        if h.gcs_link_lost && !self.link_lost && rec.is_none() {
             self.link_lost = true;
-            let r = self.record(t, FaultCause::GcsLinkLoss, FaultAction::SpeedToZero);
-            rec = rec.or(Some(r));
-        } else if !h.gcs_link_lost && self.link_lost {
+            rec = Some(self.record(t, FaultCause::GcsLinkLoss, FaultAction::SpeedToZero));
+        } else if !h.gcs_link_lost {
             self.link_lost = false;
-            if self.pedals_lost.is_none() {
-                self.fault_code = FaultCode::None;
-            }
         }
+        // The code says what holds now: the pedals' loss first (the driver's controls), then
+        // the link's.
+        self.fault_code = if self.pedals_lost.is_some() {
+            FaultCode::PedalsTimeout
+        } else if self.link_lost {
+            FaultCode::GcsLinkLoss
+        } else {
+            FaultCode::None
+        };
         rec
     }
 
     /// The pedals' e-stop reset (in EStop): the e-stop switch released, the arm switch off,
-    /// then held on for [`RESET_HOLD`]: Standby.
+    /// then held on for [`RESET_HOLD`]: Standby. Only for an e-stop of the switch.
     fn pedal_reset(&mut self, t: Duration, h: &Health) {
-        if h.estop_switch || !h.pedals.ok() {
+        // An e-stop a ground station (or the end of a run) commanded is cleared only by a
+        // ground station's reset: the pedals clear only the switch's.
+        if self.estop_commanded || h.estop_switch || !h.pedals.ok() {
             self.reset_off_seen = false;
             self.reset_held_since = None;
             return;

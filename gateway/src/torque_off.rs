@@ -60,12 +60,16 @@ struct Gate {
 /// The one way the live loop's frames reach the bus; see the module docs.
 pub struct TorqueOffGate {
     inner: Mutex<Gate>,
+    /// Set first thing by a trip, outside the lock: a send that was stuck holding the lock
+    /// sees it when it returns, and the loop's later frames are refused.
+    tripped: AtomicBool,
 }
 
-/// How long a torque-off frame may wait for room in the transmit queue.
-const SEND_TIMEOUT: Duration = Duration::from_millis(100);
+/// How long a torque-off frame may wait for room in the transmit queue (retried `try_send`s,
+/// on this thread: no runtime, whose worker may be what stalled).
+pub const SEND_TIMEOUT: Duration = Duration::from_millis(100);
 /// How long a trip waits for the gate's lock (held only for one `try_send` of the loop).
-const LOCK_WAIT: Duration = Duration::from_millis(5);
+pub const LOCK_WAIT: Duration = Duration::from_millis(5);
 
 impl TorqueOffGate {
     /// A gate whose torque-off frames are built by `outputs` (a clone of the core's).
@@ -78,6 +82,7 @@ impl TorqueOffGate {
                 last: [None; 3],
                 tripped: None,
             }),
+            tripped: AtomicBool::new(false),
         }
     }
 
@@ -110,8 +115,11 @@ impl TorqueOffGate {
     /// The loop's send: `try_send` of `frame`, refused (false) once the gate has tripped.
     /// Allocation-free; an uncontended lock.
     pub fn send<B: CanBus + ?Sized>(&self, bus: &B, frame: CanFrame) -> bool {
+        if self.tripped.load(Ordering::Acquire) {
+            return false;
+        }
         let mut g = self.lock();
-        if g.tripped.is_some() {
+        if g.tripped.is_some() || self.tripped.load(Ordering::Acquire) {
             return false;
         }
         let ok = bus.try_send(frame).is_ok();
@@ -121,26 +129,22 @@ impl TorqueOffGate {
         ok
     }
 
-    /// Why the gate tripped, if it did.
-    pub fn tripped(&self) -> Option<Trip> {
-        self.lock().tripped
+    /// Whether the gate tripped (never blocks).
+    pub fn is_tripped(&self) -> bool {
+        self.tripped.load(Ordering::Acquire)
     }
 
     /// Trips the gate (the first reason stays) and sends zero torque with MODE DISABLED to
     /// both wheels and GW_STATE with `why`'s state, each following the last frame the loop sent
     /// of its message. A full transmit queue is waited for up to [`SEND_TIMEOUT`] per frame
-    /// through `handle`. Returns the frames sent. Sending again after a trip repeats the
+    /// (`SEND_TIMEOUT`). Returns the frames sent. Sending again after a trip repeats the
     /// torque-off frames (with the next counters): the end of a loop whose watchdog fired
-    /// sends them once more. When the lock cannot be had within [`LOCK_WAIT`] (the loop is stuck
+    /// sends them once more. When the lock cannot be had within `LOCK_WAIT` (the loop is stuck
     /// inside a send, or this is the panic hook of the thread that holds it) nothing is sent and
     /// 0 returned: the caller that comes next (the end of the thread, the motors' own command
     /// watchdog) is the line then.
-    pub fn trip<B: CanBus + ?Sized>(
-        &self,
-        bus: &B,
-        handle: &tokio::runtime::Handle,
-        why: Trip,
-    ) -> usize {
+    pub fn trip<B: CanBus + ?Sized>(&self, bus: &B, why: Trip) -> usize {
+        self.tripped.store(true, Ordering::Release);
         let Some(mut g) = self.lock_within() else {
             tracing::error!(why = ?why, "torque-off gate busy (a send that does not return): no frames from here");
             return 0;
@@ -165,12 +169,16 @@ impl TorqueOffGate {
                     continue;
                 }
             };
-            let ok = bus.try_send(f).is_ok()
-                || matches!(
-                    handle
-                        .block_on(async { tokio::time::timeout(SEND_TIMEOUT, bus.send(f)).await }),
-                    Ok(Ok(()))
-                );
+            let until = std::time::Instant::now() + SEND_TIMEOUT;
+            let ok = loop {
+                if bus.try_send(f).is_ok() {
+                    break true;
+                }
+                if std::time::Instant::now() >= until {
+                    break false;
+                }
+                std::thread::sleep(Duration::from_micros(200));
+            };
             if ok {
                 sent += 1;
                 if let Some(i) = g.ids.iter().position(|id| *id == f.id()) {
@@ -183,6 +191,9 @@ impl TorqueOffGate {
         sent
     }
 }
+
+/// Limits the watchdog allows before the loop's first cycle.
+pub const START_GRACE: u32 = 10;
 
 /// Options of [`spawn_loop_watchdog`].
 pub struct LoopWatchdog {
@@ -199,25 +210,27 @@ pub struct LoopWatchdog {
 }
 
 /// Starts the loop watchdog: an independent thread that checks every `limit / 4` that the
-/// control thread completed a cycle, and when none completed for `limit` on `clock`, trips the
-/// gate (torque-off frames with GW_STATE(FAULT, INTERNAL)), sets `stop` and ends. Its join
-/// returns whether it tripped.
+/// control thread completed a cycle, and when none completed for `limit` on `clock`, sets
+/// `stop`, trips the gate (torque-off frames with GW_STATE(FAULT, INTERNAL)) and ends. Its join
+/// returns whether it tripped. Until the loop's first cycle it allows [`START_GRACE`] limits
+/// (a thread that is being created and scheduled).
 ///
 /// A watchdog that itself woke more than `limit / 2` late (the whole process was stopped or
 /// starved, not the loop alone) takes a fresh look instead of judging the loop on a time it
-/// did not watch: a loop that is really stalled is caught one `limit` later.
+/// did not watch, once per stall: late again, it judges (a host that delays it every time
+/// must not hide a loop stalled for good).
 pub fn spawn_loop_watchdog<B: CanBus + 'static>(
     gate: Arc<TorqueOffGate>,
     bus: Arc<B>,
     clock: SharedClock,
-    handle: tokio::runtime::Handle,
     w: LoopWatchdog,
 ) -> std::io::Result<JoinHandle<bool>> {
     std::thread::Builder::new()
         .name("wipcar-watchdog".into())
         .spawn(move || {
+            // One above the control thread: a loop spinning on the same CPU cannot starve it.
             if let Some(p) = w.fifo_priority
-                && let Err(e) = wipcar_drivers::rt::set_fifo(p)
+                && let Err(e) = wipcar_drivers::rt::set_fifo(p.saturating_add(1).min(99))
             {
                 tracing::debug!(error = %e, "loop watchdog stays at normal priority");
             }
@@ -225,25 +238,31 @@ pub fn spawn_loop_watchdog<B: CanBus + 'static>(
             let mut seen = w.progress.load(Ordering::Acquire);
             let mut since = clock.now();
             let mut woke = since;
+            let mut forgiven = false;
             while !w.done.load(Ordering::Acquire) {
                 std::thread::sleep(tick);
                 let now = clock.now();
                 let late = now.saturating_sub(woke) > tick + w.limit / 2;
                 woke = now;
                 let p = w.progress.load(Ordering::Acquire);
-                if p != seen || late {
-                    seen = p;
-                    since = now;
+                if p != seen {
+                    (seen, since, forgiven) = (p, now, false);
                     continue;
                 }
-                if now.saturating_sub(since) >= w.limit && !w.done.load(Ordering::Acquire) {
-                    let sent = gate.trip(&*bus, &handle, Trip::Watchdog);
+                if late && !forgiven {
+                    // Once per stall: the time since the last look was not watched.
+                    (since, forgiven) = (now, true);
+                    continue;
+                }
+                let limit = if p == 0 { w.limit * START_GRACE } else { w.limit };
+                if now.saturating_sub(since) >= limit && !w.done.load(Ordering::Acquire) {
+                    w.stop.store(true, Ordering::Release);
+                    let sent = gate.trip(&*bus, Trip::Watchdog);
                     tracing::error!(
                         stalled_ms = now.saturating_sub(since).as_secs_f64() * 1e3,
                         frames = sent,
                         "loop watchdog: no control cycle completed in time: torque off (fault INTERNAL)"
                     );
-                    w.stop.store(true, Ordering::Release);
                     return true;
                 }
             }

@@ -42,6 +42,8 @@ struct Rig {
     bus: InprocBus,
     /// Everything on the bus, in order (a handle that receives every frame).
     watch: InprocHandle,
+    /// The loop watchdog's limit (the configuration's unless a test sets it).
+    watchdog: Duration,
 }
 
 impl Rig {
@@ -62,6 +64,7 @@ impl Rig {
         // reads them only at the end).
         let bus = InprocBus::with_capacity(clock.clone(), 1 << 20);
         let watch = bus.handle();
+        let watchdog = Duration::from_secs_f64(cfg.control.watchdog_ms / 1e3);
         Rig {
             rt,
             db,
@@ -69,6 +72,7 @@ impl Rig {
             clock,
             bus,
             watch,
+            watchdog,
         }
     }
 
@@ -77,7 +81,7 @@ impl Rig {
     }
 
     /// Starts the control thread on a handle of its own; `hook` runs after every cycle, with
-    /// the cycle's index.
+    /// the cycle's index. The loop watchdog has the configuration's limit (`watchdog`).
     fn start(
         &self,
         core: ControlCore,
@@ -120,7 +124,7 @@ impl Rig {
                 stop,
                 realtime: RealtimeConfig::default(),
                 handle: self.rt.handle().clone(),
-                watchdog: Duration::from_secs_f64(self.cfg.control.watchdog_ms / 1e3),
+                watchdog: self.watchdog,
             },
             Arc::new(ControlThreadCounters::default()),
             on_cycle,
@@ -207,7 +211,10 @@ fn paper_scenario() -> Scenario {
 #[test]
 fn a_panic_in_the_loop_puts_torque_off_on_the_bus() {
     let s = paper_scenario();
-    let rig = Rig::new(&s);
+    let mut rig = Rig::new(&s);
+    // The panic's path alone: a watchdog limit no host delay reaches in this 40 ms run (a
+    // loaded host delaying the loop 20 ms would otherwise end it by the watchdog first).
+    rig.watchdog = Duration::from_secs(10);
     let seen = Arc::new(Mutex::new(Vec::new()));
     // The bus stays silent: the loop runs its fallback cycles; the 20th's hook (after the
     // cycle's frames are out) panics.
@@ -257,12 +264,12 @@ fn a_stalled_loop_gets_torque_off_from_the_watchdog() {
     let seen = Arc::new(Mutex::new(Vec::new()));
     let stop = Arc::new(AtomicBool::new(false));
     let limit = Duration::from_secs_f64(rig.cfg.control.watchdog_ms / 1e3);
-    // The 50th cycle's hook (after that cycle's frames are out) blocks for 20 watchdog limits:
+    // The 5th cycle's hook (after that cycle's frames are out) blocks for 20 watchdog limits:
     // a loop stuck in a call.
     let began = Arc::new(Mutex::new(None));
     let (began_c, clock) = (began.clone(), rig.clock.clone());
     let thread = rig.start(rig.core(&s), stop.clone(), seen.clone(), move |n| {
-        if n == 49 {
+        if n == 4 {
             *began_c.lock().unwrap() = Some(clock.now());
             std::thread::sleep(limit * 20);
         }
@@ -271,16 +278,16 @@ fn a_stalled_loop_gets_torque_off_from_the_watchdog() {
     assert!(end.watchdog_tripped, "the watchdog fired");
     assert!(stop.load(Ordering::Relaxed), "and stopped the run");
     let seen = seen.lock().unwrap();
-    assert_eq!(seen.len(), 50, "no cycle after the stall: the run ends");
+    assert_eq!(seen.len(), 5, "no cycle after the stall: the run ends");
     let frames = rig.gateway_frames();
     let stalled_at = began.lock().unwrap().unwrap();
     // The watchdog's frames: the first after the stalled cycle's, FAULT/INTERNAL.
     let after: Vec<_> = frames.iter().filter(|(t, _)| *t > stalled_at).collect();
     assert!(after.len() >= 3, "{after:?}");
-    // The watchdog counts from the last cycle that completed (the 49th, which began before
+    // The watchdog counts from the last cycle that completed (the 4th, which began before
     // it completed): no trip before `limit` after that.
     let first = after[0].0;
-    let waited = first - seen[48].now;
+    let waited = first - seen[3].now;
     println!(
         "watchdog: torque off {:.1} ms after the last completed cycle began (limit {:.0} ms)",
         waited.as_secs_f64() * 1e3,
@@ -309,63 +316,89 @@ fn a_stalled_loop_gets_torque_off_from_the_watchdog() {
 
 #[test]
 fn bus_off_reported_by_the_transport_is_a_fault_in_the_next_cycle() {
+    // The car armed on the virtual clock (the nodes played every 2 ms); at 0.5 s the CAN
+    // controller reports bus-off through the transport; the nodes go on talking.
     let s = paper_scenario();
-    let rig = Rig::new(&s);
+    let mut rig = Rig::new(&s);
+    let vclock = wipcar_drivers::VirtualClock::new();
+    rig.clock = vclock.shared();
+    rig.bus = InprocBus::with_capacity(rig.clock.clone(), 1 << 20);
+    rig.watch = rig.bus.handle();
+    let mut nodes = Nodes::new(&rig, vclock.clone());
     let seen = Arc::new(Mutex::new(Vec::new()));
     let stop = Arc::new(AtomicBool::new(false));
-    let injected = Arc::new(Mutex::new(None));
-    let (bus, clock, inj, stop_c) = (
-        rig.bus.clone(),
-        rig.clock.clone(),
-        injected.clone(),
-        stop.clone(),
-    );
-    // After the 100th cycle the controller reports bus-off; 100 cycles later the run stops.
-    let thread = rig.start(rig.core(&s), stop.clone(), seen.clone(), move |n| {
-        if n == 99 {
-            *inj.lock().unwrap() = Some(clock.now());
-            bus.report_error(wipcar_drivers::state::err::BUSOFF, &[0; 8]);
+    let core = rig.core(&s);
+    let gw = rig.bus.handle();
+    wipcar_gateway::control_thread::set_filters(&gw, &core).unwrap();
+    let gw = Arc::new(gw);
+    let thread = rig.start_on(core, gw.clone(), stop.clone(), seen.clone(), |_| {});
+    let inject_at = Duration::from_millis(500) + Duration::from_micros(700);
+    let mut t = Duration::ZERO;
+    while t < Duration::from_millis(600) {
+        t += Duration::from_millis(2);
+        if t > inject_at && t - Duration::from_millis(2) <= inject_at {
+            vclock.set(inject_at).unwrap();
+            rig.bus
+                .report_error(wipcar_drivers::state::err::BUSOFF, &[0; 8]);
         }
-        if n == 199 {
-            stop_c.store(true, Ordering::Relaxed);
+        for i in [1, 2, 3, 4, 0] {
+            if i != 4 || t.as_millis().is_multiple_of(20) {
+                let cycles = seen.lock().unwrap().len();
+                nodes.send(i, t);
+                while gw.pending() > 0 {
+                    std::thread::yield_now();
+                }
+                // IMU_TILT triggers a cycle: the clock moves on only once it has run.
+                while i == 0 && seen.lock().unwrap().len() == cycles {
+                    std::thread::yield_now();
+                }
+            }
         }
-    });
+    }
+    stop.store(true, Ordering::Relaxed);
     let end = thread.join().unwrap();
-    let at = injected.lock().unwrap().unwrap();
     let seen = seen.lock().unwrap();
-    let next = seen.iter().find(|c| c.now > at).unwrap();
+    let before: Vec<_> = seen.iter().filter(|c| c.now < inject_at).collect();
+    assert_eq!(
+        before.last().unwrap().state,
+        SupState::Armed,
+        "armed before"
+    );
+    assert!(before.iter().all(|c| !c.bus_off));
+    let next = seen.iter().find(|c| c.now > inject_at).unwrap();
     assert!(
         next.bus_off,
-        "the first cycle after the injection sees bus-off"
+        "the first cycle after the report sees bus-off"
     );
     assert_eq!(next.state, SupState::Fault);
     assert!(
+        next.now - inject_at <= Duration::from_millis(2),
+        "within one period: {:?}",
+        next.now - inject_at
+    );
+    assert!(
         seen.iter()
-            .filter(|c| c.now > at)
+            .filter(|c| c.now > inject_at)
             .all(|c| c.bus_off && !c.motors_enabled),
         "every later cycle: bus-off, motors off"
     );
-    assert!(seen.iter().filter(|c| c.now < at).all(|c| !c.bus_off));
-    let fault = end
-        .core
-        .faults()
-        .iter()
-        .find(|f| f.cause == FaultCause::BusOff);
-    let fault = fault.unwrap();
-    assert_eq!(fault.t, next.now, "recorded in that cycle");
-    // On the bus: GW_STATE(FAULT, BUS_OFF) in that cycle, before any later cycle's frames.
-    let frames = rig.gateway_frames();
-    let gw = rig.msg("GW_STATE").id();
-    let (t, f) = frames
-        .iter()
-        .find(|(t, f)| f.id() == gw && *t >= next.now)
-        .unwrap();
+    let fault = end.core.faults()[0];
     assert_eq!(
-        rig.signal(f, "FAULT_CODE"),
+        (fault.cause, fault.from, fault.t),
+        (FaultCause::BusOff, SupState::Armed, next.now),
+        "the first fault, recorded in that cycle, from Armed"
+    );
+    // On the bus, in that cycle: both wheels DISABLED, GW_STATE(FAULT, BUS_OFF).
+    let frames = rig.gateway_frames();
+    let of_cycle: Vec<_> = frames.iter().filter(|(t, _)| *t == next.now).collect();
+    assert_eq!(of_cycle.len(), 3, "{of_cycle:?}");
+    for (_, f) in &of_cycle[..2] {
+        assert_eq!(rig.signal(f, "MODE"), 0.0);
+    }
+    assert_eq!(
+        rig.signal(&of_cycle[2].1, "FAULT_CODE"),
         f64::from(FaultCode::BusOff.raw())
     );
-    let following = seen.iter().find(|c| c.now > next.now).unwrap();
-    assert!(*t <= following.now, "GW_STATE of the detecting cycle");
 }
 
 /// The vehicle's nodes played by the test, frame by frame, on a virtual clock: every frame E2E

@@ -61,7 +61,7 @@ impl Start {
             Start::UprightArmedAfter1s => &[(1000, Request::Arm)],
             Start::UprightArmedTwice => &[
                 (1000, Request::Arm),
-                (4000, Request::Disarm),
+                (4000, Request::Disarm { force: true }),
                 (4100, Request::Arm),
             ],
         }

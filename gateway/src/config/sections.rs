@@ -174,6 +174,9 @@ pub struct ArmingConfig {
     pub recovery_hold_s: f64,
     /// Require the seat-occupied switch for arming.
     pub require_seat_occupied: bool,
+    /// A motor must report ENABLED this long after arming at the latest, ms (a drive that
+    /// takes longer to enable needs more).
+    pub motor_enable_grace_ms: f64,
 }
 
 impl Default for ArmingConfig {
@@ -183,6 +186,7 @@ impl Default for ArmingConfig {
             auto_arm: false,
             recovery_hold_s: 1.0,
             require_seat_occupied: false,
+            motor_enable_grace_ms: 50.0,
         }
     }
 }

@@ -213,6 +213,13 @@ impl GatewayConfig {
                 ),
             ));
         }
+        let g = a.motor_enable_grace_ms;
+        if !(g.is_finite() && g > 0.0 && g <= 10_000.0) {
+            return Err(c.bad(
+                "arming.motor_enable_grace_ms",
+                format!("must be in (0, 10000] ms (got {g})"),
+            ));
+        }
         c.non_negative("arming.recovery_hold_s", a.recovery_hold_s)?;
         c.at_most("arming.recovery_hold_s", a.recovery_hold_s, MAX_SPAN_S, "s")
     }

@@ -177,12 +177,17 @@ pub fn run_live(
         what: "control thread",
         source,
     })?;
+    let guard = StopOnUnwind {
+        stop: &stop,
+        finished: &|| control.is_finished(),
+    };
     monitor::watch(
         || control.is_finished(),
         &cycles,
         &last_state,
         &MonitorOptions::of(&o),
     );
+    drop(guard);
     let end = control
         .join()
         .map_err(|_| LiveRunError::Panicked("control"))?;
@@ -213,6 +218,27 @@ pub fn run_live(
     })
 }
 
+/// While the control thread runs, a panic on this thread (the monitor's) must not end the
+/// process before the loop's torque-off: the guard's drop, during the unwinding, stops the loop
+/// and waits (at most a second) for the control thread to end, which sends the frames.
+struct StopOnUnwind<'a> {
+    stop: &'a AtomicBool,
+    finished: &'a dyn Fn() -> bool,
+}
+
+impl Drop for StopOnUnwind<'_> {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            return;
+        }
+        self.stop.store(true, Ordering::Release);
+        let t0 = std::time::Instant::now();
+        while !(self.finished)() && t0.elapsed() < Duration::from_secs(1) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
 /// Opens the bus at `addr` on the runtime `rt`, timestamps from `clock`.
 pub fn open_bus(
     rt: &tokio::runtime::Runtime,
@@ -230,7 +256,8 @@ pub fn open_bus(
         })
 }
 
-/// Sets `stop` on SIGINT or SIGTERM (the control thread then stops with torque off).
+/// Sets `stop` on SIGINT, SIGTERM, SIGHUP or SIGQUIT (the control thread then stops with torque
+/// off).
 pub fn stop_on_signal(rt: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
     rt.spawn(async move {
         use tokio::signal::unix::{SignalKind, signal};
@@ -240,9 +267,18 @@ pub fn stop_on_signal(rt: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
         ) else {
             return;
         };
+        // SIGHUP (a closed terminal or ssh session) and SIGQUIT would otherwise end the process
+        // by their default action, with no torque-off frames: they stop the run like SIGTERM.
+        let (Ok(mut hup), Ok(mut quit)) =
+            (signal(SignalKind::hangup()), signal(SignalKind::quit()))
+        else {
+            return;
+        };
         tokio::select! {
             _ = int.recv() => tracing::warn!("SIGINT: stopping (torque off)"),
             _ = term.recv() => tracing::warn!("SIGTERM: stopping (torque off)"),
+            _ = hup.recv() => tracing::warn!("SIGHUP: stopping (torque off)"),
+            _ = quit.recv() => tracing::warn!("SIGQUIT: stopping (torque off)"),
         }
         stop.store(true, Ordering::Relaxed);
     });

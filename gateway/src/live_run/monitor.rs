@@ -2,6 +2,7 @@
 //! progress bar) and the systemd watchdog, fed only while cycles keep coming.
 
 use std::io::IsTerminal;
+use std::io::Write;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -119,22 +120,27 @@ pub fn watch(
             if tty {
                 progress_bar(c as f64 / o.control_rate_hz, total, &line);
             } else if last_status.elapsed() >= Duration::from_secs(5) {
-                eprintln!("{line}");
+                say(&line);
                 last_status = Instant::now();
             }
         } else if o.status_period > 0.0
             && last_status.elapsed() >= Duration::from_secs_f64(o.status_period)
         {
-            eprintln!("{line}");
+            say(&line);
             last_status = Instant::now();
         }
     }
     if tty && o.progress_total.is_some() {
-        eprintln!();
+        say("");
     }
     if let Some(n) = o.notifier {
         let _ = n.notify("STOPPING=1");
     }
+}
+
+/// A status line on stderr; a closed stderr is ignored (`eprintln!` would panic on it).
+fn say(line: &str) {
+    let _ = writeln!(std::io::stderr(), "{line}");
 }
 
 /// `[=====     ]  12.3/30 s  <status>` on one rewritten line.
@@ -142,7 +148,10 @@ fn progress_bar(done: f64, total: f64, line: &str) {
     let done = done.min(total);
     let w = 30usize;
     let k = (((done / total) * w as f64) as usize).min(w);
-    eprint!(
+    // Written, not `eprint!`: a closed stderr (a pipe whose reader is gone) is no reason to
+    // stop, and `eprint!` would panic on it.
+    let _ = write!(
+        std::io::stderr(),
         "\r[{}{}] {:5.1}/{:.0} s  {}",
         "=".repeat(k),
         " ".repeat(w - k),

@@ -39,7 +39,7 @@ pub enum FaultCause {
     EstopRequest,
     /// Too many consecutive control-cycle overruns.
     Overrun,
-    /// The ground-station link is lost while armed (speed to zero; `telemetry.link_loss`).
+    /// The ground-station link is lost while armed (speed to zero; `telemetry.link_loss_action`).
     GcsLinkLoss,
     /// The gateway's own failure: a non-finite torque from the controller (in the core); a
     /// panic or a stalled loop (in the torque-off gate, [`crate::torque_off`]).

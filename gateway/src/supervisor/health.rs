@@ -60,7 +60,7 @@ pub struct Health {
     /// Measured forward speed, m/s (the controlled stop after a pedal loss waits for
     /// standstill).
     pub speed: Option<f64>,
-    /// The ground-station link is lost (and `telemetry.link_loss` asks for more than a report).
+    /// The ground-station link is lost (and `telemetry.link_loss_action` asks for more than a report).
     pub gcs_link_lost: bool,
     /// The overrun counter passed its fault threshold.
     pub overrun_fault: bool,

@@ -566,6 +566,79 @@ fn the_pedals_reset_an_estop_only_by_the_documented_sequence() {
 }
 
 #[test]
+fn pedals_and_link_lost_together_report_what_holds_now() {
+    let mut s = armed();
+    let both = Health {
+        pedals: Freshness::Stale,
+        gcs_link_lost: true,
+        ..healthy()
+    };
+    let d = s.update(ms(10), &both);
+    assert_eq!(d.new_fault.unwrap().cause, FaultCause::PedalsTimeout);
+    assert_eq!(d.fault_code, FaultCode::PedalsTimeout);
+    let d = s.update(ms(12), &both);
+    assert_eq!(
+        d.new_fault.unwrap().cause,
+        FaultCause::GcsLinkLoss,
+        "the link's record in the next update"
+    );
+    assert_eq!(d.fault_code, FaultCode::PedalsTimeout, "the pedals first");
+    // Pedals back, link still lost: GCS_LINK_LOSS, speed still to zero.
+    let link_only = Health {
+        gcs_link_lost: true,
+        ..healthy()
+    };
+    let d = s.update(ms(14), &link_only);
+    assert_eq!(d.fault_code, FaultCode::GcsLinkLoss);
+    assert!(d.speed_to_zero && d.new_fault.is_none());
+    // Link back too: nothing left.
+    let d = s.update(ms(16), &healthy());
+    assert_eq!(d.fault_code, FaultCode::None);
+    assert!(!d.speed_to_zero);
+}
+
+#[test]
+fn a_ground_estop_is_not_cleared_from_the_pedals() {
+    let hold = RESET_HOLD.as_millis() as u64;
+    let mut s = armed();
+    assert_eq!(
+        s.request(ms(10), Request::EStop, &healthy()).0,
+        Ok(SupState::EStop)
+    );
+    s.update(ms(20), &switches(false, false));
+    s.update(ms(30), &switches(false, true));
+    assert_eq!(
+        s.update(ms(40 + 2 * hold), &switches(false, true)).state,
+        SupState::EStop,
+        "the pedals' sequence does not clear a ground e-stop"
+    );
+    assert_eq!(
+        s.request(ms(50 + 2 * hold), Request::Reset, &healthy()).0,
+        Ok(SupState::Standby),
+        "a ground reset does"
+    );
+}
+
+#[test]
+fn an_estop_pressed_during_the_reset_hold_restarts_the_sequence() {
+    let hold = RESET_HOLD.as_millis() as u64;
+    let mut s = armed();
+    s.update(ms(10), &switches(true, false));
+    s.update(ms(20), &switches(false, false));
+    s.update(ms(30), &switches(false, true));
+    // Pressed and released again while the arm switch stays on: the hold must start over
+    // from an off, so holding on does not reset.
+    s.update(ms(40), &switches(true, true));
+    for t in (50..60 + 2 * hold).step_by(50) {
+        assert_eq!(
+            s.update(ms(t), &switches(false, true)).state,
+            SupState::EStop,
+            "at {t} ms"
+        );
+    }
+}
+
+#[test]
 fn an_internal_fault_turns_torque_off_at_once() {
     let mut s = armed();
     let rec = s.internal_fault(ms(5)).unwrap();
