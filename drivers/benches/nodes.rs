@@ -31,10 +31,7 @@ fn bench(c: &mut Criterion) {
     c.bench_function("node/imu_tilt_handle", |b| {
         b.iter(|| {
             t += Duration::from_millis(2);
-            let rx = RxFrame {
-                frame: frames[k],
-                timestamp: t,
-            };
+            let rx = RxFrame::new(frames[k], t);
             k = (k + 1) % frames.len();
             black_box(imu.handle(black_box(&rx)));
             black_box(imu.tilt(t))

@@ -1,17 +1,68 @@
 //! Received frames and identifier filters.
 
-use std::time::Duration;
+use std::time::{Duration, SystemTime};
 
 use wipcar_dbc::{CanFrame, CanId};
 
 /// A frame as received from a bus, with the time it arrived.
+///
+/// The contract of [`timestamp`](Self::timestamp), the same for every transport: it is read
+/// from the transport's injected [`Clock`](crate::Clock), which is monotonic (it cannot step),
+/// at the moment the transport took the frame in, and never from the wall clock. It is the time
+/// every freshness check, timeout and deadline of the gateway is judged on, so a wall-clock step
+/// (NTP at boot on a computer without an RTC, an operator's `date -s`) can neither keep a silent
+/// node fresh nor make a live one look stale. Per transport:
+///
+/// - SocketCAN: the clock read when the driver reads the frame from the socket (just after
+///   `recvmsg`); the kernel's own wall-clock stamp is kept apart in
+///   [`kernel`](Self::kernel).
+/// - In-process bus: the bus's clock when the frame is delivered into the receiver's queue
+///   (the sender's `send`, under the bus lock).
+/// - socketcand client: the client's clock when its reader task parses the frame off the TCP
+///   stream (the server's timestamp in the message is ignored).
+/// - Lockstep on the bus (the gateway's bus clock, the simulator's bus lockstep): the simulated
+///   time of the step the frame belongs to, set by the stepping code; no real clock at all.
+///
+/// A candump replay does not stamp frames: it sends them onto one of these buses, which stamps
+/// them as above (the log's timestamps only pace the replay).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct RxFrame {
     /// The frame.
     pub frame: CanFrame,
-    /// Arrival time on the receiving transport's [`Clock`](crate::Clock) (time since the
-    /// clock's epoch). For SocketCAN this is the kernel receive timestamp mapped onto the clock.
+    /// Receive time on the transport's monotonic [`Clock`](crate::Clock) (time since the
+    /// clock's epoch), taken when the transport took the frame in: see the type's contract.
     pub timestamp: Duration,
+    /// The kernel's receive stamp, on transports that have one (SocketCAN), else `None`. For
+    /// ordering frames against other kernel-stamped records (candump logs) and for measuring
+    /// how long a frame waited in the kernel; never for freshness or timeouts.
+    pub kernel: Option<KernelStamp>,
+}
+
+impl RxFrame {
+    /// A frame received at `timestamp`, without a kernel stamp.
+    pub fn new(frame: CanFrame, timestamp: Duration) -> Self {
+        RxFrame {
+            frame,
+            timestamp,
+            kernel: None,
+        }
+    }
+}
+
+/// The kernel's receive stamp of a frame (SocketCAN's `SO_TIMESTAMPNS`).
+///
+/// The kernel stamps with `CLOCK_REALTIME`, the wall clock, which steps when it is set: so this
+/// stamp can lie seconds in the future or the past of the frame's real arrival. That is why it
+/// is kept beside [`RxFrame::timestamp`] and not used for it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct KernelStamp {
+    /// The kernel's wall-clock time of reception.
+    pub wall: SystemTime,
+    /// How long the frame waited in the kernel before the driver read it: the wall clock read
+    /// just after the read minus [`wall`](Self::wall), zero when that is negative (the wall
+    /// clock stepped back in between). A wall-clock step that falls between the kernel's stamp
+    /// and the read makes it wrong by the step's size.
+    pub waited: Duration,
 }
 
 /// SocketCAN's flag for a 29-bit identifier inside a filter id or mask.

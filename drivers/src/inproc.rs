@@ -143,15 +143,9 @@ impl InprocHandle {
         const PIECE: usize = 32;
         for piece in frames.chunks(PIECE) {
             let members = lock(&self.shared.members);
-            let mut rx = [RxFrame {
-                frame: piece[0],
-                timestamp: std::time::Duration::ZERO,
-            }; PIECE];
+            let mut rx = [RxFrame::new(piece[0], std::time::Duration::ZERO); PIECE];
             for (slot, f) in rx.iter_mut().zip(piece) {
-                *slot = RxFrame {
-                    frame: *f,
-                    timestamp: self.shared.clock.now(),
-                };
+                *slot = RxFrame::new(*f, self.shared.clock.now());
             }
             let rx = &rx[..piece.len()];
             for m in members.iter() {

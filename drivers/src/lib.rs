@@ -47,7 +47,7 @@ pub mod state;
 pub use bus::{Bus, BusAddr, CanBus, OpenOptions};
 pub use clock::{Clock, MonotonicClock, SharedClock, VirtualClock};
 pub use error::Error;
-pub use frame::{IdFilter, RxFrame};
+pub use frame::{IdFilter, KernelStamp, RxFrame};
 pub use inproc::{InprocBus, InprocHandle};
 pub use socketcan::SocketCanBus;
 pub use socketcand::{SocketcandClient, SocketcandServer};

@@ -8,10 +8,14 @@
 //! - Kernel id filters (`CAN_RAW_FILTER`) from [`IdFilter`]s.
 //! - All error classes enabled (`CAN_RAW_ERR_FILTER`); error frames are not handed out as
 //!   frames but decoded into the [`BusStatus`] by [`BusStateTracker`].
-//! - Kernel receive timestamps (`SO_TIMESTAMPNS`, wall clock) on every receive (`recv`,
-//!   `try_recv`, `recv_timeout`), mapped onto the injected clock:
-//!   `t = clock_at_open + (kernel_ts - wall_clock_at_open)`. Use a real clock
-//!   ([`MonotonicClock`](crate::MonotonicClock)) with this transport.
+//! - Receive time: the injected clock (use a real one,
+//!   [`MonotonicClock`](crate::MonotonicClock), `CLOCK_MONOTONIC`) read when the driver reads
+//!   the frame, on every receive (`recv`, `try_recv`, `recv_timeout`). The kernel's receive
+//!   stamps (`SO_TIMESTAMPNS`) are on the wall clock, `CLOCK_REALTIME`, which steps when it is
+//!   set (NTP at boot on a computer without an RTC): mapped onto the gateway's clock, a step
+//!   forward made every frame look fresh for the length of the step. They are kept apart in
+//!   [`RxFrame::kernel`] (see [`stamp`]), for ordering and for the time a frame waited in the
+//!   kernel, never for freshness.
 //! - Not seen by this transport: frames dropped by the kernel when the socket buffer is full
 //!   (`SO_RXQ_OVFL` is not exposed by the crate); controller overflows reported by error
 //!   frames are counted.
@@ -28,7 +32,7 @@ use wipcar_dbc::{CanFrame, CanId};
 use crate::Error;
 use crate::bus::CanBus;
 use crate::clock::SharedClock;
-use crate::frame::{IdFilter, RxFrame};
+use crate::frame::{IdFilter, KernelStamp, RxFrame};
 use crate::state::{BusStateTracker, BusStatus};
 
 /// How long `send` retries when the interface's transmit queue is full (`ENOBUFS`).
@@ -40,8 +44,7 @@ const ENOBUFS_BACKOFF: Duration = Duration::from_micros(200);
 pub struct SocketCanBus {
     sock: AsyncFd<socketcan::CanSocket>,
     iface: String,
-    wall_at_open: SystemTime,
-    clock_at_open: Duration,
+    clock: SharedClock,
     tracker: Mutex<BusStateTracker>,
 }
 
@@ -108,12 +111,10 @@ impl SocketCanBus {
         #[allow(unsafe_code)]
         let sock = unsafe { AsyncFd::register(sock) }
             .map_err(|e| Error::io(ctx("register with tokio"), e.into_parts().1))?;
-        let clock_at_open = clock.now();
         Ok(SocketCanBus {
             sock,
             iface: iface.to_string(),
-            wall_at_open: SystemTime::now(),
-            clock_at_open,
+            clock,
             tracker: Mutex::new(BusStateTracker::new()),
         })
     }
@@ -141,21 +142,42 @@ impl SocketCanBus {
             .map_err(|e| Error::io(format!("SocketCAN {}: read error filter", self.iface), e))
     }
 
-    fn map_time(&self, kernel: SystemTime) -> Duration {
-        match kernel.duration_since(self.wall_at_open) {
-            Ok(after) => self.clock_at_open.saturating_add(after),
-            Err(before) => self.clock_at_open.saturating_sub(before.duration()),
-        }
-    }
-
     fn tracker(&self) -> std::sync::MutexGuard<'_, BusStateTracker> {
         self.tracker.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    /// Turn one kernel read into a frame for the caller, or `None` for an error/remote frame
-    /// (consumed into the bus state).
-    fn accept(&self, raw: socketcan::CanFrame, ts: SystemTime) -> Result<Option<RxFrame>, Error> {
-        self.accept_at(raw, self.map_time(ts))
+    /// Turn one kernel read (the frame and the kernel's stamp) into a frame for the caller,
+    /// or `None` for an error/remote frame (consumed into the bus state). Called right after
+    /// the read: the clocks read here are the frame's receive time.
+    fn accept(
+        &self,
+        raw: socketcan::CanFrame,
+        kernel: SystemTime,
+    ) -> Result<Option<RxFrame>, Error> {
+        let read_at = self.clock.now();
+        let wall_at_read = SystemTime::now();
+        match raw {
+            socketcan::CanFrame::Data(d) => {
+                let frame = from_socketcan(&d)?;
+                let mut t = self.tracker();
+                let s = t.status_mut();
+                s.rx_frames = s.rx_frames.saturating_add(1);
+                Ok(Some(stamp(frame, read_at, kernel, wall_at_read)))
+            }
+            socketcan::CanFrame::Error(e) => {
+                let mut data = [0u8; 8];
+                let n = e.data().len().min(8);
+                data[..n].copy_from_slice(&e.data()[..n]);
+                let class = e.error_bits();
+                self.tracker().apply_error_frame(class, &data);
+                tracing::warn!(iface = %self.iface, class = format_args!("{class:#x}"), data = ?data, "CAN error frame");
+                Ok(None)
+            }
+            socketcan::CanFrame::Remote(_) => {
+                tracing::debug!(iface = %self.iface, "remote frame ignored");
+                Ok(None)
+            }
+        }
     }
 
     fn rx_error(&self, e: io::Error) -> Error {
@@ -174,39 +196,35 @@ impl SocketCanBus {
         }
     }
 
-    fn accept_at(
-        &self,
-        raw: socketcan::CanFrame,
-        timestamp: Duration,
-    ) -> Result<Option<RxFrame>, Error> {
-        match raw {
-            socketcan::CanFrame::Data(d) => {
-                let frame = from_socketcan(&d)?;
-                let mut t = self.tracker();
-                let s = t.status_mut();
-                s.rx_frames = s.rx_frames.saturating_add(1);
-                Ok(Some(RxFrame { frame, timestamp }))
-            }
-            socketcan::CanFrame::Error(e) => {
-                let mut data = [0u8; 8];
-                let n = e.data().len().min(8);
-                data[..n].copy_from_slice(&e.data()[..n]);
-                let class = e.error_bits();
-                self.tracker().apply_error_frame(class, &data);
-                tracing::warn!(iface = %self.iface, class = format_args!("{class:#x}"), data = ?data, "CAN error frame");
-                Ok(None)
-            }
-            socketcan::CanFrame::Remote(_) => {
-                tracing::debug!(iface = %self.iface, "remote frame ignored");
-                Ok(None)
-            }
-        }
-    }
-
     fn count_tx(&self) {
         let mut t = self.tracker();
         let s = t.status_mut();
         s.tx_frames = s.tx_frames.saturating_add(1);
+    }
+}
+
+/// How this transport stamps a frame it has just read: the receive time is `read_at`, the
+/// injected monotonic clock read just after the read, whatever the kernel's wall-clock stamp
+/// `kernel` says; `kernel` is kept in [`RxFrame::kernel`] with the time the frame waited in the
+/// kernel, measured against `wall_at_read` (the wall clock read with `read_at`).
+///
+/// Public so that tests elsewhere (the gateway's clock-step test) feed frames stamped exactly
+/// as this transport stamps them, with kernel stamps a wall-clock step away.
+pub fn stamp(
+    frame: CanFrame,
+    read_at: Duration,
+    kernel: SystemTime,
+    wall_at_read: SystemTime,
+) -> RxFrame {
+    RxFrame {
+        frame,
+        timestamp: read_at,
+        kernel: Some(KernelStamp {
+            wall: kernel,
+            waited: wall_at_read
+                .duration_since(kernel)
+                .unwrap_or(Duration::ZERO),
+        }),
     }
 }
 
@@ -339,6 +357,37 @@ mod tests {
             };
             assert_eq!(from_socketcan(&d).unwrap(), f);
         }
+    }
+
+    #[test]
+    fn the_receive_time_is_the_read_whatever_the_kernel_stamp_says() {
+        let f = CanFrame::new(CanId::Standard(0x80), &[1]).unwrap();
+        let read_at = Duration::from_millis(1500);
+        let wall = SystemTime::UNIX_EPOCH + Duration::from_secs(1_800_000_000);
+        let ahead = wall + Duration::from_secs(10);
+        let behind = wall - Duration::from_secs(10);
+        // An ordinary frame: read 300 us after the kernel stamped it.
+        let rx = stamp(f, read_at, wall, wall + Duration::from_micros(300));
+        assert_eq!(rx.frame, f);
+        assert_eq!(rx.timestamp, read_at);
+        assert_eq!(
+            rx.kernel,
+            Some(KernelStamp {
+                wall,
+                waited: Duration::from_micros(300)
+            })
+        );
+        // Stamped 10 s in the future (the wall clock stepped back between the stamp and the
+        // read): the receive time is still the read's, the wait is not negative.
+        let rx = stamp(f, read_at, ahead, wall);
+        assert_eq!(rx.timestamp, read_at);
+        assert_eq!(rx.kernel.unwrap().wall, ahead);
+        assert_eq!(rx.kernel.unwrap().waited, Duration::ZERO);
+        // Stamped 10 s in the past (a step forward in between): the receive time is the
+        // read's; only the wait shows the step.
+        let rx = stamp(f, read_at, behind, wall);
+        assert_eq!(rx.timestamp, read_at);
+        assert_eq!(rx.kernel.unwrap().waited, Duration::from_secs(10));
     }
 
     #[test]

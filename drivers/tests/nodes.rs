@@ -47,10 +47,7 @@ impl Ecu {
 }
 
 fn at(frame: CanFrame, t: Duration) -> RxFrame {
-    RxFrame {
-        frame,
-        timestamp: t,
-    }
+    RxFrame::new(frame, t)
 }
 
 #[test]

@@ -47,11 +47,11 @@ async fn vcan_send_receive_with_kernel_timestamps() {
         .unwrap();
     let after = clock.now();
     assert_eq!(rx.frame, f);
-    // the kernel timestamp, mapped onto the clock, lies within the send/receive window
-    // (slack for the wall-clock/monotonic mapping)
-    let slack = Duration::from_millis(50);
+    assert!(rx.kernel.is_some(), "{rx:?}");
+    // the receive time (the read's, on the monotonic clock) lies within the send/receive
+    // window, and the kernel's stamp is kept beside it
     assert!(
-        rx.timestamp + slack >= before && rx.timestamp <= after + slack,
+        rx.timestamp >= before && rx.timestamp <= after,
         "{:?} not in [{before:?}, {after:?}]",
         rx.timestamp
     );
@@ -245,7 +245,7 @@ async fn vcan_bus_opens_from_the_interface_name() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn vcan_blocking_receive_and_try_recv_carry_kernel_timestamps() {
+async fn vcan_blocking_receive_and_try_recv_stamp_the_read_and_keep_the_kernel_stamp() {
     let clock = MonotonicClock::shared();
     let a = Arc::new(open(&clock, 0x600));
     let b = Arc::new(open(&clock, 0x600));
@@ -259,8 +259,8 @@ async fn vcan_blocking_receive_and_try_recv_carry_kernel_timestamps() {
             "{:?}",
             t0.elapsed()
         );
-        // A frame sent while blocked wakes the wait; its timestamp is the kernel's (before
-        // the wake-up, so not after the time read just after it).
+        // A frame sent while blocked wakes the wait; its receive time is the read's, between
+        // the start of the wait and the time read just after it.
         let sender = std::thread::spawn(move || {
             std::thread::sleep(Duration::from_millis(20));
             a2.try_send(std_frame(0x601, &[1])).unwrap();
@@ -269,25 +269,36 @@ async fn vcan_blocking_receive_and_try_recv_carry_kernel_timestamps() {
         let rx = b2.recv_timeout(Duration::from_secs(5)).unwrap().unwrap();
         let woke = c2.now();
         assert_eq!(rx.frame, std_frame(0x601, &[1]));
-        // (5 ms of slack for the wall-clock/monotonic mapping)
         assert!(
-            rx.timestamp >= before && rx.timestamp <= woke + Duration::from_millis(5),
+            rx.timestamp >= before && rx.timestamp <= woke,
             "{rx:?} not in [{before:?}, {woke:?}]"
         );
         sender.join().unwrap();
     })
     .await
     .unwrap();
-    // try_recv: a frame already queued, stamped when the kernel received it, not when read.
+    // try_recv: a frame already queued 30 ms. Its receive time is the read's, on the
+    // monotonic clock (what freshness is judged on); the kernel's wall-clock stamp is kept
+    // apart, with the 30 ms the frame waited in the kernel.
+    let wall_before = std::time::SystemTime::now();
     a.send(std_frame(0x602, &[2])).await.unwrap();
     let sent = clock.now();
     tokio::time::sleep(Duration::from_millis(30)).await;
+    let read_from = clock.now();
     let rx = b.try_recv().unwrap().expect("queued frame");
+    let read_by = clock.now();
     assert_eq!(rx.frame, std_frame(0x602, &[2]));
     assert!(
-        rx.timestamp <= sent + Duration::from_millis(10),
-        "try_recv stamped the read ({:?}), not the arrival (sent at {sent:?})",
+        rx.timestamp >= read_from && rx.timestamp <= read_by,
+        "try_recv's receive time {:?} is not the read's [{read_from:?}, {read_by:?}] (sent at {sent:?})",
         rx.timestamp
+    );
+    let kernel = rx.kernel.expect("SocketCAN keeps the kernel's stamp");
+    assert!(kernel.wall >= wall_before, "{kernel:?} before the send");
+    assert!(
+        kernel.waited >= Duration::from_millis(25) && kernel.waited <= Duration::from_secs(2),
+        "waited in the kernel {:?}, slept 30 ms",
+        kernel.waited
     );
     assert_eq!(b.try_recv().unwrap(), None);
 }

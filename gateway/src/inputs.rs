@@ -425,10 +425,7 @@ impl Inputs {
     /// first heading's branch).
     pub fn on_frame(&mut self, frame: &CanFrame, at: Duration, heading_ref: f64) -> FrameKind {
         let id = frame.id();
-        let rx = RxFrame {
-            frame: *frame,
-            timestamp: at,
-        };
+        let rx = RxFrame::new(*frame, at);
         if id == self.ids[0] || id == self.ids[1] {
             if self.imu.handle(&rx) == FrameCheck::NotMine {
                 self.foreign += 1;

@@ -224,10 +224,7 @@ impl<B: CanBus> SyncWaiter<'_, B> {
                     .pending
                     .lock()
                     .unwrap_or_else(PoisonError::into_inner)
-                    .push_back(RxFrame {
-                        frame: rx.frame,
-                        timestamp: t,
-                    }),
+                    .push_back(RxFrame::new(rx.frame, t)),
                 Some(SimMessage::Sync(s)) if skip_hello && s.step == HELLO_STEP => {}
                 Some(SimMessage::Sync(s)) => {
                     syncs.check(s.step)?;

@@ -186,10 +186,7 @@ async fn read_loop(
                 Ok(None) => break,
                 Ok(Some(msg)) => match proto::parse_server(msg) {
                     Ok(ServerMessage::Frame { frame, .. }) => {
-                        rx.push(RxFrame {
-                            frame,
-                            timestamp: clock.now(),
-                        });
+                        rx.push(RxFrame::new(frame, clock.now()));
                     }
                     Ok(ServerMessage::ErrorFrame { class, .. }) => {
                         rx.with_tracker(|t| t.apply_error_frame(class, &[0; 8]));
