@@ -3,6 +3,11 @@
 
 use super::{Fault, FaultKind, Node, Scenario, ScenarioError};
 
+/// The fastest plant rate, Hz (a 1 us step). Far beyond what the dynamics need (1 kHz is the
+/// default); a faster one (up to 1 GHz divides 1 ms too) makes one simulated second take
+/// minutes to hours of computing, which looks like a hang.
+const MAX_PLANT_RATE_HZ: u32 = 1_000_000;
+
 /// Collects the first failure of the checks of one file.
 pub(super) struct Validator<'a> {
     file: &'a str,
@@ -221,15 +226,18 @@ impl<'a> Validator<'a> {
         self.positive("motors.thermal_time_s", m.thermal_time_s);
     }
 
-    /// `[sim]`: a plant rate whose period divides 1 ms.
+    /// `[sim]`: a plant rate whose period divides 1 ms, at most [`MAX_PLANT_RATE_HZ`].
     fn check_sim(&mut self, s: &Scenario) {
         let rate = s.sim.plant_rate_hz;
-        if rate < 1000 || 1_000_000_000 % rate != 0 || 1_000_000 % (1_000_000_000 / rate) != 0 {
+        if !(1000..=MAX_PLANT_RATE_HZ).contains(&rate)
+            || 1_000_000_000 % rate != 0
+            || 1_000_000 % (1_000_000_000 / rate) != 0
+        {
             self.fail(
                 "sim.plant_rate_hz".into(),
                 format!(
-                    "must be >= 1000 Hz with a period that divides 1 ms exactly \
-                     (1000, 2000, 4000, 5000, 8000, 10000, ...), got {rate}"
+                    "must be from 1000 to {MAX_PLANT_RATE_HZ} Hz with a period that divides 1 ms \
+                     exactly (1000, 2000, 4000, 5000, 8000, 10000, ...), got {rate}"
                 ),
             );
         }
