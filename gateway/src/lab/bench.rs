@@ -18,30 +18,31 @@ use crate::live_run::{LiveRun, io_runtime, run_live};
 /// The bench's options.
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
-    /// Seconds of each real-time run.
-    #[arg(long, default_value = "10")]
+    /// Seconds of each real-time run (1 to 86400).
+    #[arg(long, default_value = "10", allow_hyphen_values = true)]
     pub seconds: f64,
-    /// Unrelated frames per second in the flood run.
-    #[arg(long, default_value = "10000")]
+    /// Unrelated frames per second in the flood run (at most 1000000).
+    #[arg(long, default_value = "10000", allow_hyphen_values = true)]
     pub flood: u32,
     /// The CPU the control thread and the simulated vehicle's timing thread share in the
     /// pinned runs (as a CAN interrupt and the thread reading it share a core on a
     /// vehicle).
-    #[arg(long, default_value = "0")]
+    #[arg(long, default_value = "0", allow_hyphen_values = true)]
     pub cpu: usize,
     /// How long before each send slot the simulated vehicle stops sleeping and spins, us
-    /// (so the test rig's frames leave on time and the figures are the gateway's).
-    #[arg(long, default_value = "300")]
+    /// (so the test rig's frames leave on time and the figures are the gateway's; at most
+    /// 10000).
+    #[arg(long, default_value = "300", allow_hyphen_values = true)]
     pub sim_spin_us: u64,
     /// PM QoS request held during the runs (/dev/cpu_dma_latency, as cyclictest does):
-    /// CPUs do not sleep in idle states slower to leave than this, us.
-    #[arg(long, default_value = "0")]
+    /// CPUs do not sleep in idle states slower to leave than this, us (at most 2000000000).
+    #[arg(long, default_value = "0", allow_hyphen_values = true)]
     pub cpu_dma_latency_us: u32,
     /// Leave the CPUs' idle states to the OS (no PM QoS request).
     #[arg(long)]
     pub os_idle: bool,
-    /// Pairs of pinned runs (quiet, flood); the figures are their medians.
-    #[arg(long, default_value = "3")]
+    /// Pairs of pinned runs (quiet, flood); the figures are their medians (1 to 100).
+    #[arg(long, default_value = "3", allow_hyphen_values = true)]
     pub repeat: usize,
 }
 
@@ -266,15 +267,41 @@ fn spawn_flood(
         })
 }
 
+/// The longest `--seconds`: a day per run (the time spans built from it stay far from any
+/// limit).
+const MAX_SECONDS: f64 = 86_400.0;
+
+/// The largest `--flood`, frames/s: 100 times what a saturated 1 Mbit/s bus carries.
+const MAX_FLOOD: u32 = 1_000_000;
+
+/// The longest `--sim-spin-us`: 10 ms, longer than any send slot already (the rig then never
+/// sleeps and spins a CPU all the time); a larger value only means the same.
+const MAX_SIM_SPIN_US: u64 = 10_000;
+
+/// The largest `--cpu-dma-latency-us`: the kernel takes an s32, the configuration's bound.
+const MAX_CPU_DMA_LATENCY_US: u32 = 2_000_000_000;
+
 /// Runs the bench and prints its figures.
 pub fn bench(a: &BenchArgs) -> Result<()> {
     let o = &BenchOpts::from(a);
     let (seconds, flood) = (o.seconds, o.flood);
-    if !(seconds.is_finite() && seconds >= 1.0) {
-        bail!("--seconds {seconds}: at least 1");
+    if !(seconds.is_finite() && (1.0..=MAX_SECONDS).contains(&seconds)) {
+        bail!("--seconds {seconds}: must be from 1 to {MAX_SECONDS:.0}");
     }
     if !(1..=100).contains(&o.repeat) {
-        bail!("--repeat {}: 1..=100", o.repeat);
+        bail!("--repeat {}: must be from 1 to 100", o.repeat);
+    }
+    if flood > MAX_FLOOD {
+        bail!("--flood {flood}: at most {MAX_FLOOD} frames/s");
+    }
+    if a.sim_spin_us > MAX_SIM_SPIN_US {
+        bail!("--sim-spin-us {}: at most {MAX_SIM_SPIN_US}", a.sim_spin_us);
+    }
+    if a.cpu_dma_latency_us > MAX_CPU_DMA_LATENCY_US {
+        bail!(
+            "--cpu-dma-latency-us {}: at most {MAX_CPU_DMA_LATENCY_US} (as [realtime] cpu_dma_latency_us)",
+            a.cpu_dma_latency_us
+        );
     }
     if o.cpu >= std::thread::available_parallelism().map_or(1, |n| n.get()) {
         bail!("--cpu {}: this machine has no such CPU", o.cpu);

@@ -29,8 +29,8 @@ pub struct DemoArgs {
     /// Lockstep, unpaced: as fast as the machine goes (the same frames as a paced run).
     #[arg(long, conflicts_with = "speed")]
     pub fast: bool,
-    /// Lockstep paced at this many times real time (default 1).
-    #[arg(long)]
+    /// Lockstep paced at this many times real time (default 1; 0.001 to 1000000).
+    #[arg(long, allow_hyphen_values = true)]
     pub speed: Option<f64>,
     /// lockstep (simulated time, the default) or wall (free-running threads on the monotonic
     /// clock, the vehicle's timing).
@@ -46,8 +46,8 @@ pub struct DemoArgs {
     /// Output directory.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
-    /// Run length in seconds (default: the scenario's).
-    #[arg(long)]
+    /// Run length in seconds (default: the scenario's; at most a year).
+    #[arg(long, allow_hyphen_values = true)]
     pub duration: Option<f64>,
     /// The DBC (default: dbc/wipcar.dbc, built in).
     #[arg(long)]
@@ -60,7 +60,7 @@ pub struct DemoArgs {
     /// starts) to this CPU, best effort (default: the control thread's `[realtime] cpu`, when
     /// set). Real time, or lockstep with the vehicle as a second process (on vcan a sender kept
     /// on one CPU keeps its frames in order).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub sim_cpu: Option<usize>,
 }
 

@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, anyhow, bail};
 use clap::Subcommand;
 use wipcar_controller::ControllerKind;
 use wipcar_sim_ecu::scenario::Scenario;
@@ -31,8 +31,8 @@ pub enum StudyCmd {
         /// Output directory.
         #[arg(long, default_value = "out/study")]
         out: PathBuf,
-        /// Controller rate, Hz.
-        #[arg(long, default_value_t = 500.0)]
+        /// Controller rate, Hz (it must divide the scenario's plant rate, `[sim] plant_rate_hz`).
+        #[arg(long, default_value_t = 500.0, allow_hyphen_values = true)]
         rate: f64,
     },
     /// Robustness sweep without retuning: payload 30..120 kg, com 0.6..1.4 m, disturbance x0..3,
@@ -52,11 +52,11 @@ pub enum StudyCmd {
     /// Times a closed-loop run of the paper's scenario (controller and plant at RATE, no delay
     /// line change) and prints the wall time.
     Time {
-        /// Controller rate (and plant rate), Hz.
-        #[arg(long, default_value_t = 1000.0)]
+        /// Controller rate (and plant rate), Hz (1 to 1000000).
+        #[arg(long, default_value_t = 1000.0, allow_hyphen_values = true)]
         rate: f64,
-        /// Runs to time (the best and the median are printed).
-        #[arg(long, default_value_t = 5)]
+        /// Runs to time (the best and the median are printed; 1 to 1000).
+        #[arg(long, default_value_t = 5, allow_hyphen_values = true)]
         repeat: usize,
     },
 }
@@ -87,7 +87,7 @@ pub fn study(cmd: StudyCmd) -> Result<()> {
 
 fn paper(s: &Scenario, out: &std::path::Path, rate: f64) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-    let lc = LoopConfig::with_rate(s, rate)?;
+    let lc = rate_flag(s, rate)?;
     let mut runs = Vec::new();
     for kind in ControllerKind::ALL {
         let mut c = build_controller(kind, &s.vehicle, lc.rated_torque)?;
@@ -165,16 +165,37 @@ fn sweep_cmd(s: &Scenario, out: &std::path::Path, full: bool) -> Result<()> {
     Ok(())
 }
 
+/// The loop at `--rate RATE` for `s`, or the reason it cannot run, naming the flag.
+fn rate_flag(s: &Scenario, rate: f64) -> Result<LoopConfig> {
+    // At least 1 Hz: a slower controller would not run one cycle in most scenarios, and the
+    // plant steps per period (plant rate / rate) stay a small whole number.
+    if !(rate.is_finite() && rate >= 1.0) {
+        bail!("--rate {rate}: must be a rate of at least 1 Hz");
+    }
+    LoopConfig::with_rate(s, rate).map_err(|e| anyhow!("--rate {rate}: {e}"))
+}
+
+/// The fastest `study time --rate`, Hz: the plant runs at it too, and the scenario format's
+/// fastest plant (`[sim] plant_rate_hz`) is 1 MHz.
+const MAX_TIME_RATE_HZ: f64 = 1e6;
+
 fn time(rate: f64, repeat: usize) -> Result<()> {
+    if !(rate.is_finite() && (1.0..=MAX_TIME_RATE_HZ).contains(&rate) && rate.fract() == 0.0) {
+        bail!("--rate {rate}: must be a whole number of Hz from 1 to {MAX_TIME_RATE_HZ:.0}");
+    }
+    if !(1..=1000).contains(&repeat) {
+        bail!("--repeat {repeat}: must be from 1 to 1000");
+    }
     let mut s = Scenario::paper()?;
-    s.sim.plant_rate_hz = rate.round() as u32;
+    // A whole number within 1..=1e6 (checked above): exact as u32.
+    s.sim.plant_rate_hz = rate as u32;
     let lc = LoopConfig {
         time_steps: false,
-        ..LoopConfig::with_rate(&s, rate)?
+        ..rate_flag(&s, rate)?
     };
     let mut times = Vec::new();
     let mut fell = false;
-    for _ in 0..repeat.max(1) {
+    for _ in 0..repeat {
         let mut c = build_controller(ControllerKind::NeuralAdaptive, &s.vehicle, lc.rated_torque)?;
         let t0 = Instant::now();
         let r = run(&s, c.as_mut(), &lc)?;
