@@ -22,8 +22,8 @@ pub fn pace(fast: bool, speed: Option<f64>) -> Result<Option<f64>> {
     match (fast, speed) {
         (true, Some(_)) => bail!("--fast and --speed: pick one"),
         (true, None) => Ok(None),
-        (false, Some(x)) if !(x.is_finite() && x > 0.0 && x <= 1e6) => {
-            bail!("--speed {x}: must be a positive factor of real time, at most 1e6")
+        (false, Some(x)) if !(x.is_finite() && (1e-3..=1e6).contains(&x)) => {
+            bail!("--speed {x}: must be a factor of real time from 0.001 to 1000000")
         }
         (false, x) => Ok(Some(x.unwrap_or(1.0))),
     }

@@ -52,11 +52,11 @@ struct Args {
     #[arg(long, default_value = "dbc/wipcar.dbc")]
     dbc: PathBuf,
     /// Seed of the measurement noise (default: the scenario's).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     seed: Option<u64>,
     /// Run length in seconds of scenario time, i.e. after the release from the stand (default:
-    /// the scenario's duration_s; 0 = until SIGINT/SIGTERM).
-    #[arg(long)]
+    /// the scenario's duration_s; 0 = until SIGINT/SIGTERM; at most a year).
+    #[arg(long, allow_hyphen_values = true)]
     duration: Option<f64>,
     /// Write truth.csv (ground truth) and can.log (candump -l of the bus) into DIR.
     #[arg(long)]
@@ -77,25 +77,25 @@ struct Args {
     no_hold: bool,
     /// SCHED_FIFO priority of the real-time timing thread, best effort (refused without
     /// CAP_SYS_NICE: the run goes on with normal scheduling); 0 = normal scheduling.
-    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u8).range(0..=99))]
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u8).range(0..=99), allow_hyphen_values = true)]
     rt_priority: u8,
     /// Pin the thread that sends every frame (the real-time timing thread, or the lockstep
     /// thread with --clock lockstep) to this CPU, best effort (a refusal is a warning). On vcan a sender that moves between CPUs can have its
     /// frames delivered out of order: the kernel queues each on the sending CPU.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     cpu: Option<usize>,
     /// wall (real time, the default) or lockstep (the vehicle as the step master of a lockstep
     /// with the gateway across processes, through dbc/sim.dbc's messages on --bus; paced by
     /// --speed, unpaced with --fast).
     #[arg(long, default_value = "wall")]
     clock: String,
-    /// With --clock lockstep: simulated seconds per wall second (default 1).
-    #[arg(long)]
+    /// With --clock lockstep: simulated seconds per wall second (default 1; 0.001 to 1000000).
+    #[arg(long, allow_hyphen_values = true)]
     speed: Option<f64>,
     /// With --clock lockstep: how long to wait (wall clock, s) for the gateway's first
     /// SIM_SYNC, e.g. for a `wipcar-gateway run` started after this; once it has spoken, 5 s of
     /// silence end the run.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, allow_hyphen_values = true)]
     wait_gateway: f64,
 }
 
@@ -155,7 +155,10 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    let args = Args::parse();
+    let args = match Args::try_parse() {
+        Ok(a) => a,
+        Err(e) => return bad_arguments(&e),
+    };
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -164,6 +167,33 @@ fn main() -> ExitCode {
         }
     }
 }
+
+/// Help and version to stdout (success); a bad command line as one line on stderr (status 2,
+/// as every other error of this binary).
+fn bad_arguments(e: &clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    if matches!(
+        e.kind(),
+        ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    ) {
+        let _ = e.print();
+        return ExitCode::SUCCESS;
+    }
+    // One line: clap's first line, without its own "error: " prefix.
+    let text = e.to_string();
+    let first = text.lines().next().unwrap_or("bad arguments");
+    eprintln!(
+        "wipcar-sim-ecu: error: {} (see --help)",
+        first.trim_start_matches("error: ")
+    );
+    ExitCode::from(2)
+}
+
+/// The longest `--duration`, s (a year, as `wipcar-gateway demo --duration`: beyond any run,
+/// far below where a time span or the vehicle's nanosecond clock stops being representable).
+const MAX_DURATION_S: f64 = 365.0 * 86_400.0;
 
 fn run(args: Args) -> Result<()> {
     let scenario = match &args.scenario {
@@ -185,11 +215,13 @@ fn run(args: Args) -> Result<()> {
     };
     let vehicle = Vehicle::with_options(&db, &scenario, options)?;
     let duration = match args.duration {
-        Some(d) if !(d.is_finite() && d >= 0.0) => bail!("--duration {d}: must be >= 0"),
+        Some(d) if !(d.is_finite() && (0.0..=MAX_DURATION_S).contains(&d)) => bail!(
+            "--duration {d}: must be a number of seconds from 0 (until a signal) to {MAX_DURATION_S:.0}"
+        ),
         Some(0.0) => None,
         Some(d) => Some(
             Duration::try_from_secs_f64(d)
-                .map_err(|_| anyhow::anyhow!("--duration {d}: too large for a duration"))?,
+                .map_err(|_| anyhow::anyhow!("--duration {d}: not a time span"))?,
         ),
         None => Some(
             Duration::try_from_secs_f64(scenario.duration_s).map_err(|_| {

@@ -52,8 +52,11 @@ fn bad_input_is_one_line_and_status_2() {
     one_line_error(&["--bus", "udp://1.2.3.4:5"], "unknown scheme");
     one_line_error(&["--bus", "inproc"], "--fast");
     one_line_error(&["--duration=-1", "--fast"], "--duration");
-    // Finite but beyond what a Duration holds: an error, not a panic.
-    one_line_error(&["--duration=1e300", "--fast"], "too large for a duration");
+    // Finite but beyond a year (and beyond what a Duration holds): an error, not a panic.
+    one_line_error(&["--duration=1e300", "--fast"], "--duration");
+    // A bad flag value, negative or not a number: clap's error, on one line, naming the flag.
+    one_line_error(&["--seed", "-1", "--fast"], "--seed");
+    one_line_error(&["--speed", "abc", "--clock", "lockstep"], "--speed");
     one_line_error(&["--bus", "tcp://256.1.1.1:0", "--no-wait"], "256.1.1.1");
     // A DBC without the vehicle's messages.
     let dbc = dir.join("empty.dbc");
