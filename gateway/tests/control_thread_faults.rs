@@ -314,24 +314,59 @@ fn a_stalled_loop_gets_torque_off_from_the_watchdog() {
     rig.assert_ends_with_torque_off(&frames, SupState::Fault, FaultCode::Internal);
 }
 
+/// The control thread on a virtual clock the test moves, with the nodes the test plays.
+struct VirtualRig {
+    rig: Rig,
+    vclock: wipcar_drivers::VirtualClock,
+    nodes: Nodes,
+    seen: Arc<Mutex<Vec<Seen>>>,
+    stop: Arc<AtomicBool>,
+    /// The gateway's handle (its `pending` says whether it took every frame).
+    gw: Arc<InprocHandle>,
+    thread: JoinHandle<ControlThreadEnd>,
+}
+
+impl VirtualRig {
+    fn start() -> VirtualRig {
+        let s = paper_scenario();
+        let mut rig = Rig::new(&s);
+        let vclock = wipcar_drivers::VirtualClock::new();
+        rig.clock = vclock.shared();
+        rig.bus = InprocBus::with_capacity(rig.clock.clone(), 1 << 20);
+        rig.watch = rig.bus.handle();
+        let nodes = Nodes::new(&rig, vclock.clone());
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let core = rig.core(&s);
+        let gw = rig.bus.handle();
+        wipcar_gateway::control_thread::set_filters(&gw, &core).unwrap();
+        let gw = Arc::new(gw);
+        let thread = rig.start_on(core, gw.clone(), stop.clone(), seen.clone(), |_| {});
+        VirtualRig {
+            rig,
+            vclock,
+            nodes,
+            seen,
+            stop,
+            gw,
+            thread,
+        }
+    }
+}
+
 #[test]
 fn bus_off_reported_by_the_transport_is_a_fault_in_the_next_cycle() {
     // The car armed on the virtual clock (the nodes played every 2 ms); at 0.5 s the CAN
     // controller reports bus-off through the transport; the nodes go on talking.
-    let s = paper_scenario();
-    let mut rig = Rig::new(&s);
-    let vclock = wipcar_drivers::VirtualClock::new();
-    rig.clock = vclock.shared();
-    rig.bus = InprocBus::with_capacity(rig.clock.clone(), 1 << 20);
-    rig.watch = rig.bus.handle();
-    let mut nodes = Nodes::new(&rig, vclock.clone());
-    let seen = Arc::new(Mutex::new(Vec::new()));
-    let stop = Arc::new(AtomicBool::new(false));
-    let core = rig.core(&s);
-    let gw = rig.bus.handle();
-    wipcar_gateway::control_thread::set_filters(&gw, &core).unwrap();
-    let gw = Arc::new(gw);
-    let thread = rig.start_on(core, gw.clone(), stop.clone(), seen.clone(), |_| {});
+    let VirtualRig {
+        rig,
+        vclock,
+        mut nodes,
+        seen,
+        stop,
+        gw,
+        thread,
+    } = VirtualRig::start();
     let inject_at = Duration::from_millis(500) + Duration::from_micros(700);
     let mut t = Duration::ZERO;
     while t < Duration::from_millis(600) {
@@ -469,20 +504,15 @@ fn a_silent_imu_during_a_flood_faults_on_time() {
     // silent. The test waits for the control thread to take each frame before it moves the
     // clock on, so the loop sees every instant at most one flood step (0.1 ms) late, however
     // slow the host: the result is exact, not a wall-clock race.
-    let s = paper_scenario();
-    let mut rig = Rig::new(&s);
-    let vclock = wipcar_drivers::VirtualClock::new();
-    rig.clock = vclock.shared();
-    rig.bus = InprocBus::with_capacity(rig.clock.clone(), 1 << 20);
-    rig.watch = rig.bus.handle();
-    let mut nodes = Nodes::new(&rig, vclock.clone());
-    let seen = Arc::new(Mutex::new(Vec::new()));
-    let stop = Arc::new(AtomicBool::new(false));
-    let core = rig.core(&s);
-    let gw = rig.bus.handle();
-    wipcar_gateway::control_thread::set_filters(&gw, &core).unwrap();
-    let gw = Arc::new(gw);
-    let thread = rig.start_on(core, gw.clone(), stop.clone(), seen.clone(), |_| {});
+    let VirtualRig {
+        rig,
+        vclock,
+        mut nodes,
+        seen,
+        stop,
+        gw,
+        thread,
+    } = VirtualRig::start();
     let (step, flood_step) = (Duration::from_millis(2), Duration::from_micros(100));
     let (flood_from, silent_from, end) = (
         Duration::from_millis(1000),

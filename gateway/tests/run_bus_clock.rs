@@ -329,24 +329,13 @@ fn sigterm_on_the_monotonic_clock_puts_torque_off_on_the_bus() {
     // The simulated vehicle in real time (as a vehicle's ECUs), 30 s: stopped long before.
     let sim = simulator(&d.join("sim"), &["--clock", "wall", "--duration", "30"]);
     let (mut gw, rx) = gateway_run(&config_on(&d, &sim.addr, "monotonic"));
-    let t0 = Instant::now();
-    let mut seen = Vec::new();
-    loop {
-        let l = rx
-            .recv_timeout(Duration::from_secs(10))
-            .expect("no line from the gateway");
-        let armed = l.contains(" armed") && !l.contains("refused");
-        seen.push(l);
-        if armed {
-            break;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "never armed: {seen:?}"
-        );
-    }
-    // Balancing for a while, then SIGTERM.
-    std::thread::sleep(Duration::from_millis(500));
+    // Running: its first status line (after 1 s; it armed at once, auto_arm). Whatever state
+    // the loop is in when the signal comes (a loaded host can make the live IMU late, a fault),
+    // SIGTERM must end it with the torque-off frames.
+    let first = rx
+        .recv_timeout(Duration::from_secs(10))
+        .expect("no status line from the gateway");
+    assert!(first.contains("state "), "{first}");
     kill(Pid::from_raw(gw.0.id() as i32), Signal::SIGTERM).unwrap();
     assert!(
         wait_at_most(&mut gw.0, Duration::from_secs(10)),
@@ -371,4 +360,21 @@ fn sigterm_on_the_monotonic_clock_puts_torque_off_on_the_bus() {
         let c = cmds.iter().rev().find(|c| c.0 == side).unwrap();
         assert_eq!((c.1, c.2), (0.0, 0.0), "last {side} command on the bus");
     }
+    // The shutdown's own frames reached the bus: the last GW_STATE says ESTOP (the loop never
+    // sends it otherwise here: no e-stop was pressed or commanded).
+    let db = Database::from_path(root().join("dbc/wipcar.dbc")).unwrap();
+    let gw_state = db.message("GW_STATE").unwrap();
+    let sup = gw_state.signal_index("SUP_STATE").unwrap();
+    let states: Vec<f64> = frames(&d.join("sim/can.log"))
+        .iter()
+        .filter(|f| f.id() == gw_state.id())
+        .map(|f| gw_state.decode_signal(f, sup).unwrap())
+        .collect();
+    let estop = f64::from(wipcar_gateway::supervisor::SupState::EStop.raw());
+    assert_eq!(states.last(), Some(&estop), "the last GW_STATE");
+    assert_eq!(
+        states.iter().filter(|s| **s == estop).count(),
+        1,
+        "ESTOP only in the shutdown's frame"
+    );
 }
