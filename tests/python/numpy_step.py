@@ -10,6 +10,7 @@ solved once through its Kronecker form, everything else as in controller/src/neu
 """
 import argparse
 import itertools
+import math
 import sys
 import time
 
@@ -17,6 +18,9 @@ import numpy as np
 
 DT = 0.002
 R_WHEEL, TRACK, TORQUE_LIMIT, HEADING_FILTER_S = 0.5, 0.5, 200.0, 0.5
+# The bound on the heading error the law sees, rad (regulator.rs, DEFAULT_MAX_HEADING_ERROR).
+MAX_HEADING_ERROR = 0.3
+TAU = 2.0 * math.pi
 
 HEADING = dict(kp=200.0, lam=5.0, gamma=300.0, w0=0.1, w_max=100.0, eps=0.1, a_c=0.5, k_c=50.0,
                K=1.0, delta=0.05,
@@ -86,6 +90,13 @@ class NeuralAdaptive:
         else:
             pred = self.theta_hat + heading_rate * dt
             self.theta_hat = pred + dt / (HEADING_FILTER_S + dt) * (heading - pred)
+        # The heading error the shortest way round, at most MAX_HEADING_ERROR either way
+        # (controller/src/regulator.rs, heading_error_limited): the reference moved to match.
+        e = (self.theta_hat - th_d) % TAU
+        if e > math.pi:
+            e -= TAU
+        e = min(max(e, -MAX_HEADING_ERROR), MAX_HEADING_ERROR)
+        th_d = self.theta_hat - e
         lam1, lam2 = HEADING["lam"], TILT["lam"]
         e1, e1d = self.theta_hat - th_d, heading_rate - th_d_dot
         e3, e3d = tilt - al_d, tilt_rate - al_d_dot
@@ -96,8 +107,22 @@ class NeuralAdaptive:
         tau2 = -self.tilt.step(r3, z3, dt)
         left = R_WHEEL * (0.5 * tau2 - tau1 / TRACK)
         right = R_WHEEL * (0.5 * tau2 + tau1 / TRACK)
-        return (np.clip(left, -TORQUE_LIMIT, TORQUE_LIMIT),
-                np.clip(right, -TORQUE_LIMIT, TORQUE_LIMIT))
+        return within(left, right, TORQUE_LIMIT)
+
+
+def within(left, right, limit):
+    """Both torques within +-limit, balance first (controller/src/types.rs, WheelTorques::within):
+    the common mode kept as close to the request as the box allows, the differential gets what
+    is left."""
+    def lim(x, lo, hi):
+        return min(max(x, lo), hi)
+    left = left if math.isfinite(left) else 0.0
+    right = right if math.isfinite(right) else 0.0
+    common = lim(0.5 * (left + right), 0.5 * (-limit + -limit), 0.5 * (limit + limit))
+    d_low = max(common - limit, -limit - common)
+    d_high = min(common - -limit, limit - common)
+    diff = lim(0.5 * (right - left), d_low, d_high)
+    return lim(common - diff, -limit, limit), lim(common + diff, -limit, limit)
 
 
 def inputs(k):
