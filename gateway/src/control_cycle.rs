@@ -343,9 +343,14 @@ impl ControlCore {
         let armed = decision.motors_enabled;
         let refs = self.references(now, &decision, &snap, dt);
         let (mut cmd, internals) = self.control(armed, &snap, &refs.reference, dt);
-        if armed && !cmd.iter().all(|t| t.is_finite()) {
-            // The controller failed (a non-finite torque): the gateway's own fault, torque off
-            // in this very cycle.
+        // The controller failed: its law's forces are not numbers (weights gone NaN, an
+        // overflow). The controller's own clamp and the limiter would make that a silent zero
+        // torque, and the car would fall with nobody told: it is the gateway's own fault,
+        // INTERNAL, torque off in this very cycle.
+        let law_failed = !(internals.tau_heading.is_finite()
+            && internals.tau_forward.is_finite()
+            && cmd.iter().all(|t| t.is_finite()));
+        if armed && law_failed {
             if let Some(r) = self.sup.internal_fault(now) {
                 self.log_fault(r);
                 decision.new_fault = Some(r);

@@ -641,6 +641,101 @@ fn a_lost_ground_link_reaches_the_loop_even_when_the_request_queue_is_full() {
     assert!(!core.cycle(t, None, &mut sink).inputs.health.gcs_link_lost);
 }
 
+/// A controller that gives zero torque until `fail` is set, then forces that are not numbers
+/// (a law whose weights went NaN).
+struct FailingLaw {
+    fail: Arc<AtomicBool>,
+}
+
+impl wipcar_controller::Controller for FailingLaw {
+    fn step(
+        &mut self,
+        _: &wipcar_controller::Measurement,
+        _: &wipcar_controller::Reference,
+        _: f64,
+    ) -> wipcar_controller::WheelTorques {
+        // What the Regulator's clamp gives for a NaN request: zero torque.
+        wipcar_controller::WheelTorques::default()
+    }
+    fn reset(&mut self) {}
+    fn internals(&self) -> wipcar_controller::Internals {
+        let bad = if self.fail.load(Ordering::Relaxed) {
+            f64::NAN
+        } else {
+            0.0
+        };
+        wipcar_controller::Internals {
+            tau_heading: bad,
+            tau_forward: bad,
+            ..Default::default()
+        }
+    }
+    fn name(&self) -> &'static str {
+        "failing"
+    }
+}
+
+#[test]
+fn a_controller_whose_forces_are_not_numbers_is_an_internal_fault_in_that_cycle() {
+    let s = paper_scenario();
+    let rig = Rig::new(&s);
+    let fail = Arc::new(AtomicBool::new(false));
+    let mut opts = demo::demo_core_options(&s, &rig.cfg);
+    opts.ref_time_from_arming = true;
+    let mut core = ControlCore::new(
+        &rig.cfg,
+        &rig.db,
+        Box::new(FailingLaw { fail: fail.clone() }),
+        opts,
+    )
+    .unwrap();
+    let mut nodes = Nodes::new(&rig, wipcar_drivers::VirtualClock::new());
+    let mut sent = Vec::new();
+    let mut t = Duration::ZERO;
+    core.start(t);
+    let mut step = |core: &mut ControlCore, t: Duration, sent: &mut Vec<CanFrame>| {
+        let mut report = None;
+        for i in [1, 2, 3, 4, 0] {
+            let f = nodes.frame(i, t);
+            if core.on_frame(&f, t) {
+                report = Some(core.cycle(t, Some(t), &mut |f| {
+                    sent.push(f);
+                    true
+                }));
+            }
+        }
+        report.unwrap()
+    };
+    while core.state() != SupState::Armed {
+        t += Duration::from_millis(2);
+        assert!(t < Duration::from_secs(1), "never armed: {:?}", core.faults());
+        step(&mut core, t, &mut sent);
+    }
+    t += Duration::from_millis(2);
+    assert!(step(&mut core, t, &mut sent).decision.motors_enabled);
+    fail.store(true, Ordering::Relaxed);
+    t += Duration::from_millis(2);
+    sent.clear();
+    let r = step(&mut core, t, &mut sent);
+    assert_eq!(r.decision.state, SupState::Fault, "in the cycle of the failure");
+    assert!(!r.decision.motors_enabled);
+    let rec = r.decision.new_fault.unwrap();
+    assert_eq!(
+        (rec.cause, rec.from),
+        (FaultCause::Internal, SupState::Armed)
+    );
+    assert_eq!(core.fault_code(), FaultCode::Internal);
+    // That cycle's frames: both wheels DISABLED, GW_STATE(FAULT, INTERNAL).
+    assert_eq!(sent.len(), 3, "{sent:?}");
+    for f in &sent[..2] {
+        assert_eq!(rig.signal(f, "MODE"), 0.0);
+    }
+    assert_eq!(
+        rig.signal(&sent[2], "FAULT_CODE"),
+        f64::from(FaultCode::Internal.raw())
+    );
+}
+
 /// Plays the nodes every 2 ms up to `end`, the IMU silent from `silent_from`, the 10 kHz flood
 /// from `flood_from`, each frame taken by the gateway (`gw`) before the clock moves on.
 /// Returns the flood's frame count and the last IMU_TILT's time.
