@@ -146,7 +146,8 @@ pub fn heading_error_limited(heading: f64, reference: &Reference, max_error: f64
     if e > PI {
         e -= TAU;
     }
-    let e = e.clamp(-max_error, max_error);
+    // `max`/`min`, not `clamp`: no panic on a NaN or negative bound (then no bound at all).
+    let e = e.max(-max_error).min(max_error);
     Reference {
         heading: heading - e,
         ..*reference

@@ -434,7 +434,11 @@ impl ControlCore {
                 self.auto_arm = false;
             }
         }
-        self.arm_switch_last = arm_switch;
+        // While the pedal node is not fresh its switches read as off; a node that comes back
+        // with the arm switch held must not look like a rising edge: the switch has to be seen
+        // off, from a fresh node, before it arms.
+        self.arm_switch_last =
+            arm_switch || snap.health.pedals != crate::supervisor::Freshness::Fresh;
 
         let decision = self.sup.update(now, &snap.health);
         if let Some(r) = decision.new_fault {

@@ -64,8 +64,6 @@ pub struct ControlThreadOptions {
     pub stop: Arc<AtomicBool>,
     /// Real-time scheduling of the thread.
     pub realtime: RealtimeConfig,
-    /// Tokio handle for the final blocking sends.
-    pub handle: tokio::runtime::Handle,
     /// The loop watchdog trips when no cycle completed for this long (`[control] watchdog_ms`).
     pub watchdog: Duration,
 }

@@ -257,12 +257,18 @@ pub fn spawn_loop_watchdog<B: CanBus + 'static>(
                 let limit = if p == 0 { w.limit * START_GRACE } else { w.limit };
                 if now.saturating_sub(since) >= limit && !w.done.load(Ordering::Acquire) {
                     w.stop.store(true, Ordering::Release);
-                    let sent = gate.trip(&*bus, Trip::Watchdog);
+                    let mut sent = gate.trip(&*bus, Trip::Watchdog);
                     tracing::error!(
                         stalled_ms = now.saturating_sub(since).as_secs_f64() * 1e3,
                         frames = sent,
                         "loop watchdog: no control cycle completed in time: torque off (fault INTERNAL)"
                     );
+                    // The gate busy (a send that does not return): again every look until the
+                    // frames are out or the loop has ended.
+                    while sent == 0 && !w.done.load(Ordering::Acquire) {
+                        std::thread::sleep(tick);
+                        sent = gate.trip(&*bus, Trip::Watchdog);
+                    }
                     return true;
                 }
             }

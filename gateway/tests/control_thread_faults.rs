@@ -35,7 +35,6 @@ struct Seen {
 }
 
 struct Rig {
-    rt: tokio::runtime::Runtime,
     db: Database,
     cfg: GatewayConfig,
     clock: SharedClock,
@@ -54,11 +53,6 @@ impl Rig {
             "inproc",
             wipcar_controller::ControllerKind::NeuralAdaptive,
         );
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()
-            .unwrap();
         let clock = MonotonicClock::shared();
         // Queues big enough for every frame of a run, the flood's too (the watching handle
         // reads them only at the end).
@@ -66,7 +60,6 @@ impl Rig {
         let watch = bus.handle();
         let watchdog = Duration::from_secs_f64(cfg.control.watchdog_ms / 1e3);
         Rig {
-            rt,
             db,
             cfg,
             clock,
@@ -123,7 +116,6 @@ impl Rig {
                 duration: Some(Duration::from_secs(20)),
                 stop,
                 realtime: RealtimeConfig::default(),
-                handle: self.rt.handle().clone(),
                 watchdog: self.watchdog,
             },
             Arc::new(ControlThreadCounters::default()),
@@ -708,7 +700,11 @@ fn a_controller_whose_forces_are_not_numbers_is_an_internal_fault_in_that_cycle(
     };
     while core.state() != SupState::Armed {
         t += Duration::from_millis(2);
-        assert!(t < Duration::from_secs(1), "never armed: {:?}", core.faults());
+        assert!(
+            t < Duration::from_secs(1),
+            "never armed: {:?}",
+            core.faults()
+        );
         step(&mut core, t, &mut sent);
     }
     t += Duration::from_millis(2);
@@ -717,7 +713,11 @@ fn a_controller_whose_forces_are_not_numbers_is_an_internal_fault_in_that_cycle(
     t += Duration::from_millis(2);
     sent.clear();
     let r = step(&mut core, t, &mut sent);
-    assert_eq!(r.decision.state, SupState::Fault, "in the cycle of the failure");
+    assert_eq!(
+        r.decision.state,
+        SupState::Fault,
+        "in the cycle of the failure"
+    );
     assert!(!r.decision.motors_enabled);
     let rec = r.decision.new_fault.unwrap();
     assert_eq!(

@@ -84,7 +84,11 @@ pub struct ControlConfig {
     /// Period of the one-line status on the terminal, s (0 = off).
     pub status_period_s: f64,
     /// The loop watchdog turns torque off when no control cycle completed for this long, ms
-    /// (at least two periods; live runs only: simulated time has no stalls to catch).
+    /// (at least two periods; live runs only: simulated time has no stalls to catch). 50 ms by
+    /// default: the motors' own command watchdog (20 ms in the simulated ones) takes torque off
+    /// a stalled loop first; the gateway's makes the stop explicit (DISABLED, FAULT INTERNAL to
+    /// every node) and final (the loop sends nothing more), without tripping on a loaded host's
+    /// scheduling delays.
     pub watchdog_ms: f64,
 }
 
@@ -97,7 +101,7 @@ impl Default for ControlConfig {
             heading_ref_rate: 0.0,
             overrun_fault_count: 0,
             status_period_s: 1.0,
-            watchdog_ms: 20.0,
+            watchdog_ms: 50.0,
         }
     }
 }

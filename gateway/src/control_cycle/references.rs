@@ -139,9 +139,20 @@ impl ControlCore {
             return href.at(ref_t);
         }
         let o = &mut self.heading_origin;
-        let estimate = o
-            .estimate
-            .update(snap.meas.heading, snap.meas.heading_rate, dt);
+        // Only usable IMU samples feed the estimate: before the first IMU_YAW (or while the IMU
+        // is stale, initialising or faulty) the measured heading is no heading at all (0.0),
+        // and an estimate seeded from it would creep towards the real one for a filter time
+        // constant, so an arming soon after would take a wrong reference. Without a usable
+        // sample the estimate starts again from the next one.
+        let imu_ok =
+            snap.health.imu == crate::supervisor::Freshness::Fresh && !snap.health.imu_status_fault;
+        let estimate = if imu_ok {
+            o.estimate
+                .update(snap.meas.heading, snap.meas.heading_rate, dt)
+        } else {
+            o.estimate.reset();
+            snap.meas.heading
+        };
         if armed && self.last_state != SupState::Armed {
             o.arm = Some((now, estimate));
         }

@@ -167,7 +167,6 @@ pub fn run_live(
             duration: o.max_wall,
             stop: stop.clone(),
             realtime: o.realtime,
-            handle: rt.handle().clone(),
             watchdog: o.watchdog,
         },
         counters.clone(),
@@ -177,20 +176,30 @@ pub fn run_live(
         what: "control thread",
         source,
     })?;
-    let guard = StopOnUnwind {
-        stop: &stop,
-        finished: &|| control.is_finished(),
-    };
-    monitor::watch(
-        || control.is_finished(),
+    watch_until_ended(
+        &control,
+        &stop,
         &cycles,
         &last_state,
         &MonitorOptions::of(&o),
     );
-    drop(guard);
-    let end = control
-        .join()
-        .map_err(|_| LiveRunError::Panicked("control"))?;
+    if !control.is_finished() {
+        tracing::error!(
+            "the control thread did not end {} s after the stop: left behind (its torque-off gate is closed)",
+            STOP_GRACE.as_secs()
+        );
+        return Err(LiveRunError::Stalled(o.watchdog));
+    }
+    let joined = control.join();
+    // Stop the side threads (can.log, the writer) whatever the join says, so can.log keeps
+    // the torque-off frames even after a panic of the loop.
+    stop.store(true, Ordering::Relaxed);
+    let Ok(end) = joined else {
+        if let Some(r) = recorder {
+            let _ = r.join();
+        }
+        return Err(LiveRunError::Panicked("control"));
+    };
     let (core, control_cpu_s, stalled) = (end.core, end.cpu_s, end.watchdog_tripped);
     stop.store(true, Ordering::Relaxed);
     let final_state = last_state.lock().map(|g| g.state).unwrap_or(SupState::Init);
@@ -217,6 +226,46 @@ pub fn run_live(
         rows_dropped: dropped.load(Ordering::Relaxed),
     })
 }
+
+/// The monitor (status line, progress bar, systemd watchdog) until the control thread ends, or
+/// until it has not ended [`STOP_GRACE`] after the run was told to stop (a loop stuck for good,
+/// whose watchdog has turned torque off and blocks its frames: that thread is then left to the
+/// process's exit, never joined). A panic here stops the loop and waits for its torque-off.
+fn watch_until_ended(
+    control: &std::thread::JoinHandle<control_thread::ControlThreadEnd>,
+    stop: &AtomicBool,
+    cycles: &AtomicU64,
+    last_state: &std::sync::Mutex<StatusSnapshot>,
+    opts: &MonitorOptions,
+) {
+    let guard = StopOnUnwind {
+        stop,
+        finished: &|| control.is_finished(),
+    };
+    let stop_seen = std::cell::Cell::new(None::<std::time::Instant>);
+    let given_up = || {
+        stop.load(Ordering::Acquire)
+            && stop_seen
+                .get()
+                .get_or_insert_with(|| {
+                    let t = std::time::Instant::now();
+                    stop_seen.set(Some(t));
+                    t
+                })
+                .elapsed()
+                >= STOP_GRACE
+    };
+    monitor::watch(
+        || control.is_finished() || given_up(),
+        cycles,
+        last_state,
+        opts,
+    );
+    drop(guard);
+}
+
+/// How long after the stop the control thread may take to end before the run gives up on it.
+const STOP_GRACE: Duration = Duration::from_secs(2);
 
 /// While the control thread runs, a panic on this thread (the monitor's) must not end the
 /// process before the loop's torque-off: the guard's drop, during the unwinding, stops the loop
@@ -259,29 +308,30 @@ pub fn open_bus(
 /// Sets `stop` on SIGINT, SIGTERM, SIGHUP or SIGQUIT (the control thread then stops with torque
 /// off).
 pub fn stop_on_signal(rt: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
-    rt.spawn(async move {
-        use tokio::signal::unix::{SignalKind, signal};
-        let (Ok(mut int), Ok(mut term)) = (
-            signal(SignalKind::interrupt()),
-            signal(SignalKind::terminate()),
-        ) else {
-            return;
-        };
-        // SIGHUP (a closed terminal or ssh session) and SIGQUIT would otherwise end the process
-        // by their default action, with no torque-off frames: they stop the run like SIGTERM.
-        let (Ok(mut hup), Ok(mut quit)) =
-            (signal(SignalKind::hangup()), signal(SignalKind::quit()))
-        else {
-            return;
-        };
-        tokio::select! {
-            _ = int.recv() => tracing::warn!("SIGINT: stopping (torque off)"),
-            _ = term.recv() => tracing::warn!("SIGTERM: stopping (torque off)"),
-            _ = hup.recv() => tracing::warn!("SIGHUP: stopping (torque off)"),
-            _ = quit.recv() => tracing::warn!("SIGQUIT: stopping (torque off)"),
+    use tokio::signal::unix::{SignalKind, signal};
+    // SIGHUP (a closed terminal or ssh session) and SIGQUIT would otherwise end the process by
+    // their default action, with no torque-off frames: they stop the run like SIGTERM. Each is
+    // handled by a task of its own, so one that cannot be registered leaves the others working.
+    let _guard = rt.enter();
+    for (kind, name) in [
+        (SignalKind::interrupt(), "SIGINT"),
+        (SignalKind::terminate(), "SIGTERM"),
+        (SignalKind::hangup(), "SIGHUP"),
+        (SignalKind::quit(), "SIGQUIT"),
+    ] {
+        match signal(kind) {
+            Ok(mut s) => {
+                let stop = stop.clone();
+                rt.spawn(async move {
+                    if s.recv().await.is_some() {
+                        tracing::warn!("{name}: stopping (torque off)");
+                        stop.store(true, Ordering::Relaxed);
+                    }
+                });
+            }
+            Err(e) => tracing::error!(error = %e, signal = name, "cannot handle the signal"),
         }
-        stop.store(true, Ordering::Relaxed);
-    });
+    }
 }
 
 /// The gateway's tokio runtime: one I/O worker named `name`, at SCHED_FIFO one below the control

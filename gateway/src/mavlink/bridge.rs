@@ -5,12 +5,13 @@
 //! let (tap, feed) = mavlink::telemetry_channel();
 //! let (cmd_tx, cmd_rx) = mavlink::ground_channel();
 //! let svc = MavlinkService::start(&cfg, table, feed, cmd_tx).await?;
-//! // GroundCommand -> the control thread's ControlEvent queue:
-//! bridge::spawn(cmd_rx, move |m| etx.try_send(match m {
-//!     ToGateway::Request(r, reply) => ControlEvent::Request(r, Some(reply)),
-//!     ToGateway::Remote(sp) => ControlEvent::Remote(sp),
-//!     ToGateway::LinkLost(lost) => ControlEvent::LinkLost(lost),
-//! }).is_ok(), bridge::params_at_next_start());
+//! // GroundCommand -> the control loop's inbox (requests queued, link state and setpoints
+//! // in its latest-value cell; see crate::inbox and live_run::mavlink_start):
+//! bridge::spawn(cmd_rx, move |m| match m {
+//!     ToGateway::Request(r, reply) => outbox.request(ControlEvent::Request(r, Some(reply))),
+//!     ToGateway::Remote(sp) => { outbox.set_remote(sp); true }
+//!     ToGateway::LinkLost { lost, disarm } => { outbox.set_link_lost(lost, disarm); true }
+//! }, bridge::params_at_next_start());
 //! // in on_cycle (control thread): every cycle or every N-th
 //! tap.publish(&snapshots.build(report, core.arm_check().is_ok(), loop_stats));
 //! ```

@@ -119,7 +119,8 @@ pub struct MavlinkStats {
     pub tap: TapStats,
     /// tlog entries dropped.
     pub tlog_dropped: u64,
-    /// Notices the gateway did not take (its command queue was full).
+    /// Setpoints the gateway did not take (its command queue was full; the next one replaces
+    /// it). Link-loss and release notices are never dropped: they wait and are retried.
     pub notices_dropped: u64,
 }
 
@@ -246,6 +247,7 @@ impl MavlinkService {
             stats: stats.clone(),
             command_timeout,
             notices_dropped: 0,
+            pending: Vec::new(),
         };
         let task = tokio::spawn(runner.run(in_rx, stop_rx, tasks));
         Ok(MavlinkService {
@@ -297,6 +299,10 @@ struct Runner {
     stats: Arc<Mutex<MavlinkStats>>,
     command_timeout: Duration,
     notices_dropped: u64,
+    /// Notices that must reach the gateway (the link lost or regained, a setpoint released)
+    /// and found its queue full: retried at every pass (at least every `EVENT_POLL`), the
+    /// latest link state replacing an older one, never dropped.
+    pending: Vec<GroundCommand>,
 }
 
 /// The service wakes at least this often to turn supervisor events into STATUSTEXT.
@@ -348,6 +354,16 @@ impl Runner {
     }
 
     fn apply(&mut self, fx: &mut Vec<Effect>, verdict_tx: &mpsc::Sender<(u64, Verdict)>) {
+        while !self.pending.is_empty() {
+            match self.commands.try_send(self.pending.remove(0)) {
+                Ok(()) => {}
+                Err(mpsc::error::TrySendError::Full(cmd)) => {
+                    self.pending.insert(0, cmd);
+                    break;
+                }
+                Err(mpsc::error::TrySendError::Closed(_)) => self.pending.clear(),
+            }
+        }
         // Completing a refused request produces more effects: loop until none are left.
         while !fx.is_empty() {
             let batch: Vec<Effect> = std::mem::take(fx);
@@ -395,9 +411,38 @@ impl Runner {
                         }
                     }
                     Effect::Tell(cmd) => {
-                        if self.commands.try_send(cmd).is_err() {
-                            self.notices_dropped += 1;
-                            tracing::warn!("gateway command queue full: notice dropped");
+                        let must_arrive = matches!(
+                            cmd,
+                            GroundCommand::GcsLinkLost { .. }
+                                | GroundCommand::GcsLinkRegained
+                                | GroundCommand::SetpointReleased
+                        );
+                        if !self.pending.is_empty() && must_arrive {
+                            // Behind earlier ones that wait: in order. A newer link state
+                            // replaces a waiting one.
+                            let link = |c: &GroundCommand| {
+                                matches!(
+                                    c,
+                                    GroundCommand::GcsLinkLost { .. }
+                                        | GroundCommand::GcsLinkRegained
+                                )
+                            };
+                            if link(&cmd) {
+                                self.pending.retain(|c| !link(c));
+                            }
+                            self.pending.push(cmd);
+                            continue;
+                        }
+                        match self.commands.try_send(cmd) {
+                            Ok(()) => {}
+                            Err(mpsc::error::TrySendError::Full(cmd)) if must_arrive => {
+                                self.pending.push(cmd);
+                            }
+                            Err(_) => {
+                                // A setpoint: the next one replaces it.
+                                self.notices_dropped += 1;
+                                tracing::warn!("gateway command queue full: setpoint dropped");
+                            }
                         }
                     }
                 }
