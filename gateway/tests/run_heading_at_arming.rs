@@ -51,13 +51,16 @@ enum Start {
     UprightArmedAfter1s,
     /// The same, then disarmed at 4 s and armed again at 4.1 s.
     UprightArmedTwice,
+    /// Upright, the IMU silent for the first second (the gateway up before it), armed by
+    /// auto-arm as soon as the IMU is there.
+    UprightImuLate,
 }
 
 impl Start {
     /// The requests of the run: (simulated time, ms; request).
     fn requests(self) -> &'static [(u64, Request)] {
         match self {
-            Start::PaperAutoArm => &[],
+            Start::PaperAutoArm | Start::UprightImuLate => &[],
             Start::UprightArmedAfter1s => &[(1000, Request::Arm)],
             Start::UprightArmedTwice => &[
                 (1000, Request::Arm),
@@ -83,7 +86,18 @@ fn run_service(start: Start, offset: f64, seconds: f64) -> Vec<Row> {
         s.noise.tilt_std = 1e-3;
         s.noise.tilt_rate_std = 5e-3;
         s.noise.yaw_rate_std = 5e-3;
-        cfg.arming.auto_arm = false;
+        cfg.arming.auto_arm = start == Start::UprightImuLate;
+    }
+    if start == Start::UprightImuLate {
+        s.fault = vec![wipcar_sim_ecu::scenario::Fault {
+            t: 0.0,
+            kind: wipcar_sim_ecu::scenario::FaultKind::ImuSilence,
+            duration: 1.0,
+            node: None,
+            delay_s: None,
+            jump: None,
+            bit: None,
+        }];
     }
     cfg.control.heading_ref_rad = offset;
     let mut core = service_core(&cfg, &db).unwrap();
@@ -239,4 +253,23 @@ fn every_arming_takes_the_reference_anew() {
     );
     assert!(rows[second..].iter().all(|r| r.ref_heading == r2));
     assert!(end < 1.3e-3, "heading error at the end {end} rad");
+}
+
+/// The gateway up before the IMU: its heading estimate must not start from the 0.0 it reads
+/// before the first IMU_YAW (it used to, and crept towards the real heading for a filter time
+/// constant, so an arming right after the IMU came took a reference up to 2.9 rad off). Armed
+/// by auto-arm a few cycles after the IMU speaks, the reference is the heading the IMU reports,
+/// within its noise (5 % of 2.9 rad: 0.145 rad standard deviation).
+#[test]
+fn an_imu_that_comes_late_does_not_start_the_estimate_from_zero() {
+    let rows = run_service(Start::UprightImuLate, 0.0, 3.0);
+    let first = rows.iter().position(|r| r.armed).expect("never armed");
+    let arm = rows[first];
+    let off = wrap(arm.ref_heading - arm.true_heading);
+    eprintln!(
+        "armed at {:.3} s, reference {:.3} rad from the true heading",
+        arm.t, off
+    );
+    assert!(arm.t >= 1.0, "armed before the IMU spoke ({} s)", arm.t);
+    assert!(off.abs() < 0.45, "reference {off} rad from the heading at arming");
 }
