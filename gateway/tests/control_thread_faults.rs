@@ -736,6 +736,50 @@ fn a_controller_whose_forces_are_not_numbers_is_an_internal_fault_in_that_cycle(
     );
 }
 
+#[test]
+fn a_pedal_node_that_comes_back_with_the_arm_switch_on_does_not_arm() {
+    let s = paper_scenario();
+    let mut rig = Rig::new(&s);
+    rig.cfg.arming.auto_arm = false;
+    let mut core = rig.core(&s);
+    let mut nodes = Nodes::new(&rig, wipcar_drivers::VirtualClock::new());
+    let arm_idx = rig.msg("PEDALS").signal_index("SW_ARM").unwrap();
+    let mut sink = |_: CanFrame| true;
+    let mut t = Duration::ZERO;
+    core.start(t);
+    // `pedals`: whether the pedal node talks this step.
+    let mut run = |core: &mut ControlCore, nodes: &mut Nodes, ms: u64, pedals: bool| {
+        let mut last = None;
+        for _ in 0..ms / 2 {
+            t += Duration::from_millis(2);
+            for i in [1, 2, 3, 4, 0] {
+                if i == 4 && !(pedals && t.as_millis().is_multiple_of(20)) {
+                    continue;
+                }
+                let f = nodes.frame(i, t);
+                if core.on_frame(&f, t) {
+                    last = Some(core.cycle(t, Some(t), &mut sink));
+                }
+            }
+        }
+        last.unwrap().decision.state
+    };
+    assert_eq!(run(&mut core, &mut nodes, 300, true), SupState::Standby);
+    // The pedal node goes away for 0.5 s and comes back with the arm switch on.
+    assert_eq!(run(&mut core, &mut nodes, 500, false), SupState::Standby);
+    nodes.msgs[4].2[arm_idx] = 1.0;
+    assert_eq!(
+        run(&mut core, &mut nodes, 300, true),
+        SupState::Standby,
+        "a switch held while the node was away is no rising edge"
+    );
+    // Off, then on again, from the node that talks: that arms.
+    nodes.msgs[4].2[arm_idx] = 0.0;
+    run(&mut core, &mut nodes, 100, true);
+    nodes.msgs[4].2[arm_idx] = 1.0;
+    assert_eq!(run(&mut core, &mut nodes, 100, true), SupState::Armed);
+}
+
 /// Plays the nodes every 2 ms up to `end`, the IMU silent from `silent_from`, the 10 kHz flood
 /// from `flood_from`, each frame taken by the gateway (`gw`) before the clock moves on.
 /// Returns the flood's frame count and the last IMU_TILT's time.

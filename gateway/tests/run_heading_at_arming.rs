@@ -271,5 +271,8 @@ fn an_imu_that_comes_late_does_not_start_the_estimate_from_zero() {
         arm.t, off
     );
     assert!(arm.t >= 1.0, "armed before the IMU spoke ({} s)", arm.t);
-    assert!(off.abs() < 0.45, "reference {off} rad from the heading at arming");
+    assert!(
+        off.abs() < 0.45,
+        "reference {off} rad from the heading at arming"
+    );
 }
