@@ -332,10 +332,19 @@ fn sigterm_on_the_monotonic_clock_puts_torque_off_on_the_bus() {
     // Running: its first status line (after 1 s; it armed at once, auto_arm). Whatever state
     // the loop is in when the signal comes (a loaded host can make the live IMU late, a fault),
     // SIGTERM must end it with the torque-off frames.
-    let first = rx
-        .recv_timeout(Duration::from_secs(10))
-        .expect("no status line from the gateway");
-    assert!(first.contains("state "), "{first}");
+    // (Warnings may come first: a live IMU frame late on a loaded host is a fault, logged.)
+    let t0 = Instant::now();
+    let mut seen = Vec::new();
+    while !seen.last().is_some_and(|l: &String| l.contains("state ")) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "no status line: {seen:?}"
+        );
+        seen.push(
+            rx.recv_timeout(Duration::from_secs(10))
+                .expect("no line from the gateway"),
+        );
+    }
     kill(Pid::from_raw(gw.0.id() as i32), Signal::SIGTERM).unwrap();
     assert!(
         wait_at_most(&mut gw.0, Duration::from_secs(10)),
