@@ -76,6 +76,9 @@ pub struct CycleReport {
     pub inputs: InputSnapshot,
     /// The controller's internals (zeros when not armed).
     pub internals: Internals,
+    /// The controller's wheel torques [left, right] before the torque limiter, N m (zero when
+    /// not armed); `row.cmd_torque` is what the limiter let through.
+    pub controller_torque: [f64; 2],
     /// Whether an IMU frame triggered it (else the fallback deadline).
     pub triggered: bool,
     /// The cycle overran its period.
@@ -342,7 +345,8 @@ impl ControlCore {
         let (snap, mut decision) = self.read_and_decide(now);
         let armed = decision.motors_enabled;
         let refs = self.references(now, &decision, &snap, dt);
-        let (mut cmd, internals) = self.control(armed, &snap, &refs.reference, dt);
+        let (mut cmd, internals, controller_torque) =
+            self.control(armed, &snap, &refs.reference, dt);
         // The controller failed: its law's forces are not numbers (weights gone NaN, an
         // overflow). The controller's own clamp and the limiter would make that a silent zero
         // torque, and the car would fall with nobody told: it is the gateway's own fault,
@@ -402,6 +406,7 @@ impl ControlCore {
             decision,
             inputs: snap,
             internals,
+            controller_torque,
             triggered: trigger_at.is_some(),
             overran,
             tx_failed,
@@ -459,23 +464,21 @@ impl ControlCore {
     }
 
     /// The controller's torques through the limiter while armed; zero (and the limiter reset)
-    /// otherwise.
+    /// otherwise. Also the controller's own torques, before the limiter.
     fn control(
         &mut self,
         armed: bool,
         snap: &InputSnapshot,
         reference: &Reference,
         dt: f64,
-    ) -> ([f64; 2], Internals) {
+    ) -> ([f64; 2], Internals, [f64; 2]) {
         if armed {
             let meas: Measurement = snap.meas;
             let tq = self.ctrl.step(&meas, reference, dt);
-            (
-                self.limiter.apply([tq.left, tq.right], dt),
-                self.ctrl.internals(),
-            )
+            let raw = [tq.left, tq.right];
+            (self.limiter.apply(raw, dt), self.ctrl.internals(), raw)
         } else {
-            (self.limiter.off(), Internals::default())
+            (self.limiter.off(), Internals::default(), [0.0; 2])
         }
     }
 

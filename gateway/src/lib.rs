@@ -10,6 +10,7 @@
 //! - [`limits`]: torque saturation and slew;
 //! - [`stats`]: latency and jitter histograms;
 //! - [`record`]: run.csv, its row and its one writer;
+//! - [`run_mcap`]: run.mcap (Foxglove / PlotJuggler): the run's channels on one time axis;
 //! - [`inputs`] / [`outputs`]: the node frames, by the DBC and the signal mapping;
 //! - [`inbox`]: requests and ground-link states delivered to the loop without loss;
 //! - [`control_cycle`]: the control cycle (steppable, allocation-free per cycle);
@@ -47,6 +48,7 @@ pub mod mavlink;
 pub mod os_tuning;
 pub mod outputs;
 pub mod record;
+pub mod run_mcap;
 pub mod speed_ref;
 pub mod stats;
 pub mod supervisor;

@@ -65,10 +65,16 @@ fn main() -> ExitCode {
         .thread_name("wipcar-log")
         .finish(std::io::stderr());
     let log_dropped = log_writer.error_counter();
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(log_writer)
-        .init();
+    // The same events, past the same filter, also go to a run's run.mcap (`/log`).
+    {
+        use tracing_subscriber::layer::SubscriberExt;
+        use tracing_subscriber::util::SubscriberInitExt;
+        tracing_subscriber::registry()
+            .with(filter)
+            .with(tracing_subscriber::fmt::layer().with_writer(log_writer))
+            .with(wipcar_gateway::run_mcap::log_tap::McapLogLayer)
+            .init();
+    }
     let res = match cli.cmd {
         Cmd::Run { config } => wipcar_gateway::commands::run(&config),
         Cmd::Check { config } => wipcar_gateway::commands::check(&config),

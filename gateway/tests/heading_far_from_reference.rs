@@ -66,6 +66,7 @@ fn run_case(kind: ControllerKind, payload: f64, heading: f64, upright: bool) -> 
     let out = common::dir("heading-far", &name);
     let opts = LockstepOptions {
         can_log: false,
+        mcap: false,
         ..LockstepOptions::unpaced(out.clone())
     };
     let r = run_lockstep(&s, &db, &cfg, &opts, None).unwrap();

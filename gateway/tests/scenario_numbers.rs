@@ -257,6 +257,7 @@ fn try_value(path: &[Step], value: toml::Value) -> Result<(), String> {
     let opts = LockstepOptions {
         duration_s: Some(scenario.duration_s.min(RUN_S)),
         can_log: false,
+        mcap: false,
         ..LockstepOptions::unpaced(out_dir())
     };
     // The run may end in an error the scenario's value explains (a decoded value out of a

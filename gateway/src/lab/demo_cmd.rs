@@ -62,6 +62,9 @@ pub struct DemoArgs {
     /// on one CPU keeps its frames in order).
     #[arg(long, allow_hyphen_values = true)]
     pub sim_cpu: Option<usize>,
+    /// Do not write run.mcap (it is written by default).
+    #[arg(long)]
+    pub no_mcap: bool,
 }
 
 fn parse_controller(s: &str) -> Result<ControllerKind> {
@@ -108,6 +111,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         duration_s: Some(duration),
         figures: true,
         can_log: true,
+        mcap: !a.no_mcap,
         progress: None,
         pace,
         stop: None,

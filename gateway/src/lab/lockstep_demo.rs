@@ -25,6 +25,7 @@ use crate::commands::one_line;
 use crate::config::GatewayConfig;
 use crate::control_cycle::CycleReport;
 use crate::record::{CycleRow, RunCsv, SimTimeCanLog, WriterThread};
+use crate::run_mcap::{self, McapSink, RunMcap, log_tap};
 
 /// A row with the ground truth filled in.
 pub fn row_with_truth(report: &CycleReport, truth: &GroundTruth) -> CycleRow {
@@ -53,6 +54,8 @@ pub struct LockstepOptions {
     pub figures: bool,
     /// Write can.log.
     pub can_log: bool,
+    /// Write run.mcap.
+    pub mcap: bool,
     /// Called with the virtual time every simulated second (progress).
     pub progress: Option<fn(f64, f64)>,
     /// Simulated seconds per wall second; `None`: unpaced (`--fast`).
@@ -70,6 +73,7 @@ impl LockstepOptions {
             duration_s: None,
             figures: false,
             can_log: true,
+            mcap: true,
             progress: None,
             pace: None,
             stop: None,
@@ -103,7 +107,16 @@ pub fn run_lockstep(
     } else {
         None
     };
-    let mut run = LockstepRun::new(vehicle, can).map_err(out_err(&can_path))?;
+    let mcap_path = opts.out.join(run_mcap::FILE_NAME);
+    let log_clock = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let mcap = if opts.mcap {
+        let m = RunMcap::create(&mcap_path, db).map_err(out_err(&mcap_path))?;
+        m.set_log_clock(log_clock.clone());
+        Some(WriterThread::spawn("gw-run-mcap", McapSink::new(m)).map_err(out_err(&mcap_path))?)
+    } else {
+        None
+    };
+    let mut run = LockstepRun::with_recorders(vehicle, can, mcap).map_err(out_err(&can_path))?;
     let csv_path = opts.out.join("run.csv");
     let mut csv = File::create(&csv_path)
         .map(BufWriter::new)
@@ -130,6 +143,7 @@ pub fn run_lockstep(
     let ran = catch_unwind(AssertUnwindSafe(|| {
         run.run_paced(&mut core, end, &mut slices, &mut |core, report, truth| {
             let row = row_with_truth(report, truth);
+            log_tap::publish_time(&log_clock, report.now);
             metrics.add(&row);
             csv.push(row);
             if let Some(h) = hook.as_deref_mut() {
@@ -152,7 +166,13 @@ pub fn run_lockstep(
         Err(_) => return Err(DemoError::Run("the lockstep run panicked".into())),
     };
     shut.map_err(|e| DemoError::Run(e.to_string()))?;
-    run.finish().map_err(out_err(&can_path))?;
+    run.finish().map_err(|e| DemoError::Output {
+        path: match e {
+            super::lockstep_run::RecorderError::CanLog(_) => can_path.clone(),
+            super::lockstep_run::RecorderError::Mcap(_) => mcap_path.clone(),
+        },
+        reason: e.to_string(),
+    })?;
     csv.finish().map_err(out_err(&csv_path))?;
     let id = RunIdentity {
         scenario,
@@ -164,6 +184,9 @@ pub fn run_lockstep(
     let mut files = vec![opts.out.join("summary.json"), csv_path];
     if opts.can_log {
         files.push(can_path);
+    }
+    if opts.mcap {
+        files.push(mcap_path);
     }
     write_summary(&opts.out.join("summary.json"), &s)?;
     if opts.figures {

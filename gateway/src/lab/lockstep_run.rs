@@ -7,7 +7,8 @@
 //! vehicle sends what is due (the clock set to each frame's due time); the gateway reads its
 //! frames, and each accepted IMU_TILT frame runs a cycle stamped with that frame's time; when the
 //! deadline comes first, the clock is set to it and that cycle runs.
-//! A recorder handle on the same bus feeds can.log, formatted and written on a writer thread.
+//! A recorder handle on the same bus feeds can.log and run.mcap, each formatted and written on
+//! its own writer thread.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -22,6 +23,7 @@ use super::pacer::{Pacer, WallClock};
 use crate::control_cycle::{ControlCore, CycleReport};
 use crate::lockstep_step::{Step, gateway_step};
 use crate::record::{SimTimeCanLog, Truth, WriterThread};
+use crate::run_mcap::McapItem;
 
 /// Something went wrong in the lock-step run.
 #[derive(Debug, thiserror::Error)]
@@ -35,6 +37,17 @@ pub enum LockstepRunError {
     /// can.log's recorder lost frames (its queue overflowed).
     #[error("can.log: the recorder lost {0} frame(s) of the bus")]
     CanLogLost(u64),
+}
+
+/// A recorder's file could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    /// can.log.
+    #[error("can.log: {0}")]
+    CanLog(std::io::Error),
+    /// run.mcap.
+    #[error("run.mcap: {0}")]
+    Mcap(std::io::Error),
 }
 
 /// The ground truth in run.csv's form.
@@ -63,10 +76,12 @@ pub struct PacedSlices<'a, C: WallClock> {
     pub stop: Option<&'a AtomicBool>,
 }
 
-/// can.log's recorder: a handle on the bus, its frames to the writer thread.
+/// The bus's recorder: a handle on the bus, its frames to can.log's writer thread and to
+/// run.mcap's.
 struct CanRecorder {
     bus: InprocHandle,
-    out: WriterThread<(Duration, CanFrame)>,
+    out: Option<WriterThread<(Duration, CanFrame)>>,
+    mcap: Option<WriterThread<McapItem>>,
 }
 
 impl CanRecorder {
@@ -76,7 +91,14 @@ impl CanRecorder {
         let mut lost = 0;
         loop {
             match self.bus.try_recv() {
-                Ok(Some(rx)) => self.out.push((rx.timestamp, rx.frame)),
+                Ok(Some(rx)) => {
+                    if let Some(out) = &mut self.out {
+                        out.push((rx.timestamp, rx.frame));
+                    }
+                    if let Some(m) = &mut self.mcap {
+                        m.push(McapItem::Frame(rx.timestamp, rx.frame));
+                    }
+                }
                 Ok(None) => break,
                 Err(wipcar_drivers::Error::RxOverflow { dropped }) => lost += dropped,
                 Err(e) => return Err(e.into()),
@@ -103,17 +125,29 @@ impl LockstepRun {
     /// Puts `vehicle` and a gateway handle on a new in-process bus with a virtual clock; with
     /// `can_log`, a recorder writes every frame in candump -l format (on a writer thread).
     pub fn new(vehicle: Vehicle, can_log: Option<SimTimeCanLog>) -> std::io::Result<Self> {
+        Self::with_recorders(vehicle, can_log, None)
+    }
+
+    /// [`LockstepRun::new`], and with `mcap`, every frame and every cycle (with the truth at
+    /// its instant) also go to run.mcap's writer thread.
+    pub fn with_recorders(
+        vehicle: Vehicle,
+        can_log: Option<SimTimeCanLog>,
+        mcap: Option<WriterThread<McapItem>>,
+    ) -> std::io::Result<Self> {
         let clock = VirtualClock::new();
         let bus = InprocBus::with_capacity(clock.shared(), 1 << 16);
         let sim = LockstepSim::new(vehicle, bus.handle(), clock.clone());
         let gw = bus.handle();
-        let recorder = match can_log {
-            Some(log) => Some(CanRecorder {
-                bus: bus.handle(),
-                out: WriterThread::spawn("gw-can-log", log)?,
-            }),
+        let out = match can_log {
+            Some(log) => Some(WriterThread::spawn("gw-can-log", log)?),
             None => None,
         };
+        let recorder = (out.is_some() || mcap.is_some()).then(|| CanRecorder {
+            bus: bus.handle(),
+            out,
+            mcap,
+        });
         Ok(LockstepRun {
             sim,
             gw,
@@ -177,6 +211,7 @@ impl LockstepRun {
             };
             let clock = &self.clock;
             let sim = &self.sim;
+            let mut mcap = self.recorder.as_mut().and_then(|r| r.mcap.as_mut());
             let mut clock_err = None;
             cycles += gateway_step(
                 core,
@@ -189,7 +224,13 @@ impl LockstepRun {
                     }
                 },
                 &mut sink,
-                &mut |core, report| on_cycle(core, report, &sim.truth()),
+                &mut |core, report| {
+                    let truth = sim.truth();
+                    on_cycle(core, report, &truth);
+                    if let Some(m) = mcap.as_deref_mut() {
+                        m.push(McapItem::Cycle(*report, Some(truth_of(&truth))));
+                    }
+                },
             );
             if let Some(e) = clock_err {
                 return Err(e.into());
@@ -236,11 +277,15 @@ impl LockstepRun {
         Ok(n)
     }
 
-    /// Writes the rest of can.log and closes it (its first write error).
-    pub fn finish(self) -> std::io::Result<()> {
-        match self.recorder {
-            Some(r) => r.out.finish(),
-            None => Ok(()),
-        }
+    /// Writes the rest of can.log and closes it (its first write error); then run.mcap's
+    /// (its error, named apart).
+    pub fn finish(self) -> Result<(), RecorderError> {
+        let Some(r) = self.recorder else {
+            return Ok(());
+        };
+        let can = r.out.map_or(Ok(()), WriterThread::finish);
+        let mcap = r.mcap.map_or(Ok(()), WriterThread::finish);
+        can.map_err(RecorderError::CanLog)?;
+        mcap.map_err(RecorderError::Mcap)
     }
 }

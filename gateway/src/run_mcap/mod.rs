@@ -1,0 +1,444 @@
+//! run.mcap: everything a run did on one time axis, for Foxglove and PlotJuggler, written with
+//! Foxglove's SDK (the `foxglove` crate): JSON messages with JSON Schemas on the channels
+//! `/can/raw` (every frame of can.log), `/can/<MESSAGE>` (the DBC's decoded signals),
+//! `/truth` (the simulator's ground truth, one per run.csv row), `/controller` (one per
+//! cycle), `/supervisor` (the first state, then transitions and faults), `/mavlink/<MSG>`
+//! (telemetry.tlog's packets) and `/log` (tracing events as `foxglove.Log`).
+//!
+//! The time axis is the run's clock: simulated time in lockstep, the monotonic clock live. Each
+//! message's MCAP log time is that clock's time in nanoseconds.
+//!
+//! A [`RunMcap`] formats and writes on the thread that owns it, never the control loop's: in
+//! lockstep it is a [`crate::record::WriterThread`]'s sink (backpressure, nothing lost); live,
+//! the control thread hands it items through a [`LossyQueue`] (never blocks; a full queue
+//! drops the item, counted and reported). The same channels can be served live over the
+//! Foxglove WebSocket protocol ([`live::FoxgloveServer`]); a slow client there loses messages
+//! (counted), never the recorder's.
+
+mod json;
+pub mod log_tap;
+mod schemas;
+
+use std::fs::File;
+use std::io::{self, BufWriter};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::time::Duration;
+
+use foxglove::{Context, McapCompression, McapWriteOptions, McapWriter, McapWriterHandle};
+use foxglove::{PartialMetadata, RawChannel, Schema};
+use wipcar_dbc::{CanFrame, Database};
+
+use crate::control_cycle::CycleReport;
+use crate::record::{Sink, Truth};
+use crate::supervisor::SupState;
+use json::Obj;
+pub use log_tap::LogRecord;
+
+/// The file name in a run's directory.
+pub const FILE_NAME: &str = "run.mcap";
+
+/// What the recorder is fed.
+#[derive(Debug, Clone, Copy)]
+pub enum McapItem {
+    /// A frame on the bus at its time (both directions, as in can.log).
+    Frame(Duration, CanFrame),
+    /// A control cycle's report, with the simulator's truth at that instant when simulated.
+    Cycle(CycleReport, Option<Truth>),
+}
+
+/// Messages written per channel kind (what a reader must find).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct McapCounts {
+    /// `/can/raw` messages (can.log's lines).
+    pub can_raw: u64,
+    /// `/can/<MESSAGE>` messages, all messages together.
+    pub can_decoded: u64,
+    /// `/controller` messages (run.csv's rows).
+    pub controller: u64,
+    /// `/truth` messages.
+    pub truth: u64,
+    /// `/supervisor` messages.
+    pub supervisor: u64,
+    /// `/log` messages.
+    pub log: u64,
+    /// `/mavlink/<MSG>` messages.
+    pub mavlink: u64,
+}
+
+fn channel(ctx: &Arc<Context>, topic: &str, schema: &serde_json::Value) -> Arc<RawChannel> {
+    let title = schema["title"].as_str().unwrap_or(topic).to_string();
+    // Infallible: the encoding is given (the builder's only error is a missing encoding).
+    match ctx
+        .channel_builder(topic)
+        .message_encoding("json")
+        .schema(Schema::new(
+            title,
+            "jsonschema",
+            serde_json::to_vec(schema).unwrap_or_default(),
+        ))
+        .build_raw()
+    {
+        Ok(c) => c,
+        Err(e) => unreachable!("channel {topic}: {e}"),
+    }
+}
+
+/// The channels of a run, on one Foxglove context: whatever sinks the context has (the MCAP
+/// file, a WebSocket server) get every message.
+pub struct RunChannels {
+    ctx: Arc<Context>,
+    db: Database,
+    raw: Arc<RawChannel>,
+    messages: Vec<Arc<RawChannel>>,
+    truth: Arc<RawChannel>,
+    controller: Arc<RawChannel>,
+    supervisor: Arc<RawChannel>,
+    log: Arc<RawChannel>,
+    buf: String,
+    values: Vec<f64>,
+    last_state: Option<SupState>,
+    counts: McapCounts,
+}
+
+impl RunChannels {
+    /// The channels of `db`'s messages and the run's own, on a new context.
+    pub fn new(db: &Database) -> Self {
+        let ctx = Context::new();
+        let messages = db
+            .messages()
+            .iter()
+            .map(|m| {
+                channel(
+                    &ctx,
+                    &format!("/can/{}", m.name()),
+                    &schemas::can_message(m),
+                )
+            })
+            .collect();
+        RunChannels {
+            raw: channel(&ctx, "/can/raw", &schemas::can_raw()),
+            messages,
+            truth: channel(&ctx, "/truth", &schemas::truth()),
+            controller: channel(&ctx, "/controller", &schemas::controller()),
+            supervisor: channel(&ctx, "/supervisor", &schemas::supervisor()),
+            log: channel(&ctx, "/log", &schemas::foxglove_log()),
+            buf: String::with_capacity(1024),
+            values: vec![0.0; db.max_signal_count().max(1)],
+            last_state: None,
+            counts: McapCounts::default(),
+            db: db.clone(),
+            ctx,
+        }
+    }
+
+    /// The Foxglove context the channels live on (add sinks to it).
+    pub fn context(&self) -> &Arc<Context> {
+        &self.ctx
+    }
+
+    /// What was written so far.
+    pub fn counts(&self) -> McapCounts {
+        self.counts
+    }
+
+    fn emit(ch: &RawChannel, buf: &str, t: Duration) {
+        ch.log_with_meta(
+            buf.as_bytes(),
+            PartialMetadata {
+                log_time: Some(t.as_nanos() as u64),
+            },
+        );
+    }
+
+    /// One item.
+    pub fn put(&mut self, item: &McapItem) {
+        match item {
+            McapItem::Frame(t, f) => self.frame(*t, f),
+            McapItem::Cycle(r, truth) => self.cycle(r, truth.as_ref()),
+        }
+    }
+
+    /// A frame: `/can/raw`, and its message's channel when the DBC knows it.
+    pub fn frame(&mut self, t: Duration, f: &CanFrame) {
+        let idx = self.db.index_of_id(f.id());
+        let codec = idx.map(|i| &self.db.messages()[i]);
+        Obj::start(&mut self.buf)
+            .int("id", i64::from(f.id().raw()))
+            .bool("extended", f.id().is_extended())
+            .int("dlc", f.len() as i64)
+            .hex("data", f.data())
+            .opt_str("message", codec.map(|m| m.name()))
+            .end();
+        Self::emit(&self.raw, &self.buf, t);
+        self.counts.can_raw += 1;
+        // A frame of the wrong length is in /can/raw only (the codec refuses it).
+        if let (Some(i), Some(m)) = (idx, codec)
+            && f.len() == m.len()
+            && m.decode(f, &mut self.values).is_ok()
+        {
+            let mut o = Obj::start(&mut self.buf);
+            for (k, s) in m.signals().iter().enumerate() {
+                if m.signal_is_active(k, &self.values) {
+                    o.num(s.name(), self.values[k]);
+                }
+            }
+            o.end();
+            Self::emit(&self.messages[i], &self.buf, t);
+            self.counts.can_decoded += 1;
+        }
+    }
+
+    /// A cycle: `/controller`, `/truth` (when simulated), `/supervisor` (first cycle,
+    /// transitions, faults).
+    pub fn cycle(&mut self, r: &CycleReport, truth: Option<&Truth>) {
+        let t = r.now;
+        let row = &r.row;
+        let i = &r.internals;
+        Obj::start(&mut self.buf)
+            .str("state", row.state)
+            .num("ref_time", r.ref_t)
+            .num("ref_heading", row.ref_heading)
+            .num("ref_tilt", row.ref_tilt)
+            .num("ref_speed", row.ref_speed)
+            .num("meas_heading", row.meas_heading)
+            .num("meas_tilt", row.meas_tilt)
+            .num("meas_heading_rate", row.meas_heading_rate)
+            .num("meas_tilt_rate", row.meas_tilt_rate)
+            .num("meas_speed", row.meas_speed)
+            .num("error_heading", row.ref_heading - row.meas_heading)
+            .num("error_tilt", row.ref_tilt - row.meas_tilt)
+            .num("error_speed", row.ref_speed - row.meas_speed)
+            .num("filtered_error_heading", i.filtered_error_heading)
+            .num("filtered_error_tilt", i.filtered_error_tilt)
+            .num("network_output_heading", i.network_output_heading)
+            .num("network_output_tilt", i.network_output_tilt)
+            .num("weight_norm_heading", i.weight_norm_heading)
+            .num("weight_norm_tilt", i.weight_norm_tilt)
+            .num("robust_heading", i.robust_heading)
+            .num("robust_tilt", i.robust_tilt)
+            .num("tau_heading", i.tau_heading)
+            .num("tau_forward", i.tau_forward)
+            .num("torque_commanded_left", r.controller_torque[0])
+            .num("torque_commanded_right", r.controller_torque[1])
+            .num("torque_limited_left", row.cmd_torque[0])
+            .num("torque_limited_right", row.cmd_torque[1])
+            .bool("saturated", i.saturated)
+            .bool("triggered", r.triggered)
+            .bool("overran", r.overran)
+            .num("latency_us", row.cycle_latency_us)
+            .end();
+        Self::emit(&self.controller, &self.buf, t);
+        self.counts.controller += 1;
+        if let Some(tr) = truth {
+            let ([h, d, a], [w, v, ad]) = (tr.zeta, tr.zeta_dot);
+            Obj::start(&mut self.buf)
+                .num("heading", h)
+                .num("distance", d)
+                .num("tilt", a)
+                .num("heading_rate", w)
+                .num("speed", v)
+                .num("tilt_rate", ad)
+                .num("applied_torque_left", tr.applied_torque[0])
+                .num("applied_torque_right", tr.applied_torque[1])
+                .num("disturbance_heading", tr.disturbance[0])
+                .num("disturbance_forward", tr.disturbance[1])
+                .num("disturbance_tilt", tr.disturbance[2])
+                .end();
+            Self::emit(&self.truth, &self.buf, t);
+            self.counts.truth += 1;
+        }
+        let d = &r.decision;
+        // A request (the arm switch, a ground station) changes the state before the cycle's
+        // update, which then reports no transition: the change is seen against the last state.
+        let transition = d.transition.or(match self.last_state {
+            Some(last) if last != d.state => Some((last, d.state)),
+            _ => None,
+        });
+        if self.last_state.is_none() || transition.is_some() || d.new_fault.is_some() {
+            self.last_state = Some(d.state);
+            Obj::start(&mut self.buf)
+                .str("state", d.state.name())
+                .str("fault_code", d.fault_code.name())
+                .bool("motors_enabled", d.motors_enabled)
+                .bool("speed_to_zero", d.speed_to_zero)
+                .opt_str("transition_from", transition.map(|(f, _)| f.name()))
+                .opt_str("transition_to", transition.map(|(_, to)| to.name()))
+                .opt_str("fault_cause", d.new_fault.map(|f| f.cause.name()))
+                .opt_str("fault_action", d.new_fault.map(|f| f.action.name()))
+                .opt_str("fault_from", d.new_fault.map(|f| f.from.name()))
+                .end();
+            Self::emit(&self.supervisor, &self.buf, t);
+            self.counts.supervisor += 1;
+        }
+    }
+
+    /// A tracing event as `foxglove.Log`.
+    pub fn log(&mut self, rec: &LogRecord) {
+        let t = Duration::from_nanos(rec.t_ns);
+        Obj::start(&mut self.buf)
+            .time("timestamp", rec.t_ns)
+            .int("level", i64::from(rec.level))
+            .str("message", &rec.message)
+            .str("name", &rec.target)
+            .str("file", rec.file.as_deref().unwrap_or(""))
+            .int("line", i64::from(rec.line.unwrap_or(0)))
+            .end();
+        Self::emit(&self.log, &self.buf, t);
+        self.counts.log += 1;
+    }
+}
+
+/// run.mcap being written: the run's channels with an MCAP file as their sink, and the
+/// tracing events of the run ([`log_tap`]) merged in as they come.
+pub struct RunMcap {
+    channels: RunChannels,
+    file: Option<McapWriterHandle<BufWriter<File>>>,
+    path: PathBuf,
+    logs: Option<log_tap::LogSubscription>,
+}
+
+impl RunMcap {
+    /// Creates (truncates) `path` with the channels of `db`; tracing events from now on go to
+    /// `/log` (see [`log_tap`]).
+    pub fn create(path: &Path, db: &Database) -> io::Result<Self> {
+        let channels = RunChannels::new(db);
+        let w = BufWriter::with_capacity(1 << 20, File::create(path)?);
+        let opts = McapWriteOptions::new()
+            .compression(Some(McapCompression::Lz4))
+            .chunk_size(Some(4 << 20));
+        let file = McapWriter::with_options(opts)
+            .context(channels.context())
+            .create(w)
+            .map_err(|e| io::Error::other(format!("{}: {e}", path.display())))?;
+        Ok(RunMcap {
+            channels,
+            file: Some(file),
+            path: path.to_path_buf(),
+            logs: Some(log_tap::subscribe()),
+        })
+    }
+
+    /// The channels (to add a WebSocket server to their context, or MAVLink at the end).
+    pub fn channels(&mut self) -> &mut RunChannels {
+        &mut self.channels
+    }
+
+    /// The run's clock as `/log` should stamp events that carry no time of their own.
+    pub fn set_log_clock(&self, now: Arc<AtomicU64>) {
+        if let Some(l) = &self.logs {
+            l.set_clock(now);
+        }
+    }
+
+    fn drain_logs(&mut self) {
+        if let Some(l) = &self.logs {
+            while let Some(rec) = l.try_recv() {
+                self.channels.log(&rec);
+            }
+        }
+    }
+
+    /// Flushes and closes the file; the counts of messages written.
+    pub fn finish(mut self) -> io::Result<McapCounts> {
+        self.close()
+    }
+
+    fn close(&mut self) -> io::Result<McapCounts> {
+        if let Some(l) = self.logs.take() {
+            let dropped = l.dropped();
+            while let Some(rec) = l.try_recv() {
+                self.channels.log(&rec);
+            }
+            drop(l);
+            if dropped > 0 {
+                tracing::warn!(dropped, file = %self.path.display(), "log events not recorded in /log (queue full)");
+            }
+        }
+        if let Some(f) = self.file.take() {
+            f.close()
+                .map_err(|e| io::Error::other(format!("{}: {e}", self.path.display())))?;
+        }
+        Ok(self.channels.counts())
+    }
+}
+
+/// Log events are picked up every this many items (and at the end).
+const LOG_DRAIN_EVERY: u32 = 256;
+
+/// A [`RunMcap`] as a [`crate::record::WriterThread`]'s sink.
+pub struct McapSink {
+    mcap: RunMcap,
+    n: u32,
+    /// Where the counts go at the end (read after the thread is joined).
+    pub counts: Arc<std::sync::Mutex<McapCounts>>,
+}
+
+impl McapSink {
+    /// A sink over `mcap`.
+    pub fn new(mcap: RunMcap) -> Self {
+        McapSink {
+            mcap,
+            n: 0,
+            counts: Arc::default(),
+        }
+    }
+}
+
+impl Sink<McapItem> for McapSink {
+    fn put(&mut self, item: &McapItem) -> io::Result<()> {
+        self.mcap.channels.put(item);
+        self.n += 1;
+        if self.n >= LOG_DRAIN_EVERY {
+            self.n = 0;
+            self.mcap.drain_logs();
+        }
+        Ok(())
+    }
+    fn close(mut self) -> io::Result<()> {
+        let c = self.mcap.close()?;
+        if let Ok(mut g) = self.counts.lock() {
+            *g = c;
+        }
+        Ok(())
+    }
+}
+
+/// Items a [`LossyQueue`] holds: 8 s of a run's frames and cycles at 500 Hz.
+pub const LOSSY_QUEUE: usize = 32_768;
+
+/// The control thread's end of a live run's recorder queue: never blocks; a full queue drops
+/// the item (counted, reported at the end).
+#[derive(Clone)]
+pub struct LossyQueue {
+    tx: SyncSender<McapItem>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl LossyQueue {
+    /// A queue and the recorder's end.
+    pub fn new(capacity: usize) -> (Self, Receiver<McapItem>) {
+        let (tx, rx) = sync_channel(capacity);
+        (
+            LossyQueue {
+                tx,
+                dropped: Arc::new(AtomicU64::new(0)),
+            },
+            rx,
+        )
+    }
+
+    /// Queues `item` or counts it dropped.
+    pub fn push(&self, item: McapItem) {
+        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = self.tx.try_send(item) {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Items dropped so far.
+    pub fn dropped(&self) -> Arc<AtomicU64> {
+        self.dropped.clone()
+    }
+}

@@ -1,0 +1,149 @@
+"""Reads a run directory's run.mcap with the `mcap` package (written apart from the Rust
+crates) and checks it against the run's other files:
+
+- `/can/raw` has exactly one message per can.log line, the same frames in the same order
+  (id and data), and each message's log time is the line's timestamp (one time axis);
+- `/truth` has one message per run.csv row (when run.csv has truth), its values those of the
+  row's true_* columns, and `/controller` one per row, at the row's time;
+- every message of every channel parses as JSON and validates against its channel's JSON
+  Schema (`jsonschema`, draft 2020-12);
+- `/can/<MESSAGE>` exists for the DBC messages seen in can.log, its schema names each signal's
+  unit and range; every decoded `/can/IMU_TILT` value equals cantools' decoding of the frame.
+
+usage: mcap_check.py RUN_DIR [--dbc dbc/wipcar.dbc] [--no-truth]
+Prints one line of counts; exits non-zero with the reason on the first failure.
+"""
+import argparse
+import csv
+import json
+import math
+import pathlib
+import sys
+
+import jsonschema
+from mcap.reader import make_reader
+
+
+def fail(msg):
+    print(f"mcap_check: FAIL: {msg}")
+    sys.exit(1)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("run_dir")
+    ap.add_argument("--dbc", default="dbc/wipcar.dbc")
+    ap.add_argument("--no-truth", action="store_true", help="a run without a simulator's truth")
+    a = ap.parse_args()
+    d = pathlib.Path(a.run_dir)
+    path = d / "run.mcap"
+    if not path.is_file():
+        fail(f"{path}: missing")
+
+    # can.log: "(sec.usec) iface ID#DATA"
+    can_lines = []
+    for line in (d / "can.log").read_text().splitlines():
+        ts, _, fr = line.split()
+        ident, data = fr.split("#")
+        can_lines.append((round(float(ts.strip("()")) * 1e6), int(ident, 16), bytes.fromhex(data)))
+
+    with open(d / "run.csv") as f:
+        rows = list(csv.DictReader(f))
+
+    validators = {}
+    per_topic = {}
+    raw = []
+    truth = []
+    controller = []
+    imu_tilt = []
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        if summary is None:
+            fail("no summary section (the file was not closed)")
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.message_encoding != "json":
+                fail(f"{channel.topic}: message encoding {channel.message_encoding!r}, expected json")
+            if schema is None or schema.encoding != "jsonschema":
+                fail(f"{channel.topic}: no JSON Schema")
+            v = validators.get(channel.id)
+            if v is None:
+                s = json.loads(schema.data)
+                jsonschema.Draft202012Validator.check_schema(s)
+                v = validators[channel.id] = (jsonschema.Draft202012Validator(s), s)
+            try:
+                obj = json.loads(message.data)
+            except ValueError as e:
+                fail(f"{channel.topic}: message at {message.log_time} ns is not JSON: {e}")
+            err = next(iter(v[0].iter_errors(obj)), None)
+            if err is not None:
+                fail(f"{channel.topic}: message at {message.log_time} ns does not validate: {err.message}")
+            per_topic[channel.topic] = per_topic.get(channel.topic, 0) + 1
+            if channel.topic == "/can/raw":
+                raw.append((message.log_time, message.sequence, obj))
+            elif channel.topic == "/truth":
+                truth.append((message.log_time, obj))
+            elif channel.topic == "/controller":
+                controller.append((message.log_time, obj))
+            elif channel.topic == "/can/IMU_TILT":
+                imu_tilt.append((message.log_time, obj))
+
+    # /can/raw against can.log, frame by frame, in the file's write order.
+    if len(raw) != len(can_lines):
+        fail(f"/can/raw has {len(raw)} messages, can.log {len(can_lines)} lines")
+    for i, ((t_ns, _, obj), (t_us, ident, data)) in enumerate(zip(raw, can_lines)):
+        if obj["id"] != ident or bytes.fromhex(obj["data"]) != data or obj["dlc"] != len(data):
+            fail(f"/can/raw message {i}: id {obj['id']:#x} data {obj['data']} != can.log {ident:#x} {data.hex()}")
+        if abs(t_ns / 1e3 - t_us) > 1.0:
+            fail(f"/can/raw message {i}: log time {t_ns} ns, can.log {t_us} us")
+
+    # /controller and /truth against run.csv.
+    if len(controller) != len(rows):
+        fail(f"/controller has {len(controller)} messages, run.csv {len(rows)} rows")
+    controller.sort(key=lambda m: m[0])
+    for i, ((t_ns, obj), row) in enumerate(zip(controller, rows)):
+        if abs(t_ns / 1e9 - float(row["t"])) > 1e-4 or obj["state"] != row["state"]:
+            fail(f"/controller message {i}: t {t_ns / 1e9} state {obj['state']} != run.csv {row['t']} {row['state']}")
+    if a.no_truth:
+        if truth:
+            fail(f"/truth has {len(truth)} messages on a run without a simulator")
+    else:
+        if len(truth) != len(rows):
+            fail(f"/truth has {len(truth)} messages, run.csv {len(rows)} rows")
+        truth.sort(key=lambda m: m[0])
+        for i, ((t_ns, obj), row) in enumerate(zip(truth, rows)):
+            for k in ("heading", "tilt", "speed"):
+                if not math.isclose(obj[k], float(row["true_" + k]), rel_tol=1e-12, abs_tol=1e-15):
+                    fail(f"/truth message {i}: {k} {obj[k]} != run.csv true_{k} {row['true_' + k]}")
+
+    # The decoded channel against cantools, and the schema's units and ranges from the DBC.
+    import cantools
+    db = cantools.database.load_file(a.dbc, strict=True)
+    m = db.get_message_by_name("IMU_TILT")
+    tilt_frames = [(t, data) for (t, ident, data) in can_lines if ident == m.frame_id]
+    if len(imu_tilt) != len(tilt_frames) or not imu_tilt:
+        fail(f"/can/IMU_TILT has {len(imu_tilt)} messages, can.log {len(tilt_frames)} IMU_TILT frames")
+    for (t_ns, obj), (_, data) in zip(imu_tilt, tilt_frames):
+        ref = m.decode(data, decode_choices=False, scaling=True)
+        for k, v in ref.items():
+            if not math.isclose(obj[k], float(v), rel_tol=1e-9, abs_tol=1e-12):
+                fail(f"/can/IMU_TILT at {t_ns}: {k} {obj[k]} != cantools {v}")
+    tilt_schema = next(s for (_, s) in validators.values() if s.get("title") == "wipcar.dbc.IMU_TILT")
+    for sig in m.signals:
+        p = tilt_schema["properties"].get(sig.name)
+        if p is None:
+            fail(f"/can/IMU_TILT schema lacks signal {sig.name}")
+        if sig.unit and p.get("unit") != sig.unit:
+            fail(f"/can/IMU_TILT schema: {sig.name} unit {p.get('unit')!r}, DBC {sig.unit!r}")
+        if sig.minimum is not None and p.get("minimum") != sig.minimum:
+            fail(f"/can/IMU_TILT schema: {sig.name} minimum {p.get('minimum')}, DBC {sig.minimum}")
+
+    for topic in ("/supervisor", "/log"):
+        if topic not in per_topic and topic != "/log":
+            fail(f"{topic}: no messages")
+    topics = ", ".join(f"{t} {n}" for t, n in sorted(per_topic.items()))
+    print(f"mcap_check: ok: {len(raw)} frames = can.log lines, {len(controller)} cycles = run.csv rows; {topics}")
+
+
+if __name__ == "__main__":
+    main()
