@@ -34,6 +34,7 @@ def main():
     ap.add_argument("run_dir")
     ap.add_argument("--dbc", default="dbc/wipcar.dbc")
     ap.add_argument("--no-truth", action="store_true", help="a run without a simulator's truth")
+    ap.add_argument("--expect-fault", help="a fault cause /supervisor must report (and /log name)")
     a = ap.parse_args()
     d = pathlib.Path(a.run_dir)
     path = d / "run.mcap"
@@ -55,6 +56,8 @@ def main():
     raw = []
     truth = []
     controller = []
+    supervisor = []
+    logs = []
     imu_tilt = []
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -85,6 +88,10 @@ def main():
                 truth.append((message.log_time, obj))
             elif channel.topic == "/controller":
                 controller.append((message.log_time, obj))
+            elif channel.topic == "/supervisor":
+                supervisor.append(obj)
+            elif channel.topic == "/log":
+                logs.append(obj)
             elif channel.topic == "/can/IMU_TILT":
                 imu_tilt.append((message.log_time, obj))
 
@@ -138,9 +145,13 @@ def main():
         if sig.minimum is not None and p.get("minimum") != sig.minimum:
             fail(f"/can/IMU_TILT schema: {sig.name} minimum {p.get('minimum')}, DBC {sig.minimum}")
 
-    for topic in ("/supervisor", "/log"):
-        if topic not in per_topic and topic != "/log":
-            fail(f"{topic}: no messages")
+    if not supervisor or supervisor[0]["transition_to"] is None and supervisor[0]["state"] is None:
+        fail("/supervisor: no messages")
+    if a.expect_fault:
+        if not any(s["fault_cause"] == a.expect_fault for s in supervisor):
+            fail(f"/supervisor: no fault {a.expect_fault}: {supervisor}")
+        if not any(a.expect_fault in l["message"] and l["level"] >= 3 for l in logs):
+            fail(f"/log: no warning naming {a.expect_fault}: {[l['message'] for l in logs]}")
     topics = ", ".join(f"{t} {n}" for t, n in sorted(per_topic.items()))
     print(f"mcap_check: ok: {len(raw)} frames = can.log lines, {len(controller)} cycles = run.csv rows; {topics}")
 

@@ -1,0 +1,178 @@
+//! run.mcap of a lockstep demo, read back with the `mcap` crate: one `/can/raw` message per
+//! can.log line (the same frames in order, at the lines' times), one `/controller` and one
+//! `/truth` per run.csv row at the row's time, every message JSON with a JSON Schema, the
+//! decoded channels named after the DBC's messages with its units in their schemas, and the
+//! supervisor's transitions and a fault with its cause. (tests/python/mcap_check.py validates
+//! every message against its schema with jsonschema.)
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use wipcar_controller::ControllerKind;
+use wipcar_gateway::lab::demo;
+use wipcar_gateway::lab::lockstep_demo::{LockstepOptions, run_lockstep};
+use wipcar_sim_ecu::scenario::Scenario;
+
+struct Msg {
+    topic: String,
+    schema_title: String,
+    log_time: u64,
+    json: serde_json::Value,
+}
+
+fn read(path: &std::path::Path) -> Vec<Msg> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            assert_eq!(m.channel.message_encoding, "json", "{}", m.channel.topic);
+            let schema = m.channel.schema.as_ref().unwrap();
+            assert_eq!(schema.encoding, "jsonschema", "{}", m.channel.topic);
+            let s: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+            Msg {
+                topic: m.channel.topic.clone(),
+                schema_title: s["title"].as_str().unwrap().to_string(),
+                log_time: m.log_time,
+                json: serde_json::from_slice(&m.data)
+                    .unwrap_or_else(|e| panic!("{}: not JSON: {e}", m.channel.topic)),
+            }
+        })
+        .collect()
+}
+
+fn run(scenario: &str, name: &str, seconds: f64) -> (std::path::PathBuf, Vec<Msg>) {
+    let s = Scenario::from_path(common::root().join(scenario)).unwrap();
+    let db = demo::load_dbc(Some(&common::root().join("dbc/wipcar.dbc"))).unwrap();
+    let cfg = demo::demo_config(&s, "inproc", ControllerKind::NeuralAdaptive);
+    let out = common::dir("run-mcap", name);
+    let opts = LockstepOptions {
+        duration_s: Some(seconds),
+        ..LockstepOptions::unpaced(out.clone())
+    };
+    let r = run_lockstep(&s, &db, &cfg, &opts, None).unwrap();
+    assert!(r.files.contains(&out.join("run.mcap")), "{:?}", r.files);
+    let msgs = read(&out.join("run.mcap"));
+    (out, msgs)
+}
+
+#[test]
+fn run_mcap_holds_every_frame_and_cycle_on_the_run_clock() {
+    let (out, msgs) = run("scenarios/paper.toml", "paper", 2.0);
+    let can_log = std::fs::read_to_string(out.join("can.log")).unwrap();
+    let lines: Vec<&str> = can_log.lines().collect();
+    let raw: Vec<&Msg> = msgs.iter().filter(|m| m.topic == "/can/raw").collect();
+    assert_eq!(raw.len(), lines.len());
+    for (m, line) in raw.iter().zip(&lines) {
+        // "(0000000001.234567) can0 080#0A1B..."
+        let mut parts = line.split_whitespace();
+        let t: f64 = parts
+            .next()
+            .unwrap()
+            .trim_matches(['(', ')'])
+            .parse()
+            .unwrap();
+        let (id, data) = parts.nth(1).unwrap().split_once('#').unwrap();
+        assert_eq!(m.json["id"], u32::from_str_radix(id, 16).unwrap(), "{line}");
+        assert_eq!(m.json["data"], data.to_lowercase(), "{line}");
+        assert!(
+            (m.log_time as f64 / 1e9 - t).abs() < 1e-6,
+            "{line}: {}",
+            m.log_time
+        );
+    }
+    let csv = std::fs::read_to_string(out.join("run.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let mut controller: Vec<&Msg> = msgs.iter().filter(|m| m.topic == "/controller").collect();
+    let mut truth: Vec<&Msg> = msgs.iter().filter(|m| m.topic == "/truth").collect();
+    controller.sort_by_key(|m| m.log_time);
+    truth.sort_by_key(|m| m.log_time);
+    assert_eq!(controller.len(), rows.len());
+    assert_eq!(truth.len(), rows.len());
+    assert!(rows.len() > 900, "2 s at 500 Hz: {}", rows.len());
+    for ((c, tr), row) in controller.iter().zip(&truth).zip(&rows) {
+        let t: f64 = row[0].parse().unwrap();
+        assert!(
+            (c.log_time as f64 / 1e9 - t).abs() < 1e-4,
+            "{t} {}",
+            c.log_time
+        );
+        assert_eq!(c.log_time, tr.log_time);
+        assert_eq!(c.json["state"], row[1]);
+        // (serde_json's default float parsing can be one ulp off the shortest text.)
+        let close = |a: f64, b: f64| (a - b).abs() <= 4.0 * f64::EPSILON * a.abs().max(b.abs());
+        let true_tilt: f64 = row[12].parse().unwrap();
+        assert!(
+            close(tr.json["tilt"].as_f64().unwrap(), true_tilt),
+            "{row:?}"
+        );
+        let cmd_left: f64 = row[16].parse().unwrap();
+        let sent = c.json["torque_limited_left"].as_f64().unwrap();
+        assert!(close(sent, cmd_left), "{row:?}");
+    }
+    // Armed cycles carry the controller's internals and its torques before the limits.
+    let armed = controller
+        .iter()
+        .find(|m| m.json["state"] == "armed" && m.json["weight_norm_tilt"].as_f64().unwrap() > 0.0)
+        .expect("an armed cycle with adapted weights");
+    assert!(
+        armed.json["torque_commanded_left"]
+            .as_f64()
+            .unwrap()
+            .is_finite()
+    );
+    // One decoded channel per DBC message on the bus, its schema from the DBC.
+    let mut per_topic: BTreeMap<&str, (usize, &str)> = BTreeMap::new();
+    for m in &msgs {
+        per_topic.entry(&m.topic).or_insert((0, &m.schema_title)).0 += 1;
+    }
+    for name in [
+        "IMU_TILT",
+        "IMU_YAW",
+        "WHEEL_L_CMD",
+        "WHEEL_R_STATUS",
+        "GW_STATE",
+        "PEDALS",
+    ] {
+        let (n, title) = per_topic[format!("/can/{name}").as_str()];
+        assert!(n > 0, "{name}");
+        assert_eq!(title, format!("wipcar.dbc.{name}"));
+    }
+    let decoded: usize = per_topic
+        .iter()
+        .filter(|(t, _)| t.starts_with("/can/") && **t != "/can/raw")
+        .map(|(_, (n, _))| n)
+        .sum();
+    assert_eq!(decoded, raw.len(), "every frame of wipcar.dbc decoded once");
+    let tilt = msgs.iter().find(|m| m.topic == "/can/IMU_TILT").unwrap();
+    assert!(tilt.json["TILT"].is_number(), "{}", tilt.json);
+    // The supervisor's first state and its arming.
+    let sup: Vec<&Msg> = msgs.iter().filter(|m| m.topic == "/supervisor").collect();
+    assert!(
+        sup.iter().any(|m| m.json["transition_to"] == "armed"),
+        "{:?}",
+        sup.iter().map(|m| &m.json).collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn a_fault_is_on_supervisor_with_its_cause() {
+    let (_, msgs) = run("scenarios/faults-imu-silence.toml", "imu-silence", 14.0);
+    let faults: Vec<&serde_json::Value> = msgs
+        .iter()
+        .filter(|m| m.topic == "/supervisor" && !m.json["fault_cause"].is_null())
+        .map(|m| &m.json)
+        .collect();
+    assert!(
+        faults
+            .iter()
+            .any(|f| f["fault_cause"] == "imu_timeout" && f["state"] == "fault"),
+        "{faults:?}"
+    );
+}
