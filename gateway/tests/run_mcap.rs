@@ -176,3 +176,40 @@ fn a_fault_is_on_supervisor_with_its_cause() {
         "{faults:?}"
     );
 }
+
+#[test]
+fn a_bad_foxglove_address_or_a_port_in_use_is_one_line() {
+    let out = common::dir("run-mcap", "bad-addr");
+    let o = out.to_str().unwrap();
+    for bad in ["127.0.0.1", "127.0.0.1:70000", ":8765"] {
+        let (code, _, err) =
+            common::gateway(None, &["demo", "--fast", "--foxglove", bad, "--out", o]);
+        assert_eq!(code, 2, "{bad}: {err}");
+        let line = err.trim_end();
+        assert!(!line.contains('\n'), "{line}");
+        assert!(line.contains(&format!("--foxglove {bad}: ")), "{line}");
+    }
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let (code, _, err) = common::gateway(
+        None,
+        &[
+            "demo",
+            "--fast",
+            "--duration",
+            "0.1",
+            "--foxglove",
+            &addr,
+            "--out",
+            o,
+        ],
+    );
+    assert_eq!(code, 2, "{err}");
+    let line = err.trim_end();
+    assert!(line.starts_with("wipcar-gateway: error: "), "{line}");
+    assert!(!line.contains('\n'), "{line}");
+    assert!(
+        line.contains(&format!("--foxglove {addr}: ")) && line.contains("in use"),
+        "{line}"
+    );
+}

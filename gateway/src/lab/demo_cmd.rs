@@ -65,6 +65,10 @@ pub struct DemoArgs {
     /// Do not write run.mcap (it is written by default).
     #[arg(long)]
     pub no_mcap: bool,
+    /// Serve run.mcap's channels live over the Foxglove WebSocket protocol at HOST:PORT
+    /// (port 0: any free port; the address is printed).
+    #[arg(long)]
+    pub foxglove: Option<String>,
 }
 
 fn parse_controller(s: &str) -> Result<ControllerKind> {
@@ -83,6 +87,17 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         bail!("--duration {d}: must be a positive number of seconds, at most {MAX_DURATION_S:.0}");
     }
     let mode = Mode::of(a)?;
+    if let Some(f) = &a.foxglove {
+        crate::run_mcap::live::parse_addr(f).map_err(|e| anyhow!(e))?;
+        if a.bus != "inproc" || matches!(mode, Mode::Wall) {
+            bail!(
+                "--foxglove {f}: served by the in-process lockstep demo (paced, --speed, --fast), \
+                 not with --bus {} --clock {}",
+                a.bus,
+                a.clock
+            );
+        }
+    }
     let mut cfg = demo::demo_config(&scenario, &a.bus, kind);
     if let Some(path) = &a.config {
         // (The error's own text names the file and the reason; no repeated cause chain.)
@@ -112,6 +127,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         figures: true,
         can_log: true,
         mcap: !a.no_mcap,
+        foxglove: a.foxglove.clone(),
         progress: None,
         pace,
         stop: None,

@@ -56,6 +56,8 @@ pub struct LockstepOptions {
     pub can_log: bool,
     /// Write run.mcap.
     pub mcap: bool,
+    /// Serve the run's channels live over the Foxglove WebSocket protocol (`HOST:PORT`).
+    pub foxglove: Option<String>,
     /// Called with the virtual time every simulated second (progress).
     pub progress: Option<fn(f64, f64)>,
     /// Simulated seconds per wall second; `None`: unpaced (`--fast`).
@@ -74,6 +76,7 @@ impl LockstepOptions {
             figures: false,
             can_log: true,
             mcap: true,
+            foxglove: None,
             progress: None,
             pace: None,
             stop: None,
@@ -109,12 +112,27 @@ pub fn run_lockstep(
     };
     let mcap_path = opts.out.join(run_mcap::FILE_NAME);
     let log_clock = Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let mcap = if opts.mcap {
-        let m = RunMcap::create(&mcap_path, db).map_err(out_err(&mcap_path))?;
-        m.set_log_clock(log_clock.clone());
-        Some(WriterThread::spawn("gw-run-mcap", McapSink::new(m)).map_err(out_err(&mcap_path))?)
+    let mut mcap = if opts.mcap {
+        Some(RunMcap::create(&mcap_path, db).map_err(out_err(&mcap_path))?)
+    } else if opts.foxglove.is_some() {
+        Some(RunMcap::without_file(db))
     } else {
         None
+    };
+    if let (Some(m), Some(addr)) = (&mut mcap, &opts.foxglove) {
+        let url = m.serve(addr).map_err(DemoError::Run)?;
+        // The address a client connects to (the port chosen for port 0), on its own line.
+        println!("wipcar-gateway: foxglove server {url}");
+    }
+    let mcap = match mcap {
+        Some(m) => {
+            m.set_log_clock(log_clock.clone());
+            Some(
+                WriterThread::spawn("gw-run-mcap", McapSink::new(m))
+                    .map_err(out_err(&mcap_path))?,
+            )
+        }
+        None => None,
     };
     let mut run = LockstepRun::with_recorders(vehicle, can, mcap).map_err(out_err(&can_path))?;
     let csv_path = opts.out.join("run.csv");

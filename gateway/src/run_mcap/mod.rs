@@ -16,6 +16,7 @@
 //! (counted), never the recorder's.
 
 mod json;
+pub mod live;
 pub mod log_tap;
 mod schemas;
 
@@ -298,6 +299,7 @@ pub struct RunMcap {
     file: Option<McapWriterHandle<BufWriter<File>>>,
     path: PathBuf,
     logs: Option<log_tap::LogSubscription>,
+    server: Option<live::FoxgloveServer>,
 }
 
 impl RunMcap {
@@ -318,7 +320,28 @@ impl RunMcap {
             file: Some(file),
             path: path.to_path_buf(),
             logs: Some(log_tap::subscribe()),
+            server: None,
         })
+    }
+
+    /// The run's channels without a file (`--foxglove` with `--no-mcap`).
+    pub fn without_file(db: &Database) -> Self {
+        RunMcap {
+            channels: RunChannels::new(db),
+            file: None,
+            path: PathBuf::from("(no file)"),
+            logs: Some(log_tap::subscribe()),
+            server: None,
+        }
+    }
+
+    /// Serves the channels live at `addr` (`--foxglove HOST:PORT`) until the recorder closes;
+    /// returns the server's `ws://` address. The error is one line naming the address.
+    pub fn serve(&mut self, addr: &str) -> Result<String, String> {
+        let server = live::FoxgloveServer::start(self.channels.context(), addr)?;
+        let url = server.url();
+        self.server = Some(server);
+        Ok(url)
     }
 
     /// The channels (to add a WebSocket server to their context, or MAVLink at the end).
@@ -356,6 +379,9 @@ impl RunMcap {
             if dropped > 0 {
                 tracing::warn!(dropped, file = %self.path.display(), "log events not recorded in /log (queue full)");
             }
+        }
+        if let Some(s) = self.server.take() {
+            s.stop();
         }
         if let Some(f) = self.file.take() {
             f.close()
