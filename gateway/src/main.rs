@@ -19,6 +19,8 @@ struct Cli {
     cmd: Cmd,
 }
 
+// Parsed once per process: the size of its largest variant (the demo's options) does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 enum Cmd {
     /// Run the gateway service on a vehicle.
@@ -26,6 +28,10 @@ enum Cmd {
         /// The configuration file (TOML).
         #[arg(long)]
         config: PathBuf,
+        /// Serve run.mcap's channels live over the Foxglove WebSocket protocol at HOST:PORT
+        /// (port 0: any free port; the address is printed).
+        #[arg(long)]
+        foxglove: Option<String>,
     },
     /// Validate the configuration, the DBC and the mapping, and that the bus exists and is up,
     /// without sending a frame.
@@ -76,7 +82,9 @@ fn main() -> ExitCode {
             .init();
     }
     let res = match cli.cmd {
-        Cmd::Run { config } => wipcar_gateway::commands::run(&config),
+        Cmd::Run { config, foxglove } => {
+            wipcar_gateway::commands::run(&config, foxglove.as_deref())
+        }
         Cmd::Check { config } => wipcar_gateway::commands::check(&config),
         #[cfg(feature = "lab")]
         Cmd::Demo(a) => wipcar_gateway::lab::demo_cmd::demo(&a),

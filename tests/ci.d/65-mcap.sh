@@ -3,8 +3,10 @@
 # with jsonschema (tests/python/mcap_check.py): `/can/raw` has one message per can.log line,
 # the same frames in order at the same times; `/controller` and `/truth` one per run.csv row;
 # every message validates against its channel's JSON Schema; `/can/IMU_TILT` equals cantools'
-# decoding of the frames, its schema has the DBC's units and ranges. On the paper's scenario
-# and on an injected fault (a fault's messages validate too).
+# decoding of the frames, its schema has the DBC's units and ranges. On the paper's scenario,
+# on an injected fault (a fault's messages validate too), the live --foxglove server (a
+# WebSocket client receives /can/IMU_TILT and /controller during a paced demo), and `run` (the
+# service) on the bus clock and on the monotonic clock against wipcar-sim-ecu.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${WIPCAR_PYTHON:-.venv/bin/python}
@@ -22,3 +24,35 @@ trap 'rm -rf "$OUT"' EXIT
 # read from the demo's output) and receives /can/IMU_TILT and /controller while it runs.
 "$PY" tests/python/foxglove_ws.py "$GW" "$OUT/live" 6
 "$PY" tests/python/mcap_check.py "$OUT/live"
+
+# `run` (the service) with [log] dir, against wipcar-sim-ecu serving socketcand: on the bus
+# clock (lockstep, 3 s of simulated time) and on the monotonic clock (the vehicle's path; the
+# run ends when the vehicle's process closes the bus, else SIGTERM after 10 s).
+SIM=${CARGO_TARGET_DIR:-target}/debug/wipcar-sim-ecu
+cargo build --locked -q -p wipcar-sim-ecu
+service_run() { # DIR CLOCK_SOURCE SIM_ARGS...
+    local d=$1 source=$2; shift 2
+    mkdir -p "$d"
+    "$SIM" --bus tcp://127.0.0.1:0 --out "$d/sim" "$@" > "$d/sim.txt" 2>&1 &
+    local sim=$! addr=""
+    for _ in $(seq 300); do
+        addr=$(grep -o 'tcp://[0-9.]*:[0-9]*' "$d/sim.txt" | head -1 || true)
+        [ -n "$addr" ] && break
+        kill -0 $sim 2>/dev/null || break
+        sleep 0.1
+    done
+    [ -n "$addr" ] || { echo "65-mcap: wipcar-sim-ecu did not listen: $(cat "$d/sim.txt")"; exit 1; }
+    printf '[bus]\ninterface = "%s"\n[dbc]\npath = "%s/dbc/wipcar.dbc"\n[clock]\nsource = "%s"\n[arming]\nauto_arm = true\n[log]\ndir = "%s/log"\n[telemetry]\nmavlink = []\n' \
+        "$addr" "$PWD" "$source" "$d" > "$d/gateway.toml"
+    "$GW" run --config "$d/gateway.toml" > "$d/gw.out" 2> "$d/gw.err" &
+    local gw=$!
+    wait $sim || { echo "65-mcap: wipcar-sim-ecu failed: $(tail -3 "$d/sim.txt")"; exit 1; }
+    for _ in $(seq 100); do kill -0 $gw 2>/dev/null || break; sleep 0.1; done
+    kill -TERM $gw 2>/dev/null || true
+    wait $gw || { echo "65-mcap: run failed: $(tail -3 "$d/gw.err")"; exit 1; }
+    grep -q "run.mcap\|stopped after" "$d/gw.err"
+}
+service_run "$OUT/run-bus" bus --clock lockstep --fast --duration 3
+"$PY" tests/python/mcap_check.py "$OUT/run-bus/log" --no-truth
+service_run "$OUT/run-mono" monotonic --clock wall --duration 3
+"$PY" tests/python/mcap_check.py "$OUT/run-mono/log" --no-truth --live

@@ -2,7 +2,9 @@
 crates) and checks it against the run's other files:
 
 - `/can/raw` has exactly one message per can.log line, the same frames in the same order
-  (id and data), and each message's log time is the line's timestamp (one time axis);
+  (id and data), and each message's log time is the line's timestamp up to one constant
+  offset (0 in simulation; live, can.log is stamped with the wall clock and run.mcap with the
+  monotonic clock, one time axis);
 - `/truth` has one message per run.csv row (when run.csv has truth), its values those of the
   row's true_* columns, and `/controller` one per row, at the row's time;
 - every message of every channel parses as JSON and validates against its channel's JSON
@@ -10,7 +12,7 @@ crates) and checks it against the run's other files:
 - `/can/<MESSAGE>` exists for the DBC messages seen in can.log, its schema names each signal's
   unit and range; every decoded `/can/IMU_TILT` value equals cantools' decoding of the frame.
 
-usage: mcap_check.py RUN_DIR [--dbc dbc/wipcar.dbc] [--no-truth]
+usage: mcap_check.py RUN_DIR [--dbc dbc/wipcar.dbc] [--no-truth] [--live] [--expect-fault CAUSE]
 Prints one line of counts; exits non-zero with the reason on the first failure.
 """
 import argparse
@@ -34,6 +36,7 @@ def main():
     ap.add_argument("run_dir")
     ap.add_argument("--dbc", default="dbc/wipcar.dbc")
     ap.add_argument("--no-truth", action="store_true", help="a run without a simulator's truth")
+    ap.add_argument("--live", action="store_true", help="a run on the monotonic clock (can.log on the wall clock)")
     ap.add_argument("--expect-fault", help="a fault cause /supervisor must report (and /log name)")
     a = ap.parse_args()
     d = pathlib.Path(a.run_dir)
@@ -98,18 +101,25 @@ def main():
     # /can/raw against can.log, frame by frame, in the file's write order.
     if len(raw) != len(can_lines):
         fail(f"/can/raw has {len(raw)} messages, can.log {len(can_lines)} lines")
+    offset_us = raw[0][0] / 1e3 - can_lines[0][0] if raw else 0.0
     for i, ((t_ns, _, obj), (t_us, ident, data)) in enumerate(zip(raw, can_lines)):
         if obj["id"] != ident or bytes.fromhex(obj["data"]) != data or obj["dlc"] != len(data):
             fail(f"/can/raw message {i}: id {obj['id']:#x} data {obj['data']} != can.log {ident:#x} {data.hex()}")
-        if abs(t_ns / 1e3 - t_us) > 1.0:
-            fail(f"/can/raw message {i}: log time {t_ns} ns, can.log {t_us} us")
+        if abs(t_ns / 1e3 - t_us - offset_us) > 1.0:
+            fail(f"/can/raw message {i}: log time {t_ns} ns, can.log {t_us} us (offset {offset_us} us)")
+    if not a.live and abs(offset_us) > 1.0:
+        fail(f"/can/raw: log times {offset_us} us off can.log's simulated time")
 
     # /controller and /truth against run.csv.
     if len(controller) != len(rows):
         fail(f"/controller has {len(controller)} messages, run.csv {len(rows)} rows")
     controller.sort(key=lambda m: m[0])
+    # run.csv's t is the scenario's time (since arming in a real-time demo): one offset.
+    offset_s = controller[0][0] / 1e9 - float(rows[0]["t"]) if rows else 0.0
+    if not a.live and abs(offset_s) > 1e-4:
+        fail(f"/controller: log times {offset_s} s off run.csv's t")
     for i, ((t_ns, obj), row) in enumerate(zip(controller, rows)):
-        if abs(t_ns / 1e9 - float(row["t"])) > 1e-4 or obj["state"] != row["state"]:
+        if abs(t_ns / 1e9 - float(row["t"]) - offset_s) > 1e-4 or obj["state"] != row["state"]:
             fail(f"/controller message {i}: t {t_ns / 1e9} state {obj['state']} != run.csv {row['t']} {row['state']}")
     if a.no_truth:
         if truth:

@@ -34,8 +34,34 @@ pub fn service_core(cfg: &GatewayConfig, db: &wipcar_dbc::Database) -> Result<Co
     Ok(ControlCore::new(cfg, db, ctrl, opts)?)
 }
 
-/// Runs the gateway with the configuration at `path`.
-pub fn run(path: &Path) -> Result<()> {
+/// run.mcap in the log directory (when there is one) and the `--foxglove` server.
+fn service_mcap(
+    log_dir: Option<&Path>,
+    foxglove: Option<&str>,
+    db: &wipcar_dbc::Database,
+) -> Result<Option<crate::run_mcap::RunMcap>> {
+    let mut m = match (log_dir, foxglove) {
+        (Some(d), _) => {
+            let path = d.join(crate::run_mcap::FILE_NAME);
+            crate::run_mcap::RunMcap::create(&path, db)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+        }
+        (None, Some(_)) => crate::run_mcap::RunMcap::without_file(db),
+        (None, None) => return Ok(None),
+    };
+    if let Some(addr) = foxglove {
+        let url = m.serve(addr).map_err(|e| anyhow::anyhow!(e))?;
+        println!("wipcar-gateway: foxglove server {url}");
+    }
+    Ok(Some(m))
+}
+
+/// Runs the gateway with the configuration at `path`; with `foxglove` (`HOST:PORT`), run.mcap's
+/// channels are also served live over the Foxglove WebSocket protocol.
+pub fn run(path: &Path, foxglove: Option<&str>) -> Result<()> {
+    if let Some(f) = foxglove {
+        crate::run_mcap::live::parse_addr(f).map_err(|e| anyhow::anyhow!(e))?;
+    }
     let (mut cfg, db) = super::load_config(path)?;
     // Parameters a ground station saved win over the file's values (then checked again).
     let tlog = cfg.log.dir.as_ref().map(|d| d.join("telemetry.tlog"));
@@ -44,8 +70,13 @@ pub fn run(path: &Path) -> Result<()> {
     crate::os_tuning::lock_memory(&cfg.realtime)?;
     let _cpu_latency = crate::os_tuning::hold_cpu_latency(&cfg.realtime)?;
     let core = service_core(&cfg, &db)?;
+    if let Some(d) = &cfg.log.dir {
+        std::fs::create_dir_all(d)
+            .map_err(|e| anyhow::anyhow!("log.dir {}: cannot create: {e}", d.display()))?;
+    }
+    let mcap = service_mcap(cfg.log.dir.as_deref(), foxglove, &db)?;
     if cfg.clock.source == ClockSource::Bus {
-        return super::run_bus::run_on_bus_clock(&cfg, core, mavlink);
+        return super::run_bus::run_on_bus_clock(&cfg, core, mavlink, mcap);
     }
     let live = live_run::start(&cfg)?;
     let bus = Arc::new(live_run::open_bus(
@@ -76,8 +107,15 @@ pub fn run(path: &Path) -> Result<()> {
             rec_addr: Some(cfg.bus.interface.clone()),
             csv: log_dir.as_ref().map(|d| d.join("run.csv")),
             mavlink,
+            mcap,
         },
     )?;
+    if let Some((c, dropped)) = outcome.mcap {
+        eprintln!(
+            "run.mcap: {} frames, {} cycles, {} log events; {dropped} items dropped",
+            c.can_raw, c.controller, c.log
+        );
+    }
     eprintln!(
         "stopped after {} cycles, final state {}",
         outcome.core.timing().cycles(),

@@ -57,7 +57,11 @@ fn finish_logs(
     can: Option<SimTimeCanLog>,
     csv: Option<RunCsv<BufWriter<File>>>,
     csv_error: Option<std::io::Error>,
+    mcap: McapWriter,
 ) -> Result<()> {
+    if let Some(m) = mcap {
+        m.finish().context("run.mcap")?;
+    }
     if let Some(c) = can {
         let path = cfg.log.dir.clone().unwrap_or_default().join("can.log");
         c.finish().with_context(|| format!("{}", path.display()))?;
@@ -72,11 +76,29 @@ fn finish_logs(
     Ok(())
 }
 
+/// run.mcap on its writer thread (in lockstep a full queue waits, as can.log's writes do), and
+/// the clock that stamps its `/log` events.
+type McapWriter = Option<crate::record::WriterThread<crate::run_mcap::McapItem>>;
+
+fn mcap_writer(
+    mcap: Option<crate::run_mcap::RunMcap>,
+) -> Result<(McapWriter, std::sync::Arc<AtomicU64>)> {
+    let log_clock = std::sync::Arc::new(AtomicU64::new(0));
+    let Some(m) = mcap else {
+        return Ok((None, log_clock));
+    };
+    m.set_log_clock(log_clock.clone());
+    let w = crate::record::WriterThread::spawn("gw-run-mcap", crate::run_mcap::McapSink::new(m))
+        .context("run.mcap writer thread")?;
+    Ok((Some(w), log_clock))
+}
+
 /// Runs `core` on the bus clock until the simulator's last step or a signal.
 pub fn run_on_bus_clock(
     cfg: &GatewayConfig,
     mut core: ControlCore,
     mavlink: Option<MavlinkParts>,
+    mcap: Option<crate::run_mcap::RunMcap>,
 ) -> Result<()> {
     let link = SimLink::new()?;
     let live = live_run::start(cfg)?;
@@ -89,6 +111,8 @@ pub fn run_on_bus_clock(
         cfg.bus.interface
     );
     let (mut can, mut csv) = open_logs(cfg)?;
+    let (mut mcap, log_clock) = mcap_writer(mcap)?;
+    let (mcap_ref, log_clock) = (&mut mcap, &log_clock);
     let (events_tx, events) = crate::inbox::inbox(EVENT_QUEUE);
     let (publisher, service) = live_run::mavlink_start::start(&live.rt, mavlink, events_tx)?;
     let notifier = Notifier::from_env()?;
@@ -111,9 +135,13 @@ pub fn run_on_bus_clock(
                 for e in crate::os_tuning::setup_control_thread(&cfg.realtime) {
                     tracing::warn!(error = %e, "real-time set-up of the bus-clock thread: refused, going on without it");
                 }
+                let mcap_cell = std::cell::RefCell::new(mcap_ref);
                 let mut log = |t, f: &wipcar_dbc::CanFrame| {
                     if let Some(c) = can_ref.as_mut() {
                         c.frame(t, f);
+                    }
+                    if let Some(m) = mcap_cell.borrow_mut().as_mut() {
+                        m.push(crate::run_mcap::McapItem::Frame(t, *f));
                     }
                 };
                 let mut side = SimTimeSide {
@@ -124,6 +152,10 @@ pub fn run_on_bus_clock(
                 };
                 let mut hook = |core: &mut ControlCore, r: &CycleReport| {
                     side.cycle(core, r);
+                    if let Some(m) = mcap_cell.borrow_mut().as_mut() {
+                        m.push(crate::run_mcap::McapItem::Cycle(*r, None));
+                        crate::run_mcap::log_tap::publish_time(log_clock, r.now);
+                    }
                     if let Some(w) = csv_ref.as_mut()
                         && csv_error_ref.is_none()
                         && let Err(e) = w.write(&r.row)
@@ -160,7 +192,7 @@ pub fn run_on_bus_clock(
     }
     let report = outcome.map_err(|e| anyhow!("{e}"))?;
     flushed.map_err(|e| anyhow!("the last frames (torque off) were not sent: {e}"))?;
-    finish_logs(cfg, can, csv, csv_error)?;
+    finish_logs(cfg, can, csv, csv_error, mcap)?;
     eprintln!(
         "stopped after {} cycles ({} steps, simulated time {:.3} s{}), final state {}",
         report.cycles,

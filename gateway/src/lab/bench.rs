@@ -203,6 +203,7 @@ fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigu
             rec_addr: None,
             csv: None,
             mavlink: None,
+            mcap: None,
         },
     )?;
     let wall = wall0.elapsed().as_secs_f64();

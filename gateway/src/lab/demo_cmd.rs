@@ -89,12 +89,11 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     let mode = Mode::of(a)?;
     if let Some(f) = &a.foxglove {
         crate::run_mcap::live::parse_addr(f).map_err(|e| anyhow!(e))?;
-        if a.bus != "inproc" || matches!(mode, Mode::Wall) {
+        if a.bus != "inproc" && !matches!(mode, Mode::Wall) {
             bail!(
-                "--foxglove {f}: served by the in-process lockstep demo (paced, --speed, --fast), \
-                 not with --bus {} --clock {}",
-                a.bus,
-                a.clock
+                "--foxglove {f}: served by the in-process demo and by --clock wall, not by the \
+                 lockstep with the vehicle as a second process (--bus {})",
+                a.bus
             );
         }
     }

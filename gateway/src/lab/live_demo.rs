@@ -100,6 +100,7 @@ pub fn run(
                 &mut cfg.clone(),
                 Some(a.out.join("telemetry.tlog")),
             )?,
+            mcap: live_mcap(a, db)?,
         },
     )?;
     live.stop.store(true, Ordering::Relaxed);
@@ -127,6 +128,24 @@ pub fn run(
         outcome,
         &sim_dir,
     )
+}
+
+/// run.mcap (unless `--no-mcap`) and the `--foxglove` server of a real-time demo.
+fn live_mcap(a: &DemoArgs, db: &Database) -> Result<Option<crate::run_mcap::RunMcap>> {
+    let path = a.out.join(crate::run_mcap::FILE_NAME);
+    let mut m = if !a.no_mcap {
+        crate::run_mcap::RunMcap::create(&path, db)
+            .map_err(|e| anyhow!("{}: {e}", path.display()))?
+    } else if a.foxglove.is_some() {
+        crate::run_mcap::RunMcap::without_file(db)
+    } else {
+        return Ok(None);
+    };
+    if let Some(addr) = &a.foxglove {
+        let url = m.serve(addr).map_err(|e| anyhow!(e))?;
+        println!("wipcar-gateway: foxglove server {url}");
+    }
+    Ok(Some(m))
 }
 
 /// `bus.transport` of summary.json for a bus address.

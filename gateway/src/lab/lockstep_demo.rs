@@ -84,6 +84,35 @@ impl LockstepOptions {
     }
 }
 
+/// run.mcap's writer thread (and the `--foxglove` server on its channels), as `opts` ask.
+fn start_mcap(
+    opts: &LockstepOptions,
+    db: &Database,
+    path: &Path,
+    log_clock: &Arc<std::sync::atomic::AtomicU64>,
+) -> Result<Option<WriterThread<run_mcap::McapItem>>, DemoError> {
+    let out_err = |e: std::io::Error| DemoError::Output {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let mut mcap = if opts.mcap {
+        RunMcap::create(path, db).map_err(out_err)?
+    } else if opts.foxglove.is_some() {
+        RunMcap::without_file(db)
+    } else {
+        return Ok(None);
+    };
+    if let Some(addr) = &opts.foxglove {
+        let url = mcap.serve(addr).map_err(DemoError::Run)?;
+        // The address a client connects to (the port chosen for port 0), on its own line.
+        println!("wipcar-gateway: foxglove server {url}");
+    }
+    mcap.set_log_clock(log_clock.clone());
+    Ok(Some(
+        WriterThread::spawn("gw-run-mcap", McapSink::new(mcap)).map_err(out_err)?,
+    ))
+}
+
 /// The demo in lockstep, paced or not. `hook` runs after every cycle (the MAVLink core in
 /// virtual time, or the live service's snapshot and ground commands).
 pub fn run_lockstep(
@@ -112,28 +141,7 @@ pub fn run_lockstep(
     };
     let mcap_path = opts.out.join(run_mcap::FILE_NAME);
     let log_clock = Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let mut mcap = if opts.mcap {
-        Some(RunMcap::create(&mcap_path, db).map_err(out_err(&mcap_path))?)
-    } else if opts.foxglove.is_some() {
-        Some(RunMcap::without_file(db))
-    } else {
-        None
-    };
-    if let (Some(m), Some(addr)) = (&mut mcap, &opts.foxglove) {
-        let url = m.serve(addr).map_err(DemoError::Run)?;
-        // The address a client connects to (the port chosen for port 0), on its own line.
-        println!("wipcar-gateway: foxglove server {url}");
-    }
-    let mcap = match mcap {
-        Some(m) => {
-            m.set_log_clock(log_clock.clone());
-            Some(
-                WriterThread::spawn("gw-run-mcap", McapSink::new(m))
-                    .map_err(out_err(&mcap_path))?,
-            )
-        }
-        None => None,
-    };
+    let mcap = start_mcap(opts, db, &mcap_path, &log_clock)?;
     let mut run = LockstepRun::with_recorders(vehicle, can, mcap).map_err(out_err(&can_path))?;
     let csv_path = opts.out.join("run.csv");
     let mut csv = File::create(&csv_path)

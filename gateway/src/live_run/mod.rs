@@ -98,6 +98,9 @@ pub struct LiveRun {
     pub rec_addr: Option<String>,
     /// The MAVLink service's configuration and parameter table.
     pub mavlink: Option<MavlinkParts>,
+    /// run.mcap and the live Foxglove server, fed from the control thread's hook (cycles) and
+    /// the can.log recorder (frames) through a queue that never blocks either.
+    pub mcap: Option<crate::run_mcap::RunMcap>,
 }
 
 /// What a live run leaves.
@@ -114,6 +117,51 @@ pub struct LiveOutcome {
     pub counters: Arc<ControlThreadCounters>,
     /// Rows the writer thread did not keep up with (dropped, counted).
     pub rows_dropped: u64,
+    /// run.mcap's messages, and the items its queue dropped.
+    pub mcap: Option<(crate::run_mcap::McapCounts, u64)>,
+}
+
+/// can.log's recorder (its frames also to run.mcap), when asked for.
+fn spawn_can_log(
+    rt: &tokio::runtime::Runtime,
+    o: &LiveRun,
+    bus: &Bus,
+    clock: &SharedClock,
+    stop: &Arc<AtomicBool>,
+    mcap: Option<&crate::run_mcap::LiveRecorder>,
+) -> Result<Option<std::thread::JoinHandle<()>>, LiveRunError> {
+    let Some(p) = &o.can_log else { return Ok(None) };
+    let q = mcap.map(|m| m.queue.clone());
+    can_log::spawn(rt, p, bus, o.rec_addr.as_deref(), clock, stop.clone(), q)
+}
+
+/// run.mcap's thread, when asked for.
+fn start_mcap(
+    m: Option<crate::run_mcap::RunMcap>,
+) -> Result<Option<crate::run_mcap::LiveRecorder>, LiveRunError> {
+    m.map(crate::run_mcap::LiveRecorder::spawn)
+        .transpose()
+        .map_err(|source| LiveRunError::Start {
+            what: "run.mcap thread",
+            source,
+        })
+}
+
+/// Closes run.mcap (once the control thread's hook and can.log's recorder are gone with their
+/// threads, the queue's last sender is the recorder's own); its counts and the items its queue
+/// dropped (logged when any).
+fn finish_mcap(
+    m: Option<crate::run_mcap::LiveRecorder>,
+) -> Result<Option<(crate::run_mcap::McapCounts, u64)>, LiveRunError> {
+    let Some(m) = m else { return Ok(None) };
+    let (counts, dropped) = m.finish().map_err(|source| LiveRunError::Io {
+        path: crate::run_mcap::FILE_NAME.into(),
+        source,
+    })?;
+    if dropped > 0 {
+        tracing::warn!(dropped, "run.mcap: items dropped (its queue was full)");
+    }
+    Ok(Some((counts, dropped)))
 }
 
 /// Runs `core` on `bus` until `stop` is set (signals, the demo's duration) or the control
@@ -129,10 +177,9 @@ pub fn run_live(
     let counters = Arc::new(ControlThreadCounters::default());
     let (etx, erx) = crate::inbox::inbox(64);
     let _guard = rt.enter();
-    let recorder = match &o.can_log {
-        Some(p) => can_log::spawn(rt, p, &bus, o.rec_addr.as_deref(), &clock, stop.clone())?,
-        None => None,
-    };
+    let mcap = start_mcap(o.mcap.take())?;
+    let recorder = spawn_can_log(rt, &o, &bus, &clock, &stop, mcap.as_ref())?;
+    let mcap_tap = crate::run_mcap::CycleTap::of(mcap.as_ref());
     let (queue, rows_rx) = RowQueue::new();
     let dropped = queue.dropped();
     let (mut publisher, service) = mavlink_start::start(rt, o.mavlink.take(), etx.clone())?;
@@ -146,6 +193,7 @@ pub fn run_live(
             p.cycle(core, r);
         }
         queue.push(r);
+        mcap_tap.cycle(r);
         if let Ok(mut g) = last_state_c.try_lock() {
             let ic = core.input_counters();
             *g = StatusSnapshot::of(r, core.timing().rate_hz(), ic.e2e_errors + ic.decode_errors);
@@ -214,6 +262,7 @@ pub fn run_live(
             svc.shutdown().await;
         }
     });
+    let mcap = finish_mcap(mcap)?;
     if stalled {
         return Err(LiveRunError::Stalled(o.watchdog));
     }
@@ -224,6 +273,7 @@ pub fn run_live(
         final_state,
         counters,
         rows_dropped: dropped.load(Ordering::Relaxed),
+        mcap,
     })
 }
 

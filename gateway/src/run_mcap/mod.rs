@@ -42,6 +42,8 @@ pub use log_tap::LogRecord;
 pub const FILE_NAME: &str = "run.mcap";
 
 /// What the recorder is fed.
+// A cycle is carried by value: boxing it would allocate once per cycle on the loop's thread.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy)]
 pub enum McapItem {
     /// A frame on the bus at its time (both directions, as in can.log).
@@ -300,6 +302,7 @@ pub struct RunMcap {
     path: PathBuf,
     logs: Option<log_tap::LogSubscription>,
     server: Option<live::FoxgloveServer>,
+    since_drain: u32,
 }
 
 impl RunMcap {
@@ -321,6 +324,7 @@ impl RunMcap {
             path: path.to_path_buf(),
             logs: Some(log_tap::subscribe()),
             server: None,
+            since_drain: 0,
         })
     }
 
@@ -332,6 +336,7 @@ impl RunMcap {
             path: PathBuf::from("(no file)"),
             logs: Some(log_tap::subscribe()),
             server: None,
+            since_drain: 0,
         }
     }
 
@@ -356,7 +361,18 @@ impl RunMcap {
         }
     }
 
-    fn drain_logs(&mut self) {
+    /// One item (and the log events queued since the last look, every so often).
+    pub fn put(&mut self, item: &McapItem) {
+        self.channels.put(item);
+        self.since_drain += 1;
+        if self.since_drain >= LOG_DRAIN_EVERY {
+            self.drain_logs();
+        }
+    }
+
+    /// Writes the log events queued so far.
+    pub fn drain_logs(&mut self) {
+        self.since_drain = 0;
         if let Some(l) = &self.logs {
             while let Some(rec) = l.try_recv() {
                 self.channels.log(&rec);
@@ -397,7 +413,6 @@ const LOG_DRAIN_EVERY: u32 = 256;
 /// A [`RunMcap`] as a [`crate::record::WriterThread`]'s sink.
 pub struct McapSink {
     mcap: RunMcap,
-    n: u32,
     /// Where the counts go at the end (read after the thread is joined).
     pub counts: Arc<std::sync::Mutex<McapCounts>>,
 }
@@ -407,7 +422,6 @@ impl McapSink {
     pub fn new(mcap: RunMcap) -> Self {
         McapSink {
             mcap,
-            n: 0,
             counts: Arc::default(),
         }
     }
@@ -415,12 +429,7 @@ impl McapSink {
 
 impl Sink<McapItem> for McapSink {
     fn put(&mut self, item: &McapItem) -> io::Result<()> {
-        self.mcap.channels.put(item);
-        self.n += 1;
-        if self.n >= LOG_DRAIN_EVERY {
-            self.n = 0;
-            self.mcap.drain_logs();
-        }
+        self.mcap.put(item);
         Ok(())
     }
     fn close(mut self) -> io::Result<()> {
@@ -432,8 +441,8 @@ impl Sink<McapItem> for McapSink {
     }
 }
 
-/// Items a [`LossyQueue`] holds: 8 s of a run's frames and cycles at 500 Hz.
-pub const LOSSY_QUEUE: usize = 32_768;
+/// Items a live run's [`LossyQueue`] holds: about 2 s of its frames and cycles at 500 Hz.
+pub const LOSSY_QUEUE: usize = 16_384;
 
 /// The control thread's end of a live run's recorder queue: never blocks; a full queue drops
 /// the item (counted, reported at the end).
@@ -466,5 +475,72 @@ impl LossyQueue {
     /// Items dropped so far.
     pub fn dropped(&self) -> Arc<AtomicU64> {
         self.dropped.clone()
+    }
+}
+
+/// The control thread's end of a [`LiveRecorder`] (never blocks), or of none.
+pub struct CycleTap(Option<(LossyQueue, Arc<AtomicU64>)>);
+
+impl CycleTap {
+    /// What the control thread's hook holds: each cycle to `rec`'s queue, its time to `/log`'s
+    /// clock (nothing without a recorder).
+    pub fn of(rec: Option<&LiveRecorder>) -> Self {
+        CycleTap(rec.map(|r| (r.queue.clone(), r.log_clock.clone())))
+    }
+
+    /// Queues a cycle (no truth on a vehicle) and publishes its time for `/log`.
+    pub fn cycle(&self, r: &CycleReport) {
+        if let Some((queue, log_clock)) = &self.0 {
+            queue.push(McapItem::Cycle(*r, None));
+            log_tap::publish_time(log_clock, r.now);
+        }
+    }
+}
+
+/// A live run's recorder: its thread takes items from a [`LossyQueue`] until every sender is
+/// gone, then closes the file.
+pub struct LiveRecorder {
+    /// The senders' end (the control thread's hook, the bus recorder): clone it.
+    pub queue: LossyQueue,
+    /// The run's clock for `/log` (the control thread publishes each cycle's time).
+    pub log_clock: Arc<AtomicU64>,
+    thread: std::thread::JoinHandle<io::Result<McapCounts>>,
+}
+
+impl LiveRecorder {
+    /// Starts the thread over `mcap`.
+    pub fn spawn(mut mcap: RunMcap) -> io::Result<Self> {
+        let (queue, rx) = LossyQueue::new(LOSSY_QUEUE);
+        let log_clock = Arc::new(AtomicU64::new(0));
+        mcap.set_log_clock(log_clock.clone());
+        let thread = std::thread::Builder::new()
+            .name("gw-run-mcap".into())
+            .spawn(move || {
+                loop {
+                    match rx.recv_timeout(Duration::from_millis(100)) {
+                        Ok(item) => mcap.put(&item),
+                        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => mcap.drain_logs(),
+                        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+                    }
+                }
+                mcap.finish()
+            })?;
+        Ok(LiveRecorder {
+            queue,
+            log_clock,
+            thread,
+        })
+    }
+
+    /// Drops this end of the queue, waits for the thread; the counts written and the items
+    /// dropped by a full queue (the other senders must be gone for the thread to end).
+    pub fn finish(self) -> io::Result<(McapCounts, u64)> {
+        let dropped = self.queue.dropped.clone();
+        drop(self.queue);
+        let counts = self
+            .thread
+            .join()
+            .unwrap_or_else(|_| Err(io::Error::other("the run.mcap thread panicked")))?;
+        Ok((counts, dropped.load(Ordering::Relaxed)))
     }
 }

@@ -160,109 +160,122 @@ pub fn truth() -> Value {
 
 /// `/controller`: one per control cycle.
 pub fn controller() -> Value {
+    let mut props = controller_signals();
+    props.extend(controller_internals());
     object(
         "wipcar.Controller",
         "One control cycle: references, measurements, errors, the controller's internals, torques",
-        vec![
-            (
-                "state",
-                json!({"type": "string", "description": "supervisor state"}),
-            ),
-            ("ref_time", number("the references' time, s")),
-            (
-                "ref_heading",
-                number_or_null("heading reference theta_d, rad"),
-            ),
-            (
-                "ref_tilt",
-                number_or_null("tilt reference alpha_d (outer speed loop), rad"),
-            ),
-            ("ref_speed", number_or_null("speed reference (pedals), m/s")),
-            (
-                "meas_heading",
-                number_or_null("measured (unwrapped) heading, rad"),
-            ),
-            ("meas_tilt", number_or_null("measured tilt, rad")),
-            (
-                "meas_heading_rate",
-                number_or_null("measured heading rate, rad/s"),
-            ),
-            (
-                "meas_tilt_rate",
-                number_or_null("measured tilt rate, rad/s"),
-            ),
-            (
-                "meas_speed",
-                number_or_null("speed from the wheel speeds, m/s"),
-            ),
-            (
-                "error_heading",
-                number_or_null("ref_heading - meas_heading, rad"),
-            ),
-            ("error_tilt", number_or_null("ref_tilt - meas_tilt, rad")),
-            ("error_speed", number_or_null("ref_speed - meas_speed, m/s")),
-            (
-                "filtered_error_heading",
-                number_or_null("r1 = e1_dot + Lambda1 e1, rad/s"),
-            ),
-            (
-                "filtered_error_tilt",
-                number_or_null("r3 = e3_dot + Lambda2 e3, rad/s"),
-            ),
-            ("network_output_heading", number_or_null("W1^T S1(Z1), N m")),
-            (
-                "network_output_tilt",
-                number_or_null("W3^T S3(Z3), control units"),
-            ),
-            ("weight_norm_heading", number_or_null("||W1||")),
-            ("weight_norm_tilt", number_or_null("||W3||")),
-            (
-                "robust_heading",
-                number_or_null("smoothed robust term, heading"),
-            ),
-            ("robust_tilt", number_or_null("smoothed robust term, tilt")),
-            (
-                "tau_heading",
-                number_or_null("tau1 on the heading row before wheel clamping, N m"),
-            ),
-            (
-                "tau_forward",
-                number_or_null("tau2 on the forward row before wheel clamping, N"),
-            ),
-            (
-                "torque_commanded_left",
-                number_or_null("controller's left wheel torque before the limits, N m"),
-            ),
-            (
-                "torque_commanded_right",
-                number_or_null("controller's right wheel torque before the limits, N m"),
-            ),
-            (
-                "torque_limited_left",
-                number_or_null("left wheel torque sent (after the limits), N m"),
-            ),
-            (
-                "torque_limited_right",
-                number_or_null("right wheel torque sent (after the limits), N m"),
-            ),
-            (
-                "saturated",
-                json!({"type": "boolean", "description": "a wheel command was clamped at the torque limit"}),
-            ),
-            (
-                "triggered",
-                json!({"type": "boolean", "description": "an IMU frame started the cycle (else the fallback deadline)"}),
-            ),
-            (
-                "overran",
-                json!({"type": "boolean", "description": "the cycle overran its period"}),
-            ),
-            (
-                "latency_us",
-                number("IMU frame to last torque frame, us (compute time in lockstep)"),
-            ),
-        ],
+        props,
     )
+}
+
+/// `/controller`'s references, measurements and errors.
+fn controller_signals() -> Vec<(&'static str, Value)> {
+    vec![
+        (
+            "state",
+            json!({"type": "string", "description": "supervisor state"}),
+        ),
+        ("ref_time", number("the references' time, s")),
+        (
+            "ref_heading",
+            number_or_null("heading reference theta_d, rad"),
+        ),
+        (
+            "ref_tilt",
+            number_or_null("tilt reference alpha_d (outer speed loop), rad"),
+        ),
+        ("ref_speed", number_or_null("speed reference (pedals), m/s")),
+        (
+            "meas_heading",
+            number_or_null("measured (unwrapped) heading, rad"),
+        ),
+        ("meas_tilt", number_or_null("measured tilt, rad")),
+        (
+            "meas_heading_rate",
+            number_or_null("measured heading rate, rad/s"),
+        ),
+        (
+            "meas_tilt_rate",
+            number_or_null("measured tilt rate, rad/s"),
+        ),
+        (
+            "meas_speed",
+            number_or_null("speed from the wheel speeds, m/s"),
+        ),
+        (
+            "error_heading",
+            number_or_null("ref_heading - meas_heading, rad"),
+        ),
+        ("error_tilt", number_or_null("ref_tilt - meas_tilt, rad")),
+        ("error_speed", number_or_null("ref_speed - meas_speed, m/s")),
+    ]
+}
+
+/// `/controller`'s internals of the law and its torques.
+fn controller_internals() -> Vec<(&'static str, Value)> {
+    vec![
+        (
+            "filtered_error_heading",
+            number_or_null("r1 = e1_dot + Lambda1 e1, rad/s"),
+        ),
+        (
+            "filtered_error_tilt",
+            number_or_null("r3 = e3_dot + Lambda2 e3, rad/s"),
+        ),
+        ("network_output_heading", number_or_null("W1^T S1(Z1), N m")),
+        (
+            "network_output_tilt",
+            number_or_null("W3^T S3(Z3), control units"),
+        ),
+        ("weight_norm_heading", number_or_null("||W1||")),
+        ("weight_norm_tilt", number_or_null("||W3||")),
+        (
+            "robust_heading",
+            number_or_null("smoothed robust term, heading"),
+        ),
+        ("robust_tilt", number_or_null("smoothed robust term, tilt")),
+        (
+            "tau_heading",
+            number_or_null("tau1 on the heading row before wheel clamping, N m"),
+        ),
+        (
+            "tau_forward",
+            number_or_null("tau2 on the forward row before wheel clamping, N"),
+        ),
+        (
+            "torque_commanded_left",
+            number_or_null("controller's left wheel torque before the limits, N m"),
+        ),
+        (
+            "torque_commanded_right",
+            number_or_null("controller's right wheel torque before the limits, N m"),
+        ),
+        (
+            "torque_limited_left",
+            number_or_null("left wheel torque sent (after the limits), N m"),
+        ),
+        (
+            "torque_limited_right",
+            number_or_null("right wheel torque sent (after the limits), N m"),
+        ),
+        (
+            "saturated",
+            json!({"type": "boolean", "description": "a wheel command was clamped at the torque limit"}),
+        ),
+        (
+            "triggered",
+            json!({"type": "boolean", "description": "an IMU frame started the cycle (else the fallback deadline)"}),
+        ),
+        (
+            "overran",
+            json!({"type": "boolean", "description": "the cycle overran its period"}),
+        ),
+        (
+            "latency_us",
+            number("IMU frame to last torque frame, us (compute time in lockstep)"),
+        ),
+    ]
 }
 
 /// `/supervisor`: the first cycle's state, then every transition and fault.
