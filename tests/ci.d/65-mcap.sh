@@ -16,7 +16,7 @@ OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 
 "$GW" demo --fast --out "$OUT/paper" --log-level error > /dev/null
-"$PY" tests/python/mcap_check.py "$OUT/paper"
+"$PY" tests/python/mcap_check.py "$OUT/paper" --layouts docs/layouts
 "$GW" demo --fast --scenario scenarios/faults-imu-silence.toml --duration 14 --out "$OUT/fault" \
     --log-level warn > /dev/null 2>&1
 "$PY" tests/python/mcap_check.py "$OUT/fault" --expect-fault imu_timeout

@@ -31,11 +31,34 @@ def fail(msg):
     sys.exit(1)
 
 
+def check_layouts(d, first):
+    """Every path the Foxglove and PlotJuggler layouts plot is a topic and field of the run."""
+    import re
+    fox = json.loads((d / "foxglove-run.json").read_text())
+    paths = []
+    for panel, cfg in fox["configById"].items():
+        for p in cfg.get("paths", []):
+            paths.append(p["value"])
+        if "topicPath" in cfg:
+            paths.append(cfg["topicPath"])
+    for p in paths:
+        topic, _, field = p.rpartition(".") if p.count(".") else (p, "", "")
+        if topic not in first or (field and field not in first[topic]):
+            fail(f"foxglove-run.json plots {p}: not in run.mcap")
+    pj = (d / "plotjuggler-run.xml").read_text()
+    for name in re.findall(r'<curve name="([^"]+)"', pj):
+        topic, _, field = name.rpartition("/")
+        if topic not in first or field not in first[topic]:
+            fail(f"plotjuggler-run.xml plots {name}: not in run.mcap")
+    print(f"mcap_check: layouts: {len(paths)} Foxglove paths and PlotJuggler curves all in run.mcap")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("run_dir")
     ap.add_argument("--dbc", default="dbc/wipcar.dbc")
     ap.add_argument("--no-truth", action="store_true", help="a run without a simulator's truth")
+    ap.add_argument("--layouts", help="docs/layouts: every plotted path must be a field of this run.mcap")
     ap.add_argument("--live", action="store_true", help="a run on the monotonic clock (can.log on the wall clock)")
     ap.add_argument("--expect-fault", help="a fault cause /supervisor must report (and /log name)")
     a = ap.parse_args()
@@ -55,6 +78,7 @@ def main():
         rows = list(csv.DictReader(f))
 
     validators = {}
+    first = {}
     per_topic = {}
     raw = []
     truth = []
@@ -85,6 +109,7 @@ def main():
             if err is not None:
                 fail(f"{channel.topic}: message at {message.log_time} ns does not validate: {err.message}")
             per_topic[channel.topic] = per_topic.get(channel.topic, 0) + 1
+            first.setdefault(channel.topic, obj)
             if channel.topic == "/can/raw":
                 raw.append((message.log_time, message.sequence, obj))
             elif channel.topic == "/truth":
@@ -162,6 +187,9 @@ def main():
             fail(f"/supervisor: no fault {a.expect_fault}: {supervisor}")
         if not any(a.expect_fault in l["message"] and l["level"] >= 3 for l in logs):
             fail(f"/log: no warning naming {a.expect_fault}: {[l['message'] for l in logs]}")
+    if a.layouts:
+        check_layouts(pathlib.Path(a.layouts), first)
+
     topics = ", ".join(f"{t} {n}" for t, n in sorted(per_topic.items()))
     print(f"mcap_check: ok: {len(raw)} frames = can.log lines, {len(controller)} cycles = run.csv rows; {topics}")
 
