@@ -103,7 +103,7 @@ fn start_mcap(
         return Ok(None);
     };
     if let Some(addr) = &opts.foxglove {
-        let url = mcap.serve(addr).map_err(DemoError::Run)?;
+        let url = mcap.serve(addr).map_err(DemoError::Config)?;
         // The address a client connects to (the port chosen for port 0), on its own line.
         println!("wipcar-gateway: foxglove server {url}");
     }
