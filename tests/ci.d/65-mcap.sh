@@ -20,6 +20,9 @@ trap 'rm -rf "$OUT"' EXIT
 "$GW" demo --fast --scenario scenarios/faults-imu-silence.toml --duration 14 --out "$OUT/fault" \
     --log-level warn > /dev/null 2>&1
 "$PY" tests/python/mcap_check.py "$OUT/fault" --expect-fault imu_timeout
+# The vehicle as a second process (socketcand), lockstep: run.mcap from the gateway's side.
+"$GW" demo --fast --bus tcp://127.0.0.1:0 --duration 3 --out "$OUT/xproc" --log-level error > /dev/null
+"$PY" tests/python/mcap_check.py "$OUT/xproc" --no-truth
 # Live: a WebSocket client subscribes to the demo's --foxglove server (port chosen by the OS,
 # read from the demo's output) and receives /can/IMU_TILT and /controller while it runs.
 "$PY" tests/python/foxglove_ws.py "$GW" "$OUT/live" 6

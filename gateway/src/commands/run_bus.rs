@@ -76,21 +76,20 @@ fn finish_logs(
     Ok(())
 }
 
-/// run.mcap on its writer thread (in lockstep a full queue waits, as can.log's writes do), and
-/// the clock that stamps its `/log` events.
+/// run.mcap's writer thread, when there is one.
 type McapWriter = Option<crate::record::WriterThread<crate::run_mcap::McapItem>>;
 
 fn mcap_writer(
     mcap: Option<crate::run_mcap::RunMcap>,
 ) -> Result<(McapWriter, std::sync::Arc<AtomicU64>)> {
-    let log_clock = std::sync::Arc::new(AtomicU64::new(0));
-    let Some(m) = mcap else {
-        return Ok((None, log_clock));
-    };
-    m.set_log_clock(log_clock.clone());
-    let w = crate::record::WriterThread::spawn("gw-run-mcap", crate::run_mcap::McapSink::new(m))
-        .context("run.mcap writer thread")?;
-    Ok((Some(w), log_clock))
+    match mcap {
+        Some(m) => {
+            let (w, clock) =
+                crate::run_mcap::lockstep_writer(m).context("run.mcap writer thread")?;
+            Ok((Some(w), clock))
+        }
+        None => Ok((None, std::sync::Arc::default())),
+    }
 }
 
 /// Runs `core` on the bus clock until the simulator's last step or a signal.

@@ -92,7 +92,8 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         if a.bus != "inproc" && !matches!(mode, Mode::Wall) {
             bail!(
                 "--foxglove {f}: served by the in-process demo and by --clock wall, not by the \
-                 lockstep with the vehicle as a second process (--bus {})",
+                 lockstep with the vehicle as a second process (--bus {}; its run.mcap is \
+                 written)",
                 a.bus
             );
         }

@@ -61,6 +61,10 @@ pub fn finish_two_process(
         out.join("can.log"),
         out.join("telemetry.tlog"),
     ];
+    let mcap = out.join(crate::run_mcap::FILE_NAME);
+    if mcap.exists() {
+        files.insert(3, mcap);
+    }
     files.extend(demo::figures(
         out,
         &format!("gateway {}", gw.core.controller_name()),

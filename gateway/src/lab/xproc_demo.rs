@@ -12,7 +12,7 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicU64};
 use std::time::Duration;
 
 use anyhow::{Context, Result, anyhow};
@@ -31,7 +31,8 @@ use super::truth_merge::{GatewaySide, finish_two_process};
 use crate::bus_clock::{BusClockOptions, run_bus_clock};
 use crate::config::GatewayConfig;
 use crate::control_cycle::{ControlCore, CycleReport};
-use crate::record::{CycleRow, SimTimeCanLog};
+use crate::record::{CycleRow, SimTimeCanLog, WriterThread};
+use crate::run_mcap::{self, McapItem, log_tap};
 
 /// Runs the demo in lockstep with the vehicle as a second process; `pace` simulated seconds per
 /// wall second (`None`: unpaced). Returns its summary and the files it wrote.
@@ -82,14 +83,14 @@ pub fn run(
         tracing::warn!(cpu = c, error = %e, "lockstep thread not pinned");
     }
     let can_path = a.out.join("can.log");
-    let mut can =
-        SimTimeCanLog::create(&can_path).with_context(|| format!("{}", can_path.display()))?;
-    let mut log = |t: Duration, f: &wipcar_dbc::CanFrame| can.frame(t, f);
+    let rec = std::cell::RefCell::new(Recorders::open(a, db, &can_path)?);
+    let mut log = |t: Duration, f: &wipcar_dbc::CanFrame| rec.borrow_mut().frame(t, f);
     let mut tel = crate::telemetry_tap::VirtualTelemetry::new(cfg)?;
     let mut rows: Vec<CycleRow> = Vec::new();
     let mut on_cycle = |core: &mut ControlCore, r: &CycleReport| {
         rows.push(r.row);
         tel.cycle(core, r);
+        rec.borrow_mut().cycle(r);
     };
     let outcome = run_bus_clock(
         &mut core,
@@ -109,7 +110,7 @@ pub fn run(
         wipcar_drivers::Bus::Socketcand(client) => rt.block_on(client.flush()),
         _ => Ok(()),
     };
-    let can_written = can.finish();
+    let (can_written, mcap_written) = rec.into_inner().finish();
     let report = match outcome {
         Ok(r) => r,
         Err(e) => {
@@ -120,6 +121,7 @@ pub fn run(
     };
     flushed.map_err(|e| anyhow!("the last frames (torque off) were not sent: {e}"))?;
     can_written.with_context(|| format!("{}", can_path.display()))?;
+    mcap_written.with_context(|| format!("{}", a.out.join(run_mcap::FILE_NAME).display()))?;
     if report.stopped {
         drop(bus);
         drop(process);
@@ -145,6 +147,58 @@ pub fn run(
         (&core, final_state),
         rows,
     )
+}
+
+/// can.log and run.mcap (unless `--no-mcap`) of the gateway's side, fed by one thread.
+struct Recorders {
+    can: SimTimeCanLog,
+    mcap: Option<WriterThread<McapItem>>,
+    log_clock: Arc<AtomicU64>,
+}
+
+impl Recorders {
+    fn open(a: &DemoArgs, db: &Database, can_path: &std::path::Path) -> Result<Self> {
+        let can =
+            SimTimeCanLog::create(can_path).with_context(|| format!("{}", can_path.display()))?;
+        if a.no_mcap {
+            return Ok(Recorders {
+                can,
+                mcap: None,
+                log_clock: Arc::default(),
+            });
+        }
+        let path = a.out.join(run_mcap::FILE_NAME);
+        let m =
+            run_mcap::RunMcap::create(&path, db).with_context(|| format!("{}", path.display()))?;
+        let (w, log_clock) = run_mcap::lockstep_writer(m).context("run.mcap writer thread")?;
+        Ok(Recorders {
+            can,
+            mcap: Some(w),
+            log_clock,
+        })
+    }
+
+    fn frame(&mut self, t: Duration, f: &wipcar_dbc::CanFrame) {
+        self.can.frame(t, f);
+        if let Some(m) = &mut self.mcap {
+            m.push(McapItem::Frame(t, *f));
+        }
+    }
+
+    /// A cycle (the vehicle's truth is joined into run.csv after the run, not into run.mcap).
+    fn cycle(&mut self, r: &CycleReport) {
+        if let Some(m) = &mut self.mcap {
+            m.push(McapItem::Cycle(*r, None));
+            log_tap::publish_time(&self.log_clock, r.now);
+        }
+    }
+
+    fn finish(self) -> (std::io::Result<()>, std::io::Result<()>) {
+        (
+            self.can.finish(),
+            self.mcap.map_or(Ok(()), WriterThread::finish),
+        )
+    }
 }
 
 /// The vehicle's pacer, from its closing `done` line.

@@ -407,6 +407,18 @@ impl RunMcap {
     }
 }
 
+/// The writer thread of a run in lockstep (a full queue waits: the world waits for its file)
+/// over `mcap`, and the clock that stamps `/log` events without a time of their own (publish
+/// each cycle's time to it with [`log_tap::publish_time`]).
+pub fn lockstep_writer(
+    mcap: RunMcap,
+) -> io::Result<(crate::record::WriterThread<McapItem>, Arc<AtomicU64>)> {
+    let log_clock = Arc::new(AtomicU64::new(0));
+    mcap.set_log_clock(log_clock.clone());
+    let w = crate::record::WriterThread::spawn("gw-run-mcap", McapSink::new(mcap))?;
+    Ok((w, log_clock))
+}
+
 /// Log events are picked up every this many items (and at the end).
 const LOG_DRAIN_EVERY: u32 = 256;
 
