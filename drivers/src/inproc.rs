@@ -151,21 +151,34 @@ impl InprocHandle {
     fn deliver(&self, frames: &[CanFrame]) {
         /// Longest burst delivered in one piece (longer ones go in pieces of this size).
         const PIECE: usize = 32;
+        if let [frame] = frames {
+            // The common case (one frame): no 32-frame buffer to fill.
+            let members = lock(&self.shared.members);
+            let rx = [RxFrame::new(*frame, self.shared.clock.now())];
+            self.push_to_others(&members, &rx);
+            drop(members);
+            self.member.queue.count_tx(1);
+            return;
+        }
         for piece in frames.chunks(PIECE) {
             let members = lock(&self.shared.members);
             let mut rx = [RxFrame::new(piece[0], std::time::Duration::ZERO); PIECE];
             for (slot, f) in rx.iter_mut().zip(piece) {
                 *slot = RxFrame::new(*f, self.shared.clock.now());
             }
-            let rx = &rx[..piece.len()];
-            for m in members.iter() {
-                if m.id == self.member.id && !m.receive_own {
-                    continue;
-                }
-                m.queue.push_burst(rx);
-            }
+            self.push_to_others(&members, &rx[..piece.len()]);
             drop(members);
             self.member.queue.count_tx(piece.len() as u64);
+        }
+    }
+
+    /// Pushes `rx` to every member's queue but this handle's own (unless it receives its own).
+    fn push_to_others(&self, members: &[Arc<Member>], rx: &[RxFrame]) {
+        for m in members {
+            if m.id == self.member.id && !m.receive_own {
+                continue;
+            }
+            m.queue.push_burst(rx);
         }
     }
 }

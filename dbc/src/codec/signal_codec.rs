@@ -32,6 +32,12 @@ pub struct SignalCodec {
     pub(crate) mask: u64,
 }
 
+/// 2^n exactly, for n <= 64, built from its bits (the encoder's hot path: a u128 to f64
+/// conversion is a library call).
+fn pow2(n: u8) -> f64 {
+    f64::from_bits((1023 + u64::from(n)) << 52)
+}
+
 impl SignalCodec {
     /// The signal's name.
     pub fn name(&self) -> &str {
@@ -111,7 +117,7 @@ impl SignalCodec {
         let (lo, hi) = match self.kind {
             ValueKind::Unsigned => (0.0, self.mask as f64),
             ValueKind::Signed => {
-                let half = (1u128 << (self.len - 1)) as f64;
+                let half = pow2(self.len - 1);
                 (-half, half - 1.0)
             }
             ValueKind::Float32 => (f64::from(f32::MIN), f64::from(f32::MAX)),
@@ -126,10 +132,10 @@ impl SignalCodec {
     fn raw_bounds(&self) -> (f64, f64) {
         match self.kind {
             ValueKind::Signed => {
-                let half = (1u128 << (self.len - 1)) as f64;
+                let half = pow2(self.len - 1);
                 (-half, half)
             }
-            _ => (0.0, (1u128 << self.len) as f64),
+            _ => (0.0, pow2(self.len)),
         }
     }
 
@@ -299,5 +305,15 @@ impl SignalCodec {
             return Err(err(min, max));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod pow2_tests {
+    #[test]
+    fn pow2_is_exact_for_every_signal_width() {
+        for n in 0..=64u8 {
+            assert_eq!(super::pow2(n), (1u128 << n) as f64, "2^{n}");
+        }
     }
 }

@@ -190,7 +190,7 @@ impl RunSeries {
 
 static FONT: Once = Once::new();
 
-fn register_font() {
+pub(crate) fn register_font() {
     FONT.call_once(|| {
         // The embedded font is valid; if registering failed, text would be missing, not wrong.
         let _ = plotters::style::register_font(

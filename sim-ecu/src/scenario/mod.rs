@@ -263,6 +263,13 @@ impl Scenario {
         pedals_at(&self.pedals, t)
     }
 
+    /// Checks a scenario built in code (a sweep's drawn case) as a file's is checked: physical
+    /// ranges and cross-key rules, with errors naming `origin` and the key; fills in each
+    /// fault's implied node.
+    pub fn validated(self, origin: &str) -> Result<Scenario, ScenarioError> {
+        self.validate(origin)
+    }
+
     /// Checks physical ranges and cross-key rules; fills in each fault's implied node.
     fn validate(mut self, file: &str) -> Result<Scenario, ScenarioError> {
         if let Some(e) = Validator::check(file, &self) {

@@ -11,11 +11,12 @@
 //!
 //! [`run`] returns the per-cycle [`Row`]s and the [`Metrics`] of `summary.json`;
 //! [`outputs`] writes them (run.csv through the one writer, [`crate::record::RunCsv`]);
-//! [`sweep`] runs the robustness grid; [`commands`] are `wipcar-gateway study ...`. The
+//! [`grid`] runs the robustness grid and [`sweep`] the Monte-Carlo sweep through the gateway; [`commands`] are `wipcar-gateway study ...`. The
 //! controllers come from the gateway's one factory, [`crate::controllers::build`], with their
 //! defaults.
 
 pub mod commands;
+pub mod grid;
 pub mod outputs;
 pub mod sweep;
 
