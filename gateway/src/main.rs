@@ -12,9 +12,10 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "wipcar-gateway", version)]
 struct Cli {
-    /// Log level (error, warn, info, debug, trace); RUST_LOG overrides it.
-    #[arg(long, global = true, default_value = "warn")]
-    log_level: String,
+    /// Log level (error, warn, info, debug, trace; default warn, and error for `study sweep`,
+    /// whose cases' faults are outcomes recorded in cases.csv); RUST_LOG overrides it.
+    #[arg(long, global = true)]
+    log_level: Option<String>,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -55,8 +56,12 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(e) => return bad_arguments(&e),
     };
+    let level = cli
+        .log_level
+        .clone()
+        .unwrap_or_else(|| default_log_level(&cli.cmd).into());
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log_level));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&level));
     // Log lines are written to stderr by their own thread: a stalled stderr (a full journald
     // pipe, a slow console) must never stall the control thread that logged. If that thread
     // falls 128k lines behind, lines are dropped, and the count is printed at exit.
@@ -94,6 +99,18 @@ fn main() -> ExitCode {
             eprintln!("wipcar-gateway: error: {msg}");
             ExitCode::from(2)
         }
+    }
+}
+
+/// The log level without `--log-level`: warn, except in a Monte-Carlo sweep, where thousands of
+/// cases' supervisor faults (falls, detected injections) are outcomes, in cases.csv.
+fn default_log_level(cmd: &Cmd) -> &'static str {
+    match cmd {
+        #[cfg(feature = "lab")]
+        Cmd::Study {
+            cmd: wipcar_gateway::lab::study::commands::StudyCmd::Sweep { .. },
+        } => "error",
+        _ => "warn",
     }
 }
 

@@ -93,6 +93,10 @@ pub enum StudyCmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Check the options and exit (0 when the sweep would run; scripts check a plan before
+        /// sending it to a cluster).
+        #[arg(long)]
+        check: bool,
         /// The grid's --full (only without --cases).
         #[arg(long, hide = true)]
         full: bool,
@@ -172,6 +176,7 @@ pub fn study(cmd: StudyCmd) -> Result<()> {
             scenario,
             duration,
             quiet,
+            check,
             full,
         } => {
             if full {
@@ -217,6 +222,18 @@ pub fn study(cmd: StudyCmd) -> Result<()> {
                 shard: shard.as_deref().map(parse_shard).transpose()?,
             };
             let out = out.unwrap_or_else(|| PathBuf::from("out/sweep"));
+            if check {
+                plan.check()?;
+                let r = plan.range();
+                println!(
+                    "study sweep: ok, cases {}..{} of {}, {} controller(s)",
+                    r.start,
+                    r.end,
+                    plan.cases,
+                    plan.controllers.len()
+                );
+                return Ok(());
+            }
             sweep_mc(&plan, jobs, &out, quiet)
         }
         StudyCmd::Merge { dirs, out } => {

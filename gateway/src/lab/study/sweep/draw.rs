@@ -11,14 +11,14 @@
 //! | payload_mass (M) | uniform 30..150 | kg |
 //! | com_length (l) | uniform 0.5..1.5 | m |
 //! | wheel_radius (r) | uniform 0.4..0.6 | m |
-//! | disturbance on each row: amplitude | uniform 0..20 (heading, N m), 0..100 (forward, N), 0..50 (tilt, N m) | |
-//! | disturbance on each row: frequency, phase | uniform 0.2..10 rad/s, uniform 0..2 pi rad | |
-//! | noise ratio | uniform 0..0.10 | - |
-//! | motor lag | uniform 0..0.02 | s |
-//! | bus delay (IMU and both wheels' status) | uniform 0..0.004 | s |
-//! | initial heading, tilt, speed | uniform -0.5..0.5 rad, -0.17..0.17 rad (inside the arming window of 0.2 rad), -1..1 m/s | |
+//! | disturbance amplitude on each row | uniform 0..50 (heading), 0..300 (forward), 0..250 (tilt) | N m, N, N m |
+//! | disturbance frequency, phase on each row | uniform 0.2..10, uniform 0..2 pi | rad/s, rad |
+//! | noise ratio (every measured state) | uniform 0..0.10 | - |
+//! | motor lag (first order) | uniform 0..0.03 | s |
+//! | bus delay (IMU and both wheels' status frames) | uniform 0..0.006 | s |
+//! | initial heading, tilt, speed | uniform -0.5..0.5, -0.17..0.17 (inside the 0.2 rad arming window), -1..1 | rad, rad, m/s |
 //! | pedal profile (half the cases) | accel 0.1..0.6 from t 5..15 s for 2..8 s, then decel 0.1..0.6 for 1..4 s | |
-//! | fault (with probability `fault_rate`) | kind uniform over all, node uniform over its nodes, t 6..24 s, duration 0.005..0.3 s (frame_delay: 1..50 ms) | |
+//! | fault (probability `fault_rate`) | kind uniform over the seven, node uniform over its nodes, t 6..24 s, duration 0.005..0.3 s (frame_delay: holds of 1..50 ms) | |
 //!
 //! The controllers are not retuned: they are configured for the base scenario's vehicle (the
 //! paper's), and the drawn vehicle differs from it.
@@ -51,18 +51,18 @@ pub const DISTRIBUTIONS: [Uniform; 24] = [
     u("payload_mass", 30.0, 150.0),
     u("com_length", 0.5, 1.5),
     u("wheel_radius", 0.4, 0.6),
-    u("dist_heading_amplitude", 0.0, 20.0),
+    u("dist_heading_amplitude", 0.0, 50.0),
     u("dist_heading_frequency", 0.2, 10.0),
     u("dist_heading_phase", 0.0, std::f64::consts::TAU),
-    u("dist_forward_amplitude", 0.0, 100.0),
+    u("dist_forward_amplitude", 0.0, 300.0),
     u("dist_forward_frequency", 0.2, 10.0),
     u("dist_forward_phase", 0.0, std::f64::consts::TAU),
-    u("dist_tilt_amplitude", 0.0, 50.0),
+    u("dist_tilt_amplitude", 0.0, 250.0),
     u("dist_tilt_frequency", 0.2, 10.0),
     u("dist_tilt_phase", 0.0, std::f64::consts::TAU),
-    u("noise_ratio", 0.0, 0.10),
-    u("motor_lag_s", 0.0, 0.02),
-    u("bus_delay_s", 0.0, 0.004),
+    u("noise_ratio", 0.0, 0.1),
+    u("motor_lag_s", 0.0, 0.03),
+    u("bus_delay_s", 0.0, 0.006),
     u("initial_heading", -0.5, 0.5),
     u("initial_tilt", -0.17, 0.17),
     u("initial_speed", -1.0, 1.0),
