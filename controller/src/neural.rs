@@ -334,24 +334,15 @@ fn dot(w: &[f64], s: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
-/// `w = a w + b s` in place; returns the new `||w||^2` (four accumulators, see [`dot`]).
+/// `w = a w + b s` in place; returns the new `||w||^2`. Two passes, each of which the compiler
+/// vectorises (one fused loop that also accumulated the squares stayed scalar, at about twice
+/// the instructions per weight): the update, then the norm with [`dot`]'s four accumulators, so
+/// the sum is formed in the same order as a fused loop would form it.
 fn axpby_norm_sq(w: &mut [f64], s: &[f64], a: f64, b: f64) -> f64 {
-    let mut acc = [0.0; 4];
-    let n4 = w.len() / 4 * 4;
-    let (head, tail) = w.split_at_mut(n4);
-    for (wc, sc) in head.chunks_exact_mut(4).zip(s.chunks_exact(4)) {
-        for j in 0..4 {
-            let x = a * wc[j] + b * sc[j];
-            wc[j] = x;
-            acc[j] += x * x;
-        }
-    }
-    let mut rest = 0.0;
-    for (x, sj) in tail.iter_mut().zip(&s[n4..]) {
+    for (x, sj) in w.iter_mut().zip(s) {
         *x = a * *x + b * sj;
-        rest += *x * *x;
     }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
+    dot(w, w)
 }
 
 /// The neural-adaptive law: the two adaptive channels (networks, compensators, robust terms).

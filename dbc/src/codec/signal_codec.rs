@@ -261,10 +261,15 @@ impl SignalCodec {
                     ValueKind::Signed => (r as i64) as u64 & self.mask,
                     _ => r as u64,
                 };
-                // A value-table entry is accepted even outside the DBC range (as cantools does).
-                let in_table = fits && self.values.iter().any(|(v, _)| *v == self.raw_as_i64(raw));
-                if !in_table {
-                    self.check_dbc_range(value, &out_of_range)?;
+                // A value-table entry is accepted even outside the DBC range (as cantools does);
+                // the table is searched only for a value outside the range (the encoder's hot
+                // path is a value inside it).
+                if self.check_dbc_range(value, &out_of_range).is_err() {
+                    let in_table =
+                        fits && self.values.iter().any(|(v, _)| *v == self.raw_as_i64(raw));
+                    if !in_table {
+                        self.check_dbc_range(value, &out_of_range)?;
+                    }
                 }
                 if !fits {
                     let (a, b) = self.representable_range();
