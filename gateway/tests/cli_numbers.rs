@@ -29,6 +29,44 @@ struct Flag {
 
 const MAV: [&str; 2] = ["--mavlink", "udpout:127.0.0.1:9"];
 
+/// A short Monte-Carlo sweep (one controller, 6 s cases) without `--cases`, and with one case.
+const SWEEP: [&str; 10] = [
+    "study",
+    "sweep",
+    "--duration",
+    "6",
+    "--controllers",
+    "pd",
+    "--quiet",
+    "--out",
+    "OUT",
+    "--check",
+];
+const SWEEP_ONE: [&str; 11] = [
+    "study",
+    "sweep",
+    "--cases",
+    "1",
+    "--duration",
+    "6",
+    "--controllers",
+    "pd",
+    "--quiet",
+    "--out",
+    "OUT",
+];
+const SWEEP_ONE_NO_DURATION: [&str; 9] = [
+    "study",
+    "sweep",
+    "--cases",
+    "1",
+    "--controllers",
+    "pd",
+    "--quiet",
+    "--out",
+    "OUT",
+];
+
 const SHORT: Duration = Duration::from_secs(2);
 /// Long enough for a short demo or study to end, figures included (debug build).
 const LONG: Duration = Duration::from_secs(12);
@@ -74,6 +112,12 @@ fn flags() -> Vec<Flag> {
         f("--rate", &["study", "paper", "--out", "OUT"], LONG),
         f("--rate", &["study", "time", "--repeat", "1"], LONG),
         f("--repeat", &["study", "time", "--rate", "1"], LONG),
+        f("--repeat", &["study", "cost"], LONG),
+        f("--cases", &SWEEP, LONG),
+        f("--seed", &SWEEP_ONE, LONG),
+        f("--jobs", &SWEEP_ONE, LONG),
+        f("--fault-rate", &SWEEP_ONE, LONG),
+        f("--duration", &SWEEP_ONE_NO_DURATION, LONG),
     ]
 }
 
