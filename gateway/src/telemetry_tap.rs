@@ -172,6 +172,8 @@ pub fn load_params(cfg: &mut GatewayConfig, table: &mut ParamTable) -> Result<bo
 pub fn mavlink_config(cfg: &GatewayConfig, tlog: Option<PathBuf>) -> MavlinkConfig {
     MavlinkConfig {
         endpoints: cfg.telemetry.mavlink.clone(),
+        system_id: cfg.telemetry.system_id,
+        uid: cfg.telemetry.uid,
         tlog,
         allow_remote_driving: cfg.telemetry.allow_remote_driving,
         key_file: cfg.telemetry.key_file.clone(),
@@ -263,7 +265,10 @@ impl VirtualTelemetry {
     pub fn new(cfg: &GatewayConfig) -> Result<Self, ParamError> {
         Ok(VirtualTelemetry {
             rec: TlogRecorder::new(
-                CoreConfig::default(),
+                CoreConfig {
+                    system_id: cfg.telemetry.system_id,
+                    ..CoreConfig::default()
+                },
                 param_table(cfg)?,
                 crate::mavlink::tlog::unix_micros(),
             ),
@@ -338,6 +343,11 @@ mod tests {
         assert!(m.allow_remote_driving);
         assert_eq!(m.tlog, Some(PathBuf::from("t.tlog")));
         assert_eq!(m.endpoints, cfg.telemetry.mavlink);
+        assert_eq!((d.system_id, d.uid), (1, None));
+        cfg.telemetry.system_id = 7;
+        cfg.telemetry.uid = Some(42);
+        let m = mavlink_config(&cfg, None);
+        assert_eq!((m.system_id, m.uid), (7, Some(42)));
     }
 
     #[test]

@@ -201,6 +201,13 @@ impl Default for ArmingConfig {
 pub struct TelemetryConfig {
     /// MAVLink endpoints (`udpout:HOST:PORT`, `udpin:`, `tcpin:`, `serial:`); empty = none.
     pub mavlink: Vec<String>,
+    /// MAVLink system id, 1..=255 (default 1). Ground stations tell vehicles apart by it: two
+    /// gateways on one network need two ids (with one id they are shown as one vehicle).
+    pub system_id: u8,
+    /// AUTOPILOT_VERSION.uid, 1..=2^63-1 (absent: derived from the machine's identity and the
+    /// system id, see `mavlink::service::machine_uid`). Ground stations key a vehicle's
+    /// settings on it.
+    pub uid: Option<u64>,
     /// Whether ground-station setpoints (heading, speed) may drive the vehicle.
     pub allow_remote_driving: bool,
     /// Parameter file: values set from a ground station are saved here and win over this
@@ -223,6 +230,8 @@ impl Default for TelemetryConfig {
     fn default() -> Self {
         TelemetryConfig {
             mavlink: vec!["udpout:127.0.0.1:14550".to_string()],
+            system_id: 1,
+            uid: None,
             allow_remote_driving: false,
             params_file: None,
             key_file: None,

@@ -189,6 +189,26 @@ fn mapping_becomes_the_node_drivers_signal_map() {
 }
 
 #[test]
+fn telemetry_system_id_and_uid() {
+    let d = parse(MINIMAL).unwrap().telemetry;
+    assert_eq!((d.system_id, d.uid), (1, None));
+    let c = parse(&format!(
+        "{MINIMAL}[telemetry]\nsystem_id = 7\nuid = 1234567\n"
+    ))
+    .unwrap();
+    assert_eq!((c.telemetry.system_id, c.telemetry.uid), (7, Some(1234567)));
+    for (text, key) in [
+        ("system_id = 0", "telemetry.system_id"),
+        ("system_id = 256", "telemetry.system_id"),
+        ("uid = 0", "telemetry.uid"),
+        ("uid = -3", "telemetry.uid"),
+    ] {
+        let err = parse(&format!("{MINIMAL}[telemetry]\n{text}\n")).unwrap_err();
+        assert!(err.to_string().contains(key), "{text}: {err}");
+    }
+}
+
+#[test]
 fn telemetry_signing_and_link_loss_keys() {
     let cfg = parse(&format!(
         "{MINIMAL}[telemetry]\nkey_file = \"/etc/wipcar/mavlink.key\"\ngcs_timeout_s = 5.5\nlink_loss_action = \"disarm\"\n"

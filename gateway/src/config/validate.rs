@@ -233,6 +233,18 @@ impl GatewayConfig {
                 return Err(c.bad(&format!("telemetry.mavlink[{i}]"), e.to_string()));
             }
         }
+        if tel.system_id == 0 {
+            return Err(c.bad(
+                "telemetry.system_id",
+                "0 is MAVLink's broadcast id; use 1..=255",
+            ));
+        }
+        if tel.uid == Some(0) {
+            return Err(c.bad(
+                "telemetry.uid",
+                "0 means \"no uid\" to ground stations; use 1..=9223372036854775807 or leave it out",
+            ));
+        }
         let g = tel.gcs_timeout_s;
         if !(g.is_finite() && (0.5..=60.0).contains(&g)) {
             return Err(c.bad(

@@ -178,25 +178,42 @@ impl FrameCodec {
 
     /// COMMAND_ACK for a command id the dialect does not know (so `MavCmd` cannot hold it).
     pub fn encode_unknown_command_ack(&mut self, command: u16, result: u8) -> Vec<u8> {
-        use mavlink::dialects::common::{COMMAND_ACK_DATA, MavCmd, MavResult};
-        let placeholder = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            result: MavResult::MAV_RESULT_UNSUPPORTED,
-        });
-        let mut raw = MAVLinkV2MessageRaw::new();
-        if self.signing.is_some() {
-            raw.serialize_message_for_signing(self.header, &placeholder);
-        } else {
-            raw.serialize_message(self.header, &placeholder);
+        let c = command.to_le_bytes();
+        self.encode_payload(77, &[c[0], c[1], result])
+    }
+
+    /// A MAVLink 2 frame of message `id` with this payload in wire order, for fields the
+    /// dialect's structs do not carry (the crate is built without the MAVLink 2 extension
+    /// fields, and the mission protocol needs `mission_type`). Trailing zero bytes are trimmed
+    /// (MAVLink 2 truncation, one byte kept); the CRC uses the dialect's CRC_EXTRA for `id`.
+    pub fn encode_payload(&mut self, id: u32, payload: &[u8]) -> Vec<u8> {
+        const HLEN: usize = 10; // STX + 9-byte header
+        let mut len = payload.len().min(255);
+        while len > 1 && payload[len - 1] == 0 {
+            len -= 1;
         }
-        // Patch the payload (command u16 LE, result u8) and redo the CRC (CRC_EXTRA 143).
-        let hlen = 10; // STX + 9-byte header
-        let plen = usize::from(raw.payload_length());
+        let mut raw = MAVLinkV2MessageRaw::new();
         let buf = raw.as_mut_slice();
-        buf[hlen..hlen + 2].copy_from_slice(&command.to_le_bytes());
-        buf[hlen + 2] = result.max(1);
-        let crc = mavlink::calculate_crc(&buf[1..hlen + plen], 143);
-        buf[hlen + plen..hlen + plen + 2].copy_from_slice(&crc.to_le_bytes());
+        let id_bytes = id.to_le_bytes();
+        buf[..HLEN].copy_from_slice(&[
+            mavlink::MAV_STX_V2,
+            len as u8,
+            if self.signing.is_some() {
+                IFLAG_SIGNED
+            } else {
+                0
+            },
+            0,
+            self.header.sequence,
+            self.header.system_id as u8,
+            self.header.component_id,
+            id_bytes[0],
+            id_bytes[1],
+            id_bytes[2],
+        ]);
+        buf[HLEN..HLEN + len].copy_from_slice(&payload[..len]);
+        let crc = mavlink::calculate_crc(&buf[1..HLEN + len], MavMessage::extra_crc(id));
+        buf[HLEN + len..HLEN + len + 2].copy_from_slice(&crc.to_le_bytes());
         if let Some(s) = &self.signing {
             s.sign_message(&mut raw);
         }

@@ -67,7 +67,8 @@ pub fn system_status(state: SupState) -> MavState {
 
 /// SYS_STATUS: IMU = gyro + accelerometer + AHRS, wheels = motor outputs, pedals = RC receiver
 /// (the manual input), controller = rate/attitude/yaw control, pre-arm check = arming checks.
-/// present = configured, enabled = seen (control: armed), healthy = fresh and E2E-valid.
+/// present = configured, enabled = seen (control: armed), healthy = fresh and E2E-valid;
+/// pre-arm healthy = the supervisor's arming checks pass now, or armed.
 pub fn sys_status(s: &TelemetrySnapshot, link: LinkHealth) -> MavMessage {
     type F = MavSysStatusSensor;
     let imu = F::MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -108,7 +109,8 @@ pub fn sys_status(s: &TelemetrySnapshot, link: LinkHealth) -> MavMessage {
     if !matches!(s.state, SupState::Fault | SupState::EStop) {
         health |= control;
     }
-    if s.arming_checks_ok {
+    // MAVLink: the pre-arm check bit is healthy while armed.
+    if s.arming_checks_ok || s.state == SupState::Armed {
         health |= prearm;
     }
     MavMessage::SYS_STATUS(SYS_STATUS_DATA {
@@ -231,10 +233,53 @@ pub fn system_time(s: &TelemetrySnapshot) -> MavMessage {
     })
 }
 
-/// AUTOPILOT_VERSION (on request): MAVLink 2, float parameters, COMMAND_INT, local-NED
-/// setpoints, flight termination; version = the crate's.
-pub fn autopilot_version(system_id: u8) -> MavMessage {
+/// AUTOPILOT_VERSION's message id.
+pub const AUTOPILOT_VERSION_ID: u32 = 148;
+/// PROTOCOL_VERSION's message id.
+pub const PROTOCOL_VERSION_ID: u32 = 300;
+
+/// Messages of services this vehicle does not offer, which ground stations request with
+/// MAV_CMD_REQUEST_MESSAGE on every connect: COMPONENT_INFORMATION (395) and COMPONENT_METADATA
+/// (397) of the component-information service (no metadata files: the parameters describe
+/// themselves in the list), AVAILABLE_MODES (435) and CURRENT_MODE (436) of the standard-modes
+/// service (the mode is the supervisor state in HEARTBEAT.custom_mode, not selectable).
+pub const UNSUPPORTED_SERVICE_MESSAGES: [u32; 4] = [395, 397, 435, 436];
+
+/// The vehicle's AUTOPILOT_VERSION.uid: FNV-1a (64 bit) over `"wipcar"`, `machine` (the
+/// machine's identity, e.g. `/etc/machine-id`) and the system id; never 0 (0 means "no uid" to
+/// ground stations). So two gateways differ when their machines or their system ids do, and one
+/// gateway keeps its uid across restarts. `[telemetry] uid` replaces it.
+pub fn vehicle_uid(system_id: u8, machine: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in b"wipcar".iter().chain(machine).chain(&[system_id]) {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h.max(1)
+}
+
+/// The protocol capabilities AUTOPILOT_VERSION claims, each one true of this vehicle:
+/// MAVLink 2 (every frame sent is MAVLink 2); PARAM_ENCODE_C_CAST (every parameter is sent
+/// as `MAV_PARAM_TYPE_REAL32` whose float is the value itself, integers included, which is
+/// the C-cast encoding; the bytewise one would put an integer's bits in the float); COMMAND_INT
+/// (COMMAND_INT is handled exactly as COMMAND_LONG); FLIGHT_TERMINATION (DO_FLIGHTTERMINATION
+/// is the emergency stop); SET_POSITION_TARGET_LOCAL_NED only when remote driving is allowed
+/// (otherwise those setpoints are ignored). Not claimed: missions (MISSION_INT, MISSION_FENCE,
+/// MISSION_RALLY: the lists are empty and uploads refused), FTP, parameter unions.
+pub fn capabilities(remote_driving: bool) -> MavProtocolCapability {
     type C = MavProtocolCapability;
+    let mut c = C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+        | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | C::MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION;
+    if remote_driving {
+        c |= C::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED;
+    }
+    c
+}
+
+/// AUTOPILOT_VERSION (on request): [`capabilities`], `uid`, version = the crate's.
+pub fn autopilot_version(uid: u64, remote_driving: bool) -> MavMessage {
     let v = |s: &str| s.parse::<u32>().unwrap_or(0);
     let (major, minor, patch) = (
         v(env!("CARGO_PKG_VERSION_MAJOR")),
@@ -244,12 +289,8 @@ pub fn autopilot_version(system_id: u8) -> MavMessage {
     // MAVLink packs versions as major<<24 | minor<<16 | patch<<8 | type (255 = release).
     let version = (major << 24) | (minor << 16) | (patch << 8) | 255;
     MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
-        capabilities: C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
-            | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-            | C::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-            | C::MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION,
-        uid: 0x5749_5043_4152_0000 | u64::from(system_id), // "WIPCAR" + system id
+        capabilities: capabilities(remote_driving),
+        uid,
         flight_sw_version: version,
         middleware_sw_version: version,
         os_sw_version: 0,
@@ -259,6 +300,21 @@ pub fn autopilot_version(system_id: u8) -> MavMessage {
         flight_custom_version: [0; 8],
         middleware_custom_version: [0; 8],
         os_custom_version: [0; 8],
+    })
+}
+
+/// PROTOCOL_VERSION (on request): MAVLink 2.0 only (version = min = max = 200: every frame
+/// sent is MAVLink 2); the hashes are not known to the build (zeros). Deprecated in the XML, but
+/// QGroundControl asks for it on connect to any autopilot but ArduPilot, and falls back to
+/// MAVLink 1 when it gets no answer.
+#[allow(deprecated)]
+pub fn protocol_version() -> MavMessage {
+    MavMessage::PROTOCOL_VERSION(PROTOCOL_VERSION_DATA {
+        version: 200,
+        min_version: 200,
+        max_version: 200,
+        spec_version_hash: [0; 8],
+        library_version_hash: [0; 8],
     })
 }
 

@@ -21,6 +21,7 @@ use super::messages::{self, LinkHealth};
 use super::params::{ArmedRule, ParamSpec, ParamTable};
 use super::streams::{Stream, StreamTable};
 
+mod mission;
 mod requests;
 mod setpoints;
 
@@ -32,6 +33,9 @@ pub const FORCE_DISARM_MAGIC: f32 = 21196.0;
 pub struct CoreConfig {
     /// Our MAVLink system id (component is always 1, the autopilot).
     pub system_id: u8,
+    /// AUTOPILOT_VERSION.uid: distinct per gateway (ground stations key a vehicle's settings on
+    /// it); see [`messages::vehicle_uid`].
+    pub uid: u64,
     /// Forward MANUAL_CONTROL / SET_POSITION_TARGET_LOCAL_NED setpoints to the gateway.
     pub allow_remote_driving: bool,
     /// Speed for a full MANUAL_CONTROL stick and clamp for SET_POSITION_TARGET, m/s.
@@ -50,6 +54,7 @@ impl Default for CoreConfig {
     fn default() -> Self {
         CoreConfig {
             system_id: 1,
+            uid: messages::vehicle_uid(1, b""),
             allow_remote_driving: false,
             remote_max_speed: 1.0,
             remote_max_yaw_rate: 0.5,
@@ -99,6 +104,8 @@ pub struct CoreStats {
     pub params_pending: u64,
     /// PARAM_SETs refused (range, armed rule, signing, gateway's verdict).
     pub params_refused: u64,
+    /// Mission-protocol answers sent (MISSION_COUNT, MISSION_ACK).
+    pub mission_answers: u64,
 }
 
 enum Pending {
@@ -354,6 +361,10 @@ impl Core {
             self.stats.rx_bad_signature += 1;
         }
         let authentic = !self.codec.signing() || sig == Signature::Valid;
+        if mission::is_mission_message(raw.message_id()) {
+            self.mission(raw, authentic, out);
+            return;
+        }
         let msg = match frame::decode(raw) {
             Ok(m) => m,
             Err(_) => {

@@ -27,6 +27,8 @@ pub struct MavlinkConfig {
     pub endpoints: Vec<String>,
     /// Our MAVLink system id.
     pub system_id: u8,
+    /// AUTOPILOT_VERSION.uid (none: [`machine_uid`] of the system id).
+    pub uid: Option<u64>,
     /// File holding the 32-byte signing key as 64 hex digits. With a key, every outgoing frame
     /// is signed and unsigned or wrongly signed commands, parameter sets, stream requests and
     /// setpoints are refused.
@@ -55,6 +57,7 @@ impl Default for MavlinkConfig {
         MavlinkConfig {
             endpoints: vec![super::endpoint::DEFAULT_ENDPOINT.to_string()],
             system_id: c.system_id,
+            uid: None,
             key_file: None,
             tlog: None,
             allow_remote_driving: c.allow_remote_driving,
@@ -160,6 +163,22 @@ pub struct MavlinkService {
     task: Option<tokio::task::JoinHandle<()>>,
 }
 
+/// The default AUTOPILOT_VERSION.uid: [`vehicle_uid`](super::messages::vehicle_uid) of the
+/// system id and the machine's identity (`/etc/machine-id`, else `/var/lib/dbus/machine-id`,
+/// else the host name; none readable: the system id alone). Stable across restarts of one
+/// gateway; different for two gateways on two machines or with two system ids.
+pub fn machine_uid(system_id: u8) -> u64 {
+    let machine = [
+        "/etc/machine-id",
+        "/var/lib/dbus/machine-id",
+        "/proc/sys/kernel/hostname",
+    ]
+    .iter()
+    .find_map(|p| std::fs::read(p).ok().filter(|b| !b.trim_ascii().is_empty()))
+    .unwrap_or_default();
+    super::messages::vehicle_uid(system_id, machine.trim_ascii())
+}
+
 impl MavlinkService {
     /// Parse the configuration, read the key, open every link and start serving. `params` is
     /// the gateway's table (already loaded from its file); `feed` is the service end of
@@ -179,6 +198,7 @@ impl MavlinkService {
         };
         let core_cfg = CoreConfig {
             system_id: cfg.system_id,
+            uid: cfg.uid.unwrap_or_else(|| machine_uid(cfg.system_id)),
             allow_remote_driving: cfg.allow_remote_driving,
             remote_max_speed: cfg.remote_max_speed_mps.max(0.0),
             remote_max_yaw_rate: cfg.remote_max_yaw_rate.max(0.0),
@@ -192,6 +212,12 @@ impl MavlinkService {
             return Err(MavlinkError::Config {
                 key: "system_id",
                 reason: "0 is the broadcast id; use 1..=255".into(),
+            });
+        }
+        if cfg.uid == Some(0) {
+            return Err(MavlinkError::Config {
+                key: "uid",
+                reason: "0 means \"no uid\" to ground stations; use a non-zero value".into(),
             });
         }
         let endpoints: Vec<Endpoint> = cfg

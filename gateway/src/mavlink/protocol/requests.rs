@@ -196,7 +196,11 @@ impl Core {
             MAV_CMD_REQUEST_MESSAGE => self.request_message(cmd, p, out),
             MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
-                self.send(&messages::autopilot_version(self.cfg.system_id), out);
+                self.send_autopilot_version(out);
+            }
+            MAV_CMD_REQUEST_PROTOCOL_VERSION => {
+                self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
+                self.send(&messages::protocol_version(), out);
             }
             _ => self.ack(cmd, MavResult::MAV_RESULT_UNSUPPORTED, out),
         }
@@ -241,12 +245,25 @@ impl Core {
         self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
     }
 
-    /// MAV_CMD_REQUEST_MESSAGE: param1 message id, sent once now.
+    fn send_autopilot_version(&mut self, out: &mut Vec<Effect>) {
+        let m = messages::autopilot_version(self.cfg.uid, self.cfg.allow_remote_driving);
+        self.send(&m, out);
+    }
+
+    /// MAV_CMD_REQUEST_MESSAGE: param1 message id, sent once now. The messages of services
+    /// this vehicle does not offer ([`messages::UNSUPPORTED_SERVICE_MESSAGES`]: component
+    /// metadata, standard modes) are answered UNSUPPORTED at once and without a STATUSTEXT: a
+    /// ground station asks for them on every connect and moves on at the answer.
     fn request_message(&mut self, cmd: MavCmd, p: [f32; 7], out: &mut Vec<Effect>) {
         let id = p[0] as u32;
-        if id == 148 {
+        if id == messages::AUTOPILOT_VERSION_ID {
             self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
-            self.send(&messages::autopilot_version(self.cfg.system_id), out);
+            self.send_autopilot_version(out);
+        } else if id == messages::PROTOCOL_VERSION_ID {
+            self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
+            self.send(&messages::protocol_version(), out);
+        } else if p[0] >= 0.0 && messages::UNSUPPORTED_SERVICE_MESSAGES.contains(&id) {
+            self.ack(cmd, MavResult::MAV_RESULT_UNSUPPORTED, out);
         } else if let Some(s) = Stream::from_message_id(id) {
             self.ack(cmd, MavResult::MAV_RESULT_ACCEPTED, out);
             self.send_stream(s, out);
