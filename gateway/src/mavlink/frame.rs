@@ -314,6 +314,42 @@ mod tests {
     }
 
     #[test]
+    fn raw_payload_frames_keep_extension_bytes_and_trim_trailing_zeros() {
+        for key in [None, Some(SigningKey::from_bytes([2; 32]))] {
+            let mut c = FrameCodec::new(9, key.as_ref());
+            // MISSION_COUNT: count 0, target 255/190, mission_type 2, opaque_id 0.
+            let f = c.encode_payload(44, &[0, 0, 255, 190, 2, 0, 0, 0, 0]);
+            let mut p = FrameParser::default();
+            p.push(&f);
+            let raw = p
+                .next_frame()
+                .expect("CRC valid with the dialect's CRC_EXTRA");
+            assert_eq!(
+                (raw.message_id(), raw.system_id(), raw.component_id()),
+                (44, 9, 1)
+            );
+            assert_eq!(raw.payload(), &[0, 0, 255, 190, 2]);
+            let MavMessage::MISSION_COUNT(m) = decode(&raw).expect("decodes") else {
+                panic!("MISSION_COUNT")
+            };
+            assert_eq!(
+                (m.count, m.target_system, m.target_component),
+                (0, 255, 190)
+            );
+            if key.is_some() {
+                let rx = FrameCodec::new(9, key.as_ref());
+                assert_eq!(rx.verify(&raw), Signature::Valid);
+            }
+            let raw2 = {
+                let mut p = FrameParser::default();
+                p.push(&c.encode_payload(44, &[0; 9]));
+                p.next_frame().expect("all-zero payload")
+            };
+            assert_eq!(raw2.payload(), &[0], "one byte kept");
+        }
+    }
+
+    #[test]
     fn key_file_errors_never_show_the_key() {
         let dir = std::env::temp_dir().join(format!("wipcar-key-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

@@ -405,6 +405,40 @@ mod tests {
     }
 
     #[test]
+    fn prearm_check_follows_the_arming_checks_and_is_healthy_while_armed() {
+        let prearm = |state, ok| {
+            let s = TelemetrySnapshot {
+                state,
+                arming_checks_ok: ok,
+                ..TelemetrySnapshot::default()
+            };
+            let MavMessage::SYS_STATUS(m) = sys_status(&s, LinkHealth::default()) else {
+                panic!("sys_status")
+            };
+            let f = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+            assert!(m.onboard_control_sensors_present.contains(f));
+            assert!(m.onboard_control_sensors_enabled.contains(f));
+            m.onboard_control_sensors_health.contains(f)
+        };
+        assert!(!prearm(SupState::Standby, false));
+        assert!(prearm(SupState::Standby, true));
+        assert!(
+            prearm(SupState::Armed, false),
+            "armed: the checks were passed"
+        );
+        assert!(!prearm(SupState::Fault, false));
+    }
+
+    #[test]
+    fn uids_differ_per_system_id_and_machine_and_are_stable() {
+        let a = vehicle_uid(1, b"0123456789abcdef");
+        assert_eq!(a, vehicle_uid(1, b"0123456789abcdef"));
+        assert_ne!(a, vehicle_uid(2, b"0123456789abcdef"));
+        assert_ne!(a, vehicle_uid(1, b"fedcba9876543210"));
+        assert_ne!(vehicle_uid(1, b""), 0);
+    }
+
+    #[test]
     fn long_texts_split_at_spaces() {
         let t = "arm/disarm: tilt 0.31 rad outside the arming window of 0.2 rad";
         let parts = split_text(t, 4);

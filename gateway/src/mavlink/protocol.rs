@@ -21,6 +21,8 @@ use super::messages::{self, LinkHealth};
 use super::params::{ArmedRule, ParamSpec, ParamTable};
 use super::streams::{Stream, StreamTable};
 
+#[cfg(test)]
+mod connect_tests;
 mod mission;
 mod requests;
 mod setpoints;
