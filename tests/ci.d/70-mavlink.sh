@@ -13,6 +13,10 @@
 #   udpout to a pymavlink ground station): heartbeat, supervisor transitions as STATUSTEXT,
 #   heartbeat flags follow the supervisor, parameter list, 50 Hz ATTITUDE measured, UNSUPPORTED,
 #   the demo's telemetry.tlog read by mavlogdump.
+# - tests/python/mavlink_qgc.py: QGroundControl's connect sequence in QGC's order against the real
+#   gateway (AUTOPILOT_VERSION, PROTOCOL_VERSION, component metadata, standard modes, parameters,
+#   mission / geofence / rally lists), every answer within QGC's timeouts; upload refused, clear
+#   accepted; SYS_STATUS PREARM_CHECK; a second gateway with another system id and uid.
 # The Rust property test (garbage on every endpoint) runs in the nextest step
 # (gateway/tests/mavlink_fuzz.rs). Speed: bash bench/mavlink.sh (not run here).
 set -euo pipefail
@@ -31,3 +35,4 @@ trap 'rm -rf "$WORK"' EXIT
 timeout 300 "$PY" tests/python/mavlink_gcs.py "$BIN" "$WORK/gcs"
 timeout 180 "$PY" tests/python/mavlink_mavproxy.py "$BIN" "$WORK/mavproxy"
 timeout 180 "$PY" tests/python/mavlink_demo.py "$GW" "$WORK/demo"
+timeout 180 "$PY" tests/python/mavlink_qgc.py "$GW" "$WORK/qgc"
