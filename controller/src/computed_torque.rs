@@ -76,6 +76,19 @@ impl ModelParams {
         self.pendulum_mass + self.payload_mass
     }
 
+    /// The heading's nominal input gain upright: theta_ddot per N m of tau1, 1 / m11(0).
+    pub fn heading_input_gain(&self) -> f64 {
+        1.0 / self.m11(0.0)
+    }
+
+    /// The tilt's nominal input gain upright: alpha_ddot per N of -tau2 (a forward push tilts
+    /// the body back), c / (m22 m33 - c^2) with the coupling c = (m + M) l, from the tilt and
+    /// forward rows of the mass matrix at alpha = 0.
+    pub fn tilt_input_gain(&self) -> f64 {
+        let c = self.p() * self.com_length;
+        c / (self.m22() * self.m33() - c * c)
+    }
+
     fn m11(&self, tilt: f64) -> f64 {
         let (d, r) = (self.track_width, self.wheel_radius);
         let s = tilt.sin();

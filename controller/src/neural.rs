@@ -8,16 +8,24 @@
 //! network       nu_nn   = W^T S(Z)                                       (eq. 20)
 //! training      rho     = B^T P X = r + (P12/P11) eta,   X = [r, eta]     (eq. 22)
 //! robust        nu_rb   = K rho / (|rho| + delta)        (eq. 23, X/||X|| smoothed)
-//! control       u       = -k_P r + nu_dc - nu_nn - nu_rb                 (eq. 15)
-//! adaptation    W_dot   = Proj(W, Gamma S(Z) rho)        (Lavretsky-Gibson, ||W|| <= w_max)
+//! pseudo-control nu     = -k_P r + [y_d_ddot - Lambda e_dot] + nu_dc - nu_nn - nu_rb (eq. 15)
+//! inversion     u       = nu / b_hat                     (N^(u) = b_hat u = nu)
+//! adaptation    W_dot   = Proj(W, S(Z) (gamma1 r + gamma2 (P12/P11) eta))  (eq. 22, ||W|| <= w_max)
 //! ```
 //!
-//! P solves `A^T P + P A = -Q` for the augmented error dynamics `A = [[-k_P, -k_c], [1, -a_c]]`
-//! (unit nominal inertia) and is scaled to P11 = 1, so that Gamma keeps the paper's meaning of a
-//! gain on `S r`. The control direction is assumed known (as the paper assumes the relative
-//! degree): u = tau1 on the heading row, u = -tau2 on the tilt (a forward push tilts the body
-//! back). No model parameter enters, only the input map's geometry.
+//! The bracketed feed-forward (eq. 15's `Y_d^(3) - Upsilon [0 Lambda]^T` for this second-order
+//! output: `Upsilon = [e, e_dot]`) is on with `feedforward`; `b_hat` is `input_gain` (1: u = nu,
+//! the gains then in input units, N m or N; the paper preset: the nominal model's upright gain).
+//! gamma1 and gamma2 are the paper's two gains per channel (gamma11, gamma12 heading; gamma31,
+//! gamma32 tilt), read as Gamma acting on the two parts of X = [r, eta]: with gamma1 = gamma2 the
+//! law is eq. (22) itself. P solves `A^T P + P A = -Q` for the augmented error dynamics in nu
+//! units `A = [[-k_P, -k_c], [1, -a_c]]` (eq. 19) and is scaled to P11 = 1, so that Gamma keeps
+//! the paper's meaning of a gain on `S r`. The control direction is assumed known (as the paper
+//! assumes the relative degree): u = tau1 on the heading row, u = -tau2 on the tilt (a forward
+//! push tilts the body back). Without the paper preset no model parameter enters, only the input
+//! map's geometry.
 
+use crate::computed_torque::ModelParams;
 use crate::error::{ConfigError, non_negative, positive};
 use crate::lyapunov::solve_lyapunov;
 use crate::rbf::{GridAxis, RbfGrid};
@@ -33,8 +41,17 @@ pub struct AdaptiveChannelConfig {
     pub kp: f64,
     /// Lambda, rad/s.
     pub lambda: f64,
-    /// Gamma, the adaptation gain.
+    /// Gamma on the filtered error r in the training signal (the paper's gamma11 / gamma31).
     pub gamma: f64,
+    /// Gamma on the compensator state's part (P12/P11) eta of the training signal (the
+    /// paper's gamma12 / gamma32; equal to `gamma`: eq. (22) with a scalar Gamma).
+    pub gamma_eta: f64,
+    /// b_hat, the nominal input gain the pseudo-control is inverted with: u = nu / b_hat
+    /// (1: u = nu, the gains in input units; the paper preset: the nominal model's upright
+    /// gain, rad/s^2 per N m or per N).
+    pub input_gain: f64,
+    /// Add eq. (15)'s feed-forward y_d_ddot - Lambda e_dot to the pseudo-control.
+    pub feedforward: bool,
     /// Initial value of every weight (the paper: 0.1).
     pub w0: f64,
     /// Projection bound on ||W|| (the weights never leave this ball).
@@ -63,6 +80,8 @@ impl AdaptiveChannelConfig {
         positive(&format!("{channel}.kp"), self.kp)?;
         positive(&format!("{channel}.lambda"), self.lambda)?;
         non_negative(&format!("{channel}.gamma"), self.gamma)?;
+        non_negative(&format!("{channel}.gamma_eta"), self.gamma_eta)?;
+        positive(&format!("{channel}.input_gain"), self.input_gain)?;
         positive(&format!("{channel}.w_max"), self.w_max)?;
         positive(
             &format!("{channel}.projection_epsilon"),
@@ -143,17 +162,33 @@ pub struct NeuralAdaptiveConfig {
 }
 
 impl NeuralAdaptiveConfig {
-    /// The paper's Sec. IV gains as printed: k1P = 200, Lambda1 = 5, k2P = 6000, Lambda2 = 10,
-    /// gamma = 3000 (heading) and 3500 (tilt), W(0) = 0.1. These are continuous-time gains: in the
-    /// sampled loop with one period of delay they diverge (see `docs/controller.md`).
+    /// [`NeuralAdaptiveConfig::paper_for`] the paper's Sec. IV vehicle.
     pub fn paper() -> Self {
+        Self::paper_for(&ModelParams::default())
+    }
+
+    /// What the paper prints, for the vehicle `model`: its Sec. IV gains k1P = 200,
+    /// Lambda1 = 5, k2P = 6000, Lambda2 = 10, gamma11 = gamma12 = 3000, gamma31 = gamma32 = 3500,
+    /// W(0) = 0.1; eq. (15)'s feed-forward; the inversion with the nominal input gain of `model`
+    /// upright (1 / m11(0) on the heading, c / det on the tilt), so that the closed loop is
+    /// eq. (16)'s r_dot = -k_P r + ... with its poles at -k_P = -200 and -6000 1/s. These are
+    /// continuous-time gains: they need a fine step and no delay (see `docs/controller.md`).
+    /// The rest (compensator, robust term, projection) is the defaults', in nu units.
+    pub fn paper_for(model: &ModelParams) -> Self {
         let mut c = NeuralAdaptiveConfig::default();
+        c.geometry = model.geometry();
         c.heading.kp = 200.0;
         c.heading.lambda = 5.0;
         c.heading.gamma = 3000.0;
+        c.heading.gamma_eta = 3000.0;
+        c.heading.input_gain = model.heading_input_gain();
+        c.heading.feedforward = true;
         c.tilt.kp = 6000.0;
         c.tilt.lambda = 10.0;
         c.tilt.gamma = 3500.0;
+        c.tilt.gamma_eta = 3500.0;
+        c.tilt.input_gain = model.tilt_input_gain();
+        c.tilt.feedforward = true;
         c.heading.w0 = 0.1;
         c.tilt.w0 = 0.1;
         c
@@ -173,6 +208,9 @@ impl Default for NeuralAdaptiveConfig {
                 kp: 200.0,
                 lambda: 5.0,
                 gamma: 300.0,
+                gamma_eta: 300.0,
+                input_gain: 1.0,
+                feedforward: false,
                 w0: 0.1,
                 w_max: 100.0,
                 projection_epsilon: 0.1,
@@ -188,6 +226,9 @@ impl Default for NeuralAdaptiveConfig {
                 kp: 1000.0,
                 lambda: 10.0,
                 gamma: 350.0,
+                gamma_eta: 350.0,
+                input_gain: 1.0,
+                feedforward: false,
                 w0: 0.1,
                 w_max: 400.0,
                 projection_epsilon: 0.1,
@@ -214,6 +255,9 @@ struct AdaptiveChannel {
     weight_norm_sq: f64,
     /// P12 / P11.
     p12: f64,
+    /// The compensator state's weight in the adaptation's training signal relative to r:
+    /// (gamma_eta / gamma) P12 / P11 (exactly `p12` when the two gains are equal).
+    p12_train: f64,
     eta: f64,
     last: ChannelSignals,
 }
@@ -250,8 +294,15 @@ impl AdaptiveChannel {
         let q = [cfg.q[0], 0.0, 0.0, cfg.q[1]];
         let p = solve_lyapunov(&a, &q, 2).ok_or(ConfigError::NotHurwitz { channel })?;
         let weights = vec![cfg.w0; grid.len()];
+        let p12 = p[1] / p[0];
+        let p12_train = if cfg.gamma > 0.0 {
+            p12 * (cfg.gamma_eta / cfg.gamma)
+        } else {
+            0.0
+        };
         let mut ch = AdaptiveChannel {
-            p12: p[1] / p[0],
+            p12,
+            p12_train,
             grid,
             weight_norm_sq: 0.0,
             weights,
@@ -270,20 +321,30 @@ impl AdaptiveChannel {
         self.last = ChannelSignals::default();
     }
 
-    /// One step: returns u (control units); `z` is the network input.
-    fn step(&mut self, r: f64, z: &[f64], dt: f64) -> f64 {
+    /// One step: returns u (input units); `ff` is eq. (15)'s feed-forward y_d_ddot - Lambda
+    /// e_dot (used when configured), `z` the network input.
+    fn step(&mut self, r: f64, ff: f64, z: &[f64], dt: f64) -> f64 {
         let c = &self.cfg;
         let s = self.grid.evaluate(z);
         let nn = dot(&self.weights, s);
         let rho = r + self.p12 * self.eta;
         let robust = c.robust_gain * rho / (rho.abs() + c.robust_width);
-        let u = -c.kp * r - c.compensator_gain * self.eta - nn - robust;
+        let mut nu = -c.kp * r - c.compensator_gain * self.eta - nn - robust;
+        if c.feedforward {
+            nu += ff;
+        }
+        let u = nu / c.input_gain;
 
-        // Projection operator (Lavretsky & Gibson, arXiv:1112.4232) on y = Gamma S rho with the
-        // convex f(W) = ((1 + eps) ||W||^2 - w_max^2) / (eps w_max^2):
-        // Proj(W, y) = y - f (grad f grad f^T / |grad f|^2) y when f > 0 and y . grad f > 0.
-        // Here W . y = Gamma rho (W . S) = Gamma rho nn, so the update is one pass.
-        let g = c.gamma * rho;
+        // Projection operator (Lavretsky & Gibson, arXiv:1112.4232) on y = S (gamma r + gamma_eta
+        // (P12/P11) eta) = Gamma S rho_train with the convex f(W) = ((1 + eps) ||W||^2 - w_max^2)
+        // / (eps w_max^2): Proj(W, y) = y - f (grad f grad f^T / |grad f|^2) y when f > 0 and
+        // y . grad f > 0. Here W . y = Gamma rho_train (W . S) = Gamma rho_train nn, so the
+        // update is one pass.
+        let g = if c.gamma > 0.0 {
+            c.gamma * (r + self.p12_train * self.eta)
+        } else {
+            c.gamma_eta * self.p12 * self.eta
+        };
         let w_dot_y = g * nn;
         let wmax2 = c.w_max * c.w_max;
         let eps = c.projection_epsilon;
@@ -434,8 +495,8 @@ impl ControlLaw for NeuralAdaptiveLaw {
         Forces {
             filtered_error_heading: h.r,
             filtered_error_tilt: t.r,
-            tau_heading: self.heading.step(h.r, &z1, dt),
-            tau_forward: -self.tilt.step(t.r, &z3, dt),
+            tau_heading: self.heading.step(h.r, h.yr_ddot, &z1, dt),
+            tau_forward: -self.tilt.step(t.r, t.yr_ddot, &z3, dt),
         }
     }
 
@@ -550,6 +611,76 @@ mod tests {
             0.002,
         );
         assert!(out.right > out.left, "{out:?}");
+    }
+
+    #[test]
+    fn the_paper_preset_inverts_with_the_nominal_gain_and_feeds_forward() {
+        let m = ModelParams::default();
+        let cfg = NeuralAdaptiveConfig::paper();
+        // 1 / m11(0) = 1 / 2.775; c / det = 55 / (59.4 * 57.5 - 55^2) = 55 / 390.5.
+        assert!((cfg.heading.input_gain - 1.0 / 2.775).abs() < 1e-12);
+        assert!((cfg.tilt.input_gain - 55.0 / 390.5).abs() < 1e-12);
+        assert_eq!(cfg.heading.input_gain, m.heading_input_gain());
+        assert_eq!((cfg.heading.gamma, cfg.heading.gamma_eta), (3000.0, 3000.0));
+        assert_eq!((cfg.tilt.gamma, cfg.tilt.gamma_eta), (3500.0, 3500.0));
+        assert_eq!((cfg.heading.kp, cfg.tilt.kp), (200.0, 6000.0));
+        // Only eq. (15)'s feed-forward acting (no weights, compensator, robust term): on a
+        // reference acceleration of 1 rad/s^2 with no error, nu = y_d_ddot = 1 and the torque is
+        // nu / b_hat = m11(0).
+        let bare = |ff: bool| {
+            let mut cfg = NeuralAdaptiveConfig::paper();
+            for ch in [&mut cfg.heading, &mut cfg.tilt] {
+                ch.w0 = 0.0;
+                ch.compensator_gain = 0.0;
+                ch.robust_gain = 0.0;
+                ch.feedforward = ff;
+            }
+            cfg.torque_limit = 1e6;
+            let mut c = NeuralAdaptive::new(cfg).unwrap();
+            c.step(
+                &Measurement::default(),
+                &Reference {
+                    heading_accel: 1.0,
+                    tilt_accel: 0.5,
+                    ..Reference::default()
+                },
+                1e-4,
+            );
+            c.internals()
+        };
+        let on = bare(true);
+        assert!((on.tau_heading - 2.775).abs() < 1e-9, "{}", on.tau_heading);
+        // Tilt: nu = 0.5 rad/s^2 in the channel's direction u = -tau2.
+        assert!(
+            (on.tau_forward + 0.5 / m.tilt_input_gain()).abs() < 1e-9,
+            "{}",
+            on.tau_forward
+        );
+        let off = bare(false);
+        assert_eq!((off.tau_heading, off.tau_forward), (0.0, 0.0));
+    }
+
+    #[test]
+    fn the_second_adaptation_gain_weighs_the_compensator_state() {
+        let run = |gamma_eta: f64| {
+            let mut cfg = NeuralAdaptiveConfig::default();
+            cfg.tilt.gamma_eta = gamma_eta;
+            let mut c = NeuralAdaptive::new(cfg).unwrap();
+            // The first step trains on r alone (eta starts at 0), later ones on r and eta.
+            step_tilted(&mut c, 0.05);
+            let first = c.tilt_weights().to_vec();
+            for _ in 0..50 {
+                step_tilted(&mut c, 0.05);
+            }
+            (first, c.tilt_weights().to_vec())
+        };
+        let (a1, a) = run(350.0);
+        let (b1, b) = run(0.0);
+        assert_eq!(
+            a1, b1,
+            "eta = 0 at the first step: the second gain has nothing to weigh"
+        );
+        assert_ne!(a, b, "later the compensator state's part differs");
     }
 
     #[test]
