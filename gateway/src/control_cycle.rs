@@ -133,6 +133,8 @@ pub struct ControlCore {
     ref_t0: Option<Duration>,
     /// The origin of a heading reference taken at arming ([`HeadingRef::from_arming`]).
     heading_origin: references::HeadingOrigin,
+    /// `[controller] preset` (for summary.json).
+    preset: crate::controllers::Preset,
 }
 
 impl ControlCore {
@@ -198,6 +200,7 @@ impl ControlCore {
             last: None,
             ref_t0: None,
             heading_origin: references::HeadingOrigin::new(),
+            preset: cfg.controller.preset,
         })
     }
 
@@ -636,6 +639,11 @@ impl ControlCore {
     /// The controller's name.
     pub fn controller_name(&self) -> &'static str {
         self.ctrl.name()
+    }
+
+    /// The gains preset the controller was built from (`[controller] preset`).
+    pub fn preset(&self) -> crate::controllers::Preset {
+        self.preset
     }
 
     /// Counts an overrun detected by the driver (a cycle started more than a period late).

@@ -32,6 +32,7 @@ fn build_controller(
 ) -> Result<Box<dyn wipcar_controller::Controller + Send>, crate::controllers::GainsError> {
     crate::controllers::build(
         cfg.controller.kind,
+        cfg.controller.preset,
         &cfg.controller.gains,
         cfg.vehicle,
         cfg.limits.torque_nm,

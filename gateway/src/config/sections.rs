@@ -41,6 +41,10 @@ pub struct ControllerConfig {
     /// `neural-adaptive`, `pd` or `computed-torque`.
     #[serde(default = "default_kind")]
     pub kind: ControllerKind,
+    /// The gains `gains` are laid over: `default` (tuned for the 500 Hz loop over the bus) or
+    /// `paper` (what the paper prints; see docs/controller.md).
+    #[serde(default)]
+    pub preset: crate::controllers::Preset,
     /// Gains: the keys of the controller crate's gain struct for this kind (its defaults are
     /// the tuned defaults for the sampled 500 Hz loop; unknown keys are errors).
     #[serde(default)]
@@ -54,6 +58,7 @@ impl Default for ControllerConfig {
     fn default() -> Self {
         ControllerConfig {
             kind: default_kind(),
+            preset: crate::controllers::Preset::Default,
             gains: toml::Table::new(),
             speed_loop: wipcar_controller::SpeedLoopConfig::default(),
         }

@@ -221,6 +221,7 @@ pub fn build_core(
 ) -> Result<ControlCore, DemoError> {
     let ctrl = crate::controllers::build(
         cfg.controller.kind,
+        cfg.controller.preset,
         &cfg.controller.gains,
         cfg.vehicle,
         cfg.limits.torque_nm,

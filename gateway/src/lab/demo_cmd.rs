@@ -26,6 +26,11 @@ pub struct DemoArgs {
     /// neural-adaptive, pd or computed-torque.
     #[arg(long, default_value = "neural-adaptive")]
     pub controller: String,
+    /// The gains: default (tuned for the loop over the bus) or paper (what the paper prints:
+    /// continuous-time gains, unstable at 500 Hz with a bus delay; see docs/controller.md).
+    /// Default: `[controller] preset` of --config, else default.
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Lockstep, unpaced: as fast as the machine goes (the same frames as a paced run).
     #[arg(long, conflicts_with = "speed")]
     pub fast: bool,
@@ -93,6 +98,11 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
                 set.join(", ")
             }
         );
+    }
+    if let Some(p) = &a.preset {
+        cfg.controller.preset = p
+            .parse::<crate::controllers::Preset>()
+            .map_err(|e| anyhow!("--preset {e}"))?;
     }
     cfg.telemetry.mavlink = if a.mavlink.is_empty() {
         vec!["udpout:127.0.0.1:14550".to_string()]

@@ -21,6 +21,8 @@ pub struct Summary {
     pub scenario: String,
     /// Controller name.
     pub controller: String,
+    /// The gains preset: "default" or "paper".
+    pub preset: &'static str,
     /// Scenario seed.
     pub seed: u64,
     /// Run length, s.
@@ -215,6 +217,7 @@ pub fn summary(
     Summary {
         scenario: id.scenario.name.clone(),
         controller: core.controller_name().to_string(),
+        preset: core.preset().label(),
         seed: id.scenario.seed,
         duration_s: id.duration_s,
         fell: metrics.fell(),
@@ -346,6 +349,7 @@ mod tests {
         let s = Summary {
             scenario: "paper".into(),
             controller: "neural-adaptive".into(),
+            preset: "default",
             seed: 1,
             duration_s: 30.0,
             fell: false,
@@ -376,6 +380,7 @@ mod tests {
         let mut top = vec![
             "scenario",
             "controller",
+            "preset",
             "seed",
             "duration_s",
             "fell",

@@ -366,6 +366,7 @@ pub fn build_controller(
 ) -> Result<Box<dyn Controller + Send>, StudyError> {
     Ok(crate::controllers::build(
         kind,
+        crate::controllers::Preset::Default,
         &toml::Table::new(),
         super::model_params(model),
         torque_limit,
