@@ -32,7 +32,7 @@ import csv, json, struct, sys, pathlib
 import cantools
 d = pathlib.Path(sys.argv[1])
 s = json.loads((d / "summary.json").read_text())
-keys = {"scenario", "controller", "seed", "duration_s", "fell", "metrics", "bus", "timing", "clock", "faults", "final_state"}
+keys = {"scenario", "controller", "preset", "seed", "duration_s", "fell", "metrics", "bus", "timing", "clock", "faults", "final_state"}
 assert set(s) == keys, set(s) ^ keys
 assert set(s["metrics"]) == {"settle_s", "heading_rms_error_rad", "heading_max_abs_error_rad", "tilt_rms_rad",
     "tilt_max_abs_rad", "speed_max_abs_mps", "speed_rms_error_mps", "torque_max_abs_nm", "weight_norm_max"}, s["metrics"]
@@ -41,6 +41,7 @@ assert s["bus"]["transport"] == "inproc", s["bus"]
 assert set(s["clock"]) == {"mode", "pace", "real_time_factor", "stalls", "longest_stall_ms"}, s["clock"]
 assert {"control_rate_hz", "cycles", "overruns", "latency_us_p50", "latency_us_p99", "latency_us_max", "jitter_us_p99"} <= set(s["timing"])
 assert s["clock"]["mode"] == "lockstep" and s["clock"]["pace"] is None, s["clock"]
+assert s["preset"] == "default", s["preset"]
 assert s["fell"] is False and s["metrics"]["heading_rms_error_rad"] < 0.05 and s["metrics"]["tilt_max_abs_rad"] < 0.05, s["metrics"]
 cols = ("t,state,ref_heading,ref_tilt,ref_speed,meas_heading,meas_tilt,meas_heading_rate,meas_tilt_rate,meas_speed,"
         "true_heading,true_distance,true_tilt,true_heading_rate,true_speed,true_tilt_rate,cmd_torque_left,cmd_torque_right,"
