@@ -175,8 +175,10 @@ impl NeuralAdaptiveConfig {
     /// continuous-time gains: they need a fine step and no delay (see `docs/controller.md`).
     /// The rest (compensator, robust term, projection) is the defaults', in nu units.
     pub fn paper_for(model: &ModelParams) -> Self {
-        let mut c = NeuralAdaptiveConfig::default();
-        c.geometry = model.geometry();
+        let mut c = NeuralAdaptiveConfig {
+            geometry: model.geometry(),
+            ..NeuralAdaptiveConfig::default()
+        };
         c.heading.kp = 200.0;
         c.heading.lambda = 5.0;
         c.heading.gamma = 3000.0;

@@ -144,4 +144,33 @@ grep -q "limits.torque" "$OUT/bad.txt"
 "$GW" bench --seconds 1 --repeat 1 --log-level error > "$OUT/bench.txt"
 cat "$OUT/bench.txt"
 grep -q "demo --fast, 30 s paper scenario" "$OUT/bench.txt"
-echo "60-gateway: 6 passed, 0 failed"
+# study reproduce (10 s of the paper's scenario; the table's rows from the runs' summary.json):
+# the paper's gains hold at 10 kHz without delay (tilt within 1 urad after settling, measured
+# 0.47 urad), not in the gateway's 500 Hz loop over the bus (heading RMS 1.8 rad, weights on
+# their bound); the defaults hold there (measured heading RMS 3.0 mrad, max |tilt| 57 urad).
+"$GW" study reproduce --duration 10 --out "$OUT/reproduce" > "$OUT/reproduce.txt"
+"$PY" - "$OUT/reproduce" <<'PYEOF'
+import json, pathlib, sys
+d = pathlib.Path(sys.argv[1])
+for f in ("reproduce.md", "heading.png", "tilt.png", "velocity.png", "torques.png"):
+    assert (d / f).stat().st_size > 0, f
+table = (d / "reproduce.md").read_text()
+assert table.count("\n| ") == 6, table  # header, rule, four runs
+def m(sub):
+    s = json.loads((d / sub / "summary.json").read_text())
+    return s, s["metrics"]
+s, paper = m("paper-conditions/neural-adaptive")
+assert not s["fell"] and paper["tilt_max_abs_rad"] < 1e-6 and paper["heading_rms_error_rad"] < 0.0015, paper
+s, pd = m("paper-conditions/pd")
+assert not s["fell"] and pd["tilt_max_abs_rad"] < 3e-5, pd
+s, gp = m("gateway-paper")
+assert s["preset"] == "paper" and gp["heading_rms_error_rad"] > 0.5 and gp["weight_norm_max"] > 399, gp
+s, gd = m("gateway-default")
+assert s["preset"] == "default" and not s["fell"], s
+assert gd["heading_rms_error_rad"] < 0.005 and gd["tilt_max_abs_rad"] < 1e-4, gd
+print(f"60-gateway: study reproduce: paper gains at 10 kHz tilt max {paper['tilt_max_abs_rad']:.2e} rad, "
+      f"in the gateway loop heading RMS {gp['heading_rms_error_rad']:.2f} rad; defaults heading RMS "
+      f"{gd['heading_rms_error_rad']:.4f} rad, tilt max {gd['tilt_max_abs_rad']:.1e} rad")
+PYEOF
+
+echo "60-gateway: 7 passed, 0 failed"

@@ -49,6 +49,9 @@ pub enum StudyCmd {
         #[arg(long)]
         full: bool,
     },
+    /// The paper's Figs. 3-6 with its own gains where they hold, beside the deployable defaults
+    /// through the gateway loop: DIR/reproduce.md, DIR/{heading,tilt,velocity,torques}.png.
+    Reproduce(super::reproduce::ReproduceArgs),
     /// Times a closed-loop run of the paper's scenario (controller and plant at RATE, no delay
     /// line change) and prints the wall time.
     Time {
@@ -82,6 +85,7 @@ pub fn study(cmd: StudyCmd) -> Result<()> {
             full,
         } => sweep_cmd(&load(&scenario)?, &out, full),
         StudyCmd::Time { rate, repeat } => time(rate, repeat),
+        StudyCmd::Reproduce(a) => super::reproduce::reproduce(&a),
     }
 }
 

@@ -17,6 +17,7 @@
 
 pub mod commands;
 pub mod outputs;
+pub mod reproduce;
 pub mod sweep;
 
 use std::time::Instant;

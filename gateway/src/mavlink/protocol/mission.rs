@@ -80,7 +80,7 @@ impl Core {
         if !self.for_us(ts, tc) {
             return;
         }
-        let (gcs_sys, gcs_comp) = (raw.system_id() as u8, raw.component_id() as u8);
+        let (gcs_sys, gcs_comp) = (raw.system_id() as u8, raw.component_id());
         let list = mission_type <= 2;
         match id {
             MISSION_REQUEST_LIST if list => {
