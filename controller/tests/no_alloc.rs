@@ -78,10 +78,12 @@ fn drive(c: &mut dyn Controller, speed: &mut SpeedLoop) {
 #[test]
 fn no_controller_allocates_in_step() {
     let mut na = NeuralAdaptive::new(NeuralAdaptiveConfig::default()).unwrap();
+    // The paper preset: feed-forward, nominal inversion, both adaptation gains.
+    let mut na_paper = NeuralAdaptive::new(NeuralAdaptiveConfig::paper()).unwrap();
     let mut pd = Pd::new(PdConfig::default()).unwrap();
     let mut ct = ComputedTorque::new(ComputedTorqueConfig::default()).unwrap();
     let mut speed = SpeedLoop::new(SpeedLoopConfig::default()).unwrap();
-    let controllers: [&mut dyn Controller; 3] = [&mut na, &mut pd, &mut ct];
+    let controllers: [&mut dyn Controller; 4] = [&mut na, &mut na_paper, &mut pd, &mut ct];
     for c in controllers {
         let n = allocations_during(|| drive(c, &mut speed));
         assert_eq!(n, 0, "{} allocated {n} times in 2000 steps", c.name());
