@@ -189,6 +189,16 @@ fn mapping_becomes_the_node_drivers_signal_map() {
 }
 
 #[test]
+fn controller_preset_default_or_paper() {
+    use crate::controllers::Preset;
+    assert_eq!(parse(MINIMAL).unwrap().controller.preset, Preset::Default);
+    let c = parse(&format!("{MINIMAL}[controller]\npreset = \"paper\"\n")).unwrap();
+    assert_eq!(c.controller.preset, Preset::Paper);
+    let err = parse(&format!("{MINIMAL}[controller]\npreset = \"papr\"\n")).unwrap_err();
+    assert!(err.to_string().contains("controller.preset"), "{err}");
+}
+
+#[test]
 fn telemetry_system_id_and_uid() {
     let d = parse(MINIMAL).unwrap().telemetry;
     assert_eq!((d.system_id, d.uid), (1, None));
