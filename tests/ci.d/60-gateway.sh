@@ -160,7 +160,7 @@ def m(sub):
     s = json.loads((d / sub / "summary.json").read_text())
     return s, s["metrics"]
 s, paper = m("paper-conditions/neural-adaptive")
-assert not s["fell"] and paper["tilt_max_abs_rad"] < 1e-6 and paper["heading_rms_error_rad"] < 0.0015, paper
+assert s["preset"] == "paper" and not s["fell"] and paper["tilt_max_abs_rad"] < 1e-6 and paper["heading_rms_error_rad"] < 0.0015, paper
 s, pd = m("paper-conditions/pd")
 assert not s["fell"] and pd["tilt_max_abs_rad"] < 3e-5, pd
 s, gp = m("gateway-paper")

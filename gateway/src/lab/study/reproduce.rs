@@ -14,8 +14,10 @@
 //!   of bus delay, 5 ms motor lag, 200 N m), `preset` paper and default.
 //!
 //! Writes `DIR/reproduce.md` (the table, printed too), the figures
-//! `DIR/{heading,tilt,velocity,torques}.png` of all four, and per run `summary.json` and
-//! `run.csv` (the offline runs' rows thinned to the gateway's 500 Hz, so the files stay small).
+//! `DIR/{heading,tilt,velocity,torques}.png` of all four, and per run `summary.json` (naming
+//! the preset) and `run.csv` (the offline runs' rows thinned to the gateway's 500 Hz, so the
+//! files stay small): `DIR/paper-conditions/{neural-adaptive,pd}/`, `DIR/gateway-paper/`,
+//! `DIR/gateway-default/`.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -24,7 +26,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use wipcar_controller::ControllerKind;
 use wipcar_sim_ecu::scenario::Scenario;
 
-use super::outputs::write_outputs;
+use super::outputs::{summary_json, write_run_csv};
 use super::{LoopConfig, RunResult, run};
 use crate::controllers::Preset;
 use crate::lab::lockstep_demo::{LockstepOptions, run_lockstep};
@@ -153,7 +155,7 @@ fn paper_conditions(
         let label = format!("{} paper gains, paper conditions", r.controller);
         let peak_torque = peak(&RunSeries::from_rows(&label, &r.rows));
         let r = thinned(r, rate / 500.0);
-        write_outputs(&dir, &fine, &r)?;
+        write_run(&dir.join(r.controller), &fine, &r)?;
         series.push(RunSeries::from_rows(&label, &r.rows));
         lines.push(Line {
             label,
@@ -204,6 +206,18 @@ fn gateway_loop(
             metrics: res.summary.metrics,
         });
     }
+    Ok(())
+}
+
+/// `DIR/run.csv` and `DIR/summary.json` (the study's, naming the preset: "paper").
+fn write_run(dir: &std::path::Path, s: &Scenario, r: &RunResult) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    write_run_csv(&dir.join("run.csv"), &r.rows)?;
+    let mut summary = summary_json(s, r);
+    summary["preset"] = Preset::Paper.label().into();
+    let path = dir.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
+        .with_context(|| format!("{}: cannot write", path.display()))?;
     Ok(())
 }
 
