@@ -191,3 +191,43 @@ fn other_keys_keep_the_demo_values() {
     assert_eq!(cfg.realtime.fifo_priority, Some(10));
     assert_eq!(cfg.limits.torque_nm, base.limits.torque_nm);
 }
+
+/// `[controller] preset` from --config and `--preset` (which wins) reach the controller and
+/// summary.json; a computed-torque paper preset and an unknown preset are one-line errors.
+#[test]
+fn the_preset_comes_from_the_config_or_the_flag_and_summary_json_names_it() {
+    let d = dir("preset");
+    std::fs::write(d.join("paper.toml"), "[controller]\npreset = \"paper\"\n").unwrap();
+    let preset_of = |args: &[&str]| {
+        let mut a = vec!["demo", "--fast", "--duration", "0.5", "--out", "o"];
+        a.extend_from_slice(args);
+        let (code, out, err) = gw(&d, &a);
+        assert_eq!(code, 0, "{out}{err}");
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("o/summary.json")).unwrap())
+                .unwrap();
+        s["preset"].as_str().unwrap().to_string()
+    };
+    assert_eq!(preset_of(&[]), "default");
+    assert_eq!(preset_of(&["--config", "paper.toml"]), "paper");
+    assert_eq!(
+        preset_of(&["--config", "paper.toml", "--preset", "default"]),
+        "default"
+    );
+    assert_eq!(preset_of(&["--preset", "paper"]), "paper");
+    for (args, needle) in [
+        (&["--preset", "papr"][..], "--preset papr"),
+        (
+            &["--preset", "paper", "--controller", "computed-torque"][..],
+            "preset paper",
+        ),
+    ] {
+        let mut a = vec!["demo", "--fast", "--duration", "0.5", "--out", "o"];
+        a.extend_from_slice(args);
+        let (code, _, err) = gw(&d, &a);
+        assert_ne!(code, 0);
+        let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert_eq!(lines.len(), 1, "{err}");
+        assert!(lines[0].contains(needle), "{err}");
+    }
+}
