@@ -32,7 +32,7 @@ import csv, json, struct, sys, pathlib
 import cantools
 d = pathlib.Path(sys.argv[1])
 s = json.loads((d / "summary.json").read_text())
-keys = {"scenario", "controller", "seed", "duration_s", "fell", "metrics", "bus", "timing", "clock", "faults", "final_state"}
+keys = {"scenario", "controller", "preset", "seed", "duration_s", "fell", "metrics", "bus", "timing", "clock", "faults", "final_state"}
 assert set(s) == keys, set(s) ^ keys
 assert set(s["metrics"]) == {"settle_s", "heading_rms_error_rad", "heading_max_abs_error_rad", "tilt_rms_rad",
     "tilt_max_abs_rad", "speed_max_abs_mps", "speed_rms_error_mps", "torque_max_abs_nm", "weight_norm_max"}, s["metrics"]
@@ -41,6 +41,7 @@ assert s["bus"]["transport"] == "inproc", s["bus"]
 assert set(s["clock"]) == {"mode", "pace", "real_time_factor", "stalls", "longest_stall_ms"}, s["clock"]
 assert {"control_rate_hz", "cycles", "overruns", "latency_us_p50", "latency_us_p99", "latency_us_max", "jitter_us_p99"} <= set(s["timing"])
 assert s["clock"]["mode"] == "lockstep" and s["clock"]["pace"] is None, s["clock"]
+assert s["preset"] == "default", s["preset"]
 assert s["fell"] is False and s["metrics"]["heading_rms_error_rad"] < 0.05 and s["metrics"]["tilt_max_abs_rad"] < 0.05, s["metrics"]
 cols = ("t,state,ref_heading,ref_tilt,ref_speed,meas_heading,meas_tilt,meas_heading_rate,meas_tilt_rate,meas_speed,"
         "true_heading,true_distance,true_tilt,true_heading_rate,true_speed,true_tilt_rate,cmd_torque_left,cmd_torque_right,"
@@ -143,4 +144,33 @@ grep -q "limits.torque" "$OUT/bad.txt"
 "$GW" bench --seconds 1 --repeat 1 --log-level error > "$OUT/bench.txt"
 cat "$OUT/bench.txt"
 grep -q "demo --fast, 30 s paper scenario" "$OUT/bench.txt"
-echo "60-gateway: 6 passed, 0 failed"
+# study reproduce (10 s of the paper's scenario; the table's rows from the runs' summary.json):
+# the paper's gains hold at 10 kHz without delay (tilt within 1 urad after settling, measured
+# 0.47 urad), not in the gateway's 500 Hz loop over the bus (heading RMS 1.8 rad, weights on
+# their bound); the defaults hold there (measured heading RMS 3.0 mrad, max |tilt| 57 urad).
+"$GW" study reproduce --duration 10 --out "$OUT/reproduce" > "$OUT/reproduce.txt"
+"$PY" - "$OUT/reproduce" <<'PYEOF'
+import json, pathlib, sys
+d = pathlib.Path(sys.argv[1])
+for f in ("reproduce.md", "heading.png", "tilt.png", "velocity.png", "torques.png"):
+    assert (d / f).stat().st_size > 0, f
+table = (d / "reproduce.md").read_text()
+assert table.count("\n| ") == 6, table  # header, rule, four runs
+def m(sub):
+    s = json.loads((d / sub / "summary.json").read_text())
+    return s, s["metrics"]
+s, paper = m("paper-conditions/neural-adaptive")
+assert s["preset"] == "paper" and not s["fell"] and paper["tilt_max_abs_rad"] < 1e-6 and paper["heading_rms_error_rad"] < 0.0015, paper
+s, pd = m("paper-conditions/pd")
+assert not s["fell"] and pd["tilt_max_abs_rad"] < 3e-5, pd
+s, gp = m("gateway-paper")
+assert s["preset"] == "paper" and gp["heading_rms_error_rad"] > 0.5 and gp["weight_norm_max"] > 399, gp
+s, gd = m("gateway-default")
+assert s["preset"] == "default" and not s["fell"], s
+assert gd["heading_rms_error_rad"] < 0.005 and gd["tilt_max_abs_rad"] < 1e-4, gd
+print(f"60-gateway: study reproduce: paper gains at 10 kHz tilt max {paper['tilt_max_abs_rad']:.2e} rad, "
+      f"in the gateway loop heading RMS {gp['heading_rms_error_rad']:.2f} rad; defaults heading RMS "
+      f"{gd['heading_rms_error_rad']:.4f} rad, tilt max {gd['tilt_max_abs_rad']:.1e} rad")
+PYEOF
+
+echo "60-gateway: 7 passed, 0 failed"

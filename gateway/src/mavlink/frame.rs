@@ -178,25 +178,42 @@ impl FrameCodec {
 
     /// COMMAND_ACK for a command id the dialect does not know (so `MavCmd` cannot hold it).
     pub fn encode_unknown_command_ack(&mut self, command: u16, result: u8) -> Vec<u8> {
-        use mavlink::dialects::common::{COMMAND_ACK_DATA, MavCmd, MavResult};
-        let placeholder = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            result: MavResult::MAV_RESULT_UNSUPPORTED,
-        });
-        let mut raw = MAVLinkV2MessageRaw::new();
-        if self.signing.is_some() {
-            raw.serialize_message_for_signing(self.header, &placeholder);
-        } else {
-            raw.serialize_message(self.header, &placeholder);
+        let c = command.to_le_bytes();
+        self.encode_payload(77, &[c[0], c[1], result])
+    }
+
+    /// A MAVLink 2 frame of message `id` with this payload in wire order, for fields the
+    /// dialect's structs do not carry (the crate is built without the MAVLink 2 extension
+    /// fields, and the mission protocol needs `mission_type`). Trailing zero bytes are trimmed
+    /// (MAVLink 2 truncation, one byte kept); the CRC uses the dialect's CRC_EXTRA for `id`.
+    pub fn encode_payload(&mut self, id: u32, payload: &[u8]) -> Vec<u8> {
+        const HLEN: usize = 10; // STX + 9-byte header
+        let mut len = payload.len().min(255);
+        while len > 1 && payload[len - 1] == 0 {
+            len -= 1;
         }
-        // Patch the payload (command u16 LE, result u8) and redo the CRC (CRC_EXTRA 143).
-        let hlen = 10; // STX + 9-byte header
-        let plen = usize::from(raw.payload_length());
+        let mut raw = MAVLinkV2MessageRaw::new();
         let buf = raw.as_mut_slice();
-        buf[hlen..hlen + 2].copy_from_slice(&command.to_le_bytes());
-        buf[hlen + 2] = result.max(1);
-        let crc = mavlink::calculate_crc(&buf[1..hlen + plen], 143);
-        buf[hlen + plen..hlen + plen + 2].copy_from_slice(&crc.to_le_bytes());
+        let id_bytes = id.to_le_bytes();
+        buf[..HLEN].copy_from_slice(&[
+            mavlink::MAV_STX_V2,
+            len as u8,
+            if self.signing.is_some() {
+                IFLAG_SIGNED
+            } else {
+                0
+            },
+            0,
+            self.header.sequence,
+            self.header.system_id as u8,
+            self.header.component_id,
+            id_bytes[0],
+            id_bytes[1],
+            id_bytes[2],
+        ]);
+        buf[HLEN..HLEN + len].copy_from_slice(&payload[..len]);
+        let crc = mavlink::calculate_crc(&buf[1..HLEN + len], MavMessage::extra_crc(id));
+        buf[HLEN + len..HLEN + len + 2].copy_from_slice(&crc.to_le_bytes());
         if let Some(s) = &self.signing {
             s.sign_message(&mut raw);
         }
@@ -293,6 +310,42 @@ mod tests {
                 let rx = FrameCodec::new(1, key.as_ref());
                 assert_eq!(rx.verify(&raw), Signature::Valid);
             }
+        }
+    }
+
+    #[test]
+    fn raw_payload_frames_keep_extension_bytes_and_trim_trailing_zeros() {
+        for key in [None, Some(SigningKey::from_bytes([2; 32]))] {
+            let mut c = FrameCodec::new(9, key.as_ref());
+            // MISSION_COUNT: count 0, target 255/190, mission_type 2, opaque_id 0.
+            let f = c.encode_payload(44, &[0, 0, 255, 190, 2, 0, 0, 0, 0]);
+            let mut p = FrameParser::default();
+            p.push(&f);
+            let raw = p
+                .next_frame()
+                .expect("CRC valid with the dialect's CRC_EXTRA");
+            assert_eq!(
+                (raw.message_id(), raw.system_id(), raw.component_id()),
+                (44, 9, 1)
+            );
+            assert_eq!(raw.payload(), &[0, 0, 255, 190, 2]);
+            let MavMessage::MISSION_COUNT(m) = decode(&raw).expect("decodes") else {
+                panic!("MISSION_COUNT")
+            };
+            assert_eq!(
+                (m.count, m.target_system, m.target_component),
+                (0, 255, 190)
+            );
+            if key.is_some() {
+                let rx = FrameCodec::new(9, key.as_ref());
+                assert_eq!(rx.verify(&raw), Signature::Valid);
+            }
+            let raw2 = {
+                let mut p = FrameParser::default();
+                p.push(&c.encode_payload(44, &[0; 9]));
+                p.next_frame().expect("all-zero payload")
+            };
+            assert_eq!(raw2.payload(), &[0], "one byte kept");
         }
     }
 

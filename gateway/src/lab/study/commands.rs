@@ -6,6 +6,8 @@
 //! wipcar-gateway study sweep  --cases N --seed S --out DIR [--jobs J] [--shard I/K] [--controllers ...]
 //!                                                                          Monte-Carlo sweep through the gateway
 //! wipcar-gateway study merge  DIR... --out DIR                             shards into one sweep
+//! wipcar-gateway study cost   [--repeat N]                                 a sweep case against demo --fast
+//! wipcar-gateway study reproduce --out DIR [--rate HZ] [--duration S]     the paper's Figs. 3-6 with its gains
 //! wipcar-gateway study time   [--rate HZ] [--repeat N]                    time a closed-loop run
 //! ```
 //!
@@ -120,6 +122,9 @@ pub enum StudyCmd {
         #[arg(long, default_value_t = 5, allow_hyphen_values = true)]
         repeat: usize,
     },
+    /// The paper's Figs. 3-6 with its own gains where they hold, beside the deployable defaults
+    /// through the gateway loop: DIR/reproduce.md, DIR/{heading,tilt,velocity,torques}.png.
+    Reproduce(super::reproduce::ReproduceArgs),
     /// Times a closed-loop run of the paper's scenario (controller and plant at RATE, no delay
     /// line change) and prints the wall time.
     Time {
@@ -252,6 +257,7 @@ pub fn study(cmd: StudyCmd) -> Result<()> {
         }
         StudyCmd::Time { rate, repeat } => time(rate, repeat),
         StudyCmd::Cost { repeat } => cost(repeat),
+        StudyCmd::Reproduce(a) => super::reproduce::reproduce(&a),
     }
 }
 

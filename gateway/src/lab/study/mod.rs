@@ -18,6 +18,7 @@
 pub mod commands;
 pub mod grid;
 pub mod outputs;
+pub mod reproduce;
 pub mod sweep;
 
 use std::time::Instant;
@@ -367,6 +368,7 @@ pub fn build_controller(
 ) -> Result<Box<dyn Controller + Send>, StudyError> {
     Ok(crate::controllers::build(
         kind,
+        crate::controllers::Preset::Default,
         &toml::Table::new(),
         super::model_params(model),
         torque_limit,
