@@ -7,7 +7,8 @@
 #  - deploy/sweep-job.yaml's container command, run for every JOB_COMPLETION_INDEX, merges into
 #    exactly what one process writes (tests/python/sweep_k8s_job.py);
 #  - a 1- and a 2-job run of the same sweep are byte-identical; their wall times are printed as
-#    figures (a benchmark: nothing is asserted on them).
+#    figures (a benchmark: nothing is asserted on them);
+#  - scripts/sweep-breakdown.py agrees with the sweep's summary.json.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --locked -q --release -p wipcar-gateway
@@ -29,6 +30,7 @@ done
 cmp "$work/j1/cases.csv" "$work/j2/cases.csv"
 cmp "$work/j1/summary.json" "$work/j2/summary.json"
 cat "$work/j2.txt" | head -6
+"$PY" tests/python/sweep_breakdown_check.py "$work/j1"
 
 echo "-- scripts/ray-sweep.py on a local Ray cluster (4 shards) against one process"
 RAY_BIN=$(dirname "$PY")/ray
