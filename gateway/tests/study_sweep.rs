@@ -71,7 +71,11 @@ fn one_process_two_jobs_and_merged_shards_agree_byte_for_byte() {
     let summary = read(&one, "summary.json");
     assert_eq!(summary, read(&two, "summary.json"));
     assert_eq!(summary, read(&merged, "summary.json"));
-    for f in ["failures_payload_disturbance.png", "failures_com_tilt.png"] {
+    for f in [
+        "failures_payload_disturbance.png",
+        "failures_com_tilt.png",
+        "failures_delay_lag.png",
+    ] {
         assert!(
             std::fs::metadata(merged.join(f)).unwrap().len() > 1000,
             "{f}"

@@ -1,7 +1,9 @@
 //! Where each controller fails: scatter maps of the drawn cases, one panel per controller,
 //! each case a dot coloured by its outcome (up and within bounds, up but outside, fell).
 //! `failures_payload_disturbance.png`: payload against the tilt-row disturbance amplitude;
-//! `failures_com_tilt.png`: centre-of-mass height against the initial tilt.
+//! `failures_com_tilt.png`: centre-of-mass height against the initial tilt;
+//! `failures_delay_lag.png`: the bus delay against the motor lag (what separates the adaptive
+//! controller from PD in the sweep of docs/controller.md).
 
 use std::path::{Path, PathBuf};
 
@@ -16,7 +18,7 @@ const OK: RGBColor = RGBColor(0, 150, 60);
 const OUT: RGBColor = RGBColor(230, 150, 0);
 const FELL: RGBColor = RGBColor(220, 50, 32);
 
-/// Draws both maps into `dir`; returns their paths.
+/// Draws the maps into `dir`; returns their paths.
 pub fn failure_maps(
     dir: &Path,
     controllers: &[String],
@@ -30,6 +32,7 @@ pub fn failure_maps(
             "dist_tilt_amplitude",
         ),
         ("failures_com_tilt.png", "com_length", "initial_tilt"),
+        ("failures_delay_lag.png", "bus_delay_s", "motor_lag_s"),
     ] {
         let path = dir.join(file);
         map(&path, controllers, rows, x, y).map_err(|reason| SweepError::File {
@@ -64,7 +67,10 @@ fn map(
         let out = mine.iter().filter(|r| !r.fell && !r.within_bounds).count();
         let mut chart = ChartBuilder::on(area)
             .caption(
-                format!("{c}: {fell} fell, {out} outside of {}", mine.len()),
+                format!(
+                    "{c}: {fell} fell (red), {out} outside (orange) of {}",
+                    mine.len()
+                ),
                 ("sans-serif", 17),
             )
             .margin(10)
