@@ -267,7 +267,7 @@ impl MessageCodec {
             (Multiplex::Multiplexed(v), Some(m)) => {
                 let ms = &self.inner.signals[m];
                 decoded.get(m).is_some_and(|&phys| {
-                    let raw = ((phys - ms.offset) / ms.factor).round_ties_even();
+                    let raw = signal_codec::round_ties_even((phys - ms.offset) / ms.factor);
                     raw == v as f64
                 })
             }

@@ -38,6 +38,22 @@ fn pow2(n: u8) -> f64 {
     f64::from_bits((1023 + u64::from(n)) << 52)
 }
 
+/// `x.round_ties_even()` without the library call (`rint`) that the x86-64 baseline makes of
+/// it (`roundsd` needs SSE4.1): below 2^52 in magnitude, adding and subtracting 2^52 rounds to an
+/// integer with the FPU's default round-to-nearest-even, which Rust never changes; at or above
+/// 2^52 (and for NaN and infinities) `x` is already integral or not a number and is returned
+/// as it is. The sign is put back so that -0.3 gives -0.0, as `rint` does.
+#[inline]
+pub(crate) fn round_ties_even(x: f64) -> f64 {
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    let a = x.abs();
+    if a < TWO_52 {
+        ((a + TWO_52) - TWO_52).copysign(x)
+    } else {
+        x
+    }
+}
+
 impl SignalCodec {
     /// The signal's name.
     pub fn name(&self) -> &str {
@@ -254,7 +270,7 @@ impl SignalCodec {
         };
         let raw = match self.kind {
             ValueKind::Unsigned | ValueKind::Signed => {
-                let r = scaled.round_ties_even();
+                let r = round_ties_even(scaled);
                 let (lo, end) = self.raw_bounds();
                 let fits = r >= lo && r < end;
                 let raw = match self.kind {
@@ -310,6 +326,55 @@ impl SignalCodec {
             return Err(err(min, max));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod round_tests {
+    use super::round_ties_even;
+
+    #[test]
+    fn round_ties_even_equals_std_bit_for_bit() {
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            4_503_599_627_370_495.5,
+            4_503_599_627_370_496.0,
+            -4_503_599_627_370_495.5,
+            9_007_199_254_740_993.0,
+            1e300,
+            -1e300,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+        ];
+        // Every tie and its neighbours over a range, and a spread of magnitudes.
+        for i in -2000..2000 {
+            let t = f64::from(i) + 0.5;
+            xs.extend([t, t.next_up(), t.next_down()]);
+        }
+        let mut v = 1e-310_f64;
+        while v < 1e20 {
+            xs.extend([v, -v, v * 1.37, -v * 0.73]);
+            v *= 3.1;
+        }
+        for x in xs {
+            assert_eq!(
+                round_ties_even(x).to_bits(),
+                x.round_ties_even().to_bits(),
+                "{x:e}"
+            );
+        }
+        assert!(round_ties_even(f64::NAN).is_nan());
     }
 }
 
