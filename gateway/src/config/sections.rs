@@ -41,6 +41,10 @@ pub struct ControllerConfig {
     /// `neural-adaptive`, `pd` or `computed-torque`.
     #[serde(default = "default_kind")]
     pub kind: ControllerKind,
+    /// The gains `gains` are laid over: `default` (tuned for the 500 Hz loop over the bus) or
+    /// `paper` (what the paper prints; see docs/controller.md).
+    #[serde(default)]
+    pub preset: crate::controllers::Preset,
     /// Gains: the keys of the controller crate's gain struct for this kind (its defaults are
     /// the tuned defaults for the sampled 500 Hz loop; unknown keys are errors).
     #[serde(default)]
@@ -54,6 +58,7 @@ impl Default for ControllerConfig {
     fn default() -> Self {
         ControllerConfig {
             kind: default_kind(),
+            preset: crate::controllers::Preset::Default,
             gains: toml::Table::new(),
             speed_loop: wipcar_controller::SpeedLoopConfig::default(),
         }
@@ -201,6 +206,13 @@ impl Default for ArmingConfig {
 pub struct TelemetryConfig {
     /// MAVLink endpoints (`udpout:HOST:PORT`, `udpin:`, `tcpin:`, `serial:`); empty = none.
     pub mavlink: Vec<String>,
+    /// MAVLink system id, 1..=255 (default 1). Ground stations tell vehicles apart by it: two
+    /// gateways on one network need two ids (with one id they are shown as one vehicle).
+    pub system_id: u8,
+    /// AUTOPILOT_VERSION.uid, 1..=2^63-1 (absent: derived from the machine's identity and the
+    /// system id, see `mavlink::service::machine_uid`). Ground stations key a vehicle's
+    /// settings on it.
+    pub uid: Option<u64>,
     /// Whether ground-station setpoints (heading, speed) may drive the vehicle.
     pub allow_remote_driving: bool,
     /// Parameter file: values set from a ground station are saved here and win over this
@@ -223,6 +235,8 @@ impl Default for TelemetryConfig {
     fn default() -> Self {
         TelemetryConfig {
             mavlink: vec!["udpout:127.0.0.1:14550".to_string()],
+            system_id: 1,
+            uid: None,
             allow_remote_driving: false,
             params_file: None,
             key_file: None,
