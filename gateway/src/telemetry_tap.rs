@@ -283,6 +283,11 @@ impl VirtualTelemetry {
         }
     }
 
+    /// Every packet also to `tap`, at its simulated time (run.mcap's `/mavlink/<MSG>`).
+    pub fn set_tap(&mut self, tap: crate::mavlink::packet_tap::PacketTap) {
+        self.rec.set_tap(tap);
+    }
+
     /// Writes telemetry.tlog.
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
         self.rec.write(path)

@@ -213,3 +213,74 @@ fn a_bad_foxglove_address_or_a_port_in_use_is_one_line() {
         "{line}"
     );
 }
+
+/// telemetry.tlog's frames: (timestamp µs, message id, system id, sequence) per record.
+fn tlog_frames(path: &std::path::Path) -> Vec<(u64, u32, u64, u64)> {
+    let b = std::fs::read(path).unwrap();
+    let mut out = Vec::new();
+    let mut pos = 0;
+    while pos < b.len() {
+        let t = u64::from_be_bytes(b[pos..pos + 8].try_into().unwrap());
+        let f = &b[pos + 8..];
+        let (len, id, sys, seq) = match f[0] {
+            0xFD => {
+                let signed = if f[2] & 1 != 0 { 13 } else { 0 };
+                let id = u32::from(f[7]) | u32::from(f[8]) << 8 | u32::from(f[9]) << 16;
+                (12 + usize::from(f[1]) + signed, id, f[5], f[4])
+            }
+            0xFE => (8 + usize::from(f[1]), u32::from(f[5]), f[3], f[2]),
+            x => panic!("tlog record at {pos}: magic {x:#x}"),
+        };
+        out.push((t, id, u64::from(sys), u64::from(seq)));
+        pos += 8 + len;
+    }
+    out
+}
+
+#[test]
+fn the_demos_mavlink_is_on_mavlink_channels_packet_for_packet() {
+    let s = Scenario::from_path(common::root().join("scenarios/paper.toml")).unwrap();
+    let db = demo::load_dbc(Some(&common::root().join("dbc/wipcar.dbc"))).unwrap();
+    let cfg = demo::demo_config(&s, "inproc", ControllerKind::NeuralAdaptive);
+    let out = common::dir("run-mcap", "mavlink");
+    let opts = LockstepOptions {
+        duration_s: Some(3.0),
+        ..LockstepOptions::unpaced(out.clone())
+    };
+    wipcar_gateway::lab::demo_cmd::fast(&s, &db, &cfg, &opts).unwrap();
+    let tlog = tlog_frames(&out.join("telemetry.tlog"));
+    let msgs = read(&out.join("run.mcap"));
+    let mav: Vec<&Msg> = msgs
+        .iter()
+        .filter(|m| m.topic.starts_with("/mavlink/"))
+        .collect();
+    assert!(tlog.len() > 30, "3 s of telemetry: {}", tlog.len());
+    assert_eq!(mav.len(), tlog.len());
+    let offset = tlog[0].0 as i128 * 1000 - i128::from(mav[0].log_time);
+    for (m, (t_us, id, sys, seq)) in mav.iter().zip(&tlog) {
+        assert_eq!(m.json["msg_id"], *id, "{}", m.topic);
+        assert_eq!(m.json["system_id"], *sys);
+        assert_eq!(m.json["sequence"], *seq);
+        assert_eq!(m.json["direction"], "to_gcs");
+        assert_eq!(m.schema_title, format!("mavlink.common.{}", &m.topic[9..]));
+        // One time axis: the tlog's stamps are the run's clock plus the run's Unix start.
+        let d = *t_us as i128 * 1000 - i128::from(m.log_time) - offset;
+        assert!(d.abs() < 1000, "{}: {d} ns off", m.topic);
+    }
+    let hb: Vec<&&Msg> = mav
+        .iter()
+        .filter(|m| m.topic == "/mavlink/HEARTBEAT")
+        .collect();
+    assert_eq!(hb.len(), tlog.iter().filter(|f| f.1 == 0).count());
+    assert!(hb.len() >= 3, "HEARTBEAT at 1 Hz over 3 s: {}", hb.len());
+    assert!(
+        hb[0].json["message"]["mavtype"]["type"].is_string(),
+        "{}",
+        hb[0].json
+    );
+    assert!(
+        mav.iter()
+            .any(|m| m.topic == "/mavlink/ATTITUDE" && m.json["message"]["pitch"].is_number()),
+        "ATTITUDE with its fields"
+    );
+}

@@ -3,7 +3,8 @@
 # with jsonschema (tests/python/mcap_check.py): `/can/raw` has one message per can.log line,
 # the same frames in order at the same times; `/controller` and `/truth` one per run.csv row;
 # every message validates against its channel's JSON Schema; `/can/IMU_TILT` equals cantools'
-# decoding of the frames, its schema has the DBC's units and ranges. On the paper's scenario,
+# decoding of the frames, its schema has the DBC's units and ranges; `/mavlink/<MSG>` has
+# telemetry.tlog's packets (pymavlink), per message name, with their header fields. On the paper's scenario,
 # on an injected fault (a fault's messages validate too), the live --foxglove server (a
 # WebSocket client receives /can/IMU_TILT and /controller during a paced demo), and `run` (the
 # service) on the bus clock and on the monotonic clock against wipcar-sim-ecu.
@@ -16,13 +17,13 @@ OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 
 "$GW" demo --fast --out "$OUT/paper" --log-level error > /dev/null
-"$PY" tests/python/mcap_check.py "$OUT/paper" --layouts docs/layouts
+"$PY" tests/python/mcap_check.py "$OUT/paper" --layouts docs/layouts --exact-mavlink-times
 "$GW" demo --fast --scenario scenarios/faults-imu-silence.toml --duration 14 --out "$OUT/fault" \
     --log-level warn > /dev/null 2>&1
-"$PY" tests/python/mcap_check.py "$OUT/fault" --expect-fault imu_timeout
+"$PY" tests/python/mcap_check.py "$OUT/fault" --expect-fault imu_timeout --exact-mavlink-times
 # The vehicle as a second process (socketcand), lockstep: run.mcap from the gateway's side.
 "$GW" demo --fast --bus tcp://127.0.0.1:0 --duration 3 --out "$OUT/xproc" --log-level error > /dev/null
-"$PY" tests/python/mcap_check.py "$OUT/xproc" --no-truth
+"$PY" tests/python/mcap_check.py "$OUT/xproc" --no-truth --exact-mavlink-times
 # Live: a WebSocket client subscribes to the demo's --foxglove server (port chosen by the OS,
 # read from the demo's output) and receives /can/IMU_TILT and /controller while it runs.
 "$PY" tests/python/foxglove_ws.py "$GW" "$OUT/live" 6

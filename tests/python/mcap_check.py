@@ -10,9 +10,14 @@ crates) and checks it against the run's other files:
 - every message of every channel parses as JSON and validates against its channel's JSON
   Schema (`jsonschema`, draft 2020-12);
 - `/can/<MESSAGE>` exists for the DBC messages seen in can.log, its schema names each signal's
-  unit and range; every decoded `/can/IMU_TILT` value equals cantools' decoding of the frame.
+  unit and range; every decoded `/can/IMU_TILT` value equals cantools' decoding of the frame;
+- `/mavlink/<MSG>` holds telemetry.tlog's packets (read with pymavlink): as many in all and per
+  message name, each with its direction and system/component ids, in the tlog's order per name
+  (the sequence numbers match), and with --exact-mavlink-times (a run whose MAVLink core runs on
+  simulated time) each at the tlog's time up to one constant offset.
 
 usage: mcap_check.py RUN_DIR [--dbc dbc/wipcar.dbc] [--no-truth] [--live] [--expect-fault CAUSE]
+                    [--exact-mavlink-times]
 Prints one line of counts; exits non-zero with the reason on the first failure.
 """
 import argparse
@@ -53,6 +58,46 @@ def check_layouts(d, first):
     print(f"mcap_check: layouts: {len(paths)} Foxglove paths and PlotJuggler curves all in run.mcap")
 
 
+def check_mavlink(d, mav, exact_times):
+    """/mavlink/<MSG> against telemetry.tlog, read with pymavlink."""
+    from collections import Counter, defaultdict
+    from pymavlink import mavutil
+    tlog = d / "telemetry.tlog"
+    if not tlog.is_file():
+        if mav:
+            fail(f"/mavlink has {len(mav)} messages and there is no telemetry.tlog")
+        return
+    conn = mavutil.mavlink_connection(str(tlog), dialect="common")
+    packets = []
+    while True:
+        m = conn.recv_msg()
+        if m is None:
+            break
+        packets.append((m._timestamp, m.get_type(), m.get_seq(), m.get_srcSystem(), m.get_srcComponent()))
+    if len(mav) != len(packets):
+        fail(f"/mavlink has {len(mav)} messages, telemetry.tlog {len(packets)} packets")
+    theirs = Counter(p[1] for p in packets)
+    ours = Counter(n for _, n, _ in mav)
+    if theirs != ours:
+        fail(f"/mavlink per message {dict(ours - theirs)} more, {dict(theirs - ours)} fewer than telemetry.tlog")
+    by_name = defaultdict(list)
+    for p in packets:
+        by_name[p[1]].append(p)
+    offsets = []
+    for name in by_name:
+        ms = [m for m in mav if m[1] == name]  # write order: the tap's order, the tlog's
+        for (t_ns, _, obj), (t_s, _, seq, sysid, compid) in zip(ms, by_name[name]):
+            if (obj["sequence"], obj["system_id"], obj["component_id"]) != (seq, sysid, compid):
+                fail(f"/mavlink/{name} at {t_ns} ns: seq/sys/comp {obj['sequence']}/{obj['system_id']}/{obj['component_id']} != tlog {seq}/{sysid}/{compid}")
+            if obj["direction"] not in ("to_gcs", "from_gcs"):
+                fail(f"/mavlink/{name}: direction {obj['direction']!r}")
+            offsets.append(t_s - t_ns / 1e9)
+    if exact_times and offsets and max(offsets) - min(offsets) > 2e-6:
+        fail(f"/mavlink log times off telemetry.tlog's by {min(offsets)}..{max(offsets)} s (expected one offset)")
+    if not packets:
+        fail("telemetry.tlog holds no packets")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("run_dir")
@@ -61,6 +106,8 @@ def main():
     ap.add_argument("--layouts", help="docs/layouts: every plotted path must be a field of this run.mcap")
     ap.add_argument("--live", action="store_true", help="a run on the monotonic clock (can.log on the wall clock)")
     ap.add_argument("--expect-fault", help="a fault cause /supervisor must report (and /log name)")
+    ap.add_argument("--exact-mavlink-times", action="store_true",
+                    help="the MAVLink core ran on simulated time: /mavlink log times = tlog times - one offset")
     a = ap.parse_args()
     d = pathlib.Path(a.run_dir)
     path = d / "run.mcap"
@@ -86,6 +133,7 @@ def main():
     supervisor = []
     logs = []
     imu_tilt = []
+    mav = []
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -122,6 +170,8 @@ def main():
                 logs.append(obj)
             elif channel.topic == "/can/IMU_TILT":
                 imu_tilt.append((message.log_time, obj))
+            elif channel.topic.startswith("/mavlink/"):
+                mav.append((message.log_time, channel.topic[len("/mavlink/"):], obj))
 
     # /can/raw against can.log, frame by frame, in the file's write order.
     if len(raw) != len(can_lines):
@@ -187,6 +237,7 @@ def main():
             fail(f"/supervisor: no fault {a.expect_fault}: {supervisor}")
         if not any(a.expect_fault in l["message"] and l["level"] >= 3 for l in logs):
             fail(f"/log: no warning naming {a.expect_fault}: {[l['message'] for l in logs]}")
+    check_mavlink(d, mav, a.exact_mavlink_times)
     if a.layouts:
         check_layouts(pathlib.Path(a.layouts), first)
 

@@ -112,8 +112,8 @@ pub fn run(path: &Path, foxglove: Option<&str>) -> Result<()> {
     )?;
     if let Some((c, dropped)) = outcome.mcap {
         eprintln!(
-            "run.mcap: {} frames, {} cycles, {} log events; {dropped} items dropped",
-            c.can_raw, c.controller, c.log
+            "run.mcap: {} frames, {} cycles, {} MAVLink packets, {} log events; {dropped} items dropped, {} MAVLink packets dropped",
+            c.can_raw, c.controller, c.mavlink, c.log, c.mavlink_dropped
         );
     }
     eprintln!(

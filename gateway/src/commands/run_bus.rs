@@ -79,16 +79,27 @@ fn finish_logs(
 /// run.mcap's writer thread, when there is one.
 type McapWriter = Option<crate::record::WriterThread<crate::run_mcap::McapItem>>;
 
+/// The MAVLink service's packets to run.mcap's /mavlink channels, stamped with the clock the
+/// cycles publish.
+type PacketTap = Option<crate::mavlink::packet_tap::PacketTap>;
+
 fn mcap_writer(
     mcap: Option<crate::run_mcap::RunMcap>,
-) -> Result<(McapWriter, std::sync::Arc<AtomicU64>)> {
+    with_mavlink: bool,
+) -> Result<(McapWriter, std::sync::Arc<AtomicU64>, PacketTap)> {
+    let clock = std::sync::Arc::new(AtomicU64::new(0));
     match mcap {
-        Some(m) => {
+        Some(mut m) => {
+            let tap = with_mavlink.then(|| {
+                let (tap, feed) = crate::mavlink::packet_tap::live(clock.clone());
+                m.set_mavlink(feed);
+                tap
+            });
             let (w, clock) =
-                crate::run_mcap::lockstep_writer(m).context("run.mcap writer thread")?;
-            Ok((Some(w), clock))
+                crate::run_mcap::lockstep_writer(m, clock).context("run.mcap writer thread")?;
+            Ok((Some(w), clock, tap))
         }
-        None => Ok((None, std::sync::Arc::default())),
+        None => Ok((None, clock, None)),
     }
 }
 
@@ -110,10 +121,11 @@ pub fn run_on_bus_clock(
         cfg.bus.interface
     );
     let (mut can, mut csv) = open_logs(cfg)?;
-    let (mut mcap, log_clock) = mcap_writer(mcap)?;
+    let (mut mcap, log_clock, packets) = mcap_writer(mcap, mavlink.is_some())?;
     let (mcap_ref, log_clock) = (&mut mcap, &log_clock);
     let (events_tx, events) = crate::inbox::inbox(EVENT_QUEUE);
-    let (publisher, service) = live_run::mavlink_start::start(&live.rt, mavlink, events_tx)?;
+    let (publisher, service) =
+        live_run::mavlink_start::start(&live.rt, mavlink, events_tx, packets)?;
     let notifier = Notifier::from_env()?;
     let cycles = AtomicU64::new(0);
     let last = Mutex::new(StatusSnapshot::INIT);

@@ -141,6 +141,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         progress: None,
         pace,
         stop: None,
+        mavlink: None,
     };
     let (summary, files) = match mode {
         Mode::Lockstep { pace } if a.bus != "inproc" => {
@@ -226,6 +227,14 @@ pub fn fast(
     opts: &LockstepOptions,
 ) -> Result<(Summary, Vec<PathBuf>)> {
     let mut tel = crate::telemetry_tap::VirtualTelemetry::new(cfg)?;
+    let mut opts = opts.clone();
+    if opts.mcap || opts.foxglove.is_some() {
+        // telemetry.tlog's packets to run.mcap's /mavlink channels, at their simulated times.
+        let (tap, feed) = crate::mavlink::packet_tap::lockstep();
+        tel.set_tap(tap);
+        opts.mavlink = Some(feed);
+    }
+    let opts = &opts;
     let mut hook = |core: &mut ControlCore, r: &CycleReport| tel.cycle(core, r);
     let r = lockstep_demo::run_lockstep(scenario, db, cfg, opts, Some(&mut hook))?;
     let tlog = opts.out.join("telemetry.tlog");

@@ -64,6 +64,9 @@ pub struct LockstepOptions {
     pub pace: Option<f64>,
     /// Set (Ctrl-C) to end the run early, with the torque-off frames and every output written.
     pub stop: Option<Arc<AtomicBool>>,
+    /// The MAVLink packets of the run (the MAVLink core's or the service's tap), for run.mcap's
+    /// `/mavlink/<MSG>`.
+    pub mavlink: Option<crate::mavlink::packet_tap::PacketFeed>,
 }
 
 impl LockstepOptions {
@@ -80,6 +83,7 @@ impl LockstepOptions {
             progress: None,
             pace: None,
             stop: None,
+            mavlink: None,
         }
     }
 }
@@ -108,6 +112,9 @@ fn start_mcap(
         println!("wipcar-gateway: foxglove server {url}");
     }
     mcap.set_log_clock(log_clock.clone());
+    if let Some(feed) = &opts.mavlink {
+        mcap.set_mavlink(feed.clone());
+    }
     Ok(Some(
         WriterThread::spawn("gw-run-mcap", McapSink::new(mcap)).map_err(out_err)?,
     ))

@@ -39,15 +39,26 @@ pub fn run(
     let tlog = opts.out.join("telemetry.tlog");
     let (events_tx, events) = crate::inbox::inbox(EVENT_QUEUE);
     let parts = mavlink_start::parts_for(&mut cfg.clone(), Some(tlog.clone()))?;
-    let (publisher, service) = mavlink_start::start(&live.rt, parts, events_tx)?;
+    // The service's packets to run.mcap's /mavlink channels, stamped with the simulated time
+    // of the last cycle (published by the hook).
+    let run_clock = std::sync::Arc::new(AtomicU64::new(0));
+    let (packets, feed) = match &parts {
+        Some(_) if opts.mcap || opts.foxglove.is_some() => {
+            let (tap, feed) = crate::mavlink::packet_tap::live(run_clock.clone());
+            (Some(tap), Some(feed))
+        }
+        _ => (None, None),
+    };
+    let (publisher, service) = mavlink_start::start(&live.rt, parts, events_tx, packets)?;
     let cycles = AtomicU64::new(0);
     let last = Mutex::new(StatusSnapshot::INIT);
     let duration = opts.duration_s.unwrap_or(scenario.duration_s);
     let opts = LockstepOptions {
         stop: Some(live.stop.clone()),
+        mavlink: feed,
         ..opts
     };
-    let (cycles, last, opts) = (&cycles, &last, &opts);
+    let (cycles, last, opts, run_clock) = (&cycles, &last, &opts, &run_clock);
     let result = std::thread::scope(|s| {
         let world = std::thread::Builder::new()
             .name("gw-lockstep".into())
@@ -58,7 +69,10 @@ pub fn run(
                     cycles,
                     last,
                 };
-                let mut hook = |core: &mut ControlCore, r: &CycleReport| side.cycle(core, r);
+                let mut hook = |core: &mut ControlCore, r: &CycleReport| {
+                    crate::run_mcap::log_tap::publish_time(run_clock, r.now);
+                    side.cycle(core, r);
+                };
                 lockstep_demo::run_lockstep(scenario, db, cfg, opts, Some(&mut hook))
             })?;
         monitor::watch(

@@ -86,6 +86,9 @@ pub fn run(
     let rec = std::cell::RefCell::new(Recorders::open(a, db, &can_path)?);
     let mut log = |t: Duration, f: &wipcar_dbc::CanFrame| rec.borrow_mut().frame(t, f);
     let mut tel = crate::telemetry_tap::VirtualTelemetry::new(cfg)?;
+    if let Some(tap) = rec.borrow_mut().tap.take() {
+        tel.set_tap(tap);
+    }
     let mut rows: Vec<CycleRow> = Vec::new();
     let mut on_cycle = |core: &mut ControlCore, r: &CycleReport| {
         rows.push(r.row);
@@ -154,6 +157,8 @@ struct Recorders {
     can: SimTimeCanLog,
     mcap: Option<WriterThread<McapItem>>,
     log_clock: Arc<AtomicU64>,
+    /// telemetry.tlog's packets to run.mcap (taken by the MAVLink core's recorder).
+    tap: Option<crate::mavlink::packet_tap::PacketTap>,
 }
 
 impl Recorders {
@@ -165,16 +170,21 @@ impl Recorders {
                 can,
                 mcap: None,
                 log_clock: Arc::default(),
+                tap: None,
             });
         }
         let path = a.out.join(run_mcap::FILE_NAME);
-        let m =
+        let mut m =
             run_mcap::RunMcap::create(&path, db).with_context(|| format!("{}", path.display()))?;
-        let (w, log_clock) = run_mcap::lockstep_writer(m).context("run.mcap writer thread")?;
+        let (tap, feed) = crate::mavlink::packet_tap::lockstep();
+        m.set_mavlink(feed);
+        let (w, log_clock) =
+            run_mcap::lockstep_writer(m, Arc::default()).context("run.mcap writer thread")?;
         Ok(Recorders {
             can,
             mcap: Some(w),
             log_clock,
+            tap: Some(tap),
         })
     }
 

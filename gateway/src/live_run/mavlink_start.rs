@@ -31,11 +31,13 @@ pub fn parts_for(
     )))
 }
 
-/// Starts the service for `parts` (nothing without them), its commands sent on `ext`.
+/// Starts the service for `parts` (nothing without them), its commands sent on `ext`, its
+/// packets also to `packets` (run.mcap's `/mavlink/<MSG>`) when given.
 pub fn start(
     rt: &tokio::runtime::Runtime,
     parts: Option<MavlinkParts>,
     ext: crate::inbox::Outbox,
+    packets: Option<mav::packet_tap::PacketTap>,
 ) -> Result<(Option<Publisher>, Option<MavlinkService>), LiveRunError> {
     let Some((mcfg, table, params_persist)) = parts else {
         return Ok((None, None));
@@ -43,7 +45,9 @@ pub fn start(
     let (tap, feed) = mav::telemetry_channel();
     let (cmd_tx, cmd_rx) = mav::ground_channel();
     let svc = rt
-        .block_on(MavlinkService::start(&mcfg, table, feed, cmd_tx))
+        .block_on(MavlinkService::start_with_tap(
+            &mcfg, table, feed, cmd_tx, packets,
+        ))
         .map_err(|e| LiveRunError::Mavlink(e.to_string()))?;
     for w in svc.warnings() {
         tracing::warn!("{w}");

@@ -138,8 +138,9 @@ fn spawn_can_log(
 /// run.mcap's thread, when asked for.
 fn start_mcap(
     m: Option<crate::run_mcap::RunMcap>,
+    run_clock: Arc<AtomicU64>,
 ) -> Result<Option<crate::run_mcap::LiveRecorder>, LiveRunError> {
-    m.map(crate::run_mcap::LiveRecorder::spawn)
+    m.map(|m| crate::run_mcap::LiveRecorder::spawn_with_clock(m, run_clock))
         .transpose()
         .map_err(|source| LiveRunError::Start {
             what: "run.mcap thread",
@@ -177,12 +178,25 @@ pub fn run_live(
     let counters = Arc::new(ControlThreadCounters::default());
     let (etx, erx) = crate::inbox::inbox(64);
     let _guard = rt.enter();
-    let mcap = start_mcap(o.mcap.take())?;
+    // The service's packets to run.mcap's /mavlink channels, stamped with the run's clock as
+    // the control thread publishes it (the clock of /log).
+    let run_clock = Arc::new(AtomicU64::new(0));
+    let mut m = o.mcap.take();
+    let packets = match (m.as_mut(), o.mavlink.is_some()) {
+        (Some(m), true) => {
+            let (tap, feed) = crate::mavlink::packet_tap::live(run_clock.clone());
+            m.set_mavlink(feed);
+            Some(tap)
+        }
+        _ => None,
+    };
+    let mcap = start_mcap(m, run_clock)?;
     let recorder = spawn_can_log(rt, &o, &bus, &clock, &stop, mcap.as_ref())?;
     let mcap_tap = crate::run_mcap::CycleTap::of(mcap.as_ref());
     let (queue, rows_rx) = RowQueue::new();
     let dropped = queue.dropped();
-    let (mut publisher, service) = mavlink_start::start(rt, o.mavlink.take(), etx.clone())?;
+    let (mut publisher, service) =
+        mavlink_start::start(rt, o.mavlink.take(), etx.clone(), packets)?;
     let cycles = Arc::new(AtomicU64::new(0));
     let last_state = Arc::new(std::sync::Mutex::new(StatusSnapshot::INIT));
     let (cycles_c, last_state_c, stop_c) = (cycles.clone(), last_state.clone(), stop.clone());

@@ -65,6 +65,7 @@ pub mod interface;
 pub mod link;
 pub mod messages;
 pub mod offline;
+pub mod packet_tap;
 pub mod params;
 pub mod protocol;
 pub mod service;

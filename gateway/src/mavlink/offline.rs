@@ -6,6 +6,7 @@
 use std::path::Path;
 
 use super::interface::{FaultCode, SupState, SupervisorEvent, TelemetrySnapshot};
+use super::packet_tap::{Direction, PacketTap};
 use super::params::ParamTable;
 use super::protocol::{Core, CoreConfig, Effect};
 use super::tlog;
@@ -17,6 +18,7 @@ pub struct TlogRecorder {
     last: (SupState, FaultCode),
     bytes: Vec<u8>,
     fx: Vec<Effect>,
+    tap: Option<PacketTap>,
 }
 
 impl TlogRecorder {
@@ -29,7 +31,13 @@ impl TlogRecorder {
             last: (SupState::Init, FaultCode::None),
             bytes: Vec::new(),
             fx: Vec::with_capacity(32),
+            tap: None,
         }
+    }
+
+    /// Every packet also to `tap`, at its gateway time (the run's clock).
+    pub fn set_tap(&mut self, tap: PacketTap) {
+        self.tap = Some(tap);
     }
 
     /// One cycle at gateway time `snap.time`. Call every cycle (or every N-th: streams are
@@ -51,6 +59,9 @@ impl TlogRecorder {
         for e in self.fx.drain(..) {
             if let Effect::Send(frame) = e {
                 tlog::record(&mut self.bytes, t, &frame);
+                if let Some(tap) = &self.tap {
+                    tap.record_at(snap.time, Direction::ToGcs, &frame);
+                }
             }
         }
     }

@@ -189,6 +189,18 @@ impl MavlinkService {
         feed: TelemetryFeed,
         commands: mpsc::Sender<GroundCommand>,
     ) -> Result<MavlinkService, MavlinkError> {
+        Self::start_with_tap(cfg, params, feed, commands, None).await
+    }
+
+    /// [`MavlinkService::start`], and every packet sent and received (telemetry.tlog's) also
+    /// goes to `packets` (run.mcap's `/mavlink/<MSG>`; never blocks the service).
+    pub async fn start_with_tap(
+        cfg: &MavlinkConfig,
+        params: ParamTable,
+        feed: TelemetryFeed,
+        commands: mpsc::Sender<GroundCommand>,
+        packets: Option<super::packet_tap::PacketTap>,
+    ) -> Result<MavlinkService, MavlinkError> {
         let positive = |key: &'static str, v: f64| match Duration::try_from_secs_f64(v) {
             Ok(d) if v > 0.0 && v <= 86_400.0 => Ok(d),
             _ => Err(MavlinkError::Config {
@@ -270,6 +282,7 @@ impl MavlinkService {
             out,
             counters,
             tlog,
+            packets,
             stats: stats.clone(),
             command_timeout,
             notices_dropped: 0,
@@ -322,6 +335,7 @@ struct Runner {
     out: broadcast::Sender<Arc<[u8]>>,
     counters: Arc<LinkCounters>,
     tlog: Option<TlogWriter>,
+    packets: Option<super::packet_tap::PacketTap>,
     stats: Arc<Mutex<MavlinkStats>>,
     command_timeout: Duration,
     notices_dropped: u64,
@@ -356,6 +370,9 @@ impl Runner {
                 Some(inb) = inbound.recv() => {
                     if let Some(t) = &self.tlog {
                         t.write(&Arc::from(raw_bytes(&inb.frame)));
+                    }
+                    if let Some(p) = &self.packets {
+                        p.record(super::packet_tap::Direction::FromGcs, raw_bytes(&inb.frame));
                     }
                     self.core.on_frame(start.elapsed(), &inb.frame, &mut fx);
                 }
@@ -399,6 +416,9 @@ impl Runner {
                         let a: Arc<[u8]> = bytes.into();
                         if let Some(t) = &self.tlog {
                             t.write(&a);
+                        }
+                        if let Some(p) = &self.packets {
+                            p.record(super::packet_tap::Direction::ToGcs, &a);
                         }
                         let _ = self.out.send(a); // no receiver (no link open) is not an error
                     }

@@ -3,7 +3,7 @@
 //! `/can/raw` (every frame of can.log), `/can/<MESSAGE>` (the DBC's decoded signals),
 //! `/truth` (the simulator's ground truth, one per run.csv row), `/controller` (one per
 //! cycle), `/supervisor` (the first state, then transitions and faults), `/mavlink/<MSG>`
-//! (telemetry.tlog's packets) and `/log` (tracing events as `foxglove.Log`).
+//! (telemetry.tlog's packets, through a [`crate::mavlink::packet_tap`]) and `/log` (tracing events as `foxglove.Log`).
 //!
 //! The time axis is the run's clock: simulated time in lockstep, the monotonic clock live. Each
 //! message's MCAP log time is that clock's time in nanoseconds.
@@ -18,6 +18,7 @@
 mod json;
 pub mod live;
 pub mod log_tap;
+mod mavlink;
 mod schemas;
 
 use std::fs::File;
@@ -69,6 +70,8 @@ pub struct McapCounts {
     pub log: u64,
     /// `/mavlink/<MSG>` messages.
     pub mavlink: u64,
+    /// MAVLink packets the tap's queue dropped (live, full).
+    pub mavlink_dropped: u64,
 }
 
 fn channel(ctx: &Arc<Context>, topic: &str, schema: &serde_json::Value) -> Arc<RawChannel> {
@@ -100,6 +103,7 @@ pub struct RunChannels {
     controller: Arc<RawChannel>,
     supervisor: Arc<RawChannel>,
     log: Arc<RawChannel>,
+    mavlink: mavlink::MavlinkChannels,
     buf: String,
     values: Vec<f64>,
     last_state: Option<SupState>,
@@ -128,6 +132,7 @@ impl RunChannels {
             controller: channel(&ctx, "/controller", &schemas::controller()),
             supervisor: channel(&ctx, "/supervisor", &schemas::supervisor()),
             log: channel(&ctx, "/log", &schemas::foxglove_log()),
+            mavlink: mavlink::MavlinkChannels::default(),
             buf: String::with_capacity(1024),
             values: vec![0.0; db.max_signal_count().max(1)],
             last_state: None,
@@ -278,6 +283,14 @@ impl RunChannels {
         }
     }
 
+    /// A MAVLink packet on its `/mavlink/<MSG>` channel.
+    pub fn mavlink(&mut self, p: &crate::mavlink::packet_tap::Packet) {
+        if let Some(ch) = self.mavlink.format(&self.ctx, p, &mut self.buf) {
+            Self::emit(&ch, &self.buf, Duration::from_nanos(p.t_ns));
+            self.counts.mavlink += 1;
+        }
+    }
+
     /// A tracing event as `foxglove.Log`.
     pub fn log(&mut self, rec: &LogRecord) {
         let t = Duration::from_nanos(rec.t_ns);
@@ -302,6 +315,7 @@ pub struct RunMcap {
     path: PathBuf,
     logs: Option<log_tap::LogSubscription>,
     server: Option<live::FoxgloveServer>,
+    packets: Option<crate::mavlink::packet_tap::PacketFeed>,
     since_drain: u32,
 }
 
@@ -324,6 +338,7 @@ impl RunMcap {
             path: path.to_path_buf(),
             logs: Some(log_tap::subscribe()),
             server: None,
+            packets: None,
             since_drain: 0,
         })
     }
@@ -336,6 +351,7 @@ impl RunMcap {
             path: PathBuf::from("(no file)"),
             logs: Some(log_tap::subscribe()),
             server: None,
+            packets: None,
             since_drain: 0,
         }
     }
@@ -361,6 +377,11 @@ impl RunMcap {
         }
     }
 
+    /// `/mavlink/<MSG>` from now on: the packets `feed` brings (drained with the log events).
+    pub fn set_mavlink(&mut self, feed: crate::mavlink::packet_tap::PacketFeed) {
+        self.packets = Some(feed);
+    }
+
     /// One item (and the log events queued since the last look, every so often).
     pub fn put(&mut self, item: &McapItem) {
         self.channels.put(item);
@@ -370,12 +391,17 @@ impl RunMcap {
         }
     }
 
-    /// Writes the log events queued so far.
+    /// Writes the log events and MAVLink packets queued so far.
     pub fn drain_logs(&mut self) {
         self.since_drain = 0;
         if let Some(l) = &self.logs {
             while let Some(rec) = l.try_recv() {
                 self.channels.log(&rec);
+            }
+        }
+        if let Some(f) = &self.packets {
+            while let Some(p) = f.try_recv() {
+                self.channels.mavlink(&p);
             }
         }
     }
@@ -396,6 +422,15 @@ impl RunMcap {
                 tracing::warn!(dropped, file = %self.path.display(), "log events not recorded in /log (queue full)");
             }
         }
+        if let Some(f) = self.packets.take() {
+            while let Some(p) = f.try_recv() {
+                self.channels.mavlink(&p);
+            }
+            self.channels.counts.mavlink_dropped = f.dropped();
+            if f.dropped() > 0 {
+                tracing::warn!(dropped = f.dropped(), file = %self.path.display(), "MAVLink packets not recorded in /mavlink (queue full)");
+            }
+        }
         if let Some(s) = self.server.take() {
             s.stop();
         }
@@ -408,12 +443,12 @@ impl RunMcap {
 }
 
 /// The writer thread of a run in lockstep (a full queue waits: the world waits for its file)
-/// over `mcap`, and the clock that stamps `/log` events without a time of their own (publish
-/// each cycle's time to it with [`log_tap::publish_time`]).
+/// over `mcap`, and `log_clock`, the clock that stamps `/log` events without a time of their own
+/// (publish each cycle's time to it with [`log_tap::publish_time`]).
 pub fn lockstep_writer(
     mcap: RunMcap,
+    log_clock: Arc<AtomicU64>,
 ) -> io::Result<(crate::record::WriterThread<McapItem>, Arc<AtomicU64>)> {
-    let log_clock = Arc::new(AtomicU64::new(0));
     mcap.set_log_clock(log_clock.clone());
     let w = crate::record::WriterThread::spawn("gw-run-mcap", McapSink::new(mcap))?;
     Ok((w, log_clock))
@@ -521,9 +556,14 @@ pub struct LiveRecorder {
 
 impl LiveRecorder {
     /// Starts the thread over `mcap`.
-    pub fn spawn(mut mcap: RunMcap) -> io::Result<Self> {
+    pub fn spawn(mcap: RunMcap) -> io::Result<Self> {
+        Self::spawn_with_clock(mcap, Arc::default())
+    }
+
+    /// [`LiveRecorder::spawn`] with `log_clock` as the run's clock for `/log` (and for the
+    /// MAVLink tap stamped with it).
+    pub fn spawn_with_clock(mut mcap: RunMcap, log_clock: Arc<AtomicU64>) -> io::Result<Self> {
         let (queue, rx) = LossyQueue::new(LOSSY_QUEUE);
-        let log_clock = Arc::new(AtomicU64::new(0));
         mcap.set_log_clock(log_clock.clone());
         let thread = std::thread::Builder::new()
             .name("gw-run-mcap".into())
