@@ -127,7 +127,21 @@ pub fn run_lockstep(
     db: &Database,
     cfg: &GatewayConfig,
     opts: &LockstepOptions,
+    hook: Option<&mut crate::control_cycle::CycleHook<'_>>,
+) -> Result<LockstepResult, DemoError> {
+    run_lockstep_then(scenario, db, cfg, opts, hook, None)
+}
+
+/// [`run_lockstep`], with `at_end` run after the torque-off frames and before can.log and
+/// run.mcap close (the paced demo stops its MAVLink service there, so that run.mcap holds
+/// every packet telemetry.tlog does).
+pub fn run_lockstep_then(
+    scenario: &Scenario,
+    db: &Database,
+    cfg: &GatewayConfig,
+    opts: &LockstepOptions,
     mut hook: Option<&mut crate::control_cycle::CycleHook<'_>>,
+    at_end: Option<&mut dyn FnMut()>,
 ) -> Result<LockstepResult, DemoError> {
     let out_err = |path: &Path| {
         let path = path.to_path_buf();
@@ -194,6 +208,9 @@ pub fn run_lockstep(
     // the bus and into can.log before anything is reported.
     let final_state = core.state();
     let shut = run.shutdown(&mut core);
+    if let Some(f) = at_end {
+        f();
+    }
     match ran {
         Ok(r) => r.map_err(|e| DemoError::Run(e.to_string()))?,
         Err(_) => return Err(DemoError::Run("the lockstep run panicked".into())),

@@ -58,7 +58,11 @@ pub fn run(
         mavlink: feed,
         ..opts
     };
-    let (cycles, last, opts, run_clock) = (&cycles, &last, &opts, &run_clock);
+    // Stopped at the run's end, before run.mcap closes (its last packets are in both records).
+    let service = Mutex::new(service);
+    let rt = &live.rt;
+    let (cycles, last, opts, run_clock, service_ref) =
+        (&cycles, &last, &opts, &run_clock, &service);
     let result = std::thread::scope(|s| {
         let world = std::thread::Builder::new()
             .name("gw-lockstep".into())
@@ -73,7 +77,19 @@ pub fn run(
                     crate::run_mcap::log_tap::publish_time(run_clock, r.now);
                     side.cycle(core, r);
                 };
-                lockstep_demo::run_lockstep(scenario, db, cfg, opts, Some(&mut hook))
+                let mut at_end = || {
+                    if let Some(svc) = service_ref.lock().ok().and_then(|mut g| g.take()) {
+                        rt.block_on(svc.shutdown());
+                    }
+                };
+                lockstep_demo::run_lockstep_then(
+                    scenario,
+                    db,
+                    cfg,
+                    opts,
+                    Some(&mut hook),
+                    Some(&mut at_end),
+                )
             })?;
         monitor::watch(
             || world.is_finished(),
@@ -92,7 +108,7 @@ pub fn run(
     })?;
     // The service's last frames (and the tlog's) out before the runtime goes, also when the run
     // failed (its torque-off frames were sent by the lockstep run itself).
-    if let Some(svc) = service {
+    if let Some(svc) = service.into_inner().ok().flatten() {
         live.rt.block_on(svc.shutdown());
     }
     let r = result?;
