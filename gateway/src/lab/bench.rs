@@ -395,6 +395,19 @@ fn time_fast_demo() -> Result<()> {
         summary.timing.cycles,
         summary.fell
     );
+    // The same run without run.mcap (`demo --fast --no-mcap`): what the recorder costs.
+    let t2 = std::time::Instant::now();
+    let no_mcap = LockstepOptions {
+        mcap: false,
+        ..LockstepOptions::unpaced(out.clone())
+    };
+    let (s2, _) = super::demo_cmd::fast(&scenario, &db, &cfg, &no_mcap)?;
+    let no_mcap_wall = t2.elapsed().as_secs_f64();
+    println!(
+        "  demo --fast --no-mcap, the same: {no_mcap_wall:.3} s wall, {:.0}x real time (run.mcap costs {:+.3} s)",
+        s2.duration_s / no_mcap_wall,
+        fast_wall - no_mcap_wall
+    );
     let exe = std::env::current_exe().context("bench: this binary's path")?;
     let t2 = std::time::Instant::now();
     let status = std::process::Command::new(&exe)
