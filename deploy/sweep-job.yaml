@@ -7,7 +7,10 @@
 # (from any pod that mounts the volume; the merge refuses a missing, repeated or foreign shard).
 # Set WIPCAR_SHARDS to spec.completions (tests/python/sweep_k8s_job.py checks that, and runs this
 # container command for every index against a one-process sweep). The image is any image with
-# wipcar-gateway on PATH (e.g. built from `cargo build --release -p wipcar-gateway`).
+# wipcar-gateway on PATH (e.g. built from `cargo build --release -p wipcar-gateway`); pin it by
+# digest (image: REGISTRY/wipcar-gateway@sha256:...): every shard records the binary's digest
+# and the merge refuses shards of two builds, as a retried pod that pulled a newer `latest`
+# would give. The claim must be ReadWriteMany (pods on several nodes write to it).
 apiVersion: batch/v1
 kind: Job
 metadata:

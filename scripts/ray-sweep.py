@@ -83,12 +83,15 @@ def main():
         fail(f"--cases {a.cases}: must be at least 1")
     if a.shards is not None and not 1 <= a.shards <= a.cases:
         fail(f"--shards {a.shards}: must be from 1 to --cases ({a.cases})")
+    # Here (the plan's check and the merge): --binary or this machine's PATH. On the workers:
+    # --binary, or each worker's own PATH (looked up in the task).
     binary = a.binary or shutil.which("wipcar-gateway")
     if binary is None:
         fail("wipcar-gateway is not on PATH: give --binary PATH")
     if not os.access(binary, os.X_OK):
         fail(f"--binary {binary}: not an executable file")
     binary = os.path.abspath(binary)
+    worker_binary = binary if a.binary else None
     # The plan is checked here first, so that a bad option is one error, not one per task.
     probe = subprocess.run([binary] + sweep_args(a, 0, a.shards or 1) + ["--check"],
                            capture_output=True, text=True)
@@ -107,20 +110,33 @@ def main():
 
     @ray.remote(num_cpus=1, max_retries=2)
     def run_shard(binary, args):
-        """One shard on a worker: its cases.csv and summary.json, or its one-line error."""
-        with tempfile.TemporaryDirectory(prefix="wipcar-ray-") as d:
-            r = subprocess.run([binary] + args + ["--out", d], capture_output=True, text=True)
-            if r.returncode != 0:
-                lines = r.stderr.strip().splitlines()
-                return {"error": lines[-1] if lines else f"exit {r.returncode}"}
-            files = {}
-            for name in ("cases.csv", "summary.json"):
-                with open(os.path.join(d, name), "rb") as f:
-                    files[name] = f.read()
-            return {"files": files}
+        """One shard on a worker: its cases.csv and summary.json, or its one-line error (never
+        an exception: a missing binary or file is an error line like the binary's own)."""
+        import os, shutil, socket, subprocess, tempfile
+        host = socket.gethostname()
+        try:
+            exe = binary or shutil.which("wipcar-gateway")
+            if exe is None:
+                return {"error": f"worker {host}: wipcar-gateway is not on its PATH (give --binary)"}
+            with tempfile.TemporaryDirectory(prefix="wipcar-ray-") as d:
+                r = subprocess.run([exe] + args + ["--out", d], capture_output=True, text=True)
+                if r.returncode != 0:
+                    lines = r.stderr.strip().splitlines()
+                    return {"error": f"worker {host}: " + (lines[-1] if lines else f"exit {r.returncode}")}
+                files = {}
+                for name in ("cases.csv", "summary.json"):
+                    with open(os.path.join(d, name), "rb") as f:
+                        files[name] = f.read()
+                return {"files": files}
+        except Exception as e:  # OSError from a binary that cannot run, a file not written
+            return {"error": f"worker {host}: {type(e).__name__}: {e}"}
 
-    tasks = [run_shard.remote(binary, sweep_args(a, i, shards)) for i in range(shards)]
-    results = ray.get(tasks)
+    tasks = [run_shard.remote(worker_binary, sweep_args(a, i, shards)) for i in range(shards)]
+    try:
+        results = ray.get(tasks)
+    except Exception as e:  # a worker lost, a task cancelled: Ray's own errors
+        first = str(e).strip().splitlines()
+        fail(f"a shard's task failed on the cluster: {type(e).__name__}: {first[0] if first else ''}")
     for i, r in enumerate(results):
         if "error" in r:
             fail(f"shard {i}/{shards}: {r['error']}")

@@ -87,8 +87,8 @@ def main():
     for i, r in enumerate(rows, start=2):
         try:
             c = cases.setdefault(int(r["case"]), {"params": {k: float(r[k]) for k in dists}})
-        except (KeyError, ValueError) as e:
-            fail(f"cases.csv line {i}: bad value ({e})")
+        except (KeyError, ValueError, TypeError) as e:
+            fail(f"cases.csv line {i}: bad value or too few columns ({e})")
         c[r["controller"]] = (r["fell"] == "1", r["within_bounds"] == "1")
     for n, c in cases.items():
         missing = [k for k in controllers if k not in c]

@@ -5,7 +5,7 @@
 
 mod common;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use common::{dir, gateway};
 
@@ -166,6 +166,49 @@ fn a_case_does_not_depend_on_the_sweep_around_it() {
     assert_eq!(row(&four, "3"), row(&six, "3"));
 }
 
+#[test]
+fn cases_csv_records_the_pedals_and_faults_the_run_applied() {
+    // Every case draws a fault (--fault-rate 1) at 6..24 s and half draw pedals pressed at
+    // 5..15 s; a 9 s run applies only those that start before its end, and cases.csv says so.
+    let root = dir("study-sweep", "applied");
+    let out = root.join("out");
+    let mut args: Vec<&str> = BASE.to_vec();
+    args[3] = "10";
+    args[7] = "9";
+    args.extend([
+        "--fault-rate",
+        "1",
+        "--controllers",
+        "pd",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let (code, _, stderr) = gateway(None, &args);
+    assert_eq!(code, 0, "{stderr}");
+    let csv = read(&out, "cases.csv");
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (pedals, accel_t, kind, fault_t) = (
+        col("pedals"),
+        col("pedal_accel_t"),
+        col("fault_kind"),
+        col("fault_t"),
+    );
+    let mut faults = 0;
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let t: f64 = f[fault_t].parse().unwrap();
+        assert_eq!(f[kind].is_empty(), t >= 9.0, "{line}");
+        faults += usize::from(!f[kind].is_empty());
+        if f[pedals] == "1" {
+            assert!(f[accel_t].parse::<f64>().unwrap() < 9.0, "{line}");
+        }
+    }
+    // Seed 11's cases 0..9: some faults start before 9 s (applied, recorded), some after.
+    assert!(faults > 0 && faults < 10, "{faults} faults applied");
+}
+
 /// Runs the gateway, expects failure with a one-line error containing `needle`.
 fn refused(args: &[&str], needle: &str) {
     let (code, stdout, stderr) = gateway(None, args);
@@ -265,34 +308,46 @@ fn bad_input_gets_a_one_line_error() {
         ],
         "--duration 2",
     );
+    // A Monte-Carlo option without --cases is a forgotten --cases, not the grid.
+    refused(
+        &["study", "sweep", "--shard", "0/4", "--check", "--out", o],
+        "--shard needs --cases N",
+    );
+    refused(
+        &["study", "sweep", "--cases", "4", "--jobs", "0", "--check"],
+        "--jobs 0",
+    );
+}
+
+/// Shard `shard` of a 2-case PD sweep with `seed` and runs of `duration` s, in `root/name`.
+fn shard_dir(root: &Path, name: &str, seed: &str, shard: &str, duration: &str) -> PathBuf {
+    let d = root.join(name);
+    let args = [
+        "study",
+        "sweep",
+        "--cases",
+        "2",
+        "--seed",
+        seed,
+        "--duration",
+        duration,
+        "--controllers",
+        "pd",
+        "--quiet",
+        "--shard",
+        shard,
+        "--out",
+        d.to_str().unwrap(),
+    ];
+    let (code, _, stderr) = gateway(None, &args);
+    assert_eq!(code, 0, "{stderr}");
+    d
 }
 
 #[test]
 fn a_merge_refuses_what_would_be_wrong() {
     let root = dir("study-sweep", "merge");
-    let s = |name: &str, seed: &str, shard: &str| {
-        let d = root.join(name);
-        let args = [
-            "study",
-            "sweep",
-            "--cases",
-            "2",
-            "--seed",
-            seed,
-            "--duration",
-            "6",
-            "--controllers",
-            "pd",
-            "--quiet",
-            "--shard",
-            shard,
-            "--out",
-            d.to_str().unwrap(),
-        ];
-        let (code, _, stderr) = gateway(None, &args);
-        assert_eq!(code, 0, "{stderr}");
-        d
-    };
+    let s = |name: &str, seed: &str, shard: &str| shard_dir(&root, name, seed, shard, "6");
     let a0 = s("a0", "1", "0/2");
     let a1 = s("a1", "1", "1/2");
     let b1 = s("b1", "2", "1/2");
@@ -316,10 +371,36 @@ fn a_merge_refuses_what_would_be_wrong() {
     std::fs::create_dir_all(&cut).unwrap();
     std::fs::copy(a1.join("summary.json"), cut.join("summary.json")).unwrap();
     let csv = read(&a1, "cases.csv");
-    std::fs::write(cut.join("cases.csv"), csv.lines().next().unwrap()).unwrap();
+    std::fs::write(
+        cut.join("cases.csv"),
+        format!("{}\n", csv.lines().next().unwrap()),
+    )
+    .unwrap();
     refused(
         &["study", "merge", &a0s, &p(&cut), "--out", &outs],
         "cases.csv has 0 rows",
+    );
+    // Cut inside its last value (every row still has its columns): refused, not merged.
+    std::fs::write(cut.join("cases.csv"), &csv[..csv.len() - 2]).unwrap();
+    refused(
+        &["study", "merge", &a0s, &p(&cut), "--out", &outs],
+        "does not end with a newline",
+    );
+    // A drawn parameter edited: the merge redraws each case from the seed and refuses it.
+    let mut lines: Vec<String> = csv.lines().map(str::to_string).collect();
+    let mut cols: Vec<String> = lines[1].split(',').map(str::to_string).collect();
+    cols[3] = format!("{}1", cols[3]);
+    lines[1] = cols.join(",");
+    std::fs::write(cut.join("cases.csv"), lines.join("\n") + "\n").unwrap();
+    refused(
+        &["study", "merge", &a0s, &p(&cut), "--out", &outs],
+        "drawn parameters of case 1 are not what seed 1 draws",
+    );
+    // The same seed and cases, another run length: another sweep.
+    let d1 = shard_dir(&root, "d1", "1", "1/2", "7");
+    refused(
+        &["study", "merge", &a0s, &p(&d1), "--out", &outs],
+        "duration 6 s vs 7 s",
     );
     // A merged sweep is not a shard.
     let (code, _, stderr) = gateway(None, &["study", "merge", &a0s, &a1s, "--out", &outs]);

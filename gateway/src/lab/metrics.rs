@@ -30,6 +30,47 @@ pub struct Metrics {
 }
 
 impl Metrics {
+    /// The metrics in [`METRIC_KEYS`]' order (the one place that pairs fields and keys).
+    pub fn to_array(&self) -> [f64; METRIC_KEYS.len()] {
+        [
+            self.settle_s,
+            self.heading_rms_error_rad,
+            self.heading_max_abs_error_rad,
+            self.tilt_rms_rad,
+            self.tilt_max_abs_rad,
+            self.speed_max_abs_mps,
+            self.speed_rms_error_mps,
+            self.torque_max_abs_nm,
+            self.weight_norm_max,
+        ]
+    }
+
+    /// The metrics from values in [`METRIC_KEYS`]' order ([`Metrics::to_array`]'s inverse).
+    pub fn from_array(v: [f64; METRIC_KEYS.len()]) -> Metrics {
+        let [
+            settle_s,
+            heading_rms_error_rad,
+            heading_max_abs_error_rad,
+            tilt_rms_rad,
+            tilt_max_abs_rad,
+            speed_max_abs_mps,
+            speed_rms_error_mps,
+            torque_max_abs_nm,
+            weight_norm_max,
+        ] = v;
+        Metrics {
+            settle_s,
+            heading_rms_error_rad,
+            heading_max_abs_error_rad,
+            tilt_rms_rad,
+            tilt_max_abs_rad,
+            speed_max_abs_mps,
+            speed_rms_error_mps,
+            torque_max_abs_nm,
+            weight_norm_max,
+        }
+    }
+
     /// Why these metrics miss the acceptance bounds after settling (heading RMS error and
     /// max |tilt| each under 0.05 rad), or None when they meet them.
     pub fn outside_bounds(&self) -> Option<String> {

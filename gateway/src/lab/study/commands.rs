@@ -11,7 +11,7 @@
 //! wipcar-gateway study time   [--rate HZ] [--repeat N]                    time a closed-loop run
 //! ```
 //!
-//! `study sweep` without `--cases` is the grid (its name before the Monte-Carlo sweep).
+//! `study sweep` without `--cases` runs the grid (and refuses the Monte-Carlo options).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -51,7 +51,7 @@ pub enum StudyCmd {
         #[arg(long)]
         scenario: Option<PathBuf>,
         /// Where to write the markdown table (also printed).
-        #[arg(long, default_value = "out/study/sweep.md")]
+        #[arg(long, default_value = "out/study/grid.md")]
         out: PathBuf,
         /// The full factorial grid instead of one factor at a time.
         #[arg(long)]
@@ -62,47 +62,7 @@ pub enum StudyCmd {
     /// each controller through the lockstep gateway path of `demo --fast`. Writes
     /// DIR/cases.csv, DIR/summary.json (failure rates with 95 % Wilson intervals, metric
     /// percentiles) and DIR/failures_*.png. Without --cases: the grid (`study grid`).
-    Sweep {
-        /// Cases to draw (1 to 10000000).
-        #[arg(long, allow_hyphen_values = true)]
-        cases: Option<u64>,
-        /// Seed of the draws.
-        #[arg(long, default_value_t = 1, allow_hyphen_values = true)]
-        seed: u64,
-        /// Output directory (with --cases; without, the grid's markdown file).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Parallel jobs on this machine (default: every core).
-        #[arg(long, allow_hyphen_values = true)]
-        jobs: Option<usize>,
-        /// Run only shard I of K (I from 0 to K-1: a Kubernetes JOB_COMPLETION_INDEX fits).
-        #[arg(long)]
-        shard: Option<String>,
-        /// Controllers, comma separated (default: neural-adaptive,pd,computed-torque).
-        #[arg(long, value_delimiter = ',')]
-        controllers: Vec<String>,
-        /// Probability that a case gets an injected fault (0 to 1; default 0).
-        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-        fault_rate: f64,
-        /// Base scenario (default: the embedded scenarios/paper.toml): its duration, references
-        /// and settling time; the drawn parameters replace its own.
-        #[arg(long)]
-        scenario: Option<PathBuf>,
-        /// Length of each run, s (default: the base scenario's; more than its settle_s, at most
-        /// 3600).
-        #[arg(long, allow_hyphen_values = true)]
-        duration: Option<f64>,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
-        /// Check the options and exit (0 when the sweep would run; scripts check a plan before
-        /// sending it to a cluster).
-        #[arg(long)]
-        check: bool,
-        /// The grid's --full (only without --cases).
-        #[arg(long, hide = true)]
-        full: bool,
-    },
+    Sweep(SweepArgs),
     /// Merges the shards of one sweep (`study sweep --shard I/K` directories) into what one run
     /// writes.
     Merge {
@@ -137,6 +97,50 @@ pub enum StudyCmd {
     },
 }
 
+/// `study sweep`'s options.
+#[derive(Debug, clap::Args)]
+pub struct SweepArgs {
+    /// Cases to draw (1 to 10000000).
+    #[arg(long, allow_hyphen_values = true)]
+    pub cases: Option<u64>,
+    /// Seed of the draws (default 1).
+    #[arg(long, allow_hyphen_values = true)]
+    pub seed: Option<u64>,
+    /// Output directory (with --cases; without, the grid's markdown file).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Parallel jobs on this machine (default: every core).
+    #[arg(long, allow_hyphen_values = true)]
+    pub jobs: Option<usize>,
+    /// Run only shard I of K (I from 0 to K-1: a Kubernetes JOB_COMPLETION_INDEX fits).
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Controllers, comma separated (default: neural-adaptive,pd,computed-torque).
+    #[arg(long, value_delimiter = ',')]
+    pub controllers: Vec<String>,
+    /// Probability that a case gets an injected fault (0 to 1; default 0).
+    #[arg(long, allow_hyphen_values = true)]
+    pub fault_rate: Option<f64>,
+    /// Base scenario (default: the embedded scenarios/paper.toml): its duration, references
+    /// and settling time; the drawn parameters replace its own.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Length of each run, s (default: the base scenario's; more than its settle_s, at most
+    /// 3600).
+    #[arg(long, allow_hyphen_values = true)]
+    pub duration: Option<f64>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Check the options and exit (0 when the sweep would run; scripts check a plan before
+    /// sending it to a cluster).
+    #[arg(long)]
+    pub check: bool,
+    /// The grid's --full (only without --cases).
+    #[arg(long, hide = true)]
+    pub full: bool,
+}
+
 fn load(path: &Option<PathBuf>) -> Result<Scenario> {
     Ok(match path {
         Some(p) => Scenario::from_path(p)?,
@@ -157,90 +161,7 @@ pub fn study(cmd: StudyCmd) -> Result<()> {
             out,
             full,
         } => grid_cmd(&load(&scenario)?, &out, full),
-        StudyCmd::Sweep {
-            cases: None,
-            scenario,
-            out,
-            full,
-            ..
-        } => {
-            eprintln!(
-                "wipcar-gateway study sweep without --cases: the robustness grid (`study grid`)"
-            );
-            let out = out.unwrap_or_else(|| PathBuf::from("out/study/sweep.md"));
-            grid_cmd(&load(&scenario)?, &out, full)
-        }
-        StudyCmd::Sweep {
-            cases: Some(cases),
-            seed,
-            out,
-            jobs,
-            shard,
-            controllers,
-            fault_rate,
-            scenario,
-            duration,
-            quiet,
-            check,
-            full,
-        } => {
-            if full {
-                bail!("--full is the grid's (study grid); a Monte-Carlo sweep takes --cases");
-            }
-            let controllers = if controllers.is_empty() {
-                ControllerKind::ALL.to_vec()
-            } else {
-                controllers
-                    .iter()
-                    .map(|c| {
-                        c.trim().parse::<ControllerKind>().map_err(|_| {
-                            anyhow!(
-                                "--controllers {c}: expected neural-adaptive, pd or computed-torque"
-                            )
-                        })
-                    })
-                    .collect::<Result<Vec<_>>>()?
-            };
-            let mut seen = Vec::new();
-            for c in &controllers {
-                if seen.contains(c) {
-                    bail!("--controllers: {} is named twice", c.name());
-                }
-                seen.push(*c);
-            }
-            let mut base = load(&scenario)?;
-            if let Some(d) = duration {
-                if !(d.is_finite() && d > base.settle_s && d <= 3600.0) {
-                    bail!(
-                        "--duration {d}: must be more than the scenario's settle_s ({} s) and at most 3600 s",
-                        base.settle_s
-                    );
-                }
-                base.duration_s = d;
-            }
-            let plan = SweepPlan {
-                base,
-                cases,
-                seed,
-                fault_rate,
-                controllers,
-                shard: shard.as_deref().map(parse_shard).transpose()?,
-            };
-            let out = out.unwrap_or_else(|| PathBuf::from("out/sweep"));
-            if check {
-                plan.check()?;
-                let r = plan.range();
-                println!(
-                    "study sweep: ok, cases {}..{} of {}, {} controller(s)",
-                    r.start,
-                    r.end,
-                    plan.cases,
-                    plan.controllers.len()
-                );
-                return Ok(());
-            }
-            sweep_mc(&plan, jobs, &out, quiet)
-        }
+        StudyCmd::Sweep(a) => sweep_cmd(a),
         StudyCmd::Merge { dirs, out } => {
             let (s, files) = super::sweep::merge::merge(&dirs, &out)?;
             println!(
@@ -341,6 +262,112 @@ fn grid_cmd(s: &Scenario, out: &std::path::Path, full: bool) -> Result<()> {
     Ok(())
 }
 
+/// `study sweep`: the Monte-Carlo sweep with `--cases`, the grid without.
+fn sweep_cmd(a: SweepArgs) -> Result<()> {
+    let SweepArgs {
+        cases,
+        seed,
+        out,
+        jobs,
+        shard,
+        controllers,
+        fault_rate,
+        scenario,
+        duration,
+        quiet,
+        check,
+        full,
+    } = a;
+    let Some(cases) = cases else {
+        // Without --cases the command is the grid, which takes none of the Monte-Carlo
+        // options: one given is a forgotten --cases, not something to drop silently.
+        let given = [
+            ("--seed", seed.is_some()),
+            ("--jobs", jobs.is_some()),
+            ("--shard", shard.is_some()),
+            ("--controllers", !controllers.is_empty()),
+            ("--fault-rate", fault_rate.is_some()),
+            ("--duration", duration.is_some()),
+            ("--quiet", quiet),
+            ("--check", check),
+        ];
+        if let Some((flag, _)) = given.iter().find(|(_, on)| *on) {
+            bail!(
+                "study sweep {flag} needs --cases N (without --cases, study sweep is the \
+                 robustness grid: study grid)"
+            );
+        }
+        eprintln!("wipcar-gateway study sweep without --cases: the robustness grid (`study grid`)");
+        let out = out.unwrap_or_else(|| PathBuf::from("out/study/grid.md"));
+        return grid_cmd(&load(&scenario)?, &out, full);
+    };
+    if full {
+        bail!("--full is the grid's (study grid); a Monte-Carlo sweep takes --cases");
+    }
+    let controllers = if controllers.is_empty() {
+        ControllerKind::ALL.to_vec()
+    } else {
+        controllers
+            .iter()
+            .map(|c| {
+                c.trim().parse::<ControllerKind>().map_err(|_| {
+                    anyhow!("--controllers {c}: expected neural-adaptive, pd or computed-torque")
+                })
+            })
+            .collect::<Result<Vec<_>>>()?
+    };
+    let mut seen = Vec::new();
+    for c in &controllers {
+        if seen.contains(c) {
+            bail!("--controllers: {} is named twice", c.name());
+        }
+        seen.push(*c);
+    }
+    let mut base = load(&scenario)?;
+    if let Some(d) = duration {
+        if !(d.is_finite() && d > base.settle_s && d <= 3600.0) {
+            bail!(
+                "--duration {d}: must be more than the scenario's settle_s ({} s) and at most 3600 s",
+                base.settle_s
+            );
+        }
+        base.duration_s = d;
+    }
+    let plan = SweepPlan {
+        base,
+        cases,
+        seed: seed.unwrap_or(1),
+        fault_rate: fault_rate.unwrap_or(0.0),
+        controllers,
+        shard: shard.as_deref().map(parse_shard).transpose()?,
+    };
+    let out = out.unwrap_or_else(|| PathBuf::from("out/sweep"));
+    if check {
+        plan.check()?;
+        sweep_jobs(jobs)?;
+        let r = plan.range();
+        println!(
+            "study sweep: ok, cases {}..{} of {}, {} controller(s)",
+            r.start,
+            r.end,
+            plan.cases,
+            plan.controllers.len()
+        );
+        return Ok(());
+    }
+    sweep_mc(&plan, jobs, &out, quiet)
+}
+
+/// `--jobs` checked (default: every core).
+fn sweep_jobs(jobs: Option<usize>) -> Result<usize> {
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    let jobs = jobs.unwrap_or(cores);
+    if jobs == 0 || jobs > 4096 {
+        bail!("--jobs {jobs}: must be from 1 to 4096");
+    }
+    Ok(jobs)
+}
+
 /// The Monte-Carlo sweep: runs, prints the failure table and the throughput.
 fn sweep_mc(
     plan: &SweepPlan,
@@ -349,10 +376,7 @@ fn sweep_mc(
     quiet: bool,
 ) -> Result<()> {
     let cores = std::thread::available_parallelism().map_or(1, usize::from);
-    let jobs = jobs.unwrap_or(cores);
-    if jobs == 0 || jobs > 4096 {
-        bail!("--jobs {jobs}: must be from 1 to 4096");
-    }
+    let jobs = sweep_jobs(jobs)?;
     plan.check()?;
     let db = crate::lab::demo::load_dbc(None)?;
     let range = plan.range();
@@ -369,7 +393,7 @@ fn sweep_mc(
         .progress_chars("=> "),
     );
     let started = Instant::now();
-    let r = run_sweep(plan, &db, jobs, out, &|done, _| bar.set_position(done))?;
+    let r = run_sweep(plan, &db, jobs, out, &|_, _| bar.inc(1))?;
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     let cases = range.end - range.start;

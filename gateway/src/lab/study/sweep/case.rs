@@ -31,7 +31,8 @@ pub struct CaseOutcome {
     pub faults_detected: u32,
     /// The supervisor's state at the end.
     pub final_state: &'static str,
-    /// summary.json's metrics over the run (up to the fall).
+    /// summary.json's metrics over the run; a fallen run's up to the check that found the fall
+    /// (at most [`FALL_CHECK`] after it).
     pub metrics: Metrics,
 }
 

@@ -3,8 +3,11 @@
 //!
 //! Case `i` of a sweep with seed `S` is drawn from its own ChaCha8 stream (seed `S`, stream
 //! `i`), so a case is the same whatever the number of cases, the shard it falls in or the order
-//! the jobs run it. Each draw takes the same number of values in the same order whether or not
-//! an optional part (pedals, a fault) is used, so adding an option never shifts the others.
+//! the jobs run it. Each draw takes its values in the same order whether or not an optional
+//! part (pedals, a fault) is used (the fault's kind, node, duration and hold are drawn in every
+//! case), so an option never shifts the other values of its case. cases.csv records what the
+//! run applied: `pedals` 0 and no fault when the run ends before they would start (a short
+//! `--duration`).
 //!
 //! | parameter | distribution | unit |
 //! | --- | --- | --- |
@@ -25,13 +28,12 @@
 
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 use wipcar_sim_ecu::scenario::{
     Disturbance, Fault, FaultKind, Node, PedalPoint, Row as DisturbanceRow, Scenario, ScenarioError,
 };
 
 /// One distribution of the sweep: a parameter uniform on `[low, high)`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Uniform {
     /// The parameter (the cases.csv column).
     pub name: &'static str,
@@ -154,6 +156,17 @@ impl CaseDraw {
         }
     }
 
+    /// The draw as a run of `duration_s` applies it (what cases.csv records): no pedal profile
+    /// when its press would start at or after the end, no fault when it would. The drawn
+    /// values themselves are kept (they are the case's draw whatever the run's length).
+    pub fn applied(&self, duration_s: f64) -> CaseDraw {
+        CaseDraw {
+            pedals: self.pedals && self.get("pedal_accel_t") < duration_s,
+            fault: self.fault.filter(|f| f.t < duration_s),
+            ..*self
+        }
+    }
+
     /// The value of parameter `name` (one of [`DISTRIBUTIONS`]).
     pub fn get(&self, name: &str) -> f64 {
         self.values[index_of(name)]
@@ -164,7 +177,8 @@ impl CaseDraw {
     /// for the whole run), initial state, pedal profile and fault. Checked as a scenario file
     /// is (an error names the case).
     pub fn scenario(&self, base: &Scenario) -> Result<Scenario, ScenarioError> {
-        let g = |n: &str| self.get(n);
+        let this = self.applied(base.duration_s);
+        let g = |n: &str| this.get(n);
         let mut s = base.clone();
         s.name = format!("{}-case-{}", base.name, self.index);
         s.seed = self.noise_seed;
@@ -190,7 +204,7 @@ impl CaseDraw {
         s.initial.tilt = g("initial_tilt");
         s.initial.speed = g("initial_speed");
         s.pedals.clear();
-        if self.pedals {
+        if this.pedals {
             let on = g("pedal_accel_t");
             let off = on + g("pedal_accel_s");
             let released = off + g("pedal_decel_s");
@@ -222,9 +236,7 @@ impl CaseDraw {
                 });
             }
         }
-        if let Some(f) = self.fault
-            && f.t < s.duration_s
-        {
+        if let Some(f) = this.fault {
             s.fault.push(Fault {
                 t: f.t,
                 kind: f.kind,

@@ -5,7 +5,8 @@
 
 use std::path::{Path, PathBuf};
 
-use super::stats::{Shard, SweepIdentity, SweepSummary};
+use super::draw::CaseDraw;
+use super::stats::{FORMAT, Shard, SweepIdentity, SweepSummary};
 use super::table;
 use super::{SweepError, write_outputs};
 
@@ -29,6 +30,18 @@ fn read(dir: &Path) -> Result<ShardDir, SweepError> {
     let shard: Option<Shard> = serde_json::from_value(v["shard"].clone())
         .map_err(|e| err(format!("summary.json: shard: {e}")))?;
     let shard = shard.ok_or_else(|| err("holds a whole sweep, not a shard".into()))?;
+    if identity.format != FORMAT {
+        return Err(err(format!(
+            "summary.json is format {}, this build reads format {FORMAT} (another version of wipcar)",
+            identity.format
+        )));
+    }
+    if identity.cases == 0 || identity.cases > super::MAX_CASES || shard.count > identity.cases {
+        return Err(err(format!(
+            "summary.json: {} cases in {} shards is not a sweep this build writes",
+            identity.cases, shard.count
+        )));
+    }
     if shard.count == 0 || shard.index >= shard.count {
         return Err(err(format!(
             "shard {}/{} is out of range",
@@ -37,6 +50,11 @@ fn read(dir: &Path) -> Result<ShardDir, SweepError> {
     }
     let csv_path = dir.join("cases.csv");
     let csv = std::fs::read_to_string(&csv_path).map_err(|e| err(format!("cases.csv: {e}")))?;
+    if !csv.ends_with('\n') {
+        return Err(err(
+            "cases.csv does not end with a newline: cut short (a copy that did not finish?)".into(),
+        ));
+    }
     let mut it = csv.lines();
     if it.next() != Some(table::header().as_str()) {
         return Err(err(
@@ -68,6 +86,18 @@ fn read(dir: &Path) -> Result<ShardDir, SweepError> {
                 n + 2,
                 row.case,
                 row.controller
+            )));
+        }
+        // The drawn columns must be what the sweep's seed draws for the case (an edited or
+        // foreign row is refused, not merged).
+        let drawn =
+            CaseDraw::draw(identity.seed, case, identity.fault_rate).applied(identity.duration_s);
+        let prefix = table::draw_columns(&drawn, controller);
+        if !(line.starts_with(&prefix) && line.as_bytes().get(prefix.len()) == Some(&b',')) {
+            return Err(err(format!(
+                "cases.csv line {}: the drawn parameters of case {case} are not what seed {} draws",
+                n + 2,
+                identity.seed
             )));
         }
     }
@@ -164,6 +194,12 @@ fn difference(a: &SweepIdentity, b: &SweepIdentity) -> String {
             "base scenario {} ({}) vs {} ({})",
             a.scenario, a.scenario_digest, b.scenario, b.scenario_digest
         ));
+    }
+    if a.duration_s != b.duration_s {
+        d.push(format!("duration {} s vs {} s", a.duration_s, b.duration_s));
+    }
+    if a.build != b.build {
+        d.push(format!("build {} vs {}", a.build, b.build));
     }
     if a.format != b.format || a.distributions != b.distributions {
         d.push("format or distributions (another version of wipcar)".into());

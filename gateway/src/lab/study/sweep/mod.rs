@@ -12,7 +12,7 @@ pub mod table;
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use wipcar_controller::ControllerKind;
 use wipcar_dbc::Database;
@@ -20,7 +20,9 @@ use wipcar_sim_ecu::scenario::Scenario;
 
 use self::case::{CaseOutcome, run_case, sweep_config};
 use self::draw::CaseDraw;
-use self::stats::{FORMAT, Shard, SweepIdentity, SweepSummary, distributions, fnv1a64, summarise};
+use self::stats::{
+    FORMAT, Shard, SweepIdentity, SweepSummary, build_identity, distributions, fnv1a64, summarise,
+};
 use crate::config::GatewayConfig;
 
 /// A sweep could not run or its outputs could not be written; one line, naming the problem.
@@ -119,6 +121,8 @@ impl SweepPlan {
                 .collect(),
             scenario: self.base.name.clone(),
             scenario_digest: fnv1a64(&base_json),
+            duration_s: self.base.duration_s,
+            build: build_identity(),
             distributions: distributions(),
         }
     }
@@ -203,10 +207,10 @@ pub fn run_sweep(
     let next = AtomicU64::new(0);
     let done = AtomicU64::new(0);
     let failed: Mutex<Option<SweepError>> = Mutex::new(None);
-    let stop = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
     let worker = || {
         loop {
-            if stop.load(Ordering::Relaxed) != 0 {
+            if stop.load(Ordering::Relaxed) {
                 return;
             }
             let k = next.fetch_add(1, Ordering::Relaxed);
@@ -221,7 +225,7 @@ pub fn run_sweep(
                     progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
                 }
                 Err(e) => {
-                    stop.store(1, Ordering::Relaxed);
+                    stop.store(true, Ordering::Relaxed);
                     if let Ok(mut f) = failed.lock()
                         && f.is_none()
                     {
@@ -251,8 +255,9 @@ pub fn run_sweep(
                 controller: "-".into(),
                 reason: "no result (a worker stopped)".into(),
             })?;
+        let applied = r.draw.applied(plan.base.duration_s);
         for ((kind, _), o) in configs.iter().zip(&r.outcomes) {
-            lines.push(table::format_row(&r.draw, kind.name(), o));
+            lines.push(table::format_row(&applied, kind.name(), o));
         }
     }
     let runs = lines.len() as u64;
@@ -319,7 +324,10 @@ pub(crate) fn write_outputs(
         .iter()
         .map(|l| table::parse_row(l))
         .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| SweepError::Input(format!("internal: a row does not read back: {e}")))?;
+        .map_err(|e| SweepError::File {
+            path: out.join("cases.csv"),
+            reason: format!("a row does not read back: {e}"),
+        })?;
     let csv_path = out.join("cases.csv");
     let mut text = table::header();
     text.push('\n');

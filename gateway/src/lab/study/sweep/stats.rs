@@ -28,6 +28,12 @@ pub struct SweepIdentity {
     pub scenario: String,
     /// FNV-1a 64 of the base scenario's JSON form, hex (a changed base file is another sweep).
     pub scenario_digest: String,
+    /// The length of each run, s (the base scenario's, or `--duration`).
+    pub duration_s: f64,
+    /// The build that ran it: package version, target and a digest of the binary
+    /// ([`build_identity`]); shards of two builds are two sweeps, since a changed controller,
+    /// model or maths library changes the outcomes without changing anything else here.
+    pub build: String,
     /// The distributions the cases were drawn from.
     pub distributions: Vec<Distribution>,
 }
@@ -54,11 +60,46 @@ impl From<&Uniform> for Distribution {
 }
 
 /// The format number of [`SweepIdentity`].
-pub const FORMAT: u32 = 1;
+pub const FORMAT: u32 = 2;
 
 /// The distributions of this build.
 pub fn distributions() -> Vec<Distribution> {
     DISTRIBUTIONS.iter().map(Distribution::from).collect()
+}
+
+/// This build: `wipcar-gateway <version> <arch>-<os>, binary <digest>`, the digest a 64-bit
+/// FNV-1a over the running executable's 8-byte words (read once per process, about 20 ms for
+/// a 70 MB binary; `unknown` when the executable cannot be read).
+pub fn build_identity() -> String {
+    static BUILD: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    BUILD
+        .get_or_init(|| {
+            let digest = std::env::current_exe()
+                .and_then(std::fs::read)
+                .map(|bytes| {
+                    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+                    let mut words = bytes.chunks_exact(8);
+                    for w in &mut words {
+                        let mut b = [0u8; 8];
+                        b.copy_from_slice(w);
+                        h ^= u64::from_le_bytes(b);
+                        h = h.wrapping_mul(0x0100_0000_01b3);
+                    }
+                    for b in words.remainder() {
+                        h ^= u64::from(*b);
+                        h = h.wrapping_mul(0x0100_0000_01b3);
+                    }
+                    format!("{h:016x} ({} bytes)", bytes.len())
+                })
+                .unwrap_or_else(|_| "unknown".into());
+            format!(
+                "wipcar-gateway {} {}-{}, binary {digest}",
+                env!("CARGO_PKG_VERSION"),
+                std::env::consts::ARCH,
+                std::env::consts::OS
+            )
+        })
+        .clone()
 }
 
 /// FNV-1a, 64 bit: a stable digest for telling two base scenarios apart (not a security hash;
@@ -259,18 +300,7 @@ pub fn failure_table(s: &SweepSummary) -> String {
 
 /// Metric `k` of [`METRIC_KEYS`] of a row.
 fn metric(r: &CaseRow, k: usize) -> f64 {
-    let m = &r.metrics;
-    [
-        m.settle_s,
-        m.heading_rms_error_rad,
-        m.heading_max_abs_error_rad,
-        m.tilt_rms_rad,
-        m.tilt_max_abs_rad,
-        m.speed_max_abs_mps,
-        m.speed_rms_error_mps,
-        m.torque_max_abs_nm,
-        m.weight_norm_max,
-    ][k]
+    r.metrics.to_array()[k]
 }
 
 #[cfg(test)]

@@ -64,8 +64,13 @@ fn opt(x: Option<f64>) -> String {
     x.map(|v| v.to_string()).unwrap_or_default()
 }
 
-/// The row (without its newline) of `case` run with `controller`.
-pub fn format_row(case: &CaseDraw, controller: &str, o: &CaseOutcome) -> String {
+/// The columns of a row that come from the draw alone (case, controller, the drawn values,
+/// pedals and fault), joined: what a merge redraws and compares.
+pub fn draw_columns(case: &CaseDraw, controller: &str) -> String {
+    draw_fields(case, controller).join(",")
+}
+
+fn draw_fields(case: &CaseDraw, controller: &str) -> Vec<String> {
     let mut f: Vec<String> = vec![
         case.index.to_string(),
         controller.to_string(),
@@ -78,6 +83,12 @@ pub fn format_row(case: &CaseDraw, controller: &str, o: &CaseOutcome) -> String 
     f.push(fault.map(|x| x.node.name().to_string()).unwrap_or_default());
     f.push(opt(fault.map(|x| x.duration)));
     f.push(opt(fault.and_then(|x| x.delay_s)));
+    f
+}
+
+/// The row (without its newline) of `case` run with `controller`.
+pub fn format_row(case: &CaseDraw, controller: &str, o: &CaseOutcome) -> String {
+    let mut f = draw_fields(case, controller);
     f.push(bool01(o.fell).to_string());
     f.push(if o.fell_at_s.is_nan() {
         String::new()
@@ -87,22 +98,7 @@ pub fn format_row(case: &CaseDraw, controller: &str, o: &CaseOutcome) -> String 
     f.push(bool01(o.within_bounds).to_string());
     f.push(o.faults_detected.to_string());
     f.push(o.final_state.to_string());
-    let m = &o.metrics;
-    f.extend(
-        [
-            m.settle_s,
-            m.heading_rms_error_rad,
-            m.heading_max_abs_error_rad,
-            m.tilt_rms_rad,
-            m.tilt_max_abs_rad,
-            m.speed_max_abs_mps,
-            m.speed_rms_error_mps,
-            m.torque_max_abs_nm,
-            m.weight_norm_max,
-        ]
-        .iter()
-        .map(f64::to_string),
-    );
+    f.extend(o.metrics.to_array().iter().map(f64::to_string));
     f.join(",")
 }
 
@@ -146,17 +142,7 @@ pub fn parse_row(line: &str) -> Result<CaseRow, String> {
         values,
         fell,
         within_bounds,
-        metrics: Metrics {
-            settle_s: mv[0],
-            heading_rms_error_rad: mv[1],
-            heading_max_abs_error_rad: mv[2],
-            tilt_rms_rad: mv[3],
-            tilt_max_abs_rad: mv[4],
-            speed_max_abs_mps: mv[5],
-            speed_rms_error_mps: mv[6],
-            torque_max_abs_nm: mv[7],
-            weight_norm_max: mv[8],
-        },
+        metrics: Metrics::from_array(mv),
     })
 }
 
