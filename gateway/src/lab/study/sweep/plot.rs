@@ -71,7 +71,7 @@ fn map(
                     "{c}: {fell} fell (red), {out} outside (orange) of {}",
                     mine.len()
                 ),
-                ("sans-serif", 17),
+                ("sans-serif", 14),
             )
             .margin(10)
             .x_label_area_size(40)
