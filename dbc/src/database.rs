@@ -115,6 +115,22 @@ impl Database {
         Ok(i)
     }
 
+    /// Decodes a frame given by id and data bytes (classic or CAN FD) with
+    /// [`MessageCodec::decode_bytes`] (cantools' semantics) and returns the message's index.
+    pub fn decode_bytes(&self, id: CanId, data: &[u8], out: &mut [f64]) -> Result<usize, DecodeError> {
+        let Some(i) = self.index_of_id(id) else {
+            self.unknown_ids.fetch_add(1, Ordering::Relaxed);
+            return Err(DecodeError::UnknownId(id));
+        };
+        self.messages[i].decode_bytes(data, out)?;
+        Ok(i)
+    }
+
+    /// Every message's load warnings ([`MessageCodec::warnings`]), in DBC order.
+    pub fn warnings(&self) -> impl Iterator<Item = &crate::LoadWarning> {
+        self.messages.iter().flat_map(|m| m.warnings())
+    }
+
     /// Frames of ids not in the DBC seen by [`decode`](Self::decode).
     pub fn unknown_id_frames(&self) -> u64 {
         self.unknown_ids.load(Ordering::Relaxed)

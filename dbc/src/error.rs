@@ -117,6 +117,23 @@ pub enum DecodeError {
     /// No message with this frame's id in the database ([`crate::Database::decode`] only).
     #[error("no message with id {0} in the DBC")]
     UnknownId(CanId),
+    /// The message's layout cannot be unpacked as cantools unpacks it (overlapping signals in
+    /// one byte order, or a signal past the frame: see [`crate::WarningKind`]).
+    #[error("message {message}: unpacking failed (overlapping signals or a signal past the frame)")]
+    Unpack {
+        /// The message.
+        message: Arc<str>,
+    },
+    /// A multiplexor's value selects no signals and is not in its value table.
+    #[error("message {message}: multiplexor {signal} = {value} selects no signals in the DBC")]
+    UnknownMultiplexor {
+        /// The message.
+        message: Arc<str>,
+        /// The multiplexor signal.
+        signal: Arc<str>,
+        /// `int()` of the multiplexor's physical value, as cantools takes it.
+        value: i64,
+    },
     /// A signal index out of range ([`crate::MessageCodec::decode_signal`]).
     #[error("message {message} has {count} signals, no signal index {index}")]
     NoSuchSignal {

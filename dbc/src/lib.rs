@@ -38,9 +38,15 @@
 //! # Supported DBC features
 //! Intel and Motorola byte order, signed and unsigned integers, IEEE float and double
 //! (`SIG_VALTYPE_`), factor and offset, ranges (`[0|0]` = no limit, as in cantools), value
-//! tables (`VAL_`), comments, standard and extended ids, classic CAN lengths (0..=8 bytes),
-//! simple multiplexing (one `M` multiplexor, `mN` signals). Extended multiplexing
-//! (`SG_MUL_VAL_`, `mNM`) and CAN FD lengths are refused with an error naming the line.
+//! tables (`VAL_`), comments, standard and extended ids, classic CAN lengths (0..=8 bytes) on the
+//! hot path ([`MessageCodec::decode`] of a [`CanFrame`]), CAN FD lengths up to 64 bytes from byte
+//! slices ([`MessageCodec::decode_bytes`]), simple multiplexing (one `M` multiplexor, `mN`
+//! signals) and extended multiplexing (`SG_MUL_VAL_`, `mNM`) as cantools decodes it.
+//!
+//! What cantools loads non-strictly loads here too: overlapping signals, signals past the end
+//! of the frame, CAN FD messages and extended multiplexing are [`LoadWarning`]s attached to
+//! their message ([`MessageCodec::warnings`], [`Database::warnings`]), each naming the line,
+//! the message and the signal, and such frames decode as cantools decodes them.
 //!
 //! # E2E
 //! See the [`e2e`] module for the exact scheme and the receiver's state machine.
@@ -56,6 +62,7 @@ pub mod error;
 pub mod frame;
 mod load;
 pub mod vocab;
+pub mod warning;
 
 pub use codec::{ByteOrder, MessageCodec, Multiplex, SignalCodec, ValueKind};
 pub use database::Database;
@@ -64,3 +71,4 @@ pub use e2e::{
 };
 pub use error::{DecodeError, EncodeError, Error, LoadError, LookupError};
 pub use frame::{CanFrame, CanId, FrameError};
+pub use warning::{LoadWarning, WarningKind};

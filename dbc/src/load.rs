@@ -15,14 +15,21 @@ use can_dbc::{
     MultiplexIndicator, NumericValue, Signal, SignalExtendedValueType, ValueDescription, ValueType,
 };
 
-use crate::codec::{ByteOrder, MessageCodec, MessageInner, Multiplex, SignalCodec, ValueKind};
+use crate::codec::{
+    ByteOrder, DecodePlan, MessageCodec, MessageInner, Multiplex, SignalCodec, ValueKind,
+};
+use crate::warning::{LoadWarning, WarningKind};
 use crate::database::Database;
 use crate::e2e::DATA_ID_ATTRIBUTE;
 use crate::error::LoadError;
 use crate::frame::CanId;
 
+mod mux;
+
 /// The cycle-time attribute.
 const CYCLE_ATTRIBUTE: &str = "GenMsgCycleTime";
+/// The frame-format attribute (`StandardCAN`, `ExtendedCAN`, `StandardCAN_FD`, ...).
+const FRAME_FORMAT_ATTRIBUTE: &str = "VFrameFormat";
 /// The pseudo-message DBC editors use to hold signals of no message.
 const INDEPENDENT_SIGNALS: &str = "VECTOR__INDEPENDENT_SIG_MSG";
 
@@ -198,19 +205,6 @@ pub(crate) fn compile(text: &str, origin: &str) -> Result<Database, LoadError> {
 }
 
 fn build(dbc: &Dbc, origin: &str, idx: &SourceIndex) -> Result<Database, LoadError> {
-    // Extended multiplexing (SG_MUL_VAL_) is not supported: refuse rather than mis-decode.
-    if let Some(x) = dbc.extended_multiplex.first() {
-        let line = idx.ref_line("SG_MUL_VAL_", x.message_id, &x.signal_name);
-        return Err(invalid(
-            origin,
-            line,
-            format!(
-                "extended multiplexing (SG_MUL_VAL_) of signal {} is not supported",
-                x.signal_name
-            ),
-        ));
-    }
-
     let messages: Vec<&Message> = dbc
         .messages
         .iter()
@@ -329,13 +323,7 @@ fn build_message(
     let line = idx.message_line(&m.name);
     let err = |reason: String| invalid(origin, line, format!("message {}: {reason}", m.name));
     let id = message_id(m, idx, &err)?;
-    if m.size > 8 {
-        return Err(err(format!(
-            "length {} bytes: only classic CAN frames (at most 8 bytes) are supported",
-            m.size
-        )));
-    }
-    let len = m.size as usize;
+    let len = usize::try_from(m.size).map_err(|_| err(format!("length {} bytes", m.size)))?;
     let name: Arc<str> = Arc::from(m.name.as_str());
 
     let mut signals: Vec<SignalCodec> = Vec::with_capacity(m.signals.len());
@@ -353,14 +341,68 @@ fn build_message(
         if !seen.insert(s.name.as_str()) {
             return Err(serr("defined twice in the message".to_owned()));
         }
-        let signal = build_signal(dbc, m, s, len, multiplexor.is_some(), &serr)?;
-        if signal.multiplex == Multiplex::Multiplexor {
+        let signal = build_signal(dbc, m, s, &serr)?;
+        if signal.multiplex == Multiplex::Multiplexor && multiplexor.is_none() {
             multiplexor = Some(signals.len());
         }
         signals.push(signal);
     }
-    check_layout(&signals, multiplexor, m, origin, idx)?;
-    let (cycle_time, e2e_data_id) = message_attributes(dbc, m, &err)?;
+    let (cycle_time, e2e_data_id, fd_format) = message_attributes(dbc, m, &err)?;
+    let is_fd = len > 8 || fd_format;
+
+    let mut warnings = Vec::new();
+    let warn = |kind, signal: Option<&str>, reason: String| LoadWarning {
+        kind,
+        line: signal
+            .and_then(|s| idx.signal_line(&m.name, s))
+            .or(line),
+        message: m.name.clone(),
+        signal: signal.map(str::to_owned),
+        reason,
+    };
+    if is_fd {
+        warnings.push(warn(
+            WarningKind::CanFd,
+            None,
+            format!(
+                "CAN FD message of {len} bytes: decoded from byte slices (decode_bytes), not carried by the classic 8-byte frame"
+            ),
+        ));
+    }
+    let frame_bits = 8 * len as u64;
+    let mut in_frame = Vec::with_capacity(signals.len());
+    for sig in &signals {
+        let ok = sig.network_end() <= frame_bits;
+        if !ok {
+            warnings.push(warn(
+                WarningKind::OutOfFrame,
+                Some(&sig.name),
+                format!(
+                    "start bit {} with {} bits ({:?}) runs past the {len}-byte frame: its frames do not decode (as in cantools)",
+                    sig.start_bit, sig.len, sig.byte_order
+                ),
+            ));
+        }
+        in_frame.push(ok);
+    }
+    let fits_words = len <= 8 && in_frame.iter().all(|&ok| ok);
+
+    let tree = mux::build_tree(dbc, m, &signals, &in_frame, &mut warnings, &warn)
+        .map_err(err)?;
+    let irregular = warnings.iter().any(|w| w.kind == WarningKind::Multiplexing);
+    let broken = tree.nodes.iter().any(|n| n.broken);
+    let mux_is_raw = multiplexor.is_none_or(|i: usize| {
+        let s = &signals[i];
+        s.factor == 1.0 && s.offset == 0.0
+    });
+    let plan = if !fits_words || broken || irregular || !mux_is_raw {
+        DecodePlan::Tree
+    } else {
+        match multiplexor {
+            Some(i) => DecodePlan::WordsMux(i),
+            None => DecodePlan::Words,
+        }
+    };
 
     let layouts = signals.iter().map(SignalCodec::layout).collect();
     Ok(MessageCodec {
@@ -376,6 +418,11 @@ fn build_message(
             layouts,
             multiplexor,
             decode_errors: AtomicU64::new(0),
+            plan,
+            tree,
+            fits_words,
+            is_fd,
+            warnings,
         }),
     })
 }
@@ -409,8 +456,6 @@ fn build_signal(
     dbc: &Dbc,
     m: &Message,
     s: &Signal,
-    len: usize,
-    has_multiplexor: bool,
     serr: &dyn Fn(String) -> LoadError,
 ) -> Result<SignalCodec, LoadError> {
     if s.size == 0 || s.size > 64 {
@@ -418,7 +463,7 @@ fn build_signal(
     }
     let size = s.size as u8;
     let kind = signal_kind(dbc, m, s, serr)?;
-    let (byte_order, shift) = signal_position(s, len, serr)?;
+    let (byte_order, shift) = signal_position(s);
     if !s.factor.is_finite() || s.factor == 0.0 {
         return Err(serr(format!(
             "factor {} must be finite and non-zero",
@@ -442,22 +487,14 @@ fn build_signal(
     let multiplex = match s.multiplexer_indicator {
         MultiplexIndicator::Plain => Multiplex::Plain,
         MultiplexIndicator::Multiplexor => {
-            if has_multiplexor {
-                return Err(serr(
-                    "a second multiplexor (M) in the message: only simple multiplexing is supported"
-                        .to_owned(),
-                ));
-            }
             if matches!(kind, ValueKind::Float32 | ValueKind::Float64) {
                 return Err(serr("a multiplexor cannot be a float signal".to_owned()));
             }
             Multiplex::Multiplexor
         }
         MultiplexIndicator::MultiplexedSignal(v) => Multiplex::Multiplexed(v),
-        MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => {
-            return Err(serr(
-                "nested multiplexing (mNM) is not supported, only simple multiplexing".to_owned(),
-            ));
+        MultiplexIndicator::MultiplexorAndMultiplexedSignal(v) => {
+            Multiplex::MultiplexedMultiplexor(v)
         }
     };
     let values = dbc
@@ -522,80 +559,21 @@ fn signal_kind(
 }
 
 /// The signal's byte order and the shift of its least significant bit in the 64-bit word of
-/// that order, checked to fit a frame of `len` bytes.
-fn signal_position(
-    s: &Signal,
-    len: usize,
-    serr: &dyn Fn(String) -> LoadError,
-) -> Result<(ByteOrder, u8), LoadError> {
-    let frame_bits = 8 * len as u64;
+/// that order (0 for a signal outside the first 8 bytes: the word paths never read those).
+fn signal_position(s: &Signal) -> (ByteOrder, u8) {
     match s.byte_order {
         DbcByteOrder::LittleEndian => {
-            if s.start_bit.saturating_add(s.size) > frame_bits {
-                return Err(serr(format!(
-                    "bits {}..{} (Intel) do not fit the {len}-byte frame",
-                    s.start_bit,
-                    s.start_bit.saturating_add(s.size - 1)
-                )));
-            }
-            Ok((ByteOrder::Intel, s.start_bit as u8))
+            let fits = s.start_bit.saturating_add(s.size) <= 64;
+            (ByteOrder::Intel, if fits { s.start_bit as u8 } else { 0 })
         }
         DbcByteOrder::BigEndian => {
             // Position counted from the first byte's most significant bit.
             let msb = (s.start_bit / 8) * 8 + 7 - (s.start_bit % 8);
-            if s.start_bit >= 64 || msb + s.size > frame_bits {
-                return Err(serr(format!(
-                    "start bit {} with {} bits (Motorola) does not fit the {len}-byte frame",
-                    s.start_bit, s.size
-                )));
-            }
-            Ok((ByteOrder::Motorola, (63 - (msb + s.size - 1)) as u8))
+            let fits = s.start_bit < 64 && msb + s.size <= 64;
+            let shift = if fits { 63 - (msb + s.size - 1) } else { 0 };
+            (ByteOrder::Motorola, shift as u8)
         }
     }
-}
-
-/// Multiplexed signals need a multiplexor; signals that can be present together must not
-/// share bits.
-fn check_layout(
-    signals: &[SignalCodec],
-    multiplexor: Option<usize>,
-    m: &Message,
-    origin: &str,
-    idx: &SourceIndex,
-) -> Result<(), LoadError> {
-    if multiplexor.is_none()
-        && let Some(s) = signals
-            .iter()
-            .find(|s| matches!(s.multiplex, Multiplex::Multiplexed(_)))
-    {
-        return Err(invalid(
-            origin,
-            idx.signal_line(&m.name, &s.name),
-            format!(
-                "message {}, signal {}: multiplexed (m) but the message has no multiplexor (M)",
-                m.name, s.name
-            ),
-        ));
-    }
-    for (i, a) in signals.iter().enumerate() {
-        for b in &signals[..i] {
-            let together = match (a.multiplex, b.multiplex) {
-                (Multiplex::Multiplexed(x), Multiplex::Multiplexed(y)) => x == y,
-                _ => true,
-            };
-            if together && a.le_bit_mask() & b.le_bit_mask() != 0 {
-                return Err(invalid(
-                    origin,
-                    idx.signal_line(&m.name, &a.name),
-                    format!(
-                        "message {}: signal {} overlaps signal {}",
-                        m.name, a.name, b.name
-                    ),
-                ));
-            }
-        }
-    }
-    Ok(())
 }
 
 /// The message's cycle time and E2E Data ID attributes, checked.
@@ -603,7 +581,7 @@ fn message_attributes(
     dbc: &Dbc,
     m: &Message,
     err: &dyn Fn(String) -> LoadError,
-) -> Result<(Option<Duration>, Option<u16>), LoadError> {
+) -> Result<(Option<Duration>, Option<u16>, bool), LoadError> {
     let cycle_time = match dbc.resolved_message_attribute(m.id, CYCLE_ATTRIBUTE) {
         None => None,
         Some(v) => {
@@ -630,7 +608,12 @@ fn message_attributes(
             Some(n as u16)
         }
     };
-    Ok((cycle_time, e2e_data_id))
+    // `VFrameFormat` as an enum string (`StandardCAN_FD`, `ExtendedCAN_FD`), as cantools reads it.
+    let fd_format = matches!(
+        dbc.resolved_message_attribute(m.id, FRAME_FORMAT_ATTRIBUTE),
+        Some(AttributeValue::String(f)) if f.ends_with("CAN_FD")
+    );
+    Ok((cycle_time, e2e_data_id, fd_format))
 }
 
 #[cfg(test)]

@@ -43,13 +43,32 @@ pub enum Multiplex {
     Multiplexor,
     /// `mN`: present only while the multiplexor's raw value is N.
     Multiplexed(u64),
+    /// `mNM`: a multiplexor that is itself multiplexed (extended multiplexing: present while
+    /// its own multiplexor's value is N, and selects signals by its value).
+    MultiplexedMultiplexor(u64),
 }
 
 mod bit_layout;
+mod mux_tree;
 mod signal_codec;
 
 pub(crate) use bit_layout::{BitLayout, words};
+pub(crate) use mux_tree::{MuxNode, MuxTree, SlicePos, TreeError};
 pub use signal_codec::SignalCodec;
+
+use crate::warning::LoadWarning;
+
+/// How `decode` of a classic frame runs for one message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum DecodePlan {
+    /// Every signal from the two 64-bit words, no multiplexing.
+    Words,
+    /// From the two words, simple multiplexing by signal `.0`.
+    WordsMux(usize),
+    /// Through the multiplexing tree from the byte slice (cantools' semantics): extended
+    /// multiplexing, signals outside the first 8 bytes, layouts cantools cannot unpack.
+    Tree,
+}
 
 /// Everything the codec of one message knows, shared by its clones.
 #[derive(Debug)]
@@ -67,6 +86,16 @@ pub(crate) struct MessageInner {
     /// Index of the multiplexor signal, if any.
     pub(crate) multiplexor: Option<usize>,
     pub(crate) decode_errors: AtomicU64,
+    /// How `decode` runs.
+    pub(crate) plan: DecodePlan,
+    /// The byte-slice decoder (`decode_bytes`), for every message.
+    pub(crate) tree: MuxTree,
+    /// Every signal fits the classic 8-byte words (encoding and the word paths need it).
+    pub(crate) fits_words: bool,
+    /// CAN FD: longer than 8 bytes, or `VFrameFormat` CAN FD.
+    pub(crate) is_fd: bool,
+    /// Problems found at load time.
+    pub(crate) warnings: Vec<LoadWarning>,
 }
 
 /// The compiled codec of one message. Cheap to clone; clones share the decode-error counter.
@@ -153,6 +182,17 @@ impl MessageCodec {
     pub fn multiplexor(&self) -> Option<usize> {
         self.inner.multiplexor
     }
+    /// True for a CAN FD message (longer than 8 bytes, or `VFrameFormat` `*CAN_FD`). Its
+    /// frames decode with [`decode_bytes`](Self::decode_bytes).
+    pub fn is_fd(&self) -> bool {
+        self.inner.is_fd
+    }
+    /// The problems found in this message at load time (overlapping signals, signals past the
+    /// frame, CAN FD, extended multiplexing), each with its line, message and signal. A user
+    /// of the message can treat them as errors.
+    pub fn warnings(&self) -> &[LoadWarning] {
+        &self.inner.warnings
+    }
     /// Frames refused by `decode`/`decode_signal` so far (wrong length or id), over all clones.
     pub fn decode_errors(&self) -> u64 {
         self.inner.decode_errors.load(Ordering::Relaxed)
@@ -201,15 +241,17 @@ impl MessageCodec {
                 actual: out.len(),
             });
         }
-        let (le, be) = words(self.check_frame(frame)?);
+        let data = self.check_frame(frame)?;
         let layouts = &self.inner.layouts;
-        match self.inner.multiplexor {
-            None => {
+        match self.inner.plan {
+            DecodePlan::Words => {
+                let (le, be) = words(data);
                 for (s, o) in layouts.iter().zip(out.iter_mut()) {
                     *o = s.physical(s.extract(le, be));
                 }
             }
-            Some(m) => {
+            DecodePlan::WordsMux(m) => {
+                let (le, be) = words(data);
                 let ms = &layouts[m];
                 let sel = ms.raw_as_i64(ms.extract(le, be));
                 for (s, o) in layouts.iter().zip(out.iter_mut()) {
@@ -219,8 +261,68 @@ impl MessageCodec {
                     };
                 }
             }
+            DecodePlan::Tree => return self.decode_tree(frame.data(), out, &mut []),
         }
         Ok(())
+    }
+
+    /// Decodes a frame given as its data bytes (classic or CAN FD, up to 64 bytes) with the
+    /// semantics of cantools' `decode_message`: signals of multiplexing branches the frame
+    /// does not select are NaN; a multiplexor value that selects nothing (and is not in its
+    /// value table) and a layout cantools cannot unpack (see [`crate::WarningKind`]) are
+    /// errors. `data` must have the DBC's length. Never panics, never allocates.
+    pub fn decode_bytes(&self, data: &[u8], out: &mut [f64]) -> Result<(), DecodeError> {
+        self.decode_bytes_active(data, out, &mut [])
+    }
+
+    /// Like [`decode_bytes`](Self::decode_bytes), and sets `active[i]` to true for every
+    /// signal the frame carries (the caller clears `active`; a shorter slice marks fewer).
+    pub fn decode_bytes_active(
+        &self,
+        data: &[u8],
+        out: &mut [f64],
+        active: &mut [bool],
+    ) -> Result<(), DecodeError> {
+        if data.len() != self.inner.len {
+            return Err(self.fail(DecodeError::Length {
+                message: self.inner.name.clone(),
+                expected: self.inner.len,
+                actual: data.len(),
+            }));
+        }
+        self.decode_tree(data, out, active)
+    }
+
+    fn decode_tree(
+        &self,
+        data: &[u8],
+        out: &mut [f64],
+        active: &mut [bool],
+    ) -> Result<(), DecodeError> {
+        let n = self.inner.signals.len();
+        let Some(out) = out.get_mut(..n) else {
+            return Err(DecodeError::BufferTooSmall {
+                message: self.inner.name.clone(),
+                expected: n,
+                actual: out.len(),
+            });
+        };
+        out.fill(f64::NAN);
+        self.inner
+            .tree
+            .decode(&self.inner.layouts, data, out, active)
+            .map_err(|e| {
+                self.fail(match e {
+                    TreeError::Unpack => DecodeError::Unpack {
+                        message: self.inner.name.clone(),
+                    },
+                    TreeError::UnknownMux { signal, value } => DecodeError::UnknownMultiplexor {
+                        message: self.inner.name.clone(),
+                        signal: self.inner.signals[signal as usize].name.clone(),
+                        value,
+                    },
+                })
+            })
     }
 
     /// Signal `index`, or the error naming the message and its signal count.
@@ -239,7 +341,15 @@ impl MessageCodec {
     /// signal the frame's multiplexor does not select.
     pub fn decode_signal(&self, frame: &CanFrame, index: usize) -> Result<f64, DecodeError> {
         let s = self.signal_at(index)?;
-        let (le, be) = words(self.check_frame(frame)?);
+        let data = self.check_frame(frame)?;
+        if self.inner.plan == DecodePlan::Tree {
+            // The tree decides whether the signal is active (allocates: not a hot-path message).
+            let n = self.inner.signals.len();
+            let (mut out, mut active) = (vec![f64::NAN; n], vec![false; n]);
+            self.decode_tree(frame.data(), &mut out, &mut active)?;
+            return Ok(if active[index] { out[index] } else { f64::NAN });
+        }
+        let (le, be) = words(data);
         if let (Multiplex::Multiplexed(v), Some(m)) = (s.multiplex, self.inner.multiplexor) {
             let ms = &self.inner.signals[m];
             if ms.raw_as_i64(ms.extract(le, be)) != v as i64 {
@@ -252,7 +362,12 @@ impl MessageCodec {
     /// Decodes one signal's raw integer bits (no scaling; float signals give their IEEE bits).
     pub fn decode_raw(&self, frame: &CanFrame, index: usize) -> Result<u64, DecodeError> {
         let s = self.signal_at(index)?;
-        let (le, be) = words(self.check_frame(frame)?);
+        let data = self.check_frame(frame)?;
+        if !self.inner.fits_words {
+            let l = &self.inner.layouts[index];
+            return Ok(self.inner.tree.pos[index].extract(frame.data(), l.order, l.mask));
+        }
+        let (le, be) = words(data);
         Ok(s.extract(le, be))
     }
 
@@ -318,6 +433,10 @@ impl MessageCodec {
     pub fn encode_into(&self, values: &[f64], frame: &mut CanFrame) -> Result<(), EncodeError> {
         let signals = &self.inner.signals;
         let name = &self.inner.name;
+        if !self.inner.fits_words {
+            // CAN FD lengths or signals past the frame: no classic frame carries them.
+            return Err(self.mismatch(self.inner.id, self.inner.len));
+        }
         if values.len() < signals.len() {
             return Err(EncodeError::ValueCount {
                 message: name.clone(),

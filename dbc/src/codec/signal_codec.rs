@@ -213,6 +213,38 @@ impl SignalCodec {
         }
     }
 
+    /// One past the signal's last bit in network numbering (bit 0 = the first byte's most
+    /// significant bit) for Motorola, in Intel numbering for Intel: the frame must have at
+    /// least this many bits.
+    pub(crate) fn network_end(&self) -> u64 {
+        let start = u64::from(self.start_bit);
+        let len = u64::from(self.len);
+        match self.byte_order {
+            ByteOrder::Intel => start + len,
+            ByteOrder::Motorola => (start / 8) * 8 + 7 - (start % 8) + len,
+        }
+    }
+
+    /// The bits this signal occupies in a frame of up to 64 bytes (bit `8 * byte + k` is bit
+    /// k, LSB = 0, of that byte), whatever its byte order; bits past 512 are dropped.
+    pub(crate) fn frame_bits(&self) -> [u64; 8] {
+        let mut set = [0u64; 8];
+        let start = u64::from(self.start_bit);
+        for k in 0..u64::from(self.len) {
+            let abs = match self.byte_order {
+                ByteOrder::Intel => start + k,
+                ByteOrder::Motorola => {
+                    let net = (start / 8) * 8 + 7 - (start % 8) + k;
+                    (net / 8) * 8 + 7 - net % 8
+                }
+            };
+            if let Some(w) = set.get_mut((abs / 64) as usize) {
+                *w |= 1 << (abs % 64);
+            }
+        }
+        set
+    }
+
     /// Bits this signal occupies, as a mask over the little-endian word (bit i = byte i/8,
     /// bit i%8), whatever its byte order.
     pub(crate) fn le_bit_mask(&self) -> u64 {
