@@ -117,7 +117,12 @@ impl Database {
 
     /// Decodes a frame given by id and data bytes (classic or CAN FD) with
     /// [`MessageCodec::decode_bytes`] (cantools' semantics) and returns the message's index.
-    pub fn decode_bytes(&self, id: CanId, data: &[u8], out: &mut [f64]) -> Result<usize, DecodeError> {
+    pub fn decode_bytes(
+        &self,
+        id: CanId,
+        data: &[u8],
+        out: &mut [f64],
+    ) -> Result<usize, DecodeError> {
         let Some(i) = self.index_of_id(id) else {
             self.unknown_ids.fetch_add(1, Ordering::Relaxed);
             return Err(DecodeError::UnknownId(id));

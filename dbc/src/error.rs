@@ -193,6 +193,14 @@ pub enum EncodeError {
         /// The raw multiplexor value.
         value: u64,
     },
+    /// The message cannot be encoded into a classic frame (see its load warnings).
+    #[error("message {message} cannot be encoded: {reason}")]
+    Unsupported {
+        /// The message.
+        message: Arc<str>,
+        /// Why.
+        reason: &'static str,
+    },
     /// The frame given for E2E protection has the wrong id or length.
     #[error("message {message}: frame {id} with {len} bytes does not match the E2E layout")]
     FrameMismatch {

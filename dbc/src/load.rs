@@ -18,13 +18,16 @@ use can_dbc::{
 use crate::codec::{
     ByteOrder, DecodePlan, MessageCodec, MessageInner, Multiplex, SignalCodec, ValueKind,
 };
-use crate::warning::{LoadWarning, WarningKind};
 use crate::database::Database;
 use crate::e2e::DATA_ID_ATTRIBUTE;
 use crate::error::LoadError;
 use crate::frame::CanId;
+use crate::warning::{LoadWarning, WarningKind};
 
 mod mux;
+
+/// Bits of the longest CAN FD frame (64 bytes).
+const MAX_FRAME_BITS: u64 = 512;
 
 /// The cycle-time attribute.
 const CYCLE_ATTRIBUTE: &str = "GenMsgCycleTime";
@@ -353,9 +356,7 @@ fn build_message(
     let mut warnings = Vec::new();
     let warn = |kind, signal: Option<&str>, reason: String| LoadWarning {
         kind,
-        line: signal
-            .and_then(|s| idx.signal_line(&m.name, s))
-            .or(line),
+        line: signal.and_then(|s| idx.signal_line(&m.name, s)).or(line),
         message: m.name.clone(),
         signal: signal.map(str::to_owned),
         reason,
@@ -387,8 +388,7 @@ fn build_message(
     }
     let fits_words = len <= 8 && in_frame.iter().all(|&ok| ok);
 
-    let tree = mux::build_tree(dbc, m, &signals, &in_frame, &mut warnings, &warn)
-        .map_err(err)?;
+    let tree = mux::build_tree(dbc, m, &signals, &in_frame, &mut warnings, &warn).map_err(err)?;
     let irregular = warnings.iter().any(|w| w.kind == WarningKind::Multiplexing);
     let broken = tree.nodes.iter().any(|n| n.broken);
     let mux_is_raw = multiplexor.is_none_or(|i: usize| {
@@ -460,6 +460,12 @@ fn build_signal(
 ) -> Result<SignalCodec, LoadError> {
     if s.size == 0 || s.size > 64 {
         return Err(serr(format!("length {} bits is not 1..=64", s.size)));
+    }
+    if s.start_bit >= MAX_FRAME_BITS {
+        return Err(serr(format!(
+            "start bit {} is beyond any CAN FD frame ({MAX_FRAME_BITS} bits)",
+            s.start_bit
+        )));
     }
     let size = s.size as u8;
     let kind = signal_kind(dbc, m, s, serr)?;

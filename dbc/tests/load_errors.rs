@@ -3,7 +3,7 @@
 
 mod common;
 
-use wipcar_dbc::{Database, LoadError};
+use wipcar_dbc::{CanFrame, Database, DecodeError, LoadError, LoadWarning, WarningKind};
 
 const HEAD: &str = "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: TX RX\n\n";
 
@@ -60,26 +60,6 @@ fn syntax_errors_name_line_and_column() {
 /// message must contain.
 const SEMANTIC_ERRORS: &[(&str, usize, &[&str])] = &[
     (
-        "BO_ 1 A: 2 TX\n SG_ S : 10|8@1+ (1,0) [0|0] \"\" RX\n",
-        10,
-        &["message A", "signal S", "do not fit the 2-byte frame"],
-    ),
-    (
-        "BO_ 1 A: 2 TX\n SG_ S : 3|16@0+ (1,0) [0|0] \"\" RX\n",
-        10,
-        &["signal S", "Motorola", "does not fit"],
-    ),
-    (
-        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ T : 4|8@1+ (1,0) [0|0] \"\" RX\n",
-        11,
-        &["signal T overlaps signal S"],
-    ),
-    (
-        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ T : 7|8@0+ (1,0) [0|0] \"\" RX\n",
-        11,
-        &["signal T overlaps signal S"],
-    ),
-    (
         "BO_ 2048 A: 8 TX\n",
         9,
         &["message A", "2048", "out of range"],
@@ -88,11 +68,6 @@ const SEMANTIC_ERRORS: &[(&str, usize, &[&str])] = &[
         "BO_ 70000 A: 8 TX\n",
         9,
         &["message A", "70000", "out of range"],
-    ),
-    (
-        "BO_ 1 A: 12 TX\n",
-        9,
-        &["message A", "12 bytes", "classic CAN"],
     ),
     (
         "BO_ 1 A: 8 TX\nBO_ 1 B: 8 TX\n",
@@ -125,21 +100,6 @@ const SEMANTIC_ERRORS: &[(&str, usize, &[&str])] = &[
         &["SIG_VALTYPE_", "Q", "does not define"],
     ),
     (
-        "BO_ 1 A: 8 TX\n SG_ S m0 : 0|8@1+ (1,0) [0|0] \"\" RX\n",
-        10,
-        &["signal S", "no multiplexor"],
-    ),
-    (
-        "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ M2 M : 8|8@1+ (1,0) [0|0] \"\" RX\n",
-        11,
-        &["signal M2", "second multiplexor"],
-    ),
-    (
-        "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ N m1M : 8|8@1+ (1,0) [0|0] \"\" RX\n",
-        11,
-        &["signal N", "nested multiplexing"],
-    ),
-    (
         "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (0,0) [0|0] \"\" RX\n",
         10,
         &["signal S", "factor 0"],
@@ -157,12 +117,20 @@ const SEMANTIC_ERRORS: &[(&str, usize, &[&str])] = &[
     (
         "BO_ 1 A: 8 TX\n SG_ S : 18446744073709551615|8@1+ (1,0) [0|0] \"\" RX\n",
         10,
-        &["signal S", "(Intel) do not fit"],
+        &[
+            "signal S",
+            "start bit 18446744073709551615",
+            "beyond any CAN FD frame",
+        ],
     ),
     (
         "BO_ 1 A: 8 TX\n SG_ S : 18446744073709551615|8@0+ (1,0) [0|0] \"\" RX\n",
         10,
-        &["signal S", "(Motorola) does not fit"],
+        &[
+            "signal S",
+            "start bit 18446744073709551615",
+            "beyond any CAN FD frame",
+        ],
     ),
     (
         "BO_ 1 A: 8 TX\n\nBA_DEF_ BO_ \"E2EDataID\" INT 0 100000;\nBA_ \"E2EDataID\" BO_ 1 70000;\n",
@@ -191,13 +159,167 @@ fn semantic_errors_name_line_message_and_signal() {
     }
 }
 
-#[test]
-fn extended_multiplexing_is_refused() {
-    let (e, s) = err(
+/// DBC bodies cantools loads non-strictly: they load, with one warning naming the line, the
+/// message and the signal: (body, line, kind, signal, words of the reason).
+const LOAD_WARNINGS: &[(&str, usize, WarningKind, Option<&str>, &[&str])] = &[
+    (
+        "BO_ 1 A: 2 TX\n SG_ S : 10|8@1+ (1,0) [0|0] \"\" RX\n",
+        10,
+        WarningKind::OutOfFrame,
+        Some("S"),
+        &["runs past the 2-byte frame"],
+    ),
+    (
+        "BO_ 1 A: 2 TX\n SG_ S : 3|16@0+ (1,0) [0|0] \"\" RX\n",
+        10,
+        WarningKind::OutOfFrame,
+        Some("S"),
+        &["Motorola", "runs past"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ T : 4|8@1+ (1,0) [0|0] \"\" RX\n",
+        11,
+        WarningKind::Overlap,
+        Some("T"),
+        &["overlaps signal S", "same byte order"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ T : 7|8@0+ (1,0) [0|0] \"\" RX\n",
+        11,
+        WarningKind::Overlap,
+        Some("T"),
+        &["overlaps signal S", "Motorola vs Intel"],
+    ),
+    (
+        "BO_ 1 A: 64 TX\n SG_ S : 500|8@1+ (1,0) [0|0] \"\" RX\n",
+        9,
+        WarningKind::CanFd,
+        None,
+        &["CAN FD message of 64 bytes"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ S m0 : 0|8@1+ (1,0) [0|0] \"\" RX\n",
+        9,
+        WarningKind::Multiplexing,
+        None,
+        &["without a multiplexor"],
+    ),
+    (
+        "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ M2 M : 8|8@1+ (1,0) [0|0] \"\" RX\n",
+        9,
+        WarningKind::Multiplexing,
+        None,
+        &["2 multiplexors"],
+    ),
+    (
         "BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ S m0 : 8|8@1+ (1,0) [0|0] \"\" RX\n\nSG_MUL_VAL_ 1 S M1 0-0;\n",
+        9,
+        WarningKind::Multiplexing,
+        None,
+        &["1 SG_MUL_VAL_ entries"],
+    ),
+];
+
+#[test]
+fn what_cantools_loads_loads_with_a_warning() {
+    for (body, line, kind, signal, words) in LOAD_WARNINGS {
+        let text = format!("{HEAD}{body}");
+        let db = Database::from_str_with_origin(&text, "t.dbc")
+            .unwrap_or_else(|e| panic!("{e}\n--- for ---\n{body}"));
+        let ws: Vec<&LoadWarning> = db.warnings().collect();
+        assert_eq!(ws.len(), 1, "{ws:?}\n--- for ---\n{body}");
+        let w = ws[0];
+        assert_eq!(db.messages()[0].warnings(), &[w.clone()]);
+        assert_eq!(
+            (w.kind, w.line, w.message.as_str(), w.signal.as_deref()),
+            (*kind, Some(*line), "A", *signal),
+            "{w}"
+        );
+        let s = w.to_string();
+        assert!(s.starts_with(&format!("line {line}: message A")), "{s}");
+        for word in *words {
+            assert!(s.contains(word), "{s:?} should mention {word:?}");
+        }
+    }
+}
+
+#[test]
+fn warned_layouts_decode_as_cantools() {
+    let data = [0x12u8, 0x34, 0x56, 0x78, 0x9A, 0xBC, 0xDE, 0xF0];
+    let load = |body: &str| Database::from_str(&format!("{HEAD}{body}")).unwrap();
+    // Overlap in one byte order: cantools' unpack fails, on every frame.
+    let db = load(LOAD_WARNINGS[2].0);
+    let m = &db.messages()[0];
+    let mut out = vec![0.0; 2];
+    let e = m.decode_bytes(&data, &mut out).unwrap_err();
+    assert!(matches!(e, DecodeError::Unpack { .. }), "{e}");
+    let frame = CanFrame::new(m.id(), &data).unwrap();
+    assert_eq!(m.decode(&frame, &mut out).unwrap_err(), e);
+    // Across byte orders: both decode from the shared bits (cantools gives S = T = 0x12).
+    let db = load(LOAD_WARNINGS[3].0);
+    db.messages()[0].decode_bytes(&data, &mut out).unwrap();
+    assert_eq!(out, [18.0, 18.0]);
+    // Past the frame: every frame is an error.
+    let db = load(LOAD_WARNINGS[0].0);
+    let e = db.messages()[0]
+        .decode_bytes(&data[..2], &mut out)
+        .unwrap_err();
+    assert!(matches!(e, DecodeError::Unpack { .. }), "{e}");
+    // A 64-byte FD message, signal at bits 500..507.
+    let db = load(LOAD_WARNINGS[4].0);
+    let mut fd = [0u8; 64];
+    fd[62] = 0xA0;
+    fd[63] = 0x0B;
+    db.messages()[0].decode_bytes(&fd, &mut out).unwrap();
+    assert_eq!(out[0], f64::from(0xBAu8));
+    // mN without M: a plain signal, as in cantools.
+    let db = load(LOAD_WARNINGS[5].0);
+    db.messages()[0].decode_bytes(&data, &mut out).unwrap();
+    assert_eq!(out[0], 18.0);
+}
+
+#[test]
+fn extended_multiplexing_decodes_as_cantools() {
+    // M1 selects S for values 0 and 3..=5 (SG_MUL_VAL_ ranges); N (m1M) is present for M1 = 1
+    // and selects T for N = 7.
+    let db = Database::from_str(&format!(
+        "{HEAD}BO_ 1 A: 8 TX\n SG_ M1 M : 0|8@1+ (1,0) [0|0] \"\" RX\n SG_ S m0 : 8|8@1+ (1,0) [0|0] \"\" RX\n SG_ N m1M : 16|8@1+ (1,0) [0|0] \"\" RX\n SG_ T m7 : 24|8@1+ (1,0) [0|0] \"\" RX\n\nSG_MUL_VAL_ 1 S M1 0-0, 3-5;\nSG_MUL_VAL_ 1 N M1 1-1;\nSG_MUL_VAL_ 1 T N 7-7;\n"
+    ))
+    .unwrap();
+    let m = &db.messages()[0];
+    let decode = |d: [u8; 8]| {
+        let mut out = vec![0.0; 4];
+        let mut active = vec![false; 4];
+        m.decode_bytes_active(&d, &mut out, &mut active).map(|()| {
+            (0..4)
+                .filter(|&i| active[i])
+                .map(|i| (m.signals()[i].name().to_owned(), out[i]))
+                .collect::<Vec<_>>()
+        })
+    };
+    let pairs = |v: &[(&str, f64)]| {
+        v.iter()
+            .map(|(n, x)| (n.to_string(), *x))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(
+        decode([4, 9, 0, 0, 0, 0, 0, 0]).unwrap(),
+        pairs(&[("M1", 4.0), ("S", 9.0)])
     );
-    assert_eq!(line_of(&e), Some(13), "{s}");
-    assert!(s.contains("extended multiplexing"), "{s}");
+    assert_eq!(
+        decode([1, 9, 7, 5, 0, 0, 0, 0]).unwrap(),
+        pairs(&[("M1", 1.0), ("N", 7.0), ("T", 5.0)])
+    );
+    let e = decode([2, 0, 0, 0, 0, 0, 0, 0]).unwrap_err();
+    assert!(
+        matches!(&e, DecodeError::UnknownMultiplexor { signal, value: 2, .. } if &**signal == "M1"),
+        "{e}"
+    );
+    let e = decode([1, 0, 8, 0, 0, 0, 0, 0]).unwrap_err();
+    assert!(
+        matches!(&e, DecodeError::UnknownMultiplexor { signal, value: 8, .. } if &**signal == "N"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -220,7 +342,7 @@ fn files_are_named_and_latin1_is_read() {
     let db = Database::from_path(&p).unwrap();
     assert_eq!(db.message("A").unwrap().signals()[0].unit(), "\u{b0}C");
     let bad = dir.join("bad.dbc");
-    std::fs::write(&bad, format!("{HEAD}BO_ 1 A: 99 TX\n")).unwrap();
+    std::fs::write(&bad, format!("{HEAD}BO_ 2048 A: 8 TX\n")).unwrap();
     let e = Database::from_path(&bad).unwrap_err();
     assert!(
         e.to_string().starts_with(&format!("{}:9: ", bad.display())),

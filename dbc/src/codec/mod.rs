@@ -422,6 +422,7 @@ impl MessageCodec {
     /// signals the multiplexor value selects are encoded (the others' values are ignored).
     /// E2E fields are encoded like any signal: use [`crate::E2eSender::protect`] afterwards.
     pub fn encode(&self, values: &[f64]) -> Result<CanFrame, EncodeError> {
+        self.check_encodable()?;
         let mut frame = CanFrame::new(self.inner.id, &[0u8; 8][..self.inner.len])
             .map_err(|_| self.mismatch(self.inner.id, self.inner.len))?;
         self.encode_into(values, &mut frame)?;
@@ -433,10 +434,7 @@ impl MessageCodec {
     pub fn encode_into(&self, values: &[f64], frame: &mut CanFrame) -> Result<(), EncodeError> {
         let signals = &self.inner.signals;
         let name = &self.inner.name;
-        if !self.inner.fits_words {
-            // CAN FD lengths or signals past the frame: no classic frame carries them.
-            return Err(self.mismatch(self.inner.id, self.inner.len));
-        }
+        self.check_encodable()?;
         if values.len() < signals.len() {
             return Err(EncodeError::ValueCount {
                 message: name.clone(),
@@ -479,6 +477,24 @@ impl MessageCodec {
         *frame = CanFrame::new(self.inner.id, &data[..self.inner.len])
             .map_err(|_| self.mismatch(self.inner.id, self.inner.len))?;
         Ok(())
+    }
+
+    /// Messages with load warnings that change the layout do not encode (as in cantools,
+    /// whose encoder uses the same bit formats as its decoder).
+    fn check_encodable(&self) -> Result<(), EncodeError> {
+        let reason = if self.inner.len > 8 {
+            "a CAN FD length does not fit a classic frame"
+        } else if !self.inner.fits_words {
+            "a signal runs past the frame"
+        } else if self.inner.tree.nodes.iter().any(|n| n.broken) {
+            "signals overlap in one byte order"
+        } else {
+            return Ok(());
+        };
+        Err(EncodeError::Unsupported {
+            message: self.inner.name.clone(),
+            reason,
+        })
     }
 
     fn mismatch(&self, id: CanId, len: usize) -> EncodeError {

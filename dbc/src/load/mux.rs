@@ -78,7 +78,9 @@ fn places(
             Multiplex::Multiplexor | Multiplex::MultiplexedMultiplexor(_)
         )
     };
-    let muxes: Vec<usize> = (0..signals.len()).filter(|&i| is_mux(&signals[i])).collect();
+    let muxes: Vec<usize> = (0..signals.len())
+        .filter(|&i| is_mux(&signals[i]))
+        .collect();
     let message_mux = (muxes.len() == 1).then(|| muxes[0]);
     // SG_MUL_VAL_ of this message: switch name -> signal name -> values (later entries win).
     let mut by_switch: Vec<(&str, HashMap<&str, BTreeSet<i64>>)> = Vec::new();
@@ -185,7 +187,12 @@ struct Builder<'a> {
 }
 
 impl Builder<'_> {
-    fn node(&mut self, parent: Option<usize>, id: Option<i64>, depth: usize) -> Result<u32, String> {
+    fn node(
+        &mut self,
+        parent: Option<usize>,
+        id: Option<i64>,
+        depth: usize,
+    ) -> Result<u32, String> {
         if depth > MAX_DEPTH {
             return Err(format!("multiplexors nested deeper than {MAX_DEPTH}"));
         }
