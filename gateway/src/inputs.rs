@@ -62,6 +62,23 @@ pub enum MappingError {
         /// What is missing.
         reason: String,
     },
+    /// A mapped message has a load warning (overlapping signals, a signal past the frame, CAN
+    /// FD, extended multiplexing): tolerated in messages nobody maps, an error in a mapped one.
+    #[error("DBC {dbc}:{line}: mapped message {message}{} (dbc.mapping.{key}): {reason}", signal.as_ref().map(|s| format!(", signal {s}")).unwrap_or_default())]
+    Warned {
+        /// DBC origin.
+        dbc: String,
+        /// Mapping key.
+        key: String,
+        /// Line of the definition in the DBC (0 when unknown).
+        line: usize,
+        /// Message name.
+        message: String,
+        /// The signal concerned, when it is one signal's problem.
+        signal: Option<String>,
+        /// The warning's reason.
+        reason: String,
+    },
     /// A node driver does not fit the DBC (e.g. a value-table label it needs is missing).
     #[error("DBC {dbc}: {source}")]
     Node {
@@ -81,6 +98,16 @@ pub fn check_mapping(db: &Database, names: &SignalMap) -> Result<(), MappingErro
     } in mapping::messages(names)
     {
         let codec = lookup(db, key, &message)?;
+        if let Some(w) = codec.warnings().first() {
+            return Err(MappingError::Warned {
+                dbc: db.origin().to_string(),
+                key: key.to_string(),
+                line: w.line.unwrap_or(0),
+                message: message.clone(),
+                signal: w.signal.clone(),
+                reason: w.reason.clone(),
+            });
+        }
         for (skey, signal) in signals {
             if codec.signal_index(&signal).is_err() {
                 return Err(MappingError::Signal {

@@ -223,3 +223,41 @@ fn a_non_finite_imu_value_is_unusable() {
         assert_eq!(h.imu_status_fault, !usable, "tilt {tilt}");
     }
 }
+
+#[test]
+fn load_warnings_are_errors_only_in_mapped_messages() {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../dbc/wipcar.dbc")).unwrap();
+    // An unmapped message with overlapping signals: the DBC loads and the mapping checks.
+    let extra = "BO_ 1000 UNMAPPED: 8 IMU\n SG_ A : 0|8@1+ (1,0) [0|0] \"\" GATEWAY\n SG_ B : 4|8@1+ (1,0) [0|0] \"\" GATEWAY\n\n";
+    let unmapped = text.replacen("BO_ 128 IMU_TILT:", &format!("{extra}BO_ 128 IMU_TILT:"), 1);
+    let db = Database::from_str_with_origin(&unmapped, "x.dbc").unwrap();
+    assert_eq!(db.warnings().count(), 1);
+    check_mapping(&db, &SignalMap::default()).unwrap();
+    // The same overlap in a mapped message: an error naming the line, message and signal.
+    let sig = " SG_ TILT_SHADOW : 20|8@1+ (1,0) [0|0] \"\" GATEWAY\n";
+    let (n, _) = text
+        .lines()
+        .enumerate()
+        .find(|(_, l)| l.starts_with(" SG_ TILT :"))
+        .unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines.insert(n + 1, sig.trim_end());
+    let mapped = lines.join("\n");
+    let db = Database::from_str_with_origin(&mapped, "y.dbc").unwrap();
+    let e = check_mapping(&db, &SignalMap::default()).unwrap_err();
+    let s = e.to_string();
+    assert!(
+        matches!(&e, MappingError::Warned { line, message, signal: Some(sig), .. }
+            if *line == n + 2 && message == "IMU_TILT" && sig == "TILT_SHADOW"),
+        "{s}"
+    );
+    assert!(
+        s.starts_with(&format!(
+            "DBC y.dbc:{}: mapped message IMU_TILT, signal TILT_SHADOW",
+            n + 2
+        )),
+        "{s}"
+    );
+    assert!(s.contains("overlaps signal TILT"), "{s}");
+}
