@@ -362,3 +362,15 @@ fn harmless_oddities_load() {
     assert!(db.message("VECTOR__INDEPENDENT_SIG_MSG").is_err());
     assert_eq!(db.message("B").unwrap().len(), 0);
 }
+
+#[test]
+fn a_multiplexor_that_selects_nothing_takes_any_value() {
+    // As cantools: no mN signals and no value table, so no branches and no unknown value.
+    let db = Database::from_str(&format!(
+        "{HEAD}BO_ 1 A: 2 TX\n SG_ M1 M : 0|1@1+ (1,0) [0|0] \"\" RX\n SG_ S : 8|8@1+ (1,0) [0|0] \"\" RX\n"
+    ))
+    .unwrap();
+    let mut out = vec![0.0; 2];
+    db.messages()[0].decode_bytes(&[1, 7], &mut out).unwrap();
+    assert_eq!(out, [1.0, 7.0]);
+}

@@ -224,6 +224,11 @@ impl Builder<'_> {
                 }
             }
             values.extend(self.signals[i].values.iter().map(|(v, _)| *v));
+            // A multiplexor that selects nothing and has no value table takes any value
+            // (cantools gives it no branches at all).
+            if values.is_empty() {
+                continue;
+            }
             let mut children = Vec::with_capacity(values.len());
             for v in values {
                 children.push((v, self.node(Some(i), Some(v), depth + 1)?));
