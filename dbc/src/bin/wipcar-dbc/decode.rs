@@ -56,9 +56,10 @@ fn json_f64(out: &mut Vec<u8>, v: f64) {
         let mut b = itoa::Buffer::new();
         out.extend_from_slice(b.format(v as i64).as_bytes());
     } else {
-        // Debug prints the shortest round-trip form, with an exponent for large and small
-        // magnitudes (`1e300`, `1.5e-7`): valid JSON numbers.
-        let _ = write!(out, "{v:?}");
+        // The shortest form that reads back to the same double, with an exponent for large
+        // and small magnitudes (`1e300`, `1.5e-7`): valid JSON numbers.
+        let mut b = zmij::Buffer::new();
+        out.extend_from_slice(b.format_finite(v).as_bytes());
     }
 }
 
@@ -261,7 +262,7 @@ mod tests {
         }
         assert_eq!(
             String::from_utf8(out).unwrap(),
-            "0 -3 0.1 1e300 -1.5e-7 null null 9500000000000000.0 "
+            "0 -3 0.1 1e+300 -1.5e-7 null null 9500000000000000.0 "
         );
     }
 }
