@@ -261,9 +261,16 @@ impl MessageCodec {
                     };
                 }
             }
-            DecodePlan::Tree => return self.decode_tree(frame.data(), out, &mut []),
+            DecodePlan::Tree => return self.decode_tree_cold(frame.data(), out),
         }
         Ok(())
+    }
+
+    /// `decode` of a message that needs the tree: not the gateway's hot path.
+    #[cold]
+    #[inline(never)]
+    fn decode_tree_cold(&self, data: &[u8], out: &mut [f64]) -> Result<(), DecodeError> {
+        self.decode_tree(data, out, &mut [])
     }
 
     /// Decodes a frame given as its data bytes (classic or CAN FD, up to 64 bytes) with the
@@ -293,6 +300,8 @@ impl MessageCodec {
         self.decode_tree(data, out, active)
     }
 
+    /// The tree decoder; kept out of line so that `decode`'s word paths stay small.
+    #[inline(never)]
     fn decode_tree(
         &self,
         data: &[u8],
