@@ -161,7 +161,16 @@ fn semantic_errors_name_line_message_and_signal() {
 
 /// DBC bodies cantools loads non-strictly: they load, with one warning naming the line, the
 /// message and the signal: (body, line, kind, signal, words of the reason).
-const LOAD_WARNINGS: &[(&str, usize, WarningKind, Option<&str>, &[&str])] = &[
+/// (body, line, kind, signal, words of the reason).
+type WarningCase = (
+    &'static str,
+    usize,
+    WarningKind,
+    Option<&'static str>,
+    &'static [&'static str],
+);
+
+const LOAD_WARNINGS: &[WarningCase] = &[
     (
         "BO_ 1 A: 2 TX\n SG_ S : 10|8@1+ (1,0) [0|0] \"\" RX\n",
         10,
@@ -229,7 +238,7 @@ fn what_cantools_loads_loads_with_a_warning() {
         let ws: Vec<&LoadWarning> = db.warnings().collect();
         assert_eq!(ws.len(), 1, "{ws:?}\n--- for ---\n{body}");
         let w = ws[0];
-        assert_eq!(db.messages()[0].warnings(), &[w.clone()]);
+        assert_eq!(db.messages()[0].warnings(), std::slice::from_ref(w));
         assert_eq!(
             (w.kind, w.line, w.message.as_str(), w.signal.as_deref()),
             (*kind, Some(*line), "A", *signal),

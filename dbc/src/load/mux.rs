@@ -82,32 +82,12 @@ fn places(
         .filter(|&i| is_mux(&signals[i]))
         .collect();
     let message_mux = (muxes.len() == 1).then(|| muxes[0]);
-    // SG_MUL_VAL_ of this message: switch name -> signal name -> values (later entries win).
-    let mut by_switch: Vec<(&str, HashMap<&str, BTreeSet<i64>>)> = Vec::new();
-    let ext: Vec<_> = dbc
+    let ext_count = dbc
         .extended_multiplex
         .iter()
         .filter(|x| x.message_id == m.id)
-        .collect();
-    for x in &ext {
-        let ids: BTreeSet<i64> = x
-            .mappings
-            .iter()
-            .flat_map(|r| r.min_value as i64..=r.max_value as i64)
-            .take(1 << 20)
-            .collect();
-        let k = match by_switch
-            .iter()
-            .position(|(s, _)| *s == x.multiplexor_signal_name)
-        {
-            Some(k) => k,
-            None => {
-                by_switch.push((&x.multiplexor_signal_name, HashMap::new()));
-                by_switch.len() - 1
-            }
-        };
-        by_switch[k].1.insert(&x.signal_name, ids);
-    }
+        .count();
+    let by_switch = mul_val_table(dbc, m);
     let mut switch_of: HashMap<&str, &str> = HashMap::new();
     for (switch, names) in &by_switch {
         for name in names.keys() {
@@ -121,13 +101,13 @@ fn places(
         && signals
             .iter()
             .any(|s| matches!(s.multiplex, Multiplex::Multiplexed(_)));
-    if !ext.is_empty() || muxes.len() > 1 || nested || orphans {
+    if ext_count > 0 || muxes.len() > 1 || nested || orphans {
         let what = if orphans {
             "multiplexed signals (mN) without a multiplexor (M): they are decoded as plain signals, as in cantools".to_owned()
         } else {
             format!(
                 "extended multiplexing ({} SG_MUL_VAL_ entries, {} multiplexors): decoded as cantools decodes it, from byte slices",
-                ext.len(),
+                ext_count,
                 muxes.len()
             )
         };
@@ -171,6 +151,38 @@ fn places(
             }
         })
         .collect()
+}
+
+/// A switch's `SG_MUL_VAL_` entries of message `m`: switch name -> signal name -> values
+/// (later entries win), switches in the order first named.
+type MulValTable<'a> = Vec<(&'a str, HashMap<&'a str, BTreeSet<i64>>)>;
+
+fn mul_val_table<'a>(dbc: &'a Dbc, m: &Message) -> MulValTable<'a> {
+    let mut by_switch: MulValTable<'a> = Vec::new();
+    for x in dbc
+        .extended_multiplex
+        .iter()
+        .filter(|x| x.message_id == m.id)
+    {
+        let ids: BTreeSet<i64> = x
+            .mappings
+            .iter()
+            .flat_map(|r| r.min_value as i64..=r.max_value as i64)
+            .take(1 << 20)
+            .collect();
+        let k = match by_switch
+            .iter()
+            .position(|(s, _)| *s == x.multiplexor_signal_name)
+        {
+            Some(k) => k,
+            None => {
+                by_switch.push((&x.multiplexor_signal_name, HashMap::new()));
+                by_switch.len() - 1
+            }
+        };
+        by_switch[k].1.insert(&x.signal_name, ids);
+    }
+    by_switch
 }
 
 struct Builder<'a> {

@@ -42,7 +42,7 @@ fn hex_u32(s: &[u8]) -> Option<u32> {
 
 /// Decodes hex pairs into `data`; returns the byte count.
 fn hex_bytes(s: &[u8], data: &mut [u8; 64]) -> Result<usize, &'static str> {
-    if s.len() % 2 != 0 {
+    if !s.len().is_multiple_of(2) {
         return Err("odd number of hex digits in the data");
     }
     let n = s.len() / 2;
@@ -132,6 +132,7 @@ pub(crate) fn parse<'a>(line: &'a str, data: &mut [u8; 64]) -> Result<Line<'a>, 
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
