@@ -64,20 +64,14 @@ pub enum MappingError {
     },
     /// A mapped message has a load warning (overlapping signals, a signal past the frame, CAN
     /// FD, extended multiplexing): tolerated in messages nobody maps, an error in a mapped one.
-    #[error("DBC {dbc}:{line}: mapped message {message}{} (dbc.mapping.{key}): {reason}", signal.as_ref().map(|s| format!(", signal {s}")).unwrap_or_default())]
+    #[error("DBC {dbc}:{}: mapped message {}{} (dbc.mapping.{key}): {}", warning.line.unwrap_or(0), warning.message, warning.signal.as_ref().map(|s| format!(", signal {s}")).unwrap_or_default(), warning.reason)]
     Warned {
         /// DBC origin.
         dbc: String,
         /// Mapping key.
         key: String,
-        /// Line of the definition in the DBC (0 when unknown).
-        line: usize,
-        /// Message name.
-        message: String,
-        /// The signal concerned, when it is one signal's problem.
-        signal: Option<String>,
-        /// The warning's reason.
-        reason: String,
+        /// The warning: line, message, signal, reason.
+        warning: Box<wipcar_dbc::LoadWarning>,
     },
     /// A node driver does not fit the DBC (e.g. a value-table label it needs is missing).
     #[error("DBC {dbc}: {source}")]
@@ -102,10 +96,7 @@ pub fn check_mapping(db: &Database, names: &SignalMap) -> Result<(), MappingErro
             return Err(MappingError::Warned {
                 dbc: db.origin().to_string(),
                 key: key.to_string(),
-                line: w.line.unwrap_or(0),
-                message: message.clone(),
-                signal: w.signal.clone(),
-                reason: w.reason.clone(),
+                warning: Box::new(w.clone()),
             });
         }
         for (skey, signal) in signals {

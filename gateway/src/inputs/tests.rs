@@ -248,8 +248,9 @@ fn load_warnings_are_errors_only_in_mapped_messages() {
     let e = check_mapping(&db, &SignalMap::default()).unwrap_err();
     let s = e.to_string();
     assert!(
-        matches!(&e, MappingError::Warned { line, message, signal: Some(sig), .. }
-            if *line == n + 2 && message == "IMU_TILT" && sig == "TILT_SHADOW"),
+        matches!(&e, MappingError::Warned { warning, .. }
+            if warning.line == Some(n + 2) && warning.message == "IMU_TILT"
+                && warning.signal.as_deref() == Some("TILT_SHADOW")),
         "{s}"
     );
     assert!(
