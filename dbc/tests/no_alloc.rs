@@ -84,3 +84,40 @@ fn decode_check_encode_protect_allocate_nothing() {
     assert_eq!(errors, 16000);
     assert_eq!(used, 0, "allocations on the hot path");
 }
+
+#[test]
+fn decode_bytes_allocates_nothing_on_real_vehicles_dbcs() {
+    // CAN FD 64-byte messages and overlaps (gwm), extended multiplexing and signals past the
+    // frame (vw_pq): decoded frames and error frames alike.
+    for file in [
+        "fixtures/opendbc/gwm_haval_h6_phev_2024.dbc",
+        "fixtures/opendbc/vw_pq.dbc",
+    ] {
+        let db = wipcar_dbc::Database::from_path(common::path(file)).unwrap();
+        let width = db.max_signal_count();
+        let mut out = vec![0.0; width];
+        let mut active = vec![false; width];
+        let frames: Vec<Vec<u8>> = (0..64u8)
+            .map(|k| {
+                (0..64u8)
+                    .map(|i| i.wrapping_mul(37).wrapping_add(k.wrapping_mul(11)))
+                    .collect()
+            })
+            .collect();
+        let before = allocations();
+        let (mut ok, mut errors) = (0u32, 0u32);
+        for data in &frames {
+            for codec in db.messages() {
+                match codec.decode_bytes_active(&data[..codec.len()], &mut out, &mut active) {
+                    Ok(()) => ok += 1,
+                    Err(_) => errors += 1,
+                }
+            }
+        }
+        assert_eq!(allocations() - before, 0, "{file}: decode_bytes allocated");
+        assert!(
+            ok > 0 && errors > 0,
+            "{file}: {ok} decoded, {errors} errors"
+        );
+    }
+}
