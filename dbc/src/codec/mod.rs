@@ -380,7 +380,9 @@ impl MessageCodec {
         Ok(s.extract(le, be))
     }
 
-    /// True if signal `index` is present in a frame whose decoded values are `decoded` (always
+    /// True if signal `index` is present in a frame whose decoded values are `decoded`, for
+    /// simple multiplexing (for extended multiplexing use
+    /// [`decode_bytes_active`](Self::decode_bytes_active), which marks the signals it decodes) (always
     /// true for plain signals and the multiplexor; for `mN` signals, true when the decoded
     /// multiplexor's raw value is N).
     pub fn signal_is_active(&self, index: usize, decoded: &[f64]) -> bool {
