@@ -62,6 +62,17 @@ pub enum MappingError {
         /// What is missing.
         reason: String,
     },
+    /// A mapped message has a load warning (overlapping signals, a signal past the frame, CAN
+    /// FD, extended multiplexing): tolerated in messages nobody maps, an error in a mapped one.
+    #[error("DBC {dbc}:{}: mapped message {}{} (dbc.mapping.{key}): {}", warning.line.unwrap_or(0), warning.message, warning.signal.as_ref().map(|s| format!(", signal {s}")).unwrap_or_default(), warning.reason)]
+    Warned {
+        /// DBC origin.
+        dbc: String,
+        /// Mapping key.
+        key: String,
+        /// The warning: line, message, signal, reason.
+        warning: Box<wipcar_dbc::LoadWarning>,
+    },
     /// A node driver does not fit the DBC (e.g. a value-table label it needs is missing).
     #[error("DBC {dbc}: {source}")]
     Node {
@@ -81,6 +92,13 @@ pub fn check_mapping(db: &Database, names: &SignalMap) -> Result<(), MappingErro
     } in mapping::messages(names)
     {
         let codec = lookup(db, key, &message)?;
+        if let Some(w) = codec.warnings().first() {
+            return Err(MappingError::Warned {
+                dbc: db.origin().to_string(),
+                key: key.to_string(),
+                warning: Box::new(w.clone()),
+            });
+        }
         for (skey, signal) in signals {
             if codec.signal_index(&signal).is_err() {
                 return Err(MappingError::Signal {
