@@ -32,7 +32,7 @@ pub struct CaseOutcome {
     /// The supervisor's state at the end.
     pub final_state: &'static str,
     /// summary.json's metrics over the run; a fallen run's up to the check that found the fall
-    /// (at most [`FALL_CHECK`] after it).
+    /// (at most 100 ms after it).
     pub metrics: Metrics,
 }
 
