@@ -9,6 +9,15 @@ wait_for() {
   done
 }
 
+# kernel_drops: the kernel's counts of frames it dropped, summed over CPUs: the input backlogs
+# (/proc/net/softnet_stat, second column, hex) and vcan0's own rx/tx drop counters. Printed
+# before and after each part, so a lost frame is attributed to the kernel or not.
+kernel_drops() {
+  _s=0
+  while read -r _a _b _rest; do _s=$((_s + 0x$_b)); done </proc/net/softnet_stat
+  echo "backlog $_s vcan0 rx_dropped $(cat /sys/class/net/vcan0/statistics/rx_dropped) tx_dropped $(cat /sys/class/net/vcan0/statistics/tx_dropped)"
+}
+
 # start_candump DIR: can-utils' candump -l on vcan0 as an independent recorder, writing its
 # candump-<date>.log in DIR (-r: an 8 MiB socket buffer, so a stalled emulated CPU does not make
 # it drop frames); returns once the log file exists (candump has bound its socket).
@@ -52,6 +61,7 @@ run_bench() {
   { cat "$scenario"; echo; cat "$VM_SCENARIO_EXTRA"; } >"$out/scenario-vm.toml"
   echo "$name: scenario $scenario + $VM_SCENARIO_EXTRA ($(grep -v '^#' "$VM_SCENARIO_EXTRA" | grep -v '^\[' | tr '\n' ' '))"
   scenario="$out/scenario-vm.toml"
+  echo "$name: kernel drops before: $(kernel_drops)"
   start_candump "$out" || return 1
   # How busy the two emulated CPUs are: top every 5 s while the demo runs (printed at the end).
   ( while :; do top -b -n 1 | head -n 12; echo; sleep 5; done ) >"$out/top.txt" 2>&1 &
@@ -68,6 +78,7 @@ run_bench() {
   cpu1=$(head -n 1 /proc/stat)
   kill $top_pid 2>/dev/null; wait $top_pid 2>/dev/null
   stop_candump "$out"
+  echo "$name: kernel drops after: $(kernel_drops)"
   # Guest CPU use over the run, all vCPUs: 100 - idle share of the jiffies that passed.
   echo "$cpu0 $cpu1" | awk '{ for (i = 2; i <= 11; i++) { a += $i; b += $(i + 11) } ;
     idle = ($(16) + $(17)) - ($5 + $6); printf "'"$name"': guest CPU busy %.0f%% of 2 vCPUs over the run\n", 100 * (1 - idle / (b - a)) }'
@@ -102,6 +113,7 @@ run_lockstep() {
   out="$1"; name="$2"; scenario="$3"; duration="$4"; shift 4
   [ -f "$scenario" ] || { echo "$name: FAIL: scenario $scenario is not in the guest"; return 1; }
   [ -f "$LOCKSTEP_CONFIG" ] || { echo "$name: FAIL: $LOCKSTEP_CONFIG is not in the guest"; return 1; }
+  echo "$name: kernel drops before: $(kernel_drops)"
   start_candump "$out" || return 1
   t0=$(date +%s)
   echo "$name: wipcar-gateway demo --fast --bus vcan0 --scenario $scenario --duration $duration --config $LOCKSTEP_CONFIG --sim-cpu 0 --out $out/gateway"
@@ -111,6 +123,7 @@ run_lockstep() {
   gw_rc=$?
   echo "$name: the demo took $(( $(date +%s) - t0 )) s of wall time for $duration s of simulated time"
   stop_candump "$out"
+  echo "$name: kernel drops after: $(kernel_drops)"
   echo "---- $name: gateway output (exit status $gw_rc, last lines) ----"
   tr '\r' '\n' <"$out/gateway.txt" | grep -v '^ *$' | tail -n 30
   echo "---- end of gateway output ----"
