@@ -326,7 +326,17 @@ fn build_message(
     let line = idx.message_line(&m.name);
     let err = |reason: String| invalid(origin, line, format!("message {}: {reason}", m.name));
     let id = message_id(m, idx, &err)?;
-    let len = usize::try_from(m.size).map_err(|_| err(format!("length {} bytes", m.size)))?;
+    // A CAN frame carries at most 64 bytes (CAN FD); a longer length is no frame at all (and
+    // would overflow the bit arithmetic below).
+    let len = usize::try_from(m.size)
+        .ok()
+        .filter(|&n| n <= 64)
+        .ok_or_else(|| {
+            err(format!(
+                "length {} bytes: a CAN frame carries at most 64 (CAN FD)",
+                m.size
+            ))
+        })?;
     let name: Arc<str> = Arc::from(m.name.as_str());
 
     let mut signals: Vec<SignalCodec> = Vec::with_capacity(m.signals.len());

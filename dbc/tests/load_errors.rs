@@ -133,6 +133,20 @@ const SEMANTIC_ERRORS: &[(&str, usize, &[&str])] = &[
         ],
     ),
     (
+        "BO_ 1 A: 18446744073709551615 TX\n SG_ S : 0|8@1+ (1,0) [0|0] \"\" RX\n",
+        9,
+        &[
+            "message A",
+            "length 18446744073709551615 bytes",
+            "at most 64",
+        ],
+    ),
+    (
+        "BO_ 1 A: 65 TX\n",
+        9,
+        &["message A", "length 65 bytes", "at most 64"],
+    ),
+    (
         "BO_ 1 A: 8 TX\n\nBA_DEF_ BO_ \"E2EDataID\" INT 0 100000;\nBA_ \"E2EDataID\" BO_ 1 70000;\n",
         9,
         &["message A", "E2EDataID", "0..=65535"],

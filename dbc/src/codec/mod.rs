@@ -459,7 +459,9 @@ impl MessageCodec {
             Some(m) => {
                 let ms = &signals[m];
                 let raw = ms.to_raw(name, values[m])?;
-                let sel = ms.raw_as_i64(raw);
+                // The branch a decoder takes: int() of the multiplexor's physical value as the
+                // frame carries it (cantools' rule, after scaling), not its raw bits.
+                let sel = ms.to_physical(raw).trunc() as i64;
                 let known = signals
                     .iter()
                     .any(|s| matches!(s.multiplex, Multiplex::Multiplexed(v) if v as i64 == sel));
