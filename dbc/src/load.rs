@@ -317,6 +317,15 @@ fn check_references(
     Ok(())
 }
 
+/// A message's length in bytes: a CAN frame carries at most 64 (CAN FD); a longer length is no
+/// frame at all (and would overflow the bit arithmetic of the layout).
+fn message_len(size: u64) -> Result<usize, String> {
+    usize::try_from(size)
+        .ok()
+        .filter(|&n| n <= 64)
+        .ok_or_else(|| format!("length {size} bytes: a CAN frame carries at most 64 (CAN FD)"))
+}
+
 fn build_message(
     dbc: &Dbc,
     m: &Message,
@@ -326,17 +335,7 @@ fn build_message(
     let line = idx.message_line(&m.name);
     let err = |reason: String| invalid(origin, line, format!("message {}: {reason}", m.name));
     let id = message_id(m, idx, &err)?;
-    // A CAN frame carries at most 64 bytes (CAN FD); a longer length is no frame at all (and
-    // would overflow the bit arithmetic below).
-    let len = usize::try_from(m.size)
-        .ok()
-        .filter(|&n| n <= 64)
-        .ok_or_else(|| {
-            err(format!(
-                "length {} bytes: a CAN frame carries at most 64 (CAN FD)",
-                m.size
-            ))
-        })?;
+    let len = message_len(m.size).map_err(err)?;
     let name: Arc<str> = Arc::from(m.name.as_str());
 
     let mut signals: Vec<SignalCodec> = Vec::with_capacity(m.signals.len());
