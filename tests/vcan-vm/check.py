@@ -20,13 +20,19 @@ For each part named on the command line it prints one verdict line `CHECK <part>
 - wallbench (the wall clock, a timing benchmark): the same bench with free-running threads and
   the relaxed tolerances of tests/vcan-vm/gateway-vm.toml (printed beside the figures, and
   required to be what the gateway reported in force). It fails only on a functional error: a
-  lost, corrupt or reordered frame (E2E, decode, the recordings differ), or a bound missed while
-  the gateway's stall detector saw no host stall;
+  corrupt frame in candump's log (CRC, decode), an E2E or decode error or a lost frame counted
+  by the gateway or the vehicle on its own socket, or a bound missed while the gateway's stall
+  detector saw no host stall. candump's counter sequence and whether its log holds the
+  gateway's recording in order are printed as figures: candump only observes, and a stalled
+  vCPU makes the kernel deliver to it late and out of order (seen in CI: lines 250 ms out of
+  order, with no drop in the kernel's counters);
 - latency: the gateway's IMU_TILT -> last wheel command latency (wallbench log; only cycles that the
   gateway started idle, i.e. with the previous cycle's commands already on the bus, so the
   pairing is causal) and vcan_echo's request -> reply latency (latency log), both from candump's
   kernel timestamps, and their ratio; the share of cycles left out and the gateway's overruns
-  are printed beside it.
+  are printed beside it. A benchmark: it fails when vcan_echo loses replies or a log is
+  missing; when the guest was stalled most of the run it says that its figure is not fair
+  instead of giving one.
 """
 
 from __future__ import annotations
@@ -117,7 +123,9 @@ def lockstep_in_force(part_dir: Path, out: list[str]) -> None:
     out.append(f"{part_dir.name}: production timeouts, {said}")
 
 
-def recordings_match(db, own_path: Path, frames, problems: list[str], out: list[str], label: str) -> None:
+def recordings_match(
+    db, own_path: Path, frames, problems: list[str], out: list[str], label: str, as_figure: bool = False
+) -> None:
     """Nothing lost between the two recorders: the project's recording of the bus must be, id by
     id, exactly the stretch of candump's log that it covers, frame for frame, in order. (Across
     ids two sockets may see a different interleaving: with 2 CPUs, frames sent from different
@@ -145,7 +153,15 @@ def recordings_match(db, own_path: Path, frames, problems: list[str], out: list[
             name = db.get_message_by_frame_id(fid).name if fid in {m.frame_id for m in db.messages} else hex(fid)
             bad_ids.append(f"{name} ({len(seq)} recorded, {len(dseq)} in candump's log)")
     n_own = sum(len(v) for v in own_by_id.values())
-    if bad_ids:
+    if bad_ids and as_figure:
+        missing = sum(
+            max(0, len(seq) - sum(1 for d in dump_by_id.get(fid, []) if d in set(seq))) for fid, seq in own_by_id.items()
+        )
+        out.append(
+            f"{label}: candump's log does not hold the project's recording in order for " + ", ".join(bad_ids)
+            + f" ({missing} recorded payloads not in candump's log at all): a figure of the observer, not an error"
+        )
+    elif bad_ids:
         problems.append(f"{label}: the project's recording differs from candump's for " + ", ".join(bad_ids))
     else:
         out.append(
@@ -163,8 +179,10 @@ def e2e_data_id(msg) -> int | None:
     return attrs["E2EDataID"].value if "E2EDataID" in attrs else None
 
 
-def decode_log(db, frames, label: str) -> dict:
-    """Decode every frame with cantools and check E2E; returns counts, raises on any error."""
+def decode_log(db, frames, label: str, sequence: list[str] | None = None) -> dict:
+    """Decode every frame with cantools and check E2E; returns counts, raises on any error.
+    With `sequence` (a list), a repeated counter is appended there as a figure instead of an
+    error (a recorder's view of a wall-clock run in the emulated guest)."""
     counts: dict[str, int] = {}
     last_counter: dict[int, int] = {}
     errors: list[str] = []
@@ -190,7 +208,7 @@ def decode_log(db, frames, label: str) -> dict:
                 errors.append(f"t={t:.6f} {msg.name}: COUNTER 15 is never sent")
             prev = last_counter.get(fid)
             if prev is not None and counter == prev:
-                errors.append(f"t={t:.6f} {msg.name}: COUNTER repeated ({counter})")
+                (errors if sequence is None else sequence).append(f"t={t:.6f} {msg.name}: COUNTER repeated ({counter})")
             last_counter[fid] = counter
     if errors:
         more = f" (+{len(errors) - 5} more)" if len(errors) > 5 else ""
@@ -221,8 +239,12 @@ def pct(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(math.ceil(q / 100.0 * len(s))) - 1)]
 
 
-def bench_figures(root: Path, d: Path, label: str, out: list[str]):
-    """What both benches check: returns (summary, functional problems, bound problems)."""
+def bench_figures(root: Path, d: Path, label: str, out: list[str], wall: bool = False):
+    """What both benches check: returns (summary, functional problems, bound problems). With
+    `wall` (the wall-clock bench) candump's counter sequence and its match with the project's
+    recording are figures: candump's socket only observes, and a stalled vCPU makes the kernel
+    deliver to it late and out of order; what the gateway and the vehicle counted on their own
+    sockets stays functional."""
     spath = d / "summary.json"
     s = load_summary(spath)
     fell = get(s, "fell", spath)
@@ -249,6 +271,9 @@ def bench_figures(root: Path, d: Path, label: str, out: list[str]):
         out.append(f"{label} vehicle (wipcar-sim-ecu): {done[-1]}")
         if " cpu=0 " not in done[-1]:
             problems.append(f"the vehicle's sending thread was not pinned to vCPU 0: {done[-1]}")
+        lost = re.search(r"\blost=(\d+)", done[-1])
+        if lost and int(lost.group(1)) != 0:
+            problems.append(f"the vehicle's socket lost {lost.group(1)} frame(s): {done[-1]}")
     else:
         problems.append(f"no closing line of the vehicle in {sim_out}")
     if fell:
@@ -264,12 +289,18 @@ def bench_figures(root: Path, d: Path, label: str, out: list[str]):
     db = load_db(root)
     frames, clocks, syncs = split_sim(read_candump(d / "candump.log"))
     span = frames[-1][0] - frames[0][0]
-    counts = decode_log(db, frames, f"{label} candump.log")
+    sequence: list[str] | None = [] if wall else None
+    counts = decode_log(db, frames, f"{label} candump.log", sequence)
+    if sequence:
+        out.append(
+            f"{label} candump.log: {len(sequence)} repeated counter(s) in the observer's log (a figure): "
+            + "; ".join(sequence[:3])
+        )
     out.append(
         f"{label} candump.log: {len(frames)} vehicle frames over {span:.1f} s decode with cantools, E2E ok "
         f"(+ {clocks} SIM_CLOCK, {syncs} SIM_SYNC); " + ", ".join(f"{k}={v}" for k, v in sorted(counts.items()))
     )
-    recordings_match(db, d / "gateway" / "can.log", frames, problems, out, label)
+    recordings_match(db, d / "gateway" / "can.log", frames, problems, out, label, as_figure=wall)
     unseen = sorted(m.name for m in db.messages if m.name not in counts)
     if unseen:
         problems.append(f"candump log has no {', '.join(unseen)}")
@@ -310,7 +341,7 @@ def check_bench(root: Path, res: Path, out: list[str], host: Path) -> str:
 def check_wallbench(root: Path, res: Path, out: list[str], host: Path) -> str:
     d = res / "wallbench"
     vm_timing(root, d, out)
-    s, problems, bounds, (n, span) = bench_figures(root, d, "wallbench", out)
+    s, problems, bounds, (n, span) = bench_figures(root, d, "wallbench", out, wall=True)
     c = clock_block(s)
     if c.get("mode") != "wall":
         problems.append(f"not a wall-clock run: clock {c}")
@@ -327,7 +358,8 @@ def check_wallbench(root: Path, res: Path, out: list[str], host: Path) -> str:
     if problems:
         return "; ".join(problems)
     return (
-        f"ok ({n} frames over {span:.1f} s decoded by cantools, no frame lost; host stalls seen {stalls}, "
+        f"ok ({n} frames over {span:.1f} s decoded by cantools, none corrupt, no E2E or decode error and no frame "
+        f"lost on the gateway's and the vehicle's own sockets; host stalls seen {stalls}, "
         f"bounds {'met' if not bounds else 'missed under a stall: ' + '; '.join(bounds)})"
     )
 
@@ -571,12 +603,13 @@ def check_latency(root: Path, res: Path, out: list[str], host: Path) -> str:
         f"{g['timer_pairs']} deadline-timer cycles; {g['unanswered']} unanswered at the end; "
         f"gateway overruns (summary.json) {overruns} of {cycles} cycles ({100 * overrun_share:.1f} %)"
     )
-    if len(gw) < 1000:
-        return f"only {len(gw)} gateway cycles started idle (IMU_TILT followed by both wheel commands) in {bench_log}"
-    if queued_share > 0.5:
+    if len(gw) < 1000 or queued_share > 0.5:
+        # A figure that the run cannot give, said as such: the wall-clock bench ran (its own part
+        # checks it), but the emulated CPU was stalled most of the time.
         return (
-            f"{100 * queued_share:.0f} % of the gateway's cycles queued behind earlier ones: the "
-            "emulated guest was stalled most of the run, its idle-cycle latency is no fair figure"
+            f"ok, no fair figure: {len(gw)} gateway cycles started idle, {100 * queued_share:.0f} % queued "
+            "behind earlier ones (the emulated guest was stalled most of the run); vcan_echo answered "
+            f"{len(ec)} of {sent} requests, p50 {statistics.median(ec):.1f} us"
         )
     rows = []
     for name, v in (

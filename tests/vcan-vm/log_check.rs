@@ -2,7 +2,7 @@
 //! the vcan VM guest, as the independent check of the bus traffic beside cantools on the host.
 //!
 //! ```text
-//! vcan_log_check --dbc dbc/wipcar.dbc LOG [--ignore-id HEX]... [--allow-sequence-gaps]
+//! vcan_log_check --dbc dbc/wipcar.dbc LOG [--ignore-id HEX]... [--allow-sequence-gaps | --sequence-figures]
 //! ```
 //! Every line is parsed by `wipcar_drivers::candump` (the reader the replayer uses), every data
 //! frame is decoded by `wipcar_dbc::Database::decode`, and every E2E-protected message goes
@@ -10,6 +10,10 @@
 //! exits non-zero (naming the first offending line) on an unparsable line, an error or remote
 //! frame, an id not in the DBC (unless ignored), a decode error, a wrong CRC, a repeated counter,
 //! or, unless `--allow-sequence-gaps` (a fault scenario that silences a node), a counter jump.
+//! With `--sequence-figures` (the recorder's log of a wall-clock run in the emulated guest,
+//! where a stalled vCPU makes the kernel deliver frames late and out of order) repeated
+//! counters and jumps are counted and printed, not problems; a wrong CRC, a decode error or an
+//! unparsable line still is.
 //! A counter jump names the two counters, and the log's own order is checked too: candump
 //! writes each frame's kernel receive timestamp, so a line stamped earlier than a line above it
 //! is a frame the kernel delivered out of order (on vcan each frame is queued on the CPU that
@@ -28,10 +32,12 @@ struct Options {
     log: String,
     ignore: Vec<u16>,
     allow_sequence_gaps: bool,
+    sequence_figures: bool,
 }
 
 fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Options, String> {
     let (mut dbc, mut log, mut ignore, mut allow) = (None, None, Vec::new(), false);
+    let mut figures = false;
     while let Some(arg) = args.next() {
         match arg.as_str() {
             "--dbc" => dbc = Some(args.next().ok_or("--dbc needs a path")?),
@@ -42,6 +48,7 @@ fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Options, String>
                 ignore.push(id);
             }
             "--allow-sequence-gaps" => allow = true,
+            "--sequence-figures" => figures = true,
             other if other.starts_with('-') => return Err(format!("unknown option {other}")),
             other if log.is_none() => log = Some(other.to_owned()),
             other => return Err(format!("unexpected argument {other}")),
@@ -51,7 +58,8 @@ fn parse_args(mut args: impl Iterator<Item = String>) -> Result<Options, String>
         dbc: dbc.ok_or("--dbc PATH is required")?,
         log: log.ok_or("the candump log path is required")?,
         ignore,
-        allow_sequence_gaps: allow,
+        allow_sequence_gaps: allow || figures,
+        sequence_figures: figures,
     })
 }
 
@@ -125,7 +133,9 @@ fn run(o: &Options) -> Result<Vec<String>, Box<dyn Error>> {
                 E2eCheck::Ok => c.ok += 1,
                 E2eCheck::Repeated => {
                     c.repeated += 1;
-                    problems.push(format!("{}:{line}: {name}: E2E counter repeated", o.log));
+                    if !o.sequence_figures {
+                        problems.push(format!("{}:{line}: {name}: E2E counter repeated", o.log));
+                    }
                 }
                 E2eCheck::WrongSequence => {
                     c.wrong_sequence += 1;
@@ -218,6 +228,12 @@ fn print_report(o: &Options, db: &Database, r: &Report<'_>) {
         } else {
             println!("  {:<15} {:>7} frames  (no E2E)", m.name(), c.frames);
         }
+    }
+    if o.sequence_figures {
+        println!(
+            "  (--sequence-figures: repeated counters and jumps are the recorder's view of a \
+             wall-clock run, counted as figures, not problems)"
+        );
     }
     match r.backwards.first() {
         None => {

@@ -72,7 +72,7 @@ if [ -n "$missing" ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq $missing >/dev/null \
     || die "apt-get install$missing"
 fi
-for tool in qemu-system-x86_64 cpio /bin/busybox candump cansend cangen /usr/sbin/ip strip ldd; do
+for tool in qemu-system-x86_64 cpio /bin/busybox candump cansend cangen /usr/sbin/ip /usr/bin/chrt strip ldd; do
   command -v "$tool" >/dev/null || die "$tool not found after installing the Debian packages"
 done
 if ! "$PY" -c 'import cantools' 2>/dev/null; then
@@ -225,6 +225,7 @@ if [ -n "$GUEST_TESTS" ]; then
   cp "$KDIR"/modules/*.ko "$ROOTFS/lib/modules/"
   copy_elf /usr/sbin/ip /usr/sbin/ip
   for tool in candump cansend cangen; do copy_elf "$(command -v $tool)" "/usr/bin/$tool"; done
+  copy_elf /usr/bin/chrt /usr/bin/chrt   # util-linux (busybox has none): candump's priority
   for name in "${!BIN[@]}"; do copy_elf "${BIN[$name]}" "/wipcar/bin/$name"; done
   if [ -n "$DRIVERS_TEST" ]; then
     while read -r name path; do

@@ -20,10 +20,13 @@ kernel_drops() {
 
 # start_candump DIR: can-utils' candump -l on vcan0 as an independent recorder, writing its
 # candump-<date>.log in DIR (-r: an 8 MiB socket buffer, so a stalled emulated CPU does not make
-# it drop frames); returns once the log file exists (candump has bound its socket).
+# it drop frames); returns once the log file exists (candump has bound its socket). It runs
+# SCHED_FIFO at priority 90, above the gateway's and the vehicle's real-time threads: as a
+# normal process it was starved by them on the wall clock, its socket queue overflowed and its
+# log missed a third of the bus (CI, 2026-12-17), while the gateway's own recording had it all.
 start_candump() {
   mkdir -p "$1/candump"
-  ( cd "$1/candump" && exec candump -l -r 8388608 vcan0 ) &
+  ( cd "$1/candump" && exec chrt -f 90 candump -l -r 8388608 vcan0 ) &
   CANDUMP_PID=$!
   _i=0
   until ls "$1"/candump/candump-*.log >/dev/null 2>&1; do

@@ -5,8 +5,10 @@
 #   candump -l vcan0                                              (independent recorder)
 # for DURATION s of real time, with the relaxed tolerances of tests/vcan-vm/gateway-vm.toml. The
 # guest only runs them and requires clean exits; the host (check.py) prints the figures and fails
-# only on a functional error (lost or corrupt frames, a bound missed with no host stall seen);
-# here the log is also replayed through the project's own reader.
+# only on a functional error (a corrupt frame, an error the gateway or the vehicle counted on its
+# own socket, a bound missed with no host stall seen); here the log is also replayed through the
+# project's own reader, its counter sequence a figure (--sequence-figures: candump's socket is
+# an observer, and a stalled vCPU makes the kernel hand it frames late and out of order).
 # Usage: sh wallbench.sh OUTDIR | --budget | --scenario | --duration
 SCENARIO=scenarios/paper.toml
 DURATION=22
@@ -14,4 +16,4 @@ DURATION=22
 [ "$1" = --duration ] && { echo "$DURATION"; exit 0; }
 [ "$1" = --budget ] && { echo $((DURATION + 40)); exit 0; }
 . tests/lib.sh
-run_bench "$1" wallbench "$SCENARIO" "$DURATION"
+run_bench "$1" wallbench "$SCENARIO" "$DURATION" --sequence-figures
