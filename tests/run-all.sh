@@ -29,6 +29,7 @@ fi
 export WIPCAR_PYTHON="$ROOT/.venv/bin/python"
 export PATH="$ROOT/.venv/bin:$PATH"
 command -v cargo-nextest >/dev/null || cargo install --locked cargo-nextest
+. tests/ci-profile.sh
 
 # --- Rust checks ------------------------------------------------------------------------------
 stamp "cargo fmt --check"
@@ -37,10 +38,10 @@ stamp "cargo clippy"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 stamp "cargo doc"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
-stamp "cargo nextest (unit, property and end-to-end tests)"
-cargo nextest run --workspace --locked --no-fail-fast
+stamp "cargo nextest (unit, property and end-to-end tests; profile $CI_PROFILE)"
+cargo nextest run --workspace --locked --no-fail-fast --cargo-profile "$CI_PROFILE"
 stamp "doc tests"
-cargo test --workspace --doc --locked
+cargo test --workspace --doc --locked --profile "$CI_PROFILE"
 
 # --- stages: cross-checks against other tools, benches in check mode, the vcan VM ---------------
 for stage in tests/ci.d/*.sh; do

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Stage 15: the layout's one-way dependencies.
-#  - `wipcar-gateway --no-default-features` (the service alone, the vehicle build) builds in
-#    release and its clippy is clean, and its normal dependency tree holds neither the simulator
+#  - `wipcar-gateway --no-default-features` (the service alone, the vehicle build) builds
+#    optimised (the ci profile: release's optimisation) and its clippy is clean, and its normal dependency tree holds neither the simulator
 #    (wipcar-sim-ecu) nor plotters: only the lab (feature `lab`) reaches them.
 #  - the simulator's normal dependency tree holds no wipcar-controller (it knows dbc and
 #    drivers only).
@@ -9,7 +9,8 @@
 #    functions over 100 lines are refused by clippy's too_many_lines (clippy.toml).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-cargo build --locked -q --release -p wipcar-gateway --no-default-features
+. tests/ci-profile.sh
+cargo build --locked -q --profile "$CI_PROFILE" -p wipcar-gateway --no-default-features
 cargo clippy --locked -q -p wipcar-gateway --no-default-features --all-targets -- -D warnings
 tree=$(cargo tree --locked -p wipcar-gateway --no-default-features -e normal --prefix none)
 if bad=$(grep -E '^(wipcar-sim-ecu|plotters) ' <<<"$tree"); then

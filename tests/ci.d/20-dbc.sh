@@ -5,16 +5,17 @@
 # script in --quick mode). Figures are not asserted here: bash bench/dbc.sh measures them.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+. tests/ci-profile.sh
 PY=${WIPCAR_PYTHON:?20-dbc: WIPCAR_PYTHON is not set (tests/run-all.sh sets it to the venv python)}
 "$PY" -c 'import cantools' || { echo "20-dbc: cantools missing in $PY" >&2; exit 1; }
 "$PY" -c "import cantools; cantools.database.load_file('dbc/wipcar.dbc', strict=True)"
 "$PY" -c "import cantools; cantools.database.load_file('dbc/sim.dbc', strict=True)"
-cargo build -p wipcar-dbc --example dbc_json --locked --quiet
+cargo build -p wipcar-dbc --example dbc_json --locked --quiet --profile "$CI_PROFILE"
 TARGET=$(cargo metadata --format-version 1 --no-deps --locked | "$PY" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
-BIN="$TARGET/debug/examples/dbc_json"
+BIN="$TARGET/$CI_PROFILE_DIR/examples/dbc_json"
 [ -x "$BIN" ] || { echo "20-dbc: $BIN was not built" >&2; exit 1; }
 timeout 600 "$PY" tests/python/dbc_crosscheck.py --bin "$BIN" --cases 100
 # The bench in check mode with the test-profile build (criterion runs each benchmark once under
 # `cargo test`): the suite needs no release build of criterion and the DBC stack for it.
-cargo test -p wipcar-dbc --bench decode --locked --quiet
+cargo test -p wipcar-dbc --bench decode --locked --quiet --profile "$CI_PROFILE"
 "$PY" tests/python/dbc_bench.py --quick

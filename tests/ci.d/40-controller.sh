@@ -5,9 +5,10 @@
 # comparison in bench/controller.sh compares the same computation.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+. tests/ci-profile.sh
 PY=${WIPCAR_PYTHON:?WIPCAR_PYTHON must point at the venv python (tests/run-all.sh sets it)}
 "$PY" -c "import numpy" || { echo "numpy missing in $PY" >&2; exit 1; }
 out=$(mktemp)
 trap 'rm -f "$out"' EXIT
-cargo run -q --locked -p wipcar-controller --example step_trace -- 3000 > "$out"
+cargo run -q --locked --profile "$CI_PROFILE" -p wipcar-controller --example step_trace -- 3000 > "$out"
 "$PY" tests/python/numpy_step.py --check "$out"

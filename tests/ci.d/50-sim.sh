@@ -8,11 +8,12 @@
 # the 10 s real-time TCP run) run in the nextest step.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+. tests/ci-profile.sh
 PY=${WIPCAR_PYTHON:-.venv/bin/python}
 "$PY" -c 'import can, cantools' || { echo "50-sim: python-can/cantools missing in $PY" >&2; exit 1; }
-cargo build -p wipcar-sim-ecu --bin wipcar-sim-ecu --locked --quiet
+cargo build -p wipcar-sim-ecu --bin wipcar-sim-ecu --locked --quiet --profile "$CI_PROFILE"
 TARGET=${CARGO_TARGET_DIR:-target}
-SIM="$TARGET/debug/wipcar-sim-ecu"
+SIM="$CI_BIN_DIR/wipcar-sim-ecu"
 [ -x "$SIM" ] || { echo "50-sim: $SIM was not built" >&2; exit 1; }
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT

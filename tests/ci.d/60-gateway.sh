@@ -12,14 +12,15 @@
 #    functional error). It runs here, alone, rather than in the parallel nextest run, where
 #    other tests' CPU load would be what it measures.
 #  - `wipcar-gateway check` on a good and a bad configuration.
-#  - `wipcar-gateway bench` in check mode (debug build, 1 s runs: it runs end to end and prints
+#  - `wipcar-gateway bench` in check mode (the ci profile's build, 1 s runs: it runs end to end and prints
 #    its figures; nothing is asserted on wall-clock time; bench/gateway.sh gives the release
 #    figures).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+. tests/ci-profile.sh
 PY=${WIPCAR_PYTHON:-.venv/bin/python}
-cargo build --locked -q -p wipcar-gateway -p wipcar-sim-ecu
-GW=${CARGO_TARGET_DIR:-target}/debug/wipcar-gateway
+cargo build --locked -q --profile "$CI_PROFILE" -p wipcar-gateway -p wipcar-sim-ecu
+GW=$CI_BIN_DIR/wipcar-gateway
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 

@@ -11,8 +11,9 @@
 #  - scripts/sweep-breakdown.py agrees with the sweep's summary.json.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-cargo build --locked -q --release -p wipcar-gateway
-BIN=$PWD/${CARGO_TARGET_DIR:-target}/release/wipcar-gateway
+. tests/ci-profile.sh
+cargo build --locked -q --profile "$CI_PROFILE" -p wipcar-gateway
+BIN=$(cd "$CI_BIN_DIR" && pwd)/wipcar-gateway
 PY=${WIPCAR_PYTHON:-python3}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

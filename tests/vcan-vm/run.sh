@@ -24,6 +24,7 @@ set -euo pipefail
 HERE="$(cd "$(dirname "$0")" && pwd)"
 ROOT="$(cd "$HERE/../.." && pwd)"
 cd "$ROOT"
+. tests/ci-profile.sh
 
 ALL_TESTS="probe drivers bench fault wallbench latency"
 TESTS="$ALL_TESTS"
@@ -164,13 +165,13 @@ need_bins=0
 for t in $TESTS; do case "$t" in probe|bench|fault|wallbench|latency) need_bins=1 ;; esac; done
 declare -A BIN
 if [ "$need_bins" = 1 ]; then
-  stamp "cargo build --release (wipcar-sim-ecu, wipcar-gateway, vcan_echo, vcan_log_check)"
-  if lines="$(cargo_exe "$OUT/build-bins.log" bin build --release --locked \
+  stamp "cargo build --profile $CI_PROFILE (wipcar-sim-ecu, wipcar-gateway, vcan_echo, vcan_log_check)"
+  if lines="$(cargo_exe "$OUT/build-bins.log" bin build --profile "$CI_PROFILE" --locked \
         -p wipcar-sim-ecu --bin wipcar-sim-ecu -p wipcar-gateway --bin wipcar-gateway \
         -p wipcar-e2e --bin vcan_echo --bin vcan_log_check)"; then
     while read -r name path; do BIN[$name]="$path"; done <<<"$lines"
   else
-    echo "vcan-vm: release build failed: see $OUT/build-bins.log" >&2
+    echo "vcan-vm: the build failed: see $OUT/build-bins.log" >&2
     tail -n 30 "$OUT/build-bins.log" >&2
   fi
 fi
@@ -178,9 +179,9 @@ DRIVERS_TEST=""
 case " $TESTS " in *" drivers "*)
   # The SocketCAN tests proper: drivers/tests/vcan.rs (the package's other tests need no kernel
   # CAN and run on the host; some need tools the guest has not, like python).
-  stamp "cargo test -p wipcar-drivers --features vcan-tests --release --no-run --test vcan"
+  stamp "cargo test -p wipcar-drivers --features vcan-tests --profile $CI_PROFILE --no-run --test vcan"
   if DRIVERS_TEST="$(cargo_exe "$OUT/build-drivers.log" test test -p wipcar-drivers \
-        --features vcan-tests --release --no-run --locked --test vcan)" && [ -n "$DRIVERS_TEST" ]; then
+        --features vcan-tests --profile "$CI_PROFILE" --no-run --locked --test vcan)" && [ -n "$DRIVERS_TEST" ]; then
     :
   else
     DRIVERS_TEST=""
