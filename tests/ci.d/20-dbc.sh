@@ -15,7 +15,7 @@ TARGET=$(cargo metadata --format-version 1 --no-deps --locked | "$PY" -c 'import
 BIN="$TARGET/$CI_PROFILE_DIR/examples/dbc_json"
 [ -x "$BIN" ] || { echo "20-dbc: $BIN was not built" >&2; exit 1; }
 timeout 600 "$PY" tests/python/dbc_crosscheck.py --bin "$BIN" --cases 100
-# The bench in check mode with the test-profile build (criterion runs each benchmark once under
-# `cargo test`): the suite needs no release build of criterion and the DBC stack for it.
+# The bench in check mode (criterion runs each benchmark once under `cargo test`), in the ci
+# profile's build like everything else in CI.
 cargo test -p wipcar-dbc --bench decode --locked --quiet --profile "$CI_PROFILE"
 "$PY" tests/python/dbc_bench.py --quick

@@ -13,7 +13,6 @@ PY=${WIPCAR_PYTHON:-.venv/bin/python}
 "$PY" -c 'import can, cantools' || { echo "30-drivers: python-can/cantools missing in $PY" >&2; exit 1; }
 command -v log2long >/dev/null || { echo "30-drivers: log2long missing (apt package can-utils)" >&2; exit 1; }
 cargo build -p wipcar-drivers --example socketcand_server --example candump_replay --locked --quiet --profile "$CI_PROFILE"
-TARGET=${CARGO_TARGET_DIR:-target}
 SERVER="$CI_BIN_DIR/examples/socketcand_server"
 REPLAY="$CI_BIN_DIR/examples/candump_replay"
 for b in "$SERVER" "$REPLAY"; do [ -x "$b" ] || { echo "30-drivers: $b was not built" >&2; exit 1; }; done

@@ -12,7 +12,6 @@ cd "$(dirname "$0")/../.."
 PY=${WIPCAR_PYTHON:-.venv/bin/python}
 "$PY" -c 'import can, cantools' || { echo "50-sim: python-can/cantools missing in $PY" >&2; exit 1; }
 cargo build -p wipcar-sim-ecu --bin wipcar-sim-ecu --locked --quiet --profile "$CI_PROFILE"
-TARGET=${CARGO_TARGET_DIR:-target}
 SIM="$CI_BIN_DIR/wipcar-sim-ecu"
 [ -x "$SIM" ] || { echo "50-sim: $SIM was not built" >&2; exit 1; }
 OUT=$(mktemp -d)

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Stage 90: the SocketCAN path on a real kernel. Boots Debian's kernel under QEMU (TCG) with the
-# release binaries in an initramfs and runs, on vcan0 (see docs/vcan-vm.md):
+# binaries (the ci profile) in an initramfs and runs, on vcan0 (see docs/vcan-vm.md):
 #  - probe, drivers: the vcan round trips and the wipcar-drivers vcan-tests;
 #  - bench, fault: the functional checks, in LOCKSTEP (the demo with the vehicle as a second
 #    process, stepping together through SIM_CLOCK/SIM_SYNC on vcan0) with the production

@@ -154,8 +154,10 @@ def recordings_match(
             bad_ids.append(f"{name} ({len(seq)} recorded, {len(dseq)} in candump's log)")
     n_own = sum(len(v) for v in own_by_id.values())
     if bad_ids and as_figure:
+        # Recorded frames (payloads, with multiplicity) that candump's log has nowhere.
         missing = sum(
-            max(0, len(seq) - sum(1 for d in dump_by_id.get(fid, []) if d in set(seq))) for fid, seq in own_by_id.items()
+            sum((collections.Counter(seq) - collections.Counter(dump_by_id.get(fid, []))).values())
+            for fid, seq in own_by_id.items()
         )
         out.append(
             f"{label}: candump's log does not hold the project's recording in order for " + ", ".join(bad_ids)
@@ -603,7 +605,7 @@ def check_latency(root: Path, res: Path, out: list[str], host: Path) -> str:
         f"{g['timer_pairs']} deadline-timer cycles; {g['unanswered']} unanswered at the end; "
         f"gateway overruns (summary.json) {overruns} of {cycles} cycles ({100 * overrun_share:.1f} %)"
     )
-    if len(gw) < 1000 or queued_share > 0.5:
+    if queued_share > 0.5 and g["queued"] >= 1000:
         # A figure that the run cannot give, said as such: the wall-clock bench ran (its own part
         # checks it), but the emulated CPU was stalled most of the time.
         return (
@@ -611,6 +613,8 @@ def check_latency(root: Path, res: Path, out: list[str], host: Path) -> str:
             "behind earlier ones (the emulated guest was stalled most of the run); vcan_echo answered "
             f"{len(ec)} of {sent} requests, p50 {statistics.median(ec):.1f} us"
         )
+    if len(gw) < 1000:
+        return f"only {len(gw)} gateway cycles started idle (IMU_TILT followed by both wheel commands) in {bench_log}"
     rows = []
     for name, v in (
         ("gateway IMU_TILT->last wheel cmd", gw),

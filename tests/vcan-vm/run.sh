@@ -9,7 +9,7 @@
 #    apt-get, and downloads Debian's linux-image package (the one linux-image-amd64 depends on),
 #    keeping vmlinuz and the can, can-raw, can-dev and vcan modules in a cache dir
 #    ($WIPCAR_VCAN_CACHE, default ~/.cache/wipcar-vcan-vm) for the next run;
-# 2. builds the release binaries and the SocketCAN test binary that the chosen tests need;
+# 2. builds the binaries (the ci profile, tests/ci-profile.sh) and the SocketCAN test binary that the chosen tests need;
 # 3. packs them, the shared libraries ldd lists for them, ip, candump/cansend/cangen and busybox
 #    (as /init's shell) into an initramfs;
 # 4. boots it under qemu-system-x86_64 -accel tcg, where tests/vcan-vm/guest/init brings up vcan0
@@ -270,7 +270,7 @@ if [ -n "$GUEST_TESTS" ]; then
         || { echo "vcan-vm: the host reference run for $t failed:" >&2; tail -n 5 "$OUT/host-$t.txt" >&2; } ;;
     esac
   done
-  # The release build and the initramfs leave hundreds of MiB of dirty pages; their writeback
+  # The build and the initramfs leave hundreds of MiB of dirty pages; their writeback
   # during the real-time parts would compete with QEMU for the host's I/O and CPU. Flush first.
   stamp "sync (write back the build's files before the real-time parts)"
   sync
