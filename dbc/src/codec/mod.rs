@@ -383,19 +383,18 @@ impl MessageCodec {
     /// True if signal `index` is present in a frame whose decoded values are `decoded`, for
     /// simple multiplexing (for extended multiplexing use
     /// [`decode_bytes_active`](Self::decode_bytes_active), which marks the signals it decodes) (always
-    /// true for plain signals and the multiplexor; for `mN` signals, true when the decoded
-    /// multiplexor's raw value is N).
+    /// true for plain signals and the multiplexor; for `mN` signals, true when int() of the
+    /// decoded multiplexor's physical value is N: the decoder's and cantools' rule, which a
+    /// scaled multiplexor makes differ from its raw value).
     pub fn signal_is_active(&self, index: usize, decoded: &[f64]) -> bool {
         let Some(s) = self.inner.signals.get(index) else {
             return false;
         };
         match (s.multiplex, self.inner.multiplexor) {
             (Multiplex::Multiplexed(v), Some(m)) => {
-                let ms = &self.inner.signals[m];
-                decoded.get(m).is_some_and(|&phys| {
-                    let raw = signal_codec::round_ties_even((phys - ms.offset) / ms.factor);
-                    raw == v as f64
-                })
+                decoded
+                    .get(m)
+                    .is_some_and(|&phys| phys.is_finite() && phys.trunc() as i64 == v as i64)
             }
             _ => true,
         }
