@@ -391,11 +391,9 @@ impl MessageCodec {
             return false;
         };
         match (s.multiplex, self.inner.multiplexor) {
-            (Multiplex::Multiplexed(v), Some(m)) => {
-                decoded
-                    .get(m)
-                    .is_some_and(|&phys| phys.is_finite() && phys.trunc() as i64 == v as i64)
-            }
+            (Multiplex::Multiplexed(v), Some(m)) => decoded
+                .get(m)
+                .is_some_and(|&phys| phys.is_finite() && phys.trunc() as i64 == v as i64),
             _ => true,
         }
     }
