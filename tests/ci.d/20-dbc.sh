@@ -11,8 +11,7 @@ PY=${WIPCAR_PYTHON:?20-dbc: WIPCAR_PYTHON is not set (tests/run-all.sh sets it t
 "$PY" -c "import cantools; cantools.database.load_file('dbc/wipcar.dbc', strict=True)"
 "$PY" -c "import cantools; cantools.database.load_file('dbc/sim.dbc', strict=True)"
 cargo build -p wipcar-dbc --example dbc_json --locked --quiet --profile "$CI_PROFILE"
-TARGET=$(cargo metadata --format-version 1 --no-deps --locked | "$PY" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
-BIN="$TARGET/$CI_PROFILE_DIR/examples/dbc_json"
+BIN="$CI_BIN_DIR/examples/dbc_json"
 [ -x "$BIN" ] || { echo "20-dbc: $BIN was not built" >&2; exit 1; }
 timeout 600 "$PY" tests/python/dbc_crosscheck.py --bin "$BIN" --cases 100
 # The bench in check mode (criterion runs each benchmark once under `cargo test`), in the ci

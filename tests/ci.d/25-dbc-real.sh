@@ -9,8 +9,7 @@ cd "$(dirname "$0")/../.."
 PY=${WIPCAR_PYTHON:?25-dbc-real: WIPCAR_PYTHON is not set (tests/run-all.sh sets it to the venv python)}
 "$PY" -c 'import cantools' || { echo "25-dbc-real: cantools missing in $PY" >&2; exit 1; }
 cargo build -p wipcar-dbc --bin wipcar-dbc --locked --quiet --profile "$CI_PROFILE"
-TARGET=$(cargo metadata --format-version 1 --no-deps --locked | "$PY" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
-BIN="$TARGET/$CI_PROFILE_DIR/wipcar-dbc"
+BIN="$CI_BIN_DIR/wipcar-dbc"
 [ -x "$BIN" ] || { echo "25-dbc-real: $BIN was not built" >&2; exit 1; }
 shopt -s nullglob
 FILES=(dbc/fixtures/opendbc/*.dbc)

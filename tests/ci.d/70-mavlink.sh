@@ -27,9 +27,8 @@ PY=${WIPCAR_PYTHON:?70-mavlink: WIPCAR_PYTHON is not set (tests/run-all.sh sets 
 [ -x "$(dirname "$PY")/mavproxy.py" ] || { echo "70-mavlink: mavproxy.py missing next to $PY" >&2; exit 1; }
 [ -x "$(dirname "$PY")/mavlogdump.py" ] || { echo "70-mavlink: mavlogdump.py missing next to $PY" >&2; exit 1; }
 cargo build -p wipcar-gateway --example mavlink_fake_vehicle --bin wipcar-gateway --locked --quiet --profile "$CI_PROFILE"
-TARGET=$(cargo metadata --format-version 1 --no-deps --locked | "$PY" -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
-BIN="$TARGET/$CI_PROFILE_DIR/examples/mavlink_fake_vehicle"
-GW="$TARGET/$CI_PROFILE_DIR/wipcar-gateway"
+BIN="$CI_BIN_DIR/examples/mavlink_fake_vehicle"
+GW="$CI_BIN_DIR/wipcar-gateway"
 for b in "$BIN" "$GW"; do [ -x "$b" ] || { echo "70-mavlink: $b was not built" >&2; exit 1; }; done
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/wipcar-mavlink.XXXXXX")
 trap 'rm -rf "$WORK"' EXIT
