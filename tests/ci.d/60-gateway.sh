@@ -101,9 +101,12 @@ PYEOF
 # The same two processes on the wall clock (--clock wall: free-running threads, the vehicle's
 # timing), 20 s, as a timing benchmark: it prints latency, jitter, overruns and the host stalls
 # its independent stall detector saw (summary.json clock.stalls, >= 10 ms). With the production
-# timeouts a host stall here is a real IMU or motor timeout, so it fails only on a functional
-# error: a lost or corrupt frame (E2E, decode), a crash, or a fall or fault while no stall was
-# seen.
+# timeouts a host that delays frames past a timeout gets a real IMU or wheel timeout, so it fails
+# only on a functional error: a lost or corrupt frame (E2E, decode), a crash, a fault that neither
+# a host stall nor a gap in its input's frames as long as its timeout explains
+# (tests/python/wall_faults.py), or missed bounds with no fault and no stall. (A run of CI on
+# 229cbe1 had an 8.4 ms descheduling of the vehicle process: IMU_TILT 10.4 ms apart, a correct
+# imu_timeout, and the gateway's own stall detector, in the other process, saw nothing.)
 "$GW" demo --clock wall --bus tcp://127.0.0.1:0 --duration 20 --out "$OUT/wall" \
   --mavlink udpout:127.0.0.1:9 --log-level error > "$OUT/wall.txt"
 "$PY" - "$OUT/wall" <<'PYEOF'
@@ -121,11 +124,15 @@ print(f"60-gateway: bench, TCP two-process demo on the wall clock, 20 s, product
       f"jitter p99 {t['jitter_us_p99']:.0f} us, {t['overruns']} overruns in {t['cycles']} cycles; "
       f"host stalls seen {c['stalls']} (longest {c['longest_stall_ms']:.1f} ms); largest IMU_TILT gap {gap * 1e3:.1f} ms; "
       f"fell {s['fell']}, faults {[f['kind'] for f in s['faults']]}")
-if c["stalls"] == 0:
-    assert s["fell"] is False and s["faults"] == [], "a fall or fault with no host stall seen"
+sys.path.insert(0, "tests/python")
+import wall_faults
+wall_faults.selftest(d)
+justified, why = wall_faults.explain(s, d / "can.log")
+print(f"60-gateway: bench: {why}")
+assert justified, "a fault that nothing on the host explains"
+if not s["faults"] and c["stalls"] == 0:
+    assert s["fell"] is False, "a fall with no fault and no host stall seen"
     assert m["heading_rms_error_rad"] < 0.05 and m["tilt_max_abs_rad"] < 0.05, m
-elif s["fell"] or s["faults"]:
-    print("60-gateway: bench: the host stalled, and the gateway reacted as on a vehicle; not a functional error")
 PYEOF
 
 cat > "$OUT/good.toml" <<TOML

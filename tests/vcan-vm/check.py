@@ -53,6 +53,7 @@ import cantools
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python"))
 from wipcar_e2e import e2e_crc  # noqa: E402
 from wipcar_summary import clock_block  # noqa: E402  (old summaries' clock strings too)
+import wall_faults  # noqa: E402
 
 BOUND_HEADING_RMS = 0.05
 BOUND_TILT_MAX = 0.05
@@ -351,7 +352,14 @@ def check_wallbench(root: Path, res: Path, out: list[str], host: Path) -> str:
     if not isinstance(stalls, int):
         problems.append(f"summary.json has no host-stall count: clock {c}")
     elif bounds and stalls == 0:
-        problems += [f"{b} with no host stall seen" for b in bounds]
+        # A fault whose input's frames were a timeout or more apart in the vehicle's recording is
+        # the gateway doing its job (tests/python/wall_faults.py); anything else is an error.
+        timeouts = tomllib.loads((root / VM_CONFIG).read_text()).get("timeouts", {})
+        justified, why = wall_faults.explain(s, d / "gateway" / "can.log", timeouts)
+        if s.get("faults") and justified:
+            out.append(f"wallbench: {'; '.join(bounds)}; {why}; a figure, not a functional error")
+        else:
+            problems += [f"{b} with no host stall seen ({why})" for b in bounds]
     elif bounds:
         out.append(
             f"wallbench: {'; '.join(bounds)}, with {stalls} host stall(s) seen (longest {c.get('longest_stall_ms')} ms): "
