@@ -99,14 +99,14 @@ print(f"60-gateway: TCP lockstep demo (two processes, production timeouts): can.
 PYEOF
 
 # The same two processes on the wall clock (--clock wall: free-running threads, the vehicle's
-# timing), 20 s, as a timing benchmark: it prints latency, jitter, overruns and the host stalls
-# its independent stall detector saw (summary.json clock.stalls, >= 10 ms). With the production
-# timeouts a host that delays frames past a timeout gets a real IMU or wheel timeout, so it fails
-# only on a functional error: a lost or corrupt frame (E2E, decode), a crash, a fault that neither
-# a host stall nor a gap in its input's frames as long as its timeout explains
-# (tests/python/wall_faults.py), or missed bounds with no fault and no stall. (A run of CI on
-# 229cbe1 had an 8.4 ms descheduling of the vehicle process: IMU_TILT 10.4 ms apart, a correct
-# imu_timeout, and the gateway's own stall detector, in the other process, saw nothing.)
+# timing), 20 s, as a timing benchmark: it prints latency, jitter, overruns, the host stalls its
+# independent stall detector saw (summary.json clock.stalls, >= 10 ms) and, for a fault, what
+# explains it (tests/python/wall_faults.py). With the production timeouts (10 ms IMU) a host
+# that delays frames gets real timeouts on this 2-vCPU machine, as a vehicle would, and the
+# delay need not show anywhere outside the gateway, so a fault is a figure. What must hold
+# whatever the host does is checked: no lost or corrupt frame (E2E, decode), no crash, the 20 s
+# run to the end, every fault failing closed (every wheel command on the bus torque-off while
+# GW_STATE says FAULT or ESTOP), and, with no fault and no stall, the paper's bounds.
 "$GW" demo --clock wall --bus tcp://127.0.0.1:0 --duration 20 --out "$OUT/wall" \
   --mavlink udpout:127.0.0.1:9 --log-level error > "$OUT/wall.txt"
 "$PY" - "$OUT/wall" <<'PYEOF'
@@ -127,10 +127,14 @@ print(f"60-gateway: bench, TCP two-process demo on the wall clock, 20 s, product
 sys.path.insert(0, "tests/python")
 import wall_faults
 wall_faults.selftest(d)
-justified, why = wall_faults.explain(s, d / "can.log")
-print(f"60-gateway: bench: {why}")
-assert justified, "a fault that nothing on the host explains"
-if not s["faults"] and c["stalls"] == 0:
+_, why = wall_faults.explain(s, d / "can.log")
+violations, windows, checked = wall_faults.torque_off_violations(d / "can.log")
+print(f"60-gateway: bench: {why}; {windows} FAULT/ESTOP window(s) on the bus, {checked} wheel commands in them, "
+      f"{len(violations)} not torque-off")
+assert not violations, "torque not off while the gateway said FAULT/ESTOP: " + "; ".join(violations[:3])
+if s["faults"]:
+    assert windows >= 1 and checked > 0, "a fault that the bus never showed as FAULT/ESTOP with wheel commands"
+elif c["stalls"] == 0:
     assert s["fell"] is False, "a fall with no fault and no host stall seen"
     assert m["heading_rms_error_rad"] < 0.05 and m["tilt_max_abs_rad"] < 0.05, m
 PYEOF

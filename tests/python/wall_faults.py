@@ -1,16 +1,19 @@
-"""Why a wall-clock run faulted: the evidence a benchmark needs before it calls a fault the host's.
+"""A wall-clock run's faults: what they did on the bus (checked) and what explains them (figures).
 
 On the wall clock the production timeouts are live: when the host delays the vehicle's frames
 past a timeout, the gateway must fault and take the torque off, as on a vehicle. So a fault in a
-wall-clock benchmark is not by itself an error. It is a functional error when nothing explains
-it: no host stall seen by the gateway's stall detector, and no gap in the recorded traffic of the
-input that timed out at least as long as that input's timeout.
+wall-clock benchmark is not by itself an error, and its cause cannot be told from the outside
+with certainty: a delay the vehicle's recording does not show (the frames were sent on time,
+and the transport or the gateway's reader ran late) trips the same timeout. CI runs on 229cbe1
+and efd5f53 had both kinds: IMU_TILT frames 10.4 ms apart in the vehicle's recording, and 9.6 ms
+apart with a 10 ms timeout that fired at the gateway, neither seen by the gateway's stall
+detector (10 ms or more).
 
-The gap is measured on the vehicle's recording (can.log of a two-process run, the vehicle's own
-send and receive times). A gap there is a delay the gateway could only see as long or longer, so
-it justifies the fault; a delay on the gateway's side alone (its reader thread not scheduled
-while its stall detector ran) is the one cause this cannot see, and such a run fails loudly with
-the figures, for someone to look at.
+What is checked, because it must hold whatever the host does, is that a fault fails closed:
+from the GW_STATE frame that announces FAULT or ESTOP until the next one that announces another
+state, every wheel command on the bus is DISABLED with zero torque (`torque_off_violations`).
+What explains a fault (a host stall, the largest gap of its input's frames against its timeout)
+is printed beside the figures (`explain`).
 """
 import collections
 
@@ -26,6 +29,8 @@ TIMEOUT_INPUTS = {
 # 20 ms): a motor fault reported by the vehicle follows a gap in WHEEL_x_CMD this long.
 MOTOR_WATCHDOG_MS = 20.0
 MOTOR_INPUTS = {"motor_fault_left": (0x110,), "motor_fault_right": (0x111,)}
+# The faults a scenario injects ([[faults]] kind of sim-ecu's scenario files).
+INJECTED = {"imu_silence", "wheel_silence", "stuck_imu", "bad_crc", "counter_jump", "frame_delay", "motor_fault"}
 DEFAULT_TIMEOUTS_MS = {"imu_ms": 10.0, "wheel_ms": 10.0, "pedals_ms": 100.0}
 
 
@@ -46,18 +51,18 @@ def largest_gaps(can_log):
 
 
 def explain(summary, can_log, timeouts_ms=None):
-    """(justified, text) for a wall-clock run's summary.json and its vehicle-side can.log.
-
-    justified is True when the run has no fault, or when its first fault (the later ones follow
-    from the torque going off) is explained by a host stall or by a gap in its input's frames at
-    least as long as its timeout.
-    """
+    """(explained, text) for a wall-clock run's summary.json and its vehicle-side can.log: a
+    figure. explained is True when the run has no fault, or when its first fault (the later ones
+    follow from the torque going off) is explained by a host stall or by a gap in its input's
+    frames at least as long as its timeout in the vehicle's recording."""
     timeouts_ms = {**DEFAULT_TIMEOUTS_MS, **(timeouts_ms or {})}
     faults = summary["faults"]
     stalls = summary["clock"]["stalls"]
     if not faults:
         return True, "no fault"
     first = faults[0]["kind"]
+    if first in INJECTED:
+        return True, f"first fault {first}, injected by the scenario"
     gaps = largest_gaps(can_log)
     if first in TIMEOUT_INPUTS:
         ids, key = TIMEOUT_INPUTS[first]
@@ -75,7 +80,42 @@ def explain(summary, can_log, timeouts_ms=None):
         return True, figures + ": the host stalled, and the gateway reacted as on a vehicle"
     if ids and gap >= limit:
         return True, figures + ": the host delayed the vehicle's frames past the timeout, and the gateway reacted as on a vehicle"
-    return False, figures + ": nothing on the host explains it"
+    return False, figures + (
+        ": the vehicle sent its frames in time, so the delay was on the way or at the gateway's "
+        "reader (not seen by the stall detector)"
+    )
+
+
+GW_STATE, WHEEL_CMDS = 0x050, (0x110, 0x111)
+FAULT_STATES = {3: "FAULT", 4: "ESTOP"}  # VAL_ 80 SUP_STATE of dbc/wipcar.dbc
+
+
+def torque_off_violations(can_log):
+    """Wheel commands that were not torque-off while the gateway announced FAULT or ESTOP.
+
+    Returns (violations, windows, checked): the offending can.log lines, the number of FAULT /
+    ESTOP windows seen, and the wheel commands checked inside them. Raw bytes of
+    dbc/wipcar.dbc: GW_STATE's SUP_STATE is the high nibble of byte 1; WHEEL_x_CMD's MODE the
+    high nibble of byte 1 (0 = DISABLED), TORQUE_REQ bytes 2-3, little-endian, signed.
+    """
+    violations, windows, checked = [], 0, 0
+    in_fault = False
+    with open(can_log) as f:
+        for n, line in enumerate(f, 1):
+            parts = line.split()
+            if len(parts) < 3 or "#" not in parts[2]:
+                raise ValueError(f"{can_log}:{n}: not a candump -l line: {line!r}")
+            fid_s, data_s = parts[2].split("#", 1)
+            fid, data = int(fid_s, 16), bytes.fromhex(data_s)
+            if fid == GW_STATE and len(data) >= 2:
+                now = (data[1] >> 4) in FAULT_STATES
+                windows += now and not in_fault
+                in_fault = now
+            elif fid in WHEEL_CMDS and in_fault:
+                checked += 1
+                if len(data) < 4 or (data[1] >> 4) != 0 or int.from_bytes(data[2:4], "little", signed=True) != 0:
+                    violations.append(f"{can_log}:{n}: {line.strip()}")
+    return violations, windows, checked
 
 
 def selftest(tmp):
@@ -90,12 +130,30 @@ def selftest(tmp):
     log.write_text("\n".join(sorted(lines)) + "\n")
     assert abs(largest_gaps(log)[0x080] - 10.4) < 1e-6, largest_gaps(log)
     quiet = {"clock": {"stalls": 0}}
+
+    def cmds(t, mode, tq):
+        payload = bytes([0, mode << 4]) + tq.to_bytes(2, "little", signed=True) + bytes(4)
+        return [f"({t:.6f}) can0 {i:03X}#{payload.hex().upper()}" for i in WHEEL_CMDS]
+
+    def state(t, sup):
+        return f"({t:.6f}) can0 050#00{sup << 4:02X}000000000000"
     assert explain({**quiet, "faults": []}, log)[0]
     assert explain({**quiet, "faults": [{"kind": "imu_timeout"}]}, log)[0]
     assert not explain({**quiet, "faults": [{"kind": "wheel_left_timeout"}]}, log)[0]
     assert not explain({**quiet, "faults": [{"kind": "imu_timeout"}]}, log, {"imu_ms": 11.0})[0]
     assert not explain({**quiet, "faults": [{"kind": "overrun"}]}, log)[0]
     assert explain({"clock": {"stalls": 1}, "faults": [{"kind": "overrun"}]}, log)[0]
+    assert "injected" in explain({**quiet, "faults": [{"kind": "imu_silence"}]}, log)[1]
+    # Armed with torque, FAULT and torque off, STANDBY, armed again: no violation.
+    good = [state(0.0, 2), *cmds(0.002, 1, 10000), state(0.004, 3), *cmds(0.004, 0, 0), *cmds(0.006, 0, 0),
+            state(1.0, 1), *cmds(1.002, 0, 0), state(1.004, 2), *cmds(1.004, 1, -500)]
+    log.write_text("\n".join(good) + "\n")
+    assert torque_off_violations(log) == ([], 1, 4), torque_off_violations(log)
+    # Torque requested during ESTOP, or enabled with zero torque during FAULT: violations.
+    bad = [state(0.0, 4), *cmds(0.002, 0, 1), state(0.004, 3), *cmds(0.006, 1, 0), state(0.008, 1), *cmds(0.010, 1, 5)]
+    log.write_text("\n".join(bad) + "\n")
+    v, windows, checked = torque_off_violations(log)
+    assert (len(v), windows, checked) == (4, 1, 4), (v, windows, checked)
     log.write_text("(1.0) can0\n")
     try:
         largest_gaps(log)

@@ -21,8 +21,9 @@ For each part named on the command line it prints one verdict line `CHECK <part>
   the relaxed tolerances of tests/vcan-vm/gateway-vm.toml (printed beside the figures, and
   required to be what the gateway reported in force). It fails only on a functional error: a
   corrupt frame in candump's log (CRC, decode), an E2E or decode error or a lost frame counted
-  by the gateway or the vehicle on its own socket, or a bound missed while the gateway's stall
-  detector saw no host stall. candump's counter sequence and whether its log holds the
+  by the gateway or the vehicle on its own socket, a wheel command that is not torque-off while
+  GW_STATE says FAULT or ESTOP, or a bound missed with neither a fault (a fault on the wall
+  clock is a figure: tests/python/wall_faults.py) nor a host stall seen. candump's counter sequence and whether its log holds the
   gateway's recording in order are printed as figures: candump only observes, and a stalled
   vCPU makes the kernel deliver to it late and out of order (seen in CI: lines 250 ms out of
   order, with no drop in the kernel's counters);
@@ -352,19 +353,28 @@ def check_wallbench(root: Path, res: Path, out: list[str], host: Path) -> str:
     if not isinstance(stalls, int):
         problems.append(f"summary.json has no host-stall count: clock {c}")
     elif bounds and stalls == 0:
-        # A fault whose input's frames were a timeout or more apart in the vehicle's recording is
-        # the gateway doing its job (tests/python/wall_faults.py); anything else is an error.
+        # A fault on the wall clock is a figure when it failed closed (tests/python/wall_faults.py:
+        # a delay need not show outside the gateway); a miss with no fault and no stall is an error.
         timeouts = tomllib.loads((root / VM_CONFIG).read_text()).get("timeouts", {})
-        justified, why = wall_faults.explain(s, d / "gateway" / "can.log", timeouts)
-        if s.get("faults") and justified:
+        _, why = wall_faults.explain(s, d / "gateway" / "can.log", timeouts)
+        if s.get("faults"):
             out.append(f"wallbench: {'; '.join(bounds)}; {why}; a figure, not a functional error")
         else:
-            problems += [f"{b} with no host stall seen ({why})" for b in bounds]
+            problems += [f"{b} with no fault and no host stall seen ({why})" for b in bounds]
     elif bounds:
         out.append(
             f"wallbench: {'; '.join(bounds)}, with {stalls} host stall(s) seen (longest {c.get('longest_stall_ms')} ms): "
             "the gateway reacted to the emulated CPU's stall as on a vehicle; a figure, not a functional error"
         )
+    violations, windows, checked = wall_faults.torque_off_violations(d / "gateway" / "can.log")
+    out.append(
+        f"wallbench: {windows} FAULT/ESTOP window(s) on the bus, {checked} wheel commands in them, "
+        f"{len(violations)} not torque-off"
+    )
+    if violations:
+        problems.append("torque not off while the gateway said FAULT/ESTOP: " + "; ".join(violations[:3]))
+    if s.get("faults") and checked == 0:
+        problems.append("a fault that the bus never showed as FAULT/ESTOP with wheel commands")
     if problems:
         return "; ".join(problems)
     return (

@@ -6,7 +6,8 @@
 # for DURATION s of real time, with the relaxed tolerances of tests/vcan-vm/gateway-vm.toml. The
 # guest only runs them and requires clean exits; the host (check.py) prints the figures and fails
 # only on a functional error (a corrupt frame, an error the gateway or the vehicle counted on its
-# own socket, a bound missed with no host stall seen); here the log is also replayed through the
+# own socket, torque not off in a FAULT or ESTOP, a bound missed with no fault and no host
+# stall seen); here the log is also replayed through the
 # project's own reader, its counter sequence a figure (--sequence-figures: candump's socket is
 # an observer, and a stalled vCPU makes the kernel hand it frames late and out of order).
 # Usage: sh wallbench.sh OUTDIR | --budget | --scenario | --duration
