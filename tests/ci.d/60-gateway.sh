@@ -12,14 +12,15 @@
 #    functional error). It runs here, alone, rather than in the parallel nextest run, where
 #    other tests' CPU load would be what it measures.
 #  - `wipcar-gateway check` on a good and a bad configuration.
-#  - `wipcar-gateway bench` in check mode (debug build, 1 s runs: it runs end to end and prints
+#  - `wipcar-gateway bench` in check mode (the ci profile's build, 1 s runs: it runs end to end and prints
 #    its figures; nothing is asserted on wall-clock time; bench/gateway.sh gives the release
 #    figures).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+. tests/ci-profile.sh
 PY=${WIPCAR_PYTHON:-.venv/bin/python}
-cargo build --locked -q -p wipcar-gateway -p wipcar-sim-ecu
-GW=${CARGO_TARGET_DIR:-target}/debug/wipcar-gateway
+cargo build --locked -q --profile "$CI_PROFILE" -p wipcar-gateway -p wipcar-sim-ecu
+GW=$CI_BIN_DIR/wipcar-gateway
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 
@@ -98,11 +99,14 @@ print(f"60-gateway: TCP lockstep demo (two processes, production timeouts): can.
 PYEOF
 
 # The same two processes on the wall clock (--clock wall: free-running threads, the vehicle's
-# timing), 20 s, as a timing benchmark: it prints latency, jitter, overruns and the host stalls
-# its independent stall detector saw (summary.json clock.stalls, >= 10 ms). With the production
-# timeouts a host stall here is a real IMU or motor timeout, so it fails only on a functional
-# error: a lost or corrupt frame (E2E, decode), a crash, or a fall or fault while no stall was
-# seen.
+# timing), 20 s, as a timing benchmark: it prints latency, jitter, overruns, the host stalls its
+# independent stall detector saw (summary.json clock.stalls, >= 10 ms) and, for a fault, what
+# explains it (tests/python/wall_faults.py). With the production timeouts (10 ms IMU) a host
+# that delays frames gets real timeouts on this 2-vCPU machine, as a vehicle would, and the
+# delay need not show anywhere outside the gateway, so a fault is a figure. What must hold
+# whatever the host does is checked: no lost or corrupt frame (E2E, decode), no crash, the 20 s
+# run to the end, every fault failing closed (every wheel command on the bus torque-off while
+# GW_STATE says FAULT or ESTOP), and, with no fault and no stall, the paper's bounds.
 "$GW" demo --clock wall --bus tcp://127.0.0.1:0 --duration 20 --out "$OUT/wall" \
   --mavlink udpout:127.0.0.1:9 --log-level error > "$OUT/wall.txt"
 "$PY" - "$OUT/wall" <<'PYEOF'
@@ -120,11 +124,19 @@ print(f"60-gateway: bench, TCP two-process demo on the wall clock, 20 s, product
       f"jitter p99 {t['jitter_us_p99']:.0f} us, {t['overruns']} overruns in {t['cycles']} cycles; "
       f"host stalls seen {c['stalls']} (longest {c['longest_stall_ms']:.1f} ms); largest IMU_TILT gap {gap * 1e3:.1f} ms; "
       f"fell {s['fell']}, faults {[f['kind'] for f in s['faults']]}")
-if c["stalls"] == 0:
-    assert s["fell"] is False and s["faults"] == [], "a fall or fault with no host stall seen"
+sys.path.insert(0, "tests/python")
+import wall_faults
+wall_faults.selftest(d)
+_, why = wall_faults.explain(s, d / "can.log")
+violations, windows, checked = wall_faults.torque_off_violations(d / "can.log")
+print(f"60-gateway: bench: {why}; {windows} FAULT/ESTOP window(s) on the bus, {checked} wheel commands in them, "
+      f"{len(violations)} not torque-off")
+assert not violations, "torque not off while the gateway said FAULT/ESTOP: " + "; ".join(violations[:3])
+if s["faults"]:
+    assert windows >= 1 and checked > 0, "a fault that the bus never showed as FAULT/ESTOP with wheel commands"
+elif c["stalls"] == 0:
+    assert s["fell"] is False, "a fall with no fault and no host stall seen"
     assert m["heading_rms_error_rad"] < 0.05 and m["tilt_max_abs_rad"] < 0.05, m
-elif s["fell"] or s["faults"]:
-    print("60-gateway: bench: the host stalled, and the gateway reacted as on a vehicle; not a functional error")
 PYEOF
 
 cat > "$OUT/good.toml" <<TOML

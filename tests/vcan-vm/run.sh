@@ -9,7 +9,7 @@
 #    apt-get, and downloads Debian's linux-image package (the one linux-image-amd64 depends on),
 #    keeping vmlinuz and the can, can-raw, can-dev and vcan modules in a cache dir
 #    ($WIPCAR_VCAN_CACHE, default ~/.cache/wipcar-vcan-vm) for the next run;
-# 2. builds the release binaries and the SocketCAN test binary that the chosen tests need;
+# 2. builds the binaries (the ci profile, tests/ci-profile.sh) and the SocketCAN test binary that the chosen tests need;
 # 3. packs them, the shared libraries ldd lists for them, ip, candump/cansend/cangen and busybox
 #    (as /init's shell) into an initramfs;
 # 4. boots it under qemu-system-x86_64 -accel tcg, where tests/vcan-vm/guest/init brings up vcan0
@@ -24,6 +24,7 @@ set -euo pipefail
 HERE="$(cd "$(dirname "$0")" && pwd)"
 ROOT="$(cd "$HERE/../.." && pwd)"
 cd "$ROOT"
+. tests/ci-profile.sh
 
 ALL_TESTS="probe drivers bench fault wallbench latency"
 TESTS="$ALL_TESTS"
@@ -72,7 +73,7 @@ if [ -n "$missing" ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq $missing >/dev/null \
     || die "apt-get install$missing"
 fi
-for tool in qemu-system-x86_64 cpio /bin/busybox candump cansend cangen /usr/sbin/ip strip ldd; do
+for tool in qemu-system-x86_64 cpio /bin/busybox candump cansend cangen /usr/sbin/ip /usr/bin/chrt strip ldd; do
   command -v "$tool" >/dev/null || die "$tool not found after installing the Debian packages"
 done
 if ! "$PY" -c 'import cantools' 2>/dev/null; then
@@ -164,13 +165,13 @@ need_bins=0
 for t in $TESTS; do case "$t" in probe|bench|fault|wallbench|latency) need_bins=1 ;; esac; done
 declare -A BIN
 if [ "$need_bins" = 1 ]; then
-  stamp "cargo build --release (wipcar-sim-ecu, wipcar-gateway, vcan_echo, vcan_log_check)"
-  if lines="$(cargo_exe "$OUT/build-bins.log" bin build --release --locked \
+  stamp "cargo build --profile $CI_PROFILE (wipcar-sim-ecu, wipcar-gateway, vcan_echo, vcan_log_check)"
+  if lines="$(cargo_exe "$OUT/build-bins.log" bin build --profile "$CI_PROFILE" --locked \
         -p wipcar-sim-ecu --bin wipcar-sim-ecu -p wipcar-gateway --bin wipcar-gateway \
         -p wipcar-e2e --bin vcan_echo --bin vcan_log_check)"; then
     while read -r name path; do BIN[$name]="$path"; done <<<"$lines"
   else
-    echo "vcan-vm: release build failed: see $OUT/build-bins.log" >&2
+    echo "vcan-vm: the build failed: see $OUT/build-bins.log" >&2
     tail -n 30 "$OUT/build-bins.log" >&2
   fi
 fi
@@ -178,9 +179,9 @@ DRIVERS_TEST=""
 case " $TESTS " in *" drivers "*)
   # The SocketCAN tests proper: drivers/tests/vcan.rs (the package's other tests need no kernel
   # CAN and run on the host; some need tools the guest has not, like python).
-  stamp "cargo test -p wipcar-drivers --features vcan-tests --release --no-run --test vcan"
+  stamp "cargo test -p wipcar-drivers --features vcan-tests --profile $CI_PROFILE --no-run --test vcan"
   if DRIVERS_TEST="$(cargo_exe "$OUT/build-drivers.log" test test -p wipcar-drivers \
-        --features vcan-tests --release --no-run --locked --test vcan)" && [ -n "$DRIVERS_TEST" ]; then
+        --features vcan-tests --profile "$CI_PROFILE" --no-run --locked --test vcan)" && [ -n "$DRIVERS_TEST" ]; then
     :
   else
     DRIVERS_TEST=""
@@ -225,6 +226,7 @@ if [ -n "$GUEST_TESTS" ]; then
   cp "$KDIR"/modules/*.ko "$ROOTFS/lib/modules/"
   copy_elf /usr/sbin/ip /usr/sbin/ip
   for tool in candump cansend cangen; do copy_elf "$(command -v $tool)" "/usr/bin/$tool"; done
+  copy_elf /usr/bin/chrt /usr/bin/chrt   # util-linux (busybox has none): candump's priority
   for name in "${!BIN[@]}"; do copy_elf "${BIN[$name]}" "/wipcar/bin/$name"; done
   if [ -n "$DRIVERS_TEST" ]; then
     while read -r name path; do
@@ -268,7 +270,7 @@ if [ -n "$GUEST_TESTS" ]; then
         || { echo "vcan-vm: the host reference run for $t failed:" >&2; tail -n 5 "$OUT/host-$t.txt" >&2; } ;;
     esac
   done
-  # The release build and the initramfs leave hundreds of MiB of dirty pages; their writeback
+  # The build and the initramfs leave hundreds of MiB of dirty pages; their writeback
   # during the real-time parts would compete with QEMU for the host's I/O and CPU. Flush first.
   stamp "sync (write back the build's files before the real-time parts)"
   sync
