@@ -10,9 +10,10 @@
 # service) on the bus clock and on the monotonic clock against wipcar-sim-ecu.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+. tests/ci-profile.sh
 PY=${WIPCAR_PYTHON:-.venv/bin/python}
-cargo build --locked -q -p wipcar-gateway
-GW=${CARGO_TARGET_DIR:-target}/debug/wipcar-gateway
+cargo build --locked -q --profile "$CI_PROFILE" -p wipcar-gateway -p wipcar-sim-ecu
+GW=$CI_BIN_DIR/wipcar-gateway
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 
@@ -32,8 +33,7 @@ trap 'rm -rf "$OUT"' EXIT
 # `run` (the service) with [log] dir, against wipcar-sim-ecu serving socketcand: on the bus
 # clock (lockstep, 3 s of simulated time) and on the monotonic clock (the vehicle's path; the
 # run ends when the vehicle's process closes the bus, else SIGTERM after 10 s).
-SIM=${CARGO_TARGET_DIR:-target}/debug/wipcar-sim-ecu
-cargo build --locked -q -p wipcar-sim-ecu
+SIM=$CI_BIN_DIR/wipcar-sim-ecu
 service_run() { # DIR CLOCK_SOURCE SIM_ARGS...
     local d=$1 source=$2; shift 2
     mkdir -p "$d"
