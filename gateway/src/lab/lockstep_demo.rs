@@ -132,6 +132,18 @@ pub fn run_lockstep(
     run_lockstep_then(scenario, db, cfg, opts, hook, None)
 }
 
+/// The run's pacer: at `opts.pace` times real time, or unpaced; `opts.stop` ends its waits.
+fn pacer_for(opts: &LockstepOptions) -> Pacer<MonotonicWall> {
+    let pacer = match opts.pace {
+        Some(p) => Pacer::paced(MonotonicWall::new(), p),
+        None => Pacer::unpaced(MonotonicWall::new()),
+    };
+    match &opts.stop {
+        Some(stop) => pacer.with_stop(stop.clone()),
+        None => pacer,
+    }
+}
+
 /// [`run_lockstep`], with `at_end` run after the torque-off frames and before can.log and
 /// run.mcap close (the paced demo stops its MAVLink service there, so that run.mcap holds
 /// every packet telemetry.tlog does).
@@ -175,13 +187,7 @@ pub fn run_lockstep_then(
     let mut next_progress = 1.0;
     let end = Duration::try_from_secs_f64(duration)
         .map_err(|_| DemoError::Run(format!("run length {duration} s: not a time span")))?;
-    let mut pacer = match opts.pace {
-        Some(p) => Pacer::paced(MonotonicWall::new(), p),
-        None => Pacer::unpaced(MonotonicWall::new()),
-    };
-    if let Some(stop) = &opts.stop {
-        pacer = pacer.with_stop(stop.clone());
-    }
+    let mut pacer = pacer_for(opts);
     let mut slices = PacedSlices {
         pacer: &mut pacer,
         slice: Duration::from_secs_f64(1.0 / cfg.control.rate_hz),

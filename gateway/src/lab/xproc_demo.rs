@@ -34,6 +34,16 @@ use crate::control_cycle::{ControlCore, CycleReport};
 use crate::record::{CycleRow, SimTimeCanLog, WriterThread};
 use crate::run_mcap::{self, McapItem, log_tap};
 
+/// wipcar-sim-ecu's clock options: lockstep, unpaced or at `pace` times real time.
+fn sim_clock_args(pace: Option<f64>) -> Vec<String> {
+    let mut args = vec!["--clock".to_string(), "lockstep".to_string()];
+    match pace {
+        None => args.push("--fast".into()),
+        Some(p) => args.extend(["--speed".to_string(), format!("{p}")]),
+    }
+    args
+}
+
 /// Runs the demo in lockstep with the vehicle as a second process; `pace` simulated seconds per
 /// wall second (`None`: unpaced). Returns its summary and the files it wrote.
 pub fn run(
@@ -50,11 +60,7 @@ pub fn run(
     let sim_dir = a.out.join("sim");
     std::fs::create_dir_all(&sim_dir)?;
     let _ = std::fs::remove_file(sim_dir.join("stdout.txt"));
-    let mut clock_args = vec!["--clock".to_string(), "lockstep".to_string()];
-    match pace {
-        None => clock_args.push("--fast".into()),
-        Some(p) => clock_args.extend(["--speed".to_string(), format!("{p}")]),
-    }
+    let clock_args = sim_clock_args(pace);
     let (process, gw_addr) = SimProcess::start(&SimArgs {
         bus_arg: &a.bus,
         addr: &addr,

@@ -165,6 +165,31 @@ fn finish_mcap(
     Ok(Some((counts, dropped)))
 }
 
+/// run.mcap's recorder, and the tap that takes the MAVLink service's packets to its /mavlink
+/// channels when both run, stamped with the run's clock as the control thread publishes it
+/// (the clock of /log).
+fn mcap_with_packets(
+    o: &mut LiveRun,
+) -> Result<
+    (
+        Option<crate::run_mcap::LiveRecorder>,
+        Option<crate::mavlink::packet_tap::PacketTap>,
+    ),
+    LiveRunError,
+> {
+    let run_clock = Arc::new(AtomicU64::new(0));
+    let mut m = o.mcap.take();
+    let packets = match (m.as_mut(), o.mavlink.is_some()) {
+        (Some(m), true) => {
+            let (tap, feed) = crate::mavlink::packet_tap::live(run_clock.clone());
+            m.set_mavlink(feed);
+            Some(tap)
+        }
+        _ => None,
+    };
+    Ok((start_mcap(m, run_clock)?, packets))
+}
+
 /// Runs `core` on `bus` until `stop` is set (signals, the demo's duration) or the control
 /// thread ends, with the side threads `o` asks for.
 pub fn run_live(
@@ -178,19 +203,7 @@ pub fn run_live(
     let counters = Arc::new(ControlThreadCounters::default());
     let (etx, erx) = crate::inbox::inbox(64);
     let _guard = rt.enter();
-    // The service's packets to run.mcap's /mavlink channels, stamped with the run's clock as
-    // the control thread publishes it (the clock of /log).
-    let run_clock = Arc::new(AtomicU64::new(0));
-    let mut m = o.mcap.take();
-    let packets = match (m.as_mut(), o.mavlink.is_some()) {
-        (Some(m), true) => {
-            let (tap, feed) = crate::mavlink::packet_tap::live(run_clock.clone());
-            m.set_mavlink(feed);
-            Some(tap)
-        }
-        _ => None,
-    };
-    let mcap = start_mcap(m, run_clock)?;
+    let (mcap, packets) = mcap_with_packets(&mut o)?;
     let recorder = spawn_can_log(rt, &o, &bus, &clock, &stop, mcap.as_ref())?;
     let mcap_tap = crate::run_mcap::CycleTap::of(mcap.as_ref());
     let (queue, rows_rx) = RowQueue::new();

@@ -7,7 +7,7 @@
 //! most what the in-memory tlog of that run already holds.
 
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, Sender, SyncSender, TryRecvError, TrySendError};
+use std::sync::mpsc::{Receiver, Sender, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -158,10 +158,7 @@ impl PacketFeed {
     /// The next waiting packet, if any.
     pub fn try_recv(&self) -> Option<Packet> {
         let rx = self.rx.lock().ok()?;
-        match rx.try_recv() {
-            Ok(p) => Some(p),
-            Err(TryRecvError::Empty | TryRecvError::Disconnected) => None,
-        }
+        rx.try_recv().ok()
     }
 
     /// Packets dropped so far (a full live queue).
