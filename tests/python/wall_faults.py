@@ -88,6 +88,9 @@ def explain(summary, can_log, timeouts_ms=None):
 
 GW_STATE, WHEEL_CMDS = 0x050, (0x110, 0x111)
 FAULT_STATES = {3: "FAULT", 4: "ESTOP"}  # VAL_ 80 SUP_STATE of dbc/wipcar.dbc
+# The fault actions that take the torque off (summary.json faults[].action); pedals_timeout and
+# gcs_link_loss ramp the speed reference to 0 and stay ARMED.
+TORQUE_OFF_ACTIONS = {"torque_off", "estop"}
 
 
 def torque_off_violations(can_log):
@@ -97,9 +100,23 @@ def torque_off_violations(can_log):
     ESTOP windows seen, and the wheel commands checked inside them. Raw bytes of
     dbc/wipcar.dbc: GW_STATE's SUP_STATE is the high nibble of byte 1; WHEEL_x_CMD's MODE the
     high nibble of byte 1 (0 = DISABLED), TORQUE_REQ bytes 2-3, little-endian, signed.
+
+    A cycle sends both wheel commands, then GW_STATE when it is due (every 10 ms) or the state
+    changed (control_cycle.rs). So the last command of each wheel before a GW_STATE that
+    announces a new state belongs to that state: the cycle that entered FAULT must already have
+    sent torque-off, and the cycle that left it (for STANDBY, or ARMED after a reset) is judged
+    by the state it left for. Every other command is judged by the state last announced.
     """
     violations, windows, checked = [], 0, 0
-    in_fault = False
+    state = None
+    pending = []  # wheel commands since the last GW_STATE: (line no., line, torque off?, id)
+
+    def judge(cmds, fault):
+        nonlocal checked
+        if fault:
+            checked += len(cmds)
+            violations.extend(f"{can_log}:{n}: {line}" for n, line, off, _ in cmds if not off)
+
     with open(can_log) as f:
         for n, line in enumerate(f, 1):
             parts = line.split()
@@ -107,22 +124,37 @@ def torque_off_violations(can_log):
                 raise ValueError(f"{can_log}:{n}: not a candump -l line: {line!r}")
             fid_s, data_s = parts[2].split("#", 1)
             fid, data = int(fid_s, 16), bytes.fromhex(data_s)
-            if fid == GW_STATE and len(data) >= 2:
-                now = (data[1] >> 4) in FAULT_STATES
-                windows += now and not in_fault
-                in_fault = now
-            elif fid in WHEEL_CMDS and in_fault:
-                checked += 1
-                if len(data) < 4 or (data[1] >> 4) != 0 or int.from_bytes(data[2:4], "little", signed=True) != 0:
-                    violations.append(f"{can_log}:{n}: {line.strip()}")
+            if fid in WHEEL_CMDS:
+                off = len(data) >= 4 and data[1] >> 4 == 0 and int.from_bytes(data[2:4], "little", signed=True) == 0
+                pending.append((n, line.strip(), off, fid))
+            elif fid == GW_STATE and len(data) >= 2:
+                new = data[1] >> 4
+                was_fault, now_fault = state in FAULT_STATES, new in FAULT_STATES
+                if new != state and state is not None:
+                    # The transition cycle's commands: the last one of each wheel.
+                    last = {c[3]: i for i, c in enumerate(pending)}
+                    cut = min(last.values(), default=len(pending))
+                    judge(pending[:cut], was_fault)
+                    judge(pending[cut:], now_fault)
+                else:
+                    judge(pending, was_fault)
+                pending = []
+                windows += now_fault and not was_fault
+                state = new
+    judge(pending, state in FAULT_STATES)
     return violations, windows, checked
 
 
-def selftest(tmp):
-    """Both verdicts on made-up runs: the rule can say no, and says why."""
+def selftest():
+    """Both verdicts on made-up runs: the rules can say no, and say why."""
     import pathlib
+    import tempfile
 
-    log = pathlib.Path(tmp) / "wall_faults_selftest.log"
+    with tempfile.TemporaryDirectory() as tmp:
+        _selftest(pathlib.Path(tmp) / "wall_faults_selftest.log")
+
+
+def _selftest(log):
     # IMU_TILT every 2 ms, then 10.4 ms apart once (the CI run of 229cbe1); wheels every 2 ms.
     ts = [i * 0.002 for i in range(50)] + [0.098 + 0.0104 + i * 0.002 for i in range(50)]
     lines = [f"({100 + t:.6f}) can0 080#{'00' * 8}" for t in ts]
@@ -131,12 +163,15 @@ def selftest(tmp):
     assert abs(largest_gaps(log)[0x080] - 10.4) < 1e-6, largest_gaps(log)
     quiet = {"clock": {"stalls": 0}}
 
-    def cmds(t, mode, tq):
-        payload = bytes([0, mode << 4]) + tq.to_bytes(2, "little", signed=True) + bytes(4)
+    def cmds(t, mode, tq, counter=7):
+        """One cycle's wheel commands, as the gateway sends them (a non-zero counter shares
+        byte 1 with MODE)."""
+        payload = bytes([0x5A, mode << 4 | counter]) + tq.to_bytes(2, "little", signed=True) + bytes(4)
         return [f"({t:.6f}) can0 {i:03X}#{payload.hex().upper()}" for i in WHEEL_CMDS]
 
-    def state(t, sup):
-        return f"({t:.6f}) can0 050#00{sup << 4:02X}000000000000"
+    def state(t, sup, counter=9):
+        return f"({t:.6f}) can0 050#A5{sup << 4 | counter:02X}000000000000"
+
     assert explain({**quiet, "faults": []}, log)[0]
     assert explain({**quiet, "faults": [{"kind": "imu_timeout"}]}, log)[0]
     assert not explain({**quiet, "faults": [{"kind": "wheel_left_timeout"}]}, log)[0]
@@ -144,16 +179,27 @@ def selftest(tmp):
     assert not explain({**quiet, "faults": [{"kind": "overrun"}]}, log)[0]
     assert explain({"clock": {"stalls": 1}, "faults": [{"kind": "overrun"}]}, log)[0]
     assert "injected" in explain({**quiet, "faults": [{"kind": "imu_silence"}]}, log)[1]
-    # Armed with torque, FAULT and torque off, STANDBY, armed again: no violation.
-    good = [state(0.0, 2), *cmds(0.002, 1, 10000), state(0.004, 3), *cmds(0.004, 0, 0), *cmds(0.006, 0, 0),
-            state(1.0, 1), *cmds(1.002, 0, 0), state(1.004, 2), *cmds(1.004, 1, -500)]
+    # Cycles in the gateway's order (commands, then GW_STATE when due or changed): armed with
+    # torque; the fault cycle already torque-off; FAULT; STANDBY; a reset straight to ARMED from
+    # ESTOP, whose cycle sends torque before GW_STATE says ARMED. No violation.
+    good = [*cmds(0.000, 1, 100), state(0.000, 2), *cmds(0.002, 1, 10000),
+            *cmds(0.004, 0, 0), state(0.004, 3), *cmds(0.006, 0, 0), *cmds(0.008, 0, 0),
+            *cmds(1.000, 0, 0), state(1.000, 1), *cmds(1.002, 0, 0), state(1.010, 1),
+            *cmds(1.012, 0, 0), state(1.012, 4), *cmds(1.014, 0, 0),
+            *cmds(1.016, 1, -500), state(1.016, 2), *cmds(1.018, 1, -500)]
     log.write_text("\n".join(good) + "\n")
-    assert torque_off_violations(log) == ([], 1, 4), torque_off_violations(log)
-    # Torque requested during ESTOP, or enabled with zero torque during FAULT: violations.
-    bad = [state(0.0, 4), *cmds(0.002, 0, 1), state(0.004, 3), *cmds(0.006, 1, 0), state(0.008, 1), *cmds(0.010, 1, 5)]
+    assert torque_off_violations(log) == ([], 2, 10), torque_off_violations(log)
+    # Torque one cycle late (the fault cycle still enabled), torque during ESTOP, enabled with
+    # zero torque in FAULT: each a violation.
+    late = [*cmds(0.000, 1, 100), state(0.000, 2), *cmds(0.002, 1, 100), state(0.002, 3), *cmds(0.004, 0, 0)]
+    log.write_text("\n".join(late) + "\n")
+    v, windows, checked = torque_off_violations(log)
+    assert (len(v), windows, checked) == (2, 1, 4), (v, windows, checked)
+    bad = [*cmds(0.0, 0, 0), state(0.0, 4), *cmds(0.002, 0, 1), *cmds(0.004, 0, 0), state(0.004, 3),
+           *cmds(0.006, 1, 0), *cmds(0.008, 0, 0), state(0.008, 1), *cmds(0.010, 1, 5)]
     log.write_text("\n".join(bad) + "\n")
     v, windows, checked = torque_off_violations(log)
-    assert (len(v), windows, checked) == (4, 1, 4), (v, windows, checked)
+    assert (len(v), windows, checked) == (4, 1, 6), (v, windows, checked)
     log.write_text("(1.0) can0\n")
     try:
         largest_gaps(log)

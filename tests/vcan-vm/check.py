@@ -356,7 +356,7 @@ def check_wallbench(root: Path, res: Path, out: list[str], host: Path) -> str:
         # A fault on the wall clock is a figure when it failed closed (tests/python/wall_faults.py:
         # a delay need not show outside the gateway); a miss with no fault and no stall is an error.
         timeouts = tomllib.loads((root / VM_CONFIG).read_text()).get("timeouts", {})
-        _, why = wall_faults.explain(s, d / "gateway" / "can.log", timeouts)
+        _, why = wall_faults.explain({**s, "clock": c}, d / "gateway" / "can.log", timeouts)
         if s.get("faults"):
             out.append(f"wallbench: {'; '.join(bounds)}; {why}; a figure, not a functional error")
         else:
@@ -366,21 +366,26 @@ def check_wallbench(root: Path, res: Path, out: list[str], host: Path) -> str:
             f"wallbench: {'; '.join(bounds)}, with {stalls} host stall(s) seen (longest {c.get('longest_stall_ms')} ms): "
             "the gateway reacted to the emulated CPU's stall as on a vehicle; a figure, not a functional error"
         )
-    violations, windows, checked = wall_faults.torque_off_violations(d / "gateway" / "can.log")
-    out.append(
-        f"wallbench: {windows} FAULT/ESTOP window(s) on the bus, {checked} wheel commands in them, "
-        f"{len(violations)} not torque-off"
-    )
-    if violations:
-        problems.append("torque not off while the gateway said FAULT/ESTOP: " + "; ".join(violations[:3]))
-    if s.get("faults") and checked == 0:
-        problems.append("a fault that the bus never showed as FAULT/ESTOP with wheel commands")
+    can_log = d / "gateway" / "can.log"
+    if can_log.is_file():
+        violations, windows, checked = wall_faults.torque_off_violations(can_log)
+        out.append(
+            f"wallbench: {windows} FAULT/ESTOP window(s) on the bus, {checked} wheel commands in them, "
+            f"{len(violations)} not torque-off"
+        )
+        if violations:
+            problems.append("torque not off while the gateway said FAULT/ESTOP: " + "; ".join(violations[:3]))
+        torque_off = [f for f in s.get("faults", []) if f.get("action") in wall_faults.TORQUE_OFF_ACTIONS]
+        if torque_off and checked == 0:
+            problems.append("a torque-off fault that the bus never showed as FAULT/ESTOP with wheel commands")
+    else:
+        problems.append(f"no gateway recording {can_log}: the torque-off check could not run")
     if problems:
         return "; ".join(problems)
     return (
         f"ok ({n} frames over {span:.1f} s decoded by cantools, none corrupt, no E2E or decode error and no frame "
         f"lost on the gateway's and the vehicle's own sockets; host stalls seen {stalls}, "
-        f"bounds {'met' if not bounds else 'missed under a stall: ' + '; '.join(bounds)})"
+        f"bounds {'met' if not bounds else 'missed (a figure: ' + ('a host stall' if stalls else 'a fault') + '): ' + '; '.join(bounds)})"
     )
 
 
