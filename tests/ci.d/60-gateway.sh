@@ -117,15 +117,14 @@ m, b, t, c = s["metrics"], s["bus"], s["timing"], s["clock"]
 assert c["mode"] == "wall" and b["transport"] == "tcp", (c, b)
 assert b["e2e_errors"] == 0 and b["decode_errors"] == 0, b   # a lost frame breaks its E2E counter sequence
 assert t["cycles"] >= 9900, t   # the 20 s ran to the end (a fault keeps the fallback cycle going)
-tilt = [float(l.split()[0][1:-1]) for l in (d / "can.log").read_text().splitlines() if " 080#" in l]
-gap = max(b - a for a, b in zip(tilt, tilt[1:]))
+sys.path.insert(0, "tests/python")
+import wall_faults
+gap = wall_faults.largest_gaps(d / "can.log")[0x080] / 1e3
 print(f"60-gateway: bench, TCP two-process demo on the wall clock, 20 s, production timeouts: "
       f"latency p50 {t['latency_us_p50']:.0f} us, p99 {t['latency_us_p99']:.0f} us, max {t['latency_us_max']:.0f} us, "
       f"jitter p99 {t['jitter_us_p99']:.0f} us, {t['overruns']} overruns in {t['cycles']} cycles; "
       f"host stalls seen {c['stalls']} (longest {c['longest_stall_ms']:.1f} ms); largest IMU_TILT gap {gap * 1e3:.1f} ms; "
       f"fell {s['fell']}, faults {[f['kind'] for f in s['faults']]}")
-sys.path.insert(0, "tests/python")
-import wall_faults
 wall_faults.selftest()
 _, why = wall_faults.explain(s, d / "can.log")
 violations, windows, checked = wall_faults.torque_off_violations(d / "can.log")

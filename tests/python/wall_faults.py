@@ -34,19 +34,25 @@ INJECTED = {"imu_silence", "wheel_silence", "stuck_imu", "bad_crc", "counter_jum
 DEFAULT_TIMEOUTS_MS = {"imu_ms": 10.0, "wheel_ms": 10.0, "pedals_ms": 100.0}
 
 
-def largest_gaps(can_log):
-    """Largest interval between consecutive frames of each id in a candump -l log, in ms."""
-    last, gaps = {}, collections.defaultdict(float)
+def frames(can_log):
+    """(line number, line, id, data) of every frame of a candump -l log; a line that is not one
+    is a ValueError naming it."""
     with open(can_log) as f:
         for n, line in enumerate(f, 1):
             parts = line.split()
             if len(parts) < 3 or "#" not in parts[2]:
                 raise ValueError(f"{can_log}:{n}: not a candump -l line: {line!r}")
-            t = float(parts[0].strip("()"))
-            fid = int(parts[2].split("#", 1)[0], 16)
-            if fid in last:
-                gaps[fid] = max(gaps[fid], (t - last[fid]) * 1e3)
-            last[fid] = t
+            fid, data = parts[2].split("#", 1)
+            yield n, line, float(parts[0].strip("()")), int(fid, 16), data
+
+
+def largest_gaps(can_log):
+    """Largest interval between consecutive frames of each id in a candump -l log, in ms."""
+    last, gaps = {}, collections.defaultdict(float)
+    for _, _, t, fid, _ in frames(can_log):
+        if fid in last:
+            gaps[fid] = max(gaps[fid], (t - last[fid]) * 1e3)
+        last[fid] = t
     return gaps
 
 
@@ -117,30 +123,25 @@ def torque_off_violations(can_log):
             checked += len(cmds)
             violations.extend(f"{can_log}:{n}: {line}" for n, line, off, _ in cmds if not off)
 
-    with open(can_log) as f:
-        for n, line in enumerate(f, 1):
-            parts = line.split()
-            if len(parts) < 3 or "#" not in parts[2]:
-                raise ValueError(f"{can_log}:{n}: not a candump -l line: {line!r}")
-            fid_s, data_s = parts[2].split("#", 1)
-            fid, data = int(fid_s, 16), bytes.fromhex(data_s)
-            if fid in WHEEL_CMDS:
-                off = len(data) >= 4 and data[1] >> 4 == 0 and int.from_bytes(data[2:4], "little", signed=True) == 0
-                pending.append((n, line.strip(), off, fid))
-            elif fid == GW_STATE and len(data) >= 2:
-                new = data[1] >> 4
-                was_fault, now_fault = state in FAULT_STATES, new in FAULT_STATES
-                if new != state and state is not None:
-                    # The transition cycle's commands: the last one of each wheel.
-                    last = {c[3]: i for i, c in enumerate(pending)}
-                    cut = min(last.values(), default=len(pending))
-                    judge(pending[:cut], was_fault)
-                    judge(pending[cut:], now_fault)
-                else:
-                    judge(pending, was_fault)
-                pending = []
-                windows += now_fault and not was_fault
-                state = new
+    for n, line, _, fid, data_s in frames(can_log):
+        data = bytes.fromhex(data_s)
+        if fid in WHEEL_CMDS:
+            off = len(data) >= 4 and data[1] >> 4 == 0 and int.from_bytes(data[2:4], "little", signed=True) == 0
+            pending.append((n, line.strip(), off, fid))
+        elif fid == GW_STATE and len(data) >= 2:
+            new = data[1] >> 4
+            was_fault, now_fault = state in FAULT_STATES, new in FAULT_STATES
+            if new != state and state is not None:
+                # The transition cycle's commands: the last one of each wheel.
+                last = {c[3]: i for i, c in enumerate(pending)}
+                cut = min(last.values(), default=len(pending))
+                judge(pending[:cut], was_fault)
+                judge(pending[cut:], now_fault)
+            else:
+                judge(pending, was_fault)
+            pending = []
+            windows += now_fault and not was_fault
+            state = new
     judge(pending, state in FAULT_STATES)
     return violations, windows, checked
 
