@@ -145,10 +145,56 @@ struct BenchOpts {
     repeat: usize,
 }
 
+/// What a bench run writes beside the loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Recording {
+    /// Nothing (the loop alone).
+    Nothing,
+    /// can.log, as every demo and `run` with a log directory writes it.
+    CanLog,
+    /// can.log and run.mcap (its frames from can.log's recorder, its cycles from the control
+    /// thread's hook), as the real-time demo writes them.
+    CanLogMcap,
+}
+
+/// Where a bench run records (`rec`): a temporary directory (removed when dropped), can.log's
+/// path in it and run.mcap being written there.
+fn recording(
+    rec: Recording,
+    db: &wipcar_dbc::Database,
+) -> Result<(
+    TempDir,
+    Option<std::path::PathBuf>,
+    Option<crate::run_mcap::RunMcap>,
+)> {
+    let dir = TempDir(
+        std::env::temp_dir().join(format!("wipcar-bench-rec-{}-{rec:?}", std::process::id())),
+    );
+    if rec == Recording::Nothing {
+        return Ok((dir, None, None));
+    }
+    std::fs::create_dir_all(&dir.0).with_context(|| format!("bench: {}", dir.0.display()))?;
+    let can_log = Some(dir.0.join("can.log"));
+    let mcap = if rec == Recording::CanLogMcap {
+        let path = dir.0.join(crate::run_mcap::FILE_NAME);
+        let m = crate::run_mcap::RunMcap::create(&path, db)
+            .with_context(|| format!("bench: {}", path.display()))?;
+        Some(m)
+    } else {
+        None
+    };
+    Ok((dir, can_log, mcap))
+}
+
 /// One real-time run of the paper's vehicle and the gateway on the in-process bus, with
 /// `flood` frames/s of unrelated ids; `cpu`: the control thread and the vehicle's timing thread
-/// pinned to it (None: where the scheduler puts them).
-fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigures> {
+/// pinned to it (None: where the scheduler puts them); `rec`: what it records.
+fn bench_once(
+    o: &BenchOpts,
+    flood: u32,
+    cpu: Option<usize>,
+    rec: Recording,
+) -> Result<BenchFigures> {
     let seconds = o.seconds;
     let scenario = demo::load_scenario(None)?;
     let db = demo::load_dbc(None)?;
@@ -181,6 +227,7 @@ fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigu
     let flood_thread = (flood > 0).then(|| spawn_flood(inproc.handle(), flood, stop.clone()));
     let bus = Arc::new(Bus::Inproc(inproc.handle()));
     crate::control_thread::set_filters(&*bus, &core)?;
+    let (_dir, can_log, mcap) = recording(rec, &db)?;
     let cpu0 = thread_cpu_seconds(&["gw-io", "wipcar-control"]);
     let wall0 = std::time::Instant::now();
     let outcome = run_live(
@@ -198,12 +245,12 @@ fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigu
             status_period: 0.0,
             progress_total: None,
             notifier: None,
-            can_log: None,
+            can_log,
             keep_rows: false,
             rec_addr: None,
             csv: None,
             mavlink: None,
-            mcap: None,
+            mcap,
         },
     )?;
     let wall = wall0.elapsed().as_secs_f64();
@@ -218,6 +265,12 @@ fn bench_once(o: &BenchOpts, flood: u32, cpu: Option<usize>) -> Result<BenchFigu
     if let Some(Ok(h)) = flood_thread {
         let rate = h.join().unwrap_or(0.0);
         eprintln!("  flood: {rate:.0} frames/s of unrelated ids");
+    }
+    if let Some((counts, dropped)) = &outcome.mcap {
+        eprintln!(
+            "  run.mcap: {} frames, {} cycles, {dropped} items dropped (its queue was full)",
+            counts.can_raw, counts.controller
+        );
     }
     let tm = outcome.core.timing();
     Ok(BenchFigures {
@@ -345,14 +398,14 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     let mut quiets = Vec::new();
     let mut louds = Vec::new();
     for i in 1..=o.repeat {
-        let q = bench_once(o, 0, Some(o.cpu))?;
+        let q = bench_once(o, 0, Some(o.cpu), Recording::Nothing)?;
         row(&format!("quiet bus, pinned #{i}"), &q);
-        let l = bench_once(o, flood, Some(o.cpu))?;
+        let l = bench_once(o, flood, Some(o.cpu), Recording::Nothing)?;
         row(&format!("flood {flood}/s, pinned #{i}"), &l);
         quiets.push(q);
         louds.push(l);
     }
-    let free = bench_once(o, 0, None)?;
+    let free = bench_once(o, 0, None, Recording::Nothing)?;
     row("quiet bus, not pinned", &free);
     let quiet = BenchFigures::median(&quiets);
     let loud = BenchFigures::median(&louds);
@@ -365,9 +418,45 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         change(1.0 / quiet.rate, 1.0 / loud.rate),
         change(quiet.latency_p99, loud.latency_p99)
     );
+    record_runs(o, &row, change)?;
     time_fast_demo()?;
     println!(
         "targets: latency p99 < 50 us, jitter p99 < 100 us, CPU < 10 %, flood change < 20 %, --fast >= 200x, --fast over TCP >= 10x"
+    );
+    Ok(())
+}
+
+/// What recording costs the loop: quiet pinned runs that write can.log, and the same with
+/// run.mcap too (alternating, so each pair shares the machine's state), their medians and the
+/// change run.mcap makes to the latency and the CPU.
+fn record_runs(
+    o: &BenchOpts,
+    row: &dyn Fn(&str, &BenchFigures),
+    change: impl Fn(f64, f64) -> f64,
+) -> Result<()> {
+    let mut logs = Vec::new();
+    let mut mcaps = Vec::new();
+    for i in 1..=o.repeat {
+        let l = bench_once(o, 0, Some(o.cpu), Recording::CanLog)?;
+        row(&format!("can.log, pinned #{i}"), &l);
+        let m = bench_once(o, 0, Some(o.cpu), Recording::CanLogMcap)?;
+        row(&format!("+ run.mcap, pinned #{i}"), &m);
+        logs.push(l);
+        mcaps.push(m);
+    }
+    let log = BenchFigures::median(&logs);
+    let mcap = BenchFigures::median(&mcaps);
+    println!("  median of {} runs:", o.repeat);
+    row("can.log, pinned", &log);
+    row("+ run.mcap, pinned", &mcap);
+    println!(
+        "  run.mcap changes (pinned): latency p50 {:+.1} %, p99 {:+.1} %, compute p99 {:+.1} %, CPU {:+.1} points, overruns {} -> {} (target: no worse than the run's own spread)",
+        change(log.latency_p50, mcap.latency_p50),
+        change(log.latency_p99, mcap.latency_p99),
+        change(log.compute_p99, mcap.compute_p99),
+        mcap.cpu_percent - log.cpu_percent,
+        log.overruns,
+        mcap.overruns
     );
     Ok(())
 }
