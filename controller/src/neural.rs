@@ -262,6 +262,9 @@ struct AdaptiveChannel {
     p12_train: f64,
     eta: f64,
     last: ChannelSignals,
+    /// The compensator's decay `exp(-a_c dt)` for the step `dt` it was last computed for (the
+    /// loop's step rarely changes).
+    decay: (f64, f64),
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -310,6 +313,7 @@ impl AdaptiveChannel {
             weights,
             eta: 0.0,
             last: ChannelSignals::default(),
+            decay: (f64::NAN, 0.0),
             cfg,
         };
         ch.reset();
@@ -327,8 +331,12 @@ impl AdaptiveChannel {
     /// e_dot (used when configured), `z` the network input.
     fn step(&mut self, r: f64, ff: f64, z: &[f64], dt: f64) -> f64 {
         let c = &self.cfg;
-        let s = self.grid.evaluate(z);
-        let nn = dot(&self.weights, s);
+        // S = prefix (rows) x suffix (columns), never written out: W . S and W + b S are
+        // formed row by row from the two factors (27 x 27 for the tilt network's 729 nodes).
+        self.grid.evaluate_factors(z);
+        let (sp, sq) = (self.grid.prefix(), self.grid.suffix());
+        let s_norm_sq = self.grid.basis_norm_sq();
+        let nn = outer_dot(&self.weights, sp, sq);
         let rho = r + self.p12 * self.eta;
         let robust = c.robust_gain * rho / (rho.abs() + c.robust_width);
         let mut nu = -c.kp * r - c.compensator_gain * self.eta - nn - robust;
@@ -358,7 +366,14 @@ impl AdaptiveChannel {
         };
         let a = 1.0 - dt * shrink;
         let b = dt * g;
-        let mut norm_sq = axpby_norm_sq(&mut self.weights, s, a, b);
+        outer_axpby(&mut self.weights, sp, sq, a, b);
+        // ||a W + b S||^2 from what is known (||W||^2, W . S = nn, ||S||^2 from the grid's
+        // factors) instead of a pass over the weights: equal to rounding (a few ulps a step; a
+        // random walk of them over a run, far below anything the projection or the outputs
+        // resolve). Rounding can take it below zero when a W + b S is nearly zero: 0 then; a NaN
+        // (a non-finite input) stays NaN, so it shows.
+        let n = a * a * self.weight_norm_sq + 2.0 * a * b * nn + b * b * s_norm_sq;
+        let mut norm_sq = if n < 0.0 { 0.0 } else { n };
         // The projection keeps the continuous-time flow inside the ball; a finite step can still
         // poke out by O(dt^2): pull it back onto the bound.
         if norm_sq > wmax2 {
@@ -371,15 +386,19 @@ impl AdaptiveChannel {
         self.weight_norm_sq = norm_sq;
 
         // Compensator, exact discretisation of eta_dot = -a_c eta + r over dt.
-        let decay = (-c.compensator_pole * dt).exp();
+        if dt != self.decay.0 {
+            self.decay = (dt, (-c.compensator_pole * dt).exp());
+        }
+        let decay = self.decay.1;
         self.eta = decay * self.eta + (1.0 - decay) / c.compensator_pole * r;
         self.last = ChannelSignals { nn, robust };
         u
     }
 }
 
-/// `w . s`, with four independent accumulators (a single running sum is one long dependency
-/// chain of additions; four let the compiler use SIMD lanes).
+/// `w . s` with four independent accumulators (a single running sum is one long chain of
+/// dependent additions; four let the compiler use SIMD lanes, and the rows of
+/// [`outer_dot`], independent of each other, overlap their chains).
 fn dot(w: &[f64], s: &[f64]) -> f64 {
     let mut acc = [0.0; 4];
     let (wc, sc) = (w.chunks_exact(4), s.chunks_exact(4));
@@ -397,15 +416,23 @@ fn dot(w: &[f64], s: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
-/// `w = a w + b s` in place; returns the new `||w||^2`. Two passes, each of which the compiler
-/// vectorises (one fused loop that also accumulated the squares stayed scalar, at about twice
-/// the instructions per weight): the update, then the norm with [`dot`]'s four accumulators, so
-/// the sum is formed in the same order as a fused loop would form it.
-fn axpby_norm_sq(w: &mut [f64], s: &[f64], a: f64, b: f64) -> f64 {
-    for (x, sj) in w.iter_mut().zip(s) {
-        *x = a * *x + b * sj;
+/// `W . (p x q)`: the weights as rows of `q.len()`, `sum_i p_i (W_i . q)`.
+fn outer_dot(w: &[f64], p: &[f64], q: &[f64]) -> f64 {
+    w.chunks_exact(q.len())
+        .zip(p)
+        .map(|(row, &pi)| pi * dot(row, q))
+        .sum()
+}
+
+/// `W = a W + b (p x q)` in place, row by row (`W_i = a W_i + (b p_i) q`, elementwise: the
+/// compiler vectorises it).
+fn outer_axpby(w: &mut [f64], p: &[f64], q: &[f64], a: f64, b: f64) {
+    for (row, &pi) in w.chunks_exact_mut(q.len()).zip(p) {
+        let c = b * pi;
+        for (x, &qj) in row.iter_mut().zip(q) {
+            *x = a * *x + c * qj;
+        }
     }
-    dot(w, w)
 }
 
 /// The neural-adaptive law: the two adaptive channels (networks, compensators, robust terms).
@@ -518,24 +545,36 @@ mod tests;
 
 #[cfg(test)]
 mod kernel_tests {
-    use super::{axpby_norm_sq, dot};
+    use super::{dot, outer_axpby, outer_dot};
 
     #[test]
-    fn unrolled_kernels_match_the_plain_loops() {
-        for n in [0usize, 1, 3, 4, 7, 32, 729] {
-            let w: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
-            let s: Vec<f64> = (0..n).map(|i| (i as f64 * 0.11).cos()).collect();
+    fn row_kernels_match_the_plain_loops_over_the_outer_product() {
+        for (na, nb) in [(1usize, 1usize), (1, 3), (3, 1), (9, 9), (27, 27), (4, 7)] {
+            let p: Vec<f64> = (0..na).map(|i| (i as f64 * 0.37).sin()).collect();
+            let q: Vec<f64> = (0..nb).map(|j| (j as f64 * 0.11).cos()).collect();
+            let s: Vec<f64> = p
+                .iter()
+                .flat_map(|pi| q.iter().map(move |qj| pi * qj))
+                .collect();
+            let w: Vec<f64> = (0..na * nb)
+                .map(|k| (k as f64 * 0.05).cos() - 0.3)
+                .collect();
             let plain: f64 = w.iter().zip(&s).map(|(a, b)| a * b).sum();
+            let got = outer_dot(&w, &p, &q);
             assert!(
-                (dot(&w, &s) - plain).abs() < 1e-12 * (1.0 + plain.abs()),
-                "n {n}"
+                (got - plain).abs() < 1e-12 * (1.0 + plain.abs()),
+                "{na}x{nb}: {got} vs {plain}"
             );
+            assert!((dot(&w, &s) - plain).abs() < 1e-12 * (1.0 + plain.abs()));
             let mut w2 = w.clone();
-            let norm = axpby_norm_sq(&mut w2, &s, 0.9, 0.3);
-            let expect: Vec<f64> = w.iter().zip(&s).map(|(a, b)| 0.9 * a + 0.3 * b).collect();
-            assert_eq!(w2, expect);
-            let en: f64 = expect.iter().map(|x| x * x).sum();
-            assert!((norm - en).abs() < 1e-12 * (1.0 + en), "n {n}");
+            outer_axpby(&mut w2, &p, &q, 0.9, 0.3);
+            for (k, (x, (wk, sk))) in w2.iter().zip(w.iter().zip(&s)).enumerate() {
+                let want = 0.9 * wk + 0.3 * sk;
+                assert!(
+                    (x - want).abs() < 1e-15 * (1.0 + want.abs()),
+                    "{na}x{nb} node {k}: {x} vs {want}"
+                );
+            }
         }
     }
 }

@@ -4,8 +4,9 @@
 //! first normalised to [-1, 1] over its axis range; the centres sit at the evenly spaced points of
 //! [-1, 1] (`nodes` per axis) and the width `beta_k` is the grid spacing (times a scale). Because a
 //! diagonal Gaussian is a product over axes, the basis vector is evaluated as the tensor product of
-//! per-axis factors: `sum_k nodes_k` exponentials instead of `prod_k nodes_k` (the numbers are the
-//! same as the direct formula, which the tests check).
+//! per-axis factors: `sum_k nodes_k` exponentials instead of `prod_k nodes_k`, and two for an axis
+//! of three nodes (see [`RbfGrid::evaluate_factors`]); the numbers equal the direct formula's to
+//! rounding, which the tests check.
 
 use crate::error::{ConfigError, positive};
 use serde::{Deserialize, Serialize};
@@ -28,6 +29,12 @@ impl GridAxis {
     }
 }
 
+/// The largest `(1/beta)^2` for which a three-node axis takes its factors from two exponentials:
+/// their error grows with the exponent's size (the argument `2 zn (1/beta)^2` is rounded before
+/// the exponential), about 16 ulps here against 1-2 ulps for three exponentials; narrower widths
+/// (width_scale below 0.25) take three. Both networks use width_scale 1: `(1/beta)^2 = 1`.
+const MAX_THREE_NODE_EXPONENT: f64 = 16.0;
+
 /// The most inputs a grid takes (the tilt network has 6).
 pub const MAX_AXES: usize = 8;
 
@@ -40,6 +47,8 @@ pub struct RbfGrid {
     centres: Vec<f64>,
     /// Per-axis 1/beta (normalised units).
     inv_width: Vec<f64>,
+    /// Per-axis `exp(-(1/beta)^2)`, for the three-node factors (see `evaluate_factors`).
+    side_gain: Vec<f64>,
     /// Per-axis factors of the last evaluation, concatenated like `centres`.
     factors: Vec<f64>,
     /// The basis vector S(Z) of the last evaluation.
@@ -60,10 +69,21 @@ fn expand(out: &mut [f64], axes: &[GridAxis], factors: &[f64]) -> usize {
     let mut offset = 0;
     for a in axes {
         let f = &factors[offset..offset + a.nodes];
-        for i in (0..len).rev() {
-            let b = out[i];
-            for (s, fj) in out[i * a.nodes..(i + 1) * a.nodes].iter_mut().zip(f) {
-                *s = b * fj;
+        if let [f0, f1, f2] = *f {
+            // Three nodes (every axis of the paper's networks), unrolled: the general loop's
+            // control costs more than its three multiplications.
+            for i in (0..len).rev() {
+                let b = out[i];
+                if let Some(dst) = out.get_mut(3 * i..3 * i + 3) {
+                    dst.copy_from_slice(&[b * f0, b * f1, b * f2]);
+                }
+            }
+        } else {
+            for i in (0..len).rev() {
+                let b = out[i];
+                for (s, fj) in out[i * a.nodes..(i + 1) * a.nodes].iter_mut().zip(f) {
+                    *s = b * fj;
+                }
             }
         }
         len *= a.nodes;
@@ -133,6 +153,7 @@ impl RbfGrid {
             axes: axes.to_vec(),
             factors: vec![0.0; centres.len()],
             centres,
+            side_gain: inv_width.iter().map(|iw| (-iw * iw).exp()).collect(),
             inv_width,
             basis: vec![0.0; n],
         })
@@ -179,44 +200,88 @@ impl RbfGrid {
     /// Evaluates S(Z) into the internal buffer and returns it. `z` must have [`RbfGrid::dims`]
     /// entries (extra entries are ignored). No allocation.
     pub fn evaluate(&mut self, z: &[f64]) -> &[f64] {
-        let mut offset = 0;
-        for (k, a) in self.axes.iter().enumerate() {
-            let half = 0.5 * (a.max - a.min);
-            // Inputs are saturated to the network's compact set [-1, 1]: outside it the basis
-            // would vanish (and with it the adaptation) instead of extrapolating.
-            let zn = ((z[k] - (a.min + half)) / half).clamp(-1.0, 1.0);
-            for j in 0..a.nodes {
-                let u = (zn - self.centres[offset + j]) * self.inv_width[k];
-                self.factors[offset + j] = (-u * u).exp();
-            }
-            offset += a.nodes;
-        }
-        // Tensor product (node index: last axis fastest) as the outer product of the product over
-        // the first half of the axes and the product over the second half: two small expansions
-        // and one dense, vectorisable pass over the nodes.
-        let split = self.split;
-        let offset = self.axes[..split].iter().map(|a| a.nodes).sum::<usize>();
-        let na = expand(
-            &mut self.prefix,
-            &self.axes[..split],
-            &self.factors[..offset],
-        );
-        let nb = expand(
-            &mut self.suffix,
-            &self.axes[split..],
-            &self.factors[offset..],
-        );
-        for (row, &p) in self.basis.chunks_exact_mut(nb).zip(&self.prefix[..na]) {
-            for (s, &q) in row.iter_mut().zip(&self.suffix[..nb]) {
+        self.evaluate_factors(z);
+        let nb = self.suffix.len();
+        for (row, &p) in self.basis.chunks_exact_mut(nb).zip(&self.prefix) {
+            for (s, &q) in row.iter_mut().zip(&self.suffix) {
                 *s = p * q;
             }
         }
         &self.basis
     }
 
-    /// The basis vector of the last evaluation.
+    /// Evaluates the two factors of S(Z) without S itself: S is the outer product of
+    /// [`RbfGrid::prefix`] (rows) and [`RbfGrid::suffix`] (columns), node `i * suffix.len() + j`
+    /// being `prefix[i] * suffix[j]`, so a network can form `W . S` and `W + b S` row by row
+    /// without a pass that writes S (see `wipcar_controller::neural`). `z` as for
+    /// [`RbfGrid::evaluate`]; [`RbfGrid::basis`] is not updated.
+    pub fn evaluate_factors(&mut self, z: &[f64]) {
+        let mut offset = 0;
+        for (k, a) in self.axes.iter().enumerate() {
+            let half = 0.5 * (a.max - a.min);
+            // Inputs are saturated to the network's compact set [-1, 1]: outside it the basis
+            // would vanish (and with it the adaptation) instead of extrapolating.
+            let zn = ((z[k] - (a.min + half)) / half).clamp(-1.0, 1.0);
+            let iw = self.inv_width[k];
+            let f = &mut self.factors[offset..offset + a.nodes];
+            if a.nodes == 3 && iw * iw <= MAX_THREE_NODE_EXPONENT {
+                // Centres -1, 0, 1: exp(-((zn -+ 1) iw)^2) = exp(-(zn iw)^2) exp(-iw^2)
+                // exp(+-2 zn iw^2), so two exponentials and a division give the three factors
+                // (see MAX_THREE_NODE_EXPONENT for their accuracy; with |zn| <= 1 no
+                // intermediate leaves f64's normal range).
+                let mid = (-(zn * iw) * (zn * iw)).exp();
+                let ratio = (2.0 * zn * iw * iw).exp();
+                let side = mid * self.side_gain[k];
+                f[0] = side / ratio;
+                f[1] = mid;
+                f[2] = side * ratio;
+            } else {
+                for (j, fj) in f.iter_mut().enumerate() {
+                    let u = (zn - self.centres[offset + j]) * iw;
+                    *fj = (-u * u).exp();
+                }
+            }
+            offset += a.nodes;
+        }
+        // Tensor product (node index: last axis fastest) as the outer product of the product over
+        // the first half of the axes and the product over the second half: two small expansions.
+        let split = self.split;
+        let offset = self.axes[..split].iter().map(|a| a.nodes).sum::<usize>();
+        expand(
+            &mut self.prefix,
+            &self.axes[..split],
+            &self.factors[..offset],
+        );
+        expand(
+            &mut self.suffix,
+            &self.axes[split..],
+            &self.factors[offset..],
+        );
+    }
+
+    /// The product of the first half of the axes' factors (S's rows), of the last evaluation.
+    pub fn prefix(&self) -> &[f64] {
+        &self.prefix
+    }
+
+    /// The product of the second half of the axes' factors (S's columns), of the last
+    /// evaluation.
+    pub fn suffix(&self) -> &[f64] {
+        &self.suffix
+    }
+
+    /// The basis vector of the last [`RbfGrid::evaluate`] (not updated by
+    /// [`RbfGrid::evaluate_factors`]).
     pub fn basis(&self) -> &[f64] {
         &self.basis
+    }
+
+    /// `||S||^2` of the last evaluation, from its factors: S is the outer product of the prefix
+    /// and suffix products, so its squared norm is the product of theirs (a pass over their
+    /// 27 + 27 entries, not the 729 nodes). It equals the sum over the nodes to rounding.
+    pub fn basis_norm_sq(&self) -> f64 {
+        let sq = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>();
+        sq(&self.prefix) * sq(&self.suffix)
     }
 }
 
@@ -247,9 +312,48 @@ mod tests {
                 (-d).exp()
             );
         }
+        let direct: f64 = s.iter().map(|x| x * x).sum();
+        assert!((g.basis_norm_sq() - direct).abs() < 1e-14 * direct);
         // A node's own centre gives it activation 1.
         g.centre(17, &mut c);
         assert!((g.evaluate(&c)[17] - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn factors_of_three_node_axes_equal_the_direct_formula_at_every_width_and_input() {
+        // width_scale 1 and 0.3: two exponentials per axis; 0.2 ((1/beta)^2 = 25): three.
+        for scale in [1.0, 0.3, 0.2] {
+            let axes = [GridAxis::new(-1.0, 1.0, 3), GridAxis::new(-3.0, 3.0, 3)];
+            let mut g = RbfGrid::new(&axes, scale).unwrap();
+            for z in [
+                [-1.0, 3.0],
+                [1.0, -3.0],
+                [-7.0, 40.0],
+                [0.37, -1.2],
+                [0.0, 0.0],
+                [0.999, -2.999],
+            ] {
+                let s = g.evaluate(&z).to_vec();
+                let mut c = [0.0; 2];
+                for (i, si) in s.iter().enumerate() {
+                    g.centre(i, &mut c);
+                    // The network saturates its inputs to the axis range.
+                    let d: f64 = (0..2)
+                        .map(|k| {
+                            ((z[k].clamp(axes[k].min, axes[k].max) - c[k]) / g.width(k)).powi(2)
+                        })
+                        .sum();
+                    let want = (-d).exp();
+                    // Rounding an exponent of size d costs about d ulps in either formula.
+                    assert!(
+                        (si - want).abs() <= 1e-15 * (4.0 + d) * want + 1e-300,
+                        "scale {scale} z {z:?} node {i}: {si:e} vs {want:e}"
+                    );
+                }
+                let direct: f64 = s.iter().map(|x| x * x).sum();
+                assert!((g.basis_norm_sq() - direct).abs() <= 1e-14 * direct);
+            }
+        }
     }
 
     #[test]

@@ -16,7 +16,7 @@ use can_dbc::{
 };
 
 use crate::codec::{
-    ByteOrder, DecodePlan, MessageCodec, MessageInner, Multiplex, SignalCodec, ValueKind,
+    ByteOrder, DecodePlan, FastRange, MessageCodec, MessageInner, Multiplex, SignalCodec, ValueKind,
 };
 use crate::database::Database;
 use crate::e2e::DATA_ID_ATTRIBUTE;
@@ -542,6 +542,8 @@ fn build_signal(
         receivers: s.receivers.clone(),
         shift,
         mask,
+        inv_factor: 1.0 / s.factor,
+        fast: FastRange::new(kind, size, s.factor, min, max),
     })
 }
 

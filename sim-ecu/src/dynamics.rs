@@ -184,8 +184,12 @@ impl VehicleParams {
 
     /// m11(alpha), the heading inertia, kg m^2.
     pub fn m11(&self, tilt: f64) -> f64 {
+        self.m11_of_sin(tilt.sin())
+    }
+
+    /// [`VehicleParams::m11`] from `sin(tilt)` (the integrator has it already).
+    pub fn m11_of_sin(&self, s: f64) -> f64 {
         let (d, r) = (self.track_width, self.wheel_radius);
-        let s = tilt.sin();
         d * d / (4.0 * r * r) * (2.0 * self.wheel_mass * r * r + 2.0 * self.wheel_inertia)
             + self.body_inertia
             + self.body_mass() * self.com_length * self.com_length * s * s
@@ -308,7 +312,8 @@ pub fn derivatives(
     let (sa, ca) = s.tilt.sin_cos();
     let pl2 = p.body_mass() * p.com_length * p.com_length;
     let c = p.coupling();
-    let q = 0.5 * pl2 * (2.0 * s.tilt).sin();
+    // q = (1/2) M l^2 sin(2 alpha) = M l^2 sin(alpha) cos(alpha): one sin_cos serves the step.
+    let q = pl2 * sa * ca;
     // Right-hand sides: B1 tau - V1 zeta_dot - G1 - D1.
     let f1 = u.heading - 2.0 * q * s.tilt_rate * s.heading_rate - disturbance[0];
     let f2 = u.forward + c * sa * s.tilt_rate * s.tilt_rate - disturbance[1];
@@ -319,7 +324,7 @@ pub fn derivatives(
         heading_rate: s.heading_rate,
         speed: s.speed,
         tilt_rate: s.tilt_rate,
-        heading_accel: f1 / p.m11(s.tilt),
+        heading_accel: f1 / p.m11_of_sin(sa),
         accel: (m33 * f2 - m23 * f3) / det,
         tilt_accel: (m22 * f3 - m23 * f2) / det,
     }

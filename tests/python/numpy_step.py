@@ -176,7 +176,9 @@ def main():
             for x, y in zip(rr[1:], pr[1:]):
                 worst = max(worst, abs(x - y) / max(1.0, abs(x)))
         print(f"numpy vs rust: {len(rust)} steps, worst relative difference {worst:.3e}")
-        if not rust or worst > 1e-9:
+        # Measured 1.1e-13 (the two sum in different orders; the Rust step forms W . S row by
+        # row and tracks ||W||^2 instead of summing it): a bound a few times that.
+        if not rust or worst > 1e-12:
             print("MISMATCH between the NumPy and the Rust step", file=sys.stderr)
             sys.exit(1)
     else:

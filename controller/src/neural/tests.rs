@@ -168,3 +168,41 @@ fn bad_gains_are_named() {
     let e = NeuralAdaptive::new(cfg).unwrap_err();
     assert!(e.to_string().contains("tilt.lambda"), "{e}");
 }
+
+/// `||W||` is tracked from `||W||^2`, `W . S` and `||S||^2` instead of summed each step: after
+/// 15,000 steps of adaptation under a moving error (and the projection's pull-backs), it still
+/// equals the norm of the weights themselves to rounding.
+#[test]
+fn the_tracked_weight_norm_is_the_norm_of_the_weights() {
+    let mut cfg = NeuralAdaptiveConfig::default();
+    cfg.tilt.w_max = 5.0;
+    let mut c = NeuralAdaptive::new(cfg).unwrap();
+    let norm = |w: &[f64]| w.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let mut hit_bound = false;
+    for k in 0..15_000 {
+        let t = k as f64 * 0.002;
+        let meas = Measurement {
+            heading: 0.4 * (0.7 * t).sin(),
+            heading_rate: 0.3 * (1.3 * t).cos(),
+            tilt: 0.04 * (2.1 * t).sin(),
+            tilt_rate: 0.2 * (0.9 * t).cos(),
+            speed: 0.5 * (0.2 * t).sin(),
+        };
+        c.step(&meas, &Reference::default(), 0.002);
+        let i = c.internals();
+        hit_bound |= i.weight_norm_tilt > 4.99;
+        if k % 1000 == 999 {
+            for (tracked, w) in [
+                (i.weight_norm_tilt, c.tilt_weights()),
+                (i.weight_norm_heading, c.heading_weights()),
+            ] {
+                let direct = norm(w);
+                assert!(
+                    (tracked - direct).abs() <= 1e-12 * direct.max(1.0),
+                    "step {k}: {tracked} vs {direct}"
+                );
+            }
+        }
+    }
+    assert!(hit_bound, "the run must reach the projection's bound");
+}

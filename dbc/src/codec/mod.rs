@@ -54,6 +54,7 @@ mod signal_codec;
 
 pub(crate) use bit_layout::{BitLayout, words};
 pub(crate) use mux_tree::{MuxNode, MuxTree, SlicePos, TreeError};
+pub(crate) use signal_codec::FastRange;
 pub use signal_codec::SignalCodec;
 
 use crate::warning::LoadWarning;

@@ -30,6 +30,56 @@ pub struct SignalCodec {
     pub(crate) shift: u8,
     /// `len` ones.
     pub(crate) mask: u64,
+    /// `1 / factor`, for [`raw_integer`].
+    pub(crate) inv_factor: f64,
+    /// The encoder's fast path (integer signals): the physical values it takes straight to
+    /// their raw integer, `[min - tol, max + tol]` of the DBC range as [`Self::to_raw`] checks
+    /// it (infinite where the DBC gives no bound), and the raw integers the bits carry.
+    pub(crate) fast: FastRange,
+}
+
+/// See [`SignalCodec::fast`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FastRange {
+    lo_phys: f64,
+    hi_phys: f64,
+    lo_raw: f64,
+    end_raw: f64,
+}
+
+impl FastRange {
+    /// The fast path of a signal of `kind`, `len` bits, `factor` and DBC range `min..max`:
+    /// empty for float signals (NaN bounds: every comparison fails), which take the full path.
+    pub(crate) fn new(
+        kind: ValueKind,
+        len: u8,
+        factor: f64,
+        min: Option<f64>,
+        max: Option<f64>,
+    ) -> Self {
+        let tol = factor.abs() * 1e-6;
+        let (lo_raw, end_raw) = match kind {
+            ValueKind::Signed => {
+                let half = pow2(len - 1);
+                (-half, half)
+            }
+            ValueKind::Unsigned => (0.0, pow2(len)),
+            ValueKind::Float32 | ValueKind::Float64 => {
+                return FastRange {
+                    lo_phys: f64::NAN,
+                    hi_phys: f64::NAN,
+                    lo_raw: f64::NAN,
+                    end_raw: f64::NAN,
+                };
+            }
+        };
+        FastRange {
+            lo_phys: min.unwrap_or(f64::NEG_INFINITY) - tol,
+            hi_phys: max.unwrap_or(f64::INFINITY) + tol,
+            lo_raw,
+            end_raw,
+        }
+    }
 }
 
 /// 2^n exactly, for n <= 64, built from its bits (the encoder's hot path: a u128 to f64
@@ -51,6 +101,23 @@ pub(crate) fn round_ties_even(x: f64) -> f64 {
         ((a + TWO_52) - TWO_52).copysign(x)
     } else {
         x
+    }
+}
+
+/// `round_ties_even(x / factor)` (`x` the physical value less the offset, `inv` = `1 / factor`),
+/// the raw integer of a physical value, bit for bit as that division gives it, mostly without
+/// the division (15-20 cycles of latency on the encoder's path; the multiplication is 4). The
+/// product `q = x * inv` and the quotient are both within 1e-15 of the exact quotient,
+/// relatively, so they round to the same integer unless they lie within 1e-12 (relatively) of a
+/// half-integer; there the division decides, as it does for the non-finite and for every |q|
+/// above about 5e11 (where that margin exceeds 0.5).
+pub(crate) fn raw_integer(x: f64, factor: f64, inv: f64) -> f64 {
+    let q = x * inv;
+    let r = round_ties_even(q);
+    if (q - r).abs() < 0.5 - 1e-12 * q.abs().max(1.0) {
+        r
+    } else {
+        round_ties_even(x / factor)
     }
 }
 
@@ -284,7 +351,28 @@ impl SignalCodec {
     }
 
     /// Physical value -> raw bits, with the DBC range and the bit-width checks.
+    #[inline]
     pub(crate) fn to_raw(&self, message: &Arc<str>, value: f64) -> Result<u64, EncodeError> {
+        // The hot path: an integer signal's value inside its DBC range whose raw integer the
+        // bits carry. The result is the one the full path below gives such a value (the same
+        // range test, the same rounding); anything else (NaN, out of range, a value-table
+        // entry outside the range, floats) takes the full path and its errors.
+        let f = &self.fast;
+        if value >= f.lo_phys && value <= f.hi_phys {
+            let r = raw_integer(value - self.offset, self.factor, self.inv_factor);
+            if r >= f.lo_raw && r < f.end_raw {
+                return Ok(match self.kind {
+                    ValueKind::Signed => (r as i64) as u64 & self.mask,
+                    _ => r as u64,
+                });
+            }
+        }
+        self.to_raw_full(message, value)
+    }
+
+    /// [`Self::to_raw`] for every value: the checks, the value table, the errors.
+    #[inline(never)]
+    fn to_raw_full(&self, message: &Arc<str>, value: f64) -> Result<u64, EncodeError> {
         if !value.is_finite() {
             return Err(EncodeError::NotFinite {
                 message: message.clone(),
@@ -292,7 +380,6 @@ impl SignalCodec {
                 value,
             });
         }
-        let scaled = (value - self.offset) / self.factor;
         let out_of_range = |min: f64, max: f64| EncodeError::OutOfRange {
             message: message.clone(),
             signal: self.name.clone(),
@@ -302,7 +389,7 @@ impl SignalCodec {
         };
         let raw = match self.kind {
             ValueKind::Unsigned | ValueKind::Signed => {
-                let r = round_ties_even(scaled);
+                let r = raw_integer(value - self.offset, self.factor, self.inv_factor);
                 let (lo, end) = self.raw_bounds();
                 let fits = r >= lo && r < end;
                 let raw = match self.kind {
@@ -326,6 +413,7 @@ impl SignalCodec {
                 raw
             }
             ValueKind::Float32 => {
+                let scaled = (value - self.offset) / self.factor;
                 self.check_dbc_range(value, &out_of_range)?;
                 if scaled.abs() > f64::from(f32::MAX) {
                     let (a, b) = self.representable_range();
@@ -334,6 +422,7 @@ impl SignalCodec {
                 u64::from((scaled as f32).to_bits())
             }
             ValueKind::Float64 => {
+                let scaled = (value - self.offset) / self.factor;
                 self.check_dbc_range(value, &out_of_range)?;
                 if !scaled.is_finite() {
                     let (a, b) = self.representable_range();
@@ -363,7 +452,46 @@ impl SignalCodec {
 
 #[cfg(test)]
 mod round_tests {
-    use super::round_ties_even;
+    use super::{raw_integer, round_ties_even};
+    use proptest::prelude::*;
+
+    fn by_division(x: f64, factor: f64) -> f64 {
+        round_ties_even(x / factor)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20_000))]
+        /// Any value, any factor of a DBC (decimal and binary scales, both signs).
+        #[test]
+        fn raw_integer_equals_the_division(
+            x in prop::num::f64::ANY,
+            factor in prop_oneof![
+                Just(0.1), Just(0.01), Just(0.001), Just(1e-4), Just(0.05), Just(0.0625),
+                Just(1.0 / 3.0), Just(-0.01), Just(3.6), Just(1e-300), Just(1e300),
+                prop::num::f64::NORMAL | prop::num::f64::POSITIVE | prop::num::f64::NEGATIVE,
+            ],
+        ) {
+            let got = raw_integer(x, factor, 1.0 / factor);
+            let want = by_division(x, factor);
+            prop_assert!(got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                "x {x:e} factor {factor:e}: {got:e} != {want:e}");
+        }
+
+        /// Values at and next to the half-integers of the raw scale, where the product and the
+        /// quotient could round apart.
+        #[test]
+        fn raw_integer_equals_the_division_at_half_integers(
+            n in -1_000_000_000i64..1_000_000_000,
+            factor in prop_oneof![Just(0.1), Just(0.01), Just(0.001), Just(0.05), Just(1.0 / 3.0), Just(-0.01), Just(3.6), 1e-6f64..1e3],
+            ulps in -4i64..=4,
+        ) {
+            let x0 = (n as f64 + 0.5) * factor;
+            let x = f64::from_bits((x0.to_bits() as i64 + ulps) as u64);
+            let got = raw_integer(x, factor, 1.0 / factor);
+            let want = by_division(x, factor);
+            prop_assert!(got.to_bits() == want.to_bits(), "x {x:e} factor {factor:e}: {got:e} != {want:e}");
+        }
+    }
 
     #[test]
     fn round_ties_even_equals_std_bit_for_bit() {
@@ -417,5 +545,141 @@ mod pow2_tests {
         for n in 0..=64u8 {
             assert_eq!(super::pow2(n), (1u128 << n) as f64, "2^{n}");
         }
+    }
+}
+
+#[cfg(test)]
+mod fast_path_tests {
+    use super::{FastRange, SignalCodec, pow2};
+    use crate::codec::{ByteOrder, Multiplex, ValueKind};
+    use proptest::prelude::*;
+    use std::sync::Arc;
+
+    fn signal(
+        kind: ValueKind,
+        len: u8,
+        factor: f64,
+        offset: f64,
+        range: Option<(f64, f64)>,
+        table: bool,
+    ) -> SignalCodec {
+        let (min, max) = match range {
+            Some((a, b)) => (Some(a), Some(b)),
+            None => (None, None),
+        };
+        SignalCodec {
+            name: Arc::from("S"),
+            start_bit: 0,
+            len,
+            byte_order: ByteOrder::Intel,
+            kind,
+            factor,
+            offset,
+            min,
+            max,
+            unit: String::new(),
+            multiplex: Multiplex::Plain,
+            values: if table {
+                vec![(0, "ZERO".into()), (3, "THREE".into())]
+            } else {
+                Vec::new()
+            },
+            comment: None,
+            receivers: Vec::new(),
+            shift: 0,
+            mask: if len == 64 {
+                u64::MAX
+            } else {
+                (1u64 << len) - 1
+            },
+            inv_factor: 1.0 / factor,
+            fast: FastRange::new(kind, len, factor, min, max),
+        }
+    }
+
+    /// The result as text: the raw value, or the error's message.
+    fn outcome(r: Result<u64, crate::error::EncodeError>) -> String {
+        match r {
+            Ok(v) => format!("ok {v}"),
+            Err(e) => format!("err {e}"),
+        }
+    }
+
+    fn kinds() -> impl Strategy<Value = ValueKind> {
+        prop_oneof![
+            Just(ValueKind::Unsigned),
+            Just(ValueKind::Signed),
+            Just(ValueKind::Float32),
+            Just(ValueKind::Float64)
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20_000))]
+        /// The fast path gives what the full path gives, for any value of any signal: ranges
+        /// given or not, both signs of factor, offsets, 1- to 64-bit, value tables; the values
+        /// anywhere (NaN, infinities, -0.0), at and around the range's ends and the raw ends.
+        #[test]
+        fn to_raw_is_to_raw_full(
+            kind in kinds(),
+            len in 1u8..=64,
+            factor in prop_oneof![Just(1.0), Just(0.01), Just(-0.5), Just(0.0015339807878856412), Just(2.0), 1e-6f64..1e3],
+            offset in prop_oneof![Just(0.0), Just(-20.0), -1e3f64..1e3],
+            range in prop_oneof![Just(None), (-1e4f64..1e4, 0f64..1e4).prop_map(|(a, w)| Some((a, a + w)))],
+            table in any::<bool>(),
+            pick in 0usize..6,
+            any_value in prop::num::f64::ANY,
+            ulps in -3i64..=3,
+        ) {
+            let len = match kind { ValueKind::Float32 => 32, ValueKind::Float64 => 64, _ => len };
+            let s = signal(kind, len, factor, offset, range, table);
+            let (lo, end) = match kind { ValueKind::Signed => (-pow2(len - 1), pow2(len - 1)), _ => (0.0, pow2(len)) };
+            let base = match pick {
+                0 => any_value,
+                1 => range.map_or(any_value, |r| r.0 - factor.abs() * 1e-6),
+                2 => range.map_or(any_value, |r| r.1 + factor.abs() * 1e-6),
+                3 => lo * factor + offset,
+                4 => (end - 1.0) * factor + offset,
+                _ => 3.0 * factor + offset,
+            };
+            let v = if base.is_finite() && base != 0.0 { f64::from_bits((base.to_bits() as i64 + ulps) as u64) } else { base };
+            let name: Arc<str> = Arc::from("M");
+            prop_assert_eq!(outcome(s.to_raw(&name, v)), outcome(s.to_raw_full(&name, v)), "value {:e}", v);
+        }
+    }
+
+    #[test]
+    fn the_special_values_take_the_full_path_and_its_errors() {
+        let s = signal(
+            ValueKind::Signed,
+            16,
+            0.01,
+            0.0,
+            Some((-300.0, 300.0)),
+            false,
+        );
+        let name: Arc<str> = Arc::from("M");
+        for v in [
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            300.5,
+            -0.0,
+            0.0,
+            299.999_999_9,
+            -300.000_001,
+        ] {
+            assert_eq!(
+                outcome(s.to_raw(&name, v)),
+                outcome(s.to_raw_full(&name, v)),
+                "{v}"
+            );
+        }
+        assert!(outcome(s.to_raw(&name, f64::NAN)).starts_with("err"));
+        assert_eq!(outcome(s.to_raw(&name, -0.0)), "ok 0");
+        assert_eq!(
+            outcome(s.to_raw(&name, -1.0)),
+            format!("ok {}", (-100i64) as u64 & 0xffff)
+        );
     }
 }

@@ -148,7 +148,8 @@ impl GatewayConfig {
             return Err(c.bad(
                 "control.watchdog_ms",
                 format!(
-                    "must be from two control periods ({two_periods_ms} ms) to 10000 ms (got {w})"
+                    "must be from two control periods (at control.rate_hz = {} Hz: {two_periods_ms} ms) to 10000 ms (got {w})",
+                    ctl.rate_hz
                 ),
             ));
         }
