@@ -284,3 +284,74 @@ fn the_demos_mavlink_is_on_mavlink_channels_packet_for_packet() {
         "ATTITUDE with its fields"
     );
 }
+
+/// The vendored mcap's LZ4 chunks (vendor/README.md: records staged and handed to the encoder a
+/// block at a time, no content checksum) hold exactly what was written: messages empty, small,
+/// one byte either side of the 64 KiB stage and far above it, compressible and not, across
+/// chunk boundaries, read back byte for byte by the crate's reader (stage 65 reads run.mcap with
+/// Python's own reader and LZ4 decoder too).
+#[test]
+fn lz4_chunks_staged_in_blocks_read_back_byte_for_byte() {
+    // Large ones among thousands of small ones (as run.mcap's), so that chunks end with
+    // writes still staged and a large write meets a part-full stage.
+    let mut sizes = vec![
+        0usize, 1, 17, 65_535, 65_536, 65_537, 3, 200_000, 131_072, 9, 70_000,
+    ];
+    sizes.extend((0..3_000).map(|i| 1 + i % 250));
+    sizes.extend([64_000, 5, 12]);
+    let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+    let messages: Vec<Vec<u8>> = sizes
+        .iter()
+        .enumerate()
+        .map(|(k, &n)| {
+            (0..n)
+                .map(|i| {
+                    if k % 2 == 0 {
+                        seed = seed
+                            .wrapping_mul(6_364_136_223_846_793_005)
+                            .wrapping_add(1_442_695_040_888_963_407);
+                        (seed >> 56) as u8
+                    } else {
+                        let text = b"{\"tilt\":0.0123,\"speed\":0.29}";
+                        text[i % text.len()]
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Lz4))
+        .chunk_size(Some(100_000))
+        .create(std::io::Cursor::new(Vec::new()))
+        .unwrap();
+    let ch = w.add_channel(0, "/t", "raw", &BTreeMap::new()).unwrap();
+    for (k, data) in messages.iter().enumerate() {
+        let header = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: k as u32,
+            log_time: k as u64,
+            publish_time: k as u64,
+        };
+        w.write_to_known_channel(&header, data).unwrap();
+    }
+    w.finish().unwrap();
+    let bytes = w.into_inner().into_inner();
+    let back: Vec<Vec<u8>> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap().data.into_owned())
+        .collect();
+    assert_eq!(back.len(), messages.len());
+    for (k, (a, b)) in messages.iter().zip(&back).enumerate() {
+        assert!(
+            a == b,
+            "message {k} ({} bytes) read back different",
+            a.len()
+        );
+    }
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    assert!(summary.chunk_indexes.len() > 3, "several chunks");
+    assert!(
+        summary.chunk_indexes.iter().all(|c| c.compression == "lz4"),
+        "LZ4 chunks"
+    );
+}

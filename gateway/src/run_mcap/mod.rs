@@ -26,7 +26,7 @@ use std::io::{self, BufWriter};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 use std::time::Duration;
 
 use foxglove::{Context, McapCompression, McapWriteOptions, McapWriter, McapWriterHandle};
@@ -488,6 +488,10 @@ impl Sink<McapItem> for McapSink {
     }
 }
 
+/// How long a live recorder sleeps when its queue is empty: about 100 items of a 500 Hz run,
+/// against the queue's [`LOSSY_QUEUE`].
+const LIVE_POLL: Duration = Duration::from_millis(20);
+
 /// Items a live run's [`LossyQueue`] holds: about 2 s of its frames and cycles at 500 Hz.
 pub const LOSSY_QUEUE: usize = 16_384;
 
@@ -568,11 +572,17 @@ impl LiveRecorder {
         let thread = std::thread::Builder::new()
             .name("gw-run-mcap".into())
             .spawn(move || {
+                // Polled, never waited on: a receiver blocked in `recv` makes every `try_send`
+                // of the control thread a futex wake-up (a system call per item, several per
+                // cycle); with nobody waiting, a send is a few atomic operations.
                 loop {
-                    match rx.recv_timeout(Duration::from_millis(100)) {
+                    match rx.try_recv() {
                         Ok(item) => mcap.put(&item),
-                        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => mcap.drain_logs(),
-                        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+                        Err(TryRecvError::Empty) => {
+                            mcap.drain_logs();
+                            std::thread::sleep(LIVE_POLL);
+                        }
+                        Err(TryRecvError::Disconnected) => break,
                     }
                 }
                 mcap.finish()
