@@ -262,9 +262,6 @@ struct AdaptiveChannel {
     p12_train: f64,
     eta: f64,
     last: ChannelSignals,
-    /// The compensator's decay `exp(-a_c dt)` for the step `dt` it was last computed for (the
-    /// loop's step rarely changes).
-    decay: (f64, f64),
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -313,7 +310,6 @@ impl AdaptiveChannel {
             weights,
             eta: 0.0,
             last: ChannelSignals::default(),
-            decay: (f64::NAN, 0.0),
             cfg,
         };
         ch.reset();
@@ -386,10 +382,7 @@ impl AdaptiveChannel {
         self.weight_norm_sq = norm_sq;
 
         // Compensator, exact discretisation of eta_dot = -a_c eta + r over dt.
-        if dt != self.decay.0 {
-            self.decay = (dt, (-c.compensator_pole * dt).exp());
-        }
-        let decay = self.decay.1;
+        let decay = (-c.compensator_pole * dt).exp();
         self.eta = decay * self.eta + (1.0 - decay) / c.compensator_pole * r;
         self.last = ChannelSignals { nn, robust };
         u

@@ -525,7 +525,7 @@ fn build_signal(
     } else {
         (1u64 << size) - 1
     };
-    Ok(SignalCodec {
+    let mut codec = SignalCodec {
         name: Arc::from(s.name.as_str()),
         start_bit: s.start_bit as u16,
         len: size,
@@ -543,8 +543,10 @@ fn build_signal(
         shift,
         mask,
         inv_factor: 1.0 / s.factor,
-        fast: FastRange::new(kind, size, s.factor, min, max),
-    })
+        fast: FastRange::NONE,
+    };
+    codec.fast = FastRange::of(&codec);
+    Ok(codec)
 }
 
 /// The signal's value kind (`SIG_VALTYPE_` or its sign), with the float widths checked.

@@ -48,36 +48,29 @@ pub(crate) struct FastRange {
 }
 
 impl FastRange {
-    /// The fast path of a signal of `kind`, `len` bits, `factor` and DBC range `min..max`:
-    /// empty for float signals (NaN bounds: every comparison fails), which take the full path.
-    pub(crate) fn new(
-        kind: ValueKind,
-        len: u8,
-        factor: f64,
-        min: Option<f64>,
-        max: Option<f64>,
-    ) -> Self {
-        let tol = factor.abs() * 1e-6;
-        let (lo_raw, end_raw) = match kind {
-            ValueKind::Signed => {
-                let half = pow2(len - 1);
-                (-half, half)
+    /// No fast path: every comparison with NaN fails, so every value takes the full path.
+    pub(crate) const NONE: FastRange = FastRange {
+        lo_phys: f64::NAN,
+        hi_phys: f64::NAN,
+        lo_raw: f64::NAN,
+        end_raw: f64::NAN,
+    };
+
+    /// The fast path of `s`, from the same range and raw bounds [`SignalCodec::to_raw`]'s full
+    /// path checks; none for float signals.
+    pub(crate) fn of(s: &SignalCodec) -> Self {
+        match s.kind {
+            ValueKind::Float32 | ValueKind::Float64 => FastRange::NONE,
+            ValueKind::Unsigned | ValueKind::Signed => {
+                let (lo_phys, hi_phys) = s.accepted_range();
+                let (lo_raw, end_raw) = s.raw_bounds();
+                FastRange {
+                    lo_phys,
+                    hi_phys,
+                    lo_raw,
+                    end_raw,
+                }
             }
-            ValueKind::Unsigned => (0.0, pow2(len)),
-            ValueKind::Float32 | ValueKind::Float64 => {
-                return FastRange {
-                    lo_phys: f64::NAN,
-                    hi_phys: f64::NAN,
-                    lo_raw: f64::NAN,
-                    end_raw: f64::NAN,
-                };
-            }
-        };
-        FastRange {
-            lo_phys: min.unwrap_or(f64::NEG_INFINITY) - tol,
-            hi_phys: max.unwrap_or(f64::INFINITY) + tol,
-            lo_raw,
-            end_raw,
         }
     }
 }
@@ -440,13 +433,23 @@ impl SignalCodec {
         value: f64,
         err: &impl Fn(f64, f64) -> EncodeError,
     ) -> Result<(), EncodeError> {
-        let tol = self.factor.abs() * 1e-6;
-        let min = self.min.unwrap_or(f64::NEG_INFINITY);
-        let max = self.max.unwrap_or(f64::INFINITY);
-        if value < min - tol || value > max + tol {
+        let (lo, hi) = self.accepted_range();
+        if value < lo || value > hi {
+            let min = self.min.unwrap_or(f64::NEG_INFINITY);
+            let max = self.max.unwrap_or(f64::INFINITY);
             return Err(err(min, max));
         }
         Ok(())
+    }
+
+    /// The physical values the DBC range accepts: `[min - tol, max + tol]` with cantools'
+    /// tolerance of a millionth of the factor, infinite where the DBC gives no bound.
+    fn accepted_range(&self) -> (f64, f64) {
+        let tol = self.factor.abs() * 1e-6;
+        (
+            self.min.unwrap_or(f64::NEG_INFINITY) - tol,
+            self.max.unwrap_or(f64::INFINITY) + tol,
+        )
     }
 }
 
@@ -567,7 +570,7 @@ mod fast_path_tests {
             Some((a, b)) => (Some(a), Some(b)),
             None => (None, None),
         };
-        SignalCodec {
+        let mut s = SignalCodec {
             name: Arc::from("S"),
             start_bit: 0,
             len,
@@ -593,8 +596,10 @@ mod fast_path_tests {
                 (1u64 << len) - 1
             },
             inv_factor: 1.0 / factor,
-            fast: FastRange::new(kind, len, factor, min, max),
-        }
+            fast: FastRange::NONE,
+        };
+        s.fast = FastRange::of(&s);
+        s
     }
 
     /// The result as text: the raw value, or the error's message.
