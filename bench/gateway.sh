@@ -8,8 +8,10 @@
 #    frames' own), CPU % of one core of the gateway's threads (control thread + its tokio I/O
 #    thread; the simulated vehicle's threads excluded); REPEAT pairs of runs, quiet and with a
 #    flood of 10,000 frames/s of unrelated ids, and their medians; one run not pinned;
-#  - `demo --fast` of the 30 s paper scenario: wall time (its outputs, without drawing the
-#    figures; target >= 200x real time), and the whole `demo --fast --bus tcp://127.0.0.1:0`
+#  - pairs of pinned real-time runs writing can.log, and can.log with run.mcap, and the change;
+#  - `demo --fast --no-mcap` of the 30 s paper scenario: wall time (its outputs, without drawing
+#    the figures; target >= 200x real time), the same with run.mcap (what the recorder costs
+#    unpaced), and the whole `demo --fast --bus tcp://127.0.0.1:0`
 #    command (the vehicle as a second process in lockstep over socketcand, figures included;
 #    target >= 10x).
 # Usage: bash bench/gateway.sh [SECONDS_PER_RUN] [REPEAT]     (default 10 3)

@@ -421,7 +421,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     record_runs(o, &row, change)?;
     time_fast_demo()?;
     println!(
-        "targets: latency p99 < 50 us, jitter p99 < 100 us, CPU < 10 %, flood change < 20 %, --fast >= 200x, --fast over TCP >= 10x"
+        "targets: latency p99 < 50 us, jitter p99 < 100 us, CPU < 10 %, flood change < 20 %, --fast --no-mcap >= 200x, --fast over TCP >= 10x"
     );
     Ok(())
 }
@@ -461,41 +461,45 @@ fn record_runs(
     Ok(())
 }
 
-/// Times the `--fast` demo of the 30 s paper scenario (its run, run.csv, can.log,
-/// telemetry.tlog and summary.json, as `demo --fast` writes them), then its figures apart (their
-/// drawing is not the loop); then the whole `demo --fast --bus tcp://127.0.0.1:0` command (the
-/// vehicle as a second process, lockstep over socketcand), and prints the three.
+/// Times the `--fast` demo of the 30 s paper scenario without run.mcap (its run, run.csv,
+/// can.log, telemetry.tlog and summary.json), then its figures apart (their drawing is not the
+/// loop), then the same with run.mcap (what `demo --fast` writes by default); then the whole
+/// `demo --fast --bus tcp://127.0.0.1:0` command (the vehicle as a second process, lockstep
+/// over socketcand), and prints the four.
 fn time_fast_demo() -> Result<()> {
     let scenario = demo::load_scenario(None)?;
     let db = demo::load_dbc(None)?;
     let cfg = demo::demo_config(&scenario, "inproc", ControllerKind::NeuralAdaptive);
     let dir = TempDir(std::env::temp_dir().join(format!("wipcar-bench-{}", std::process::id())));
     let out = &dir.0;
+    // The loop and the logs of the lockstep issue (can.log, run.csv): `demo --fast --no-mcap`.
     let t0 = std::time::Instant::now();
-    let (summary, _) =
-        super::demo_cmd::fast(&scenario, &db, &cfg, &LockstepOptions::unpaced(out.clone()))?;
-    let fast_wall = t0.elapsed().as_secs_f64();
-    let t1 = std::time::Instant::now();
-    let _ = demo::figures(out, "bench");
-    let fig_wall = t1.elapsed().as_secs_f64();
-    println!(
-        "  demo --fast, 30 s paper scenario: {fast_wall:.3} s wall, {:.0}x real time ({} cycles, fell {}), figures {fig_wall:.3} s more (target: >= 200x)",
-        summary.duration_s / fast_wall,
-        summary.timing.cycles,
-        summary.fell
-    );
-    // The same run without run.mcap (`demo --fast --no-mcap`): what the recorder costs.
-    let t2 = std::time::Instant::now();
     let no_mcap = LockstepOptions {
         mcap: false,
         ..LockstepOptions::unpaced(out.clone())
     };
-    let (s2, _) = super::demo_cmd::fast(&scenario, &db, &cfg, &no_mcap)?;
-    let no_mcap_wall = t2.elapsed().as_secs_f64();
+    let (summary, _) = super::demo_cmd::fast(&scenario, &db, &cfg, &no_mcap)?;
+    let no_mcap_wall = t0.elapsed().as_secs_f64();
+    let t1 = std::time::Instant::now();
+    let _ = demo::figures(out, "bench");
+    let fig_wall = t1.elapsed().as_secs_f64();
     println!(
-        "  demo --fast --no-mcap, the same: {no_mcap_wall:.3} s wall, {:.0}x real time (run.mcap costs {:+.3} s)",
-        s2.duration_s / no_mcap_wall,
-        fast_wall - no_mcap_wall
+        "  demo --fast --no-mcap, 30 s paper scenario (the loop, can.log, run.csv): {no_mcap_wall:.3} s wall, {:.0}x real time ({} cycles, fell {}), figures {fig_wall:.3} s more (target: >= 200x)",
+        summary.duration_s / no_mcap_wall,
+        summary.timing.cycles,
+        summary.fell
+    );
+    // The same run with run.mcap, as `demo --fast` runs by default: what the recorder costs
+    // when nothing paces the loop (its thread's JSON and LZ4 beside the loop's).
+    let t2 = std::time::Instant::now();
+    let (s2, _) =
+        super::demo_cmd::fast(&scenario, &db, &cfg, &LockstepOptions::unpaced(out.clone()))?;
+    let fast_wall = t2.elapsed().as_secs_f64();
+    println!(
+        "  demo --fast (with run.mcap), the same: {fast_wall:.3} s wall, {:.0}x real time (run.mcap costs {:+.3} s: {} bytes)",
+        s2.duration_s / fast_wall,
+        fast_wall - no_mcap_wall,
+        std::fs::metadata(out.join(crate::run_mcap::FILE_NAME)).map_or(0, |m| m.len())
     );
     let exe = std::env::current_exe().context("bench: this binary's path")?;
     let t2 = std::time::Instant::now();
