@@ -127,13 +127,10 @@ print(f"60-gateway: bench, TCP two-process demo on the wall clock, 20 s, product
       f"fell {s['fell']}, faults {[f['kind'] for f in s['faults']]}")
 wall_faults.selftest()
 _, why = wall_faults.explain(s, d / "can.log")
-violations, windows, checked = wall_faults.torque_off_violations(d / "can.log")
-print(f"60-gateway: bench: {why}; {windows} FAULT/ESTOP window(s) on the bus, {checked} wheel commands in them, "
-      f"{len(violations)} not torque-off")
-assert not violations, "torque not off while the gateway said FAULT/ESTOP: " + "; ".join(violations[:3])
-if any(f["action"] in wall_faults.TORQUE_OFF_ACTIONS for f in s["faults"]):
-    assert checked > 0, "a torque-off fault that the bus never showed as FAULT/ESTOP with wheel commands"
-elif not s["faults"] and c["stalls"] == 0:
+problems, figure = wall_faults.torque_off_problems(s, d / "can.log")
+print(f"60-gateway: bench: {why}; {figure}")
+assert not problems, "; ".join(problems)
+if not s["faults"] and c["stalls"] == 0:
     assert s["fell"] is False, "a fall with no fault and no host stall seen"
     assert m["heading_rms_error_rad"] < 0.05 and m["tilt_max_abs_rad"] < 0.05, m
 PYEOF

@@ -146,6 +146,24 @@ def torque_off_violations(can_log):
     return violations, windows, checked
 
 
+def torque_off_problems(summary, can_log):
+    """The torque-off rule on one run, for every check that judges one (stage 60's wall-clock
+    bench, the VM's wallbench): no wheel command that is not torque-off while the gateway
+    announced FAULT or ESTOP, and a torque-off fault in summary.json shown on the bus as such a
+    window with wheel commands in it (a fault whose cut the bus never showed is not proof of one).
+
+    Returns (problems, figure): what is wrong (empty when the rule holds) and the figure line.
+    """
+    violations, windows, checked = torque_off_violations(can_log)
+    problems = []
+    if violations:
+        problems.append("torque not off while the gateway said FAULT/ESTOP: " + "; ".join(violations[:3]))
+    if checked == 0 and any(f.get("action") in TORQUE_OFF_ACTIONS for f in summary.get("faults", [])):
+        problems.append("a torque-off fault that the bus never showed as FAULT/ESTOP with wheel commands")
+    figure = f"{windows} FAULT/ESTOP window(s) on the bus, {checked} wheel commands in them, {len(violations)} not torque-off"
+    return problems, figure
+
+
 def selftest():
     """Both verdicts on made-up runs: the rules can say no, and say why."""
     import pathlib
@@ -201,6 +219,16 @@ def _selftest(log):
     log.write_text("\n".join(bad) + "\n")
     v, windows, checked = torque_off_violations(log)
     assert (len(v), windows, checked) == (4, 1, 6), (v, windows, checked)
+    cut = {"faults": [{"kind": "imu_timeout", "action": "torque_off"}]}
+    problems, figure = torque_off_problems(cut, log)
+    assert len(problems) == 1 and problems[0].startswith("torque not off"), problems
+    assert figure == "1 FAULT/ESTOP window(s) on the bus, 6 wheel commands in them, 4 not torque-off", figure
+    log.write_text("\n".join(good) + "\n")
+    assert torque_off_problems(cut, log) == ([], "2 FAULT/ESTOP window(s) on the bus, 10 wheel commands in them, 0 not torque-off")
+    # A torque-off fault the bus never showed: a problem; a speed-ramp fault (stays ARMED): none.
+    log.write_text("\n".join([*cmds(0.0, 1, 100), state(0.0, 2), *cmds(0.002, 1, 100)]) + "\n")
+    assert torque_off_problems(cut, log)[0] == ["a torque-off fault that the bus never showed as FAULT/ESTOP with wheel commands"]
+    assert torque_off_problems({"faults": [{"kind": "pedals_timeout", "action": "speed_to_zero"}]}, log)[0] == []
     log.write_text("(1.0) can0\n")
     try:
         largest_gaps(log)

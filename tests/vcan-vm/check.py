@@ -368,16 +368,9 @@ def check_wallbench(root: Path, res: Path, out: list[str], host: Path) -> str:
         )
     can_log = d / "gateway" / "can.log"
     if can_log.is_file():
-        violations, windows, checked = wall_faults.torque_off_violations(can_log)
-        out.append(
-            f"wallbench: {windows} FAULT/ESTOP window(s) on the bus, {checked} wheel commands in them, "
-            f"{len(violations)} not torque-off"
-        )
-        if violations:
-            problems.append("torque not off while the gateway said FAULT/ESTOP: " + "; ".join(violations[:3]))
-        torque_off = [f for f in s.get("faults", []) if f.get("action") in wall_faults.TORQUE_OFF_ACTIONS]
-        if torque_off and checked == 0:
-            problems.append("a torque-off fault that the bus never showed as FAULT/ESTOP with wheel commands")
+        torque_problems, figure = wall_faults.torque_off_problems(s, can_log)
+        out.append(f"wallbench: {figure}")
+        problems += torque_problems
     else:
         problems.append(f"no gateway recording {can_log}: the torque-off check could not run")
     if problems:
