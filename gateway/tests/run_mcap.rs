@@ -355,3 +355,32 @@ fn lz4_chunks_staged_in_blocks_read_back_byte_for_byte() {
         "LZ4 chunks"
     );
 }
+
+/// A run.mcap that cannot be written (here /dev/full: every write fails with ENOSPC) ends the
+/// file, not the run: the run goes to its end with its other outputs whole, the failure is
+/// reported once, not once per message, and the command fails with one line naming the file
+/// and the error. (Before, the library's warning per failed message fed the recorder's own
+/// /log, and the run never ended.)
+#[test]
+fn a_run_mcap_that_cannot_be_written_fails_the_command_once_by_name() {
+    let out = common::dir("run-mcap", "dev-full");
+    std::os::unix::fs::symlink("/dev/full", out.join("run.mcap")).unwrap();
+    let o = out.to_str().unwrap();
+    let (code, _, err) = common::gateway(None, &["demo", "--fast", "--duration", "5", "--out", o]);
+    assert_ne!(code, 0, "{err}");
+    let last = err.trim_end().lines().last().unwrap_or("");
+    assert!(
+        last.starts_with("wipcar-gateway: error: ")
+            && last.contains("run.mcap")
+            && last.contains("No space left on device"),
+        "{err}"
+    );
+    let warnings = err.matches("the rest of the run is not in it").count();
+    assert_eq!(warnings, 1, "reported once: {err}");
+    assert!(err.lines().count() < 20, "not a line per message: {err}");
+    let s = common::summary(&out);
+    assert_eq!(s["timing"]["cycles"], 2501, "the run went to its end: {s}");
+    let can_log = std::fs::read_to_string(out.join("can.log")).unwrap();
+    let frames = s["bus"]["frames_rx"].as_u64().unwrap() + s["bus"]["frames_tx"].as_u64().unwrap();
+    assert_eq!(can_log.lines().count() as u64, frames, "can.log whole");
+}

@@ -60,3 +60,23 @@ service_run "$OUT/run-bus" bus --clock lockstep --fast --duration 3
 "$PY" tests/python/mcap_check.py "$OUT/run-bus/log" --no-truth
 service_run "$OUT/run-mono" monotonic --clock wall --duration 3
 "$PY" tests/python/mcap_check.py "$OUT/run-mono/log" --no-truth --live
+
+# `run --foxglove` with no [log] dir (no can.log, no run.mcap file): the bus channels are
+# served live all the same (a WebSocket client receives /can/IMU_TILT and /controller).
+d=$OUT/run-fox
+mkdir -p "$d"
+"$SIM" --bus tcp://127.0.0.1:0 --out "$d/sim" --clock wall --duration 8 > "$d/sim.txt" 2>&1 &
+sim=$!
+addr=""
+for _ in $(seq 300); do
+    addr=$(grep -o 'tcp://[0-9.]*:[0-9]*' "$d/sim.txt" | head -1 || true)
+    [ -n "$addr" ] && break
+    kill -0 $sim 2>/dev/null || break
+    sleep 0.1
+done
+[ -n "$addr" ] || { echo "65-mcap: wipcar-sim-ecu did not listen: $(cat "$d/sim.txt")"; exit 1; }
+printf '[bus]\ninterface = "%s"\n[dbc]\npath = "%s/dbc/wipcar.dbc"\n[clock]\nsource = "monotonic"\n[arming]\nauto_arm = true\n[telemetry]\nmavlink = []\n' \
+    "$addr" "$PWD" > "$d/gateway.toml"
+"$PY" tests/python/foxglove_ws.py --cmd "$GW" run --config "$d/gateway.toml" --foxglove 127.0.0.1:0
+wait $sim || { echo "65-mcap: wipcar-sim-ecu failed: $(tail -3 "$d/sim.txt")"; exit 1; }
+[ ! -e "$d/log" ] || { echo "65-mcap: run wrote a log dir it was not given"; exit 1; }

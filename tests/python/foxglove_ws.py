@@ -7,6 +7,7 @@ runs: each is a MessageData frame (opcode 1, subscription id, log time) whose pa
 channel's JSON (IMU_TILT's signals, a control cycle). Then the demo must end with status 0.
 
 usage: foxglove_ws.py GATEWAY_BINARY OUT_DIR [SECONDS]
+       foxglove_ws.py --cmd COMMAND...   (any command that serves --foxglove, e.g. `run`)
 """
 import asyncio
 import json
@@ -70,11 +71,14 @@ async def client(url):
 
 
 def main():
-    gw, out = sys.argv[1], sys.argv[2]
-    seconds = sys.argv[3] if len(sys.argv) > 3 else "6"
-    p = subprocess.Popen([gw, "demo", "--duration", seconds, "--foxglove", "127.0.0.1:0",
-                          "--mavlink", "udpout:127.0.0.1:9", "--out", out, "--log-level", "warn"],
-                         stdout=subprocess.PIPE, text=True)
+    if sys.argv[1] == "--cmd":
+        cmd = sys.argv[2:]
+    else:
+        gw, out = sys.argv[1], sys.argv[2]
+        seconds = sys.argv[3] if len(sys.argv) > 3 else "6"
+        cmd = [gw, "demo", "--duration", seconds, "--foxglove", "127.0.0.1:0",
+               "--mavlink", "udpout:127.0.0.1:9", "--out", out, "--log-level", "warn"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     url = None
     for line in p.stdout:
         if line.startswith("wipcar-gateway: foxglove server "):
@@ -82,11 +86,11 @@ def main():
             break
     if url is None:
         p.wait()
-        fail(f"no server line (demo exit {p.returncode})")
+        fail(f"no server line ({cmd[1]} exit {p.returncode})")
     counts = asyncio.run(client(url))
     rest = p.communicate(timeout=120)[0]
     if p.returncode != 0:
-        fail(f"demo exit {p.returncode}: {rest[-500:]}")
+        fail(f"{cmd[1]} exit {p.returncode}: {rest[-500:]}")
     print(f"foxglove_ws: ok: {url}: " + ", ".join(f"{t} {n}" for t, n in counts.items()))
 
 

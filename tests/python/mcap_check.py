@@ -227,11 +227,23 @@ def main():
             fail(f"/can/IMU_TILT schema lacks signal {sig.name}")
         if sig.unit and p.get("unit") != sig.unit:
             fail(f"/can/IMU_TILT schema: {sig.name} unit {p.get('unit')!r}, DBC {sig.unit!r}")
-        if sig.minimum is not None and p.get("minimum") != sig.minimum:
-            fail(f"/can/IMU_TILT schema: {sig.name} minimum {p.get('minimum')}, DBC {sig.minimum}")
+        if sig.minimum is not None and p.get("dbc_minimum") != sig.minimum:
+            fail(f"/can/IMU_TILT schema: {sig.name} dbc_minimum {p.get('dbc_minimum')}, DBC {sig.minimum}")
+        if sig.maximum is not None and p.get("dbc_maximum") != sig.maximum:
+            fail(f"/can/IMU_TILT schema: {sig.name} dbc_maximum {p.get('dbc_maximum')}, DBC {sig.maximum}")
+        if "minimum" in p or "maximum" in p:
+            fail(f"/can/IMU_TILT schema: {sig.name}: the DBC range is an annotation, not a constraint")
 
-    if not supervisor or supervisor[0]["transition_to"] is None and supervisor[0]["state"] is None:
+    if not supervisor:
         fail("/supervisor: no messages")
+    if supervisor[0]["transition_from"] not in (None, "init"):
+        fail(f"/supervisor: the first message is not the run's first state: {supervisor[0]}")
+    for prev, cur in zip(supervisor, supervisor[1:]):
+        # One chain of states: each transition leaves the state the message before ended in.
+        if cur["transition_from"] is not None and cur["transition_from"] != prev["state"]:
+            fail(f"/supervisor: {cur} does not follow {prev}")
+        if cur["transition_to"] is not None and cur["transition_to"] != cur["state"]:
+            fail(f"/supervisor: a transition to {cur['transition_to']} left state {cur['state']}")
     if a.expect_fault:
         if not any(s["fault_cause"] == a.expect_fault for s in supervisor):
             fail(f"/supervisor: no fault {a.expect_fault}: {supervisor}")

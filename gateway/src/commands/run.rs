@@ -40,20 +40,12 @@ fn service_mcap(
     foxglove: Option<&str>,
     db: &wipcar_dbc::Database,
 ) -> Result<Option<crate::run_mcap::RunMcap>> {
-    let mut m = match (log_dir, foxglove) {
-        (Some(d), _) => {
-            let path = d.join(crate::run_mcap::FILE_NAME);
-            crate::run_mcap::RunMcap::create(&path, db)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
-        }
-        (None, Some(_)) => crate::run_mcap::RunMcap::without_file(db),
-        (None, None) => return Ok(None),
-    };
-    if let Some(addr) = foxglove {
-        let url = m.serve(addr).map_err(|e| anyhow::anyhow!(e))?;
-        println!("wipcar-gateway: foxglove server {url}");
-    }
-    Ok(Some(m))
+    let path = log_dir.map(|d| d.join(crate::run_mcap::FILE_NAME));
+    Ok(crate::run_mcap::RunMcap::for_run(
+        path.as_deref(),
+        foxglove,
+        db,
+    )?)
 }
 
 /// Runs the gateway with the configuration at `path`; with `foxglove` (`HOST:PORT`), run.mcap's
@@ -121,5 +113,8 @@ pub fn run(path: &Path, foxglove: Option<&str>) -> Result<()> {
         outcome.core.timing().cycles(),
         outcome.final_state
     );
-    Ok(())
+    match outcome.mcap_error {
+        Some(e) => Err(e.into()),
+        None => Ok(()),
+    }
 }

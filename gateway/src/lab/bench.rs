@@ -266,6 +266,9 @@ fn bench_once(
         let rate = h.join().unwrap_or(0.0);
         eprintln!("  flood: {rate:.0} frames/s of unrelated ids");
     }
+    if let Some(e) = outcome.mcap_error {
+        bail!("bench: {e}");
+    }
     if let Some((counts, dropped)) = &outcome.mcap {
         eprintln!(
             "  run.mcap: {} frames, {} cycles, {dropped} items dropped (its queue was full)",

@@ -132,20 +132,12 @@ pub fn run(
 
 /// run.mcap (unless `--no-mcap`) and the `--foxglove` server of a real-time demo.
 fn live_mcap(a: &DemoArgs, db: &Database) -> Result<Option<crate::run_mcap::RunMcap>> {
-    let path = a.out.join(crate::run_mcap::FILE_NAME);
-    let mut m = if !a.no_mcap {
-        crate::run_mcap::RunMcap::create(&path, db)
-            .map_err(|e| anyhow!("{}: {e}", path.display()))?
-    } else if a.foxglove.is_some() {
-        crate::run_mcap::RunMcap::without_file(db)
-    } else {
-        return Ok(None);
-    };
-    if let Some(addr) = &a.foxglove {
-        let url = m.serve(addr).map_err(|e| anyhow!(e))?;
-        println!("wipcar-gateway: foxglove server {url}");
-    }
-    Ok(Some(m))
+    let path = (!a.no_mcap).then(|| a.out.join(crate::run_mcap::FILE_NAME));
+    Ok(crate::run_mcap::RunMcap::for_run(
+        path.as_deref(),
+        a.foxglove.as_deref(),
+        db,
+    )?)
 }
 
 /// `bus.transport` of summary.json for a bus address.
@@ -249,7 +241,7 @@ fn finish(
         clock,
         transport,
     };
-    finish_two_process(
+    let done = finish_two_process(
         &a.out,
         sim_dir,
         cfg,
@@ -260,5 +252,10 @@ fn finish(
             final_state: outcome.final_state,
             rows: outcome.rows,
         },
-    )
+    )?;
+    // run.mcap's failure fails the demo once the other outputs are written.
+    match outcome.mcap_error {
+        Some(e) => Err(e.into()),
+        None => Ok(done),
+    }
 }

@@ -99,18 +99,13 @@ fn start_mcap(
         path: path.to_path_buf(),
         reason: e.to_string(),
     };
-    let mut mcap = if opts.mcap {
-        RunMcap::create(path, db).map_err(out_err)?
-    } else if opts.foxglove.is_some() {
-        RunMcap::without_file(db)
-    } else {
-        return Ok(None);
+    let made = RunMcap::for_run(opts.mcap.then_some(path), opts.foxglove.as_deref(), db);
+    let mut mcap = match made {
+        Ok(Some(m)) => m,
+        Ok(None) => return Ok(None),
+        Err(run_mcap::RunForError::File { source, .. }) => return Err(out_err(source)),
+        Err(run_mcap::RunForError::Serve(e)) => return Err(DemoError::Config(e)),
     };
-    if let Some(addr) = &opts.foxglove {
-        let url = mcap.serve(addr).map_err(DemoError::Config)?;
-        // The address a client connects to (the port chosen for port 0), on its own line.
-        println!("wipcar-gateway: foxglove server {url}");
-    }
     mcap.set_log_clock(log_clock.clone());
     if let Some(feed) = &opts.mavlink {
         mcap.set_mavlink(feed.clone());
@@ -222,14 +217,16 @@ pub fn run_lockstep_then(
         Err(_) => return Err(DemoError::Run("the lockstep run panicked".into())),
     };
     shut.map_err(|e| DemoError::Run(e.to_string()))?;
-    run.finish().map_err(|e| DemoError::Output {
+    // A recorder that failed (can.log, run.mcap) fails the command, after the other outputs
+    // are written: summary.json, run.csv and the figures do not depend on it.
+    let recorded = run.finish().map_err(|e| DemoError::Output {
         path: match e {
             super::lockstep_run::RecorderError::CanLog(_) => can_path.clone(),
             super::lockstep_run::RecorderError::Mcap(_) => mcap_path.clone(),
         },
         reason: e.to_string(),
-    })?;
-    csv.finish().map_err(out_err(&csv_path))?;
+    });
+    let csv_written = csv.finish().map_err(out_err(&csv_path));
     let id = RunIdentity {
         scenario,
         duration_s: duration,
@@ -245,11 +242,13 @@ pub fn run_lockstep_then(
         files.push(mcap_path);
     }
     write_summary(&opts.out.join("summary.json"), &s)?;
+    csv_written?;
     if opts.figures {
         files.extend(figures(
             &opts.out,
             &format!("gateway {}", core.controller_name()),
         )?);
     }
+    recorded?;
     Ok(LockstepResult { summary: s, files })
 }

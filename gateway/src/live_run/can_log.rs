@@ -1,6 +1,7 @@
 //! can.log of a live run: a recorder thread on a second handle of the same bus (it sees both
 //! directions), polled every 20 ms, in candump -l format with wall-clock timestamps; each frame
-//! also goes to run.mcap's queue, when there is one, with its time on the run's clock.
+//! also goes to run.mcap's queue, when there is one, with its time on the run's clock (its
+//! arrival, where the transport stamps that). Either output alone is recorded too.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -18,28 +19,39 @@ use wipcar_drivers::{Bus, CanBus, SharedClock};
 use super::LiveRunError;
 use crate::run_mcap::{LossyQueue, McapItem};
 
-/// Starts the recorder writing `path`, on a second handle of `bus` (in-process), or on a new
-/// handle opened at `second_addr` (SocketCAN, socketcand); without one, nothing is recorded.
-/// It stops 30 ms after `stop` is set, having written what was left.
+/// Starts the recorder writing `path` (can.log, when given) and feeding `mcap` (run.mcap's
+/// queue, when given), on a second handle of `bus` (in-process), or on a new handle opened at
+/// `second_addr` (SocketCAN, socketcand); without one, or with neither output, nothing is
+/// recorded. It stops 30 ms after `stop` is set, having written what was left.
 pub fn spawn(
     rt: &tokio::runtime::Runtime,
-    path: &Path,
+    path: Option<&Path>,
     bus: &Bus,
     second_addr: Option<&str>,
     clock: &SharedClock,
     stop: Arc<AtomicBool>,
     mcap: Option<LossyQueue>,
 ) -> Result<Option<JoinHandle<()>>, LiveRunError> {
-    if let Some(parent) = path.parent() {
-        std::fs::create_dir_all(parent).map_err(|source| LiveRunError::Io {
-            path: format!("log.dir {}", parent.display()),
-            source,
-        })?;
+    if path.is_none() && mcap.is_none() {
+        return Ok(None);
     }
-    let file = BufWriter::new(File::create(path).map_err(|source| LiveRunError::Io {
-        path: path.display().to_string(),
-        source,
-    })?);
+    let file = match path {
+        Some(path) => {
+            if let Some(parent) = path.parent() {
+                std::fs::create_dir_all(parent).map_err(|source| LiveRunError::Io {
+                    path: format!("log.dir {}", parent.display()),
+                    source,
+                })?;
+            }
+            Some(BufWriter::new(File::create(path).map_err(|source| {
+                LiveRunError::Io {
+                    path: path.display().to_string(),
+                    source,
+                }
+            })?))
+        }
+        None => None,
+    };
     let rec_bus = match (bus, second_addr) {
         (Bus::Inproc(h), _) => Bus::Inproc(h.bus().handle_with(false)),
         (_, Some(addr)) => super::open_bus(rt, addr, clock.clone())?,
@@ -53,15 +65,19 @@ pub fn spawn(
             offset,
             line: String::with_capacity(64),
             mcap,
+            last_mcap_t: Duration::ZERO,
         };
         while !stop.load(Ordering::Relaxed) {
-            if r.record_available().is_err() {
-                break;
+            if let Err(e) = r.record_available() {
+                tracing::error!("bus recorder (can.log, run.mcap) stopped: {e}");
+                return;
             }
             std::thread::sleep(Duration::from_millis(20));
         }
         std::thread::sleep(Duration::from_millis(30));
-        let _ = r.record_available();
+        if let Err(e) = r.record_available() {
+            tracing::error!("bus recorder (can.log, run.mcap): {e}");
+        }
     })))
 }
 
@@ -69,10 +85,12 @@ pub fn spawn(
 /// `Recorder` writes it) and to run.mcap's queue.
 struct LineWriter {
     bus: Bus,
-    out: BufWriter<File>,
+    out: Option<BufWriter<File>>,
     offset: Duration,
     line: String,
     mcap: Option<LossyQueue>,
+    /// The last frame's time in run.mcap (its frames' times never go back).
+    last_mcap_t: Duration,
 }
 
 impl LineWriter {
@@ -80,16 +98,26 @@ impl LineWriter {
         loop {
             match self.bus.try_recv() {
                 Ok(Some(rx)) => {
-                    self.line.clear();
-                    format_line(
-                        &mut self.line,
-                        rx.timestamp.saturating_add(self.offset),
-                        "can0",
-                        &rx.frame,
-                    );
-                    self.out.write_all(self.line.as_bytes())?;
+                    if let Some(out) = &mut self.out {
+                        self.line.clear();
+                        format_line(
+                            &mut self.line,
+                            rx.timestamp.saturating_add(self.offset),
+                            "can0",
+                            &rx.frame,
+                        );
+                        out.write_all(self.line.as_bytes())?;
+                    }
                     if let Some(q) = &self.mcap {
-                        q.push(McapItem::Frame(rx.timestamp, rx.frame));
+                        // run.mcap's time axis is the cycles': a frame read up to a poll
+                        // period after it arrived is put back at its arrival where the
+                        // transport stamped that (SocketCAN's kernel stamp, its wait in the
+                        // kernel), never before the frame recorded before it.
+                        let arrived = rx
+                            .kernel
+                            .map_or(rx.timestamp, |k| rx.timestamp.saturating_sub(k.waited));
+                        self.last_mcap_t = arrived.max(self.last_mcap_t);
+                        q.push(McapItem::Frame(self.last_mcap_t, rx.frame));
                     }
                 }
                 Ok(None) => break,
@@ -99,6 +127,9 @@ impl LineWriter {
                 Err(e) => return Err(std::io::Error::other(e.to_string())),
             }
         }
-        self.out.flush()
+        match &mut self.out {
+            Some(out) => out.flush(),
+            None => Ok(()),
+        }
     }
 }

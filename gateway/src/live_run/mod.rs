@@ -119,9 +119,11 @@ pub struct LiveOutcome {
     pub rows_dropped: u64,
     /// run.mcap's messages, and the items its queue dropped.
     pub mcap: Option<(crate::run_mcap::McapCounts, u64)>,
+    /// run.mcap could not be written: the caller writes its other outputs, then fails with it.
+    pub mcap_error: Option<LiveRunError>,
 }
 
-/// can.log's recorder (its frames also to run.mcap), when asked for.
+/// The bus recorder, for can.log or run.mcap or both, when either is asked for.
 fn spawn_can_log(
     rt: &tokio::runtime::Runtime,
     o: &LiveRun,
@@ -130,9 +132,16 @@ fn spawn_can_log(
     stop: &Arc<AtomicBool>,
     mcap: Option<&crate::run_mcap::LiveRecorder>,
 ) -> Result<Option<std::thread::JoinHandle<()>>, LiveRunError> {
-    let Some(p) = &o.can_log else { return Ok(None) };
     let q = mcap.map(|m| m.queue.clone());
-    can_log::spawn(rt, p, bus, o.rec_addr.as_deref(), clock, stop.clone(), q)
+    can_log::spawn(
+        rt,
+        o.can_log.as_deref(),
+        bus,
+        o.rec_addr.as_deref(),
+        clock,
+        stop.clone(),
+        q,
+    )
 }
 
 /// run.mcap's thread, when asked for.
@@ -165,6 +174,15 @@ fn finish_mcap(
     Ok(Some((counts, dropped)))
 }
 
+/// Closes run.mcap on a run's failure path and gives back `failure`, the error the run
+/// returns (one of the file's own is logged).
+fn after_failure(m: Option<crate::run_mcap::LiveRecorder>, failure: LiveRunError) -> LiveRunError {
+    if let Err(e) = finish_mcap(m) {
+        tracing::error!("{e}");
+    }
+    failure
+}
+
 /// run.mcap's recorder, and the tap that takes the MAVLink service's packets to its /mavlink
 /// channels when both run, stamped with the run's clock as the control thread publishes it
 /// (the clock of /log).
@@ -190,6 +208,37 @@ fn mcap_with_packets(
     Ok((start_mcap(m, run_clock)?, packets))
 }
 
+/// What the control thread runs after each cycle: counts it, feeds the MAVLink publisher, the
+/// row queue and run.mcap's queue (none of which blocks), keeps the status line's snapshot
+/// (when its lock is free) and sets `stop` once the reference time reaches `duration_ref`.
+fn cycle_hook(
+    (cycles, last_state, stop): (
+        Arc<AtomicU64>,
+        Arc<std::sync::Mutex<StatusSnapshot>>,
+        Arc<AtomicBool>,
+    ),
+    mut publisher: Option<crate::telemetry_tap::Publisher>,
+    queue: RowQueue,
+    mcap_tap: crate::run_mcap::CycleTap,
+    duration_ref: Option<f64>,
+) -> Box<crate::control_cycle::SendCycleHook> {
+    Box::new(move |core: &mut ControlCore, r: &CycleReport| {
+        cycles.fetch_add(1, Ordering::Relaxed);
+        if let Some(p) = publisher.as_mut() {
+            p.cycle(core, r);
+        }
+        queue.push(r);
+        mcap_tap.cycle(r);
+        if let Ok(mut g) = last_state.try_lock() {
+            let ic = core.input_counters();
+            *g = StatusSnapshot::of(r, core.timing().rate_hz(), ic.e2e_errors + ic.decode_errors);
+        }
+        if duration_ref.is_some_and(|d| r.ref_t >= d) {
+            stop.store(true, Ordering::Relaxed);
+        }
+    })
+}
+
 /// Runs `core` on `bus` until `stop` is set (signals, the demo's duration) or the control
 /// thread ends, with the side threads `o` asks for.
 pub fn run_live(
@@ -208,27 +257,16 @@ pub fn run_live(
     let mcap_tap = crate::run_mcap::CycleTap::of(mcap.as_ref());
     let (queue, rows_rx) = RowQueue::new();
     let dropped = queue.dropped();
-    let (mut publisher, service) =
-        mavlink_start::start(rt, o.mavlink.take(), etx.clone(), packets)?;
+    let (publisher, service) = mavlink_start::start(rt, o.mavlink.take(), etx.clone(), packets)?;
     let cycles = Arc::new(AtomicU64::new(0));
     let last_state = Arc::new(std::sync::Mutex::new(StatusSnapshot::INIT));
-    let (cycles_c, last_state_c, stop_c) = (cycles.clone(), last_state.clone(), stop.clone());
-    let duration_ref = o.duration_ref_s;
-    let on_cycle = Box::new(move |core: &mut ControlCore, r: &CycleReport| {
-        cycles_c.fetch_add(1, Ordering::Relaxed);
-        if let Some(p) = publisher.as_mut() {
-            p.cycle(core, r);
-        }
-        queue.push(r);
-        mcap_tap.cycle(r);
-        if let Ok(mut g) = last_state_c.try_lock() {
-            let ic = core.input_counters();
-            *g = StatusSnapshot::of(r, core.timing().rate_hz(), ic.e2e_errors + ic.decode_errors);
-        }
-        if duration_ref.is_some_and(|d| r.ref_t >= d) {
-            stop_c.store(true, Ordering::Relaxed);
-        }
-    });
+    let on_cycle = cycle_hook(
+        (cycles.clone(), last_state.clone(), stop.clone()),
+        publisher,
+        queue,
+        mcap_tap,
+        o.duration_ref_s,
+    );
     let rows_hint = o
         .duration_ref_s
         .map_or(0, |d| ((d + 2.0) * o.control_rate_hz).ceil() as usize);
@@ -263,7 +301,11 @@ pub fn run_live(
             "the control thread did not end {} s after the stop: left behind (its torque-off gate is closed)",
             STOP_GRACE.as_secs()
         );
-        return Err(LiveRunError::Stalled(o.watchdog));
+        // run.mcap keeps what came before (the thread left behind holds a sender: the
+        // recorder is told to close rather than waiting for it; can.log's recorder is not
+        // waited for either, whatever holds the control thread may hold it too).
+        stop.store(true, Ordering::Relaxed);
+        return Err(after_failure(mcap, LiveRunError::Stalled(o.watchdog)));
     }
     let joined = control.join();
     // Stop the side threads (can.log, the writer) whatever the join says, so can.log keeps
@@ -273,24 +315,32 @@ pub fn run_live(
         if let Some(r) = recorder {
             let _ = r.join();
         }
-        return Err(LiveRunError::Panicked("control"));
+        return Err(after_failure(mcap, LiveRunError::Panicked("control")));
     };
     let (core, control_cpu_s, stalled) = (end.core, end.cpu_s, end.watchdog_tripped);
     stop.store(true, Ordering::Relaxed);
     let final_state = last_state.lock().map(|g| g.state).unwrap_or(SupState::Init);
     let rows = writer
         .join()
-        .map_err(|_| LiveRunError::Panicked("row writer"))??;
+        .map_err(|_| LiveRunError::Panicked("row writer"))
+        .and_then(|r| r);
     if let Some(r) = recorder {
         let _ = r.join();
     }
+    let rows = match rows {
+        Ok(rows) => rows,
+        Err(e) => return Err(after_failure(mcap, e)),
+    };
     rt.block_on(async {
         if let Some(svc) = service {
             svc.shutdown().await;
         }
     });
-    let mcap = finish_mcap(mcap)?;
+    let (mcap, mcap_error) = finish_mcap(mcap).map_or_else(|e| (None, Some(e)), |m| (m, None));
     if stalled {
+        if let Some(e) = &mcap_error {
+            tracing::error!("{e}");
+        }
         return Err(LiveRunError::Stalled(o.watchdog));
     }
     Ok(LiveOutcome {
@@ -301,6 +351,7 @@ pub fn run_live(
         counters,
         rows_dropped: dropped.load(Ordering::Relaxed),
         mcap,
+        mcap_error,
     })
 }
 

@@ -20,7 +20,7 @@ use tracing::{Event, Level, Subscriber};
 use tracing_subscriber::layer::{Context, Layer};
 
 /// Events a subscription's queue holds.
-const QUEUE: usize = 4096;
+pub(crate) const QUEUE: usize = 4096;
 
 /// The clock value that means "no clock published".
 const NO_CLOCK: u64 = u64::MAX;
@@ -162,6 +162,12 @@ fn level_of(l: &Level) -> u8 {
 
 impl<S: Subscriber> Layer<S> for McapLogLayer {
     fn on_event(&self, event: &Event<'_>, _ctx: Context<'_, S>) {
+        // The recorder's own libraries report its failures (a write error, once per message):
+        // those go to the terminal, never back into the recorder they are about.
+        let target = event.metadata().target();
+        if target.starts_with("foxglove") || target.starts_with("mcap") {
+            return;
+        }
         let Ok(slot) = TAP.read() else { return };
         let Some(tap) = slot.as_ref() else { return };
         let mut f = Fields {

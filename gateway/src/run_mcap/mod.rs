@@ -42,6 +42,22 @@ pub use log_tap::LogRecord;
 /// The file name in a run's directory.
 pub const FILE_NAME: &str = "run.mcap";
 
+/// Why [`RunMcap::for_run`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunForError {
+    /// run.mcap could not be created.
+    #[error("{}: {source}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// The reason.
+        source: io::Error,
+    },
+    /// The `--foxglove` server could not start (the line names the address).
+    #[error("{0}")]
+    Serve(String),
+}
+
 /// What the recorder is fed.
 // A cycle is carried by value: boxing it would allocate once per cycle on the loop's thread.
 #[allow(clippy::large_enum_variant)]
@@ -307,11 +323,60 @@ impl RunChannels {
     }
 }
 
+/// The file under run.mcap's writer: records the first write error, and refuses every write
+/// after it at once (the writer would otherwise try, and report, each of the messages left).
+struct WatchedFile {
+    file: File,
+    failed: Arc<std::sync::OnceLock<String>>,
+}
+
+impl WatchedFile {
+    fn check<T>(&self, r: io::Result<T>) -> io::Result<T> {
+        if let Err(e) = &r {
+            let _ = self.failed.set(e.to_string());
+        }
+        r
+    }
+    fn refuse(&self) -> io::Result<()> {
+        match self.failed.get() {
+            Some(e) => Err(io::Error::other(e.clone())),
+            None => Ok(()),
+        }
+    }
+}
+
+impl io::Write for WatchedFile {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.refuse()?;
+        let r = self.file.write(buf);
+        self.check(r)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.refuse()?;
+        let r = self.file.flush();
+        self.check(r)
+    }
+}
+
+impl io::Seek for WatchedFile {
+    fn seek(&mut self, pos: io::SeekFrom) -> io::Result<u64> {
+        self.refuse()?;
+        let r = self.file.seek(pos);
+        self.check(r)
+    }
+}
+
 /// run.mcap being written: the run's channels with an MCAP file as their sink, and the
 /// tracing events of the run ([`log_tap`]) merged in as they come.
+///
+/// A write error ends the file, not the run: the first one is reported once (a warning naming
+/// the file and the error), the channels go on to a live server if there is one, and
+/// [`RunMcap::finish`] returns that error.
 pub struct RunMcap {
     channels: RunChannels,
-    file: Option<McapWriterHandle<BufWriter<File>>>,
+    file: Option<McapWriterHandle<BufWriter<WatchedFile>>>,
+    /// The file's first write error (set by its [`WatchedFile`]).
+    failed: Arc<std::sync::OnceLock<String>>,
     path: PathBuf,
     logs: Option<log_tap::LogSubscription>,
     server: Option<live::FoxgloveServer>,
@@ -324,7 +389,14 @@ impl RunMcap {
     /// `/log` (see [`log_tap`]).
     pub fn create(path: &Path, db: &Database) -> io::Result<Self> {
         let channels = RunChannels::new(db);
-        let w = BufWriter::with_capacity(1 << 20, File::create(path)?);
+        let failed = Arc::<std::sync::OnceLock<String>>::default();
+        let w = BufWriter::with_capacity(
+            1 << 20,
+            WatchedFile {
+                file: File::create(path)?,
+                failed: failed.clone(),
+            },
+        );
         let opts = McapWriteOptions::new()
             .compression(Some(McapCompression::Lz4))
             .chunk_size(Some(4 << 20));
@@ -335,6 +407,7 @@ impl RunMcap {
         Ok(RunMcap {
             channels,
             file: Some(file),
+            failed,
             path: path.to_path_buf(),
             logs: Some(log_tap::subscribe()),
             server: None,
@@ -348,12 +421,37 @@ impl RunMcap {
         RunMcap {
             channels: RunChannels::new(db),
             file: None,
+            failed: Arc::default(),
             path: PathBuf::from("(no file)"),
             logs: Some(log_tap::subscribe()),
             server: None,
             packets: None,
             since_drain: 0,
         }
+    }
+
+    /// What a run asks for: run.mcap at `file` (when given) and the channels served at
+    /// `foxglove` (when given; its `ws://` address printed on a line of its own, the port the
+    /// OS chose for port 0); `None` when neither. Errors are one line: the file's name and the
+    /// reason ([`RunForError::File`]), or the address's ([`RunForError::Serve`]).
+    pub fn for_run(
+        file: Option<&Path>,
+        foxglove: Option<&str>,
+        db: &Database,
+    ) -> Result<Option<Self>, RunForError> {
+        let mut m = match (file, foxglove) {
+            (Some(path), _) => Self::create(path, db).map_err(|e| RunForError::File {
+                path: path.to_path_buf(),
+                source: e,
+            })?,
+            (None, Some(_)) => Self::without_file(db),
+            (None, None) => return Ok(None),
+        };
+        if let Some(addr) = foxglove {
+            let url = m.serve(addr).map_err(RunForError::Serve)?;
+            println!("wipcar-gateway: foxglove server {url}");
+        }
+        Ok(Some(m))
     }
 
     /// Serves the channels live at `addr` (`--foxglove HOST:PORT`) until the recorder closes;
@@ -382,8 +480,25 @@ impl RunMcap {
         self.packets = Some(feed);
     }
 
+    /// After the file's first write error: detaches the file (reported once); true when
+    /// nothing is left to write to (no live server either).
+    fn file_failed(&mut self) -> bool {
+        let Some(e) = self.failed.get() else {
+            return false;
+        };
+        if let Some(f) = self.file.take() {
+            // Its close fails on the same error, already recorded.
+            let _ = f.close();
+            tracing::warn!(file = %self.path.display(), error = %e, "run.mcap: write failed; the rest of the run is not in it");
+        }
+        self.server.is_none()
+    }
+
     /// One item (and the log events queued since the last look, every so often).
     pub fn put(&mut self, item: &McapItem) {
+        if self.file_failed() {
+            return;
+        }
         self.channels.put(item);
         self.since_drain += 1;
         if self.since_drain >= LOG_DRAIN_EVERY {
@@ -392,16 +507,25 @@ impl RunMcap {
     }
 
     /// Writes the log events and MAVLink packets queued so far.
+    /// (At most a queue's worth of each, so a writer that raises events as it writes them
+    /// cannot keep the loop going.)
     pub fn drain_logs(&mut self) {
         self.since_drain = 0;
+        let written = !self.file_failed();
         if let Some(l) = &self.logs {
-            while let Some(rec) = l.try_recv() {
-                self.channels.log(&rec);
+            for _ in 0..log_tap::QUEUE {
+                let Some(rec) = l.try_recv() else { break };
+                if written {
+                    self.channels.log(&rec);
+                }
             }
         }
         if let Some(f) = &self.packets {
+            // Packets raise no packets: all of them (a lockstep tap's queue has no bound).
             while let Some(p) = f.try_recv() {
-                self.channels.mavlink(&p);
+                if written {
+                    self.channels.mavlink(&p);
+                }
             }
         }
     }
@@ -412,20 +536,15 @@ impl RunMcap {
     }
 
     fn close(&mut self) -> io::Result<McapCounts> {
+        self.drain_logs();
         if let Some(l) = self.logs.take() {
             let dropped = l.dropped();
-            while let Some(rec) = l.try_recv() {
-                self.channels.log(&rec);
-            }
             drop(l);
             if dropped > 0 {
                 tracing::warn!(dropped, file = %self.path.display(), "log events not recorded in /log (queue full)");
             }
         }
         if let Some(f) = self.packets.take() {
-            while let Some(p) = f.try_recv() {
-                self.channels.mavlink(&p);
-            }
             self.channels.counts.mavlink_dropped = f.dropped();
             if f.dropped() > 0 {
                 tracing::warn!(dropped = f.dropped(), file = %self.path.display(), "MAVLink packets not recorded in /mavlink (queue full)");
@@ -433,6 +552,11 @@ impl RunMcap {
         }
         if let Some(s) = self.server.take() {
             s.stop();
+        }
+        self.file_failed();
+        if let Some(e) = self.failed.get() {
+            // The caller names the file.
+            return Err(io::Error::other(format!("write failed: {e}")));
         }
         if let Some(f) = self.file.take() {
             f.close()
@@ -492,7 +616,8 @@ impl Sink<McapItem> for McapSink {
 /// against the queue's [`LOSSY_QUEUE`].
 const LIVE_POLL: Duration = Duration::from_millis(20);
 
-/// Items a live run's [`LossyQueue`] holds: about 2 s of its frames and cycles at 500 Hz.
+/// Items a live run's [`LossyQueue`] holds: about 4.5 s of the paper's vehicle (3,150 frames
+/// and 500 cycles a second).
 pub const LOSSY_QUEUE: usize = 16_384;
 
 /// The control thread's end of a live run's recorder queue: never blocks; a full queue drops
@@ -555,6 +680,9 @@ pub struct LiveRecorder {
     pub queue: LossyQueue,
     /// The run's clock for `/log` (the control thread publishes each cycle's time).
     pub log_clock: Arc<AtomicU64>,
+    /// Set by [`LiveRecorder::finish`]: the thread writes what is queued, then closes the file,
+    /// even while a sender lives on (a control thread left behind after a stall).
+    closing: Arc<std::sync::atomic::AtomicBool>,
     thread: std::thread::JoinHandle<io::Result<McapCounts>>,
 }
 
@@ -569,6 +697,8 @@ impl LiveRecorder {
     pub fn spawn_with_clock(mut mcap: RunMcap, log_clock: Arc<AtomicU64>) -> io::Result<Self> {
         let (queue, rx) = LossyQueue::new(LOSSY_QUEUE);
         mcap.set_log_clock(log_clock.clone());
+        let closing = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let closing_t = closing.clone();
         let thread = std::thread::Builder::new()
             .name("gw-run-mcap".into())
             .spawn(move || {
@@ -578,6 +708,7 @@ impl LiveRecorder {
                 loop {
                     match rx.try_recv() {
                         Ok(item) => mcap.put(&item),
+                        Err(TryRecvError::Empty) if closing_t.load(Ordering::Acquire) => break,
                         Err(TryRecvError::Empty) => {
                             mcap.drain_logs();
                             std::thread::sleep(LIVE_POLL);
@@ -590,14 +721,17 @@ impl LiveRecorder {
         Ok(LiveRecorder {
             queue,
             log_clock,
+            closing,
             thread,
         })
     }
 
-    /// Drops this end of the queue, waits for the thread; the counts written and the items
-    /// dropped by a full queue (the other senders must be gone for the thread to end).
+    /// Has the thread write what is queued and close the file, and waits for it; the counts
+    /// written and the items dropped by a full queue. Call it once the senders that matter
+    /// are done (their threads joined): an item sent after it is not written.
     pub fn finish(self) -> io::Result<(McapCounts, u64)> {
         let dropped = self.queue.dropped.clone();
+        self.closing.store(true, Ordering::Release);
         drop(self.queue);
         let counts = self
             .thread

@@ -1,6 +1,7 @@
 //! The JSON Schemas of run.mcap's channels (draft 2020-12, as Foxglove reads them). The CAN
 //! messages' schemas come from the DBC: each signal a number with its unit, its DBC range as
-//! `minimum`/`maximum` and its value table in the description, so that nothing about a frame is
+//! the annotations `dbc_minimum`/`dbc_maximum` (not constraints: what the bits carry beyond it
+//! still validates) and its value table in the description, so that nothing about a frame is
 //! written here but read from the one source.
 
 use serde_json::{Map, Value, json};
@@ -91,11 +92,14 @@ pub fn can_message(m: &MessageCodec) -> Value {
         }
         let mut f = Map::new();
         f.insert("type".into(), json!("number"));
+        // The DBC range is an annotation, not a constraint: a frame from a faulty node can
+        // carry any raw value its bits hold (a counter of 15, a tilt past the range), and its
+        // message must still validate.
         if let Some(min) = s.minimum() {
-            f.insert("minimum".into(), json!(min));
+            f.insert("dbc_minimum".into(), json!(min));
         }
         if let Some(max) = s.maximum() {
-            f.insert("maximum".into(), json!(max));
+            f.insert("dbc_maximum".into(), json!(max));
         }
         if !s.unit().is_empty() {
             f.insert("unit".into(), json!(s.unit()));
