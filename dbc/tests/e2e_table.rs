@@ -286,7 +286,7 @@ fn messages_without_e2e_fields_are_refused_by_name() {
         e,
         LookupError::NotE2e {
             message: codec.name().into(),
-            reason: "no CHECKSUM signal".into()
+            reason: "profile wipcar: no CHECKSUM signal".into()
         }
     );
     // A wrong frame handed to the sender is refused, not mis-protected.
@@ -338,4 +338,257 @@ fn monitor_is_can_valid_only_while_every_message_is() {
     let other = CanFrame::new(CanId::Standard(0x200), &[0; 8]).unwrap();
     assert_eq!(mon.check(&other, Duration::from_millis(14)), None);
     assert!(wipcar_dbc::E2eMonitor::new(&db, &["NOPE"], E2eConfig::default()).is_err());
+}
+
+/// Golden vectors of the AUTOSAR profiles, computed with autosar-e2e 1.0.0 (the Python binding
+/// of an implementation of AUTOSAR's E2E library, MIT; `e2e_p01_protect` with DataIDMode BOTH /
+/// ALT / NIBBLE and `e2e_p05_protect`, each at the header offset of the message) on
+/// dbc/fixtures/e2e_profiles.dbc's messages and their E2EDataID: (message, profile, counter,
+/// the frame before, the frame protected). CI cross-checks random frames against autosar-e2e
+/// and cantools as well (tests/python/e2e_profiles_crosscheck.py).
+const GOLDEN: &[(&str, &str, u8, &str, &str)] = &[
+    (
+        "P01_HEAD",
+        "p01a",
+        0,
+        "0040CA182530BB1D",
+        "8640CA182530BB1D",
+    ),
+    (
+        "P01_HEAD",
+        "p01a",
+        1,
+        "00112CDED6237B2E",
+        "9E112CDED6237B2E",
+    ),
+    (
+        "P01_HEAD",
+        "p01a",
+        7,
+        "00173F721FCB1971",
+        "ED173F721FCB1971",
+    ),
+    (
+        "P01_HEAD",
+        "p01a",
+        14,
+        "004E94D6493C9D5C",
+        "224E94D6493C9D5C",
+    ),
+    ("P01_MID", "p01a", 0, "3460BE00201E69FE", "3460BEB0201E69FE"),
+    ("P01_MID", "p01a", 1, "DAA0EE00B1997F5C", "DAA0EE7DB1997F5C"),
+    ("P01_MID", "p01a", 7, "7C299900A7E59325", "7C2999B4A7E59325"),
+    (
+        "P01_MID",
+        "p01a",
+        14,
+        "3CD654004EFAD714",
+        "3CD654934EFAD714",
+    ),
+    (
+        "P01_HEAD",
+        "p01b",
+        0,
+        "00A0AEB3FEE9232F",
+        "0CA0AEB3FEE9232F",
+    ),
+    (
+        "P01_HEAD",
+        "p01b",
+        1,
+        "00F1211F9EE491C5",
+        "49F1211F9EE491C5",
+    ),
+    (
+        "P01_HEAD",
+        "p01b",
+        7,
+        "0007ECB5563BFC1E",
+        "5B07ECB5563BFC1E",
+    ),
+    (
+        "P01_HEAD",
+        "p01b",
+        14,
+        "009E427ECBC8FE29",
+        "F99E427ECBC8FE29",
+    ),
+    ("P01_MID", "p01b", 0, "55E5CD0040DC8ED4", "55E5CD4540DC8ED4"),
+    ("P01_MID", "p01b", 1, "B7C27600215A4D76", "B7C276F0215A4D76"),
+    ("P01_MID", "p01b", 7, "7706F8008790024A", "7706F8698790024A"),
+    (
+        "P01_MID",
+        "p01b",
+        14,
+        "D6BDA3001EE9C8CB",
+        "D6BDA3C91EE9C8CB",
+    ),
+    (
+        "P01_HEAD",
+        "p01c",
+        0,
+        "000035F6CD1F6122",
+        "B91035F6CD1F6122",
+    ),
+    (
+        "P01_HEAD",
+        "p01c",
+        1,
+        "00015338AE1A3400",
+        "D0115338AE1A3400",
+    ),
+    (
+        "P01_HEAD",
+        "p01c",
+        7,
+        "0007BA0D246AC04C",
+        "E117BA0D246AC04C",
+    ),
+    (
+        "P01_HEAD",
+        "p01c",
+        14,
+        "000EBAF23E3BF9EE",
+        "A41EBAF23E3BF9EE",
+    ),
+    ("P01_MID", "p01c", 0, "F5F79F000034AF87", "F5F79FFA8034AF87"),
+    ("P01_MID", "p01c", 1, "F5520B00014B0D98", "F5520B48814B0D98"),
+    ("P01_MID", "p01c", 7, "2E85BB000772A872", "2E85BBE38772A872"),
+    (
+        "P01_MID",
+        "p01c",
+        14,
+        "637ACD000EFCB60E",
+        "637ACD558EFCB60E",
+    ),
+    ("P05_HEAD", "p05", 0, "0000008463B0E4B2", "61C1008463B0E4B2"),
+    ("P05_HEAD", "p05", 1, "0000013474F064AC", "3132013474F064AC"),
+    (
+        "P05_HEAD",
+        "p05",
+        200,
+        "0000C8F5B02B3DC6",
+        "7717C8F5B02B3DC6",
+    ),
+    (
+        "P05_HEAD",
+        "p05",
+        255,
+        "0000FFDEAA2CCAED",
+        "6FF0FFDEAA2CCAED",
+    ),
+    ("P05_MID", "p05", 0, "CD2B0000000E4DEE", "CD2BD90E000E4DEE"),
+    ("P05_MID", "p05", 1, "4AF20000010A0734", "4AF22636010A0734"),
+    (
+        "P05_MID",
+        "p05",
+        200,
+        "47DE0000C8806C95",
+        "47DE1203C8806C95",
+    ),
+    (
+        "P05_MID",
+        "p05",
+        255,
+        "7BA60000FF1FB5EA",
+        "7BA64648FF1FB5EA",
+    ),
+];
+
+fn unhex(s: &str) -> Vec<u8> {
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
+}
+
+fn profiles_db() -> wipcar_dbc::Database {
+    wipcar_dbc::Database::from_path(common::path("fixtures/e2e_profiles.dbc")).unwrap()
+}
+
+#[test]
+fn autosar_profiles_match_their_golden_vectors_both_ways() {
+    let db = profiles_db();
+    for &(message, profile, counter, before, after) in GOLDEN {
+        let codec = db.message(message).unwrap();
+        let profile: wipcar_dbc::E2eProfile = profile.parse().unwrap();
+        let layout = E2eLayout::with_profile(codec, profile, None).unwrap();
+        let mut tx = E2eSender::with_layout(layout.clone());
+        tx.set_next_counter(counter);
+        let mut frame = CanFrame::new(codec.id(), &unhex(before)).unwrap();
+        assert_eq!(tx.protect(&mut frame).unwrap(), counter);
+        assert_eq!(
+            frame.data(),
+            unhex(after).as_slice(),
+            "{message} {profile} counter {counter}"
+        );
+        // The receiver accepts the vector, and refuses it with any one bit flipped.
+        assert!(layout.verify(&frame), "{message} {profile} {counter}");
+        for bit in 0..64 {
+            let mut d = unhex(after);
+            d[bit / 8] ^= 1 << (bit % 8);
+            let flipped = CanFrame::new(codec.id(), &d).unwrap();
+            assert!(
+                !layout.verify(&flipped),
+                "{message} {profile} {counter}: bit {bit} flipped and still verified"
+            );
+        }
+    }
+}
+
+#[test]
+fn autosar_profiles_count_over_their_own_range() {
+    let db = profiles_db();
+    let run = |message: &str, profile: &str, n: usize| {
+        let codec = db.message(message).unwrap();
+        let layout = E2eLayout::with_profile(codec, profile.parse().unwrap(), None).unwrap();
+        let mut tx = E2eSender::with_layout(layout.clone());
+        let mut rx = E2eReceiver::with_layout(codec, layout, E2eConfig::default()).unwrap();
+        let mut counters = Vec::new();
+        for k in 0..n {
+            let mut frame = codec.encode(&codec.initial_values()).unwrap();
+            counters.push(tx.protect(&mut frame).unwrap());
+            let t = Duration::from_millis(10 * k as u64);
+            assert_eq!(rx.check(&frame, t), OK, "{message} {profile} frame {k}");
+        }
+        counters
+    };
+    let p01 = run("P01_HEAD", "p01b", 32);
+    assert_eq!(p01[14..17], [14, 0, 1], "Profile 1 wraps 14 -> 0");
+    let p05 = run("P05_HEAD", "p05", 600);
+    assert_eq!(p05[254..258], [254, 255, 0, 1], "Profile 5 wraps 255 -> 0");
+    assert_eq!(*p05.iter().max().unwrap(), 255);
+}
+
+#[test]
+fn a_layout_that_does_not_fit_the_profile_is_refused_with_the_reason() {
+    let db = profiles_db();
+    let reason = |message: &str, profile: &str, data_id: Option<u16>| {
+        let codec = db.message(message).unwrap();
+        E2eLayout::with_profile(codec, profile.parse().unwrap(), data_id)
+            .unwrap_err()
+            .to_string()
+    };
+    let r = reason("P01_HEAD", "p05", None);
+    assert!(r.contains("profile p05") && r.contains("16-bit"), "{r}");
+    let r = reason("P05_HEAD", "p01a", None);
+    assert!(r.contains("8-bit"), "{r}");
+    let r = reason("P05_MOTOROLA_CRC", "p05", None);
+    assert!(r.contains("little-endian"), "{r}");
+    let r = reason("P05_HEAD", "p01c", None);
+    assert!(r.contains("8-bit") || r.contains("DATA_ID_NIBBLE"), "{r}");
+    let r = reason("P01_HEAD", "p01c", Some(0x1234));
+    assert!(r.contains("0x1234") && r.contains("1C"), "{r}");
+    let e = "p06"
+        .parse::<wipcar_dbc::E2eProfile>()
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("\"p06\"") && e.contains("p01a") && e.contains("none"),
+        "{e}"
+    );
+    // A Data ID from the configuration overrides the DBC's.
+    let codec = db.message("P01_HEAD").unwrap();
+    let l = E2eLayout::with_profile(codec, "p01a".parse().unwrap(), Some(0x0BCD)).unwrap();
+    assert_eq!(l.data_id(), 0x0BCD);
 }

@@ -284,7 +284,12 @@ fn crc_matches_the_catalogue_and_a_bitwise_reference() {
             let id = m.e2e_data_id().unwrap().to_le_bytes();
             let mut input = vec![id[0], id[1]];
             input.extend_from_slice(&bytes[1..]);
-            assert_eq!(layout.compute_crc(&f), bitwise_crc8(&input), "{}", m.name());
+            assert_eq!(
+                layout.compute_crc(&f),
+                u16::from(bitwise_crc8(&input)),
+                "{}",
+                m.name()
+            );
         }
     }
 }

@@ -1,7 +1,8 @@
-//! End-to-end protection: AUTOSAR E2E Profile 1 style counter + CRC, and the receiver's
-//! state machine after AUTOSAR E2E_SM.
+//! End-to-end protection: a counter and a CRC per message under one of several profiles
+//! ([`E2eProfile`]: wipcar's own, AUTOSAR Profile 1 variants 1A/1B/1C, Profile 5), and the
+//! receiver's state machine after AUTOSAR E2E_SM.
 //!
-//! # The scheme (what a firmware team implements)
+//! # The `wipcar` profile (what a firmware team implements for dbc/wipcar.dbc)
 //! Every protected message has an 8-bit, byte-aligned signal `CHECKSUM` and a 4-bit signal
 //! `COUNTER`; its Data ID is the message attribute `E2EDataID` (in wipcar.dbc: CHECKSUM =
 //! byte 0, COUNTER = bits 8..11, Data ID = frame id).
@@ -14,8 +15,9 @@
 //! # The receiver
 //! [`E2eReceiver::check`] classifies each frame ([`E2eCheck`]): `WrongCrc` (CRC mismatch, or
 //! id/length not those of the DBC: the CRC covers exactly the DBC's bytes), then by the counter
-//! delta to the last accepted counter, modulo 15: 0 = `Repeated`, 1..=`max_delta_counter` =
-//! `Ok`, otherwise (or COUNTER = 15) `WrongSequence`. The first frame, and the first after a
+//! delta to the last accepted counter, modulo the counter's range (15, or 256 in Profile 5):
+//! 0 = `Repeated`, 1..=`max_delta_counter` = `Ok`, otherwise (or a 4-bit COUNTER = 15)
+//! `WrongSequence`. In Profile 1C a frame without the Data ID's nibble is `WrongCrc`. The first frame, and the first after a
 //! timeout, has no reference and counts as `Ok` (it synchronises the counter). A
 //! `WrongSequence` with a valid counter resynchronises to it.
 //!
@@ -35,45 +37,70 @@
 
 use std::sync::Arc;
 
-use crc::{CRC_8_SAE_J1850, Crc};
-
-use crate::codec::{MessageCodec, Multiplex, SignalCodec, ValueKind};
+use crate::codec::{ByteOrder, MessageCodec, Multiplex, SignalCodec, ValueKind};
 use crate::error::{EncodeError, LookupError};
 use crate::frame::{CanFrame, CanId};
 
-/// The CRC used by the E2E scheme: CRC-8/SAE-J1850 as catalogued.
-pub const E2E_CRC: Crc<u8> = Crc::<u8>::new(&CRC_8_SAE_J1850);
+mod profile;
 
-/// The largest counter value sent (the counter runs 0..=14; 15 is never sent).
+pub use profile::{E2eProfile, P01_CRC, P01DataIdMode, P05_CRC, UnknownProfile, WIPCAR_CRC};
+
+/// The `wipcar` profile's CRC (CRC-8/SAE-J1850), under its older name.
+pub const E2E_CRC: crc::Crc<u8> = WIPCAR_CRC;
+
+/// The largest counter value a 4-bit counter sends (it runs 0..=14; 15 is never sent).
 pub const COUNTER_MAX: u8 = 14;
 
 /// Name of the checksum signal every E2E protected message carries.
 pub const CHECKSUM_SIGNAL: &str = crate::vocab::signal::CHECKSUM;
 /// Name of the counter signal every E2E protected message carries.
 pub const COUNTER_SIGNAL: &str = crate::vocab::signal::COUNTER;
+/// Name of the signal that carries the Data ID's nibble in AUTOSAR Profile 1C.
+pub const DATA_ID_NIBBLE_SIGNAL: &str = "DATA_ID_NIBBLE";
 /// Name of the message attribute holding the Data ID.
 pub const DATA_ID_ATTRIBUTE: &str = "E2EDataID";
 
-/// Where the E2E fields of one message sit, taken from its DBC definition.
+/// Where the E2E fields of one message sit, taken from its DBC definition, and the profile
+/// that fills them.
 #[derive(Debug, Clone)]
 pub struct E2eLayout {
     message: Arc<str>,
     id: CanId,
     len: usize,
+    profile: E2eProfile,
     checksum_byte: usize,
+    /// Bytes of the CRC (1, or 2 little-endian for Profile 5).
+    crc_len: usize,
     counter: SignalCodec,
+    /// Profile 1C's DATA_ID_NIBBLE signal.
+    nibble: Option<SignalCodec>,
     data_id: u16,
-    /// The CRC register after the two Data ID bytes (they are the same for every frame).
-    crc_after_data_id: u8,
+    /// The 8-bit CRC register after the Data ID bytes, for an even and an odd counter (the
+    /// same but in Profile 1B); unused by Profile 5, whose Data ID comes last.
+    crc_after_data_id: [u8; 2],
 }
 
 impl E2eLayout {
-    /// The layout of `codec`'s message: needs an 8-bit byte-aligned unsigned plain `CHECKSUM`
-    /// signal, a 4-bit unsigned plain `COUNTER` signal and an `E2EDataID` attribute.
+    /// The `wipcar` profile's layout of `codec`'s message: needs an 8-bit byte-aligned unsigned
+    /// plain `CHECKSUM` signal, a 4-bit unsigned plain `COUNTER` signal and an `E2EDataID`
+    /// attribute.
     pub fn from_codec(codec: &MessageCodec) -> Result<Self, LookupError> {
+        Self::with_profile(codec, E2eProfile::Wipcar, None)
+    }
+
+    /// The layout of `codec`'s message under `profile`, with `data_id` (else the message's
+    /// `E2EDataID` attribute). The message needs a `CHECKSUM` signal of the profile's CRC width
+    /// filling whole bytes (16-bit: little-endian), a `COUNTER` signal of its counter width,
+    /// both unsigned and not multiplexed, and for Profile 1C a 4-bit `DATA_ID_NIBBLE` signal
+    /// and a Data ID below 0x1000.
+    pub fn with_profile(
+        codec: &MessageCodec,
+        profile: E2eProfile,
+        data_id: Option<u16>,
+    ) -> Result<Self, LookupError> {
         let not_e2e = |reason: String| LookupError::NotE2e {
             message: codec.name().to_owned(),
-            reason,
+            reason: format!("profile {profile}: {reason}"),
         };
         let find = |name: &str| {
             codec
@@ -81,41 +108,84 @@ impl E2eLayout {
                 .map_err(|_| not_e2e(format!("no {name} signal")))
                 .map(|i| &codec.signals()[i])
         };
+        let plain_unsigned =
+            |s: &SignalCodec| s.kind() == ValueKind::Unsigned && s.multiplex() == Multiplex::Plain;
         let checksum = find(CHECKSUM_SIGNAL)?;
         let counter = find(COUNTER_SIGNAL)?;
+        let crc_bits = profile.crc_bits();
         let mask = checksum.le_bit_mask();
-        if checksum.bit_len() != 8
-            || checksum.kind() != ValueKind::Unsigned
-            || checksum.multiplex() != Multiplex::Plain
+        let full = if crc_bits == 8 { 0xFF } else { 0xFFFF };
+        if checksum.bit_len() != crc_bits
+            || !plain_unsigned(checksum)
             || mask.trailing_zeros() % 8 != 0
-            || mask.count_ones() != 8
-            || (mask >> mask.trailing_zeros()) != 0xFF
+            || (mask >> mask.trailing_zeros()) != full
+            || (crc_bits == 16 && checksum.byte_order() != ByteOrder::Intel)
         {
             return Err(not_e2e(format!(
-                "{CHECKSUM_SIGNAL} must be an unsigned plain 8-bit signal filling one byte"
+                "{CHECKSUM_SIGNAL} must be an unsigned plain {crc_bits}-bit signal filling {}",
+                if crc_bits == 8 {
+                    "one byte"
+                } else {
+                    "two bytes, little-endian (@1)"
+                }
             )));
         }
-        if counter.bit_len() != 4
-            || counter.kind() != ValueKind::Unsigned
-            || counter.multiplex() != Multiplex::Plain
-        {
+        let counter_bits = profile.counter_bits();
+        if counter.bit_len() != counter_bits || !plain_unsigned(counter) {
             return Err(not_e2e(format!(
-                "{COUNTER_SIGNAL} must be an unsigned plain 4-bit signal"
+                "{COUNTER_SIGNAL} must be an unsigned plain {counter_bits}-bit signal"
             )));
         }
-        let data_id = codec
-            .e2e_data_id()
-            .ok_or_else(|| not_e2e(format!("no {DATA_ID_ATTRIBUTE} attribute")))?;
+        let data_id = match data_id.or_else(|| codec.e2e_data_id()) {
+            Some(d) => d,
+            None => {
+                return Err(not_e2e(format!(
+                    "no {DATA_ID_ATTRIBUTE} attribute (or data_id in the configuration)"
+                )));
+            }
+        };
+        let nibble = if profile == E2eProfile::P01(P01DataIdMode::Nibble) {
+            let n = find(DATA_ID_NIBBLE_SIGNAL)?;
+            if n.bit_len() != 4 || !plain_unsigned(n) {
+                return Err(not_e2e(format!(
+                    "{DATA_ID_NIBBLE_SIGNAL} must be an unsigned plain 4-bit signal"
+                )));
+            }
+            if data_id > 0x0FFF {
+                return Err(not_e2e(format!(
+                    "Data ID 0x{data_id:04X} has a non-zero top nibble, which variant 1C cannot send"
+                )));
+            }
+            Some(n.clone())
+        } else {
+            None
+        };
+        let [lo, hi] = data_id.to_le_bytes();
+        // Non-reflected CRCs: finalize applies only xorout, so undoing it gives the register,
+        // and digest_with_initial resumes from it.
+        let crc_after_data_id = match profile {
+            E2eProfile::Wipcar => {
+                let r = WIPCAR_CRC.checksum(&[lo, hi]) ^ WIPCAR_CRC.algorithm.xorout;
+                [r, r]
+            }
+            E2eProfile::P01(P01DataIdMode::Both) => [P01_CRC.checksum(&[lo, hi]); 2],
+            E2eProfile::P01(P01DataIdMode::Alt) => {
+                [P01_CRC.checksum(&[lo]), P01_CRC.checksum(&[hi])]
+            }
+            E2eProfile::P01(P01DataIdMode::Nibble) => [P01_CRC.checksum(&[lo, 0]); 2],
+            E2eProfile::P05 => [0, 0],
+        };
         Ok(E2eLayout {
             message: codec.name_arc().clone(),
             id: codec.id(),
             len: codec.len(),
+            profile,
             checksum_byte: (mask.trailing_zeros() / 8) as usize,
+            crc_len: usize::from(crc_bits / 8),
             counter: counter.clone(),
+            nibble,
             data_id,
-            // Non-reflected width-8 CRC: finalize only applies xorout, so undo it to get the
-            // register; digest_with_initial resumes from it.
-            crc_after_data_id: E2E_CRC.checksum(&data_id.to_le_bytes()) ^ CRC_8_SAE_J1850.xorout,
+            crc_after_data_id,
         })
     }
 
@@ -123,13 +193,21 @@ impl E2eLayout {
     pub fn message(&self) -> &str {
         &self.message
     }
+    /// The profile.
+    pub fn profile(&self) -> E2eProfile {
+        self.profile
+    }
     /// The Data ID mixed into the CRC.
     pub fn data_id(&self) -> u16 {
         self.data_id
     }
-    /// Index of the CHECKSUM byte in the frame.
+    /// Index of the (first) CHECKSUM byte in the frame.
     pub fn checksum_byte(&self) -> usize {
         self.checksum_byte
+    }
+    /// The largest counter value sent (14, or 255 in Profile 5).
+    pub fn counter_max(&self) -> u8 {
+        self.profile.counter_max()
     }
 
     /// True if the frame has this message's id and DBC length.
@@ -137,31 +215,72 @@ impl E2eLayout {
         frame.id() == self.id && frame.len() == self.len
     }
 
-    /// The CRC the frame should carry (over Data ID and every byte but the CHECKSUM byte).
-    /// For a frame that does not [`match`](Self::matches), the CRC over its bytes as they are.
+    /// The CRC the frame should carry (over the Data ID and every byte but the CRC's own, as
+    /// the profile says). For a frame that does not [`match`](Self::matches), the CRC over its
+    /// bytes as they are.
     #[inline]
-    pub fn compute_crc(&self, frame: &CanFrame) -> u8 {
+    pub fn compute_crc(&self, frame: &CanFrame) -> u16 {
         let data = frame.padded_data();
         let len = frame.len();
-        let mut d = E2E_CRC.digest_with_initial(self.crc_after_data_id);
         let cb = self.checksum_byte.min(len);
-        d.update(&data[..cb]);
-        if cb < len {
-            d.update(&data[cb + 1..len]);
+        let after = (cb + self.crc_len).min(len);
+        let (before, rest) = (&data[..cb], &data[after..len]);
+        match self.profile {
+            E2eProfile::Wipcar => {
+                let mut d = WIPCAR_CRC.digest_with_initial(self.crc_after_data_id[0]);
+                d.update(before);
+                d.update(rest);
+                u16::from(d.finalize())
+            }
+            E2eProfile::P01(_) => {
+                let parity = usize::from(self.counter(frame) & 1);
+                let mut d = P01_CRC.digest_with_initial(self.crc_after_data_id[parity]);
+                d.update(before);
+                d.update(rest);
+                u16::from(d.finalize())
+            }
+            E2eProfile::P05 => {
+                let mut d = P05_CRC.digest();
+                d.update(before);
+                d.update(rest);
+                d.update(&self.data_id.to_le_bytes());
+                d.finalize()
+            }
         }
-        d.finalize()
     }
 
-    /// The CHECKSUM byte as received (0 if the frame is too short to hold it).
-    pub fn checksum(&self, frame: &CanFrame) -> u8 {
-        frame.data().get(self.checksum_byte).copied().unwrap_or(0)
+    /// The CRC as received (little-endian over two bytes in Profile 5; 0 if the frame is too
+    /// short to hold it).
+    pub fn checksum(&self, frame: &CanFrame) -> u16 {
+        let d = frame.data();
+        let b = |i: usize| u16::from(d.get(self.checksum_byte + i).copied().unwrap_or(0));
+        if self.crc_len == 2 {
+            b(0) | b(1) << 8
+        } else {
+            b(0)
+        }
     }
 
-    /// The COUNTER as received (0..=15; 0 if the frame is too short).
+    /// The COUNTER as received (0 if the frame is too short).
     #[inline]
     pub fn counter(&self, frame: &CanFrame) -> u8 {
         let (le, be) = crate::codec::words(frame.padded_data());
         self.counter.extract(le, be) as u8
+    }
+
+    /// True when the frame is this message's, its CRC is right and (Profile 1C) it carries
+    /// the Data ID's nibble.
+    pub fn verify(&self, frame: &CanFrame) -> bool {
+        if !self.matches(frame) || self.compute_crc(frame) != self.checksum(frame) {
+            return false;
+        }
+        match &self.nibble {
+            Some(n) => {
+                let (le, be) = crate::codec::words(frame.padded_data());
+                n.extract(le, be) == u64::from(self.data_id >> 8)
+            }
+            None => true,
+        }
     }
 
     fn check_frame(&self, frame: &CanFrame) -> Result<(), EncodeError> {
@@ -176,12 +295,16 @@ impl E2eLayout {
         }
     }
 
-    /// Writes COUNTER (any 4-bit value, 15 included: for fault injection) without touching
-    /// CHECKSUM. Refuses a frame of another id or length.
+    /// Writes COUNTER (any value of its width, 15 of a 4-bit one included: for fault
+    /// injection) and, in Profile 1C, the Data ID's nibble, without touching CHECKSUM.
+    /// Refuses a frame of another id or length.
     pub fn write_counter(&self, frame: &mut CanFrame, counter: u8) -> Result<(), EncodeError> {
         self.check_frame(frame)?;
         let mut data = *frame.padded_data();
         self.counter.insert(&mut data, u64::from(counter));
+        if let Some(n) = &self.nibble {
+            n.insert(&mut data, u64::from(self.data_id >> 8));
+        }
         let len = frame.len();
         frame.data_mut().copy_from_slice(&data[..len]);
         Ok(())
@@ -191,13 +314,14 @@ impl E2eLayout {
     /// id or length.
     pub fn write_crc(&self, frame: &mut CanFrame) -> Result<(), EncodeError> {
         self.check_frame(frame)?;
-        let crc = self.compute_crc(frame);
-        frame.data_mut()[self.checksum_byte] = crc;
+        let crc = self.compute_crc(frame).to_le_bytes();
+        let cb = self.checksum_byte;
+        frame.data_mut()[cb..cb + self.crc_len].copy_from_slice(&crc[..self.crc_len]);
         Ok(())
     }
 }
 
-/// The sending side: fills COUNTER (0..=14, wrapping) and CHECKSUM of each frame.
+/// The sending side: fills COUNTER (0..=max, wrapping) and CHECKSUM of each frame.
 #[derive(Debug, Clone)]
 pub struct E2eSender {
     layout: E2eLayout,
@@ -205,12 +329,14 @@ pub struct E2eSender {
 }
 
 impl E2eSender {
-    /// A sender for `codec`'s message, starting at counter 0.
+    /// A `wipcar`-profile sender for `codec`'s message, starting at counter 0.
     pub fn new(codec: &MessageCodec) -> Result<Self, LookupError> {
-        Ok(E2eSender {
-            layout: E2eLayout::from_codec(codec)?,
-            next: 0,
-        })
+        Ok(Self::with_layout(E2eLayout::from_codec(codec)?))
+    }
+
+    /// A sender with `layout` (any profile), starting at counter 0.
+    pub fn with_layout(layout: E2eLayout) -> Self {
+        E2eSender { layout, next: 0 }
     }
 
     /// Writes the next COUNTER and then the CHECKSUM into an encoded frame, and advances the
@@ -219,7 +345,11 @@ impl E2eSender {
         let c = self.next;
         self.layout.write_counter(frame, c)?;
         self.layout.write_crc(frame)?;
-        self.next = if c >= COUNTER_MAX { 0 } else { c + 1 };
+        self.next = if c >= self.layout.counter_max() {
+            0
+        } else {
+            c + 1
+        };
         Ok(c)
     }
 
@@ -228,9 +358,10 @@ impl E2eSender {
         self.next
     }
 
-    /// Sets the next counter (taken modulo 15).
+    /// Sets the next counter (taken modulo the counter's range: 15, or 256 in Profile 5).
     pub fn set_next_counter(&mut self, counter: u8) {
-        self.next = counter % (COUNTER_MAX + 1);
+        let range = u16::from(self.layout.counter_max()) + 1;
+        self.next = (u16::from(counter) % range) as u8;
     }
 
     /// The message's E2E layout.

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use super::{COUNTER_MAX, E2eLayout};
+use super::E2eLayout;
 use crate::codec::MessageCodec;
 use crate::error::LookupError;
 use crate::frame::{CanFrame, CanId};
@@ -121,7 +121,16 @@ impl E2eReceiver {
     /// can be derived (no `GenMsgCycleTime` and no `config.timeout`), or `config` is
     /// inconsistent.
     pub fn new(codec: &MessageCodec, config: E2eConfig) -> Result<Self, LookupError> {
-        let layout = E2eLayout::from_codec(codec)?;
+        Self::with_layout(codec, E2eLayout::from_codec(codec)?, config)
+    }
+
+    /// A receiver for `codec`'s message under `layout` (any profile: [`E2eLayout::with_profile`]).
+    /// Fails as [`E2eReceiver::new`] does.
+    pub fn with_layout(
+        codec: &MessageCodec,
+        layout: E2eLayout,
+        config: E2eConfig,
+    ) -> Result<Self, LookupError> {
         let bad = |reason: &str| LookupError::InvalidE2eConfig {
             message: codec.name().to_owned(),
             reason: reason.to_owned(),
@@ -144,8 +153,12 @@ impl E2eReceiver {
         if config.window_size == 0 || usize::from(config.window_size) > WINDOW_MAX {
             return Err(bad("window_size must be 1..=16"));
         }
-        if config.max_delta_counter == 0 || config.max_delta_counter > COUNTER_MAX {
-            return Err(bad("max_delta_counter must be 1..=14"));
+        let counter_max = layout.counter_max();
+        if config.max_delta_counter == 0 || config.max_delta_counter > counter_max {
+            return Err(bad(&format!(
+                "max_delta_counter must be 1..={counter_max} (profile {})",
+                layout.profile()
+            )));
         }
         for (name, v) in [
             ("min_ok_init", config.min_ok_init),
@@ -307,22 +320,22 @@ impl E2eReceiver {
     }
 
     fn classify(&mut self, frame: &CanFrame) -> E2eCheck {
-        if !self.layout.matches(frame)
-            || self.layout.compute_crc(frame) != self.layout.checksum(frame)
-        {
+        if !self.layout.verify(frame) {
             return E2eCheck::WrongCrc;
         }
         let c = self.layout.counter(frame);
-        if c > COUNTER_MAX {
+        let max = self.layout.counter_max();
+        if c > max {
             return E2eCheck::WrongSequence;
         }
         let result = match self.last_counter {
             None => E2eCheck::Ok,
             Some(last) => {
-                let delta = (c + COUNTER_MAX + 1 - last) % (COUNTER_MAX + 1);
+                let range = u16::from(max) + 1;
+                let delta = (u16::from(c) + range - u16::from(last)) % range;
                 if delta == 0 {
                     E2eCheck::Repeated
-                } else if delta <= self.cfg.max_delta_counter {
+                } else if delta <= u16::from(self.cfg.max_delta_counter) {
                     E2eCheck::Ok
                 } else {
                     E2eCheck::WrongSequence
