@@ -7,7 +7,12 @@
 //! - `{"op":"decode","dbc":PATH,"message":NAME,"data":"HEX"}` ->
 //!   `{"ok":true,"values":{SIGNAL:VALUE,...}}`; inactive multiplexed signals are `null`.
 //! - `{"op":"protect",...as encode...,"counter":N}` -> the encoded frame with COUNTER = N and
-//!   CHECKSUM filled by `E2eSender`.
+//!   CHECKSUM filled by `E2eSender`; optional `"profile"` (an `E2eProfile` name, default
+//!   `wipcar`) and `"data_id"` (default: the message's E2EDataID).
+//! - `{"op":"protect_raw","dbc":PATH,"message":NAME,"data":"HEX","counter":N,...}` -> the
+//!   given bytes with COUNTER = N and the CRC filled (the other bytes as they are), same options.
+//! - `{"op":"verify","dbc":PATH,"message":NAME,"data":"HEX",...}` -> `{"ok":true,"valid":B}`:
+//!   whether the receiver's layout accepts the frame's CRC (and 1C's Data ID nibble).
 //!
 //! Values in requests are JSON numbers, the strings "nan", "inf", "-inf", or `"b:HEX"` with
 //! the 16 hex digits of the IEEE 754 double's bits (exact); responses always use `"b:HEX"`.
@@ -17,7 +22,7 @@ use std::collections::HashMap;
 use std::io::{BufRead, Write};
 
 use serde_json::{Map, Value, json};
-use wipcar_dbc::{CanFrame, Database, E2eSender};
+use wipcar_dbc::{CanFrame, Database, E2eLayout, E2eProfile, E2eSender, MessageCodec};
 
 fn number(v: &Value) -> Result<f64, String> {
     match v {
@@ -65,6 +70,32 @@ fn field<'a>(req: &'a Value, key: &str) -> Result<&'a str, String> {
         .ok_or_else(|| format!("missing string field {key:?}"))
 }
 
+/// The request's E2E layout: `"profile"` (default wipcar) and `"data_id"` (default the DBC's).
+fn layout(req: &Value, codec: &MessageCodec) -> Result<E2eLayout, String> {
+    let profile: E2eProfile = match req.get("profile").and_then(Value::as_str) {
+        Some(p) => p
+            .parse()
+            .map_err(|e: wipcar_dbc::e2e::UnknownProfile| e.to_string())?,
+        None => E2eProfile::Wipcar,
+    };
+    let data_id = match req.get("data_id") {
+        None | Some(Value::Null) => None,
+        Some(v) => Some(
+            v.as_u64()
+                .and_then(|d| u16::try_from(d).ok())
+                .ok_or_else(|| format!("bad data_id {v}"))?,
+        ),
+    };
+    E2eLayout::with_profile(codec, profile, data_id).map_err(|e| e.to_string())
+}
+
+fn counter(req: &Value) -> Result<u8, String> {
+    req.get("counter")
+        .and_then(Value::as_u64)
+        .and_then(|c| u8::try_from(c).ok())
+        .ok_or_else(|| "missing integer field \"counter\" (0..=255)".to_owned())
+}
+
 fn handle(req: &Value, dbs: &mut HashMap<String, Database>) -> Result<Value, String> {
     let path = field(req, "dbc")?;
     if !dbs.contains_key(path) {
@@ -76,6 +107,19 @@ fn handle(req: &Value, dbs: &mut HashMap<String, Database>) -> Result<Value, Str
         .message(field(req, "message")?)
         .map_err(|e| e.to_string())?;
     match field(req, "op")? {
+        "protect_raw" => {
+            let data = unhex(field(req, "data")?)?;
+            let mut frame = CanFrame::new(codec.id(), &data).map_err(|e| e.to_string())?;
+            let mut tx = E2eSender::with_layout(layout(req, codec)?);
+            tx.set_next_counter(counter(req)?);
+            tx.protect(&mut frame).map_err(|e| e.to_string())?;
+            Ok(json!({"ok": true, "data": hex(frame.data())}))
+        }
+        "verify" => {
+            let data = unhex(field(req, "data")?)?;
+            let frame = CanFrame::new(codec.id(), &data).map_err(|e| e.to_string())?;
+            Ok(json!({"ok": true, "valid": layout(req, codec)?.verify(&frame)}))
+        }
         "decode" => {
             let data = unhex(field(req, "data")?)?;
             let frame = CanFrame::new(codec.id(), &data).map_err(|e| e.to_string())?;
@@ -104,12 +148,8 @@ fn handle(req: &Value, dbs: &mut HashMap<String, Database>) -> Result<Value, Str
             }
             let mut frame = codec.encode(&values).map_err(|e| e.to_string())?;
             if op == "protect" {
-                let counter = req
-                    .get("counter")
-                    .and_then(Value::as_u64)
-                    .ok_or("missing integer field \"counter\"")?;
-                let mut tx = E2eSender::new(codec).map_err(|e| e.to_string())?;
-                tx.set_next_counter((counter % 15) as u8);
+                let mut tx = E2eSender::with_layout(layout(req, codec)?);
+                tx.set_next_counter(counter(req)?);
                 tx.protect(&mut frame).map_err(|e| e.to_string())?;
             }
             Ok(json!({"ok": true, "data": hex(frame.data())}))
