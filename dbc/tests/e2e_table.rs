@@ -584,11 +584,60 @@ fn a_layout_that_does_not_fit_the_profile_is_refused_with_the_reason() {
         .unwrap_err()
         .to_string();
     assert!(
-        e.contains("\"p06\"") && e.contains("p01a") && e.contains("none"),
+        e.contains("\"p06\"") && e.contains("p01a") && e.contains("p05"),
         "{e}"
     );
     // A Data ID from the configuration overrides the DBC's.
     let codec = db.message("P01_HEAD").unwrap();
     let l = E2eLayout::with_profile(codec, "p01a".parse().unwrap(), Some(0x0BCD)).unwrap();
     assert_eq!(l.data_id(), 0x0BCD);
+}
+
+#[test]
+fn profile_1c_tells_data_ids_apart_by_the_nibble_alone() {
+    // 0x0123 and 0x0223 have the same low byte, so the same 1C CRC: only the Data ID nibble
+    // sent in the frame tells them apart.
+    let db = profiles_db();
+    let codec = db.message("P01_HEAD").unwrap();
+    let p01c: wipcar_dbc::E2eProfile = "p01c".parse().unwrap();
+    let ours = E2eLayout::with_profile(codec, p01c, Some(0x0123)).unwrap();
+    let theirs = E2eLayout::with_profile(codec, p01c, Some(0x0223)).unwrap();
+    let mut tx = E2eSender::with_layout(theirs);
+    let mut frame = codec.encode(&codec.initial_values()).unwrap();
+    tx.protect(&mut frame).unwrap();
+    assert_eq!(ours.compute_crc(&frame), ours.checksum(&frame), "same CRC");
+    assert!(!ours.verify(&frame), "another Data ID's nibble");
+    let mut rx = E2eReceiver::with_layout(codec, ours, E2eConfig::default()).unwrap();
+    assert_eq!(rx.check(&frame, Duration::ZERO), CRC);
+}
+
+#[test]
+fn profile_5_counts_deltas_over_its_8_bit_range() {
+    let db = profiles_db();
+    let codec = db.message("P05_HEAD").unwrap();
+    let layout = || E2eLayout::with_profile(codec, "p05".parse().unwrap(), None).unwrap();
+    let cfg = |max| E2eConfig {
+        max_delta_counter: max,
+        ..E2eConfig::default()
+    };
+    // A delta of up to 255 is a valid setting for an 8-bit counter, not for a 4-bit one.
+    assert!(E2eReceiver::with_layout(codec, layout(), cfg(200)).is_ok());
+    let p01 = db.message("P01_HEAD").unwrap();
+    let l01 = E2eLayout::with_profile(p01, "p01a".parse().unwrap(), None).unwrap();
+    let e = E2eReceiver::with_layout(p01, l01, cfg(15))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("1..=14"), "{e}");
+    // Across the wrap, 250 -> 3 is a delta of 9 (Ok with 10), 250 -> 5 of 11 (a jump).
+    for (next, want) in [(3u8, OK), (5, SEQ)] {
+        let mut tx = E2eSender::with_layout(layout());
+        let mut rx = E2eReceiver::with_layout(codec, layout(), cfg(10)).unwrap();
+        for (k, c) in [250u8, next].into_iter().enumerate() {
+            tx.set_next_counter(c);
+            let mut f = codec.encode(&codec.initial_values()).unwrap();
+            tx.protect(&mut f).unwrap();
+            let got = rx.check(&f, Duration::from_millis(10 * k as u64));
+            assert_eq!(got, if k == 0 { OK } else { want }, "250 -> {next}");
+        }
+    }
 }

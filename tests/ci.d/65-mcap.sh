@@ -34,11 +34,14 @@ trap 'rm -rf "$OUT"' EXIT
 # clock (lockstep, 3 s of simulated time) and on the monotonic clock (the vehicle's path; the
 # run ends when the vehicle's process closes the bus, else SIGTERM after 10 s).
 SIM=$CI_BIN_DIR/wipcar-sim-ecu
-service_run() { # DIR CLOCK_SOURCE SIM_ARGS...
-    local d=$1 source=$2; shift 2
+# start_sim DIR SIM_ARGS...: wipcar-sim-ecu serving socketcand on a free port; sets $sim (its
+# pid) and $addr (tcp://HOST:PORT, read from its output).
+start_sim() {
+    local d=$1; shift
     mkdir -p "$d"
     "$SIM" --bus tcp://127.0.0.1:0 --out "$d/sim" "$@" > "$d/sim.txt" 2>&1 &
-    local sim=$! addr=""
+    sim=$!
+    addr=""
     for _ in $(seq 300); do
         addr=$(grep -o 'tcp://[0-9.]*:[0-9]*' "$d/sim.txt" | head -1 || true)
         [ -n "$addr" ] && break
@@ -46,8 +49,17 @@ service_run() { # DIR CLOCK_SOURCE SIM_ARGS...
         sleep 0.1
     done
     [ -n "$addr" ] || { echo "65-mcap: wipcar-sim-ecu did not listen: $(cat "$d/sim.txt")"; exit 1; }
-    printf '[bus]\ninterface = "%s"\n[dbc]\npath = "%s/dbc/wipcar.dbc"\n[clock]\nsource = "%s"\n[arming]\nauto_arm = true\n[log]\ndir = "%s/log"\n[telemetry]\nmavlink = []\n' \
-        "$addr" "$PWD" "$source" "$d" > "$d/gateway.toml"
+}
+# gateway_toml DIR CLOCK_SOURCE EXTRA: the service's configuration against $addr (EXTRA: more
+# TOML lines, e.g. a [log] section).
+gateway_toml() {
+    printf '[bus]\ninterface = "%s"\n[dbc]\npath = "%s/dbc/wipcar.dbc"\n[clock]\nsource = "%s"\n[arming]\nauto_arm = true\n%s\n[telemetry]\nmavlink = []\n' \
+        "$addr" "$PWD" "$2" "$3" > "$1/gateway.toml"
+}
+service_run() { # DIR CLOCK_SOURCE SIM_ARGS...
+    local d=$1 source=$2; shift 2
+    start_sim "$d" "$@"
+    gateway_toml "$d" "$source" "$(printf '[log]\ndir = "%s/log"\n' "$d")"
     "$GW" run --config "$d/gateway.toml" > "$d/gw.out" 2> "$d/gw.err" &
     local gw=$!
     wait $sim || { echo "65-mcap: wipcar-sim-ecu failed: $(tail -3 "$d/sim.txt")"; exit 1; }
@@ -62,21 +74,12 @@ service_run "$OUT/run-mono" monotonic --clock wall --duration 3
 "$PY" tests/python/mcap_check.py "$OUT/run-mono/log" --no-truth --live
 
 # `run --foxglove` with no [log] dir (no can.log, no run.mcap file): the bus channels are
-# served live all the same (a WebSocket client receives /can/IMU_TILT and /controller).
+# served live all the same (a WebSocket client receives /can/IMU_TILT and /controller), and
+# the service writes no file (none in its working directory, the only place left to it).
 d=$OUT/run-fox
-mkdir -p "$d"
-"$SIM" --bus tcp://127.0.0.1:0 --out "$d/sim" --clock wall --duration 8 > "$d/sim.txt" 2>&1 &
-sim=$!
-addr=""
-for _ in $(seq 300); do
-    addr=$(grep -o 'tcp://[0-9.]*:[0-9]*' "$d/sim.txt" | head -1 || true)
-    [ -n "$addr" ] && break
-    kill -0 $sim 2>/dev/null || break
-    sleep 0.1
-done
-[ -n "$addr" ] || { echo "65-mcap: wipcar-sim-ecu did not listen: $(cat "$d/sim.txt")"; exit 1; }
-printf '[bus]\ninterface = "%s"\n[dbc]\npath = "%s/dbc/wipcar.dbc"\n[clock]\nsource = "monotonic"\n[arming]\nauto_arm = true\n[telemetry]\nmavlink = []\n' \
-    "$addr" "$PWD" > "$d/gateway.toml"
-"$PY" tests/python/foxglove_ws.py --cmd "$GW" run --config "$d/gateway.toml" --foxglove 127.0.0.1:0
+start_sim "$d" --clock wall --duration 8
+gateway_toml "$d" monotonic ""
+mkdir -p "$d/cwd"
+(cd "$d/cwd" && "$PY" "$OLDPWD/tests/python/foxglove_ws.py" --cmd "$GW" run --config "$d/gateway.toml" --foxglove 127.0.0.1:0)
 wait $sim || { echo "65-mcap: wipcar-sim-ecu failed: $(tail -3 "$d/sim.txt")"; exit 1; }
-[ ! -e "$d/log" ] || { echo "65-mcap: run wrote a log dir it was not given"; exit 1; }
+[ -z "$(ls -A "$d/cwd")" ] || { echo "65-mcap: run without [log] dir wrote $(ls -A "$d/cwd")"; exit 1; }

@@ -112,7 +112,7 @@ impl fmt::Display for UnknownProfile {
         let names: Vec<&str> = E2eProfile::ALL.iter().map(|(n, _)| *n).collect();
         write!(
             f,
-            "unknown E2E profile {:?} (one of: {}, or none)",
+            "unknown E2E profile {:?} (one of: {})",
             self.0,
             names.join(", ")
         )

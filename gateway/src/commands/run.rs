@@ -113,7 +113,7 @@ pub fn run(path: &Path, foxglove: Option<&str>) -> Result<()> {
         outcome.core.timing().cycles(),
         outcome.final_state
     );
-    match outcome.mcap_error {
+    match outcome.output_error {
         Some(e) => Err(e.into()),
         None => Ok(()),
     }

@@ -51,7 +51,8 @@ fn open_logs(cfg: &GatewayConfig) -> Result<Logs> {
     ))
 }
 
-/// Flushes the logs; the first write error, naming its file.
+/// Flushes the logs (every one of them, whichever fails); the first write error, naming its
+/// file.
 fn finish_logs(
     cfg: &GatewayConfig,
     can: Option<SimTimeCanLog>,
@@ -59,21 +60,21 @@ fn finish_logs(
     csv_error: Option<std::io::Error>,
     mcap: McapWriter,
 ) -> Result<()> {
-    if let Some(m) = mcap {
-        m.finish().context("run.mcap")?;
-    }
-    if let Some(c) = can {
+    let mcap_done = mcap.map_or(Ok(()), |m| m.finish().context("run.mcap"));
+    let can_done = can.map_or(Ok(()), |c| {
         let path = cfg.log.dir.clone().unwrap_or_default().join("can.log");
-        c.finish().with_context(|| format!("{}", path.display()))?;
-    }
-    if let Some(e) = csv_error {
-        return Err(anyhow!("{}: {e}", csv_path_of(cfg).display()));
-    }
-    if let Some(w) = csv {
-        w.finish()
-            .with_context(|| format!("{}", csv_path_of(cfg).display()))?;
-    }
-    Ok(())
+        c.finish().with_context(|| format!("{}", path.display()))
+    });
+    let csv_path = csv_path_of(cfg);
+    let csv_done = match (csv_error, csv) {
+        (Some(e), _) => Err(anyhow!("{}: {e}", csv_path.display())),
+        (None, Some(w)) => w
+            .finish()
+            .map(drop)
+            .with_context(|| format!("{}", csv_path.display())),
+        (None, None) => Ok(()),
+    };
+    mcap_done.and(can_done).and(csv_done)
 }
 
 /// run.mcap's writer thread, when there is one.

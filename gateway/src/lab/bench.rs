@@ -266,7 +266,7 @@ fn bench_once(
         let rate = h.join().unwrap_or(0.0);
         eprintln!("  flood: {rate:.0} frames/s of unrelated ids");
     }
-    if let Some(e) = outcome.mcap_error {
+    if let Some(e) = outcome.output_error {
         bail!("bench: {e}");
     }
     if let Some((counts, dropped)) = &outcome.mcap {

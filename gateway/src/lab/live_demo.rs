@@ -253,8 +253,8 @@ fn finish(
             rows: outcome.rows,
         },
     )?;
-    // run.mcap's failure fails the demo once the other outputs are written.
-    match outcome.mcap_error {
+    // can.log's or run.mcap's failure fails the demo once the other outputs are written.
+    match outcome.output_error {
         Some(e) => Err(e.into()),
         None => Ok(done),
     }

@@ -119,8 +119,68 @@ pub struct LiveOutcome {
     pub rows_dropped: u64,
     /// run.mcap's messages, and the items its queue dropped.
     pub mcap: Option<(crate::run_mcap::McapCounts, u64)>,
-    /// run.mcap could not be written: the caller writes its other outputs, then fails with it.
-    pub mcap_error: Option<LiveRunError>,
+    /// can.log or run.mcap could not be written (the first such error): the caller writes its
+    /// other outputs, then fails with it.
+    pub output_error: Option<LiveRunError>,
+}
+
+/// The side recorders of a live run (the bus recorder for can.log and run.mcap's frames, and
+/// run.mcap's thread), closed on whichever path the run ends: by [`SideRecorders::finish`] at
+/// its end, and when dropped on a failure path (an early error, a control thread that
+/// stalled or panicked): the bus recorder is stopped and given a moment to write its last
+/// frames (the torque-off ones), then run.mcap is closed with what it has.
+struct SideRecorders {
+    stop: Arc<AtomicBool>,
+    bus: Option<std::thread::JoinHandle<Option<LiveRunError>>>,
+    mcap: Option<crate::run_mcap::LiveRecorder>,
+}
+
+/// How long a failure path waits for the bus recorder (it ends 30 ms after the stop).
+const RECORDER_GRACE: Duration = Duration::from_millis(500);
+
+impl SideRecorders {
+    /// Stops and waits for the bus recorder, at most [`RECORDER_GRACE`] (a recorder held by
+    /// whatever held the control thread is left behind); its can.log error.
+    fn stop_bus(&mut self) -> Option<LiveRunError> {
+        self.stop.store(true, Ordering::Relaxed);
+        let h = self.bus.take()?;
+        let t0 = std::time::Instant::now();
+        while !h.is_finished() && t0.elapsed() < RECORDER_GRACE {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if !h.is_finished() {
+            tracing::error!("the bus recorder did not end after the stop: left behind");
+            return None;
+        }
+        h.join()
+            .unwrap_or(Some(LiveRunError::Panicked("bus recorder")))
+    }
+
+    /// At the run's end: run.mcap's counts and the first write error (can.log's, then
+    /// run.mcap's).
+    fn finish(
+        mut self,
+    ) -> (
+        Option<(crate::run_mcap::McapCounts, u64)>,
+        Option<LiveRunError>,
+    ) {
+        let can_log = self.stop_bus();
+        match finish_mcap(self.mcap.take()) {
+            Ok(m) => (m, can_log),
+            Err(e) => (None, can_log.or(Some(e))),
+        }
+    }
+}
+
+impl Drop for SideRecorders {
+    fn drop(&mut self) {
+        if let Some(e) = self.stop_bus() {
+            tracing::error!("{e}");
+        }
+        if let Err(e) = finish_mcap(self.mcap.take()) {
+            tracing::error!("{e}");
+        }
+    }
 }
 
 /// The bus recorder, for can.log or run.mcap or both, when either is asked for.
@@ -131,7 +191,7 @@ fn spawn_can_log(
     clock: &SharedClock,
     stop: &Arc<AtomicBool>,
     mcap: Option<&crate::run_mcap::LiveRecorder>,
-) -> Result<Option<std::thread::JoinHandle<()>>, LiveRunError> {
+) -> Result<Option<std::thread::JoinHandle<Option<LiveRunError>>>, LiveRunError> {
     let q = mcap.map(|m| m.queue.clone());
     can_log::spawn(
         rt,
@@ -172,15 +232,6 @@ fn finish_mcap(
         tracing::warn!(dropped, "run.mcap: items dropped (its queue was full)");
     }
     Ok(Some((counts, dropped)))
-}
-
-/// Closes run.mcap on a run's failure path and gives back `failure`, the error the run
-/// returns (one of the file's own is logged).
-fn after_failure(m: Option<crate::run_mcap::LiveRecorder>, failure: LiveRunError) -> LiveRunError {
-    if let Err(e) = finish_mcap(m) {
-        tracing::error!("{e}");
-    }
-    failure
 }
 
 /// run.mcap's recorder, and the tap that takes the MAVLink service's packets to its /mavlink
@@ -253,8 +304,13 @@ pub fn run_live(
     let (etx, erx) = crate::inbox::inbox(64);
     let _guard = rt.enter();
     let (mcap, packets) = mcap_with_packets(&mut o)?;
-    let recorder = spawn_can_log(rt, &o, &bus, &clock, &stop, mcap.as_ref())?;
-    let mcap_tap = crate::run_mcap::CycleTap::of(mcap.as_ref());
+    let mut side = SideRecorders {
+        stop: stop.clone(),
+        bus: None,
+        mcap,
+    };
+    side.bus = spawn_can_log(rt, &o, &bus, &clock, &stop, side.mcap.as_ref())?;
+    let mcap_tap = crate::run_mcap::CycleTap::of(side.mcap.as_ref());
     let (queue, rows_rx) = RowQueue::new();
     let dropped = queue.dropped();
     let (publisher, service) = mavlink_start::start(rt, o.mavlink.take(), etx.clone(), packets)?;
@@ -301,44 +357,31 @@ pub fn run_live(
             "the control thread did not end {} s after the stop: left behind (its torque-off gate is closed)",
             STOP_GRACE.as_secs()
         );
-        // run.mcap keeps what came before (the thread left behind holds a sender: the
-        // recorder is told to close rather than waiting for it; can.log's recorder is not
-        // waited for either, whatever holds the control thread may hold it too).
-        stop.store(true, Ordering::Relaxed);
-        return Err(after_failure(mcap, LiveRunError::Stalled(o.watchdog)));
+        // `side`, dropped, closes run.mcap with what came before (the thread left behind
+        // holds a sender: the recorder is told to close rather than waited for).
+        return Err(LiveRunError::Stalled(o.watchdog));
     }
     let joined = control.join();
     // Stop the side threads (can.log, the writer) whatever the join says, so can.log keeps
-    // the torque-off frames even after a panic of the loop.
+    // the torque-off frames even after a panic of the loop (`side`, dropped, waits for them).
     stop.store(true, Ordering::Relaxed);
     let Ok(end) = joined else {
-        if let Some(r) = recorder {
-            let _ = r.join();
-        }
-        return Err(after_failure(mcap, LiveRunError::Panicked("control")));
+        return Err(LiveRunError::Panicked("control"));
     };
     let (core, control_cpu_s, stalled) = (end.core, end.cpu_s, end.watchdog_tripped);
     stop.store(true, Ordering::Relaxed);
     let final_state = last_state.lock().map(|g| g.state).unwrap_or(SupState::Init);
     let rows = writer
         .join()
-        .map_err(|_| LiveRunError::Panicked("row writer"))
-        .and_then(|r| r);
-    if let Some(r) = recorder {
-        let _ = r.join();
-    }
-    let rows = match rows {
-        Ok(rows) => rows,
-        Err(e) => return Err(after_failure(mcap, e)),
-    };
+        .map_err(|_| LiveRunError::Panicked("row writer"))??;
     rt.block_on(async {
         if let Some(svc) = service {
             svc.shutdown().await;
         }
     });
-    let (mcap, mcap_error) = finish_mcap(mcap).map_or_else(|e| (None, Some(e)), |m| (m, None));
+    let (mcap, output_error) = side.finish();
     if stalled {
-        if let Some(e) = &mcap_error {
+        if let Some(e) = &output_error {
             tracing::error!("{e}");
         }
         return Err(LiveRunError::Stalled(o.watchdog));
@@ -351,7 +394,7 @@ pub fn run_live(
         counters,
         rows_dropped: dropped.load(Ordering::Relaxed),
         mcap,
-        mcap_error,
+        output_error,
     })
 }
 

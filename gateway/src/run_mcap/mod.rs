@@ -332,7 +332,10 @@ struct WatchedFile {
 
 impl WatchedFile {
     fn check<T>(&self, r: io::Result<T>) -> io::Result<T> {
-        if let Err(e) = &r {
+        // An interrupted call is retried by the writer above, not a failure of the file.
+        if let Err(e) = &r
+            && e.kind() != io::ErrorKind::Interrupted
+        {
             let _ = self.failed.set(e.to_string());
         }
         r
@@ -538,7 +541,14 @@ impl RunMcap {
     fn close(&mut self) -> io::Result<McapCounts> {
         self.drain_logs();
         if let Some(l) = self.logs.take() {
-            let dropped = l.dropped();
+            // What arrived while the last drain ran is not written: counted with the drops.
+            let mut dropped = l.dropped();
+            for _ in 0..log_tap::QUEUE {
+                if l.try_recv().is_none() {
+                    break;
+                }
+                dropped += 1;
+            }
             drop(l);
             if dropped > 0 {
                 tracing::warn!(dropped, file = %self.path.display(), "log events not recorded in /log (queue full)");
@@ -611,6 +621,10 @@ impl Sink<McapItem> for McapSink {
         Ok(())
     }
 }
+
+/// How long [`LiveRecorder::finish`] waits for the file to close (writing what is queued takes
+/// well under a second).
+pub const LIVE_CLOSE_WAIT: Duration = Duration::from_secs(10);
 
 /// How long a live recorder sleeps when its queue is empty: about 100 items of a 500 Hz run,
 /// against the queue's [`LOSSY_QUEUE`].
@@ -716,6 +730,9 @@ impl LiveRecorder {
                         Err(TryRecvError::Disconnected) => break,
                     }
                 }
+                // A sender left behind (a stalled control thread) now finds the queue
+                // closed: what it sends is counted dropped, not silently lost.
+                drop(rx);
                 mcap.finish()
             })?;
         Ok(LiveRecorder {
@@ -729,14 +746,67 @@ impl LiveRecorder {
     /// Has the thread write what is queued and close the file, and waits for it; the counts
     /// written and the items dropped by a full queue. Call it once the senders that matter
     /// are done (their threads joined): an item sent after it is not written.
+    ///
+    /// It waits at most [`LIVE_CLOSE_WAIT`]: a recorder that cannot close by then (a disk that
+    /// hangs) is left behind, and the error says so.
     pub fn finish(self) -> io::Result<(McapCounts, u64)> {
         let dropped = self.queue.dropped.clone();
         self.closing.store(true, Ordering::Release);
         drop(self.queue);
+        let t0 = std::time::Instant::now();
+        while !self.thread.is_finished() && t0.elapsed() < LIVE_CLOSE_WAIT {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if !self.thread.is_finished() {
+            return Err(io::Error::other(format!(
+                "the run.mcap thread did not close the file within {} s: left behind",
+                LIVE_CLOSE_WAIT.as_secs()
+            )));
+        }
         let counts = self
             .thread
             .join()
             .unwrap_or_else(|_| Err(io::Error::other("the run.mcap thread panicked")))?;
         Ok((counts, dropped.load(Ordering::Relaxed)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// A live recorder closes while a sender lives on (a control thread left behind after a
+    /// stall holds its hook's queue): everything queued before is in the file, which is whole,
+    /// and what is sent after is counted dropped.
+    #[test]
+    fn a_live_recorder_closes_with_a_sender_left_behind() {
+        let dir = std::env::temp_dir().join(format!("wipcar-live-rec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let db =
+            Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/../dbc/wipcar.dbc")).unwrap();
+        let path = dir.join(FILE_NAME);
+        let rec = LiveRecorder::spawn(RunMcap::create(&path, &db).unwrap()).unwrap();
+        let left_behind = rec.queue.clone();
+        let m = &db.messages()[0];
+        let frame = CanFrame::new(m.id(), &vec![0; m.len()]).unwrap();
+        for k in 0..100 {
+            left_behind.push(McapItem::Frame(Duration::from_millis(k), frame));
+        }
+        let (counts, dropped) = rec.finish().unwrap();
+        assert_eq!((counts.can_raw, dropped), (100, 0));
+        left_behind.push(McapItem::Frame(Duration::from_millis(100), frame));
+        assert_eq!(left_behind.dropped().load(Ordering::Relaxed), 1);
+        let bytes = std::fs::read(&path).unwrap();
+        let raw = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .filter(|m| m.as_ref().unwrap().channel.topic == "/can/raw")
+            .count();
+        assert_eq!(raw, 100);
+        assert!(
+            mcap::Summary::read(&bytes).unwrap().is_some(),
+            "closed whole"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
