@@ -359,7 +359,7 @@ fn build_message(
         }
         signals.push(signal);
     }
-    let (cycle_time, e2e_data_id, fd_format) = message_attributes(dbc, m, &err)?;
+    let (cycle_time, e2e_data_id, fd_format, e2e_profile) = message_attributes(dbc, m, &err)?;
     let is_fd = len > 8 || fd_format;
 
     let mut warnings = Vec::new();
@@ -423,6 +423,7 @@ fn build_message(
             comment: dbc.message_comment(m.id).map(str::to_owned),
             cycle_time,
             e2e_data_id,
+            e2e_profile,
             signals,
             layouts,
             multiplexor,
@@ -595,12 +596,19 @@ fn signal_position(s: &Signal) -> (ByteOrder, u8) {
     }
 }
 
-/// The message's cycle time and E2E Data ID attributes, checked.
+/// The message's E2E profile attribute (its default included): the profile's name, checked
+/// where it is used ([`crate::E2eLayout::from_codec`]), so that a bad name in a message nobody
+/// protects does not refuse the file.
+const PROFILE_ATTRIBUTE: &str = crate::e2e::PROFILE_ATTRIBUTE;
+
+/// The message's cycle time and E2E Data ID attributes, checked; its FD frame format; its E2E
+/// profile's name (`None` when not given or empty).
+#[allow(clippy::type_complexity)]
 fn message_attributes(
     dbc: &Dbc,
     m: &Message,
     err: &dyn Fn(String) -> LoadError,
-) -> Result<(Option<Duration>, Option<u16>, bool), LoadError> {
+) -> Result<(Option<Duration>, Option<u16>, bool, Option<String>), LoadError> {
     let cycle_time = match dbc.resolved_message_attribute(m.id, CYCLE_ATTRIBUTE) {
         None => None,
         Some(v) => {
@@ -632,7 +640,11 @@ fn message_attributes(
         dbc.resolved_message_attribute(m.id, FRAME_FORMAT_ATTRIBUTE),
         Some(AttributeValue::String(f)) if f.ends_with("CAN_FD")
     );
-    Ok((cycle_time, e2e_data_id, fd_format))
+    let e2e_profile = match dbc.resolved_message_attribute(m.id, PROFILE_ATTRIBUTE) {
+        Some(AttributeValue::String(p)) if !p.trim().is_empty() => Some(p.trim().to_owned()),
+        _ => None,
+    };
+    Ok((cycle_time, e2e_data_id, fd_format, e2e_profile))
 }
 
 #[cfg(test)]

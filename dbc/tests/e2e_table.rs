@@ -641,3 +641,39 @@ fn profile_5_counts_deltas_over_its_8_bit_range() {
         }
     }
 }
+
+#[test]
+fn the_dbc_names_each_messages_profile() {
+    // The E2EProfile attribute is what the gateway's and the simulated vehicle's senders and
+    // receivers use (E2eLayout::from_codec): one database, both ends.
+    let db = profiles_db();
+    let profile = |m: &str| E2eLayout::from_codec(db.message(m).unwrap()).map(|l| l.profile());
+    assert_eq!(
+        profile("P01_HEAD").unwrap(),
+        wipcar_dbc::E2eProfile::P01(wipcar_dbc::P01DataIdMode::Nibble)
+    );
+    assert_eq!(profile("P05_HEAD").unwrap(), wipcar_dbc::E2eProfile::P05);
+    assert_eq!(profile("P01_MID").unwrap(), wipcar_dbc::E2eProfile::Wipcar);
+    let e = profile("P05_MID").unwrap_err().to_string();
+    assert!(
+        e.contains("P05_MID") && e.contains("E2EProfile") && e.contains("\"p5\""),
+        "{e}"
+    );
+    // A sender and a receiver built from the codec alone agree, 8-bit counter included.
+    let codec = db.message("P05_HEAD").unwrap();
+    let mut tx = E2eSender::new(codec).unwrap();
+    let mut rx = E2eReceiver::new(codec, E2eConfig::default()).unwrap();
+    for k in 0..300u64 {
+        let mut f = codec.encode(&codec.initial_values()).unwrap();
+        tx.protect(&mut f).unwrap();
+        assert_eq!(rx.check(&f, Duration::from_millis(10 * k)), OK, "frame {k}");
+    }
+    assert_eq!(tx.next_counter(), 44, "300 frames: the counter wrapped 255 -> 0 once");
+    // wipcar.dbc names no profile: every message stays wipcar's.
+    for m in common::wipcar().messages() {
+        assert_eq!(
+            E2eLayout::from_codec(m).unwrap().profile(),
+            wipcar_dbc::E2eProfile::Wipcar
+        );
+    }
+}

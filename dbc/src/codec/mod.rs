@@ -81,6 +81,7 @@ pub(crate) struct MessageInner {
     pub(crate) comment: Option<String>,
     pub(crate) cycle_time: Option<Duration>,
     pub(crate) e2e_data_id: Option<u16>,
+    pub(crate) e2e_profile: Option<String>,
     pub(crate) signals: Vec<SignalCodec>,
     /// `signals[i].layout()`, packed for the decode loop.
     pub(crate) layouts: Box<[BitLayout]>,
@@ -155,6 +156,12 @@ impl MessageCodec {
     /// The E2E Data ID from the `E2EDataID` attribute; `None` when the message has none.
     pub fn e2e_data_id(&self) -> Option<u16> {
         self.inner.e2e_data_id
+    }
+
+    /// The E2E profile's name from the `E2EProfile` attribute (or its default); `None` when the
+    /// message has none, which means the `wipcar` profile.
+    pub fn e2e_profile_name(&self) -> Option<&str> {
+        self.inner.e2e_profile.as_deref()
     }
     /// All signals, in DBC order; value slices of `decode` / `encode` use the same order.
     pub fn signals(&self) -> &[SignalCodec] {

@@ -59,6 +59,9 @@ pub const COUNTER_SIGNAL: &str = crate::vocab::signal::COUNTER;
 pub const DATA_ID_NIBBLE_SIGNAL: &str = "DATA_ID_NIBBLE";
 /// Name of the message attribute holding the Data ID.
 pub const DATA_ID_ATTRIBUTE: &str = "E2EDataID";
+/// Name of the message attribute (a string) naming the E2E profile ([`E2eProfile::ALL`]'s
+/// names; none or empty: `wipcar`).
+pub const PROFILE_ATTRIBUTE: &str = "E2EProfile";
 
 /// Where the E2E fields of one message sit, taken from its DBC definition, and the profile
 /// that fills them.
@@ -81,11 +84,23 @@ pub struct E2eLayout {
 }
 
 impl E2eLayout {
-    /// The `wipcar` profile's layout of `codec`'s message: needs an 8-bit byte-aligned unsigned
-    /// plain `CHECKSUM` signal, a 4-bit unsigned plain `COUNTER` signal and an `E2EDataID`
-    /// attribute.
+    /// The layout of `codec`'s message under the profile its DBC names (the `E2EProfile`
+    /// attribute; `wipcar` without one), with its `E2EDataID`: for `wipcar`, an 8-bit
+    /// byte-aligned unsigned plain `CHECKSUM` signal and a 4-bit unsigned plain `COUNTER`
+    /// signal ([`E2eLayout::with_profile`] for the others). This is what the gateway's and the
+    /// simulated vehicle's senders and receivers use, so a database says how each message is
+    /// protected, for both ends.
     pub fn from_codec(codec: &MessageCodec) -> Result<Self, LookupError> {
-        Self::with_profile(codec, E2eProfile::Wipcar, None)
+        let profile = match codec.e2e_profile_name() {
+            None => E2eProfile::Wipcar,
+            Some(name) => name
+                .parse()
+                .map_err(|e: UnknownProfile| LookupError::NotE2e {
+                    message: codec.name().to_owned(),
+                    reason: format!("{PROFILE_ATTRIBUTE}: {e}"),
+                })?,
+        };
+        Self::with_profile(codec, profile, None)
     }
 
     /// The layout of `codec`'s message under `profile`, with `data_id` (else the message's
@@ -329,7 +344,7 @@ pub struct E2eSender {
 }
 
 impl E2eSender {
-    /// A `wipcar`-profile sender for `codec`'s message, starting at counter 0.
+    /// A sender for `codec`'s message under the profile its DBC names ([`E2eLayout::from_codec`]), starting at counter 0.
     pub fn new(codec: &MessageCodec) -> Result<Self, LookupError> {
         Ok(Self::with_layout(E2eLayout::from_codec(codec)?))
     }

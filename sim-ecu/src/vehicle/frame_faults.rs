@@ -68,12 +68,13 @@ impl Vehicle {
             reason: e.to_string(),
         })?;
         if let Some(j) = jump {
-            // The counter this frame carries: last sent + j, modulo 15 (0..=14). Computed in
-            // u16 so any `jump` of a Scenario built in code (not validated like a file's
-            // 2..=14) cannot overflow.
+            // The counter this frame carries: last sent + j, modulo the counter's range (15
+            // for 0..=14, 256 for Profile 5's). Computed in u16 so any `jump` of a Scenario
+            // built in code (not validated like a file's 2..=14) cannot overflow.
+            let range = u16::from(m.sender.layout().counter_max()) + 1;
             let next = u16::from(m.sender.next_counter());
             m.sender
-                .set_next_counter(((next + u16::from(j) + 14) % 15) as u8);
+                .set_next_counter(((next + u16::from(j) + range - 1) % range) as u8);
         }
         m.sender
             .protect(&mut frame)
