@@ -668,7 +668,11 @@ fn the_dbc_names_each_messages_profile() {
         tx.protect(&mut f).unwrap();
         assert_eq!(rx.check(&f, Duration::from_millis(10 * k)), OK, "frame {k}");
     }
-    assert_eq!(tx.next_counter(), 44, "300 frames: the counter wrapped 255 -> 0 once");
+    assert_eq!(
+        tx.next_counter(),
+        44,
+        "300 frames: the counter wrapped 255 -> 0 once"
+    );
     // wipcar.dbc names no profile: every message stays wipcar's.
     for m in common::wipcar().messages() {
         assert_eq!(
