@@ -81,7 +81,7 @@ start_sim "$d" --clock wall --duration 8
 gateway_toml "$d" monotonic ""
 mkdir -p "$d/cwd"
 # (The binary, the interpreter and the script by absolute path: CI's are relative to the root.)
-root=$PWD gw_abs=$(realpath "$GW") py_abs=$(realpath "$PY")
+root=$PWD gw_abs=$(realpath "$GW") py_abs=$(cd "$(dirname "$PY")" && pwd)/$(basename "$PY")  # not resolved: a venv's python is a link
 (cd "$d/cwd" && "$py_abs" "$root/tests/python/foxglove_ws.py" --cmd "$gw_abs" run --config "$d/gateway.toml" --foxglove 127.0.0.1:0)
 wait $sim || { echo "65-mcap: wipcar-sim-ecu failed: $(tail -3 "$d/sim.txt")"; exit 1; }
 [ -z "$(ls -A "$d/cwd")" ] || { echo "65-mcap: run without [log] dir wrote $(ls -A "$d/cwd")"; exit 1; }
