@@ -202,19 +202,43 @@ pub fn parse_line(line: &str) -> Result<Option<LogEntry>, String> {
     }))
 }
 
-/// Append one log line (with `\n`) for a data frame.
+/// Upper-case hex digits of candump's ids and payloads.
+const HEX_UPPER: &[u8; 16] = b"0123456789ABCDEF";
+
+/// Appends the low `digits` hex digits of `v`, upper case, zero-padded (candump's ids).
+fn push_hex(out: &mut String, v: u32, digits: u32) {
+    for k in (0..digits).rev() {
+        out.push(char::from(HEX_UPPER[((v >> (4 * k)) & 15) as usize]));
+    }
+}
+
+/// Append one log line (with `\n`) for a data frame: `(SECONDS.MICROS) IFACE ID#DATA`, the id
+/// as three hex digits (standard) or eight (extended), as [`CanId`]'s `Display` writes it.
+///
+/// Written digit by digit rather than through `write!`: a recorder writes one line per frame
+/// on the bus (about 3,000 a second live, 100,000 in a 30 s `--fast` demo), and the
+/// formatting machinery was most of its thread's time.
 pub fn format_line(out: &mut String, timestamp: Duration, iface: &str, frame: &CanFrame) {
-    use std::fmt::Write as _;
-    let _ = write!(
-        out,
-        "({}.{:06}) {} {}#",
-        timestamp.as_secs(),
-        timestamp.subsec_micros(),
-        iface,
-        frame.id()
-    );
-    for b in frame.data() {
-        let _ = write!(out, "{b:02X}");
+    out.push('(');
+    out.push_str(itoa::Buffer::new().format(timestamp.as_secs()));
+    out.push('.');
+    let micros = timestamp.subsec_micros();
+    let mut div = 100_000;
+    while div > 0 {
+        out.push(char::from(b'0' + ((micros / div) % 10) as u8));
+        div /= 10;
+    }
+    out.push_str(") ");
+    out.push_str(iface);
+    out.push(' ');
+    match frame.id() {
+        CanId::Standard(id) => push_hex(out, u32::from(id), 3),
+        CanId::Extended(id) => push_hex(out, id, 8),
+    }
+    out.push('#');
+    for &b in frame.data() {
+        out.push(char::from(HEX_UPPER[usize::from(b >> 4)]));
+        out.push(char::from(HEX_UPPER[usize::from(b & 15)]));
     }
     out.push('\n');
 }

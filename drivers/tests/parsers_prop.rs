@@ -114,6 +114,10 @@ proptest! {
         prop_assert_eq!(proto::parse_client(&s).unwrap(), ClientMessage::Send(frame));
         let mut s = String::new();
         candump::format_line(&mut s, t, "can0", &frame);
+        // The digit-by-digit writer gives what the formatting machinery gives.
+        let data: String = frame.data().iter().map(|b| format!("{b:02X}")).collect();
+        let reference = format!("({}.{:06}) can0 {}#{data}\n", t.as_secs(), t.subsec_micros(), frame.id());
+        prop_assert_eq!(&s, &reference);
         let e = candump::parse_line(s.trim_end()).unwrap().unwrap();
         prop_assert_eq!(e.frame, LogFrame::Data(frame));
         prop_assert_eq!(e.timestamp, t);

@@ -257,25 +257,45 @@ pub struct CycleRow {
 }
 
 /// Writes run.csv rows (a header first). Allocation-free per row after the first.
+///
+/// A row is formatted into a reused line, its numbers by `zmij` (the shortest text that reads
+/// back as the same `f64`, as `Display` gives, but about four times faster; very large and very
+/// small magnitudes come out in exponent form, `1e-7`, which every CSV reader takes), then
+/// written whole.
 pub struct RunCsv<W: Write> {
     out: W,
+    line: String,
+}
+
+/// Appends `v` and a comma: the shortest round-trip text, `NaN` / `inf` / `-inf` when not
+/// finite (as `Display` writes them).
+fn push_num(line: &mut String, v: f64) {
+    if v.is_finite() {
+        line.push_str(zmij::Buffer::new().format_finite(v));
+    } else {
+        use std::fmt::Write as _;
+        let _ = write!(line, "{v}");
+    }
+    line.push(',');
 }
 
 impl<W: Write> RunCsv<W> {
     /// Writes the header.
     pub fn new(mut out: W) -> io::Result<Self> {
         writeln!(out, "{}", RUN_CSV_COLUMNS.join(","))?;
-        Ok(RunCsv { out })
+        Ok(RunCsv {
+            out,
+            line: String::with_capacity(512),
+        })
     }
 
     /// Writes one row.
     pub fn write(&mut self, r: &CycleRow) -> io::Result<()> {
-        let o = &mut self.out;
-        write!(
-            o,
-            "{:.4},{},{},{},{},{},{},{},{},{},",
-            r.t,
-            r.state,
+        use std::fmt::Write as _;
+        let l = &mut self.line;
+        l.clear();
+        let _ = write!(l, "{:.4},{},", r.t, r.state);
+        for v in [
             r.ref_heading,
             r.ref_tilt,
             r.ref_speed,
@@ -283,33 +303,32 @@ impl<W: Write> RunCsv<W> {
             r.meas_tilt,
             r.meas_heading_rate,
             r.meas_tilt_rate,
-            r.meas_speed
-        )?;
-        match &r.truth {
-            Some(tr) => {
-                let ([h, d, a], [w, v, ad]) = (tr.zeta, tr.zeta_dot);
-                write!(o, "{h},{d},{a},{w},{v},{ad},")?;
-            }
-            None => o.write_all(b",,,,,,")?,
+            r.meas_speed,
+        ] {
+            push_num(l, v);
         }
-        write!(o, "{},{},", r.cmd_torque[0], r.cmd_torque[1])?;
         match &r.truth {
-            Some(tr) => write!(
-                o,
-                "{},{},{},{},{},",
-                tr.applied_torque[0],
-                tr.applied_torque[1],
-                tr.disturbance[0],
-                tr.disturbance[1],
-                tr.disturbance[2]
-            )?,
-            None => o.write_all(b",,,,,")?,
+            Some(tr) => tr
+                .zeta
+                .iter()
+                .chain(&tr.zeta_dot)
+                .for_each(|&v| push_num(l, v)),
+            None => l.push_str(",,,,,,"),
         }
-        writeln!(
-            o,
-            "{},{},{:.3}",
-            r.weight_norm_heading, r.weight_norm_tilt, r.cycle_latency_us
-        )
+        push_num(l, r.cmd_torque[0]);
+        push_num(l, r.cmd_torque[1]);
+        match &r.truth {
+            Some(tr) => tr
+                .applied_torque
+                .iter()
+                .chain(&tr.disturbance)
+                .for_each(|&v| push_num(l, v)),
+            None => l.push_str(",,,,,"),
+        }
+        push_num(l, r.weight_norm_heading);
+        push_num(l, r.weight_norm_tilt);
+        let _ = writeln!(l, "{:.3}", r.cycle_latency_us);
+        self.out.write_all(l.as_bytes())
     }
 
     /// Flushes and returns the writer.
@@ -372,7 +391,39 @@ mod tests {
         assert_eq!(vehicle[25], "12.346");
         let sim: Vec<&str> = lines[2].split(',').collect();
         assert_eq!(sim[10], "0.25");
-        assert_eq!(sim[18], "1");
+        assert_eq!(sim[18], "1.0");
         assert_eq!(sim[22], "0.7");
+    }
+
+    #[test]
+    fn numbers_read_back_as_the_same_f64() {
+        let values = [
+            0.1 + 0.2,
+            -1e-7,
+            1e16,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+            -0.0,
+            0.30000000000000004,
+            std::f64::consts::PI,
+        ];
+        let mut w = RunCsv::new(Vec::new()).unwrap();
+        for &v in &values {
+            w.write(&CycleRow {
+                ref_heading: v,
+                meas_speed: f64::NAN,
+                weight_norm_tilt: f64::NEG_INFINITY,
+                ..CycleRow::default()
+            })
+            .unwrap();
+        }
+        let text = String::from_utf8(w.finish().unwrap()).unwrap();
+        for (line, &v) in text.lines().skip(1).zip(&values) {
+            let cols: Vec<&str> = line.split(',').collect();
+            let back: f64 = cols[2].parse().unwrap();
+            assert_eq!(back.to_bits(), v.to_bits(), "{line}");
+            assert_eq!(cols[9], "NaN");
+            assert_eq!(cols[24], "-inf");
+        }
     }
 }

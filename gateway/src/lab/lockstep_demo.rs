@@ -217,15 +217,6 @@ pub fn run_lockstep_then(
         Err(_) => return Err(DemoError::Run("the lockstep run panicked".into())),
     };
     shut.map_err(|e| DemoError::Run(e.to_string()))?;
-    // A recorder that failed (can.log, run.mcap) fails the command, after the other outputs
-    // are written: summary.json, run.csv and the figures do not depend on it.
-    let recorded = run.finish().map_err(|e| DemoError::Output {
-        path: match e {
-            super::lockstep_run::RecorderError::CanLog(_) => can_path.clone(),
-            super::lockstep_run::RecorderError::Mcap(_) => mcap_path.clone(),
-        },
-        reason: e.to_string(),
-    });
     let csv_written = csv.finish().map_err(out_err(&csv_path));
     let id = RunIdentity {
         scenario,
@@ -236,19 +227,30 @@ pub fn run_lockstep_then(
     let s = summary(&id, &core, &metrics, core.faults(), final_state);
     let mut files = vec![opts.out.join("summary.json"), csv_path];
     if opts.can_log {
-        files.push(can_path);
+        files.push(can_path.clone());
     }
     if opts.mcap {
-        files.push(mcap_path);
+        files.push(mcap_path.clone());
     }
     write_summary(&opts.out.join("summary.json"), &s)?;
     csv_written?;
-    if opts.figures {
-        files.extend(figures(
-            &opts.out,
-            &format!("gateway {}", core.controller_name()),
-        )?);
-    }
+    // The figures are drawn while the recorders' threads write what the loop queued (an
+    // unpaced run leaves run.mcap's writer behind the loop); then they are joined.
+    let drawn = if opts.figures {
+        figures(&opts.out, &format!("gateway {}", core.controller_name()))
+    } else {
+        Ok(Vec::new())
+    };
+    // A recorder that failed (can.log, run.mcap) fails the command, after the other outputs
+    // are written: summary.json, run.csv and the figures do not depend on it.
+    let recorded = run.finish().map_err(|e| DemoError::Output {
+        path: match e {
+            super::lockstep_run::RecorderError::CanLog(_) => can_path,
+            super::lockstep_run::RecorderError::Mcap(_) => mcap_path,
+        },
+        reason: e.to_string(),
+    });
+    files.extend(drawn?);
     recorded?;
     Ok(LockstepResult { summary: s, files })
 }
