@@ -384,3 +384,57 @@ fn a_run_mcap_that_cannot_be_written_fails_the_command_once_by_name() {
     let frames = s["bus"]["frames_rx"].as_u64().unwrap() + s["bus"]["frames_tx"].as_u64().unwrap();
     assert_eq!(can_log.lines().count() as u64, frames, "can.log whole");
 }
+
+/// A study's run (no bus) as run.mcap: one `/controller` and one `/truth` per row at the row's
+/// time, the controller's internals in `/controller`, the supervisor armed from the first row
+/// and in FAULT by `tilt_limit` from the row where the vehicle fell; no bus messages.
+#[test]
+fn a_study_run_with_a_fall_in_run_mcap() {
+    use wipcar_gateway::lab::study::{Row, outputs::write_run_mcap};
+    let rows: Vec<Row> = (0..10)
+        .map(|k| {
+            let mut r = Row {
+                t: f64::from(k) * 0.002,
+                fell: k >= 7,
+                ..Row::default()
+            };
+            r.internals.weight_norm_heading = f64::from(k);
+            r.internals.filtered_error_tilt = -0.5 * f64::from(k);
+            r.truth.tilt = 0.01 * f64::from(k);
+            r
+        })
+        .collect();
+    let path = common::dir("run-mcap", "study").join("run.mcap");
+    let db = demo::load_dbc(None).unwrap();
+    write_run_mcap(&path, &rows, &db).unwrap();
+    let msgs = read(&path);
+    let on = |topic: &str| msgs.iter().filter(|m| m.topic == topic).collect::<Vec<_>>();
+    let ctl = on("/controller");
+    assert_eq!(ctl.len(), rows.len());
+    for (m, r) in ctl.iter().zip(&rows) {
+        assert_eq!(m.log_time, (r.t * 1e9).round() as u64);
+        assert_eq!(
+            m.json["weight_norm_heading"],
+            r.internals.weight_norm_heading
+        );
+        assert_eq!(
+            m.json["filtered_error_tilt"],
+            r.internals.filtered_error_tilt
+        );
+        assert_eq!(m.json["state"], if r.fell { "fault" } else { "armed" });
+    }
+    let truth = on("/truth");
+    assert_eq!(truth.len(), rows.len());
+    assert_eq!(truth[9].json["tilt"], 0.09);
+    let sup = on("/supervisor");
+    assert_eq!(sup.len(), 2, "the first state, then the fall");
+    assert_eq!(sup[0].json["state"], "armed");
+    assert_eq!(sup[1].json["fault_cause"], "tilt_limit");
+    assert_eq!(sup[1].json["transition_from"], "armed");
+    assert_eq!(sup[1].json["transition_to"], "fault");
+    assert_eq!(sup[1].log_time, 14_000_000);
+    assert!(
+        msgs.iter().all(|m| !m.topic.starts_with("/can/")),
+        "an offline run has no frames"
+    );
+}

@@ -148,9 +148,11 @@ fn outputs_follow_the_interfaces_note() {
     let dir = std::env::temp_dir().join(format!("wipcar-study-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let mut series = Vec::new();
+    let db = wipcar_gateway::lab::demo::load_dbc(None).unwrap();
     for kind in ControllerKind::ALL {
         let r = run_kind(&s, kind);
-        write_outputs(&dir, &s, &r).unwrap();
+        write_outputs(&dir, &s, &r, &db).unwrap();
+        assert!(dir.join(kind.name()).join("run.mcap").is_file());
         let sum = summary_json(&s, &r);
         assert_eq!(sum["controller"], kind.name());
         assert_eq!(sum["scenario"], "paper");

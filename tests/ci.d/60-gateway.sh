@@ -181,5 +181,13 @@ print(f"60-gateway: study reproduce: paper gains at 10 kHz tilt max {paper['tilt
       f"in the gateway loop heading RMS {gp['heading_rms_error_rad']:.2f} rad; defaults heading RMS "
       f"{gd['heading_rms_error_rad']:.4f} rad, tilt max {gd['tilt_max_abs_rad']:.1e} rad")
 PYEOF
+# Every run directory of it has its run.mcap: the offline runs' (no bus) and the gateway
+# loop's (against its can.log, run.csv and schemas).
+for sub in paper-conditions/neural-adaptive paper-conditions/pd; do
+    "$PY" tests/python/mcap_check.py "$OUT/reproduce/$sub" --offline
+done
+for sub in gateway-paper gateway-default; do
+    "$PY" tests/python/mcap_check.py "$OUT/reproduce/$sub"
+done
 
 echo "60-gateway: 7 passed, 0 failed"

@@ -25,6 +25,12 @@ trap 'rm -rf "$OUT"' EXIT
 # The vehicle as a second process (socketcand), lockstep: run.mcap from the gateway's side.
 "$GW" demo --fast --bus tcp://127.0.0.1:0 --duration 3 --out "$OUT/xproc" --log-level error > /dev/null
 "$PY" tests/python/mcap_check.py "$OUT/xproc" --no-truth --exact-mavlink-times
+# `study paper` (offline, no bus): each controller's directory has its run.mcap, one
+# /controller and /truth per run.csv row, its messages valid against their schemas.
+"$GW" study paper --out "$OUT/study" > /dev/null
+for c in neural-adaptive pd computed-torque; do
+    "$PY" tests/python/mcap_check.py "$OUT/study/$c" --offline
+done
 # Live: a WebSocket client subscribes to the demo's --foxglove server (port chosen by the OS,
 # read from the demo's output) and receives /can/IMU_TILT and /controller while it runs.
 "$PY" tests/python/foxglove_ws.py "$GW" "$OUT/live" 6

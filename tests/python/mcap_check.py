@@ -16,8 +16,12 @@ crates) and checks it against the run's other files:
   (the sequence numbers match), and with --exact-mavlink-times (a run whose MAVLink core runs on
   simulated time) each at the tlog's time up to one constant offset.
 
+- `/controller`'s weight norms and limited torques are run.csv's columns of the same row;
+- `--offline`: a study's run (no bus, no can.log, no telemetry.tlog): `/can/*`, `/mavlink/*`
+  and `/log` are empty, `/controller`, `/truth` and `/supervisor` as above.
+
 usage: mcap_check.py RUN_DIR [--dbc dbc/wipcar.dbc] [--no-truth] [--live] [--expect-fault CAUSE]
-                    [--exact-mavlink-times]
+                    [--exact-mavlink-times] [--offline]
 Prints one line of counts; exits non-zero with the reason on the first failure.
 """
 import argparse
@@ -98,6 +102,26 @@ def check_mavlink(d, mav, exact_times):
         fail("telemetry.tlog holds no packets")
 
 
+def check_supervisor(supervisor, logs, expect_fault, need_log):
+    """/supervisor is one chain of states from the run's first; an expected fault is in it
+    (and, with need_log, named by a warning on /log)."""
+    if not supervisor:
+        fail("/supervisor: no messages")
+    if supervisor[0]["transition_from"] not in (None, "init"):
+        fail(f"/supervisor: the first message is not the run's first state: {supervisor[0]}")
+    for prev, cur in zip(supervisor, supervisor[1:]):
+        # One chain of states: each transition leaves the state the message before ended in.
+        if cur["transition_from"] is not None and cur["transition_from"] != prev["state"]:
+            fail(f"/supervisor: {cur} does not follow {prev}")
+        if cur["transition_to"] is not None and cur["transition_to"] != cur["state"]:
+            fail(f"/supervisor: a transition to {cur['transition_to']} left state {cur['state']}")
+    if expect_fault:
+        if not any(s["fault_cause"] == expect_fault for s in supervisor):
+            fail(f"/supervisor: no fault {expect_fault}: {supervisor}")
+        if need_log and not any(expect_fault in l["message"] and l["level"] >= 3 for l in logs):
+            fail(f"/log: no warning naming {expect_fault}: {[l['message'] for l in logs]}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("run_dir")
@@ -108,6 +132,8 @@ def main():
     ap.add_argument("--expect-fault", help="a fault cause /supervisor must report (and /log name)")
     ap.add_argument("--exact-mavlink-times", action="store_true",
                     help="the MAVLink core ran on simulated time: /mavlink log times = tlog times - one offset")
+    ap.add_argument("--offline", action="store_true",
+                    help="a study's run: no bus, no can.log, no telemetry.tlog")
     a = ap.parse_args()
     d = pathlib.Path(a.run_dir)
     path = d / "run.mcap"
@@ -116,7 +142,7 @@ def main():
 
     # can.log: "(sec.usec) iface ID#DATA"
     can_lines = []
-    for line in (d / "can.log").read_text().splitlines():
+    for line in ([] if a.offline else (d / "can.log").read_text().splitlines()):
         ts, _, fr = line.split()
         ident, data = fr.split("#")
         can_lines.append((round(float(ts.strip("()")) * 1e6), int(ident, 16), bytes.fromhex(data)))
@@ -196,6 +222,13 @@ def main():
     for i, ((t_ns, obj), row) in enumerate(zip(controller, rows)):
         if abs(t_ns / 1e9 - float(row["t"]) - offset_s) > 1e-4 or obj["state"] != row["state"]:
             fail(f"/controller message {i}: t {t_ns / 1e9} state {obj['state']} != run.csv {row['t']} {row['state']}")
+        for k, col in (("weight_norm_heading", "weight_norm_heading"), ("weight_norm_tilt", "weight_norm_tilt"),
+                       ("torque_limited_left", "cmd_torque_left"), ("torque_limited_right", "cmd_torque_right")):
+            want = float(row[col])
+            got = obj[k]
+            same = (got is None and math.isnan(want)) or (got is not None and math.isclose(got, want, rel_tol=1e-12, abs_tol=1e-15))
+            if not same:
+                fail(f"/controller message {i}: {k} {got} != run.csv {col} {row[col]}")
     if a.no_truth:
         if truth:
             fail(f"/truth has {len(truth)} messages on a run without a simulator")
@@ -207,6 +240,20 @@ def main():
             for k in ("heading", "tilt", "speed"):
                 if not math.isclose(obj[k], float(row["true_" + k]), rel_tol=1e-12, abs_tol=1e-15):
                     fail(f"/truth message {i}: {k} {obj[k]} != run.csv true_{k} {row['true_' + k]}")
+
+    if a.offline:
+        # No bus and no ground station: their channels exist (the layouts open the file) and
+        # are empty.
+        busy = {t: n for t, n in per_topic.items()
+                if t.startswith("/can/") or t.startswith("/mavlink/") or t == "/log"}
+        if busy:
+            fail(f"an offline run has messages on {busy}")
+        check_supervisor(supervisor, logs, a.expect_fault, need_log=False)
+        if a.layouts:
+            check_layouts(pathlib.Path(a.layouts), first)
+        topics = ", ".join(f"{t} {n}" for t, n in sorted(per_topic.items()))
+        print(f"mcap_check: ok (offline): {len(controller)} cycles = run.csv rows; {topics}")
+        return
 
     # The decoded channel against cantools, and the schema's units and ranges from the DBC.
     import cantools
@@ -234,21 +281,7 @@ def main():
         if "minimum" in p or "maximum" in p:
             fail(f"/can/IMU_TILT schema: {sig.name}: the DBC range is an annotation, not a constraint")
 
-    if not supervisor:
-        fail("/supervisor: no messages")
-    if supervisor[0]["transition_from"] not in (None, "init"):
-        fail(f"/supervisor: the first message is not the run's first state: {supervisor[0]}")
-    for prev, cur in zip(supervisor, supervisor[1:]):
-        # One chain of states: each transition leaves the state the message before ended in.
-        if cur["transition_from"] is not None and cur["transition_from"] != prev["state"]:
-            fail(f"/supervisor: {cur} does not follow {prev}")
-        if cur["transition_to"] is not None and cur["transition_to"] != cur["state"]:
-            fail(f"/supervisor: a transition to {cur['transition_to']} left state {cur['state']}")
-    if a.expect_fault:
-        if not any(s["fault_cause"] == a.expect_fault for s in supervisor):
-            fail(f"/supervisor: no fault {a.expect_fault}: {supervisor}")
-        if not any(a.expect_fault in l["message"] and l["level"] >= 3 for l in logs):
-            fail(f"/log: no warning naming {a.expect_fault}: {[l['message'] for l in logs]}")
+    check_supervisor(supervisor, logs, a.expect_fault, need_log=True)
     check_mavlink(d, mav, a.exact_mavlink_times)
     if a.layouts:
         check_layouts(pathlib.Path(a.layouts), first)

@@ -420,6 +420,13 @@ impl RunMcap {
         })
     }
 
+    /// Without the tracing events: an offline run (a study's) has no clock to stamp them and
+    /// may run beside others, whose events are not its own.
+    pub fn without_log_tap(mut self) -> Self {
+        self.logs = None;
+        self
+    }
+
     /// The run's channels without a file (`--foxglove` with `--no-mcap`).
     pub fn without_file(db: &Database) -> Self {
         RunMcap {

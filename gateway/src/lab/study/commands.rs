@@ -185,11 +185,13 @@ pub fn study(cmd: StudyCmd) -> Result<()> {
 fn paper(s: &Scenario, out: &std::path::Path, rate: f64) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     let lc = rate_flag(s, rate)?;
+    // run.mcap's /can channels: the vehicle's database (the runs themselves have no bus).
+    let db = crate::lab::demo::load_dbc(None)?;
     let mut runs = Vec::new();
     for kind in ControllerKind::ALL {
         let mut c = build_controller(kind, &s.vehicle, lc.rated_torque)?;
         let r = run(s, c.as_mut(), &lc)?;
-        write_outputs(out, s, &r)?;
+        write_outputs(out, s, &r, &db)?;
         runs.push(r);
     }
     let series: Vec<RunSeries> = runs

@@ -28,7 +28,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::Serialize;
 use wipcar_controller::{
-    Controller, ControllerKind, Measurement, Reference, SpeedLoop, SpeedLoopConfig,
+    Controller, ControllerKind, Internals, Measurement, Reference, SpeedLoop, SpeedLoopConfig,
 };
 use wipcar_sim_ecu::dynamics::{State, VehicleParams, WheelTorques, rk4_step};
 use wipcar_sim_ecu::scenario::Scenario;
@@ -182,6 +182,8 @@ pub struct Row {
     pub weight_norm_tilt: f64,
     /// Compute time of the controller step, us (0 unless timed).
     pub cycle_latency_us: f64,
+    /// The controller's internals after the step (run.mcap's `/controller`).
+    pub internals: Internals,
 }
 
 /// The result of one run.
@@ -306,6 +308,7 @@ pub fn run(
             weight_norm_heading: internals.weight_norm_heading,
             weight_norm_tilt: internals.weight_norm_tilt,
             cycle_latency_us: latency,
+            internals,
         });
         if fell {
             fell_at = Some(t);

@@ -1,10 +1,22 @@
-//! The study's files: `DIR/<controller>/{run.csv,summary.json}` and the metrics table.
+//! The study's files: `DIR/<controller>/{run.csv,summary.json,run.mcap}` and the metrics table.
+//!
+//! A study run has no bus: its run.mcap holds `/controller` (one per run.csv row, the
+//! controller's internals included), `/truth` (the plant, one per row) and `/supervisor` (armed
+//! from the first row, then the fall as a `tilt_limit` fault), on the run's own time axis;
+//! `/can/*`, `/mavlink/*` and `/log` are there, empty (the same channels as a demo's, so the
+//! Foxglove and PlotJuggler layouts open it).
 
 use std::path::Path;
 
 use super::{Row, RunResult, StudyError};
+use crate::control_cycle::CycleReport;
+use crate::inputs::InputSnapshot;
 use crate::lab::lockstep_run::truth_of_state;
 use crate::record::{CycleRow, RunCsv};
+use crate::run_mcap::{McapItem, RunMcap};
+use crate::supervisor::{Decision, FaultAction, FaultCause, FaultCode, FaultRecord, SupState};
+use std::time::Duration;
+use wipcar_dbc::Database;
 use wipcar_sim_ecu::scenario::Scenario;
 
 /// A study row as run.csv's row: state `armed`, or `fault` once fallen; the plant's state as
@@ -32,6 +44,64 @@ pub fn cycle_row(r: &Row) -> CycleRow {
         weight_norm_tilt: r.weight_norm_tilt,
         cycle_latency_us: r.cycle_latency_us,
     }
+}
+
+/// A study row as the gateway's cycle report: the supervisor armed until the fall, then in
+/// FAULT by `tilt_limit` (the study's own fall test); every cycle runs on its sample (no bus,
+/// so "triggered" and never overrun); the controller's torques before the plant's clamp.
+fn cycle_report(r: &Row, prev_fell: bool) -> CycleReport {
+    let state = if r.fell {
+        SupState::Fault
+    } else {
+        SupState::Armed
+    };
+    let falls_now = r.fell && !prev_fell;
+    let now = Duration::try_from_secs_f64(r.t).unwrap_or_default();
+    CycleReport {
+        row: cycle_row(r),
+        decision: Decision {
+            state,
+            fault_code: if r.fell {
+                FaultCode::TiltLimit
+            } else {
+                FaultCode::None
+            },
+            motors_enabled: !r.fell,
+            speed_to_zero: false,
+            new_fault: falls_now.then_some(FaultRecord {
+                t: now,
+                cause: FaultCause::TiltLimit,
+                action: FaultAction::TorqueOff,
+                from: SupState::Armed,
+            }),
+            transition: falls_now.then_some((SupState::Armed, SupState::Fault)),
+        },
+        inputs: InputSnapshot::default(),
+        internals: r.internals,
+        controller_torque: [r.cmd.left, r.cmd.right],
+        triggered: true,
+        overran: false,
+        tx_failed: 0,
+        ref_t: r.t,
+        now,
+    }
+}
+
+/// Writes `rows` as `run.mcap` (see the module's notes), with the channels of `db`.
+pub fn write_run_mcap(path: &Path, rows: &[Row], db: &Database) -> Result<(), StudyError> {
+    let io = |source| StudyError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let mut m = RunMcap::create(path, db).map_err(io)?.without_log_tap();
+    let mut prev_fell = false;
+    for r in rows {
+        let report = cycle_report(r, prev_fell);
+        prev_fell = r.fell;
+        m.put(&McapItem::Cycle(report, report.row.truth));
+    }
+    m.finish().map_err(io)?;
+    Ok(())
 }
 
 /// Writes `rows` as `run.csv`.
@@ -107,14 +177,21 @@ pub fn summary_json(scenario: &Scenario, r: &RunResult) -> serde_json::Value {
     })
 }
 
-/// Writes `DIR/<controller>/summary.json` and `DIR/<controller>/run.csv`.
-pub fn write_outputs(dir: &Path, scenario: &Scenario, r: &RunResult) -> Result<(), StudyError> {
+/// Writes `DIR/<controller>/summary.json`, `DIR/<controller>/run.csv` and
+/// `DIR/<controller>/run.mcap` (its channels those of `db`).
+pub fn write_outputs(
+    dir: &Path,
+    scenario: &Scenario,
+    r: &RunResult,
+    db: &Database,
+) -> Result<(), StudyError> {
     let sub = dir.join(r.controller);
     std::fs::create_dir_all(&sub).map_err(|source| StudyError::Io {
         path: sub.display().to_string(),
         source,
     })?;
     write_run_csv(&sub.join("run.csv"), &r.rows)?;
+    write_run_mcap(&sub.join(crate::run_mcap::FILE_NAME), &r.rows, db)?;
     let path = sub.join("summary.json");
     let text = serde_json::to_string_pretty(&summary_json(scenario, r))?;
     std::fs::write(&path, text + "\n").map_err(|source| StudyError::Io {

@@ -24,9 +24,10 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
 use wipcar_controller::ControllerKind;
+use wipcar_dbc::Database;
 use wipcar_sim_ecu::scenario::Scenario;
 
-use super::outputs::{summary_json, write_run_csv};
+use super::outputs::{summary_json, write_run_csv, write_run_mcap};
 use super::{LoopConfig, RunResult, run};
 use crate::controllers::Preset;
 use crate::lab::lockstep_demo::{LockstepOptions, run_lockstep};
@@ -143,6 +144,8 @@ fn paper_conditions(
         rate / 1000.0
     );
     let dir = out.join("paper-conditions");
+    // run.mcap's /can channels: the vehicle's database (these runs have no bus).
+    let db = crate::lab::demo::load_dbc(None)?;
     for kind in [ControllerKind::NeuralAdaptive, ControllerKind::Pd] {
         let mut c = crate::controllers::build(
             kind,
@@ -155,7 +158,7 @@ fn paper_conditions(
         let label = format!("{} paper gains, paper conditions", r.controller);
         let peak_torque = peak(&RunSeries::from_rows(&label, &r.rows));
         let r = thinned(r, rate / 500.0);
-        write_run(&dir.join(r.controller), &fine, &r)?;
+        write_run(&dir.join(r.controller), &fine, &r, &db)?;
         series.push(RunSeries::from_rows(&label, &r.rows));
         lines.push(Line {
             label,
@@ -186,10 +189,8 @@ fn gateway_loop(
         cfg.controller.preset = preset;
         cfg.telemetry.mavlink.clear();
         let dir = out.join(name);
-        let opts = LockstepOptions {
-            can_log: false,
-            ..LockstepOptions::unpaced(dir.clone())
-        };
+        // can.log beside run.mcap: its /can/raw is every line of it, as in a demo's directory.
+        let opts = LockstepOptions::unpaced(dir.clone());
         let res = run_lockstep(s, &db, &cfg, &opts, None).map_err(|e| anyhow!("{name}: {e}"))?;
         let label = format!("neural-adaptive {} gains, gateway loop", preset.label());
         let sr = RunSeries::from_csv(&label, &dir.join("run.csv"))?;
@@ -209,10 +210,12 @@ fn gateway_loop(
     Ok(())
 }
 
-/// `DIR/run.csv` and `DIR/summary.json` (the study's, naming the preset: "paper").
-fn write_run(dir: &std::path::Path, s: &Scenario, r: &RunResult) -> Result<()> {
+/// `DIR/run.csv`, `DIR/run.mcap` and `DIR/summary.json` (the study's, naming the preset:
+/// "paper").
+fn write_run(dir: &std::path::Path, s: &Scenario, r: &RunResult, db: &Database) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     write_run_csv(&dir.join("run.csv"), &r.rows)?;
+    write_run_mcap(&dir.join(crate::run_mcap::FILE_NAME), &r.rows, db)?;
     let mut summary = summary_json(s, r);
     summary["preset"] = Preset::Paper.label().into();
     let path = dir.join("summary.json");
