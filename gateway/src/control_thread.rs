@@ -160,6 +160,9 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
             };
             // A frame read while draining for a deadline that came after it: handled next.
             let mut held: Option<RxFrame> = None;
+            if let Err(e) = catch_up(&*bus, &mut core, start, &mut held, &counters) {
+                tracing::error!(error = %e, "bus receive failed before the first cycle");
+            }
             // A panic anywhere in the loop (the core, the controller, `on_cycle`) still ends
             // with the torque-off frames below; the panic is passed on after them, so the
             // thread's join reports it.
@@ -334,6 +337,39 @@ fn drain_until<B: CanBus + ?Sized>(
                 return Ok(None);
             }
             Ok(None) => return Ok(None),
+            Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
+                counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
+                tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// Feeds the core the frames queued before the loop started at `start` (the bus was open while
+/// the service set up its threads), as inputs, without a cycle for each: they are their nodes'
+/// latest values, but a cycle per stale IMU frame would run them back to back and count the
+/// set-up as latency (the first cycles overran). The first frame stamped after `start` goes to
+/// `held`. Returns the frames read. Bounded: every frame it reads arrived before `start`.
+fn catch_up<B: CanBus + ?Sized>(
+    bus: &B,
+    core: &mut ControlCore,
+    start: Duration,
+    held: &mut Option<RxFrame>,
+    counters: &ControlThreadCounters,
+) -> Result<u64, wipcar_drivers::Error> {
+    let mut read = 0;
+    loop {
+        match bus.try_recv() {
+            Ok(Some(rx)) if rx.timestamp <= start => {
+                core.on_frame(&rx.frame, rx.timestamp);
+                read += 1;
+            }
+            Ok(Some(rx)) => {
+                *held = Some(rx);
+                return Ok(read);
+            }
+            Ok(None) => return Ok(read),
             Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
                 counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
                 tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");

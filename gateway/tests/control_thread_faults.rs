@@ -829,3 +829,56 @@ fn play_flood(
     }
     (flood_frames, last_imu)
 }
+
+/// Frames queued before the loop starts (the bus open while the service starts its other
+/// threads) are read as the nodes' latest values, not run one cycle each: no cycle is stamped
+/// before the start, the first is the first IMU frame after it, and none overran (a cycle per
+/// stale IMU frame ran them back to back, each "late" by the set-up's time).
+#[test]
+fn frames_queued_before_the_loop_starts_are_inputs_not_a_backlog_of_cycles() {
+    let s = paper_scenario();
+    let mut rig = Rig::new(&s);
+    let vclock = wipcar_drivers::VirtualClock::new();
+    rig.clock = vclock.shared();
+    rig.bus = InprocBus::with_capacity(rig.clock.clone(), 1 << 20);
+    rig.watch = rig.bus.handle();
+    let mut nodes = Nodes::new(&rig, vclock.clone());
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let stop = Arc::new(AtomicBool::new(false));
+    let core = rig.core(&s);
+    let gw = rig.bus.handle();
+    wipcar_gateway::control_thread::set_filters(&gw, &core).unwrap();
+    let gw = Arc::new(gw);
+    // 20 ms of every node's frames (ten IMU_TILT) before the loop starts at 21 ms.
+    let mut t = Duration::ZERO;
+    for _ in 0..10 {
+        t += Duration::from_millis(2);
+        for i in [1, 2, 3, 4, 0] {
+            nodes.send(i, t);
+        }
+    }
+    let start = Duration::from_millis(21);
+    vclock.set(start).unwrap();
+    let thread = rig.start_on(core, gw.clone(), stop.clone(), seen.clone(), |_| {});
+    while gw.pending() > 0 {
+        std::thread::yield_now();
+    }
+    let first = Duration::from_millis(22);
+    for i in [1, 2, 3, 4, 0] {
+        nodes.send(i, first);
+    }
+    while seen.lock().unwrap().is_empty() {
+        std::thread::yield_now();
+    }
+    stop.store(true, Ordering::Relaxed);
+    let end = thread.join().unwrap();
+    let seen = seen.lock().unwrap();
+    assert_eq!(seen.len(), 1, "one cycle, the fresh IMU frame's: {seen:?}");
+    assert_eq!(seen[0].now, first);
+    assert_eq!(end.core.timing().overruns(), 0);
+    assert_eq!(
+        end.core.input_counters().frames_rx,
+        55,
+        "the 50 frames from before the start are inputs, with the 5 after"
+    );
+}

@@ -75,6 +75,10 @@ pub fn run(
     // Written by a two-process run only: none left from an earlier run into the same --out.
     let _ = std::fs::remove_file(sim_dir.join("stdout.txt"));
     let addr: BusAddr = a.bus.parse().map_err(|e| anyhow!("--bus: {e}"))?;
+    // run.mcap and the MAVLink service's parts before the vehicle starts sending: the loop
+    // starts soon after its bus opens (and a bad --foxglove address is refused first).
+    let mcap = live_mcap(a, db)?;
+    let mavlink = mavlink_start::parts_for(&mut cfg.clone(), Some(a.out.join("telemetry.tlog")))?;
     let (bus, sim) = start_vehicle(a, &addr, scenario, db, cfg, duration, &live)?;
     crate::control_thread::set_filters(&*bus, &core).ok();
     let outcome = live_run::run_live(
@@ -96,11 +100,8 @@ pub fn run(
             keep_rows: true,
             rec_addr: None,
             csv: None,
-            mavlink: mavlink_start::parts_for(
-                &mut cfg.clone(),
-                Some(a.out.join("telemetry.tlog")),
-            )?,
-            mcap: live_mcap(a, db)?,
+            mavlink,
+            mcap,
         },
     )?;
     live.stop.store(true, Ordering::Relaxed);

@@ -17,7 +17,7 @@ use wipcar_drivers::candump::{Recorder, format_line};
 use wipcar_drivers::{Bus, CanBus, SharedClock};
 
 use super::LiveRunError;
-use crate::run_mcap::{LossyQueue, McapItem};
+use crate::run_mcap::{LossyQueue, TimedFrame};
 
 /// The longest a frame is taken to have waited in the kernel before the recorder read it: the
 /// 20 ms poll with room for a late wake-up.
@@ -35,7 +35,7 @@ pub fn spawn(
     second_addr: Option<&str>,
     clock: &SharedClock,
     stop: Arc<AtomicBool>,
-    mcap: Option<LossyQueue>,
+    mcap: Option<LossyQueue<TimedFrame>>,
 ) -> Result<Option<JoinHandle<Option<LiveRunError>>>, LiveRunError> {
     if path.is_none() && mcap.is_none() {
         return Ok(None);
@@ -99,7 +99,7 @@ struct LineWriter {
     out_error: Option<LiveRunError>,
     offset: Duration,
     line: String,
-    mcap: Option<LossyQueue>,
+    mcap: Option<LossyQueue<TimedFrame>>,
     /// The last frame's time in run.mcap (its frames' times never go back).
     last_mcap_t: Duration,
 }
@@ -147,7 +147,7 @@ impl LineWriter {
                             rx.timestamp.saturating_sub(k.waited.min(MAX_KERNEL_WAIT))
                         });
                         self.last_mcap_t = arrived.max(self.last_mcap_t);
-                        q.push(McapItem::Frame(self.last_mcap_t, rx.frame));
+                        q.push((self.last_mcap_t, rx.frame));
                     }
                 }
                 Ok(None) => break,

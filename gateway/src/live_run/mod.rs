@@ -192,7 +192,7 @@ fn spawn_can_log(
     stop: &Arc<AtomicBool>,
     mcap: Option<&crate::run_mcap::LiveRecorder>,
 ) -> Result<Option<std::thread::JoinHandle<Option<LiveRunError>>>, LiveRunError> {
-    let q = mcap.map(|m| m.queue.clone());
+    let q = mcap.map(|m| m.frames.clone());
     can_log::spawn(
         rt,
         o.can_log.as_deref(),

@@ -1,5 +1,5 @@
-//! A live run's side of run.mcap: the never-blocking queue the control thread and the bus
-//! recorder feed ([`LossyQueue`], [`CycleTap`]) and the thread that polls it and writes the
+//! A live run's side of run.mcap: the never-blocking queues the control thread and the bus
+//! recorder feed ([`LossyQueue`], [`CycleTap`]) and the thread that polls them and writes the
 //! file ([`LiveRecorder`]).
 
 use std::io;
@@ -8,6 +8,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 use std::time::Duration;
 
+use wipcar_dbc::CanFrame;
+
 use super::{McapCounts, McapItem, RunMcap, log_tap};
 use crate::control_cycle::CycleReport;
 
@@ -15,72 +17,116 @@ use crate::control_cycle::CycleReport;
 /// well under a second).
 pub const LIVE_CLOSE_WAIT: Duration = Duration::from_secs(10);
 
-/// How long a live recorder sleeps when its queue is empty: about 100 items of a 500 Hz run,
-/// against the queue's [`LOSSY_QUEUE`].
+/// How long a live recorder sleeps when its queues are empty: about 100 items of a 500 Hz run,
+/// against the queues' [`FRAME_QUEUE`] and [`CYCLE_QUEUE`].
 const LIVE_POLL: Duration = Duration::from_millis(20);
 
-/// Items a live run's [`LossyQueue`] holds: about 4.5 s of the paper's vehicle (3,150 frames
-/// and 500 cycles a second).
-pub const LOSSY_QUEUE: usize = 16_384;
+/// Frames a live run's frame queue holds: about 5 s of the paper's vehicle (3,150 frames a
+/// second), 32 bytes each.
+pub const FRAME_QUEUE: usize = 16_384;
 
-/// The control thread's end of a live run's recorder queue: never blocks; a full queue drops
-/// the item (counted, reported at the end).
-#[derive(Clone)]
-pub struct LossyQueue {
-    tx: SyncSender<McapItem>,
+/// Cycles a live run's cycle queue holds: about 4 s at 500 Hz. A cycle's report is 680 bytes,
+/// so cycles and frames have queues of their own: one queue of both, sized for the frames, was
+/// 11 MB, and allocating it held up the start of the control loop by 8 ms (its first cycles
+/// then met a backlog of IMU frames and overran).
+pub const CYCLE_QUEUE: usize = 2_048;
+
+/// A sender's end of a live run's recorder queue: never blocks; a full queue drops the item
+/// (counted, reported at the end).
+pub struct LossyQueue<T> {
+    tx: SyncSender<T>,
     dropped: Arc<AtomicU64>,
 }
 
-impl LossyQueue {
-    /// A queue and the recorder's end.
-    pub fn new(capacity: usize) -> (Self, Receiver<McapItem>) {
+impl<T> Clone for LossyQueue<T> {
+    fn clone(&self) -> Self {
+        LossyQueue {
+            tx: self.tx.clone(),
+            dropped: self.dropped.clone(),
+        }
+    }
+}
+
+impl<T> LossyQueue<T> {
+    /// A queue of `capacity` items whose drops count in `dropped`, and the recorder's end.
+    pub fn new(capacity: usize, dropped: Arc<AtomicU64>) -> (Self, Receiver<T>) {
         let (tx, rx) = sync_channel(capacity);
-        (
-            LossyQueue {
-                tx,
-                dropped: Arc::new(AtomicU64::new(0)),
-            },
-            rx,
-        )
+        (LossyQueue { tx, dropped }, rx)
     }
 
     /// Queues `item` or counts it dropped.
-    pub fn push(&self, item: McapItem) {
+    pub fn push(&self, item: T) {
         if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = self.tx.try_send(item) {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 
-    /// Items dropped so far.
+    /// Items dropped so far (all the recorder's queues together).
     pub fn dropped(&self) -> Arc<AtomicU64> {
         self.dropped.clone()
     }
 }
 
+/// A frame on the bus at its time on the run's clock (the bus recorder's item).
+pub type TimedFrame = (Duration, CanFrame);
+
 /// The control thread's end of a [`LiveRecorder`] (never blocks), or of none.
-pub struct CycleTap(Option<(LossyQueue, Arc<AtomicU64>)>);
+pub struct CycleTap(Option<(LossyQueue<CycleReport>, Arc<AtomicU64>)>);
 
 impl CycleTap {
     /// What the control thread's hook holds: each cycle to `rec`'s queue, its time to `/log`'s
     /// clock (nothing without a recorder).
     pub fn of(rec: Option<&LiveRecorder>) -> Self {
-        CycleTap(rec.map(|r| (r.queue.clone(), r.log_clock.clone())))
+        CycleTap(rec.map(|r| (r.cycles.clone(), r.log_clock.clone())))
     }
 
     /// Queues a cycle (no truth on a vehicle) and publishes its time for `/log`.
     pub fn cycle(&self, r: &CycleReport) {
         if let Some((queue, log_clock)) = &self.0 {
-            queue.push(McapItem::Cycle(*r, None));
+            queue.push(*r);
             log_tap::publish_time(log_clock, r.now);
         }
     }
 }
 
-/// A live run's recorder: its thread takes items from a [`LossyQueue`] until every sender is
-/// gone, then closes the file.
+/// One of a recorder's queues as its thread sees it: the item taken and not yet written, and
+/// whether every sender is gone.
+struct Inlet<T> {
+    rx: Receiver<T>,
+    next: Option<T>,
+    closed: bool,
+}
+
+impl<T> Inlet<T> {
+    fn new(rx: Receiver<T>) -> Self {
+        Inlet {
+            rx,
+            next: None,
+            closed: false,
+        }
+    }
+
+    /// The next item, if one is queued (kept until taken).
+    fn peek(&mut self) -> Option<&T> {
+        if self.next.is_none() && !self.closed {
+            match self.rx.try_recv() {
+                Ok(item) => self.next = Some(item),
+                Err(TryRecvError::Empty) => {}
+                Err(TryRecvError::Disconnected) => self.closed = true,
+            }
+        }
+        self.next.as_ref()
+    }
+}
+
+/// A live run's recorder: its thread takes frames and cycles from their [`LossyQueue`]s, the
+/// earlier first, until every sender is gone (or [`LiveRecorder::finish`]), then closes the
+/// file.
 pub struct LiveRecorder {
-    /// The senders' end (the control thread's hook, the bus recorder): clone it.
-    pub queue: LossyQueue,
+    /// The bus recorder's end: clone it.
+    pub frames: LossyQueue<TimedFrame>,
+    /// The control thread's end (through a [`CycleTap`]).
+    cycles: LossyQueue<CycleReport>,
     /// The run's clock for `/log` (the control thread publishes each cycle's time).
     pub log_clock: Arc<AtomicU64>,
     /// Set by [`LiveRecorder::finish`]: the thread writes what is queued, then closes the file,
@@ -98,7 +144,9 @@ impl LiveRecorder {
     /// [`LiveRecorder::spawn`] with `log_clock` as the run's clock for `/log` (and for the
     /// MAVLink tap stamped with it).
     pub fn spawn_with_clock(mut mcap: RunMcap, log_clock: Arc<AtomicU64>) -> io::Result<Self> {
-        let (queue, rx) = LossyQueue::new(LOSSY_QUEUE);
+        let dropped = Arc::new(AtomicU64::new(0));
+        let (frames, frx) = LossyQueue::<TimedFrame>::new(FRAME_QUEUE, dropped.clone());
+        let (cycles, crx) = LossyQueue::<CycleReport>::new(CYCLE_QUEUE, dropped);
         mcap.set_log_clock(log_clock.clone());
         let closing = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let closing_t = closing.clone();
@@ -108,24 +156,39 @@ impl LiveRecorder {
                 // Polled, never waited on: a receiver blocked in `recv` makes every `try_send`
                 // of the control thread a futex wake-up (a system call per item, several per
                 // cycle); with nobody waiting, a send is a few atomic operations.
+                let (mut f, mut c) = (Inlet::new(frx), Inlet::new(crx));
                 loop {
-                    match rx.try_recv() {
-                        Ok(item) => mcap.put(&item),
-                        Err(TryRecvError::Empty) if closing_t.load(Ordering::Acquire) => break,
-                        Err(TryRecvError::Empty) => {
+                    // The earlier of the two queues' next items, so the file keeps time order
+                    // (but for what arrives across a poll).
+                    let frame_first = match (f.peek(), c.peek()) {
+                        (Some(fr), Some(cy)) => fr.0 <= cy.now,
+                        (Some(_), None) => true,
+                        (None, Some(_)) => false,
+                        (None, None) => {
+                            if closing_t.load(Ordering::Acquire) || (f.closed && c.closed) {
+                                break;
+                            }
                             mcap.drain_logs();
                             std::thread::sleep(LIVE_POLL);
+                            continue;
                         }
-                        Err(TryRecvError::Disconnected) => break,
+                    };
+                    if frame_first {
+                        if let Some((t, frame)) = f.next.take() {
+                            mcap.put(&McapItem::Frame(t, frame));
+                        }
+                    } else if let Some(r) = c.next.take() {
+                        mcap.put(&McapItem::Cycle(r, None));
                     }
                 }
-                // A sender left behind (a stalled control thread) now finds the queue
+                // A sender left behind (a stalled control thread) now finds the queues
                 // closed: what it sends is counted dropped, not silently lost.
-                drop(rx);
+                drop((f, c));
                 mcap.finish()
             })?;
         Ok(LiveRecorder {
-            queue,
+            frames,
+            cycles,
             log_clock,
             closing,
             thread,
@@ -139,9 +202,9 @@ impl LiveRecorder {
     /// It waits at most [`LIVE_CLOSE_WAIT`]: a recorder that cannot close by then (a disk that
     /// hangs) is left behind, and the error says so.
     pub fn finish(self) -> io::Result<(McapCounts, u64)> {
-        let dropped = self.queue.dropped.clone();
+        let dropped = self.frames.dropped();
         self.closing.store(true, Ordering::Release);
-        drop(self.queue);
+        drop((self.frames, self.cycles));
         let t0 = std::time::Instant::now();
         while !self.thread.is_finished() && t0.elapsed() < LIVE_CLOSE_WAIT {
             std::thread::sleep(Duration::from_millis(5));
@@ -165,7 +228,7 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::super::FILE_NAME;
     use super::*;
-    use wipcar_dbc::{CanFrame, Database};
+    use wipcar_dbc::Database;
 
     /// A live recorder closes while a sender lives on (a control thread left behind after a
     /// stall holds its hook's queue): everything queued before is in the file, which is whole,
@@ -178,15 +241,15 @@ mod tests {
             Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/../dbc/wipcar.dbc")).unwrap();
         let path = dir.join(FILE_NAME);
         let rec = LiveRecorder::spawn(RunMcap::create(&path, &db).unwrap()).unwrap();
-        let left_behind = rec.queue.clone();
+        let left_behind = rec.frames.clone();
         let m = &db.messages()[0];
         let frame = CanFrame::new(m.id(), &vec![0; m.len()]).unwrap();
         for k in 0..100 {
-            left_behind.push(McapItem::Frame(Duration::from_millis(k), frame));
+            left_behind.push((Duration::from_millis(k), frame));
         }
         let (counts, dropped) = rec.finish().unwrap();
         assert_eq!((counts.can_raw, dropped), (100, 0));
-        left_behind.push(McapItem::Frame(Duration::from_millis(100), frame));
+        left_behind.push((Duration::from_millis(100), frame));
         assert_eq!(left_behind.dropped().load(Ordering::Relaxed), 1);
         let bytes = std::fs::read(&path).unwrap();
         let raw = mcap::MessageStream::new(&bytes)
