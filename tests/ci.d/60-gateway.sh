@@ -153,6 +153,7 @@ grep -q "limits.torque" "$OUT/bad.txt"
 cat "$OUT/bench.txt"
 grep -q "demo --fast --no-mcap, 30 s paper scenario" "$OUT/bench.txt"
 grep -q "demo --fast (with run.mcap), the same: .*run.mcap costs" "$OUT/bench.txt"
+grep -q "demo (paced at 1x), 5 s of the paper scenario, the whole command: .* with run.mcap" "$OUT/bench.txt"
 # study reproduce (10 s of the paper's scenario; the table's rows from the runs' summary.json):
 # the paper's gains hold at 10 kHz without delay (tilt within 1 urad after settling, measured
 # 0.47 urad), not in the gateway's 500 Hz loop over the bus (heading RMS 1.8 rad, weights on

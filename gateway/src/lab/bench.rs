@@ -423,6 +423,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     );
     record_runs(o, &row, change)?;
     time_fast_demo()?;
+    time_paced_demo()?;
     println!(
         "targets: latency p99 < 50 us, jitter p99 < 100 us, CPU < 10 %, flood change < 20 %, --fast --no-mcap >= 200x, --fast over TCP >= 10x"
     );
@@ -531,6 +532,48 @@ fn time_fast_demo() -> Result<()> {
     println!(
         "  demo --fast --bus tcp://127.0.0.1:0 (two processes, lockstep over socketcand), the whole command with its figures: {tcp_wall:.3} s wall, {:.1}x real time (target: >= 10x)",
         summary.duration_s / tcp_wall
+    );
+    Ok(())
+}
+
+/// Seconds of the paper scenario in the paced demo's timing.
+const PACED_SECONDS: &str = "5";
+
+/// The paced demo (`demo`, the README's first command, paced at 1x) on the first
+/// [`PACED_SECONDS`] s of the paper scenario, the whole command with its figures, without and
+/// with run.mcap, timed through this binary: pacing hides the recorder's work, so the two walls
+/// should be the same.
+fn time_paced_demo() -> Result<()> {
+    let exe = std::env::current_exe().context("bench: this binary's path")?;
+    let dir =
+        TempDir(std::env::temp_dir().join(format!("wipcar-bench-paced-{}", std::process::id())));
+    let mut walls = [0.0; 2];
+    for (wall, extra) in walls.iter_mut().zip([&["--no-mcap"][..], &[][..]]) {
+        let t = std::time::Instant::now();
+        // Its output (the status line) is kept for the error, not printed.
+        let out = std::process::Command::new(&exe)
+            .args(["demo", "--duration", PACED_SECONDS, "--log-level", "error"])
+            .args(["--mavlink", "udpout:127.0.0.1:9", "--out"])
+            .arg(&dir.0)
+            .args(extra)
+            .output()
+            .with_context(|| format!("bench: {} demo --duration {PACED_SECONDS}", exe.display()))?;
+        *wall = t.elapsed().as_secs_f64();
+        if !out.status.success() {
+            let err = String::from_utf8_lossy(&out.stderr);
+            bail!(
+                "bench: demo --duration {PACED_SECONDS} {}: {}: {}",
+                extra.join(" "),
+                out.status,
+                err.lines().last().unwrap_or("")
+            );
+        }
+    }
+    println!(
+        "  demo (paced at 1x), {PACED_SECONDS} s of the paper scenario, the whole command: {:.3} s wall with --no-mcap, {:.3} s with run.mcap ({:+.3} s; target: the same)",
+        walls[0],
+        walls[1],
+        walls[1] - walls[0]
     );
     Ok(())
 }

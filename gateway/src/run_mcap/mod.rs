@@ -37,7 +37,9 @@ use crate::control_cycle::CycleReport;
 use crate::record::{Sink, Truth};
 use crate::supervisor::SupState;
 use json::Obj;
-pub use live_recorder::{CycleTap, LIVE_CLOSE_WAIT, LOSSY_QUEUE, LiveRecorder, LossyQueue};
+pub use live_recorder::{
+    CYCLE_QUEUE, CycleTap, FRAME_QUEUE, LIVE_CLOSE_WAIT, LiveRecorder, LossyQueue, TimedFrame,
+};
 pub use log_tap::LogRecord;
 
 /// The file name in a run's directory.
@@ -403,6 +405,7 @@ impl RunMcap {
         );
         let opts = McapWriteOptions::new()
             .compression(Some(McapCompression::Lz4))
+            .compression_level(LZ4_FAST_LEVEL)
             .chunk_size(Some(4 << 20));
         let file = McapWriter::with_options(opts)
             .context(channels.context())
@@ -595,6 +598,13 @@ pub fn lockstep_writer(
     let w = crate::record::WriterThread::spawn("gw-run-mcap", McapSink::new(mcap))?;
     Ok((w, log_clock))
 }
+
+/// LZ4's level for run.mcap's chunks: -1, liblz4's "fast acceleration" of 2 (LZ4F reads the
+/// level as a C `int`, negative values trading a little ratio for speed; the lz4 crate's binding
+/// declares the field `u32`, so -1 goes as its two's-complement bits, `u32::MAX`). Measured on
+/// the 30 s `demo --fast` (five runs each): the whole command's median wall 0.38 s at the
+/// default level, 0.31 s at this one; the file 18.1 MB, 18.5 MB.
+const LZ4_FAST_LEVEL: u32 = u32::MAX;
 
 /// Log events are picked up every this many items (and at the end).
 const LOG_DRAIN_EVERY: u32 = 256;

@@ -30,7 +30,7 @@ use crate::lab::plot::{RunSeries, paper_figures};
 /// `wipcar-gateway study`'s subcommands.
 #[derive(Debug, Subcommand)]
 pub enum StudyCmd {
-    /// The paper's scenario with all three controllers: `DIR/<controller>/{summary.json,run.csv}`,
+    /// The paper's scenario with all three controllers: `DIR/<controller>/{summary.json,run.csv,run.mcap}`,
     /// DIR/{heading,tilt,velocity,torques}.png, DIR/metrics.md.
     Paper {
         /// Scenario file (default: the embedded scenarios/paper.toml).
