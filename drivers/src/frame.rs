@@ -39,6 +39,15 @@ pub struct RxFrame {
 }
 
 impl RxFrame {
+    /// When the frame reached this host, on the transport's clock: `timestamp` less the time
+    /// it waited in the kernel (SocketCAN stamps a frame when the driver reads it), else
+    /// `timestamp`. For telling frames that came before an instant (the control loop's start)
+    /// from frames that came after; freshness stays on `timestamp`.
+    pub fn arrived(&self) -> Duration {
+        self.kernel
+            .map_or(self.timestamp, |k| self.timestamp.saturating_sub(k.waited))
+    }
+
     /// A frame received at `timestamp`, without a kernel stamp.
     pub fn new(frame: CanFrame, timestamp: Duration) -> Self {
         RxFrame {
@@ -135,6 +144,30 @@ pub fn encode(id: CanId) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_frame_arrived_when_it_reached_the_kernel() {
+        let f = CanFrame::new(CanId::Standard(0x80), &[1]).unwrap_or_else(|e| panic!("{e}"));
+        let plain = RxFrame::new(f, Duration::from_millis(50));
+        assert_eq!(plain.arrived(), Duration::from_millis(50));
+        let waited = RxFrame {
+            kernel: Some(KernelStamp {
+                wall: SystemTime::UNIX_EPOCH,
+                waited: Duration::from_millis(30),
+            }),
+            ..plain
+        };
+        assert_eq!(waited.arrived(), Duration::from_millis(20));
+        // A wait longer than the clock's time (a stepped wall clock) stops at zero.
+        let long = RxFrame {
+            kernel: Some(KernelStamp {
+                wall: SystemTime::UNIX_EPOCH,
+                waited: Duration::from_secs(9),
+            }),
+            ..plain
+        };
+        assert_eq!(long.arrived(), Duration::ZERO);
+    }
 
     #[test]
     fn filters_follow_socketcan_semantics() {

@@ -56,6 +56,14 @@ pub struct ControlThreadCounters {
     pub late_cycles: AtomicU64,
 }
 
+impl ControlThreadCounters {
+    /// The transport reported `dropped` frames lost to a full receive queue: counted, warned.
+    fn overflowed(&self, dropped: u64) {
+        self.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
+        tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");
+    }
+}
+
 /// Options of the control thread.
 pub struct ControlThreadOptions {
     /// Stop after this long on the clock (None: until `stop`).
@@ -160,16 +168,18 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
             };
             // A frame read while draining for a deadline that came after it: handled next.
             let mut held: Option<RxFrame> = None;
-            if let Err(e) = catch_up(&*bus, &mut core, start, &mut held, &counters) {
-                tracing::error!(error = %e, "bus receive failed before the first cycle");
-            }
             // A panic anywhere in the loop (the core, the controller, `on_cycle`) still ends
             // with the torque-off frames below; the panic is passed on after them, so the
             // thread's join reports it.
-            let ran = catch_unwind(AssertUnwindSafe(|| loop {
-                if opts.stop.load(Ordering::Relaxed) || gate.is_tripped() {
-                    break;
+            let ran = catch_unwind(AssertUnwindSafe(|| {
+                if let Err(e) = catch_up(&*bus, &mut core, start, &mut held, &counters) {
+                    tracing::error!(error = %e, "bus receive failed: stopping");
+                    return;
                 }
+                loop {
+                    if opts.stop.load(Ordering::Relaxed) || gate.is_tripped() {
+                        break;
+                    }
                 let now = clock.now();
                 if end.is_some_and(|e| now >= e) {
                     break;
@@ -180,6 +190,7 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                     &*bus, &mut core, &clock, deadline, &mut held, &counters, &mut cycle, &mut sink,
                 ) {
                     break;
+                }
                 }
             }));
             done.store(true, Ordering::Release);
@@ -296,10 +307,7 @@ fn turn<B: CanBus + ?Sized>(
                 deadline_cycle(core, now, deadline, period, counters, cycle, sink);
             }
         }
-        Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
-            counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
-            tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");
-        }
+        Err(wipcar_drivers::Error::RxOverflow { dropped }) => counters.overflowed(dropped),
         Err(e) => {
             tracing::error!(error = %e, "bus receive failed: stopping");
             return false;
@@ -337,10 +345,7 @@ fn drain_until<B: CanBus + ?Sized>(
                 return Ok(None);
             }
             Ok(None) => return Ok(None),
-            Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
-                counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
-                tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");
-            }
+            Err(wipcar_drivers::Error::RxOverflow { dropped }) => counters.overflowed(dropped),
             Err(e) => return Err(e),
         }
     }
@@ -349,8 +354,10 @@ fn drain_until<B: CanBus + ?Sized>(
 /// Feeds the core the frames queued before the loop started at `start` (the bus was open while
 /// the service set up its threads), as inputs, without a cycle for each: they are their nodes'
 /// latest values, but a cycle per stale IMU frame would run them back to back and count the
-/// set-up as latency (the first cycles overran). The first frame stamped after `start` goes to
-/// `held`. Returns the frames read. Bounded: every frame it reads arrived before `start`.
+/// set-up as latency (the first cycles would overrun). A frame's arrival is
+/// [`RxFrame::arrived`] (on SocketCAN, its read time less its wait in the kernel). The first
+/// frame that arrived after `start` goes to `held`. Returns the frames read. Bounded: every
+/// frame it reads arrived before `start`.
 fn catch_up<B: CanBus + ?Sized>(
     bus: &B,
     core: &mut ControlCore,
@@ -361,7 +368,7 @@ fn catch_up<B: CanBus + ?Sized>(
     let mut read = 0;
     loop {
         match bus.try_recv() {
-            Ok(Some(rx)) if rx.timestamp <= start => {
+            Ok(Some(rx)) if rx.arrived() <= start => {
                 core.on_frame(&rx.frame, rx.timestamp);
                 read += 1;
             }
@@ -370,10 +377,7 @@ fn catch_up<B: CanBus + ?Sized>(
                 return Ok(read);
             }
             Ok(None) => return Ok(read),
-            Err(wipcar_drivers::Error::RxOverflow { dropped }) => {
-                counters.rx_overflows.fetch_add(dropped, Ordering::Relaxed);
-                tracing::warn!(dropped, "the bus's receive queue overflowed: frames lost");
-            }
+            Err(wipcar_drivers::Error::RxOverflow { dropped }) => counters.overflowed(dropped),
             Err(e) => return Err(e),
         }
     }
