@@ -205,8 +205,10 @@ pub fn parse_line(line: &str) -> Result<Option<LogEntry>, String> {
 /// Upper-case hex digits of candump's ids and payloads.
 const HEX_UPPER: &[u8; 16] = b"0123456789ABCDEF";
 
-/// Appends the low `digits` hex digits of `v`, upper case, zero-padded (candump's ids).
-fn push_hex(out: &mut String, v: u32, digits: u32) {
+/// Appends `v` in upper-case hex, zero-padded to at least `min_digits` (candump's ids), as
+/// `{v:0min_digitsX}` writes it.
+fn push_hex(out: &mut String, v: u32, min_digits: u32) {
+    let digits = (u32::BITS - v.leading_zeros()).div_ceil(4).max(min_digits);
     for k in (0..digits).rev() {
         out.push(char::from(HEX_UPPER[((v >> (4 * k)) & 15) as usize]));
     }
@@ -531,6 +533,24 @@ impl Replayer {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[test]
+    fn ids_are_written_as_their_display_writes_them_even_out_of_range() {
+        // A standard id is a public u16: one past 11 bits keeps all its digits, as
+        // `{:03X}` does, rather than being cut to three.
+        for id in [
+            CanId::Standard(0x7),
+            CanId::Standard(0x7FF),
+            CanId::Standard(0x1ABC),
+            CanId::Extended(0x1),
+            CanId::Extended(0x1FFF_FFFF),
+        ] {
+            let f = CanFrame::new(id, &[0xAB]).unwrap();
+            let mut s = String::new();
+            format_line(&mut s, Duration::new(3, 4_000), "can0", &f);
+            assert_eq!(s, format!("(3.000004) can0 {id}#AB\n"));
+        }
+    }
 
     #[test]
     fn lines_from_can_utils_parse() {

@@ -258,9 +258,10 @@ pub struct CycleRow {
 
 /// Writes run.csv rows (a header first). Allocation-free per row after the first.
 ///
-/// A row is formatted into a reused line, its numbers by `zmij` (the shortest text that reads
-/// back as the same `f64`, as `Display` gives, but about four times faster; very large and very
-/// small magnitudes come out in exponent form, `1e-7`, which every CSV reader takes), then
+/// A row is formatted into a reused line, its numbers by `zmij`: the shortest text that reads
+/// back as the same `f64` (about four times faster than `Display`), integers with their `.0`
+/// (`1.0`, `-0.0`), magnitudes outside 1e-5..1e16 in exponent form (`1e-7`, `1e16`), which
+/// every CSV reader takes; `NaN`, `inf`, `-inf` as `Display` writes them. Then the line is
 /// written whole.
 pub struct RunCsv<W: Write> {
     out: W,

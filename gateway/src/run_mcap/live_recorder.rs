@@ -26,9 +26,8 @@ const LIVE_POLL: Duration = Duration::from_millis(20);
 pub const FRAME_QUEUE: usize = 16_384;
 
 /// Cycles a live run's cycle queue holds: about 4 s at 500 Hz. A cycle's report is 680 bytes,
-/// so cycles and frames have queues of their own: one queue of both, sized for the frames, was
-/// 11 MB, and allocating it held up the start of the control loop by 8 ms (its first cycles
-/// then met a backlog of IMU frames and overran).
+/// so cycles and frames have queues of their own (1.9 MB together, allocated as the run starts;
+/// one queue of both, sized for the frames, would be 11 MB).
 pub const CYCLE_QUEUE: usize = 2_048;
 
 /// A sender's end of a live run's recorder queue: never blocks; a full queue drops the item
@@ -158,6 +157,9 @@ impl LiveRecorder {
                 // cycle); with nobody waiting, a send is a few atomic operations.
                 let (mut f, mut c) = (Inlet::new(frx), Inlet::new(crx));
                 loop {
+                    // Read before the queues: once it is set, every sender that matters has
+                    // sent its last item, so queues found empty after it are empty for good.
+                    let closing = closing_t.load(Ordering::Acquire);
                     // The earlier of the two queues' next items, so the file keeps time order
                     // (but for what arrives across a poll).
                     let frame_first = match (f.peek(), c.peek()) {
@@ -165,7 +167,7 @@ impl LiveRecorder {
                         (Some(_), None) => true,
                         (None, Some(_)) => false,
                         (None, None) => {
-                            if closing_t.load(Ordering::Acquire) || (f.closed && c.closed) {
+                            if closing || (f.closed && c.closed) {
                                 break;
                             }
                             mcap.drain_logs();

@@ -394,6 +394,15 @@ impl RunMcap {
     /// Creates (truncates) `path` with the channels of `db`; tracing events from now on go to
     /// `/log` (see [`log_tap`]).
     pub fn create(path: &Path, db: &Database) -> io::Result<Self> {
+        let mut m = Self::create_offline(path, db)?;
+        m.logs = Some(log_tap::subscribe());
+        Ok(m)
+    }
+
+    /// [`RunMcap::create`] without the tracing events (`/log` stays empty, the log tap is not
+    /// taken): an offline run (a study's) has no clock to stamp them, and may run beside
+    /// others whose events are not its own.
+    pub fn create_offline(path: &Path, db: &Database) -> io::Result<Self> {
         let channels = RunChannels::new(db);
         let failed = Arc::<std::sync::OnceLock<String>>::default();
         let w = BufWriter::with_capacity(
@@ -416,18 +425,11 @@ impl RunMcap {
             file: Some(file),
             failed,
             path: path.to_path_buf(),
-            logs: Some(log_tap::subscribe()),
+            logs: None,
             server: None,
             packets: None,
             since_drain: 0,
         })
-    }
-
-    /// Without the tracing events: an offline run (a study's) has no clock to stamp them and
-    /// may run beside others, whose events are not its own.
-    pub fn without_log_tap(mut self) -> Self {
-        self.logs = None;
-        self
     }
 
     /// The run's channels without a file (`--foxglove` with `--no-mcap`).
@@ -601,9 +603,9 @@ pub fn lockstep_writer(
 
 /// LZ4's level for run.mcap's chunks: -1, liblz4's "fast acceleration" of 2 (LZ4F reads the
 /// level as a C `int`, negative values trading a little ratio for speed; the lz4 crate's binding
-/// declares the field `u32`, so -1 goes as its two's-complement bits, `u32::MAX`). Measured on
-/// the 30 s `demo --fast` (five runs each): the whole command's median wall 0.38 s at the
-/// default level, 0.31 s at this one; the file 18.1 MB, 18.5 MB.
+/// declares the field `u32`, so -1 goes as its two's-complement bits, `u32::MAX`). On the 30 s
+/// `demo --fast` it takes about a fifth off the whole command's wall for a file 2 % larger
+/// (docs/gateway.md, run.mcap).
 const LZ4_FAST_LEVEL: u32 = u32::MAX;
 
 /// Log events are picked up every this many items (and at the end).
