@@ -35,8 +35,8 @@ fn neural_adaptive_meets_the_acceptance_bounds_and_beats_pd() {
     // and the tilt is back sooner (max |tilt| after 0.5 s 1.6e-3 -> 1.3e-3 rad).
     let cfg = NeuralAdaptiveConfig::default();
     for r in &na.rows {
-        assert!(r.weight_norm_heading <= cfg.heading.w_max + 1e-9);
-        assert!(r.weight_norm_tilt <= cfg.tilt.w_max + 1e-9);
+        assert!(r.internals.weight_norm_heading <= cfg.heading.w_max + 1e-9);
+        assert!(r.internals.weight_norm_tilt <= cfg.tilt.w_max + 1e-9);
         assert!(r.applied.left.abs() <= 200.0 + 1e-9 && r.applied.right.abs() <= 200.0 + 1e-9);
         assert!(
             r.truth.speed.abs() < 2.5,

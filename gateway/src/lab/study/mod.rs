@@ -176,13 +176,10 @@ pub struct Row {
     pub applied: WheelTorques,
     /// D1(t).
     pub disturbance: [f64; 3],
-    /// ||W1||.
-    pub weight_norm_heading: f64,
-    /// ||W3||.
-    pub weight_norm_tilt: f64,
     /// Compute time of the controller step, us (0 unless timed).
     pub cycle_latency_us: f64,
-    /// The controller's internals after the step (run.mcap's `/controller`).
+    /// The controller's internals after the step: the weight norms ||W1||, ||W3|| (run.csv,
+    /// the metrics) and the rest (run.mcap's `/controller`).
     pub internals: Internals,
 }
 
@@ -305,8 +302,6 @@ pub fn run(
             cmd,
             applied,
             disturbance,
-            weight_norm_heading: internals.weight_norm_heading,
-            weight_norm_tilt: internals.weight_norm_tilt,
             cycle_latency_us: latency,
             internals,
         });
@@ -356,7 +351,10 @@ pub fn metrics(scenario: &Scenario, rows: &[Row]) -> Metrics {
             speed: r.truth.speed,
             speed_error: r.truth.speed - v_ref,
             torques: [r.applied.left, r.applied.right],
-            weight_norms: [r.weight_norm_heading, r.weight_norm_tilt],
+            weight_norms: [
+                r.internals.weight_norm_heading,
+                r.internals.weight_norm_tilt,
+            ],
         });
     }
     acc.metrics()

@@ -40,8 +40,8 @@ pub fn cycle_row(r: &Row) -> CycleRow {
             r.disturbance,
         )),
         cmd_torque: [r.cmd.left, r.cmd.right],
-        weight_norm_heading: r.weight_norm_heading,
-        weight_norm_tilt: r.weight_norm_tilt,
+        weight_norm_heading: r.internals.weight_norm_heading,
+        weight_norm_tilt: r.internals.weight_norm_tilt,
         cycle_latency_us: r.cycle_latency_us,
     }
 }
@@ -93,7 +93,7 @@ pub fn write_run_mcap(path: &Path, rows: &[Row], db: &Database) -> Result<(), St
         path: path.display().to_string(),
         source,
     };
-    let mut m = RunMcap::create(path, db).map_err(io)?.without_log_tap();
+    let mut m = RunMcap::create_offline(path, db).map_err(io)?;
     let mut prev_fell = false;
     for r in rows {
         let report = cycle_report(r, prev_fell);
@@ -185,19 +185,30 @@ pub fn write_outputs(
     r: &RunResult,
     db: &Database,
 ) -> Result<(), StudyError> {
-    let sub = dir.join(r.controller);
-    std::fs::create_dir_all(&sub).map_err(|source| StudyError::Io {
-        path: sub.display().to_string(),
-        source,
-    })?;
-    write_run_csv(&sub.join("run.csv"), &r.rows)?;
-    write_run_mcap(&sub.join(crate::run_mcap::FILE_NAME), &r.rows, db)?;
-    let path = sub.join("summary.json");
-    let text = serde_json::to_string_pretty(&summary_json(scenario, r))?;
-    std::fs::write(&path, text + "\n").map_err(|source| StudyError::Io {
-        path: path.display().to_string(),
-        source,
-    })
+    write_run_dir(&dir.join(r.controller), scenario, r, db, |_| {})
+}
+
+/// Writes a run's directory `dir`: run.csv, run.mcap (its channels those of `db`) and
+/// summary.json, the latter as [`summary_json`] gives it with `amend`'s changes.
+pub fn write_run_dir(
+    dir: &Path,
+    scenario: &Scenario,
+    r: &RunResult,
+    db: &Database,
+    amend: impl FnOnce(&mut serde_json::Value),
+) -> Result<(), StudyError> {
+    let io = |path: &Path| {
+        let path = path.display().to_string();
+        move |source| StudyError::Io { path, source }
+    };
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    write_run_csv(&dir.join("run.csv"), &r.rows)?;
+    write_run_mcap(&dir.join(crate::run_mcap::FILE_NAME), &r.rows, db)?;
+    let path = dir.join("summary.json");
+    let mut summary = summary_json(scenario, r);
+    amend(&mut summary);
+    let text = serde_json::to_string_pretty(&summary)?;
+    std::fs::write(&path, text + "\n").map_err(io(&path))
 }
 
 /// A markdown table of the metrics of several runs (one row per controller).

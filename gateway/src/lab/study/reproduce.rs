@@ -27,7 +27,7 @@ use wipcar_controller::ControllerKind;
 use wipcar_dbc::Database;
 use wipcar_sim_ecu::scenario::Scenario;
 
-use super::outputs::{summary_json, write_run_csv, write_run_mcap};
+use super::outputs::write_run_dir;
 use super::{LoopConfig, RunResult, run};
 use crate::controllers::Preset;
 use crate::lab::lockstep_demo::{LockstepOptions, run_lockstep};
@@ -213,14 +213,9 @@ fn gateway_loop(
 /// `DIR/run.csv`, `DIR/run.mcap` and `DIR/summary.json` (the study's, naming the preset:
 /// "paper").
 fn write_run(dir: &std::path::Path, s: &Scenario, r: &RunResult, db: &Database) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    write_run_csv(&dir.join("run.csv"), &r.rows)?;
-    write_run_mcap(&dir.join(crate::run_mcap::FILE_NAME), &r.rows, db)?;
-    let mut summary = summary_json(s, r);
-    summary["preset"] = Preset::Paper.label().into();
-    let path = dir.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
-        .with_context(|| format!("{}: cannot write", path.display()))?;
+    write_run_dir(dir, s, r, db, |summary| {
+        summary["preset"] = Preset::Paper.label().into();
+    })?;
     Ok(())
 }
 
