@@ -150,23 +150,19 @@ mod tests {
         let f = CanFrame::new(CanId::Standard(0x80), &[1]).unwrap_or_else(|e| panic!("{e}"));
         let plain = RxFrame::new(f, Duration::from_millis(50));
         assert_eq!(plain.arrived(), Duration::from_millis(50));
-        let waited = RxFrame {
+        let waited = |waited: Duration| RxFrame {
             kernel: Some(KernelStamp {
                 wall: SystemTime::UNIX_EPOCH,
-                waited: Duration::from_millis(30),
+                waited,
             }),
             ..plain
         };
-        assert_eq!(waited.arrived(), Duration::from_millis(20));
+        assert_eq!(
+            waited(Duration::from_millis(30)).arrived(),
+            Duration::from_millis(20)
+        );
         // A wait longer than the clock's time (a stepped wall clock) stops at zero.
-        let long = RxFrame {
-            kernel: Some(KernelStamp {
-                wall: SystemTime::UNIX_EPOCH,
-                waited: Duration::from_secs(9),
-            }),
-            ..plain
-        };
-        assert_eq!(long.arrived(), Duration::ZERO);
+        assert_eq!(waited(Duration::from_secs(9)).arrived(), Duration::ZERO);
     }
 
     #[test]

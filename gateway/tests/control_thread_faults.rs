@@ -320,19 +320,26 @@ struct VirtualRig {
 
 impl VirtualRig {
     fn start() -> VirtualRig {
+        Self::start_after(|_, _| {})
+    }
+
+    /// [`VirtualRig::start`], with `before` run on the nodes and the clock once the gateway's
+    /// handle is on the bus and before its control thread starts.
+    fn start_after(before: impl FnOnce(&mut Nodes, &wipcar_drivers::VirtualClock)) -> VirtualRig {
         let s = paper_scenario();
         let mut rig = Rig::new(&s);
         let vclock = wipcar_drivers::VirtualClock::new();
         rig.clock = vclock.shared();
         rig.bus = InprocBus::with_capacity(rig.clock.clone(), 1 << 20);
         rig.watch = rig.bus.handle();
-        let nodes = Nodes::new(&rig, vclock.clone());
+        let mut nodes = Nodes::new(&rig, vclock.clone());
         let seen = Arc::new(Mutex::new(Vec::new()));
         let stop = Arc::new(AtomicBool::new(false));
         let core = rig.core(&s);
         let gw = rig.bus.handle();
         wipcar_gateway::control_thread::set_filters(&gw, &core).unwrap();
         let gw = Arc::new(gw);
+        before(&mut nodes, &vclock);
         let thread = rig.start_on(core, gw.clone(), stop.clone(), seen.clone(), |_| {});
         VirtualRig {
             rig,
@@ -836,30 +843,25 @@ fn play_flood(
 /// stale IMU frame ran them back to back, each "late" by the set-up's time).
 #[test]
 fn frames_queued_before_the_loop_starts_are_inputs_not_a_backlog_of_cycles() {
-    let s = paper_scenario();
-    let mut rig = Rig::new(&s);
-    let vclock = wipcar_drivers::VirtualClock::new();
-    rig.clock = vclock.shared();
-    rig.bus = InprocBus::with_capacity(rig.clock.clone(), 1 << 20);
-    rig.watch = rig.bus.handle();
-    let mut nodes = Nodes::new(&rig, vclock.clone());
-    let seen = Arc::new(Mutex::new(Vec::new()));
-    let stop = Arc::new(AtomicBool::new(false));
-    let core = rig.core(&s);
-    let gw = rig.bus.handle();
-    wipcar_gateway::control_thread::set_filters(&gw, &core).unwrap();
-    let gw = Arc::new(gw);
     // 20 ms of every node's frames (ten IMU_TILT) before the loop starts at 21 ms.
-    let mut t = Duration::ZERO;
-    for _ in 0..10 {
-        t += Duration::from_millis(2);
-        for i in [1, 2, 3, 4, 0] {
-            nodes.send(i, t);
-        }
-    }
     let start = Duration::from_millis(21);
-    vclock.set(start).unwrap();
-    let thread = rig.start_on(core, gw.clone(), stop.clone(), seen.clone(), |_| {});
+    let VirtualRig {
+        mut nodes,
+        seen,
+        stop,
+        gw,
+        thread,
+        ..
+    } = VirtualRig::start_after(|nodes, vclock| {
+        let mut t = Duration::ZERO;
+        for _ in 0..10 {
+            t += Duration::from_millis(2);
+            for i in [1, 2, 3, 4, 0] {
+                nodes.send(i, t);
+            }
+        }
+        vclock.set(start).unwrap();
+    });
     while gw.pending() > 0 {
         std::thread::yield_now();
     }
