@@ -180,17 +180,17 @@ pub fn spawn_control_thread<B: CanBus + 'static>(
                     if opts.stop.load(Ordering::Relaxed) || gate.is_tripped() {
                         break;
                     }
-                let now = clock.now();
-                if end.is_some_and(|e| now >= e) {
-                    break;
-                }
-                inbox.drain(&mut core, now);
-                let deadline = core.deadline().unwrap_or(now + period);
-                if !turn(
-                    &*bus, &mut core, &clock, deadline, &mut held, &counters, &mut cycle, &mut sink,
-                ) {
-                    break;
-                }
+                    let now = clock.now();
+                    if end.is_some_and(|e| now >= e) {
+                        break;
+                    }
+                    inbox.drain(&mut core, now);
+                    let deadline = core.deadline().unwrap_or(now + period);
+                    if !turn(
+                        &*bus, &mut core, &clock, deadline, &mut held, &counters, &mut cycle, &mut sink,
+                    ) {
+                        break;
+                    }
                 }
             }));
             done.store(true, Ordering::Release);
@@ -356,27 +356,25 @@ fn drain_until<B: CanBus + ?Sized>(
 /// latest values, but a cycle per stale IMU frame would run them back to back and count the
 /// set-up as latency (the first cycles would overrun). A frame's arrival is
 /// [`RxFrame::arrived`] (on SocketCAN, its read time less its wait in the kernel). The first
-/// frame that arrived after `start` goes to `held`. Returns the frames read. Bounded: every
-/// frame it reads arrived before `start`.
+/// frame that arrived after `start` goes to `held`. Bounded: every frame it reads arrived
+/// before `start`.
 fn catch_up<B: CanBus + ?Sized>(
     bus: &B,
     core: &mut ControlCore,
     start: Duration,
     held: &mut Option<RxFrame>,
     counters: &ControlThreadCounters,
-) -> Result<u64, wipcar_drivers::Error> {
-    let mut read = 0;
+) -> Result<(), wipcar_drivers::Error> {
     loop {
         match bus.try_recv() {
             Ok(Some(rx)) if rx.arrived() <= start => {
                 core.on_frame(&rx.frame, rx.timestamp);
-                read += 1;
             }
             Ok(Some(rx)) => {
                 *held = Some(rx);
-                return Ok(read);
+                return Ok(());
             }
-            Ok(None) => return Ok(read),
+            Ok(None) => return Ok(()),
             Err(wipcar_drivers::Error::RxOverflow { dropped }) => counters.overflowed(dropped),
             Err(e) => return Err(e),
         }
