@@ -41,7 +41,10 @@ use crate::codec::{ByteOrder, MessageCodec, Multiplex, SignalCodec, ValueKind};
 use crate::error::{EncodeError, LookupError};
 use crate::frame::{CanFrame, CanId};
 
+mod crc_table;
 mod profile;
+
+use crc_table::CrcTable;
 
 pub use profile::{E2eProfile, P01_CRC, P01DataIdMode, P05_CRC, UnknownProfile, WIPCAR_CRC};
 
@@ -81,6 +84,8 @@ pub struct E2eLayout {
     /// The 8-bit CRC register after the Data ID bytes, for an even and an odd counter (the
     /// same but in Profile 1B); unused by Profile 5, whose Data ID comes last.
     crc_after_data_id: [u8; 2],
+    /// The CRC as one lookup per byte, for frames of the message's length (classic frames).
+    table: Option<Arc<CrcTable>>,
 }
 
 impl E2eLayout {
@@ -190,7 +195,7 @@ impl E2eLayout {
             E2eProfile::P01(P01DataIdMode::Nibble) => [P01_CRC.checksum(&[lo, 0]); 2],
             E2eProfile::P05 => [0, 0],
         };
-        Ok(E2eLayout {
+        let mut layout = E2eLayout {
             message: codec.name_arc().clone(),
             id: codec.id(),
             len: codec.len(),
@@ -201,7 +206,14 @@ impl E2eLayout {
             nibble,
             data_id,
             crc_after_data_id,
+            table: None,
+        };
+        let crc_bytes = layout.checksum_byte..layout.checksum_byte + layout.crc_len;
+        layout.table = CrcTable::build(layout.len, crc_bytes, crc_bits == 16, |d, parity| {
+            layout.digest_crc(d, parity)
         })
+        .map(Arc::new);
+        Ok(layout)
     }
 
     /// The message's name.
@@ -235,11 +247,25 @@ impl E2eLayout {
     /// bytes as they are.
     #[inline]
     pub fn compute_crc(&self, frame: &CanFrame) -> u16 {
-        let data = frame.padded_data();
         let len = frame.len();
+        let data = &frame.padded_data()[..len];
+        let parity = match self.profile {
+            E2eProfile::P01(P01DataIdMode::Alt) => usize::from(self.counter(frame) & 1),
+            _ => 0,
+        };
+        match &self.table {
+            Some(t) if len == self.len => t.crc(data, parity),
+            _ => self.digest_crc(data, parity),
+        }
+    }
+
+    /// The profile's CRC of a frame's bytes `data`, a byte at a time, with the Data ID byte
+    /// Profile 1B takes for a counter of this `parity` (0 or 1).
+    fn digest_crc(&self, data: &[u8], parity: usize) -> u16 {
+        let len = data.len();
         let cb = self.checksum_byte.min(len);
         let after = (cb + self.crc_len).min(len);
-        let (before, rest) = (&data[..cb], &data[after..len]);
+        let (before, rest) = (&data[..cb], &data[after..]);
         match self.profile {
             E2eProfile::Wipcar => {
                 let mut d = WIPCAR_CRC.digest_with_initial(self.crc_after_data_id[0]);
@@ -248,8 +274,7 @@ impl E2eLayout {
                 u16::from(d.finalize())
             }
             E2eProfile::P01(_) => {
-                let parity = usize::from(self.counter(frame) & 1);
-                let mut d = P01_CRC.digest_with_initial(self.crc_after_data_id[parity]);
+                let mut d = P01_CRC.digest_with_initial(self.crc_after_data_id[parity & 1]);
                 d.update(before);
                 d.update(rest);
                 u16::from(d.finalize())

@@ -331,8 +331,13 @@ impl E2eReceiver {
         let result = match self.last_counter {
             None => E2eCheck::Ok,
             Some(last) => {
-                let range = u16::from(max) + 1;
-                let delta = (u16::from(c) + range - u16::from(last)) % range;
+                // Both counters are in 0..=max, so the delta modulo max + 1 needs no division.
+                let (c, last) = (u16::from(c), u16::from(last));
+                let delta = if c >= last {
+                    c - last
+                } else {
+                    c + u16::from(max) + 1 - last
+                };
                 if delta == 0 {
                     E2eCheck::Repeated
                 } else if delta <= u16::from(self.cfg.max_delta_counter) {
