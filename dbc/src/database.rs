@@ -94,6 +94,33 @@ impl Database {
             .copied()
             .ok_or_else(|| LookupError::UnknownMessage(name.to_owned()))
     }
+    /// Sets how message `name` is protected, in place of its `E2EProfile` and `E2EDataID`
+    /// attributes: `profile` is a profile name ([`crate::E2eProfile::ALL`]) or
+    /// [`crate::NO_E2E`]; `data_id`, when given, replaces the Data ID. Codecs taken from the
+    /// database afterwards, and so the senders and receivers built from them, follow it;
+    /// clones taken before keep what they had. Fails, leaving the message as it was, when
+    /// there is no such message or its signals do not fit the profile (the error names the
+    /// message and the reason).
+    pub fn set_e2e(
+        &mut self,
+        name: &str,
+        profile: &str,
+        data_id: Option<u16>,
+    ) -> Result<(), LookupError> {
+        let i = self.message_index(name)?;
+        let mut codec = self.messages[i].clone();
+        {
+            let inner = Arc::make_mut(&mut codec.inner);
+            inner.e2e_profile = Some(profile.to_owned());
+            if data_id.is_some() {
+                inner.e2e_data_id = data_id;
+            }
+        }
+        crate::E2eLayout::protection(&codec)?;
+        self.messages[i] = codec;
+        Ok(())
+    }
+
     /// The index of a message by frame id.
     pub fn index_of_id(&self, id: CanId) -> Option<usize> {
         self.by_id.get(&id).copied()

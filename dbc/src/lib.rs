@@ -68,7 +68,7 @@ pub use codec::{ByteOrder, MessageCodec, Multiplex, SignalCodec, ValueKind};
 pub use database::Database;
 pub use e2e::{
     E2eCheck, E2eConfig, E2eLayout, E2eMonitor, E2eProfile, E2eReceiver, E2eSender, E2eState,
-    E2eStats, P01DataIdMode,
+    E2eStats, NO_E2E, P01DataIdMode,
 };
 pub use error::{DecodeError, EncodeError, Error, LoadError, LookupError};
 pub use frame::{CanFrame, CanId, FrameError};

@@ -188,10 +188,10 @@ fn sender_counts_0_to_14_and_receiver_accepts_every_frame() {
         let mut tx = E2eSender::new(codec).unwrap();
         let mut rx = E2eReceiver::new(codec, E2eConfig::default()).unwrap();
         let cycle = codec.cycle_time().unwrap();
-        let layout = tx.layout().clone();
+        let layout = tx.layout().unwrap().clone();
         for i in 0..100u32 {
             let mut fr = codec.encode(&codec.initial_values()).unwrap();
-            let c = tx.protect(&mut fr).unwrap();
+            let c = tx.protect(&mut fr).unwrap().unwrap();
             assert_eq!(u32::from(c), i % 15, "{}", codec.name());
             assert_eq!(layout.counter(&fr), c);
             assert_eq!(layout.checksum(&fr), layout.compute_crc(&fr));
@@ -516,7 +516,7 @@ fn autosar_profiles_match_their_golden_vectors_both_ways() {
         let mut tx = E2eSender::with_layout(layout.clone());
         tx.set_next_counter(counter);
         let mut frame = CanFrame::new(codec.id(), &unhex(before)).unwrap();
-        assert_eq!(tx.protect(&mut frame).unwrap(), counter);
+        assert_eq!(tx.protect(&mut frame).unwrap(), Some(counter));
         assert_eq!(
             frame.data(),
             unhex(after).as_slice(),
@@ -547,7 +547,7 @@ fn autosar_profiles_count_over_their_own_range() {
         let mut counters = Vec::new();
         for k in 0..n {
             let mut frame = codec.encode(&codec.initial_values()).unwrap();
-            counters.push(tx.protect(&mut frame).unwrap());
+            counters.push(tx.protect(&mut frame).unwrap().unwrap());
             let t = Duration::from_millis(10 * k as u64);
             assert_eq!(rx.check(&frame, t), OK, "{message} {profile} frame {k}");
         }
@@ -680,4 +680,86 @@ fn the_dbc_names_each_messages_profile() {
             wipcar_dbc::E2eProfile::Wipcar
         );
     }
+}
+
+#[test]
+fn a_message_without_e2e_is_checked_by_id_length_and_timeout() {
+    let mut db = common::wipcar();
+    db.set_e2e("IMU_TILT", wipcar_dbc::NO_E2E, None).unwrap();
+    let codec = db.message("IMU_TILT").unwrap().clone();
+    assert_eq!(codec.e2e_profile_name(), Some("none"));
+    assert!(E2eLayout::protection(&codec).unwrap().is_none());
+    let e = E2eLayout::from_codec(&codec).unwrap_err().to_string();
+    assert!(e.contains("IMU_TILT") && e.contains("\"none\""), "{e}");
+
+    // The sender leaves the encoded frame as it is and refuses another message's frame.
+    let mut tx = E2eSender::new(&codec).unwrap();
+    assert!(tx.layout().is_none());
+    let mut values = codec.initial_values();
+    values[codec.signal_index("TILT").unwrap()] = 0.05;
+    let encoded = codec.encode(&values).unwrap();
+    let mut sent = encoded;
+    assert_eq!(tx.protect(&mut sent).unwrap(), None);
+    assert_eq!(sent, encoded);
+    let mut other = CanFrame::new(CanId::Standard(0x7FF), &[0; 8]).unwrap();
+    assert!(tx.protect(&mut other).is_err());
+
+    // The receiver: every frame of the id and length is Ok (the same frame again too: there
+    // is no counter), others are WrongCrc, and the timeout still applies.
+    let mut rx = E2eReceiver::new(&codec, E2eConfig::default()).unwrap();
+    assert!(rx.layout().is_none());
+    let ms = Duration::from_millis;
+    assert_eq!(rx.check(&sent, ms(0)), OK);
+    assert_eq!(rx.state(), Init);
+    assert_eq!(rx.check(&sent, ms(2)), OK);
+    assert_eq!(rx.state(), Valid);
+    let short = CanFrame::new(codec.id(), &sent.data()[..7]).unwrap();
+    assert_eq!(rx.check(&short, ms(4)), CRC);
+    assert!(rx.is_valid(ms(4)), "one error in the window is tolerated");
+    assert!(rx.is_valid(ms(12)) && !rx.is_valid(ms(13)), "10 ms timeout");
+    assert_eq!(rx.poll(ms(13)), Invalid);
+    assert!(rx.timed_out());
+    assert_eq!(rx.check(&sent, ms(14)), OK);
+    assert_eq!(rx.state(), Init, "the next frame restarts it");
+    assert_eq!(rx.stats().wrong_crc, 1);
+    assert_eq!(rx.stats().timeouts, 1);
+}
+
+#[test]
+fn set_e2e_replaces_a_messages_profile_or_refuses_with_the_reason() {
+    let mut db = common::wipcar();
+    let before = db.message("IMU_TILT").unwrap().clone();
+    db.set_e2e("IMU_TILT", "p01a", Some(0x0456)).unwrap();
+    let l = E2eLayout::from_codec(db.message("IMU_TILT").unwrap()).unwrap();
+    assert_eq!((l.profile().name(), l.data_id()), ("p01a", 0x0456));
+    // A clone taken before keeps its profile.
+    assert_eq!(
+        E2eLayout::from_codec(&before).unwrap().profile().name(),
+        "wipcar"
+    );
+    // Sender and receiver built from the database agree on the new profile.
+    let codec = db.message("IMU_TILT").unwrap();
+    let mut tx = E2eSender::new(codec).unwrap();
+    let mut rx = E2eReceiver::new(codec, E2eConfig::default()).unwrap();
+    for k in 0..20u32 {
+        let mut f = codec.encode(&codec.initial_values()).unwrap();
+        tx.protect(&mut f).unwrap();
+        assert_eq!(rx.check(&f, Duration::from_millis(2) * k), OK);
+    }
+
+    // Refusals leave the message as it was.
+    let e = db.set_e2e("IMU_TILT", "p05", None).unwrap_err().to_string();
+    assert!(e.contains("IMU_TILT") && e.contains("16-bit"), "{e}");
+    let e = db
+        .set_e2e("IMU_TILT", "crc32", None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("\"crc32\"") && e.contains("p05") && e.contains("none"),
+        "{e}"
+    );
+    let l = E2eLayout::from_codec(db.message("IMU_TILT").unwrap()).unwrap();
+    assert_eq!((l.profile().name(), l.data_id()), ("p01a", 0x0456));
+    let e = db.set_e2e("NO_SUCH", "none", None).unwrap_err().to_string();
+    assert!(e.contains("NO_SUCH"), "{e}");
 }

@@ -246,7 +246,7 @@ fn golden_frames_by_hand() {
     let m = db.message("IMU_TILT").unwrap();
     let mut f = CanFrame::new(m.id(), &[0x00, 0x20, 0xF4, 0x01, 0x30, 0xF8, 0x52, 0x26]).unwrap();
     let mut tx = E2eSender::new(m).unwrap();
-    assert_eq!(tx.protect(&mut f).unwrap(), 0);
+    assert_eq!(tx.protect(&mut f).unwrap(), Some(0));
     let expect = bitwise_crc8(&[0x80, 0x00, 0x20, 0xF4, 0x01, 0x30, 0xF8, 0x52, 0x26]);
     assert_eq!(f.data()[0], expect);
     assert_eq!(f.data()[1] & 0x0F, 0);

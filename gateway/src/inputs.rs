@@ -12,7 +12,7 @@
 use std::time::Duration;
 
 use wipcar_controller::Measurement;
-use wipcar_dbc::{CanFrame, CanId, Database, E2eConfig, E2eState, MessageCodec};
+use wipcar_dbc::{CanFrame, CanId, Database, E2eConfig, E2eState};
 use wipcar_drivers::RxFrame;
 use wipcar_drivers::nodes::{
     AngleUnwrap, FrameCheck, ImuNode, ImuStatus, ImuTilt, ImuYaw, Latest, MessageHealth,
@@ -20,116 +20,11 @@ use wipcar_drivers::nodes::{
 };
 
 use crate::config::TimeoutsConfig;
-use crate::config::mapping;
 use crate::supervisor::{Freshness, Health};
 
-/// A DBC that does not fit the configuration's mapping.
-#[derive(Debug, thiserror::Error)]
-pub enum MappingError {
-    /// A mapped message is missing.
-    #[error("DBC {dbc}: no message {message} (dbc.mapping.{key}.message)")]
-    Message {
-        /// DBC origin.
-        dbc: String,
-        /// Mapping key.
-        key: String,
-        /// Message name.
-        message: String,
-    },
-    /// A mapped signal is missing.
-    #[error(
-        "DBC {dbc}: message {message} has no signal {signal} (dbc.mapping.{key}.signals.{skey})"
-    )]
-    Signal {
-        /// DBC origin.
-        dbc: String,
-        /// Mapping key.
-        key: String,
-        /// Signal key.
-        skey: String,
-        /// Message name.
-        message: String,
-        /// Signal name.
-        signal: String,
-    },
-    /// A message lacks the E2E layout (CHECKSUM, COUNTER, E2EDataID) or a cycle time.
-    #[error("DBC {dbc}: message {message}: {reason}")]
-    E2e {
-        /// DBC origin.
-        dbc: String,
-        /// Message name.
-        message: String,
-        /// What is missing.
-        reason: String,
-    },
-    /// A mapped message has a load warning (overlapping signals, a signal past the frame, CAN
-    /// FD, extended multiplexing): tolerated in messages nobody maps, an error in a mapped one.
-    #[error("DBC {dbc}:{}: mapped message {}{} (dbc.mapping.{key}): {}", warning.line.unwrap_or(0), warning.message, warning.signal.as_ref().map(|s| format!(", signal {s}")).unwrap_or_default(), warning.reason)]
-    Warned {
-        /// DBC origin.
-        dbc: String,
-        /// Mapping key.
-        key: String,
-        /// The warning: line, message, signal, reason.
-        warning: Box<wipcar_dbc::LoadWarning>,
-    },
-    /// A node driver does not fit the DBC (e.g. a value-table label it needs is missing).
-    #[error("DBC {dbc}: {source}")]
-    Node {
-        /// DBC origin.
-        dbc: String,
-        /// The node driver's error.
-        source: wipcar_drivers::Error,
-    },
-}
+mod dbc_fit;
 
-/// Checks a DBC against a mapping (every message and signal present, E2E layouts usable).
-pub fn check_mapping(db: &Database, names: &SignalMap) -> Result<(), MappingError> {
-    for mapping::MappedMessage {
-        key,
-        message,
-        signals,
-    } in mapping::messages(names)
-    {
-        let codec = lookup(db, key, &message)?;
-        if let Some(w) = codec.warnings().first() {
-            return Err(MappingError::Warned {
-                dbc: db.origin().to_string(),
-                key: key.to_string(),
-                warning: Box::new(w.clone()),
-            });
-        }
-        for (skey, signal) in signals {
-            if codec.signal_index(&signal).is_err() {
-                return Err(MappingError::Signal {
-                    dbc: db.origin().to_string(),
-                    key: key.to_string(),
-                    skey: skey.to_string(),
-                    message: message.clone(),
-                    signal,
-                });
-            }
-        }
-        wipcar_dbc::E2eLayout::from_codec(codec).map_err(|e| MappingError::E2e {
-            dbc: db.origin().to_string(),
-            message: message.clone(),
-            reason: e.to_string(),
-        })?;
-    }
-    Ok(())
-}
-
-pub(crate) fn lookup<'a>(
-    db: &'a Database,
-    key: &str,
-    message: &str,
-) -> Result<&'a MessageCodec, MappingError> {
-    db.message(message).map_err(|_| MappingError::Message {
-        dbc: db.origin().to_string(),
-        key: key.to_string(),
-        message: message.to_string(),
-    })
-}
+pub use dbc_fit::{MappingError, apply_e2e, check_mapping};
 
 fn worse(a: Freshness, b: Freshness) -> Freshness {
     let rank = |f: Freshness| match f {

@@ -50,6 +50,11 @@ fn check_passes_on_a_good_config_and_the_example() {
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.contains("mapping complete"), "{out}");
     assert!(out.contains("bus inproc"), "{out}");
+    // A message without E2E and one under another profile, by configuration.
+    let e2e = "[dbc.e2e.IMU_TILT]\nprofile = \"none\"\n[dbc.e2e.PEDALS]\nprofile = \"p01b\"\n";
+    let cfg = config(&d, "inproc", &dbc, e2e);
+    let (code, out, err) = gw(&["check", "--config", cfg.to_str().unwrap()]);
+    assert_eq!(code, 0, "{out}{err}");
     // The shipped example names can0, which this machine does not have: check says so.
     let example = root().join("config/gateway.example.toml");
     assert_one_line_error(&["check", "--config", example.to_str().unwrap()], &["can0"]);
@@ -100,6 +105,22 @@ fn bad_input_is_one_line_and_non_zero() {
             "IMU_TILT",
             "dbc.mapping.imu_tilt.signals.tilt_rate",
         ],
+    );
+    // An E2E profile the message's signals do not fit, and one that does not exist.
+    let p = config(
+        &d,
+        "inproc",
+        &dbc,
+        "[dbc.e2e.IMU_TILT]\nprofile = \"p05\"\n",
+    );
+    assert_one_line_error(
+        &["check", "--config", &s(&p)],
+        &["dbc.e2e.IMU_TILT", "CHECKSUM", "16-bit"],
+    );
+    let p = config(&d, "inproc", &dbc, "[dbc.e2e.IMU_TILT]\nprofile = \"p6\"\n");
+    assert_one_line_error(
+        &["run", "--config", &s(&p)],
+        &["dbc.e2e.IMU_TILT.profile", "\"p6\""],
     );
     // A bus that does not exist.
     let p = config(&d, "can9", &dbc, "");

@@ -231,3 +231,136 @@ fn the_preset_comes_from_the_config_or_the_flag_and_summary_json_names_it() {
         assert!(lines[0].contains(needle), "{err}");
     }
 }
+
+/// `[dbc.e2e]` from `--config` reaches both ends of the demo: the simulated vehicle sends, and
+/// the gateway checks, IMU_TILT without E2E, WHEEL_L_STATUS under AUTOSAR Profile 1B, and the
+/// gateway sends, and the vehicle checks, WHEEL_L_CMD under Profile 1A with another Data ID.
+/// The run balances with no E2E error, and can.log shows each message protected as configured
+/// and as the DBC's own profile would not have it.
+#[test]
+fn e2e_profiles_by_configuration_reach_both_ends() {
+    use wipcar_dbc::{CanFrame, CanId, Database, E2eLayout, E2eProfile, P01DataIdMode};
+    let d = dir("e2e");
+    std::fs::write(
+        d.join("e2e.toml"),
+        "[dbc.e2e.IMU_TILT]\nprofile = \"none\"\n\
+         [dbc.e2e.WHEEL_L_CMD]\nprofile = \"p01a\"\ndata_id = 0x0155\n\
+         [dbc.e2e.WHEEL_L_STATUS]\nprofile = \"p01b\"\n",
+    )
+    .unwrap();
+    let (code, out, err) = gw(
+        &d,
+        &[
+            "demo",
+            "--fast",
+            "--duration",
+            "5",
+            "--no-mcap",
+            "--out",
+            "o",
+            "--config",
+            "e2e.toml",
+        ],
+    );
+    assert_eq!(code, 0, "{out}{err}");
+    assert!(out.contains("dbc.e2e.IMU_TILT.profile = \"none\""), "{out}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("o/summary.json")).unwrap()).unwrap();
+    assert_eq!(s["fell"], false, "{s}");
+    assert_eq!(s["bus"]["e2e_errors"], 0, "{s}");
+    assert_eq!(s["bus"]["timeouts"], 0, "{s}");
+
+    let db = Database::from_path(root().join("dbc/wipcar.dbc")).unwrap();
+    let layout = |m: &str, p: E2eProfile, id: Option<u16>| {
+        E2eLayout::with_profile(db.message(m).unwrap(), p, id).unwrap()
+    };
+    let wipcar = |m: &str| E2eLayout::from_codec(db.message(m).unwrap()).unwrap();
+    let cmd = layout(
+        "WHEEL_L_CMD",
+        E2eProfile::P01(P01DataIdMode::Both),
+        Some(0x0155),
+    );
+    let status = layout("WHEEL_L_STATUS", E2eProfile::P01(P01DataIdMode::Alt), None);
+    let tilt = db.message("IMU_TILT").unwrap();
+    let (i_crc, i_ctr) = (
+        tilt.signal_index("CHECKSUM").unwrap(),
+        tilt.signal_index("COUNTER").unwrap(),
+    );
+    let mut counts = [0usize; 3];
+    let log = std::fs::read_to_string(d.join("o/can.log")).unwrap();
+    for line in log.lines() {
+        // (t) iface ID#DATA
+        let frame = line.split_whitespace().nth(2).unwrap();
+        let (id, data) = frame.split_once('#').unwrap();
+        let id = CanId::Standard(u16::from_str_radix(id, 16).unwrap());
+        let bytes: Vec<u8> = (0..data.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&data[i..i + 2], 16).unwrap())
+            .collect();
+        let f = CanFrame::new(id, &bytes).unwrap();
+        if id == tilt.id() {
+            let mut v = vec![0.0; tilt.signal_count()];
+            tilt.decode(&f, &mut v).unwrap();
+            assert_eq!(
+                (v[i_crc], v[i_ctr]),
+                (0.0, 0.0),
+                "IMU_TILT unprotected: {line}"
+            );
+            counts[0] += 1;
+        } else if cmd.matches(&f) {
+            assert!(
+                cmd.verify(&f),
+                "WHEEL_L_CMD under p01a, Data ID 0x155: {line}"
+            );
+            assert!(
+                !wipcar("WHEEL_L_CMD").verify(&f),
+                "not the DBC's profile: {line}"
+            );
+            counts[1] += 1;
+        } else if status.matches(&f) {
+            assert!(status.verify(&f), "WHEEL_L_STATUS under p01b: {line}");
+            assert!(
+                !wipcar("WHEEL_L_STATUS").verify(&f),
+                "not the DBC's: {line}"
+            );
+            counts[2] += 1;
+        }
+    }
+    // 5 s of a 2 ms IMU_TILT and 2 ms wheel frames (commands from arming on).
+    assert!(counts.iter().all(|&n| n > 1000), "{counts:?}");
+}
+
+/// `[dbc.e2e]` settings that do not fit are one line naming the file, the key and the reason.
+#[test]
+fn e2e_settings_that_do_not_fit_are_refused_by_name() {
+    assert_refused(
+        "e2e_unknown",
+        Some("[dbc.e2e.IMU_TILT]\nprofile = \"crc32\"\n"),
+        &[
+            "dbc.e2e.IMU_TILT.profile",
+            "unknown E2E profile",
+            "p05",
+            "none",
+        ],
+    );
+    assert_refused(
+        "e2e_message",
+        Some("[dbc.e2e.IMU_TILTT]\nprofile = \"none\"\n"),
+        &["dbc.e2e.IMU_TILTT", "no message named"],
+    );
+    assert_refused(
+        "e2e_fit",
+        Some("[dbc.e2e.IMU_TILT]\nprofile = \"p05\"\n"),
+        &["dbc.e2e.IMU_TILT", "16-bit"],
+    );
+    assert_refused(
+        "e2e_key",
+        Some("[dbc.e2e.IMU_TILT]\nprofile = \"none\"\ndataid = 3\n"),
+        &["dataid", "unknown field"],
+    );
+    assert_refused(
+        "e2e_mapping",
+        Some("[dbc.mapping.imu_tilt]\nmessage = \"IMU1\"\n"),
+        &["dbc.mapping", "simulated vehicle"],
+    );
+}

@@ -100,6 +100,32 @@ pub(crate) struct MessageInner {
     pub(crate) warnings: Vec<LoadWarning>,
 }
 
+/// A copy with its own decode-error counter, starting at the original's count (what
+/// [`crate::Database::set_e2e`] makes when it changes a message whose codec has clones).
+impl Clone for MessageInner {
+    fn clone(&self) -> Self {
+        MessageInner {
+            name: self.name.clone(),
+            id: self.id,
+            len: self.len,
+            transmitter: self.transmitter.clone(),
+            comment: self.comment.clone(),
+            cycle_time: self.cycle_time,
+            e2e_data_id: self.e2e_data_id,
+            e2e_profile: self.e2e_profile.clone(),
+            signals: self.signals.clone(),
+            layouts: self.layouts.clone(),
+            multiplexor: self.multiplexor,
+            decode_errors: AtomicU64::new(self.decode_errors.load(Ordering::Relaxed)),
+            plan: self.plan,
+            tree: self.tree.clone(),
+            fits_words: self.fits_words,
+            is_fd: self.is_fd,
+            warnings: self.warnings.clone(),
+        }
+    }
+}
+
 /// The compiled codec of one message. Cheap to clone; clones share the decode-error counter.
 ///
 /// ```
@@ -158,8 +184,9 @@ impl MessageCodec {
         self.inner.e2e_data_id
     }
 
-    /// The E2E profile's name from the `E2EProfile` attribute (or its default); `None` when the
-    /// message has none, which means the `wipcar` profile.
+    /// The E2E profile's name from the `E2EProfile` attribute (or its default, or
+    /// [`crate::Database::set_e2e`]); `None` when the message has none, which means the
+    /// `wipcar` profile. [`crate::NO_E2E`] (`none`): no protection, timeout only.
     pub fn e2e_profile_name(&self) -> Option<&str> {
         self.inner.e2e_profile.as_deref()
     }

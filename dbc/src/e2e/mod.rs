@@ -63,8 +63,11 @@ pub const DATA_ID_NIBBLE_SIGNAL: &str = "DATA_ID_NIBBLE";
 /// Name of the message attribute holding the Data ID.
 pub const DATA_ID_ATTRIBUTE: &str = "E2EDataID";
 /// Name of the message attribute (a string) naming the E2E profile ([`E2eProfile::ALL`]'s
-/// names; none or empty: `wipcar`).
+/// names, or [`NO_E2E`]; none or empty: `wipcar`).
 pub const PROFILE_ATTRIBUTE: &str = "E2EProfile";
+/// The profile name of a message without E2E protection: no CRC and no counter, only the
+/// receiver's timeout (and its id and length check). Senders send the encoded frame as it is.
+pub const NO_E2E: &str = "none";
 
 /// Where the E2E fields of one message sit, taken from its DBC definition, and the profile
 /// that fills them.
@@ -95,9 +98,22 @@ impl E2eLayout {
     /// signal ([`E2eLayout::with_profile`] for the others). This is what the gateway's and the
     /// simulated vehicle's senders and receivers use, so a database says how each message is
     /// protected, for both ends.
+    /// A message whose profile is [`NO_E2E`] has no layout: that is an error here
+    /// ([`E2eLayout::protection`] takes it).
     pub fn from_codec(codec: &MessageCodec) -> Result<Self, LookupError> {
+        Self::protection(codec)?.ok_or_else(|| LookupError::NotE2e {
+            message: codec.name().to_owned(),
+            reason: format!("{PROFILE_ATTRIBUTE} is {NO_E2E:?}: no E2E protection (timeout only)"),
+        })
+    }
+
+    /// How `codec`'s message is protected: the layout of the profile its DBC names (as
+    /// [`E2eLayout::from_codec`]), or `None` for [`NO_E2E`]. The receivers and senders of
+    /// [`E2eReceiver::new`] and [`E2eSender::new`] follow it.
+    pub fn protection(codec: &MessageCodec) -> Result<Option<Self>, LookupError> {
         let profile = match codec.e2e_profile_name() {
             None => E2eProfile::Wipcar,
+            Some(name) if name.eq_ignore_ascii_case(NO_E2E) => return Ok(None),
             Some(name) => name
                 .parse()
                 .map_err(|e: UnknownProfile| LookupError::NotE2e {
@@ -105,7 +121,7 @@ impl E2eLayout {
                     reason: format!("{PROFILE_ATTRIBUTE}: {e}"),
                 })?,
         };
-        Self::with_profile(codec, profile, None)
+        Self::with_profile(codec, profile, None).map(Some)
     }
 
     /// The layout of `codec`'s message under `profile`, with `data_id` (else the message's
@@ -361,52 +377,81 @@ impl E2eLayout {
     }
 }
 
-/// The sending side: fills COUNTER (0..=max, wrapping) and CHECKSUM of each frame.
+/// The sending side: fills COUNTER (0..=max, wrapping) and CHECKSUM of each frame, or, for a
+/// message without E2E ([`NO_E2E`]), checks that the frame is the message's and leaves it as
+/// encoded.
 #[derive(Debug, Clone)]
 pub struct E2eSender {
-    layout: E2eLayout,
+    message: Arc<str>,
+    id: CanId,
+    len: usize,
+    layout: Option<E2eLayout>,
     next: u8,
 }
 
 impl E2eSender {
-    /// A sender for `codec`'s message under the profile its DBC names ([`E2eLayout::from_codec`]), starting at counter 0.
+    /// A sender for `codec`'s message under the profile its DBC names
+    /// ([`E2eLayout::protection`]: none for [`NO_E2E`]), starting at counter 0.
     pub fn new(codec: &MessageCodec) -> Result<Self, LookupError> {
-        Ok(Self::with_layout(E2eLayout::from_codec(codec)?))
+        let layout = E2eLayout::protection(codec)?;
+        Ok(E2eSender {
+            message: codec.name_arc().clone(),
+            id: codec.id(),
+            len: codec.len(),
+            layout,
+            next: 0,
+        })
     }
 
     /// A sender with `layout` (any profile), starting at counter 0.
     pub fn with_layout(layout: E2eLayout) -> Self {
-        E2eSender { layout, next: 0 }
+        E2eSender {
+            message: layout.message.clone(),
+            id: layout.id,
+            len: layout.len,
+            layout: Some(layout),
+            next: 0,
+        }
     }
 
     /// Writes the next COUNTER and then the CHECKSUM into an encoded frame, and advances the
-    /// counter. Returns the counter written. Refuses a frame of another id or length.
-    pub fn protect(&mut self, frame: &mut CanFrame) -> Result<u8, EncodeError> {
-        let c = self.next;
-        self.layout.write_counter(frame, c)?;
-        self.layout.write_crc(frame)?;
-        self.next = if c >= self.layout.counter_max() {
-            0
-        } else {
-            c + 1
+    /// counter. Returns the counter written (`None` for a message without E2E, whose frame is
+    /// left as it is). Refuses a frame of another id or length.
+    pub fn protect(&mut self, frame: &mut CanFrame) -> Result<Option<u8>, EncodeError> {
+        let Some(layout) = &self.layout else {
+            if frame.id() == self.id && frame.len() == self.len {
+                return Ok(None);
+            }
+            return Err(EncodeError::FrameMismatch {
+                message: self.message.clone(),
+                id: frame.id(),
+                len: frame.len(),
+            });
         };
-        Ok(c)
+        let c = self.next;
+        layout.write_counter(frame, c)?;
+        layout.write_crc(frame)?;
+        self.next = if c >= layout.counter_max() { 0 } else { c + 1 };
+        Ok(Some(c))
     }
 
-    /// The counter the next protected frame will carry.
+    /// The counter the next protected frame will carry (0 without E2E).
     pub fn next_counter(&self) -> u8 {
         self.next
     }
 
     /// Sets the next counter (taken modulo the counter's range: 15, or 256 in Profile 5).
+    /// Without E2E there is no counter and this does nothing.
     pub fn set_next_counter(&mut self, counter: u8) {
-        let range = u16::from(self.layout.counter_max()) + 1;
-        self.next = (u16::from(counter) % range) as u8;
+        if let Some(layout) = &self.layout {
+            let range = u16::from(layout.counter_max()) + 1;
+            self.next = (u16::from(counter) % range) as u8;
+        }
     }
 
-    /// The message's E2E layout.
-    pub fn layout(&self) -> &E2eLayout {
-        &self.layout
+    /// The message's E2E layout (`None` without E2E).
+    pub fn layout(&self) -> Option<&E2eLayout> {
+        self.layout.as_ref()
     }
 }
 

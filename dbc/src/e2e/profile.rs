@@ -112,9 +112,10 @@ impl fmt::Display for UnknownProfile {
         let names: Vec<&str> = E2eProfile::ALL.iter().map(|(n, _)| *n).collect();
         write!(
             f,
-            "unknown E2E profile {:?} (one of: {})",
+            "unknown E2E profile {:?} (one of: {}, or {} for none)",
             self.0,
-            names.join(", ")
+            names.join(", "),
+            super::NO_E2E
         )
     }
 }

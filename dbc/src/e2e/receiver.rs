@@ -1,6 +1,7 @@
 //! The receiving side: the check of each frame, the AUTOSAR E2E_SM state over a sliding window,
 //! timeouts, and a monitor over several messages.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use super::E2eLayout;
@@ -92,6 +93,10 @@ pub struct E2eStats {
 }
 
 const WINDOW_MAX: usize = 16;
+/// The largest counter of any profile (Profile 5's 8-bit counter): the bound on
+/// `max_delta_counter` for a message without E2E, which has no counter of its own.
+const COUNTER_MAX_ANY: u8 = u8::MAX;
+
 const W_NEUTRAL: u8 = 0;
 const W_OK: u8 = 1;
 const W_ERROR: u8 = 2;
@@ -100,7 +105,11 @@ const W_ERROR: u8 = 2;
 /// Allocation-free; all times are passed in.
 #[derive(Debug, Clone)]
 pub struct E2eReceiver {
-    layout: E2eLayout,
+    message: Arc<str>,
+    id: CanId,
+    len: usize,
+    /// `None`: a message without E2E ([`super::NO_E2E`]), checked by id, length and timeout.
+    layout: Option<E2eLayout>,
     cfg: E2eConfig,
     timeout: Duration,
     state: E2eState,
@@ -117,11 +126,16 @@ pub struct E2eReceiver {
 }
 
 impl E2eReceiver {
-    /// A receiver for `codec`'s message. Fails when the message has no E2E layout, no timeout
-    /// can be derived (no `GenMsgCycleTime` and no `config.timeout`), or `config` is
+    /// A receiver for `codec`'s message under the protection its DBC names
+    /// ([`E2eLayout::protection`]). Fails when the message's E2E fields do not fit its profile,
+    /// no timeout can be derived (no `GenMsgCycleTime` and no `config.timeout`), or `config` is
     /// inconsistent.
+    ///
+    /// A message without E2E ([`super::NO_E2E`]) has neither CRC nor counter: each frame of
+    /// its id and length is `Ok` (other frames `WrongCrc`), nothing is ever `Repeated` or
+    /// `WrongSequence`, and the timeout and the state machine work as for the others.
     pub fn new(codec: &MessageCodec, config: E2eConfig) -> Result<Self, LookupError> {
-        Self::with_layout(codec, E2eLayout::from_codec(codec)?, config)
+        Self::build(codec, E2eLayout::protection(codec)?, config)
     }
 
     /// A receiver for `codec`'s message under `layout` (any profile: [`E2eLayout::with_profile`]).
@@ -129,6 +143,14 @@ impl E2eReceiver {
     pub fn with_layout(
         codec: &MessageCodec,
         layout: E2eLayout,
+        config: E2eConfig,
+    ) -> Result<Self, LookupError> {
+        Self::build(codec, Some(layout), config)
+    }
+
+    fn build(
+        codec: &MessageCodec,
+        layout: Option<E2eLayout>,
         config: E2eConfig,
     ) -> Result<Self, LookupError> {
         let bad = |reason: &str| LookupError::InvalidE2eConfig {
@@ -153,11 +175,15 @@ impl E2eReceiver {
         if config.window_size == 0 || usize::from(config.window_size) > WINDOW_MAX {
             return Err(bad("window_size must be 1..=16"));
         }
-        let counter_max = layout.counter_max();
+        // Without a counter, max_delta_counter only has to be one a counter could use.
+        let (counter_max, profile) = layout
+            .as_ref()
+            .map_or((COUNTER_MAX_ANY, super::NO_E2E), |l| {
+                (l.counter_max(), l.profile().name())
+            });
         if config.max_delta_counter == 0 || config.max_delta_counter > counter_max {
             return Err(bad(&format!(
-                "max_delta_counter must be 1..={counter_max} (profile {})",
-                layout.profile()
+                "max_delta_counter must be 1..={counter_max} (profile {profile})"
             )));
         }
         for (name, v) in [
@@ -176,6 +202,9 @@ impl E2eReceiver {
             }
         }
         Ok(E2eReceiver {
+            message: codec.name_arc().clone(),
+            id: codec.id(),
+            len: codec.len(),
             layout,
             cfg: config,
             timeout,
@@ -280,7 +309,7 @@ impl E2eReceiver {
             self.last_counter = None;
             self.clear_window();
             self.stats.timeouts += 1;
-            tracing::debug!(message = %self.layout.message, "E2E timeout");
+            tracing::debug!(message = %self.message, "E2E timeout");
         }
         self.state
     }
@@ -320,11 +349,18 @@ impl E2eReceiver {
     }
 
     fn classify(&mut self, frame: &CanFrame) -> E2eCheck {
-        if !self.layout.verify(frame) {
+        let Some(layout) = &self.layout else {
+            return if frame.id() == self.id && frame.len() == self.len {
+                E2eCheck::Ok
+            } else {
+                E2eCheck::WrongCrc
+            };
+        };
+        if !layout.verify(frame) {
             return E2eCheck::WrongCrc;
         }
-        let c = self.layout.counter(frame);
-        let max = self.layout.counter_max();
+        let c = layout.counter(frame);
+        let max = layout.counter_max();
         if c > max {
             return E2eCheck::WrongSequence;
         }
@@ -394,9 +430,14 @@ impl E2eReceiver {
         self.stats
     }
 
-    /// The message's E2E layout.
-    pub fn layout(&self) -> &E2eLayout {
-        &self.layout
+    /// The message's E2E layout (`None` without E2E).
+    pub fn layout(&self) -> Option<&E2eLayout> {
+        self.layout.as_ref()
+    }
+
+    /// The message's name.
+    pub fn message(&self) -> &str {
+        &self.message
     }
 
     /// The configuration in use.

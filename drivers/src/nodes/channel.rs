@@ -160,10 +160,13 @@ impl TxChannel {
     }
 
     /// Makes the next frame follow `last` (a frame of this message that another encoder sent):
-    /// its COUNTER is `last`'s plus one, as the receiver's E2E check expects.
+    /// its COUNTER is `last`'s plus one, as the receiver's E2E check expects (nothing to
+    /// follow for a message without E2E).
     pub(crate) fn follow(&mut self, last: &CanFrame) {
-        let c = self.e2e.layout().counter(last);
-        self.e2e.set_next_counter(c.wrapping_add(1));
+        if let Some(layout) = self.e2e.layout() {
+            let c = layout.counter(last);
+            self.e2e.set_next_counter(c.wrapping_add(1));
+        }
     }
 
     pub(crate) fn build(&mut self) -> Result<CanFrame, Error> {

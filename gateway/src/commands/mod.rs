@@ -19,8 +19,9 @@ use crate::config::GatewayConfig;
 /// file: everything `run` and `check` read before touching the bus.
 fn load_config(path: &Path) -> Result<(GatewayConfig, wipcar_dbc::Database)> {
     let cfg = GatewayConfig::load(path)?;
-    let db = wipcar_dbc::Database::from_path(&cfg.dbc.path)
+    let mut db = wipcar_dbc::Database::from_path(&cfg.dbc.path)
         .map_err(|e| anyhow!("dbc.path {}: {}", cfg.dbc.path.display(), e))?;
+    crate::inputs::apply_e2e(&mut db, &cfg.dbc.e2e)?;
     crate::inputs::check_mapping(&db, &cfg.dbc.mapping)?;
     crate::telemetry_tap::check_key_file(&cfg).map_err(|e| anyhow!("telemetry.key_file: {e}"))?;
     Ok((cfg, db))

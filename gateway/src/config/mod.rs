@@ -26,7 +26,7 @@ mod validate;
 pub use merge::merge_toml;
 pub use sections::{
     ArmingConfig, BusConfig, ClockConfig, ClockSource, ControlConfig, ControllerConfig,
-    ControllerKind, DbcConfig, LimitsConfig, LinkLossAction, LogConfig, RealtimeConfig,
+    ControllerKind, DbcConfig, E2eSetting, LimitsConfig, LinkLossAction, LogConfig, RealtimeConfig,
     TelemetryConfig, TimeoutsConfig,
 };
 
@@ -148,6 +148,7 @@ impl GatewayConfig {
             dbc: DbcConfig {
                 path: dbc.into(),
                 mapping: wipcar_drivers::nodes::SignalMap::default(),
+                e2e: Default::default(),
             },
             controller: ControllerConfig::default(),
             vehicle: wipcar_controller::ModelParams::default(),

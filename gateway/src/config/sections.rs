@@ -1,6 +1,7 @@
 //! The sections of the configuration file, each with its defaults (what
 //! `config/gateway.example.toml` sets).
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
@@ -26,6 +27,24 @@ pub struct DbcConfig {
     /// the keys of [`super::mapping`].
     #[serde(default, with = "super::mapping")]
     pub mapping: SignalMap,
+    /// How each named message is protected, in place of its DBC's `E2EProfile` and
+    /// `E2EDataID` attributes (`[dbc.e2e.MESSAGE]`, keyed by DBC message name). Both ends that
+    /// build from the database follow it: the gateway's nodes, and in `demo` the simulated
+    /// vehicle.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub e2e: BTreeMap<String, E2eSetting>,
+}
+
+/// `[dbc.e2e.MESSAGE]`: one message's E2E protection.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct E2eSetting {
+    /// `wipcar`, `p01a`, `p01b`, `p01c`, `p05` (wipcar_dbc::E2eProfile), or `none`: no CRC
+    /// and no counter, the timeout alone.
+    pub profile: String,
+    /// The Data ID (0..=65535) in the CRC; without it, the message's `E2EDataID` attribute.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data_id: Option<u16>,
 }
 
 pub use wipcar_controller::ControllerKind;

@@ -1,7 +1,7 @@
 #![allow(clippy::unwrap_used)]
 use super::*;
 use std::f64::consts::TAU;
-use wipcar_dbc::E2eSender;
+use wipcar_dbc::{E2eSender, MessageCodec};
 
 fn db() -> Database {
     Database::from_path(concat!(env!("CARGO_MANIFEST_DIR"), "/../dbc/wipcar.dbc")).unwrap()

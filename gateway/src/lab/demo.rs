@@ -83,7 +83,11 @@ pub fn demo_config(scenario: &Scenario, bus: &str, controller: ControllerKind) -
 /// command line or the scenario sets them (or the demo does not use them), with the reason.
 const OVERLAY_REFUSED: &[(&str, &str)] = &[
     ("bus", "the demo's bus is set by --bus"),
-    ("dbc", "the demo's DBC is set by --dbc"),
+    ("dbc.path", "the demo's DBC is set by --dbc"),
+    (
+        "dbc.mapping",
+        "the demo's simulated vehicle sends its DBC's names, which its gateway reads as they are",
+    ),
     ("vehicle", "the demo's vehicle model comes from --scenario"),
     ("log", "the demo writes its files to --out"),
     (

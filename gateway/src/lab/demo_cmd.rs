@@ -85,7 +85,7 @@ fn parse_controller(s: &str) -> Result<ControllerKind> {
 pub fn demo(a: &DemoArgs) -> Result<()> {
     let kind = parse_controller(&a.controller)?;
     let scenario = demo::load_scenario(a.scenario.as_deref())?;
-    let db = demo::load_dbc(a.dbc.as_deref())?;
+    let mut db = demo::load_dbc(a.dbc.as_deref())?;
     if let Some(d) = a.duration
         && !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S)
     {
@@ -107,6 +107,10 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
     if let Some(path) = &a.config {
         // (The error's own text names the file and the reason; no repeated cause chain.)
         let set = demo::overlay_config(&mut cfg, path).map_err(|e| anyhow!("{e}"))?;
+        // `[dbc.e2e]` changes the database that both the simulated vehicle and the gateway
+        // build their senders and receivers from.
+        crate::inputs::apply_e2e(&mut db, &cfg.dbc.e2e)
+            .map_err(|e| anyhow!("{}: {e}", path.display()))?;
         println!(
             "wipcar-gateway demo: --config {} sets {}",
             path.display(),

@@ -67,11 +67,14 @@ impl Vehicle {
             message: m.codec.name().to_string(),
             reason: e.to_string(),
         })?;
-        if let Some(j) = jump {
+        // A counter jump or a bad CRC needs the message's E2E fields: a message without E2E
+        // has neither, and its frames go out as encoded.
+        let layout = m.sender.layout().cloned();
+        if let (Some(j), Some(layout)) = (jump, &layout) {
             // The counter this frame carries: last sent + j, modulo the counter's range (15
             // for 0..=14, 256 for Profile 5's). Computed in u16 so any `jump` of a Scenario
             // built in code (not validated like a file's 2..=14) cannot overflow.
-            let range = u16::from(m.sender.layout().counter_max()) + 1;
+            let range = u16::from(layout.counter_max()) + 1;
             let next = u16::from(m.sender.next_counter());
             m.sender
                 .set_next_counter(((next + u16::from(j) + range - 1) % range) as u8);
@@ -82,8 +85,8 @@ impl Vehicle {
                 message: m.codec.name().to_string(),
                 reason: e.to_string(),
             })?;
-        if bad_crc {
-            let b = m.sender.layout().checksum_byte();
+        if let (true, Some(layout)) = (bad_crc, &layout) {
+            let b = layout.checksum_byte();
             if let Some(x) = frame.data_mut().get_mut(b) {
                 *x ^= 0xFF;
             }

@@ -39,7 +39,7 @@ fn window_counts_stay_consistent_when_it_wraps() {
 #[test]
 fn layout_of_a_two_byte_message_with_a_16_bit_data_id() {
     let rx = receiver(1);
-    let l = rx.layout();
+    let l = rx.layout().expect("an E2E message");
     assert_eq!((l.data_id(), l.checksum_byte()), (0x1234, 0));
     let mut f = CanFrame::new(CanId::Standard(5), &[0, 0]).expect("2 bytes");
     l.write_counter(&mut f, 3).expect("matches");
