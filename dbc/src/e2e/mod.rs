@@ -30,6 +30,11 @@
 //! - `Valid` stays while errors <= `max_error_valid` and OKs >= `min_ok_valid`, else `Invalid`;
 //! - `Invalid` -> `Valid` when errors <= `max_error_invalid` and OKs >= `min_ok_invalid`.
 //!
+//! A message without E2E ([`NO_E2E`], `none`: the `E2EProfile` attribute or
+//! [`crate::Database::set_e2e`]) has no layout: its receiver counts each frame of the
+//! message's id and length as `Ok` and anything else as `WrongCrc`; the window, the states and
+//! the timeout are the same.
+//!
 //! Timeout (like opendbc's `can_valid`): when no `Ok` frame arrived for
 //! `GenMsgCycleTime x timeout_cycles` (or [`E2eConfig::timeout`]), the receiver is timed out:
 //! state `Invalid`, counter reference dropped, window cleared; the next `Ok` frame restarts it
