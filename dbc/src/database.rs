@@ -108,10 +108,16 @@ impl Database {
         data_id: Option<u16>,
     ) -> Result<(), LookupError> {
         let i = self.message_index(name)?;
+        let canonical = crate::E2eProfile::parse_or_none(profile)
+            .map(crate::E2eProfile::name_or_none)
+            .map_err(|e| LookupError::NotE2e {
+                message: name.to_owned(),
+                reason: e.to_string(),
+            })?;
         let mut codec = self.messages[i].clone();
         {
             let inner = Arc::make_mut(&mut codec.inner);
-            inner.e2e_profile = Some(profile.to_owned());
+            inner.e2e_profile = Some(canonical.to_owned());
             if data_id.is_some() {
                 inner.e2e_data_id = data_id;
             }

@@ -427,7 +427,7 @@ fn build_message(
             signals,
             layouts,
             multiplexor,
-            decode_errors: AtomicU64::new(0),
+            decode_errors: Default::default(),
             plan,
             tree,
             fits_words,

@@ -236,11 +236,17 @@ fn the_preset_comes_from_the_config_or_the_flag_and_summary_json_names_it() {
 /// the gateway checks, IMU_TILT without E2E, WHEEL_L_STATUS under AUTOSAR Profile 1B, and the
 /// gateway sends, and the vehicle checks, WHEEL_L_CMD under Profile 1A with another Data ID.
 /// The run balances with no E2E error, and can.log shows each message protected as configured
-/// and as the DBC's own profile would not have it.
+/// and as the DBC's own profile would not have it: in process, and with the vehicle as a second
+/// process (wipcar-sim-ecu, given the settings as `--e2e`).
 #[test]
 fn e2e_profiles_by_configuration_reach_both_ends() {
+    e2e_profiles_reach_both_ends("e2e", &[]);
+    e2e_profiles_reach_both_ends("e2e-xproc", &["--bus", "tcp://127.0.0.1:0"]);
+}
+
+fn e2e_profiles_reach_both_ends(name: &str, bus: &[&str]) {
     use wipcar_dbc::{CanFrame, CanId, Database, E2eLayout, E2eProfile, P01DataIdMode};
-    let d = dir("e2e");
+    let d = dir(name);
     std::fs::write(
         d.join("e2e.toml"),
         "[dbc.e2e.IMU_TILT]\nprofile = \"none\"\n\
@@ -248,20 +254,19 @@ fn e2e_profiles_by_configuration_reach_both_ends() {
          [dbc.e2e.WHEEL_L_STATUS]\nprofile = \"p01b\"\n",
     )
     .unwrap();
-    let (code, out, err) = gw(
-        &d,
-        &[
-            "demo",
-            "--fast",
-            "--duration",
-            "5",
-            "--no-mcap",
-            "--out",
-            "o",
-            "--config",
-            "e2e.toml",
-        ],
-    );
+    let mut args = vec![
+        "demo",
+        "--fast",
+        "--duration",
+        "5",
+        "--no-mcap",
+        "--out",
+        "o",
+        "--config",
+        "e2e.toml",
+    ];
+    args.extend_from_slice(bus);
+    let (code, out, err) = gw(&d, &args);
     assert_eq!(code, 0, "{out}{err}");
     assert!(out.contains("dbc.e2e.IMU_TILT.profile = \"none\""), "{out}");
     let s: serde_json::Value =
@@ -327,7 +332,43 @@ fn e2e_profiles_by_configuration_reach_both_ends() {
         }
     }
     // 5 s of a 2 ms IMU_TILT and 2 ms wheel frames (commands from arming on).
-    assert!(counts.iter().all(|&n| n > 1000), "{counts:?}");
+    assert!(counts.iter().all(|&n| n > 1000), "{name}: {counts:?}");
+}
+
+/// `[dbc.e2e]` written with a `[dbc]` header or as dotted keys is read as the same settings
+/// (the placeholder DBC path of the file's check goes into the parsed document, not after its
+/// text), with the file's own line in an error.
+#[test]
+fn e2e_settings_in_every_toml_form() {
+    use wipcar_gateway::lab::demo;
+    let scenario = demo::load_scenario(None).unwrap();
+    let base = demo::demo_config(
+        &scenario,
+        "inproc",
+        wipcar_gateway::config::ControllerKind::NeuralAdaptive,
+    );
+    let d = dir("e2e-forms");
+    for (name, text) in [
+        ("header", "[dbc]\n[dbc.e2e.IMU_TILT]\nprofile = \"none\"\n"),
+        ("dotted", "dbc.e2e.IMU_TILT.profile = \"none\"\n"),
+        (
+            "inline",
+            "[dbc]\ne2e = { IMU_TILT = { profile = \"none\" } }\n",
+        ),
+    ] {
+        let file = d.join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let mut cfg = base.clone();
+        let set = demo::overlay_config(&mut cfg, &file).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(set, ["dbc.e2e.IMU_TILT.profile = \"none\""], "{name}");
+        assert_eq!(cfg.dbc.e2e["IMU_TILT"].profile, "none", "{name}");
+        assert_eq!(cfg.dbc.path, base.dbc.path, "{name}");
+    }
+    assert_refused(
+        "e2e_line",
+        Some("[dbc]\n\n[dbc.e2e.IMU_TILT]\nprofile = \"none\"\ndata_id = 70000\n"),
+        &["dbc.e2e.IMU_TILT.data_id", "line 5"],
+    );
 }
 
 /// `[dbc.e2e]` settings that do not fit are one line naming the file, the key and the reason.
@@ -357,6 +398,11 @@ fn e2e_settings_that_do_not_fit_are_refused_by_name() {
         "e2e_key",
         Some("[dbc.e2e.IMU_TILT]\nprofile = \"none\"\ndataid = 3\n"),
         &["dataid", "unknown field"],
+    );
+    assert_refused(
+        "e2e_path",
+        Some("[dbc]\npath = \"other.dbc\"\n"),
+        &["dbc.path", "--dbc"],
     );
     assert_refused(
         "e2e_mapping",

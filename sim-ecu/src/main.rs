@@ -4,7 +4,7 @@
 //! ```text
 //! wipcar-sim-ecu [--scenario FILE] [--bus vcan0 | tcp://HOST:PORT | tcp-connect://HOST:PORT[/BUS]]
 //!                [--dbc dbc/wipcar.dbc] [--seed N] [--duration S] [--out DIR] [--fast] [--no-wait]
-//!                [--no-hold]
+//!                [--no-hold] [--e2e MESSAGE=PROFILE[:DATA_ID]]...
 //! ```
 //! `--bus tcp://HOST:PORT` (or `tcp-listen://`) SERVES the socketcand protocol on that address
 //! (port 0 = any free port) and prints `listening tcp://HOST:PORT` on stdout once bound; the run
@@ -97,6 +97,35 @@ struct Args {
     /// silence end the run.
     #[arg(long, default_value_t = 60.0, allow_hyphen_values = true)]
     wait_gateway: f64,
+    /// A message's E2E protection over the DBC's attributes, as the gateway's `[dbc.e2e]`:
+    /// MESSAGE=PROFILE[:DATA_ID] (wipcar, p01a, p01b, p01c, p05 or none; the Data ID decimal
+    /// or 0x hex). Repeatable; `wipcar-gateway demo --config` passes its file's settings.
+    #[arg(long = "e2e", value_name = "MESSAGE=PROFILE[:DATA_ID]")]
+    e2e: Vec<String>,
+}
+
+/// Lays each `--e2e MESSAGE=PROFILE[:DATA_ID]` over the database (Database::set_e2e).
+fn apply_e2e(db: &mut Database, settings: &[String]) -> Result<()> {
+    for arg in settings {
+        let bad = |why: &str| anyhow::anyhow!("--e2e {arg}: {why}");
+        let (message, rest) = arg
+            .split_once('=')
+            .ok_or_else(|| bad("expected MESSAGE=PROFILE[:DATA_ID]"))?;
+        let (profile, data_id) = match rest.split_once(':') {
+            None => (rest, None),
+            Some((p, id)) => {
+                let id = match id.strip_prefix("0x").or_else(|| id.strip_prefix("0X")) {
+                    Some(hex) => u16::from_str_radix(hex, 16),
+                    None => id.parse(),
+                }
+                .map_err(|_| bad("the Data ID must be 0..=65535 (decimal or 0x hex)"))?;
+                (p, Some(id))
+            }
+        };
+        db.set_e2e(message, profile, data_id)
+            .map_err(|e| bad(&e.to_string()))?;
+    }
+    Ok(())
 }
 
 #[derive(Debug, PartialEq)]
@@ -200,8 +229,9 @@ fn run(args: Args) -> Result<()> {
         Some(p) => Scenario::from_path(p)?,
         None => Scenario::paper()?,
     };
-    let db =
+    let mut db =
         Database::from_path(&args.dbc).with_context(|| format!("--dbc {}", args.dbc.display()))?;
+    apply_e2e(&mut db, &args.e2e)?;
     let lockstep = match args.clock.as_str() {
         "wall" if args.speed.is_some() => bail!("--speed needs --clock lockstep"),
         "wall" => false,

@@ -58,6 +58,12 @@ fn bad_input_is_one_line_and_status_2() {
     one_line_error(&["--seed", "-1", "--fast"], "--seed");
     one_line_error(&["--speed", "abc", "--clock", "lockstep"], "--speed");
     one_line_error(&["--bus", "tcp://256.1.1.1:0", "--no-wait"], "256.1.1.1");
+    // E2E settings that do not parse or do not fit.
+    one_line_error(&["--fast", "--e2e", "IMU_TILT"], "MESSAGE=PROFILE");
+    one_line_error(&["--fast", "--e2e", "IMU_TILT=p05"], "16-bit");
+    one_line_error(&["--fast", "--e2e", "IMU_TILT=p7"], "unknown E2E profile");
+    one_line_error(&["--fast", "--e2e", "IMU_TILT=p01a:70000"], "0..=65535");
+    one_line_error(&["--fast", "--e2e", "NOPE=none"], "NOPE");
     // A DBC without the vehicle's messages.
     let dbc = dir.join("empty.dbc");
     std::fs::write(&dbc, "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: GATEWAY\n").unwrap();

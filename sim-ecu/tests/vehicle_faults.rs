@@ -414,3 +414,37 @@ fn faults_built_in_code_with_extreme_values_do_not_panic() {
         imu.len()
     );
 }
+
+/// A bad CRC and a counter jump need the E2E fields: on messages without E2E (`none`) they
+/// leave the frames exactly as the run without the fault sends them.
+#[test]
+fn e2e_faults_leave_a_message_without_e2e_as_it_is() {
+    let mut db = db();
+    for m in ["IMU_TILT", "IMU_YAW", "WHEEL_R_STATUS"] {
+        db.set_e2e(m, wipcar_dbc::NO_E2E, None).unwrap();
+    }
+    let fault = |kind: &str, node: &str, extra: &str| {
+        format!(
+            "[[fault]]\nt = {}\nduration = {}\nkind = \"{kind}\"\nnode = \"{node}\"\n{extra}",
+            T0.as_secs_f64(),
+            (T1 - T0).as_secs_f64()
+        )
+    };
+    let base = run(&db, "", false);
+    assert!(base.len() > 1000);
+    for f in [
+        fault("bad_crc", "imu", ""),
+        fault("counter_jump", "wheel_right", "jump = 4\n"),
+    ] {
+        let got = run(&db, &f, false);
+        assert_eq!(got.len(), base.len(), "{f}");
+        for (b, g) in base.iter().zip(&got) {
+            assert_eq!((b.at, b.frame), (g.at, g.frame), "{f}");
+        }
+    }
+    // The same faults on the protected messages do change frames (the comparison can fail).
+    let protected = self::db();
+    let base = run(&protected, "", false);
+    let got = run(&protected, &fault("bad_crc", "imu", ""), false);
+    assert!(base.iter().zip(&got).any(|(b, g)| b.frame != g.frame));
+}

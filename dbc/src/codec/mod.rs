@@ -72,7 +72,7 @@ pub(crate) enum DecodePlan {
 }
 
 /// Everything the codec of one message knows, shared by its clones.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub(crate) struct MessageInner {
     pub(crate) name: Arc<str>,
     pub(crate) id: CanId,
@@ -87,7 +87,7 @@ pub(crate) struct MessageInner {
     pub(crate) layouts: Box<[BitLayout]>,
     /// Index of the multiplexor signal, if any.
     pub(crate) multiplexor: Option<usize>,
-    pub(crate) decode_errors: AtomicU64,
+    pub(crate) decode_errors: ErrorCount,
     /// How `decode` runs.
     pub(crate) plan: DecodePlan,
     /// The byte-slice decoder (`decode_bytes`), for every message.
@@ -100,29 +100,24 @@ pub(crate) struct MessageInner {
     pub(crate) warnings: Vec<LoadWarning>,
 }
 
-/// A copy with its own decode-error counter, starting at the original's count (what
-/// [`crate::Database::set_e2e`] makes when it changes a message whose codec has clones).
-impl Clone for MessageInner {
+/// A message's count of refused frames. A copy (of a [`MessageInner`] that
+/// [`crate::Database::set_e2e`] changes while its codec has clones) counts on from the
+/// original's count on its own.
+#[derive(Debug, Default)]
+pub(crate) struct ErrorCount(AtomicU64);
+
+impl ErrorCount {
+    pub(crate) fn get(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
+    pub(crate) fn bump(&self) {
+        self.0.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+impl Clone for ErrorCount {
     fn clone(&self) -> Self {
-        MessageInner {
-            name: self.name.clone(),
-            id: self.id,
-            len: self.len,
-            transmitter: self.transmitter.clone(),
-            comment: self.comment.clone(),
-            cycle_time: self.cycle_time,
-            e2e_data_id: self.e2e_data_id,
-            e2e_profile: self.e2e_profile.clone(),
-            signals: self.signals.clone(),
-            layouts: self.layouts.clone(),
-            multiplexor: self.multiplexor,
-            decode_errors: AtomicU64::new(self.decode_errors.load(Ordering::Relaxed)),
-            plan: self.plan,
-            tree: self.tree.clone(),
-            fits_words: self.fits_words,
-            is_fd: self.is_fd,
-            warnings: self.warnings.clone(),
-        }
+        ErrorCount(AtomicU64::new(self.get()))
     }
 }
 
@@ -230,11 +225,11 @@ impl MessageCodec {
     }
     /// Frames refused by `decode`/`decode_signal` so far (wrong length or id), over all clones.
     pub fn decode_errors(&self) -> u64 {
-        self.inner.decode_errors.load(Ordering::Relaxed)
+        self.inner.decode_errors.get()
     }
 
     fn fail(&self, e: DecodeError) -> DecodeError {
-        self.inner.decode_errors.fetch_add(1, Ordering::Relaxed);
+        self.inner.decode_errors.bump();
         e
     }
 

@@ -11,7 +11,9 @@
 //!
 //! The byte-at-a-time CRC is a chain in which each step waits for the one before; these
 //! lookups are independent, so a CPU does them side by side. A classic frame's table is 2 KiB
-//! (8-bit CRCs) or 4 KiB (Profile 5); longer frames keep the byte-at-a-time CRC.
+//! (8-bit CRCs) or 4 KiB (Profile 5); a message longer than 8 bytes (a CAN FD length in the
+//! DBC) gets no table and keeps the byte-at-a-time CRC, as does a frame of a length other than
+//! the message's.
 
 /// The affine form of one message's CRC (module docs).
 #[derive(Debug, Clone)]

@@ -74,13 +74,50 @@ pub const PROFILE_ATTRIBUTE: &str = "E2EProfile";
 /// receiver's timeout (and its id and length check). Senders send the encoded frame as it is.
 pub const NO_E2E: &str = "none";
 
+/// Which frames are one message's: its id and DBC length (the CRC covers exactly the DBC's
+/// bytes), and its name for errors. Shared by layouts, senders and receivers, with or without
+/// E2E.
+#[derive(Debug, Clone)]
+pub(crate) struct FrameKey {
+    pub(crate) message: Arc<str>,
+    id: CanId,
+    pub(crate) len: usize,
+}
+
+impl FrameKey {
+    pub(crate) fn of(codec: &MessageCodec) -> Self {
+        FrameKey {
+            message: codec.name_arc().clone(),
+            id: codec.id(),
+            len: codec.len(),
+        }
+    }
+
+    /// True if the frame has the message's id and DBC length.
+    #[inline]
+    pub(crate) fn matches(&self, frame: &CanFrame) -> bool {
+        frame.id() == self.id && frame.len() == self.len
+    }
+
+    /// `matches`, as the encoder's error.
+    pub(crate) fn check(&self, frame: &CanFrame) -> Result<(), EncodeError> {
+        if self.matches(frame) {
+            Ok(())
+        } else {
+            Err(EncodeError::FrameMismatch {
+                message: self.message.clone(),
+                id: frame.id(),
+                len: frame.len(),
+            })
+        }
+    }
+}
+
 /// Where the E2E fields of one message sit, taken from its DBC definition, and the profile
 /// that fills them.
 #[derive(Debug, Clone)]
 pub struct E2eLayout {
-    message: Arc<str>,
-    id: CanId,
-    len: usize,
+    key: FrameKey,
     profile: E2eProfile,
     checksum_byte: usize,
     /// Bytes of the CRC (1, or 2 little-endian for Profile 5).
@@ -117,16 +154,16 @@ impl E2eLayout {
     /// [`E2eReceiver::new`] and [`E2eSender::new`] follow it.
     pub fn protection(codec: &MessageCodec) -> Result<Option<Self>, LookupError> {
         let profile = match codec.e2e_profile_name() {
-            None => E2eProfile::Wipcar,
-            Some(name) if name.eq_ignore_ascii_case(NO_E2E) => return Ok(None),
-            Some(name) => name
-                .parse()
-                .map_err(|e: UnknownProfile| LookupError::NotE2e {
-                    message: codec.name().to_owned(),
-                    reason: format!("{PROFILE_ATTRIBUTE}: {e}"),
-                })?,
+            None => Some(E2eProfile::Wipcar),
+            Some(name) => E2eProfile::parse_or_none(name).map_err(|e| LookupError::NotE2e {
+                message: codec.name().to_owned(),
+                reason: format!("{PROFILE_ATTRIBUTE}: {e}"),
+            })?,
         };
-        Self::with_profile(codec, profile, None).map(Some)
+        match profile {
+            Some(p) => Self::with_profile(codec, p, None).map(Some),
+            None => Ok(None),
+        }
     }
 
     /// The layout of `codec`'s message under `profile`, with `data_id` (else the message's
@@ -169,6 +206,13 @@ impl E2eLayout {
                 } else {
                     "two bytes, little-endian (@1)"
                 }
+            )));
+        }
+        let checksum_byte = (mask.trailing_zeros() / 8) as usize;
+        if checksum_byte + usize::from(crc_bits / 8) > codec.len() {
+            return Err(not_e2e(format!(
+                "{CHECKSUM_SIGNAL} lies past the frame's {} bytes",
+                codec.len()
             )));
         }
         let counter_bits = profile.counter_bits();
@@ -217,11 +261,9 @@ impl E2eLayout {
             E2eProfile::P05 => [0, 0],
         };
         let mut layout = E2eLayout {
-            message: codec.name_arc().clone(),
-            id: codec.id(),
-            len: codec.len(),
+            key: FrameKey::of(codec),
             profile,
-            checksum_byte: (mask.trailing_zeros() / 8) as usize,
+            checksum_byte,
             crc_len: usize::from(crc_bits / 8),
             counter: counter.clone(),
             nibble,
@@ -230,7 +272,7 @@ impl E2eLayout {
             table: None,
         };
         let crc_bytes = layout.checksum_byte..layout.checksum_byte + layout.crc_len;
-        layout.table = CrcTable::build(layout.len, crc_bytes, crc_bits == 16, |d, parity| {
+        layout.table = CrcTable::build(layout.key.len, crc_bytes, crc_bits == 16, |d, parity| {
             layout.digest_crc(d, parity)
         })
         .map(Arc::new);
@@ -239,7 +281,7 @@ impl E2eLayout {
 
     /// The message's name.
     pub fn message(&self) -> &str {
-        &self.message
+        &self.key.message
     }
     /// The profile.
     pub fn profile(&self) -> E2eProfile {
@@ -260,7 +302,7 @@ impl E2eLayout {
 
     /// True if the frame has this message's id and DBC length.
     pub fn matches(&self, frame: &CanFrame) -> bool {
-        frame.id() == self.id && frame.len() == self.len
+        self.key.matches(frame)
     }
 
     /// The CRC the frame should carry (over the Data ID and every byte but the CRC's own, as
@@ -275,7 +317,7 @@ impl E2eLayout {
             _ => 0,
         };
         match &self.table {
-            Some(t) if len == self.len => t.crc(data, parity),
+            Some(t) if len == self.key.len => t.crc(data, parity),
             _ => self.digest_crc(data, parity),
         }
     }
@@ -344,23 +386,11 @@ impl E2eLayout {
         }
     }
 
-    fn check_frame(&self, frame: &CanFrame) -> Result<(), EncodeError> {
-        if self.matches(frame) {
-            Ok(())
-        } else {
-            Err(EncodeError::FrameMismatch {
-                message: self.message.clone(),
-                id: frame.id(),
-                len: frame.len(),
-            })
-        }
-    }
-
     /// Writes COUNTER (any value of its width, 15 of a 4-bit one included: for fault
     /// injection) and, in Profile 1C, the Data ID's nibble, without touching CHECKSUM.
     /// Refuses a frame of another id or length.
     pub fn write_counter(&self, frame: &mut CanFrame, counter: u8) -> Result<(), EncodeError> {
-        self.check_frame(frame)?;
+        self.key.check(frame)?;
         let mut data = *frame.padded_data();
         self.counter.insert(&mut data, u64::from(counter));
         if let Some(n) = &self.nibble {
@@ -374,7 +404,7 @@ impl E2eLayout {
     /// Writes the correct CHECKSUM for the frame's current bytes. Refuses a frame of another
     /// id or length.
     pub fn write_crc(&self, frame: &mut CanFrame) -> Result<(), EncodeError> {
-        self.check_frame(frame)?;
+        self.key.check(frame)?;
         let crc = self.compute_crc(frame).to_le_bytes();
         let cb = self.checksum_byte;
         frame.data_mut()[cb..cb + self.crc_len].copy_from_slice(&crc[..self.crc_len]);
@@ -387,9 +417,7 @@ impl E2eLayout {
 /// encoded.
 #[derive(Debug, Clone)]
 pub struct E2eSender {
-    message: Arc<str>,
-    id: CanId,
-    len: usize,
+    key: FrameKey,
     layout: Option<E2eLayout>,
     next: u8,
 }
@@ -400,9 +428,7 @@ impl E2eSender {
     pub fn new(codec: &MessageCodec) -> Result<Self, LookupError> {
         let layout = E2eLayout::protection(codec)?;
         Ok(E2eSender {
-            message: codec.name_arc().clone(),
-            id: codec.id(),
-            len: codec.len(),
+            key: FrameKey::of(codec),
             layout,
             next: 0,
         })
@@ -411,9 +437,7 @@ impl E2eSender {
     /// A sender with `layout` (any profile), starting at counter 0.
     pub fn with_layout(layout: E2eLayout) -> Self {
         E2eSender {
-            message: layout.message.clone(),
-            id: layout.id,
-            len: layout.len,
+            key: layout.key.clone(),
             layout: Some(layout),
             next: 0,
         }
@@ -424,14 +448,7 @@ impl E2eSender {
     /// left as it is). Refuses a frame of another id or length.
     pub fn protect(&mut self, frame: &mut CanFrame) -> Result<Option<u8>, EncodeError> {
         let Some(layout) = &self.layout else {
-            if frame.id() == self.id && frame.len() == self.len {
-                return Ok(None);
-            }
-            return Err(EncodeError::FrameMismatch {
-                message: self.message.clone(),
-                id: frame.id(),
-                len: frame.len(),
-            });
+            return self.key.check(frame).map(|()| None);
         };
         let c = self.next;
         layout.write_counter(frame, c)?;

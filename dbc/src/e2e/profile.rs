@@ -103,19 +103,29 @@ impl fmt::Display for E2eProfile {
     }
 }
 
-/// A profile name that is none of [`E2eProfile::ALL`].
+/// A profile name that is none of [`E2eProfile::ALL`] (nor [`super::NO_E2E`] where that is
+/// accepted).
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct UnknownProfile(pub String);
+pub struct UnknownProfile {
+    /// The name given.
+    pub name: String,
+    /// Whether `none` would have been accepted there (the message says so).
+    pub none_accepted: bool,
+}
 
 impl fmt::Display for UnknownProfile {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let names: Vec<&str> = E2eProfile::ALL.iter().map(|(n, _)| *n).collect();
         write!(
             f,
-            "unknown E2E profile {:?} (one of: {}, or {} for none)",
-            self.0,
+            "unknown E2E profile {:?} (one of: {}{})",
+            self.name,
             names.join(", "),
-            super::NO_E2E
+            if self.none_accepted {
+                format!(", or {} for no E2E", super::NO_E2E)
+            } else {
+                String::new()
+            }
         )
     }
 }
@@ -129,6 +139,30 @@ impl FromStr for E2eProfile {
             .iter()
             .find(|(n, _)| n.eq_ignore_ascii_case(s))
             .map(|(_, p)| *p)
-            .ok_or_else(|| UnknownProfile(s.to_owned()))
+            .ok_or_else(|| UnknownProfile {
+                name: s.to_owned(),
+                none_accepted: false,
+            })
+    }
+}
+
+impl E2eProfile {
+    /// A profile name, or [`super::NO_E2E`] (any case) for a message without E2E (`None`):
+    /// what the `E2EProfile` attribute and the gateway's `[dbc.e2e]` accept.
+    pub fn parse_or_none(s: &str) -> Result<Option<Self>, UnknownProfile> {
+        if s.eq_ignore_ascii_case(super::NO_E2E) {
+            return Ok(None);
+        }
+        s.parse()
+            .map(Some)
+            .map_err(|e: UnknownProfile| UnknownProfile {
+                none_accepted: true,
+                ..e
+            })
+    }
+
+    /// The canonical name of a profile or of none (`parse_or_none`'s inverse).
+    pub fn name_or_none(p: Option<Self>) -> &'static str {
+        p.map_or(super::NO_E2E, Self::name)
     }
 }

@@ -1,10 +1,9 @@
 //! The receiving side: the check of each frame, the AUTOSAR E2E_SM state over a sliding window,
 //! timeouts, and a monitor over several messages.
 
-use std::sync::Arc;
 use std::time::Duration;
 
-use super::E2eLayout;
+use super::{E2eLayout, FrameKey};
 use crate::codec::MessageCodec;
 use crate::error::LookupError;
 use crate::frame::{CanFrame, CanId};
@@ -105,9 +104,7 @@ const W_ERROR: u8 = 2;
 /// Allocation-free; all times are passed in.
 #[derive(Debug, Clone)]
 pub struct E2eReceiver {
-    message: Arc<str>,
-    id: CanId,
-    len: usize,
+    key: FrameKey,
     /// `None`: a message without E2E ([`super::NO_E2E`]), checked by id, length and timeout.
     layout: Option<E2eLayout>,
     cfg: E2eConfig,
@@ -202,9 +199,7 @@ impl E2eReceiver {
             }
         }
         Ok(E2eReceiver {
-            message: codec.name_arc().clone(),
-            id: codec.id(),
-            len: codec.len(),
+            key: FrameKey::of(codec),
             layout,
             cfg: config,
             timeout,
@@ -309,7 +304,7 @@ impl E2eReceiver {
             self.last_counter = None;
             self.clear_window();
             self.stats.timeouts += 1;
-            tracing::debug!(message = %self.message, "E2E timeout");
+            tracing::debug!(message = %self.key.message, "E2E timeout");
         }
         self.state
     }
@@ -350,7 +345,7 @@ impl E2eReceiver {
 
     fn classify(&mut self, frame: &CanFrame) -> E2eCheck {
         let Some(layout) = &self.layout else {
-            return if frame.id() == self.id && frame.len() == self.len {
+            return if self.key.matches(frame) {
                 E2eCheck::Ok
             } else {
                 E2eCheck::WrongCrc
@@ -437,7 +432,7 @@ impl E2eReceiver {
 
     /// The message's name.
     pub fn message(&self) -> &str {
-        &self.message
+        &self.key.message
     }
 
     /// The configuration in use.

@@ -22,6 +22,25 @@ pub fn check(path: &Path) -> Result<()> {
         cfg.dbc.path.display(),
         db.messages().len()
     );
+    // How each mapped message is protected, after `[dbc.e2e]` (load_config checked that
+    // every one has a usable layout or none).
+    let mut seen = Vec::new();
+    for m in crate::config::mapping::messages(&cfg.dbc.mapping) {
+        if seen.contains(&m.message) {
+            continue;
+        }
+        let codec = db.message(&m.message)?;
+        match wipcar_dbc::E2eLayout::protection(codec)? {
+            Some(l) => println!(
+                "e2e {}: {} (Data ID 0x{:04X})",
+                m.message,
+                l.profile(),
+                l.data_id()
+            ),
+            None => println!("e2e {}: none (timeout only)", m.message),
+        }
+        seen.push(m.message);
+    }
     println!("controller {}: ok", ctrl.name());
     println!(
         "clock {}{}",

@@ -198,6 +198,38 @@ impl GatewayConfig {
     /// Parses and validates TOML text; `path` only names the file in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
         let de = toml::Deserializer::parse(text).map_err(|e| toml_error(path, text, &e, "."))?;
+        Self::deserialize_checked(de, text, path)
+    }
+
+    /// A partial configuration (a demo's `--config`) against the schema, alone: `bus.interface`
+    /// and `dbc.path`, which such a file does not set, get placeholders in the parsed document
+    /// (not in the text, where a second `[dbc]` would clash with the file's own), so unknown
+    /// keys, wrong types and ranges are reported with the file's own line numbers.
+    pub fn parse_partial(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        use std::borrow::Cow;
+        use toml::Spanned;
+        use toml::de::{DeTable, DeValue};
+        let mut doc = DeTable::parse(text).map_err(|e| toml_error(path, text, &e, "."))?;
+        let key = |k: &'static str| Spanned::new(0..0, Cow::Borrowed(k));
+        for (table, field, value) in [("bus", "interface", "inproc"), ("dbc", "path", "demo.dbc")] {
+            let t = doc
+                .get_mut()
+                .entry(key(table))
+                .or_insert_with(|| Spanned::new(0..0, DeValue::Table(DeTable::new())));
+            // A `bus` or `dbc` that is not a table is left for the schema to refuse.
+            if let DeValue::Table(t) = t.get_mut() {
+                t.entry(key(field))
+                    .or_insert_with(|| Spanned::new(0..0, DeValue::String(Cow::Borrowed(value))));
+            }
+        }
+        Self::deserialize_checked(toml::Deserializer::from(doc), text, path)
+    }
+
+    fn deserialize_checked(
+        de: toml::Deserializer<'_>,
+        text: &str,
+        path: &Path,
+    ) -> Result<Self, ConfigError> {
         let cfg: GatewayConfig = serde_path_to_error::deserialize(de).map_err(|e| {
             let key = e.path().to_string();
             toml_error(path, text, e.inner(), &key)

@@ -108,11 +108,8 @@ impl GatewayConfig {
         // The profile names here; whether each message exists and fits its profile is a
         // question for the DBC (crate::inputs::apply_e2e).
         for (message, e2e) in &self.dbc.e2e {
-            let p = &e2e.profile;
-            if !p.eq_ignore_ascii_case(wipcar_dbc::NO_E2E) {
-                p.parse::<wipcar_dbc::E2eProfile>()
-                    .map_err(|e| c.bad(&format!("dbc.e2e.{message}.profile"), e.to_string()))?;
-            }
+            wipcar_dbc::E2eProfile::parse_or_none(&e2e.profile)
+                .map_err(|e| c.bad(&format!("dbc.e2e.{message}.profile"), e.to_string()))?;
         }
         Ok(())
     }

@@ -151,9 +151,8 @@ pub fn overlay_config(cfg: &mut GatewayConfig, path: &Path) -> Result<Vec<String
         }
     }
     // The file against the schema, alone (unknown keys, wrong types, ranges: with the file's own
-    // line numbers), with a placeholder bus and DBC appended after its last line ...
-    let alone = format!("{text}\n[bus]\ninterface = \"inproc\"\n[dbc]\npath = \"demo.dbc\"\n");
-    GatewayConfig::parse(&alone, path)?;
+    // line numbers) ...
+    GatewayConfig::parse_partial(&text, path)?;
     // ... then laid over the demo's values, table by table, and the result validated as a whole.
     let mut base = toml::Table::try_from(&*cfg).map_err(|e| ConfigError::Invalid {
         path: path.to_path_buf(),

@@ -202,6 +202,7 @@ fn start_vehicle(
         cpu: sim_cpu,
         fifo_priority: cfg.realtime.fifo_priority,
         extra: &[],
+        e2e: &cfg.dbc.e2e,
     })?;
     let bus = live_run::open_bus(&live.rt, &gw_addr, live.clock.clone())?;
     Ok((Arc::new(bus), SimVehicle::Process(process)))

@@ -29,6 +29,9 @@ pub struct SimArgs<'a> {
     pub fifo_priority: Option<u8>,
     /// More arguments (the clock: `--clock lockstep --fast`).
     pub extra: &'a [String],
+    /// The configuration's `[dbc.e2e]`, passed on as `--e2e`, so that the vehicle protects
+    /// and checks its messages as the gateway does.
+    pub e2e: &'a std::collections::BTreeMap<String, crate::config::E2eSetting>,
 }
 
 /// The simulated vehicle's process and the thread that copies its standard output to
@@ -62,6 +65,10 @@ impl SimProcess {
         }
         if let Some(c) = a.cpu {
             cmd.arg("--cpu").arg(c.to_string());
+        }
+        for (message, e) in a.e2e {
+            let id = e.data_id.map(|d| format!(":{d}")).unwrap_or_default();
+            cmd.arg("--e2e").arg(format!("{message}={}{id}", e.profile));
         }
         if let Some(d) = a.dbc {
             cmd.arg("--dbc").arg(d);

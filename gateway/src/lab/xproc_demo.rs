@@ -71,6 +71,7 @@ pub fn run(
         cpu: a.sim_cpu,
         fifo_priority: None,
         extra: &clock_args,
+        e2e: &cfg.dbc.e2e,
     })?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)

@@ -69,12 +69,15 @@ impl Vehicle {
         })?;
         // A counter jump or a bad CRC needs the message's E2E fields: a message without E2E
         // has neither, and its frames go out as encoded.
-        let layout = m.sender.layout().cloned();
-        if let (Some(j), Some(layout)) = (jump, &layout) {
+        let e2e = m
+            .sender
+            .layout()
+            .map(|l| (l.counter_max(), l.checksum_byte()));
+        if let (Some(j), Some((counter_max, _))) = (jump, e2e) {
             // The counter this frame carries: last sent + j, modulo the counter's range (15
             // for 0..=14, 256 for Profile 5's). Computed in u16 so any `jump` of a Scenario
             // built in code (not validated like a file's 2..=14) cannot overflow.
-            let range = u16::from(layout.counter_max()) + 1;
+            let range = u16::from(counter_max) + 1;
             let next = u16::from(m.sender.next_counter());
             m.sender
                 .set_next_counter(((next + u16::from(j) + range - 1) % range) as u8);
@@ -85,11 +88,10 @@ impl Vehicle {
                 message: m.codec.name().to_string(),
                 reason: e.to_string(),
             })?;
-        if let (true, Some(layout)) = (bad_crc, &layout) {
-            let b = layout.checksum_byte();
-            if let Some(x) = frame.data_mut().get_mut(b) {
-                *x ^= 0xFF;
-            }
+        if let (true, Some((_, b))) = (bad_crc, e2e)
+            && let Some(x) = frame.data_mut().get_mut(b)
+        {
+            *x ^= 0xFF;
         }
         let release = slot.saturating_add(delay_ns).max(m.last_release_ns);
         m.last_release_ns = release;
