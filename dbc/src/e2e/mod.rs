@@ -301,6 +301,7 @@ impl E2eLayout {
     }
 
     /// True if the frame has this message's id and DBC length.
+    #[inline]
     pub fn matches(&self, frame: &CanFrame) -> bool {
         self.key.matches(frame)
     }
@@ -354,6 +355,7 @@ impl E2eLayout {
 
     /// The CRC as received (little-endian over two bytes in Profile 5; 0 if the frame is too
     /// short to hold it).
+    #[inline]
     pub fn checksum(&self, frame: &CanFrame) -> u16 {
         let d = frame.data();
         let b = |i: usize| u16::from(d.get(self.checksum_byte + i).copied().unwrap_or(0));
@@ -373,6 +375,7 @@ impl E2eLayout {
 
     /// True when the frame is this message's, its CRC is right and (Profile 1C) it carries
     /// the Data ID's nibble.
+    #[inline]
     pub fn verify(&self, frame: &CanFrame) -> bool {
         if !self.matches(frame) || self.compute_crc(frame) != self.checksum(frame) {
             return false;
