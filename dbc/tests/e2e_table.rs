@@ -602,7 +602,16 @@ fn a_layout_that_does_not_fit_the_profile_is_refused_with_the_reason() {
     let e = E2eLayout::from_codec(past.message("SHORT").unwrap())
         .unwrap_err()
         .to_string();
-    assert!(e.contains("past the frame's 2 bytes"), "{e}");
+    assert!(e.contains("CHECKSUM lies past the frame's 2 bytes"), "{e}");
+    let past = wipcar_dbc::Database::from_str_with_origin(
+        "VERSION \"\"\nBU_: A\nBO_ 7 SHORT: 2 A\n SG_ COUNTER : 16|4@1+ (1,0) [0|15] \"\" A\n SG_ CHECKSUM : 0|8@1+ (1,0) [0|255] \"\" A\nBA_DEF_ BO_ \"E2EDataID\" INT 0 65535;\nBA_ \"E2EDataID\" BO_ 7 7;\n",
+        "past.dbc",
+    )
+    .unwrap();
+    let e = E2eLayout::from_codec(past.message("SHORT").unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("COUNTER lies past the frame's 2 bytes"), "{e}");
     // A Data ID from the configuration overrides the DBC's.
     let codec = db.message("P01_HEAD").unwrap();
     let l = E2eLayout::with_profile(codec, "p01a".parse().unwrap(), Some(0x0BCD)).unwrap();

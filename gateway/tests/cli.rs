@@ -55,7 +55,10 @@ fn check_passes_on_a_good_config_and_the_example() {
     let cfg = config(&d, "inproc", &dbc, e2e);
     let (code, out, err) = gw(&["check", "--config", cfg.to_str().unwrap()]);
     assert_eq!(code, 0, "{out}{err}");
-    assert!(out.contains("e2e IMU_TILT: none (timeout only)"), "{out}");
+    assert!(
+        out.contains("e2e IMU_TILT: none (no CRC or counter)"),
+        "{out}"
+    );
     assert!(out.contains("e2e PEDALS: p01b (Data ID 0x0200)"), "{out}");
     assert!(
         out.contains("e2e WHEEL_L_CMD: wipcar (Data ID 0x0110)"),

@@ -342,9 +342,10 @@ fn e2e_profiles_reach_both_ends(name: &str, bus: &[&str]) {
 fn e2e_settings_in_every_toml_form() {
     use wipcar_gateway::lab::demo;
     let scenario = demo::load_scenario(None).unwrap();
+    // A bus other than the check's placeholder (inproc), so a leaked placeholder would show.
     let base = demo::demo_config(
         &scenario,
-        "inproc",
+        "vcan0",
         wipcar_gateway::config::ControllerKind::NeuralAdaptive,
     );
     let d = dir("e2e-forms");
@@ -363,6 +364,7 @@ fn e2e_settings_in_every_toml_form() {
         assert_eq!(set, ["dbc.e2e.IMU_TILT.profile = \"none\""], "{name}");
         assert_eq!(cfg.dbc.e2e["IMU_TILT"].profile, "none", "{name}");
         assert_eq!(cfg.dbc.path, base.dbc.path, "{name}");
+        assert_eq!(cfg.bus, base.bus, "{name}");
     }
     assert_refused(
         "e2e_line",

@@ -63,7 +63,10 @@ fn bad_input_is_one_line_and_status_2() {
     one_line_error(&["--fast", "--e2e", "IMU_TILT=p05"], "16-bit");
     one_line_error(&["--fast", "--e2e", "IMU_TILT=p7"], "unknown E2E profile");
     one_line_error(&["--fast", "--e2e", "IMU_TILT=p01a:70000"], "0..=65535");
-    one_line_error(&["--fast", "--e2e", "NOPE=none"], "NOPE");
+    one_line_error(
+        &["--fast", "--e2e", "NOPE=none"],
+        "no message named \"NOPE\"",
+    );
     // A DBC without the vehicle's messages.
     let dbc = dir.join("empty.dbc");
     std::fs::write(&dbc, "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: GATEWAY\n").unwrap();

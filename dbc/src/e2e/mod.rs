@@ -208,13 +208,22 @@ impl E2eLayout {
                 }
             )));
         }
+        // Each E2E field inside the frame's bytes: one past them would be written into the
+        // padding and cut off (a CRC's slice, a counter that always reads 0).
+        let past_the_frame = |s: &SignalCodec, name: &str| {
+            let m = s.le_bit_mask();
+            if m != 0 && (63 - m.leading_zeros() as usize) / 8 >= codec.len() {
+                Err(not_e2e(format!(
+                    "{name} lies past the frame's {} bytes",
+                    codec.len()
+                )))
+            } else {
+                Ok(())
+            }
+        };
+        past_the_frame(checksum, CHECKSUM_SIGNAL)?;
+        past_the_frame(counter, COUNTER_SIGNAL)?;
         let checksum_byte = (mask.trailing_zeros() / 8) as usize;
-        if checksum_byte + usize::from(crc_bits / 8) > codec.len() {
-            return Err(not_e2e(format!(
-                "{CHECKSUM_SIGNAL} lies past the frame's {} bytes",
-                codec.len()
-            )));
-        }
         let counter_bits = profile.counter_bits();
         if counter.bit_len() != counter_bits || !plain_unsigned(counter) {
             return Err(not_e2e(format!(
@@ -231,6 +240,7 @@ impl E2eLayout {
         };
         let nibble = if profile == E2eProfile::P01(P01DataIdMode::Nibble) {
             let n = find(DATA_ID_NIBBLE_SIGNAL)?;
+            past_the_frame(n, DATA_ID_NIBBLE_SIGNAL)?;
             if n.bit_len() != 4 || !plain_unsigned(n) {
                 return Err(not_e2e(format!(
                     "{DATA_ID_NIBBLE_SIGNAL} must be an unsigned plain 4-bit signal"

@@ -37,7 +37,7 @@ pub fn check(path: &Path) -> Result<()> {
                 l.profile(),
                 l.data_id()
             ),
-            None => println!("e2e {}: none (timeout only)", m.message),
+            None => println!("e2e {}: none (no CRC or counter)", m.message),
         }
         seen.push(m.message);
     }

@@ -201,11 +201,12 @@ impl GatewayConfig {
         Self::deserialize_checked(de, text, path)
     }
 
-    /// A partial configuration (a demo's `--config`) against the schema, alone: `bus.interface`
-    /// and `dbc.path`, which such a file does not set, get placeholders in the parsed document
-    /// (not in the text, where a second `[dbc]` would clash with the file's own), so unknown
-    /// keys, wrong types and ranges are reported with the file's own line numbers.
-    pub fn parse_partial(text: &str, path: &Path) -> Result<Self, ConfigError> {
+    /// Checks a partial configuration (a demo's `--config`) against the schema, alone:
+    /// `bus.interface` and `dbc.path`, which such a file does not set, get placeholders in the
+    /// parsed document (not in the text, where a second `[dbc]` would clash with the file's
+    /// own), so unknown keys, wrong types and ranges are reported with the file's own line
+    /// numbers. The configuration it parses holds those placeholders, so it is not returned.
+    pub fn check_partial(text: &str, path: &Path) -> Result<(), ConfigError> {
         use std::borrow::Cow;
         use toml::Spanned;
         use toml::de::{DeTable, DeValue};
@@ -222,7 +223,7 @@ impl GatewayConfig {
                     .or_insert_with(|| Spanned::new(0..0, DeValue::String(Cow::Borrowed(value))));
             }
         }
-        Self::deserialize_checked(toml::Deserializer::from(doc), text, path)
+        Self::deserialize_checked(toml::Deserializer::from(doc), text, path).map(|_| ())
     }
 
     fn deserialize_checked(

@@ -152,7 +152,7 @@ pub fn overlay_config(cfg: &mut GatewayConfig, path: &Path) -> Result<Vec<String
     }
     // The file against the schema, alone (unknown keys, wrong types, ranges: with the file's own
     // line numbers) ...
-    GatewayConfig::parse_partial(&text, path)?;
+    GatewayConfig::check_partial(&text, path)?;
     // ... then laid over the demo's values, table by table, and the result validated as a whole.
     let mut base = toml::Table::try_from(&*cfg).map_err(|e| ConfigError::Invalid {
         path: path.to_path_buf(),
