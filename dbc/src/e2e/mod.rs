@@ -255,21 +255,7 @@ impl E2eLayout {
         } else {
             None
         };
-        let [lo, hi] = data_id.to_le_bytes();
-        // Non-reflected CRCs: finalize applies only xorout, so undoing it gives the register,
-        // and digest_with_initial resumes from it.
-        let crc_after_data_id = match profile {
-            E2eProfile::Wipcar => {
-                let r = WIPCAR_CRC.checksum(&[lo, hi]) ^ WIPCAR_CRC.algorithm.xorout;
-                [r, r]
-            }
-            E2eProfile::P01(P01DataIdMode::Both) => [P01_CRC.checksum(&[lo, hi]); 2],
-            E2eProfile::P01(P01DataIdMode::Alt) => {
-                [P01_CRC.checksum(&[lo]), P01_CRC.checksum(&[hi])]
-            }
-            E2eProfile::P01(P01DataIdMode::Nibble) => [P01_CRC.checksum(&[lo, 0]); 2],
-            E2eProfile::P05 => [0, 0],
-        };
+        let crc_after_data_id = crc_after_data_id(profile, data_id);
         let mut layout = E2eLayout {
             key: FrameKey::of(codec),
             profile,
@@ -422,6 +408,24 @@ impl E2eLayout {
         let cb = self.checksum_byte;
         frame.data_mut()[cb..cb + self.crc_len].copy_from_slice(&crc[..self.crc_len]);
         Ok(())
+    }
+}
+
+/// The 8-bit CRC register after the Data ID bytes, for an even and an odd counter (the same
+/// but in Profile 1B); unused by Profile 5, whose Data ID comes last.
+fn crc_after_data_id(profile: E2eProfile, data_id: u16) -> [u8; 2] {
+    let [lo, hi] = data_id.to_le_bytes();
+    // Non-reflected CRCs: finalize applies only xorout, so undoing it gives the register,
+    // and digest_with_initial resumes from it.
+    match profile {
+        E2eProfile::Wipcar => {
+            let r = WIPCAR_CRC.checksum(&[lo, hi]) ^ WIPCAR_CRC.algorithm.xorout;
+            [r, r]
+        }
+        E2eProfile::P01(P01DataIdMode::Both) => [P01_CRC.checksum(&[lo, hi]); 2],
+        E2eProfile::P01(P01DataIdMode::Alt) => [P01_CRC.checksum(&[lo]), P01_CRC.checksum(&[hi])],
+        E2eProfile::P01(P01DataIdMode::Nibble) => [P01_CRC.checksum(&[lo, 0]); 2],
+        E2eProfile::P05 => [0, 0],
     }
 }
 
