@@ -560,6 +560,18 @@ fn autosar_profiles_count_over_their_own_range() {
     assert_eq!(*p05.iter().max().unwrap(), 255);
 }
 
+/// The error of E2eLayout::from_codec on a 2-byte message with COUNTER (4 bits) and CHECKSUM
+/// (8 bits) at these start bits.
+fn past_the_frame_reason(counter_bit: u32, checksum_bit: u32) -> String {
+    let dbc = format!(
+        "VERSION \"\"\nBU_: A\nBO_ 7 SHORT: 2 A\n SG_ COUNTER : {counter_bit}|4@1+ (1,0) [0|15] \"\" A\n SG_ CHECKSUM : {checksum_bit}|8@1+ (1,0) [0|255] \"\" A\nBA_DEF_ BO_ \"E2EDataID\" INT 0 65535;\nBA_ \"E2EDataID\" BO_ 7 7;\n"
+    );
+    let db = wipcar_dbc::Database::from_str_with_origin(&dbc, "past.dbc").unwrap();
+    E2eLayout::from_codec(db.message("SHORT").unwrap())
+        .unwrap_err()
+        .to_string()
+}
+
 #[test]
 fn a_layout_that_does_not_fit_the_profile_is_refused_with_the_reason() {
     let db = profiles_db();
@@ -593,25 +605,14 @@ fn a_layout_that_does_not_fit_the_profile_is_refused_with_the_reason() {
         .to_string();
     assert!(e.contains("\"p06\"") && e.contains("or none"), "{e}");
     assert_eq!(wipcar_dbc::E2eProfile::parse_or_none("NONE"), Ok(None));
-    // A CHECKSUM past the frame (a load warning, not an error) is no E2E layout.
-    let past = wipcar_dbc::Database::from_str_with_origin(
-        "VERSION \"\"\nBU_: A\nBO_ 7 SHORT: 2 A\n SG_ COUNTER : 8|4@1+ (1,0) [0|15] \"\" A\n SG_ CHECKSUM : 16|8@1+ (1,0) [0|255] \"\" A\nBA_DEF_ BO_ \"E2EDataID\" INT 0 65535;\nBA_ \"E2EDataID\" BO_ 7 7;\n",
-        "past.dbc",
-    )
-    .unwrap();
-    let e = E2eLayout::from_codec(past.message("SHORT").unwrap())
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("CHECKSUM lies past the frame's 2 bytes"), "{e}");
-    let past = wipcar_dbc::Database::from_str_with_origin(
-        "VERSION \"\"\nBU_: A\nBO_ 7 SHORT: 2 A\n SG_ COUNTER : 16|4@1+ (1,0) [0|15] \"\" A\n SG_ CHECKSUM : 0|8@1+ (1,0) [0|255] \"\" A\nBA_DEF_ BO_ \"E2EDataID\" INT 0 65535;\nBA_ \"E2EDataID\" BO_ 7 7;\n",
-        "past.dbc",
-    )
-    .unwrap();
-    let e = E2eLayout::from_codec(past.message("SHORT").unwrap())
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("COUNTER lies past the frame's 2 bytes"), "{e}");
+    // A CHECKSUM or a COUNTER past the frame (a load warning, not an error) is no E2E layout.
+    for (counter, checksum, signal) in [(8, 16, "CHECKSUM"), (16, 0, "COUNTER")] {
+        let e = past_the_frame_reason(counter, checksum);
+        assert!(
+            e.contains(&format!("{signal} lies past the frame's 2 bytes")),
+            "{e}"
+        );
+    }
     // A Data ID from the configuration overrides the DBC's.
     let codec = db.message("P01_HEAD").unwrap();
     let l = E2eLayout::with_profile(codec, "p01a".parse().unwrap(), Some(0x0BCD)).unwrap();

@@ -153,18 +153,25 @@ fn relaxed_imu_timeout_is_honoured() {
     );
 }
 
+/// The demo's own configuration of the built-in scenario on `bus` (what `--config` is laid
+/// over).
+fn demo_base(bus: &str) -> wipcar_gateway::config::GatewayConfig {
+    use wipcar_gateway::lab::demo;
+    let scenario = demo::load_scenario(None).unwrap();
+    demo::demo_config(
+        &scenario,
+        bus,
+        wipcar_gateway::config::ControllerKind::NeuralAdaptive,
+    )
+}
+
 #[test]
 fn other_keys_keep_the_demo_values() {
     // The overlay replaces only the keys it names: a [limits] table with just the fall limit
     // keeps the demo's torque limit (the scenario motors' rating, not the gateway default), and
     // auto-arm and the real-time priority the demo sets stay.
     use wipcar_gateway::lab::demo;
-    let scenario = demo::load_scenario(None).unwrap();
-    let base = demo::demo_config(
-        &scenario,
-        "inproc",
-        wipcar_gateway::config::ControllerKind::NeuralAdaptive,
-    );
+    let base = demo_base("inproc");
     let d = dir("limits");
     let file = d.join("gw.toml");
     std::fs::write(
@@ -341,13 +348,8 @@ fn e2e_profiles_reach_both_ends(name: &str, bus: &[&str]) {
 #[test]
 fn e2e_settings_in_every_toml_form() {
     use wipcar_gateway::lab::demo;
-    let scenario = demo::load_scenario(None).unwrap();
     // A bus other than the check's placeholder (inproc), so a leaked placeholder would show.
-    let base = demo::demo_config(
-        &scenario,
-        "vcan0",
-        wipcar_gateway::config::ControllerKind::NeuralAdaptive,
-    );
+    let base = demo_base("vcan0");
     let d = dir("e2e-forms");
     for (name, text) in [
         ("header", "[dbc]\n[dbc.e2e.IMU_TILT]\nprofile = \"none\"\n"),
