@@ -1,4 +1,5 @@
-//! The one CAN frame type shared by every wipcar crate: classic CAN, up to 8 data bytes.
+//! The one CAN frame type shared by every wipcar crate: classic CAN (up to 8 data bytes) and
+//! CAN FD (up to 64).
 
 use std::fmt;
 
@@ -57,27 +58,74 @@ impl fmt::Display for CanId {
     }
 }
 
-/// A classic CAN data frame (no remote or error frames: transports report those separately).
+/// The largest payload of a frame: 64 bytes (CAN FD; classic CAN carries at most 8).
+pub const MAX_FD_LEN: usize = 64;
+
+/// The payload lengths a CAN FD frame can have: 0 to 8 bytes, then 12, 16, 20, 24, 32, 48 and
+/// 64 (the DLCs 9 to 15).
+pub const FD_LENGTHS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
+
+/// The two flags a CAN FD frame carries besides its data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct FdFlags {
+    /// Bit rate switch: the data phase is sent at the faster data bit rate.
+    pub brs: bool,
+    /// Error state indicator: the sender was error passive (set by the sending controller).
+    pub esi: bool,
+}
+
+impl FdFlags {
+    /// The flags as candump writes them after `##` (Linux's `CANFD_BRS` = 1, `CANFD_ESI` = 2).
+    pub fn bits(self) -> u8 {
+        u8::from(self.brs) | (u8::from(self.esi) << 1)
+    }
+
+    /// The flags from candump's digit (other bits, such as `CANFD_FDF` = 4, are ignored).
+    pub fn from_bits(bits: u8) -> Self {
+        FdFlags {
+            brs: bits & 1 != 0,
+            esi: bits & 2 != 0,
+        }
+    }
+}
+
+/// A CAN data frame, classic or FD (no remote or error frames: transports report those
+/// separately). A classic frame carries 0 to 8 bytes; an FD frame one of [`FD_LENGTHS`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct CanFrame {
     id: CanId,
     len: u8,
-    data: [u8; 8],
+    /// `Some` for a CAN FD frame.
+    fd: Option<FdFlags>,
+    data: [u8; MAX_FD_LEN],
 }
 
 impl CanFrame {
-    /// A frame with the given id and payload (0..=8 bytes).
+    /// A classic frame with the given id and payload (0..=8 bytes).
     pub fn new(id: CanId, payload: &[u8]) -> Result<Self, FrameError> {
         if payload.len() > 8 {
             return Err(FrameError::TooLong { len: payload.len() });
         }
-        let mut data = [0u8; 8];
+        Ok(Self::build(id, payload, None))
+    }
+
+    /// A CAN FD frame with the given id, payload (one of [`FD_LENGTHS`]) and flags.
+    pub fn new_fd(id: CanId, payload: &[u8], flags: FdFlags) -> Result<Self, FrameError> {
+        if !FD_LENGTHS.contains(&payload.len()) {
+            return Err(FrameError::FdLength { len: payload.len() });
+        }
+        Ok(Self::build(id, payload, Some(flags)))
+    }
+
+    fn build(id: CanId, payload: &[u8], fd: Option<FdFlags>) -> Self {
+        let mut data = [0u8; MAX_FD_LEN];
         data[..payload.len()].copy_from_slice(payload);
-        Ok(CanFrame {
+        CanFrame {
             id,
             len: payload.len() as u8,
+            fd,
             data,
-        })
+        }
     }
 
     /// The identifier.
@@ -85,7 +133,7 @@ impl CanFrame {
         self.id
     }
 
-    /// The data length in bytes (0..=8).
+    /// The data length in bytes (0..=8 classic, one of [`FD_LENGTHS`] FD).
     pub fn len(&self) -> usize {
         usize::from(self.len)
     }
@@ -95,16 +143,27 @@ impl CanFrame {
         self.len == 0
     }
 
+    /// True for a CAN FD frame (whatever its length).
+    pub fn is_fd(&self) -> bool {
+        self.fd.is_some()
+    }
+
+    /// The FD flags of a CAN FD frame; `None` for a classic frame.
+    pub fn fd_flags(&self) -> Option<FdFlags> {
+        self.fd
+    }
+
     /// The payload bytes (exactly `len()` of them).
     pub fn data(&self) -> &[u8] {
         &self.data[..usize::from(self.len)]
     }
 
-    /// All 8 data bytes; the bytes past `len()` are always 0 (frames are built zero-padded
-    /// and only the first `len()` bytes can be changed). Lets decoders read whole words
-    /// without copying.
+    /// The first 8 data bytes; the bytes past `len()` are always 0 (frames are built
+    /// zero-padded and only the first `len()` bytes can be changed). Lets decoders of frames
+    /// of at most 8 bytes read whole words without copying.
     pub fn padded_data(&self) -> &[u8; 8] {
-        &self.data
+        let (first, _) = self.data.split_first_chunk::<8>().unwrap_or((&[0; 8], &[]));
+        first
     }
 
     /// The payload bytes, mutable (exactly `len()` of them).
@@ -125,8 +184,16 @@ pub enum FrameError {
         extended: bool,
     },
     /// More than 8 data bytes for a classic CAN frame.
-    #[error("{len} data bytes do not fit a classic CAN frame (at most 8)")]
+    #[error("{len} data bytes do not fit a classic CAN frame (at most 8; CAN FD carries up to 64)")]
     TooLong {
+        /// The length given.
+        len: usize,
+    },
+    /// A length that no CAN FD frame has.
+    #[error(
+        "{len} data bytes is not a CAN FD length (0 to 8, 12, 16, 20, 24, 32, 48 or 64)"
+    )]
+    FdLength {
         /// The length given.
         len: usize,
     },
@@ -161,5 +228,32 @@ mod tests {
             CanFrame::new(CanId::Standard(1), &[0; 9]),
             Err(FrameError::TooLong { len: 9 })
         );
+        assert!(!f.is_fd());
+        assert_eq!(f.fd_flags(), None);
+    }
+
+    #[test]
+    fn fd_frames_have_fd_lengths_and_flags() {
+        let flags = FdFlags {
+            brs: true,
+            esi: false,
+        };
+        for len in 0..=MAX_FD_LEN + 1 {
+            let payload: Vec<u8> = (0..len as u8).collect();
+            let f = CanFrame::new_fd(CanId::Extended(0x1234), &payload, flags);
+            if FD_LENGTHS.contains(&len) {
+                let f = f.expect("an FD length");
+                assert_eq!(f.data(), &payload[..]);
+                assert_eq!(f.fd_flags(), Some(flags));
+                assert!(f.is_fd());
+                let head: Vec<u8> = payload.iter().copied().chain([0; 8]).take(8).collect();
+                assert_eq!(f.padded_data()[..], head[..], "first 8 bytes, zero-padded");
+            } else {
+                assert_eq!(f, Err(FrameError::FdLength { len }));
+            }
+        }
+        for bits in 0..8u8 {
+            assert_eq!(FdFlags::from_bits(bits).bits(), bits & 3);
+        }
     }
 }

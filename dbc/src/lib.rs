@@ -71,5 +71,5 @@ pub use e2e::{
     E2eStats, NO_E2E, P01DataIdMode,
 };
 pub use error::{DecodeError, EncodeError, Error, LoadError, LookupError};
-pub use frame::{CanFrame, CanId, FrameError};
+pub use frame::{CanFrame, CanId, FD_LENGTHS, FdFlags, FrameError, MAX_FD_LEN};
 pub use warning::{LoadWarning, WarningKind};

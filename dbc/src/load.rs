@@ -370,15 +370,6 @@ fn build_message(
         signal: signal.map(str::to_owned),
         reason,
     };
-    if is_fd {
-        warnings.push(warn(
-            WarningKind::CanFd,
-            None,
-            format!(
-                "CAN FD message of {len} bytes: decoded from byte slices (decode_bytes), not carried by the classic 8-byte frame"
-            ),
-        ));
-    }
     let frame_bits = 8 * len as u64;
     let mut in_frame = Vec::with_capacity(signals.len());
     for sig in &signals {
@@ -395,7 +386,8 @@ fn build_message(
         }
         in_frame.push(ok);
     }
-    let fits_words = len <= 8 && in_frame.iter().all(|&ok| ok);
+    let fits_frame = in_frame.iter().all(|&ok| ok);
+    let fits_words = len <= 8 && fits_frame;
 
     let tree = mux::build_tree(dbc, m, &signals, &in_frame, &mut warnings, &warn).map_err(err)?;
     let irregular = warnings.iter().any(|w| w.kind == WarningKind::Multiplexing);
@@ -431,6 +423,7 @@ fn build_message(
             plan,
             tree,
             fits_words,
+            fits_frame,
             is_fd,
             warnings,
         }),

@@ -15,21 +15,17 @@ pub enum WarningKind {
     /// A signal runs past the end of the frame: every frame reaching it is a decode error (as
     /// in cantools).
     OutOfFrame,
-    /// A CAN FD message (longer than 8 bytes, or `VFrameFormat` CAN FD): decoded from byte
-    /// slices, not carried by the classic 8-byte frame of the gateway's hot path.
-    CanFd,
     /// Extended (`SG_MUL_VAL_`, `mNM`) or irregular multiplexing (several `M`, `mN` without
     /// `M`), decoded as cantools decodes it.
     Multiplexing,
 }
 
 impl WarningKind {
-    /// A short stable name (`overlap`, `out-of-frame`, `can-fd`, `multiplexing`).
+    /// A short stable name (`overlap`, `out-of-frame`, `multiplexing`).
     pub fn as_str(self) -> &'static str {
         match self {
             WarningKind::Overlap => "overlap",
             WarningKind::OutOfFrame => "out-of-frame",
-            WarningKind::CanFd => "can-fd",
             WarningKind::Multiplexing => "multiplexing",
         }
     }

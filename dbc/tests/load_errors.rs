@@ -214,11 +214,11 @@ const LOAD_WARNINGS: &[WarningCase] = &[
         &["overlaps signal S", "Motorola vs Intel"],
     ),
     (
-        "BO_ 1 A: 64 TX\n SG_ S : 500|8@1+ (1,0) [0|0] \"\" RX\n",
-        9,
-        WarningKind::CanFd,
-        None,
-        &["CAN FD message of 64 bytes"],
+        "BO_ 1 A: 64 TX\n SG_ S : 510|8@1+ (1,0) [0|0] \"\" RX\n",
+        10,
+        WarningKind::OutOfFrame,
+        Some("S"),
+        &["runs past the 64-byte frame"],
     ),
     (
         "BO_ 1 A: 8 TX\n SG_ S m0 : 0|8@1+ (1,0) [0|0] \"\" RX\n",
@@ -266,6 +266,43 @@ fn what_cantools_loads_loads_with_a_warning() {
     }
 }
 
+/// A 64-byte CAN FD message is no problem: it loads without a warning, decodes from an FD
+/// frame and from its bytes alike, and encodes into an FD frame (bit rate switch on).
+#[test]
+fn fd_messages_load_decode_and_encode_without_a_warning() {
+    let body = "BO_ 1 A: 64 TX\n SG_ S : 500|8@1+ (1,0) [0|0] \"\" RX\n SG_ M : 7|16@0+ (1,0) [0|0] \"\" RX\n SG_ L : 440|20@0- (0.5,0) [0|0] \"\" RX\n";
+    let db = Database::from_str(&format!("{HEAD}{body}")).unwrap();
+    assert_eq!(db.warnings().count(), 0);
+    let m = &db.messages()[0];
+    assert!(m.is_fd());
+    let mut fd = [0u8; 64];
+    fd[62] = 0xA0;
+    fd[63] = 0x0B;
+    fd[0] = 0x12;
+    fd[1] = 0x34;
+    let mut out = vec![0.0; 3];
+    m.decode_bytes(&fd, &mut out).unwrap();
+    assert_eq!(out[..2], [f64::from(0xBAu8), f64::from(0x1234u16)]);
+    let frame = CanFrame::new_fd(m.id(), &fd, wipcar_dbc::FdFlags::default()).unwrap();
+    let mut from_frame = vec![0.0; 3];
+    m.decode(&frame, &mut from_frame).unwrap();
+    assert_eq!(from_frame, out);
+    let values = [186.0, 4660.0, -1234.5];
+    let encoded = m.encode(&values).unwrap();
+    assert_eq!(encoded.len(), 64);
+    assert_eq!(
+        encoded.fd_flags(),
+        Some(wipcar_dbc::FdFlags {
+            brs: true,
+            esi: false
+        })
+    );
+    m.decode(&encoded, &mut out).unwrap();
+    assert_eq!(out, values);
+    assert_eq!(encoded.data()[..2], [0x12, 0x34]);
+    assert_eq!(encoded.data()[62..], [0xA0, 0x0B]);
+}
+
 #[test]
 fn warned_layouts_decode_as_cantools() {
     let data = [0x12u8, 0x34, 0x56, 0x78, 0x9A, 0xBC, 0xDE, 0xF0];
@@ -288,13 +325,12 @@ fn warned_layouts_decode_as_cantools() {
         .decode_bytes(&data[..2], &mut out)
         .unwrap_err();
     assert!(matches!(e, DecodeError::Unpack { .. }), "{e}");
-    // A 64-byte FD message, signal at bits 500..507.
+    // A signal past a 64-byte FD frame: every frame is an error.
     let db = load(LOAD_WARNINGS[4].0);
-    let mut fd = [0u8; 64];
-    fd[62] = 0xA0;
-    fd[63] = 0x0B;
-    db.messages()[0].decode_bytes(&fd, &mut out).unwrap();
-    assert_eq!(out[0], f64::from(0xBAu8));
+    let e = db.messages()[0]
+        .decode_bytes(&[0u8; 64], &mut out)
+        .unwrap_err();
+    assert!(matches!(e, DecodeError::Unpack { .. }), "{e}");
     // mN without M: a plain signal, as in cantools.
     let db = load(LOAD_WARNINGS[5].0);
     db.messages()[0].decode_bytes(&data, &mut out).unwrap();

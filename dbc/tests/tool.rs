@@ -18,7 +18,7 @@ fn check_lists_messages_signals_and_warnings_with_lines() {
     let f = file.display().to_string();
     assert!(
         text.starts_with(&format!(
-            "{f}: loads: 27 messages, 135 signals, 24 warnings\n"
+            "{f}: loads: 27 messages, 135 signals, 3 warnings\n"
         )),
         "{text}"
     );
@@ -31,7 +31,7 @@ fn check_lists_messages_signals_and_warnings_with_lines() {
         "{text}"
     );
     let warnings: Vec<&str> = text.lines().filter(|l| l.contains(": warning: ")).collect();
-    assert_eq!(warnings.len(), 24);
+    assert_eq!(warnings.len(), 3);
     // Each names FILE:LINE, the message, and a line that really defines that message's signal.
     let dbc = std::fs::read_to_string(&file).unwrap();
     let dbc_lines: Vec<&str> = dbc.lines().collect();

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use crate::error::{DecodeError, EncodeError, LookupError};
-use crate::frame::{CanFrame, CanId};
+use crate::frame::{CanFrame, CanId, FdFlags};
 
 /// Bit numbering and byte order of a signal, as in the DBC's `@1` / `@0`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -92,8 +92,10 @@ pub(crate) struct MessageInner {
     pub(crate) plan: DecodePlan,
     /// The byte-slice decoder (`decode_bytes`), for every message.
     pub(crate) tree: MuxTree,
-    /// Every signal fits the classic 8-byte words (encoding and the word paths need it).
+    /// Every signal fits the classic 8-byte words (the word paths need it).
     pub(crate) fits_words: bool,
+    /// Every signal lies in the frame (encoding needs it).
+    pub(crate) fits_frame: bool,
     /// CAN FD: longer than 8 bytes, or `VFrameFormat` CAN FD.
     pub(crate) is_fd: bool,
     /// Problems found at load time.
@@ -461,7 +463,7 @@ impl MessageCodec {
     /// E2E fields are encoded like any signal: use [`crate::E2eSender::protect`] afterwards.
     pub fn encode(&self, values: &[f64]) -> Result<CanFrame, EncodeError> {
         self.check_encodable()?;
-        let mut frame = CanFrame::new(self.inner.id, &[0u8; 8][..self.inner.len])
+        let mut frame = CanFrame::new(self.inner.id, &[])
             .map_err(|_| self.mismatch(self.inner.id, self.inner.len))?;
         self.encode_into(values, &mut frame)?;
         Ok(frame)
@@ -480,7 +482,7 @@ impl MessageCodec {
                 actual: values.len(),
             });
         }
-        let mut data = [0u8; 8];
+        let mut data = [0u8; crate::frame::MAX_FD_LEN];
         let sel = match self.inner.multiplexor {
             None => None,
             Some(m) => {
@@ -505,26 +507,43 @@ impl MessageCodec {
                 Some(sel)
             }
         };
-        for (s, &v) in signals.iter().zip(values) {
+        for (i, (s, &v)) in signals.iter().zip(values).enumerate() {
             if let (Multiplex::Multiplexed(k), Some(sel)) = (s.multiplex, sel)
                 && k as i64 != sel
             {
                 continue;
             }
             let raw = s.to_raw(name, v)?;
-            s.insert(&mut data, raw);
+            match (data.first_chunk_mut::<8>(), self.inner.fits_words) {
+                (Some(head), true) => s.insert(head, raw),
+                _ => {
+                    let layout = &self.inner.layouts[i];
+                    if let Some(p) = self.inner.tree.pos.get(i) {
+                        p.insert(&mut data, layout.order, layout.mask, raw);
+                    }
+                }
+            }
         }
-        *frame = CanFrame::new(self.inner.id, &data[..self.inner.len])
-            .map_err(|_| self.mismatch(self.inner.id, self.inner.len))?;
+        let payload = &data[..self.inner.len];
+        *frame = if self.inner.is_fd {
+            // Databases mark FD messages by their frame format; the bit rate switch is what
+            // FD buses run with (the data phase at the data bit rate).
+            let flags = FdFlags {
+                brs: true,
+                esi: false,
+            };
+            CanFrame::new_fd(self.inner.id, payload, flags)
+        } else {
+            CanFrame::new(self.inner.id, payload)
+        }
+        .map_err(|_| self.mismatch(self.inner.id, self.inner.len))?;
         Ok(())
     }
 
     /// Messages with load warnings that change the layout do not encode (as in cantools,
     /// whose encoder uses the same bit formats as its decoder).
     fn check_encodable(&self) -> Result<(), EncodeError> {
-        let reason = if self.inner.len > 8 {
-            "a CAN FD length does not fit a classic frame"
-        } else if !self.inner.fits_words {
+        let reason = if !self.inner.fits_frame {
             "a signal runs past the frame"
         } else if self.inner.tree.nodes.iter().any(|n| n.broken) {
             "signals overlap in one byte order"

@@ -65,6 +65,36 @@ impl SlicePos {
         }
         ((w >> self.shift) as u64) & mask
     }
+
+    /// Writes the raw bits into `data`, leaving its other bits as they are: the inverse of
+    /// [`extract`](Self::extract). Bits past the end of `data` are dropped (never panics; the
+    /// encoder only writes signals that lie in the frame).
+    pub(crate) fn insert(&self, data: &mut [u8], order: ByteOrder, mask: u64, raw: u64) {
+        let first = usize::from(self.first);
+        let n = usize::from(self.nbytes);
+        let Some(bytes) = data.get_mut(first..) else {
+            return;
+        };
+        let m = u128::from(mask) << self.shift;
+        let v = u128::from(raw & mask) << self.shift;
+        let n = n.min(bytes.len());
+        let bytes = &mut bytes[..n];
+        match order {
+            ByteOrder::Intel => {
+                for (k, b) in bytes.iter_mut().enumerate() {
+                    let (mk, vk) = ((m >> (8 * k)) as u8, (v >> (8 * k)) as u8);
+                    *b = (*b & !mk) | vk;
+                }
+            }
+            ByteOrder::Motorola => {
+                for (k, b) in bytes.iter_mut().enumerate() {
+                    let s = 8 * (n - 1 - k);
+                    let (mk, vk) = ((m >> s) as u8, (v >> s) as u8);
+                    *b = (*b & !mk) | vk;
+                }
+            }
+        }
+    }
 }
 
 /// One node of the multiplexing tree.
@@ -191,6 +221,40 @@ mod tests {
                         (be >> shift) & mask,
                         "Motorola {start}|{len}"
                     );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn insert_is_extract_inverse_and_leaves_other_bits() {
+        let mut seed = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for order in [ByteOrder::Intel, ByteOrder::Motorola] {
+            for len in 1..=64u64 {
+                let mask = if len == 64 { u64::MAX } else { (1 << len) - 1 };
+                for start in (0..64 * 8u64).step_by(7) {
+                    let end = match order {
+                        ByteOrder::Intel => start + len,
+                        ByteOrder::Motorola => (start / 8) * 8 + 7 - (start % 8) + len,
+                    };
+                    if end > 64 * 8 {
+                        continue;
+                    }
+                    let p = SlicePos::new(start, len, order);
+                    let before: Vec<u8> = (0..64).map(|_| next() as u8).collect();
+                    let raw = next();
+                    let mut data = before.clone();
+                    p.insert(&mut data, order, mask, raw);
+                    assert_eq!(p.extract(&data, order, mask), raw & mask, "{order:?} {start}|{len}");
+                    // Writing back what was there restores every byte.
+                    p.insert(&mut data, order, mask, p.extract(&before, order, mask));
+                    assert_eq!(data, before, "{order:?} {start}|{len}: other bits kept");
                 }
             }
         }
