@@ -190,9 +190,7 @@ pub enum FrameError {
         len: usize,
     },
     /// A length that no CAN FD frame has.
-    #[error(
-        "{len} data bytes is not a CAN FD length (0 to 8, 12, 16, 20, 24, 32, 48 or 64)"
-    )]
+    #[error("{len} data bytes is not a CAN FD length (0 to 8, 12, 16, 20, 24, 32, 48 or 64)")]
     FdLength {
         /// The length given.
         len: usize,

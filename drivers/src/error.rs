@@ -50,6 +50,18 @@ pub enum Error {
     /// A frame could not be built.
     #[error(transparent)]
     Frame(#[from] wipcar_dbc::FrameError),
+    /// A CAN FD frame given to a transport that carries only classic frames.
+    #[error(
+        "{transport} carries only classic CAN frames: the CAN FD frame {id} ({len} bytes) was not sent"
+    )]
+    FdUnsupported {
+        /// The transport ("socketcand").
+        transport: &'static str,
+        /// The frame's id.
+        id: wipcar_dbc::CanId,
+        /// Its length.
+        len: usize,
+    },
     /// A candump log line could not be parsed.
     #[error("{path}:{line}: {reason}")]
     Candump {

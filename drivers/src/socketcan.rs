@@ -1,7 +1,9 @@
 //! SocketCAN transport (Linux `vcan0`, `can0`, ...), on the socketcan crate.
 //!
-//! The socket is the socketcan crate's raw `CanSocket`, non-blocking, in a tokio `AsyncFd` for
-//! the async `send`/`recv`; the same socket is read directly by `try_recv` and by the blocking
+//! The socket is the socketcan crate's raw `CanFdSocket` (`CAN_RAW_FD_FRAMES` on: it reads and
+//! writes classic and CAN FD frames; an FD frame sent on an interface whose MTU is classic,
+//! `CAN_MTU`, is refused by the kernel with `EINVAL`, reported as a send error), non-blocking,
+//! in a tokio `AsyncFd` for the async `send`/`recv`; the same socket is read directly by `try_recv` and by the blocking
 //! `recv_timeout` (`ppoll(2)` with nanosecond timeout, then a read), which a control thread
 //! uses so a frame reaches it without a hand-off through another thread.
 //!
@@ -27,7 +29,7 @@ use std::time::{Duration, SystemTime};
 use socketcan::{EmbeddedFrame, Socket, SocketOptions};
 use tokio::io::Interest;
 use tokio::io::unix::AsyncFd;
-use wipcar_dbc::{CanFrame, CanId};
+use wipcar_dbc::{CanFrame, CanId, FD_LENGTHS, FdFlags, MAX_FD_LEN};
 
 use crate::Error;
 use crate::bus::CanBus;
@@ -42,14 +44,15 @@ const ENOBUFS_BACKOFF: Duration = Duration::from_micros(200);
 /// A raw CAN socket bound to one interface.
 #[derive(Debug)]
 pub struct SocketCanBus {
-    sock: AsyncFd<socketcan::CanSocket>,
+    sock: AsyncFd<socketcan::CanFdSocket>,
     iface: String,
     clock: SharedClock,
     tracker: Mutex<BusStateTracker>,
 }
 
-/// Convert to the socketcan crate's frame.
-pub fn to_socketcan(frame: &CanFrame) -> Result<socketcan::CanFrame, Error> {
+/// Convert to the socketcan crate's frame: a classic data frame or an FD frame (its flags
+/// kept; the kernel sets `CANFD_FDF`).
+pub fn to_socketcan(frame: &CanFrame) -> Result<socketcan::CanAnyFrame, Error> {
     let id: socketcan::Id = match frame.id() {
         CanId::Standard(raw) => socketcan::StandardId::new(raw)
             .map(socketcan::Id::Standard)
@@ -64,20 +67,54 @@ pub fn to_socketcan(frame: &CanFrame) -> Result<socketcan::CanFrame, Error> {
                 extended: true,
             })?,
     };
-    socketcan::CanDataFrame::new(id, frame.data())
-        .map(socketcan::CanFrame::Data)
-        .ok_or(Error::Frame(wipcar_dbc::FrameError::TooLong {
-            len: frame.len(),
-        }))
+    match frame.fd_flags() {
+        None => socketcan::CanDataFrame::new(id, frame.data())
+            .map(socketcan::CanAnyFrame::Normal)
+            .ok_or(Error::Frame(wipcar_dbc::FrameError::TooLong {
+                len: frame.len(),
+            })),
+        Some(f) => {
+            let mut flags = socketcan::id::FdFlags::empty();
+            flags.set(socketcan::id::FdFlags::BRS, f.brs);
+            flags.set(socketcan::id::FdFlags::ESI, f.esi);
+            socketcan::CanFdFrame::with_flags(id, frame.data(), flags)
+                .map(socketcan::CanAnyFrame::Fd)
+                .ok_or(Error::Frame(wipcar_dbc::FrameError::FdLength {
+                    len: frame.len(),
+                }))
+        }
+    }
 }
 
-/// Convert a socketcan data frame to the shared frame type.
+/// Convert a socketcan classic data frame to the shared frame type.
 pub fn from_socketcan(frame: &socketcan::CanDataFrame) -> Result<CanFrame, Error> {
-    let id = match frame.id() {
+    Ok(CanFrame::new(id_of(frame.id()), frame.data())?)
+}
+
+/// Convert a socketcan FD frame to the shared frame type. A length between the FD lengths
+/// (possible on vcan, whose frames no controller puts on a wire) is padded with zeros to the
+/// next one, as a controller's DLC would round it.
+pub fn from_socketcan_fd(frame: &socketcan::CanFdFrame) -> Result<CanFrame, Error> {
+    let data = frame.data();
+    let len = FD_LENGTHS
+        .iter()
+        .copied()
+        .find(|&l| l >= data.len())
+        .ok_or(wipcar_dbc::FrameError::FdLength { len: data.len() })?;
+    let mut padded = [0u8; MAX_FD_LEN];
+    padded[..data.len()].copy_from_slice(data);
+    let flags = FdFlags {
+        brs: frame.is_brs(),
+        esi: frame.is_esi(),
+    };
+    Ok(CanFrame::new_fd(id_of(frame.id()), &padded[..len], flags)?)
+}
+
+fn id_of(id: socketcan::Id) -> CanId {
+    match id {
         socketcan::Id::Standard(s) => CanId::Standard(s.as_raw()),
         socketcan::Id::Extended(e) => CanId::Extended(e.as_raw()),
-    };
-    Ok(CanFrame::new(id, frame.data())?)
+    }
 }
 
 impl SocketCanBus {
@@ -90,7 +127,7 @@ impl SocketCanBus {
     /// Must be called inside a tokio runtime (the socket registers with its reactor).
     pub fn open_with(iface: &str, clock: SharedClock, receive_own: bool) -> Result<Self, Error> {
         let ctx = |what: &str| format!("SocketCAN {iface}: {what}");
-        let sock = socketcan::CanSocket::open(iface).map_err(|e| Error::io(ctx("open"), e))?;
+        let sock = socketcan::CanFdSocket::open(iface).map_err(|e| Error::io(ctx("open"), e))?;
         sock.set_nonblocking(true)
             .map_err(|e| Error::io(ctx("set non-blocking"), e))?;
         sock.set_error_filter_accept_all()
@@ -151,33 +188,34 @@ impl SocketCanBus {
     /// the read: the clocks read here are the frame's receive time.
     fn accept(
         &self,
-        raw: socketcan::CanFrame,
+        raw: socketcan::CanAnyFrame,
         kernel: SystemTime,
     ) -> Result<Option<RxFrame>, Error> {
         let read_at = self.clock.now();
         let wall_at_read = SystemTime::now();
-        match raw {
-            socketcan::CanFrame::Data(d) => {
-                let frame = from_socketcan(&d)?;
-                let mut t = self.tracker();
-                let s = t.status_mut();
-                s.rx_frames = s.rx_frames.saturating_add(1);
-                Ok(Some(stamp(frame, read_at, kernel, wall_at_read)))
-            }
-            socketcan::CanFrame::Error(e) => {
+        let data = match raw {
+            socketcan::CanAnyFrame::Normal(d) => Some(from_socketcan(&d)?),
+            socketcan::CanAnyFrame::Fd(f) => Some(from_socketcan_fd(&f)?),
+            socketcan::CanAnyFrame::Error(e) => {
                 let mut data = [0u8; 8];
                 let n = e.data().len().min(8);
                 data[..n].copy_from_slice(&e.data()[..n]);
                 let class = e.error_bits();
                 self.tracker().apply_error_frame(class, &data);
                 tracing::warn!(iface = %self.iface, class = format_args!("{class:#x}"), data = ?data, "CAN error frame");
-                Ok(None)
+                None
             }
-            socketcan::CanFrame::Remote(_) => {
+            socketcan::CanAnyFrame::Remote(_) => {
                 tracing::debug!(iface = %self.iface, "remote frame ignored");
-                Ok(None)
+                None
             }
-        }
+        };
+        Ok(data.map(|frame| {
+            let mut t = self.tracker();
+            let s = t.status_mut();
+            s.rx_frames = s.rx_frames.saturating_add(1);
+            stamp(frame, read_at, kernel, wall_at_read)
+        }))
     }
 
     fn rx_error(&self, e: io::Error) -> Error {
@@ -352,11 +390,29 @@ mod tests {
         ] {
             let f = CanFrame::new(id, &[1, 2, 3]).unwrap();
             let s = to_socketcan(&f).unwrap();
-            let socketcan::CanFrame::Data(d) = s else {
+            let socketcan::CanAnyFrame::Normal(d) = s else {
                 panic!("data frame expected")
             };
             assert_eq!(from_socketcan(&d).unwrap(), f);
+            for (brs, esi) in [(false, false), (true, false), (false, true), (true, true)] {
+                let payload: Vec<u8> = (0..48).collect();
+                let f = CanFrame::new_fd(id, &payload, FdFlags { brs, esi }).unwrap();
+                let socketcan::CanAnyFrame::Fd(d) = to_socketcan(&f).unwrap() else {
+                    panic!("FD frame expected")
+                };
+                assert_eq!(from_socketcan_fd(&d).unwrap(), f);
+            }
         }
+        // vcan carries any FD length; the frame is padded to the next FD length.
+        let odd = socketcan::CanFdFrame::with_flags(
+            socketcan::StandardId::new(0x10).unwrap(),
+            &[9; 10],
+            socketcan::id::FdFlags::BRS,
+        )
+        .unwrap();
+        let f = from_socketcan_fd(&odd).unwrap();
+        assert_eq!(f.len(), 12);
+        assert_eq!(f.data(), &[9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 0, 0]);
     }
 
     #[test]

@@ -302,3 +302,142 @@ async fn vcan_blocking_receive_and_try_recv_stamp_the_read_and_keep_the_kernel_s
     );
     assert_eq!(b.try_recv().unwrap(), None);
 }
+
+/// The CAN FD interface of the guest: `vcan1`, MTU 72 (`CANFD_MTU`), or `$WIPCAR_VCAN_FD`.
+fn fd_iface() -> String {
+    std::env::var("WIPCAR_VCAN_FD").unwrap_or_else(|_| "vcan1".to_string())
+}
+
+fn fd_frame(id: CanId, data: &[u8], brs: bool, esi: bool) -> CanFrame {
+    CanFrame::new_fd(id, data, wipcar_dbc::FdFlags { brs, esi }).unwrap()
+}
+
+/// FD frames of every FD length, both flags and both id kinds cross a vcan of FD MTU with
+/// their bytes and flags, mixed with classic frames on the same sockets.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vcan_fd_frames_cross_an_fd_interface_with_their_flags() {
+    let clock = MonotonicClock::shared();
+    let open_fd = || {
+        let b = SocketCanBus::open(&fd_iface(), clock.clone()).unwrap_or_else(|e| {
+            panic!(
+                "{e} (is {} up with mtu 72? see tests/vcan-vm/guest/init)",
+                fd_iface()
+            )
+        });
+        b.set_filters(&[
+            IdFilter::masked(CanId::Standard(0x700), 0x700),
+            IdFilter::masked(CanId::Extended(0x1870_0000), 0x1FFF_0000),
+        ])
+        .unwrap();
+        b
+    };
+    let (a, b) = (open_fd(), open_fd());
+    let mut sent = Vec::new();
+    for (k, &len) in wipcar_dbc::FD_LENGTHS.iter().enumerate() {
+        let data: Vec<u8> = (0..len).map(|i| (i * 7 + k) as u8).collect();
+        let id = if k % 2 == 0 {
+            CanId::Standard(0x700 + k as u16)
+        } else {
+            CanId::Extended(0x1870_0000 + k as u32)
+        };
+        sent.push(fd_frame(id, &data, k % 3 != 0, k % 4 == 1));
+        if len <= 8 {
+            sent.push(CanFrame::new(id, &data).unwrap());
+        }
+    }
+    for f in &sent {
+        a.send(*f).await.unwrap();
+    }
+    for f in &sent {
+        let rx = tokio::time::timeout(Duration::from_secs(5), b.recv())
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(rx.frame, *f, "FD {:?}", f.fd_flags());
+    }
+    assert_eq!(b.status().rx_frames, sent.len() as u64);
+}
+
+/// An FD frame on an interface of classic MTU is a send error naming the interface (the
+/// kernel refuses it), and the socket goes on with classic frames.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vcan_fd_frame_on_a_classic_interface_is_a_send_error() {
+    let clock = MonotonicClock::shared();
+    let a = open(&clock, 0x700);
+    let b = open(&clock, 0x700);
+    let e = a
+        .send(fd_frame(CanId::Standard(0x701), &[1; 12], true, false))
+        .await
+        .expect_err("vcan0 has the classic MTU");
+    assert!(
+        e.to_string()
+            .contains(&format!("SocketCAN {}: send", iface())),
+        "{e}"
+    );
+    let f = std_frame(0x702, &[2]);
+    a.send(f).await.unwrap();
+    assert_eq!(b.recv().await.unwrap().frame, f);
+}
+
+/// can-utils and this crate agree on FD frames: `cansend` given the `ID##FDATA` text that
+/// [`candump::format_line`] writes puts that frame on the bus, and the line `candump -L` logs
+/// for a frame this crate sent parses ([`candump::parse_line`]) back to it (candump may add
+/// the kernel's `CANFD_FDF` bit to the flags digit, which the parser ignores).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vcan_fd_frames_agree_with_can_utils_cansend_and_candump() {
+    use wipcar_drivers::candump::{LogFrame, format_line, parse_line};
+    let clock = MonotonicClock::shared();
+    let bus = SocketCanBus::open(&fd_iface(), clock.clone()).unwrap();
+    bus.set_filters(&[IdFilter::masked(CanId::Standard(0x7E0), 0x7F0)])
+        .unwrap();
+    let frame_text = |f: &CanFrame| {
+        let mut line = String::new();
+        format_line(&mut line, Duration::ZERO, "x", f);
+        line.split_whitespace().nth(2).unwrap().to_owned()
+    };
+    // this crate's text -> cansend -> this crate.
+    for f in [
+        fd_frame(CanId::Standard(0x7E1), &[0xC3; 48], true, false),
+        fd_frame(CanId::Standard(0x7E3), &[1, 2, 3], false, false),
+    ] {
+        let text = frame_text(&f);
+        let status = std::process::Command::new("cansend")
+            .args([fd_iface().as_str(), text.as_str()])
+            .status()
+            .expect("cansend (can-utils) runs");
+        assert!(status.success(), "cansend {text}: {status}");
+        let rx = tokio::time::timeout(Duration::from_secs(5), bus.recv())
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(rx.frame, f, "cansend {text}");
+    }
+    // this crate -> candump -L -> this crate's parser.
+    let mut candump = std::process::Command::new("candump")
+        .args(["-L", "-n", "1", &format!("{}:7E2:7FF", fd_iface())])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("candump (can-utils) runs");
+    // candump sees only frames sent after it bound its socket: send until it exits after its
+    // one frame.
+    let f = fd_frame(
+        CanId::Standard(0x7E2),
+        &(0..64).collect::<Vec<u8>>(),
+        true,
+        false,
+    );
+    let out = loop {
+        bus.send(f).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        if candump.try_wait().unwrap().is_some() {
+            break candump.wait_with_output().unwrap();
+        }
+    };
+    let line = String::from_utf8(out.stdout).unwrap();
+    println!("candump -L: {line:?}; format_line: {:?}", frame_text(&f));
+    assert_eq!(
+        parse_line(line.trim()).unwrap().unwrap().frame,
+        LogFrame::Data(f),
+        "{line:?}"
+    );
+}

@@ -140,12 +140,15 @@ def main():
     if not path.is_file():
         fail(f"{path}: missing")
 
-    # can.log: "(sec.usec) iface ID#DATA"
+    # can.log: "(sec.usec) iface ID#DATA", or "ID##FDATA" for a CAN FD frame (F: its flags).
     can_lines = []
     for line in ([] if a.offline else (d / "can.log").read_text().splitlines()):
         ts, _, fr = line.split()
-        ident, data = fr.split("#")
-        can_lines.append((round(float(ts.strip("()")) * 1e6), int(ident, 16), bytes.fromhex(data)))
+        ident, data = fr.split("#", 1)
+        fd = data.startswith("#")
+        brs = fd and int(data[1], 16) & 1 == 1
+        data = data[2:] if fd else data
+        can_lines.append((round(float(ts.strip("()")) * 1e6), int(ident, 16), bytes.fromhex(data), fd, brs))
 
     with open(d / "run.csv") as f:
         rows = list(csv.DictReader(f))
@@ -203,9 +206,9 @@ def main():
     if len(raw) != len(can_lines):
         fail(f"/can/raw has {len(raw)} messages, can.log {len(can_lines)} lines")
     offset_us = raw[0][0] / 1e3 - can_lines[0][0] if raw else 0.0
-    for i, ((t_ns, _, obj), (t_us, ident, data)) in enumerate(zip(raw, can_lines)):
-        if obj["id"] != ident or bytes.fromhex(obj["data"]) != data or obj["dlc"] != len(data):
-            fail(f"/can/raw message {i}: id {obj['id']:#x} data {obj['data']} != can.log {ident:#x} {data.hex()}")
+    for i, ((t_ns, _, obj), (t_us, ident, data, fd, brs)) in enumerate(zip(raw, can_lines)):
+        if (obj["id"], bytes.fromhex(obj["data"]), obj["dlc"], obj["fd"], obj["brs"]) != (ident, data, len(data), fd, brs):
+            fail(f"/can/raw message {i}: id {obj['id']:#x} data {obj['data']} fd {obj['fd']} brs {obj['brs']} != can.log {ident:#x} {data.hex()} fd {fd} brs {brs}")
         if abs(t_ns / 1e3 - t_us - offset_us) > 1.0:
             fail(f"/can/raw message {i}: log time {t_ns} ns, can.log {t_us} us (offset {offset_us} us)")
     if not a.live and abs(offset_us) > 1.0:

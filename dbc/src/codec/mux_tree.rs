@@ -251,7 +251,11 @@ mod tests {
                     let raw = next();
                     let mut data = before.clone();
                     p.insert(&mut data, order, mask, raw);
-                    assert_eq!(p.extract(&data, order, mask), raw & mask, "{order:?} {start}|{len}");
+                    assert_eq!(
+                        p.extract(&data, order, mask),
+                        raw & mask,
+                        "{order:?} {start}|{len}"
+                    );
                     // Writing back what was there restores every byte.
                     p.insert(&mut data, order, mask, p.extract(&before, order, mask));
                     assert_eq!(data, before, "{order:?} {start}|{len}: other bits kept");

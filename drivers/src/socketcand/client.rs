@@ -247,8 +247,22 @@ async fn write_loop(
     let _ = write.shutdown().await;
 }
 
+/// socketcand's protocol (`< send ID LEN B0 .. >`, `< frame ... >`) has no CAN FD frames: an FD
+/// frame is refused here, before it reaches the connection.
+fn refuse_fd(frame: &CanFrame) -> Result<(), Error> {
+    if frame.is_fd() {
+        return Err(Error::FdUnsupported {
+            transport: "socketcand",
+            id: frame.id(),
+            len: frame.len(),
+        });
+    }
+    Ok(())
+}
+
 impl CanBus for SocketcandClient {
     async fn send(&self, frame: CanFrame) -> Result<(), Error> {
+        refuse_fd(&frame)?;
         if self.rx.is_closed() {
             return Err(Error::Closed(format!(
                 "socketcand {}: connection ended",
@@ -264,6 +278,7 @@ impl CanBus for SocketcandClient {
     }
 
     fn try_send(&self, frame: CanFrame) -> Result<(), Error> {
+        refuse_fd(&frame)?;
         if self.rx.is_closed() {
             return Err(Error::Closed(format!(
                 "socketcand {}: connection ended",

@@ -56,6 +56,9 @@ pub struct ServerStats {
     pub handshake_timeouts: u64,
     /// Clients closed because their socket took no data for [`WRITE_STALL`].
     pub stalled: u64,
+    /// CAN FD frames of the bus not forwarded to a client (socketcand's protocol carries only
+    /// classic frames), summed over clients.
+    pub fd_not_forwarded: u64,
 }
 
 #[derive(Debug, Default)]
@@ -64,6 +67,7 @@ struct Counters {
     evicted: AtomicU64,
     handshake_timeouts: AtomicU64,
     stalled: AtomicU64,
+    fd_not_forwarded: AtomicU64,
 }
 
 /// A running socketcand server. Dropping it stops the server and closes its connections.
@@ -123,6 +127,7 @@ impl SocketcandServer {
             evicted: c.evicted.load(Ordering::Relaxed),
             handshake_timeouts: c.handshake_timeouts.load(Ordering::Relaxed),
             stalled: c.stalled.load(Ordering::Relaxed),
+            fd_not_forwarded: c.fd_not_forwarded.load(Ordering::Relaxed),
         }
     }
 }
@@ -270,6 +275,9 @@ struct Session<'a> {
     /// lost): python-can's handshake reads that `< ok >` with one `recv` and fails if a frame
     /// came in the same read.
     hold_frames_until: Option<tokio::time::Instant>,
+    counters: &'a Counters,
+    /// Whether this client was told that FD frames are not forwarded.
+    fd_warned: std::cell::Cell<bool>,
 }
 
 /// A client broke the protocol: the reply to send it before closing, and why.
@@ -356,6 +364,18 @@ impl Session<'_> {
         let mut n = 0;
         while let Some(item) = next.take() {
             match item {
+                Ok(rx) if rx.frame.is_fd() => {
+                    // The protocol has no FD frames: counted, and said once per client.
+                    let before = self
+                        .counters
+                        .fd_not_forwarded
+                        .fetch_add(1, Ordering::Relaxed);
+                    if !self.fd_warned.replace(true) {
+                        let peer = self.peer;
+                        tracing::warn!(%peer, id = %rx.frame.id(), total = before + 1,
+                            "socketcand carries only classic CAN: CAN FD frames are not forwarded to this client");
+                    }
+                }
                 Ok(rx) => proto::write_frame(out, &rx.frame, rx.timestamp),
                 Err(Error::RxOverflow { dropped }) => {
                     let peer = self.peer;
@@ -422,6 +442,8 @@ async fn serve(
         mode: Mode::NoBus,
         handle: None,
         hold_frames_until: None,
+        counters,
+        fd_warned: std::cell::Cell::new(false),
     };
     let mut buf = vec![0u8; 64 * 1024];
     let mut out = String::with_capacity(64 * 1024);

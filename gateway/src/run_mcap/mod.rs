@@ -195,6 +195,8 @@ impl RunChannels {
         Obj::start(&mut self.buf)
             .int("id", i64::from(f.id().raw()))
             .bool("extended", f.id().is_extended())
+            .bool("fd", f.is_fd())
+            .bool("brs", f.fd_flags().is_some_and(|x| x.brs))
             .int("dlc", f.len() as i64)
             .hex("data", f.data())
             .opt_str("message", codec.map(|m| m.name()))

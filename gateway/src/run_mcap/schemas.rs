@@ -49,12 +49,20 @@ pub fn can_raw() -> Value {
                 json!({"type": "boolean", "description": "29-bit id"}),
             ),
             (
+                "fd",
+                json!({"type": "boolean", "description": "CAN FD frame"}),
+            ),
+            (
+                "brs",
+                json!({"type": "boolean", "description": "CAN FD bit rate switch (false for a classic frame)"}),
+            ),
+            (
                 "dlc",
-                json!({"type": "integer", "minimum": 0, "maximum": 8, "description": "data length, bytes"}),
+                json!({"type": "integer", "minimum": 0, "maximum": 64, "description": "data length, bytes (classic CAN at most 8)"}),
             ),
             (
                 "data",
-                json!({"type": "string", "pattern": "^([0-9a-f]{2}){0,8}$", "description": "payload bytes in hex, as in can.log"}),
+                json!({"type": "string", "pattern": "^([0-9a-f]{2}){0,64}$", "description": "payload bytes in hex, as in can.log"}),
             ),
             (
                 "message",

@@ -1,23 +1,8 @@
-//! candump log files (`candump -l` format): a recorder that writes every frame seen on a bus,
-//! a reader for files written here or by can-utils, and a replayer onto any [`CanBus`].
-//!
-//! A line is `(SECS.USECS) IFACE ID#DATA`, e.g. `(1700000000.123456) can0 080#0011223344556677`:
-//! `ID` is 3 hex digits for a standard id and 8 for an extended one; `DATA` is 0..8 hex byte
-//! pairs (can-utils also accepts `.` between bytes). Also accepted from can-utils files: remote
-//! frames (`123#R`, `123#R4`), error frames (8-digit id with `CAN_ERR_FLAG` 0x20000000), a
-//! `_L` DLC suffix, and a trailing direction flag (` R` or ` T`, written by newer candump).
-//! CAN FD lines (`ID##FLAGS...`) are refused with an error naming the line (classic CAN only).
+//! One log line: its parts, and parsing and writing it (the format is in the module above).
 
-use std::io::{BufRead, Write};
-use std::path::{Path, PathBuf};
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
-use wipcar_dbc::{CanFrame, CanId};
-
-use crate::Error;
-use crate::bus::CanBus;
-use crate::clock::Clock;
-use crate::frame::RxFrame;
+use wipcar_dbc::{CanFrame, CanId, FdFlags, MAX_FD_LEN};
 
 /// `CAN_ERR_FLAG` in a logged id: the line is an error frame.
 pub const ERR_FLAG: u32 = 0x2000_0000;
@@ -92,11 +77,6 @@ fn parse_frame(tok: &str) -> Result<LogFrame, String> {
     let (id_s, rest) = tok
         .split_once('#')
         .ok_or_else(|| format!("frame {tok:?} has no '#'"))?;
-    if rest.starts_with('#') {
-        return Err(format!(
-            "frame {tok:?} is CAN FD (##): only classic CAN is supported"
-        ));
-    }
     if id_s.is_empty() || !id_s.bytes().all(|b| b.is_ascii_hexdigit()) {
         return Err(format!("CAN id {id_s:?} is not hex"));
     }
@@ -118,6 +98,9 @@ fn parse_frame(tok: &str) -> Result<LogFrame, String> {
             ));
         }
     };
+    if let Some(fd) = rest.strip_prefix('#') {
+        return parse_fd(tok, id, error_class, fd);
+    }
     // Remote frame: `R` with an optional length digit.
     if let Some(r) = rest.strip_prefix('R').or_else(|| rest.strip_prefix('r')) {
         let dlc = match r.as_bytes() {
@@ -137,7 +120,45 @@ fn parse_frame(tok: &str) -> Result<LogFrame, String> {
         Some(_) => return Err(format!("frame {tok:?}: bad '_' DLC suffix")),
         None => rest,
     };
-    let mut data = [0u8; 8];
+    let mut data = [0u8; MAX_FD_LEN];
+    let len = parse_data(tok, data_s, &mut data[..8])?;
+    if let Some(class) = error_class {
+        let mut bytes = [0u8; 8];
+        bytes.copy_from_slice(&data[..8]);
+        return Ok(LogFrame::Error { class, data: bytes });
+    }
+    CanFrame::new(id, &data[..len])
+        .map(LogFrame::Data)
+        .map_err(|e| e.to_string())
+}
+
+/// The rest of a CAN FD frame after `ID##`: the flags digit and the data.
+fn parse_fd(
+    tok: &str,
+    id: CanId,
+    error_class: Option<u32>,
+    rest: &str,
+) -> Result<LogFrame, String> {
+    if error_class.is_some() {
+        return Err(format!("frame {tok:?}: an error frame cannot be CAN FD"));
+    }
+    let (flags, data_s) = match rest.as_bytes().first() {
+        Some(&f) => (
+            hex_val(f).ok_or_else(|| format!("frame {tok:?}: the FD flags digit is not hex"))?,
+            &rest[1..],
+        ),
+        None => return Err(format!("frame {tok:?}: no FD flags digit after '##'")),
+    };
+    let mut data = [0u8; MAX_FD_LEN];
+    let len = parse_data(tok, data_s, &mut data)?;
+    CanFrame::new_fd(id, &data[..len], FdFlags::from_bits(flags))
+        .map(LogFrame::Data)
+        .map_err(|e| format!("frame {tok:?}: {e}"))
+}
+
+/// Hex byte pairs (with optional `.` between bytes) into `out`; returns their count, refusing
+/// more than `out` holds.
+fn parse_data(tok: &str, data_s: &str, out: &mut [u8]) -> Result<usize, String> {
     let mut len = 0usize;
     let mut hi: Option<u8> = None;
     for b in data_s.bytes() {
@@ -151,10 +172,10 @@ fn parse_frame(tok: &str) -> Result<LogFrame, String> {
         match hi.take() {
             None => hi = Some(v),
             Some(h) => {
-                if len == 8 {
-                    return Err(format!("frame {tok:?}: more than 8 data bytes"));
-                }
-                data[len] = (h << 4) | v;
+                let Some(slot) = out.get_mut(len) else {
+                    return Err(format!("frame {tok:?}: more than {} data bytes", out.len()));
+                };
+                *slot = (h << 4) | v;
                 len += 1;
             }
         }
@@ -164,12 +185,7 @@ fn parse_frame(tok: &str) -> Result<LogFrame, String> {
             "frame {tok:?}: odd number of hex digits in the data"
         ));
     }
-    if let Some(class) = error_class {
-        return Ok(LogFrame::Error { class, data });
-    }
-    CanFrame::new(id, &data[..len])
-        .map(LogFrame::Data)
-        .map_err(|e| e.to_string())
+    Ok(len)
 }
 
 /// Parse one line. `Ok(None)` for a blank line.
@@ -214,8 +230,9 @@ fn push_hex(out: &mut String, v: u32, min_digits: u32) {
     }
 }
 
-/// Append one log line (with `\n`) for a data frame: `(SECONDS.MICROS) IFACE ID#DATA`, the id
-/// as three hex digits (standard) or eight (extended), as [`CanId`]'s `Display` writes it.
+/// Append one log line (with `\n`) for a data frame: `(SECONDS.MICROS) IFACE ID#DATA` for a
+/// classic frame, `ID##FDATA` for a CAN FD frame (`F` its flags digit), the id as three hex
+/// digits (standard) or eight (extended), as [`CanId`]'s `Display` writes it.
 ///
 /// Written digit by digit rather than through `write!`: a recorder writes one line per frame
 /// on the bus (about 3,000 a second live, 100,000 in a 30 s `--fast` demo), and the
@@ -238,6 +255,10 @@ pub fn format_line(out: &mut String, timestamp: Duration, iface: &str, frame: &C
         CanId::Extended(id) => push_hex(out, id, 8),
     }
     out.push('#');
+    if let Some(flags) = frame.fd_flags() {
+        out.push('#');
+        out.push(char::from(HEX_UPPER[usize::from(flags.bits())]));
+    }
     for &b in frame.data() {
         out.push(char::from(HEX_UPPER[usize::from(b >> 4)]));
         out.push(char::from(HEX_UPPER[usize::from(b & 15)]));
@@ -245,294 +266,11 @@ pub fn format_line(out: &mut String, timestamp: Duration, iface: &str, frame: &C
     out.push('\n');
 }
 
-/// Read a whole log, stopping at the first bad line (the error names file and line).
-/// Lines may end in `\n` or `\r\n`; a line that is not UTF-8 text is an error too.
-pub fn read_log(
-    mut reader: impl BufRead,
-    path: impl Into<PathBuf>,
-) -> Result<Vec<LogEntry>, Error> {
-    let path = path.into();
-    let mut out = Vec::new();
-    let mut buf = Vec::new();
-    let mut line_no = 0usize;
-    loop {
-        buf.clear();
-        let n = reader
-            .read_until(b'\n', &mut buf)
-            .map_err(|e| Error::io(format!("read {}", path.display()), e))?;
-        if n == 0 {
-            return Ok(out);
-        }
-        line_no += 1;
-        let bad = |reason: String| Error::Candump {
-            path: path.clone(),
-            line: line_no,
-            reason,
-        };
-        let text =
-            std::str::from_utf8(&buf).map_err(|_| bad("line is not UTF-8 text".to_string()))?;
-        match parse_line(text.trim_end_matches(['\n', '\r'])) {
-            Ok(Some(e)) => out.push(e),
-            Ok(None) => {}
-            Err(reason) => return Err(bad(reason)),
-        }
-    }
-}
-
-/// Read a log file.
-pub fn read_log_file(path: impl AsRef<Path>) -> Result<Vec<LogEntry>, Error> {
-    let path = path.as_ref();
-    let f =
-        std::fs::File::open(path).map_err(|e| Error::io(format!("open {}", path.display()), e))?;
-    read_log(std::io::BufReader::new(f), path)
-}
-
-/// What a recorder or replayer did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct LogStats {
-    /// Frames written (recorder) or sent (replayer).
-    pub frames: u64,
-    /// Frames the recorder's bus handle lost (reported by the bus as overflow).
-    pub lost: u64,
-    /// Lines not replayed because they are remote or error frames, or on another interface.
-    pub skipped: u64,
-}
-
-/// Writes every frame a bus handle receives as a `candump -l` line.
-///
-/// Give it its own handle (opened with "receive own" if it should also log what that handle
-/// sends). Timestamps are the handle's receive timestamps plus an offset (default zero; use
-/// [`Recorder::wall_clock_offset`] for wall-clock times like candump's).
-pub struct Recorder<B, W> {
-    bus: B,
-    out: W,
-    iface: String,
-    offset: Duration,
-    line: String,
-    stats: LogStats,
-}
-
-impl<B: CanBus, W: Write> Recorder<B, W> {
-    /// A recorder of `bus` writing to `out`, naming the interface `iface` in each line.
-    pub fn new(bus: B, out: W, iface: &str) -> Self {
-        Recorder {
-            bus,
-            out,
-            iface: iface.to_string(),
-            offset: Duration::ZERO,
-            line: String::with_capacity(64),
-            stats: LogStats::default(),
-        }
-    }
-
-    /// Add `offset` to every timestamp.
-    pub fn with_offset(mut self, offset: Duration) -> Self {
-        self.offset = offset;
-        self
-    }
-
-    /// The offset that turns `clock` times into wall-clock (UNIX) times, as candump writes.
-    pub fn wall_clock_offset(clock: &dyn Clock) -> Duration {
-        let wall = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .unwrap_or_default();
-        wall.saturating_sub(clock.now())
-    }
-
-    fn write(&mut self, rx: &RxFrame) -> Result<(), Error> {
-        self.line.clear();
-        format_line(
-            &mut self.line,
-            rx.timestamp.saturating_add(self.offset),
-            &self.iface,
-            &rx.frame,
-        );
-        self.out
-            .write_all(self.line.as_bytes())
-            .map_err(|e| Error::io("candump recorder: write", e))?;
-        self.stats.frames += 1;
-        Ok(())
-    }
-
-    /// Write everything already received (lock-step use), then flush. Returns lines written.
-    pub fn record_available(&mut self) -> Result<u64, Error> {
-        let before = self.stats.frames;
-        loop {
-            match self.bus.try_recv() {
-                Ok(Some(rx)) => self.write(&rx)?,
-                Ok(None) => break,
-                Err(Error::RxOverflow { dropped }) => self.lost(dropped),
-                Err(e) => return Err(e),
-            }
-        }
-        self.flush()?;
-        Ok(self.stats.frames - before)
-    }
-
-    fn lost(&mut self, dropped: u64) {
-        self.stats.lost += dropped;
-        tracing::warn!(dropped, iface = %self.iface, "candump recorder: frames lost by the bus handle");
-    }
-
-    /// Flush the writer.
-    pub fn flush(&mut self) -> Result<(), Error> {
-        self.out
-            .flush()
-            .map_err(|e| Error::io("candump recorder: flush", e))
-    }
-
-    /// Record until the bus closes (returns the stats) or an I/O error. The writer is flushed
-    /// whenever the bus goes quiet.
-    pub async fn run_until_closed(mut self) -> Result<LogStats, Error> {
-        loop {
-            match self.bus.recv().await {
-                Ok(rx) => {
-                    self.write(&rx)?;
-                    self.record_available()?;
-                }
-                Err(Error::RxOverflow { dropped }) => self.lost(dropped),
-                Err(Error::Closed(_)) => {
-                    self.flush()?;
-                    return Ok(self.stats);
-                }
-                Err(e) => return Err(e),
-            }
-        }
-    }
-
-    /// What was recorded so far.
-    pub fn stats(&self) -> LogStats {
-        self.stats
-    }
-
-    /// The writer back (flush first).
-    pub fn into_inner(self) -> W {
-        self.out
-    }
-}
-
-/// How a replay paces the frames.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Timing {
-    /// Keep the gaps between the logged timestamps.
-    Original,
-    /// Send as fast as the bus takes them.
-    AsFastAsPossible,
-}
-
-/// Plays log entries onto a bus, in order. Steppable (`send_due`, for virtual time) or as an
-/// async run (`run`).
-#[derive(Debug)]
-pub struct Replayer {
-    entries: Vec<LogEntry>,
-    next: usize,
-    only_iface: Option<String>,
-    stats: LogStats,
-}
-
-impl Replayer {
-    /// A replayer of `entries` (in file order).
-    pub fn new(entries: Vec<LogEntry>) -> Self {
-        Replayer {
-            entries,
-            next: 0,
-            only_iface: None,
-            stats: LogStats::default(),
-        }
-    }
-
-    /// Replay only lines of interface `iface` (others are skipped and counted).
-    pub fn only_interface(mut self, iface: &str) -> Self {
-        self.only_iface = Some(iface.to_string());
-        self
-    }
-
-    /// The first entry's timestamp: the log's time zero.
-    pub fn start_time(&self) -> Option<Duration> {
-        self.entries.first().map(|e| e.timestamp)
-    }
-
-    /// True when every entry was handled.
-    pub fn is_done(&self) -> bool {
-        self.next >= self.entries.len()
-    }
-
-    /// Time (since the log's start) of the next entry.
-    pub fn next_due(&self) -> Option<Duration> {
-        let t0 = self.start_time()?;
-        self.entries
-            .get(self.next)
-            .map(|e| e.timestamp.saturating_sub(t0))
-    }
-
-    fn step(&mut self, bus: &impl CanBus) -> Result<Option<CanFrame>, Error> {
-        let e = &self.entries[self.next];
-        self.next += 1;
-        let wanted = self.only_iface.as_ref().is_none_or(|i| *i == e.iface);
-        match e.frame {
-            LogFrame::Data(f) if wanted => bus.try_send(f).map(|_| Some(f)).map_err(|err| {
-                if matches!(err, Error::TxQueueFull) {
-                    self.next -= 1;
-                }
-                err
-            }),
-            _ => {
-                self.stats.skipped += 1;
-                Ok(None)
-            }
-        }
-    }
-
-    /// Send (with `try_send`) every entry due at `elapsed` since the log's start. Returns how
-    /// many frames were sent. On [`Error::TxQueueFull`] the entry stays for the next call.
-    pub fn send_due(&mut self, bus: &impl CanBus, elapsed: Duration) -> Result<usize, Error> {
-        let mut sent = 0;
-        while let Some(due) = self.next_due() {
-            if due > elapsed {
-                break;
-            }
-            if self.step(bus)?.is_some() {
-                self.stats.frames += 1;
-                sent += 1;
-            }
-        }
-        Ok(sent)
-    }
-
-    /// Play everything onto `bus` (real time, tokio), then return the stats. With
-    /// [`Timing::Original`] each frame goes out at its logged offset from the first one, or up
-    /// to one tokio timer tick (1 ms) later; for exact timing use [`send_due`](Self::send_due)
-    /// in virtual time.
-    pub async fn run(mut self, bus: &impl CanBus, timing: Timing) -> Result<LogStats, Error> {
-        let start = tokio::time::Instant::now();
-        while let Some(due) = self.next_due() {
-            if timing == Timing::Original {
-                tokio::time::sleep_until(start + due).await;
-            }
-            let e = &self.entries[self.next];
-            self.next += 1;
-            let wanted = self.only_iface.as_ref().is_none_or(|i| *i == e.iface);
-            match e.frame {
-                LogFrame::Data(f) if wanted => {
-                    bus.send(f).await?;
-                    self.stats.frames += 1;
-                }
-                _ => self.stats.skipped += 1,
-            }
-        }
-        Ok(self.stats)
-    }
-
-    /// What was replayed so far.
-    pub fn stats(&self) -> LogStats {
-        self.stats
-    }
-}
-
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use crate::candump::read_log;
 
     #[test]
     fn ids_are_written_as_their_display_writes_them_even_out_of_range() {
@@ -623,7 +361,11 @@ mod tests {
             ("(1.0)", "interface"),
             ("(1.0) can0", "ID#DATA"),
             ("(1.0) can0 123", "no '#'"),
-            ("(1.0) can0 123##0112233", "CAN FD"),
+            ("(1.0) can0 123##011223", "odd number"),
+            ("(1.0) can0 123##", "no FD flags digit"),
+            ("(1.0) can0 123##G00", "flags digit is not hex"),
+            ("(1.0) can0 123##1001122334455667788", "not a CAN FD length"),
+            ("(1.0) can0 20000040##100", "error frame cannot be CAN FD"),
             ("(1.0) can0 12#00", "2 digits"),
             ("(1.0) can0 800#00", "above 7FF"),
             ("(1.0) can0 123#001", "odd number"),
@@ -659,6 +401,25 @@ mod tests {
             .unwrap(),
             CanFrame::new(CanId::Extended(0x1FFF_FFFF), &[]).unwrap(),
             CanFrame::new(CanId::Standard(0), &[0xFF]).unwrap(),
+            CanFrame::new_fd(
+                CanId::Standard(0x7A1),
+                &[0xA5; 64],
+                FdFlags {
+                    brs: true,
+                    esi: false,
+                },
+            )
+            .unwrap(),
+            CanFrame::new_fd(
+                CanId::Extended(0x18DA_F110),
+                &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12],
+                FdFlags {
+                    brs: false,
+                    esi: true,
+                },
+            )
+            .unwrap(),
+            CanFrame::new_fd(CanId::Standard(1), &[7; 8], FdFlags::default()).unwrap(),
         ];
         let mut s = String::new();
         for (i, f) in frames.iter().enumerate() {
@@ -673,8 +434,17 @@ mod tests {
             s.starts_with("(1700000000.123456) can0 080#0011223344556677\n"),
             "{s}"
         );
+        assert!(
+            s.contains(&format!(") can0 7A1##1{}\n", "A5".repeat(64))),
+            "{s}"
+        );
+        assert!(
+            s.contains(") can0 18DAF110##20102030405060708090A0B0C\n"),
+            "{s}"
+        );
+        assert!(s.contains(") can0 001##00707070707070707\n"), "{s}");
         let back = read_log(s.as_bytes(), "<mem>").unwrap();
-        assert_eq!(back.len(), 3);
+        assert_eq!(back.len(), frames.len());
         for (e, f) in back.iter().zip(frames) {
             assert_eq!(e.frame, LogFrame::Data(f));
         }
