@@ -37,6 +37,9 @@ pub struct BusStatus {
     pub rx_frames: u64,
     /// Frames accepted by `send`/`try_send`.
     pub tx_frames: u64,
+    /// True once the connection to the bus was lost (a TCP peer gone): `state` is then
+    /// `BusOff` for good. A lockstep driver reads it as the simulator having gone.
+    pub connection_lost: bool,
 }
 
 /// Error class bits of a Linux CAN error frame id (`linux/can/error.h`).
@@ -153,6 +156,7 @@ impl BusStateTracker {
             self.status.bus_off_events = self.status.bus_off_events.saturating_add(1);
         }
         self.status.state = BusState::BusOff;
+        self.status.connection_lost = true;
     }
 }
 
@@ -188,8 +192,10 @@ mod tests {
         t.apply_error_frame(err::CRTL, &[0, err::CRTL_ACTIVE, 0, 0, 0, 0, 0, 0]);
         assert_eq!(t.status().state, BusState::ErrorActive);
         assert_eq!(t.status().error_frames, 7);
+        assert!(!t.status().connection_lost);
         t.connection_lost();
         assert_eq!(t.status().state, BusState::BusOff);
+        assert!(t.status().connection_lost);
         assert_eq!(t.status().bus_off_events, 2);
     }
 }

@@ -376,8 +376,18 @@ fn steps<B: CanBus>(
             planned: planned.unwrap_or(Duration::MAX),
             frames: &frames,
         };
-        // The controller's state every step, as the live loop reads it every cycle.
-        core.set_bus_state(bus.state(), t);
+        // The controller's state every step, as the live loop reads it every cycle. A lost
+        // connection is the simulator gone, not a bus fault of its world: the run ends with
+        // the transport's own error (as a send to it would), before a step it does not run.
+        let status = bus.status();
+        if status.connection_lost {
+            let e = bus
+                .try_send(hello)
+                .err()
+                .unwrap_or_else(|| wipcar_drivers::Error::Closed("connection lost".into()));
+            return Err(BusClockError::Send(e));
+        }
+        core.set_bus_state(status.state, t);
         report.cycles += gateway_step(core, &s, &mut |_| {}, &mut sink, on_cycle);
         frames.clear();
         if last {
