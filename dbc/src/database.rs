@@ -107,6 +107,19 @@ impl Database {
         profile: &str,
         data_id: Option<u16>,
     ) -> Result<(), LookupError> {
+        self.set_e2e_with(name, profile, data_id, None)
+    }
+
+    /// [`Database::set_e2e`], with the signals that hold the E2E fields when `fields` is given
+    /// (a DBC that calls its CRC `CRC_DRIVE` and its counter `ALIVE_CNT`); an error names a
+    /// signal the message lacks or one that does not fit the profile.
+    pub fn set_e2e_with(
+        &mut self,
+        name: &str,
+        profile: &str,
+        data_id: Option<u16>,
+        fields: Option<crate::E2eFields>,
+    ) -> Result<(), LookupError> {
         let i = self.message_index(name)?;
         let canonical = crate::E2eProfile::parse_or_none(profile)
             .map(crate::E2eProfile::name_or_none)
@@ -120,6 +133,9 @@ impl Database {
             inner.e2e_profile = Some(canonical.to_owned());
             if data_id.is_some() {
                 inner.e2e_data_id = data_id;
+            }
+            if fields.is_some() {
+                inner.e2e_fields = fields;
             }
         }
         crate::E2eLayout::protection(&codec)?;

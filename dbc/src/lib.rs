@@ -67,8 +67,8 @@ pub mod warning;
 pub use codec::{ByteOrder, MessageCodec, Multiplex, SignalCodec, ValueKind};
 pub use database::Database;
 pub use e2e::{
-    E2eCheck, E2eConfig, E2eLayout, E2eMonitor, E2eProfile, E2eReceiver, E2eSender, E2eState,
-    E2eStats, NO_E2E, P01DataIdMode,
+    E2eCheck, E2eConfig, E2eFields, E2eLayout, E2eMonitor, E2eProfile, E2eReceiver, E2eSender,
+    E2eState, E2eStats, NO_E2E, P01DataIdMode,
 };
 pub use error::{DecodeError, EncodeError, Error, LoadError, LookupError};
 pub use frame::{CanFrame, CanId, FD_LENGTHS, FdFlags, FrameError, MAX_FD_LEN};

@@ -416,6 +416,7 @@ fn build_message(
             cycle_time,
             e2e_data_id,
             e2e_profile,
+            e2e_fields: None,
             signals,
             layouts,
             multiplexor,

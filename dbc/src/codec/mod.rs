@@ -82,6 +82,8 @@ pub(crate) struct MessageInner {
     pub(crate) cycle_time: Option<Duration>,
     pub(crate) e2e_data_id: Option<u16>,
     pub(crate) e2e_profile: Option<String>,
+    /// The E2E fields' signals, when the configuration named them (else the defaults).
+    pub(crate) e2e_fields: Option<crate::E2eFields>,
     pub(crate) signals: Vec<SignalCodec>,
     /// `signals[i].layout()`, packed for the decode loop.
     pub(crate) layouts: Box<[BitLayout]>,
@@ -186,6 +188,15 @@ impl MessageCodec {
     /// `wipcar` profile. [`crate::NO_E2E`] (`none`): no protection, timeout only.
     pub fn e2e_profile_name(&self) -> Option<&str> {
         self.inner.e2e_profile.as_deref()
+    }
+
+    /// The signals of the E2E fields: `CHECKSUM`, `COUNTER`, `DATA_ID_NIBBLE` unless
+    /// [`crate::Database::set_e2e_with`] named others.
+    pub fn e2e_fields(&self) -> std::borrow::Cow<'_, crate::E2eFields> {
+        match &self.inner.e2e_fields {
+            Some(f) => std::borrow::Cow::Borrowed(f),
+            None => std::borrow::Cow::Owned(crate::E2eFields::default()),
+        }
     }
     /// All signals, in DBC order; value slices of `decode` / `encode` use the same order.
     pub fn signals(&self) -> &[SignalCodec] {

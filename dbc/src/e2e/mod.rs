@@ -59,12 +59,37 @@ pub const E2E_CRC: crc::Crc<u8> = WIPCAR_CRC;
 /// The largest counter value a 4-bit counter sends (it runs 0..=14; 15 is never sent).
 pub const COUNTER_MAX: u8 = 14;
 
-/// Name of the checksum signal every E2E protected message carries.
+/// Name of the checksum signal of an E2E protected message, unless [`E2eFields`] say otherwise.
 pub const CHECKSUM_SIGNAL: &str = crate::vocab::signal::CHECKSUM;
-/// Name of the counter signal every E2E protected message carries.
+/// Name of the counter signal of an E2E protected message, unless [`E2eFields`] say otherwise.
 pub const COUNTER_SIGNAL: &str = crate::vocab::signal::COUNTER;
-/// Name of the signal that carries the Data ID's nibble in AUTOSAR Profile 1C.
+/// Name of the signal that carries the Data ID's nibble in AUTOSAR Profile 1C, unless
+/// [`E2eFields`] say otherwise.
 pub const DATA_ID_NIBBLE_SIGNAL: &str = "DATA_ID_NIBBLE";
+
+/// The signals that hold a message's E2E fields (AUTOSAR's CRCOffset, CounterOffset and, in
+/// Profile 1C, the Data ID nibble's offset are those signals' positions). Real databases name
+/// them as they like (`CRC_DRIVE`, `ALIVE_COUNTER`, ...): the configuration says which
+/// ([`crate::Database::set_e2e_with`]); the default is `CHECKSUM`, `COUNTER`, `DATA_ID_NIBBLE`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct E2eFields {
+    /// The CRC's signal.
+    pub checksum: String,
+    /// The counter's signal.
+    pub counter: String,
+    /// Profile 1C's Data ID nibble's signal.
+    pub data_id_nibble: String,
+}
+
+impl Default for E2eFields {
+    fn default() -> Self {
+        E2eFields {
+            checksum: CHECKSUM_SIGNAL.to_owned(),
+            counter: COUNTER_SIGNAL.to_owned(),
+            data_id_nibble: DATA_ID_NIBBLE_SIGNAL.to_owned(),
+        }
+    }
+}
 /// Name of the message attribute holding the Data ID.
 pub const DATA_ID_ATTRIBUTE: &str = "E2EDataID";
 /// Name of the message attribute (a string) naming the E2E profile ([`E2eProfile::ALL`]'s
@@ -170,7 +195,8 @@ impl E2eLayout {
     /// `E2EDataID` attribute). The message needs a `CHECKSUM` signal of the profile's CRC width
     /// filling whole bytes (16-bit: little-endian), a `COUNTER` signal of its counter width,
     /// both unsigned and not multiplexed, and for Profile 1C a 4-bit `DATA_ID_NIBBLE` signal
-    /// and a Data ID below 0x1000.
+    /// and a Data ID below 0x1000 (the signals' names: the message's [`E2eFields`]), all in
+    /// the frame's first 8 bytes.
     pub fn with_profile(
         codec: &MessageCodec,
         profile: E2eProfile,
@@ -188,8 +214,10 @@ impl E2eLayout {
         };
         let plain_unsigned =
             |s: &SignalCodec| s.kind() == ValueKind::Unsigned && s.multiplex() == Multiplex::Plain;
-        let checksum = find(CHECKSUM_SIGNAL)?;
-        let counter = find(COUNTER_SIGNAL)?;
+        let fields = codec.e2e_fields();
+        let (cs_name, ct_name) = (fields.checksum.as_str(), fields.counter.as_str());
+        let checksum = find(cs_name)?;
+        let counter = find(ct_name)?;
         let crc_bits = profile.crc_bits();
         let mask = checksum.le_bit_mask();
         let full = if crc_bits == 8 { 0xFF } else { 0xFFFF };
@@ -200,7 +228,7 @@ impl E2eLayout {
             || (crc_bits == 16 && checksum.byte_order() != ByteOrder::Intel)
         {
             return Err(not_e2e(format!(
-                "{CHECKSUM_SIGNAL} must be an unsigned plain {crc_bits}-bit signal filling {}",
+                "{cs_name} must be an unsigned plain {crc_bits}-bit signal filling {}",
                 if crc_bits == 8 {
                     "one byte"
                 } else {
@@ -208,26 +236,18 @@ impl E2eLayout {
                 }
             )));
         }
-        // Each E2E field inside the frame's bytes: one past them would be written into the
-        // padding and cut off (a CRC's slice, a counter that always reads 0).
         let past_the_frame = |s: &SignalCodec, name: &str| {
-            let m = s.le_bit_mask();
-            if m != 0 && (63 - m.leading_zeros() as usize) / 8 >= codec.len() {
-                Err(not_e2e(format!(
-                    "{name} lies past the frame's {} bytes",
-                    codec.len()
-                )))
-            } else {
-                Ok(())
-            }
+            field_outside(s, codec.len()).map_or(Ok(()), |why| {
+                Err(not_e2e(format!("{name} lies past the frame's {why}")))
+            })
         };
-        past_the_frame(checksum, CHECKSUM_SIGNAL)?;
-        past_the_frame(counter, COUNTER_SIGNAL)?;
+        past_the_frame(checksum, cs_name)?;
+        past_the_frame(counter, ct_name)?;
         let checksum_byte = (mask.trailing_zeros() / 8) as usize;
         let counter_bits = profile.counter_bits();
         if counter.bit_len() != counter_bits || !plain_unsigned(counter) {
             return Err(not_e2e(format!(
-                "{COUNTER_SIGNAL} must be an unsigned plain {counter_bits}-bit signal"
+                "{ct_name} must be an unsigned plain {counter_bits}-bit signal"
             )));
         }
         let data_id = match data_id.or_else(|| codec.e2e_data_id()) {
@@ -239,11 +259,12 @@ impl E2eLayout {
             }
         };
         let nibble = if profile == E2eProfile::P01(P01DataIdMode::Nibble) {
-            let n = find(DATA_ID_NIBBLE_SIGNAL)?;
-            past_the_frame(n, DATA_ID_NIBBLE_SIGNAL)?;
+            let nb_name = fields.data_id_nibble.as_str();
+            let n = find(nb_name)?;
+            past_the_frame(n, nb_name)?;
             if n.bit_len() != 4 || !plain_unsigned(n) {
                 return Err(not_e2e(format!(
-                    "{DATA_ID_NIBBLE_SIGNAL} must be an unsigned plain 4-bit signal"
+                    "{nb_name} must be an unsigned plain 4-bit signal"
                 )));
             }
             if data_id > 0x0FFF {
@@ -308,7 +329,7 @@ impl E2eLayout {
     #[inline]
     pub fn compute_crc(&self, frame: &CanFrame) -> u16 {
         let len = frame.len();
-        let data = &frame.padded_data()[..len];
+        let data = frame.data();
         let parity = match self.profile {
             E2eProfile::P01(P01DataIdMode::Alt) => usize::from(self.counter(frame) & 1),
             _ => 0,
@@ -390,13 +411,14 @@ impl E2eLayout {
     /// Refuses a frame of another id or length.
     pub fn write_counter(&self, frame: &mut CanFrame, counter: u8) -> Result<(), EncodeError> {
         self.key.check(frame)?;
-        let mut data = *frame.padded_data();
-        self.counter.insert(&mut data, u64::from(counter));
+        // The fields lie in the first 8 bytes (checked when the layout was built).
+        let mut head = *frame.padded_data();
+        self.counter.insert(&mut head, u64::from(counter));
         if let Some(n) = &self.nibble {
-            n.insert(&mut data, u64::from(self.data_id >> 8));
+            n.insert(&mut head, u64::from(self.data_id >> 8));
         }
-        let len = frame.len();
-        frame.data_mut().copy_from_slice(&data[..len]);
+        let n = frame.len().min(head.len());
+        frame.data_mut()[..n].copy_from_slice(&head[..n]);
         Ok(())
     }
 
@@ -409,6 +431,18 @@ impl E2eLayout {
         frame.data_mut()[cb..cb + self.crc_len].copy_from_slice(&crc[..self.crc_len]);
         Ok(())
     }
+}
+
+/// Why an E2E field's signal `s` cannot be one, in a frame of `len` bytes: it reaches past the
+/// first 8 bytes (where the fields are read and written, in CAN FD frames too: AUTOSAR's
+/// headers sit there), or past the frame (it would be written into the padding and cut off: a
+/// CRC's slice, a counter that always reads 0). `None` when it fits.
+fn field_outside(s: &SignalCodec, len: usize) -> Option<String> {
+    if s.frame_bits()[1..].iter().any(|w| *w != 0) {
+        return Some("first 8 bytes, where the E2E fields must be".to_owned());
+    }
+    let m = s.le_bit_mask();
+    (m != 0 && (63 - m.leading_zeros() as usize) / 8 >= len).then(|| format!("{len} bytes"))
 }
 
 /// The 8-bit CRC register after the Data ID bytes, for an even and an odd counter (the same

@@ -45,6 +45,31 @@ pub struct E2eSetting {
     /// The Data ID (0..=65535) in the CRC; without it, the message's `E2EDataID` attribute.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub data_id: Option<u16>,
+    /// The signal that holds the CRC (its position is AUTOSAR's CRCOffset); default `CHECKSUM`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checksum: Option<String>,
+    /// The signal that holds the counter (CounterOffset); default `COUNTER`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub counter: Option<String>,
+    /// Profile 1C: the signal that holds the Data ID's nibble; default `DATA_ID_NIBBLE`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data_id_nibble: Option<String>,
+}
+
+impl E2eSetting {
+    /// The E2E fields' signals this setting names (`None` when it names none: the message's
+    /// current ones stay).
+    pub fn fields(&self) -> Option<wipcar_dbc::E2eFields> {
+        if self.checksum.is_none() && self.counter.is_none() && self.data_id_nibble.is_none() {
+            return None;
+        }
+        let d = wipcar_dbc::E2eFields::default();
+        Some(wipcar_dbc::E2eFields {
+            checksum: self.checksum.clone().unwrap_or(d.checksum),
+            counter: self.counter.clone().unwrap_or(d.counter),
+            data_id_nibble: self.data_id_nibble.clone().unwrap_or(d.data_id_nibble),
+        })
+    }
 }
 
 pub use wipcar_controller::ControllerKind;

@@ -79,14 +79,14 @@ pub enum MappingError {
 }
 
 /// Lays the configuration's `[dbc.e2e]` over the database's E2E attributes
-/// ([`Database::set_e2e`]), so that every sender and receiver built from `db` afterwards uses
+/// ([`Database::set_e2e_with`]: profile, Data ID, the signals of the fields), so that every sender and receiver built from `db` afterwards uses
 /// it. The first setting that does not fit stops it, named.
 pub fn apply_e2e(
     db: &mut Database,
     settings: &std::collections::BTreeMap<String, crate::config::E2eSetting>,
 ) -> Result<(), MappingError> {
     for (message, s) in settings {
-        db.set_e2e(message, &s.profile, s.data_id)
+        db.set_e2e_with(message, &s.profile, s.data_id, s.fields())
             .map_err(|e| MappingError::E2eSetting {
                 dbc: db.origin().to_string(),
                 message: message.clone(),
