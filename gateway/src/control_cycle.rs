@@ -514,11 +514,15 @@ impl ControlCore {
             }
         };
         let mut sent = 0u64;
-        for (side, tq) in cmd.iter().enumerate() {
-            let f = self
-                .outputs
-                .wheel_command(side, decision.motors_enabled, *tq);
-            sent += u64::from(send(f, sink));
+        match self.outputs.wheel_commands(decision.motors_enabled, cmd) {
+            Ok(frames) => {
+                for f in frames.as_slice() {
+                    sent += u64::from(send(Ok(*f), sink));
+                }
+            }
+            Err(e) => {
+                send(Err(e), sink);
+            }
         }
         let perf_end = self.perf.now();
         let state_due = self.last_state_tx.is_none_or(|last| {
@@ -581,11 +585,11 @@ impl ControlCore {
         self.sup.shutdown(now);
         self.limiter.off();
         let mut ok = 0;
-        for side in 0..2 {
-            if let Ok(f) = self.outputs.wheel_command(side, false, 0.0)
-                && sink(f)
-            {
-                ok += 1;
+        if let Ok(frames) = self.outputs.wheel_commands(false, [0.0; 2]) {
+            for f in frames.as_slice() {
+                if sink(*f) {
+                    ok += 1;
+                }
             }
         }
         if let Ok(f) = self

@@ -345,12 +345,9 @@ impl Inputs {
                 return FrameKind::Foreign;
             }
             self.frames_rx += 1;
-            if id == self.ids[0] {
-                if self.tilt_fresh.seen(at, &self.imu.tilt_health()) {
-                    self.track_stuck(at);
-                    return FrameKind::Trigger;
-                }
-            } else if self.yaw_fresh.seen(at, &self.imu.yaw_health())
+            // (One IMU message may carry both: the heading first, then the trigger.)
+            if id == self.ids[1]
+                && self.yaw_fresh.seen(at, &self.imu.yaw_health())
                 && let Some(y) = self.imu.yaw(at)
             {
                 let raw = y.value.heading;
@@ -358,19 +355,29 @@ impl Inputs {
                     - std::f64::consts::TAU * ((raw - heading_ref) / std::f64::consts::TAU).round();
                 self.heading.update(raw, start);
             }
+            if id == self.ids[0] && self.tilt_fresh.seen(at, &self.imu.tilt_health()) {
+                self.track_stuck(at);
+                return FrameKind::Trigger;
+            }
             return FrameKind::Node;
         }
+        // A status message may carry both wheels (one frame, both sides' signals): each
+        // wheel's driver reads it.
+        let mut wheel_frame = false;
         for side in 0..2 {
             if id == self.ids[2 + side] {
-                self.frames_rx += 1;
+                wheel_frame = true;
                 self.wheels[side].handle(&rx);
                 if self.wheel_fresh[side].seen(at, &self.wheels[side].status_health())
                     && let Some(st) = self.wheels[side].status(at)
                 {
                     self.wheel_pos[side].update(st.value.position, 0.0);
                 }
-                return FrameKind::Node;
             }
+        }
+        if wheel_frame {
+            self.frames_rx += 1;
+            return FrameKind::Node;
         }
         if id == self.ids[4] {
             self.frames_rx += 1;

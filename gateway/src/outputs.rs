@@ -1,15 +1,18 @@
-//! The gateway's sending side: every frame the gateway sends (both wheel commands and
-//! GW_STATE) is built here, by the drivers crate's node drivers (`WheelNode::command_saturating`,
+//! The gateway's sending side: every frame the gateway sends (the wheel commands and
+//! GW_STATE) is built here, by the drivers crate's node drivers (`WheelCommands`,
 //! `GatewayStateTx::frame_saturating`: the DBC's codecs, E2E counter + CRC, buffers allocated
-//! once). GW_STATE's cycle time is the DBC's (GenMsgCycleTime). The gateway clamps rather than refuses:
+//! once). The wheel commands are one frame per wheel, or one frame for both when the mapping
+//! names one command message for both wheels. GW_STATE's cycle time is the DBC's (GenMsgCycleTime). The gateway clamps rather than refuses:
 //! every cycle must put its frames on the bus, and the torque limiter has already bounded the
 //! values; the clamp only keeps a limit wider than the DBC's from becoming a missing frame.
 
 use std::f64::consts::TAU;
 use std::time::Duration;
 
-use wipcar_dbc::{CanFrame, Database, E2eConfig};
-use wipcar_drivers::nodes::{GatewayState, GatewayStateTx, SignalMap, WheelMode, WheelNode};
+use wipcar_dbc::{CanFrame, Database};
+use wipcar_drivers::nodes::{
+    CommandFrames, GatewayState, GatewayStateTx, SignalMap, WheelCommands, WheelMode,
+};
 
 use crate::inputs::MappingError;
 use crate::supervisor::{FaultCode, SupState};
@@ -27,8 +30,8 @@ pub struct EncodeFailed {
 /// Builds the frames the gateway sends.
 #[derive(Debug, Clone)]
 pub struct Outputs {
-    /// The wheels' drivers, for their command messages (their status side is the inputs').
-    wheels: [WheelNode; 2],
+    /// Both wheels' command messages (their status side is the inputs').
+    wheels: WheelCommands,
     state: GatewayStateTx,
     state_cycle: Duration,
 }
@@ -40,10 +43,7 @@ impl Outputs {
             dbc: db.origin().to_string(),
             source,
         };
-        let wheels = [
-            WheelNode::new(db, &names.wheel_left, E2eConfig::default()).map_err(node)?,
-            WheelNode::new(db, &names.wheel_right, E2eConfig::default()).map_err(node)?,
-        ];
+        let wheels = WheelCommands::new(db, &names.wheel_left, &names.wheel_right).map_err(node)?;
         let state = GatewayStateTx::new(db, &names.gateway_state).map_err(node)?;
         let state_cycle = state
             .codec()
@@ -61,31 +61,32 @@ impl Outputs {
         })
     }
 
-    /// Wheel `side`'s command frame (0 = left, 1 = right); `enabled` false sends MODE =
-    /// DISABLED with zero torque.
-    pub fn wheel_command(
+    /// Both wheels' command frames (one per command message: 2, or 1 when the wheels share
+    /// one), torques `[left, right]`; `enabled` false sends MODE = DISABLED with zero torque.
+    pub fn wheel_commands(
         &mut self,
-        side: usize,
         enabled: bool,
-        torque: f64,
-    ) -> Result<CanFrame, EncodeFailed> {
-        let node = &mut self.wheels[side.min(1)];
+        torques: [f64; 2],
+    ) -> Result<CommandFrames, EncodeFailed> {
         let (mode, tq) = if enabled {
-            (WheelMode::Torque, torque)
+            (WheelMode::Torque, torques)
         } else {
-            (WheelMode::Disabled, 0.0)
+            (WheelMode::Disabled, [0.0; 2])
         };
-        node.command_saturating(mode, tq).map_err(|e| EncodeFailed {
-            message: node.command_codec().name().to_string(),
-            reason: e.to_string(),
-        })
+        self.wheels
+            .frames_saturating([mode; 2], tq)
+            .map_err(|(message, e)| EncodeFailed {
+                message,
+                reason: e.to_string(),
+            })
     }
 
-    /// The ids of the frames built here: left command, right command, GW_STATE.
+    /// The ids of the frames built here: left command, right command (the same id when the
+    /// wheels share a command message), GW_STATE.
     pub fn ids(&self) -> [wipcar_dbc::CanId; 3] {
         [
-            self.wheels[0].command_codec().id(),
-            self.wheels[1].command_codec().id(),
+            self.wheels.codec(0).id(),
+            self.wheels.codec(1).id(),
             self.state.codec().id(),
         ]
     }
@@ -94,12 +95,10 @@ impl Outputs {
     /// `Outputs`, such as the watchdog's, then continues the sequence another one sent, and
     /// the motors' E2E check accepts its frames. A frame of another id changes nothing.
     pub fn follow(&mut self, last: &CanFrame) {
-        let [l, r, g] = self.ids();
-        match last.id() {
-            id if id == l => self.wheels[0].follow_command(last),
-            id if id == r => self.wheels[1].follow_command(last),
-            id if id == g => self.state.follow(last),
-            _ => {}
+        if last.id() == self.state.codec().id() {
+            self.state.follow(last);
+        } else {
+            self.wheels.follow(last);
         }
     }
 

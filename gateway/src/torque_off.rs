@@ -26,7 +26,7 @@ use std::time::Duration;
 use wipcar_dbc::{CanFrame, CanId};
 use wipcar_drivers::{CanBus, SharedClock};
 
-use crate::outputs::Outputs;
+use crate::outputs::{EncodeFailed, Outputs};
 use crate::supervisor::{FaultCode, SupState};
 
 /// Why the gate tripped.
@@ -155,13 +155,18 @@ impl TorqueOffGate {
             outputs.follow(f);
         }
         let (state, fault) = why.state();
-        let frames = [
-            outputs.wheel_command(0, false, 0.0),
-            outputs.wheel_command(1, false, 0.0),
-            outputs.state(state, fault, 0.0, 0.0),
-        ];
+        let mut frames: [Option<Result<CanFrame, EncodeFailed>>; 3] = [None, None, None];
+        match outputs.wheel_commands(false, [0.0; 2]) {
+            Ok(cmds) => {
+                for (slot, f) in frames.iter_mut().zip(cmds.as_slice()) {
+                    *slot = Some(Ok(*f));
+                }
+            }
+            Err(e) => frames[0] = Some(Err(e)),
+        }
+        frames[2] = Some(outputs.state(state, fault, 0.0, 0.0));
         let mut sent = 0;
-        for f in frames {
+        for f in frames.into_iter().flatten() {
             let f = match f {
                 Ok(f) => f,
                 Err(e) => {

@@ -399,6 +399,11 @@ fn e2e_settings_that_do_not_fit_are_refused_by_name() {
         &["dbc.e2e.IMU_TILT", "16-bit"],
     );
     assert_refused(
+        "e2e_field",
+        Some("[dbc.e2e.IMU_TILT]\nprofile = \"p01a\"\ncounter = \"ALIVE\"\n"),
+        &["dbc.e2e.IMU_TILT", "no ALIVE signal"],
+    );
+    assert_refused(
         "e2e_key",
         Some("[dbc.e2e.IMU_TILT]\nprofile = \"none\"\ndataid = 3\n"),
         &["dataid", "unknown field"],
@@ -408,9 +413,37 @@ fn e2e_settings_that_do_not_fit_are_refused_by_name() {
         Some("[dbc]\npath = \"other.dbc\"\n"),
         &["dbc.path", "--dbc"],
     );
+    // A mapping is followed by both ends; one that names what the DBC lacks is refused.
     assert_refused(
         "e2e_mapping",
         Some("[dbc.mapping.imu_tilt]\nmessage = \"IMU1\"\n"),
-        &["dbc.mapping", "simulated vehicle"],
+        &["dbc.mapping.imu_tilt.message", "no message IMU1"],
     );
+}
+
+#[test]
+fn a_mapping_with_the_vehicle_as_a_second_process_is_refused_in_one_line() {
+    let d = dir("mapping_xproc");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let (dbc, cfg) = (root.join("dbc/duo.dbc"), root.join("config/duo.toml"));
+    let (code, out, err) = gw(
+        &d,
+        &[
+            "demo",
+            "--fast",
+            "--bus",
+            "tcp://127.0.0.1:0",
+            "--dbc",
+            dbc.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
+    );
+    assert_ne!(code, 0, "must fail; stdout: {out}");
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "{err}");
+    for n in ["duo.toml", "[dbc.mapping]", "--bus inproc"] {
+        assert!(lines[0].contains(n), "`{n}` not in {}", lines[0]);
+    }
+    assert!(!d.join("out").join("summary.json").exists());
 }

@@ -5,6 +5,7 @@
 #    cantools decodes every frame of can.log with dbc/wipcar.dbc (strict) and the Python CRC-8
 #    checks every E2E checksum; pymavlink's mavlogdump reads telemetry.tlog (HEARTBEAT,
 #    ATTITUDE present); the four figures are PNG files.
+#  - the second vehicle's demo (dbc/duo.dbc, config/duo.toml), checked by tests/python/duo_check.py;
 #  - the demo over the socketcand TCP bus with the vehicle as a second process
 #    (wipcar-sim-ecu), in lockstep with the production timeouts: can.log identical to the
 #    in-process run's, within the paper's bounds, no lost frame;
@@ -70,6 +71,13 @@ for png in ("heading.png", "tilt.png", "velocity.png", "torques.png"):
     assert (d / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
 print(f"60-gateway: summary keys, {n} run.csv rows, {frames} frames decoded by cantools with valid CRCs")
 PYEOF
+
+# The second vehicle (dbc/duo.dbc + config/duo.toml: both wheels in one command and one CAN FD
+# status frame, float attitude on CAN FD, Motorola signals, Profiles 1A/1C/5), through the
+# binary: within the paper's bounds, every frame decoded by cantools, every CRC by autosar-e2e.
+"$GW" demo --fast --dbc dbc/duo.dbc --config config/duo.toml --out "$OUT/duo" \
+  --mavlink udpout:127.0.0.1:9 --log-level error > "$OUT/duo.txt"
+"$PY" tests/python/duo_check.py "$OUT/duo"
 
 mavlogdump.py --types HEARTBEAT,ATTITUDE "$OUT/demo/telemetry.tlog" > "$OUT/tlog.txt"
 grep -q HEARTBEAT "$OUT/tlog.txt"

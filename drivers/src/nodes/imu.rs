@@ -92,17 +92,21 @@ impl ImuNode {
                 long_accel: v[i[3]],
             })
         });
-        if tilt != FrameCheck::NotMine {
-            return tilt;
-        }
+        // Both messages see every frame: an IMU that sends tilt and heading in one message
+        // feeds both.
         let (st, i) = (&self.yaw_status, self.i_yaw);
-        self.yaw.accept(rx, |v| {
+        let yaw = self.yaw.accept(rx, |v| {
             Some(ImuYaw {
                 status: st.decode(v[i[0]])?,
                 heading: v[i[1]],
                 yaw_rate: v[i[2]],
             })
-        })
+        });
+        if tilt != FrameCheck::NotMine {
+            tilt
+        } else {
+            yaw
+        }
     }
 
     /// Apply E2E timeouts at `now` (call once per control cycle).

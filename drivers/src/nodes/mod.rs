@@ -15,7 +15,8 @@
 //!
 //! One file per job: [`names`] (the DBC names), `value_codes` (enum codes of the loaded DBC),
 //! `channel` (one received or sent message), [`angle`] (unwrapping), and one file per node:
-//! [`imu`], [`wheel`], [`pedals`], [`gateway_state`].
+//! [`imu`], [`wheel`], [`pedals`], [`gateway_state`]; [`wheel_commands`] builds both wheels'
+//! commands together, for a DBC that puts both torques in one message.
 
 use std::time::Duration;
 
@@ -29,6 +30,7 @@ pub mod names;
 pub mod pedals;
 mod value_codes;
 pub mod wheel;
+pub mod wheel_commands;
 
 pub use angle::AngleUnwrap;
 pub use channel::MessageHealth;
@@ -37,6 +39,7 @@ pub use imu::{ImuNode, ImuTilt, ImuYaw};
 pub use names::{GatewayStateNames, ImuNames, PedalNames, SignalMap, WheelNames};
 pub use pedals::{PedalNode, Pedals};
 pub use wheel::{WheelFaults, WheelNode, WheelStatus};
+pub use wheel_commands::{CommandFrames, WheelCommands};
 pub use wipcar_dbc::vocab::{FaultCode, ImuStatus, MotorState, PedalStatus, SupState, WheelMode};
 
 /// The latest valid value of a message.

@@ -210,7 +210,7 @@ fn bench_once(
     let sim_rt = io_runtime(&cfg.realtime, "sim")?;
     let clock: SharedClock = Arc::new(MonotonicClock::new());
     let inproc = wipcar_drivers::InprocBus::with_capacity(clock.clone(), 1 << 15);
-    let vehicle = rig_vehicle(&db, &scenario)?;
+    let vehicle = rig_vehicle(&db, &scenario, &cfg.dbc.mapping)?;
     let stop = Arc::new(AtomicBool::new(false));
     let vbus = Arc::new(inproc.handle());
     let sopts = wipcar_sim_ecu::wall_clock::RealtimeOptions {

@@ -84,10 +84,6 @@ pub fn demo_config(scenario: &Scenario, bus: &str, controller: ControllerKind) -
 const OVERLAY_REFUSED: &[(&str, &str)] = &[
     ("bus", "the demo's bus is set by --bus"),
     ("dbc.path", "the demo's DBC is set by --dbc"),
-    (
-        "dbc.mapping",
-        "the demo's simulated vehicle sends its DBC's names, which its gateway reads as they are",
-    ),
     ("vehicle", "the demo's vehicle model comes from --scenario"),
     ("log", "the demo writes its files to --out"),
     (
@@ -119,7 +115,8 @@ const OVERLAY_REFUSED: &[(&str, &str)] = &[
 /// Overlays a gateway configuration file on a demo's configuration (`demo --config FILE`):
 /// the file holds only the keys it changes, in the sections of the gateway's config file
 /// (`[timeouts]`, `[control]`, `[limits]`, `[arming]`, `[controller]` gains and speed loop,
-/// `[telemetry]`, `[realtime]`); every other value stays the demo's. Keys the command line or
+/// `[telemetry]`, `[realtime]`, and `[dbc.mapping]` / `[dbc.e2e]` for a DBC of another
+/// layout, which the in-process simulated vehicle then speaks too); every other value stays the demo's. Keys the command line or
 /// the scenario sets (see `OVERLAY_REFUSED`) are refused. Errors name the file, the key and,
 /// where known, the line. Returns `key = value` for every value the file set, sorted by key.
 pub fn overlay_config(cfg: &mut GatewayConfig, path: &Path) -> Result<Vec<String>, ConfigError> {

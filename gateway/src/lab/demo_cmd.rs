@@ -111,6 +111,9 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
         // build their senders and receivers from.
         crate::inputs::apply_e2e(&mut db, &cfg.dbc.e2e)
             .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        // `[dbc.mapping]` against the DBC now, so that an error names the file.
+        crate::inputs::check_mapping(&db, &cfg.dbc.mapping)
+            .map_err(|e| anyhow!("{}: {e}", path.display()))?;
         println!(
             "wipcar-gateway demo: --config {} sets {}",
             path.display(),
@@ -119,6 +122,25 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
             } else {
                 set.join(", ")
             }
+        );
+    }
+    if a.bus != "inproc" && cfg.dbc.mapping != wipcar_drivers::nodes::SignalMap::default() {
+        bail!(
+            "--config {}: [dbc.mapping] is followed by the in-process simulated vehicle only; the \
+             vehicle as a second process (--bus {}) sends wipcar.dbc's names (run with --bus inproc)",
+            a.config.as_deref().unwrap_or(Path::new("?")).display(),
+            a.bus
+        );
+    }
+    if a.bus != "inproc"
+        && let Some((m, _)) = cfg.dbc.e2e.iter().find(|(_, s)| s.fields().is_some())
+    {
+        bail!(
+            "--config {}: dbc.e2e.{m} names its E2E signals, which the vehicle as a second \
+             process (--bus {}) does not take (its --e2e has profile and Data ID only; run with \
+             --bus inproc)",
+            a.config.as_deref().unwrap_or(Path::new("?")).display(),
+            a.bus
         );
     }
     if let Some(p) = &a.preset {

@@ -43,18 +43,21 @@ pub fn live_core(
 }
 
 /// The simulated vehicle of the paper's test rig in this process, on `inproc`, held on its
-/// stand until the gateway enables the motors.
+/// stand until the gateway enables the motors; it speaks the layout of `map` (the gateway's
+/// `[dbc.mapping]`).
 pub fn rig_vehicle(
     db: &Database,
     scenario: &Scenario,
+    map: &wipcar_drivers::nodes::SignalMap,
 ) -> Result<wipcar_sim_ecu::vehicle::Vehicle, DemoError> {
-    wipcar_sim_ecu::vehicle::Vehicle::with_options(
+    wipcar_sim_ecu::vehicle::Vehicle::with_mapping(
         db,
         scenario,
         wipcar_sim_ecu::vehicle::VehicleOptions {
             hold_until_enabled: true,
             ..Default::default()
         },
+        map,
     )
     .map_err(|e| DemoError::Dbc(e.to_string()))
 }
@@ -168,7 +171,7 @@ fn start_vehicle(
     let sim_dir = a.out.join("sim");
     if let BusAddr::Inproc = addr {
         let inproc = wipcar_drivers::InprocBus::new(live.clock.clone());
-        let vehicle = rig_vehicle(db, scenario)?;
+        let vehicle = rig_vehicle(db, scenario, &cfg.dbc.mapping)?;
         let truth_file: Box<dyn Write + Send> = Box::new(std::io::BufWriter::new(
             std::fs::File::create(sim_dir.join("truth.csv"))?,
         ));

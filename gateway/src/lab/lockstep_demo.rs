@@ -159,8 +159,9 @@ pub fn run_lockstep_then(
     };
     std::fs::create_dir_all(&opts.out).map_err(out_err(&opts.out))?;
     let mut core = build_core(cfg, db, demo_core_options(scenario, cfg))?;
-    let vehicle =
-        Vehicle::new(db, scenario).map_err(|e| DemoError::Dbc(one_line(&e.to_string())))?;
+    // The simulated vehicle speaks the layout the gateway reads (its `[dbc.mapping]`).
+    let vehicle = Vehicle::with_mapping(db, scenario, Default::default(), &cfg.dbc.mapping)
+        .map_err(|e| DemoError::Dbc(one_line(&e.to_string())))?;
     let can_path = opts.out.join("can.log");
     let can = if opts.can_log {
         Some(SimTimeCanLog::create(&can_path).map_err(out_err(&can_path))?)

@@ -3,8 +3,9 @@
 
 use std::time::Duration;
 
-use super::{EmittedFrame, Vehicle, VehicleError, secs_to_ns};
-use crate::scenario::{Fault, FaultKind};
+use super::messages::{Payload, TxMessage};
+use super::{EmittedFrame, SIDES, Vehicle, VehicleError, secs_to_ns};
+use crate::scenario::{Fault, FaultKind, Node};
 
 /// A scenario fault with its window in scenario time.
 #[derive(Debug, Clone, Copy)]
@@ -27,6 +28,15 @@ impl Vehicle {
     pub(super) fn emit(&mut self, i: usize, slot: u64) -> Result<(), VehicleError> {
         self.measure(i, slot);
         let node = self.tx[i].node;
+        // A fault of any node whose part the message carries hits the frame (a silent right
+        // motor silences a status frame shared by both wheels).
+        let carries = |n: Node, m: &TxMessage| {
+            n == m.node
+                || m.payloads.iter().any(|p| match *p {
+                    Payload::Wheel { side, .. } => n == SIDES[side],
+                    _ => false,
+                })
+        };
         let scenario_slot = self.scenario_ns(slot);
         let holding = self.holding;
         let mut silence = false;
@@ -34,8 +44,9 @@ impl Vehicle {
         let mut bad_crc = false;
         let mut jump = None;
         let mut delay_ns = 0u64;
+        let m = &self.tx[i];
         for f in &mut self.faults {
-            if holding || f.fault.node() != node || !f.applies(scenario_slot) {
+            if holding || !carries(f.fault.node(), m) || !f.applies(scenario_slot) {
                 continue;
             }
             match f.fault.kind {

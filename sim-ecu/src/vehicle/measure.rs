@@ -15,26 +15,28 @@ impl Vehicle {
 
     /// Fills message `i`'s values from the plant at `slot` (noise drawn in a fixed order).
     pub(super) fn measure(&mut self, i: usize, slot: u64) {
-        match self.tx[i].payload {
-            Payload::ImuTilt {
-                tilt,
-                tilt_rate,
-                long_accel,
-                ..
-            } => self.measure_tilt(i, [tilt, tilt_rate, long_accel]),
-            Payload::ImuYaw {
-                heading, yaw_rate, ..
-            } => self.measure_yaw(i, [heading, yaw_rate]),
-            Payload::Wheel { .. } => self.measure_wheel(i),
-            Payload::Pedals {
-                accel,
-                decel,
-                seat,
-                occupied,
-                estop,
-                arm,
-                ..
-            } => self.measure_pedals(i, slot, [accel, decel, seat, occupied, estop, arm]),
+        for k in 0..self.tx[i].payloads.len() {
+            match self.tx[i].payloads[k] {
+                Payload::ImuTilt {
+                    tilt,
+                    tilt_rate,
+                    long_accel,
+                    ..
+                } => self.measure_tilt(i, [tilt, tilt_rate, long_accel]),
+                Payload::ImuYaw {
+                    heading, yaw_rate, ..
+                } => self.measure_yaw(i, [heading, yaw_rate]),
+                Payload::Wheel { .. } => self.measure_wheel(i, k),
+                Payload::Pedals {
+                    accel,
+                    decel,
+                    seat,
+                    occupied,
+                    estop,
+                    arm,
+                    ..
+                } => self.measure_pedals(i, slot, [accel, decel, seat, occupied, estop, arm]),
+            }
         }
         // Saturate to the DBC ranges (and keep NaN off the bus).
         let m = &mut self.tx[i];
@@ -70,9 +72,9 @@ impl Vehicle {
         v[yaw_rate] = b;
     }
 
-    /// WHEEL_x_STATUS: speed, quantised encoder angle, the motor's torque, temperature, state
-    /// and fault bits.
-    fn measure_wheel(&mut self, i: usize) {
+    /// WHEEL_x_STATUS (payload `k` of message `i`): speed, quantised encoder angle, the
+    /// motor's torque, temperature, state and fault bits.
+    fn measure_wheel(&mut self, i: usize, k: usize) {
         let Payload::Wheel {
             side,
             state,
@@ -81,7 +83,7 @@ impl Vehicle {
             torque,
             temperature,
             faults,
-        } = self.tx[i].payload
+        } = self.tx[i].payloads[k]
         else {
             return;
         };

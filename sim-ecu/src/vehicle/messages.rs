@@ -1,8 +1,13 @@
 //! The messages the emulated nodes send and the wheel commands they receive: codecs, E2E,
-//! signal indices looked up once by their names in the vocabulary of wipcar.dbc.
+//! signal indices looked up once by the names of the gateway's [`SignalMap`] (by default those
+//! of wipcar.dbc), so the simulated vehicle speaks whatever layout its DBC and mapping describe.
+//! A message that carries several of the map's parts (both wheels' status in one frame, both
+//! torques in one command) is one [`TxMessage`] with one payload per part, or one
+//! [`RxCommand`] with one target per wheel.
 
-use wipcar_dbc::vocab::{ImuStatus, PedalStatus, WheelMode, message, signal};
+use wipcar_dbc::vocab::{ImuStatus, PedalStatus, WheelMode};
 use wipcar_dbc::{Database, E2eConfig, E2eReceiver, E2eSender, MessageCodec};
+use wipcar_drivers::nodes::{ImuNames, PedalNames, SignalMap, WheelNames};
 
 use super::VehicleError;
 use crate::scenario::Node;
@@ -47,7 +52,8 @@ pub(super) struct TxMessage {
     pub(super) codec: MessageCodec,
     pub(super) sender: E2eSender,
     pub(super) node: Node,
-    pub(super) payload: Payload,
+    /// What the message carries, filled in this order (one entry per part of the map).
+    pub(super) payloads: Vec<Payload>,
     pub(super) values: Vec<f64>,
     pub(super) frozen: Option<Vec<f64>>,
     pub(super) lo: Vec<f64>,
@@ -57,14 +63,22 @@ pub(super) struct TxMessage {
     pub(super) last_release_ns: u64,
 }
 
-/// One wheel command the motors receive: codec, E2E receiver and decode buffer.
+/// One wheel's command in a received command message: its signals and the mode code of TORQUE.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct CmdTarget {
+    pub(super) side: usize,
+    pub(super) mode: usize,
+    pub(super) torque: usize,
+    pub(super) torque_value: f64,
+}
+
+/// One wheel command message the motors receive: codec, E2E receiver, decode buffer and the
+/// wheel(s) it commands.
 #[derive(Debug)]
 pub(super) struct RxCommand {
     pub(super) codec: MessageCodec,
     pub(super) receiver: E2eReceiver,
-    pub(super) mode: usize,
-    pub(super) torque: usize,
-    pub(super) torque_value: f64,
+    pub(super) targets: Vec<CmdTarget>,
     pub(super) values: Vec<f64>,
 }
 
@@ -90,14 +104,115 @@ pub(super) fn value_of(
         })
 }
 
+impl Payload {
+    fn imu_tilt(c: &MessageCodec, n: &ImuNames) -> Result<Payload, VehicleError> {
+        Ok(Payload::ImuTilt {
+            status: idx(c, &n.status)?,
+            tilt: idx(c, &n.tilt)?,
+            tilt_rate: idx(c, &n.tilt_rate)?,
+            long_accel: idx(c, &n.long_accel)?,
+        })
+    }
+
+    fn imu_yaw(c: &MessageCodec, n: &ImuNames) -> Result<Payload, VehicleError> {
+        Ok(Payload::ImuYaw {
+            status: idx(c, &n.status)?,
+            heading: idx(c, &n.heading)?,
+            yaw_rate: idx(c, &n.yaw_rate)?,
+        })
+    }
+
+    fn pedals(c: &MessageCodec, n: &PedalNames) -> Result<Payload, VehicleError> {
+        Ok(Payload::Pedals {
+            status: idx(c, &n.status)?,
+            accel: idx(c, &n.accel_pedal)?,
+            decel: idx(c, &n.decel_pedal)?,
+            seat: idx(c, &n.seat_pos)?,
+            occupied: idx(c, &n.seat_occupied)?,
+            estop: idx(c, &n.estop)?,
+            arm: idx(c, &n.arm)?,
+        })
+    }
+
+    fn wheel(c: &MessageCodec, side: usize, n: &WheelNames) -> Result<Payload, VehicleError> {
+        Ok(Payload::Wheel {
+            side,
+            state: idx(c, &n.motor_state)?,
+            speed: idx(c, &n.wheel_speed)?,
+            pos: idx(c, &n.wheel_pos)?,
+            torque: idx(c, &n.meas_torque)?,
+            temperature: idx(c, &n.temperature)?,
+            faults: [
+                idx(c, &n.fault_overcurrent)?,
+                idx(c, &n.fault_overtemp)?,
+                idx(c, &n.fault_encoder)?,
+                idx(c, &n.fault_watchdog)?,
+            ],
+        })
+    }
+
+    /// The status enum this payload starts at OK (`None`: a wheel, whose state is the motor's).
+    fn ok_entry(&self) -> Option<(usize, &'static str)> {
+        match *self {
+            Payload::ImuTilt { status, .. } | Payload::ImuYaw { status, .. } => {
+                Some((status, ImuStatus::Ok.label()))
+            }
+            Payload::Pedals { status, .. } => Some((status, PedalStatus::Ok.label())),
+            Payload::Wheel { .. } => None,
+        }
+    }
+}
+
+/// The messages the nodes send, in slot order: the wheels' status, the pedals, the IMU's yaw
+/// message, then its tilt message (the gateway's trigger, last of its slot). A message named
+/// by several parts of the map is sent once, carrying all of them.
+pub(super) fn senders(
+    db: &Database,
+    map: &SignalMap,
+    step_ns: u64,
+) -> Result<Vec<TxMessage>, VehicleError> {
+    type Part = fn(&MessageCodec, &SignalMap) -> Result<Payload, VehicleError>;
+    let parts: [(&str, Node, Part); 5] = [
+        (&map.wheel_left.status_message, Node::WheelLeft, |c, m| {
+            Payload::wheel(c, 0, &m.wheel_left)
+        }),
+        (&map.wheel_right.status_message, Node::WheelRight, |c, m| {
+            Payload::wheel(c, 1, &m.wheel_right)
+        }),
+        (&map.pedals.message, Node::Pedals, |c, m| {
+            Payload::pedals(c, &m.pedals)
+        }),
+        (&map.imu.yaw_message, Node::Imu, |c, m| {
+            Payload::imu_yaw(c, &m.imu)
+        }),
+        (&map.imu.tilt_message, Node::Imu, |c, m| {
+            Payload::imu_tilt(c, &m.imu)
+        }),
+    ];
+    let mut tx: Vec<TxMessage> = Vec::new();
+    for (name, node, part) in parts {
+        match tx.iter_mut().position(|m| m.codec.name() == name) {
+            Some(k) => {
+                let p = part(&tx[k].codec, map)?;
+                tx[k].add(p)?;
+                // The message moves to the latest part's place in the slot order.
+                let m = tx.remove(k);
+                tx.push(m);
+            }
+            None => {
+                let mut m = TxMessage::new(db, name, node, step_ns)?;
+                let p = part(&m.codec, map)?;
+                m.add(p)?;
+                tx.push(m);
+            }
+        }
+    }
+    Ok(tx)
+}
+
 impl TxMessage {
-    /// The sender of message `name` for `node`, its signals looked up once.
-    pub(super) fn new(
-        db: &Database,
-        name: &str,
-        node: Node,
-        step_ns: u64,
-    ) -> Result<TxMessage, VehicleError> {
+    /// The sender of message `name` for `node`, without payloads yet ([`TxMessage::add`]).
+    fn new(db: &Database, name: &str, node: Node, step_ns: u64) -> Result<TxMessage, VehicleError> {
         let codec = db.message(name)?.clone();
         let sender = E2eSender::new(&codec)?;
         let cycle = codec.cycle_time();
@@ -109,55 +224,7 @@ impl TxMessage {
                 step_us: step_ns / 1000,
             });
         }
-        let c = &codec;
-        let payload = match name {
-            message::IMU_TILT => Payload::ImuTilt {
-                status: idx(c, signal::IMU_STATUS)?,
-                tilt: idx(c, signal::TILT)?,
-                tilt_rate: idx(c, signal::TILT_RATE)?,
-                long_accel: idx(c, signal::LONG_ACCEL)?,
-            },
-            message::IMU_YAW => Payload::ImuYaw {
-                status: idx(c, signal::IMU_STATUS)?,
-                heading: idx(c, signal::HEADING)?,
-                yaw_rate: idx(c, signal::YAW_RATE)?,
-            },
-            message::PEDALS => Payload::Pedals {
-                status: idx(c, signal::PEDAL_STATUS)?,
-                accel: idx(c, signal::ACCEL_PEDAL)?,
-                decel: idx(c, signal::DECEL_PEDAL)?,
-                seat: idx(c, signal::SEAT_POS)?,
-                occupied: idx(c, signal::SW_SEAT_OCCUPIED)?,
-                estop: idx(c, signal::SW_ESTOP)?,
-                arm: idx(c, signal::SW_ARM)?,
-            },
-            _ => Payload::Wheel {
-                side: usize::from(node == Node::WheelRight),
-                state: idx(c, signal::MOTOR_STATE)?,
-                speed: idx(c, signal::WHEEL_SPEED)?,
-                pos: idx(c, signal::WHEEL_POS)?,
-                torque: idx(c, signal::MEAS_TORQUE)?,
-                temperature: idx(c, signal::TEMPERATURE)?,
-                faults: [
-                    idx(c, signal::FAULT_OVERCURRENT)?,
-                    idx(c, signal::FAULT_OVERTEMP)?,
-                    idx(c, signal::FAULT_ENCODER)?,
-                    idx(c, signal::FAULT_WATCHDOG)?,
-                ],
-            },
-        };
-        let mut values = codec.initial_values();
-        // Status enums start at their OK entry.
-        let ok_entry = match payload {
-            Payload::ImuTilt { status, .. } | Payload::ImuYaw { status, .. } => {
-                Some((status, ImuStatus::Ok.label()))
-            }
-            Payload::Pedals { status, .. } => Some((status, PedalStatus::Ok.label())),
-            Payload::Wheel { .. } => None,
-        };
-        if let Some((i, entry)) = ok_entry {
-            values[i] = value_of(c, i, entry)?;
-        }
+        let values = codec.initial_values();
         let (lo, hi): (Vec<f64>, Vec<f64>) = codec
             .signals()
             .iter()
@@ -172,7 +239,7 @@ impl TxMessage {
             codec,
             sender,
             node,
-            payload,
+            payloads: Vec::new(),
             values,
             frozen: None,
             lo,
@@ -182,27 +249,59 @@ impl TxMessage {
             last_release_ns: 0,
         })
     }
+
+    /// Adds a part the message carries; its status enum starts at its OK entry.
+    fn add(&mut self, p: Payload) -> Result<(), VehicleError> {
+        if let Some((i, entry)) = p.ok_entry() {
+            self.values[i] = value_of(&self.codec, i, entry)?;
+        }
+        self.payloads.push(p);
+        Ok(())
+    }
+}
+
+/// The wheel command messages the motors receive: one per distinct command message of the
+/// map, each with the wheel(s) it commands.
+pub(super) fn receivers(
+    db: &Database,
+    map: &SignalMap,
+    e2e: E2eConfig,
+) -> Result<Vec<RxCommand>, VehicleError> {
+    let mut rx: Vec<RxCommand> = Vec::new();
+    for (side, names) in [&map.wheel_left, &map.wheel_right].into_iter().enumerate() {
+        let k = match rx
+            .iter()
+            .position(|r| r.codec.name() == names.command_message)
+        {
+            Some(k) => k,
+            None => {
+                rx.push(RxCommand::new(db, &names.command_message, e2e)?);
+                rx.len() - 1
+            }
+        };
+        let r = &mut rx[k];
+        let mode = idx(&r.codec, &names.mode)?;
+        let target = CmdTarget {
+            side,
+            mode,
+            torque: idx(&r.codec, &names.torque_req)?,
+            torque_value: value_of(&r.codec, mode, WheelMode::Torque.label())?,
+        };
+        r.targets.push(target);
+    }
+    Ok(rx)
 }
 
 impl RxCommand {
-    /// The receiver of wheel command `name`.
-    pub(super) fn new(
-        db: &Database,
-        name: &str,
-        e2e: E2eConfig,
-    ) -> Result<RxCommand, VehicleError> {
+    /// The receiver of wheel command message `name`, without targets yet.
+    fn new(db: &Database, name: &str, e2e: E2eConfig) -> Result<RxCommand, VehicleError> {
         let codec = db.message(name)?.clone();
         let receiver = E2eReceiver::new(&codec, e2e)?;
-        let mode = idx(&codec, signal::MODE)?;
-        let torque = idx(&codec, signal::TORQUE_REQ)?;
-        let torque_value = value_of(&codec, mode, WheelMode::Torque.label())?;
         let values = vec![0.0; codec.signal_count()];
         Ok(RxCommand {
             codec,
             receiver,
-            mode,
-            torque,
-            torque_value,
+            targets: Vec::new(),
             values,
         })
     }

@@ -27,6 +27,9 @@
 //! ```
 //!
 //! # Frames
+//! The messages and signals are those a gateway's mapping names ([`Vehicle::with_mapping`];
+//! [`Vehicle::new`] takes wipcar.dbc's, the names used below); a message named by several parts
+//! of the map (both wheels' status) is one frame carrying them all.
 //! Every frame is encoded with the DBC's codecs (ids, lengths, scalings, ranges: nothing is
 //! written here) and protected with [`E2eSender`](wipcar_dbc::E2eSender); each message goes out every
 //! `GenMsgCycleTime`, all phases starting at t = 0. Within one time slot the order is fixed:
@@ -71,8 +74,9 @@ use std::time::Duration;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use wipcar_dbc::vocab::{MotorState, message, signal};
+use wipcar_dbc::vocab::MotorState;
 use wipcar_dbc::{CanFrame, Database, E2eCheck, E2eConfig, LookupError};
+use wipcar_drivers::nodes::SignalMap;
 
 use crate::dynamics::{self, State, VehicleParams, WheelTorques};
 use crate::motor::{MotorCommand, WheelMotor};
@@ -210,7 +214,7 @@ pub struct Vehicle {
     disturbance: [f64; 3],
     fallen: bool,
     tx: Vec<TxMessage>,
-    rx: [RxCommand; 2],
+    rx: Vec<RxCommand>,
     pending_cmds: Vec<(u64, usize, MotorCommand)>,
     pending_frames: BTreeMap<(u64, u64), EmittedFrame>,
     seq: u64,
@@ -241,25 +245,24 @@ impl Vehicle {
         scenario: &Scenario,
         options: VehicleOptions,
     ) -> Result<Vehicle, VehicleError> {
+        Vehicle::with_mapping(db, scenario, options, &SignalMap::default())
+    }
+
+    /// [`Vehicle::with_options`] on a DBC whose messages and signals `map` names (the
+    /// gateway's `[dbc.mapping]`): the nodes send and the motors read what the gateway
+    /// expects, in whatever layout the DBC has (both wheels in one message included).
+    pub fn with_mapping(
+        db: &Database,
+        scenario: &Scenario,
+        options: VehicleOptions,
+        map: &SignalMap,
+    ) -> Result<Vehicle, VehicleError> {
         scenario.vehicle.validate().map_err(VehicleError::Params)?;
         let step_ns = scenario.sim.plant_step_ns();
-        let mut tx = Vec::new();
-        for (name, node) in [
-            (message::WHEEL_L_STATUS, Node::WheelLeft),
-            (message::WHEEL_R_STATUS, Node::WheelRight),
-            (message::PEDALS, Node::Pedals),
-            (message::IMU_YAW, Node::Imu),
-            (message::IMU_TILT, Node::Imu),
-        ] {
-            tx.push(TxMessage::new(db, name, node, step_ns)?);
-        }
-        let e2e = options.e2e.unwrap_or_default();
-        let rx = [
-            RxCommand::new(db, message::WHEEL_L_CMD, e2e)?,
-            RxCommand::new(db, message::WHEEL_R_CMD, e2e)?,
-        ];
-        let status = db.message(message::WHEEL_L_STATUS)?;
-        let st = idx(status, signal::MOTOR_STATE)?;
+        let tx = messages::senders(db, map, step_ns)?;
+        let rx = messages::receivers(db, map, options.e2e.unwrap_or_default())?;
+        let status = db.message(&map.wheel_left.status_message)?;
+        let st = idx(status, &map.wheel_left.motor_state)?;
         let mut motor_state_value = [0.0; MotorState::ALL.len()];
         for (v, state) in motor_state_value.iter_mut().zip(MotorState::ALL) {
             *v = value_of(status, st, state.label())?;
@@ -359,11 +362,11 @@ impl Vehicle {
     /// A frame received from the bus at time `at`. Wheel commands are E2E checked now and act
     /// from the first plant step at or after `at`; frames of other ids are ignored.
     pub fn receive(&mut self, frame: &CanFrame, at: Duration) {
-        let Some(side) = self.rx.iter().position(|r| r.codec.id() == frame.id()) else {
+        let Some(k) = self.rx.iter().position(|r| r.codec.id() == frame.id()) else {
             self.stats.frames_ignored += 1;
             return;
         };
-        let rx = &mut self.rx[side];
+        let rx = &mut self.rx[k];
         match rx.receiver.check(frame, at) {
             E2eCheck::Ok => {}
             check => {
@@ -376,13 +379,15 @@ impl Vehicle {
             self.stats.commands_undecodable += 1;
             return;
         }
-        let cmd = MotorCommand {
-            torque_mode: rx.values[rx.mode] == rx.torque_value,
-            torque: rx.values[rx.torque],
-        };
         self.stats.commands_ok += 1;
         let at_ns = at.as_nanos() as u64;
-        self.pending_cmds.push((at_ns, side, cmd));
+        for t in &rx.targets {
+            let cmd = MotorCommand {
+                torque_mode: rx.values[t.mode] == t.torque_value,
+                torque: rx.values[t.torque],
+            };
+            self.pending_cmds.push((at_ns, t.side, cmd));
+        }
     }
 
     /// Advances to time `t` (the plant by whole steps up to t) and appends to `out` every frame

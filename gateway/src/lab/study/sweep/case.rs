@@ -53,8 +53,8 @@ pub fn run_case(
     cfg: &GatewayConfig,
 ) -> Result<CaseOutcome, DemoError> {
     let mut core = build_core(cfg, db, demo_core_options(scenario, cfg))?;
-    let vehicle =
-        Vehicle::new(db, scenario).map_err(|e| DemoError::Dbc(one_line(&e.to_string())))?;
+    let vehicle = Vehicle::with_mapping(db, scenario, Default::default(), &cfg.dbc.mapping)
+        .map_err(|e| DemoError::Dbc(one_line(&e.to_string())))?;
     let mut run = LockstepRun::new(vehicle, None).map_err(|e| DemoError::Run(e.to_string()))?;
     let mut metrics = RowMetrics::for_scenario(scenario, cfg.limits.fall_tilt_rad);
     let mut fell_at_s = f64::NAN;
