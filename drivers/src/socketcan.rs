@@ -2,8 +2,8 @@
 //!
 //! The socket is the socketcan crate's raw `CanFdSocket` (`CAN_RAW_FD_FRAMES` on: it reads and
 //! writes classic and CAN FD frames; an FD frame sent on an interface whose MTU is classic,
-//! `CAN_MTU`, is refused by the kernel (`EMSGSIZE`), reported as a send error; a vcan is
-//! created with the FD MTU), non-blocking,
+//! `CAN_MTU`, is refused by the kernel, reported as a send error; a vcan is created with the
+//! FD MTU, so a classic one is set to 16), non-blocking,
 //! in a tokio `AsyncFd` for the async `send`/`recv`; the same socket is read directly by `try_recv` and by the blocking
 //! `recv_timeout` (`ppoll(2)` with nanosecond timeout, then a read), which a control thread
 //! uses so a frame reaches it without a hand-off through another thread.

@@ -5,7 +5,7 @@
 
 use std::time::Duration;
 
-use wipcar_dbc::{Database, E2eCheck, E2eConfig, E2eReceiver, E2eSender};
+use wipcar_dbc::{CanFrame, Database, E2eCheck, E2eConfig, E2eReceiver, E2eSender};
 use wipcar_drivers::RxFrame;
 use wipcar_drivers::nodes::{
     MotorState, SignalMap, WheelCommands, WheelMode, WheelNames, WheelNode,
@@ -34,23 +34,29 @@ fn duo_wheel(side: &str) -> WheelNames {
     }
 }
 
+/// The frames of one cycle, every one built.
+fn built(cmds: &mut WheelCommands, mode: WheelMode, torques: [f64; 2]) -> Vec<CanFrame> {
+    cmds.frames_saturating([mode; 2], torques)
+        .into_results()
+        .collect::<Result<_, _>>()
+        .unwrap()
+}
+
 #[test]
 fn separate_command_messages_give_one_frame_per_wheel() {
     let db = dbc("wipcar.dbc");
     let map = SignalMap::default();
     let mut cmds = WheelCommands::new(&db, &map.wheel_left, &map.wheel_right).unwrap();
     assert!(!cmds.shared());
-    let frames = cmds
-        .frames_saturating([WheelMode::Torque; 2], [1.5, -2.5])
-        .unwrap();
-    let ids: Vec<_> = frames.as_slice().iter().map(|f| f.id()).collect();
+    let frames = built(&mut cmds, WheelMode::Torque, [1.5, -2.5]);
+    let ids: Vec<_> = frames.iter().map(|f| f.id()).collect();
     let (l, r) = (
         db.message("WHEEL_L_CMD").unwrap(),
         db.message("WHEEL_R_CMD").unwrap(),
     );
     assert_eq!(ids, [l.id(), r.id()]);
     let mut v = vec![0.0; l.signal_count()];
-    for (f, (c, want)) in frames.as_slice().iter().zip([(l, 1.5), (r, -2.5)]) {
+    for (f, (c, want)) in frames.iter().zip([(l, 1.5), (r, -2.5)]) {
         c.decode(f, &mut v).unwrap();
         assert_eq!(v[c.signal_index("TORQUE_REQ").unwrap()], want);
         assert_eq!(v[c.signal_index("MODE").unwrap()], 1.0);
@@ -78,9 +84,9 @@ fn a_shared_command_message_carries_both_torques_in_one_protected_frame() {
     .into_iter()
     .enumerate()
     {
-        let frames = cmds.frames_saturating([mode; 2], tq).unwrap();
+        let frames = built(&mut cmds, mode, tq);
         let [f] = frames.as_slice() else {
-            panic!("one frame, got {}", frames.as_slice().len())
+            panic!("one frame, got {}", frames.len())
         };
         assert_eq!(
             rx.check(f, Duration::from_millis(2 * k as u64)),

@@ -378,14 +378,12 @@ fn steps<B: CanBus>(
         };
         // The controller's state every step, as the live loop reads it every cycle. A lost
         // connection is the simulator gone, not a bus fault of its world: the run ends with
-        // the transport's own error (as a send to it would), before a step it does not run.
+        // a closed bus, before a step it does not run.
         let status = bus.status();
         if status.connection_lost {
-            let e = bus
-                .try_send(hello)
-                .err()
-                .unwrap_or_else(|| wipcar_drivers::Error::Closed("connection lost".into()));
-            return Err(BusClockError::Send(e));
+            return Err(BusClockError::Send(wipcar_drivers::Error::Closed(
+                "the connection to the simulator was lost".into(),
+            )));
         }
         core.set_bus_state(status.state, t);
         report.cycles += gateway_step(core, &s, &mut |_| {}, &mut sink, on_cycle);

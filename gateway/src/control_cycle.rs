@@ -514,15 +514,8 @@ impl ControlCore {
             }
         };
         let mut sent = 0u64;
-        match self.outputs.wheel_commands(decision.motors_enabled, cmd) {
-            Ok(frames) => {
-                for f in frames.as_slice() {
-                    sent += u64::from(send(Ok(*f), sink));
-                }
-            }
-            Err(e) => {
-                send(Err(e), sink);
-            }
+        for f in self.outputs.wheel_commands(decision.motors_enabled, cmd) {
+            sent += u64::from(send(f, sink));
         }
         let perf_end = self.perf.now();
         let state_due = self.last_state_tx.is_none_or(|last| {
@@ -585,11 +578,11 @@ impl ControlCore {
         self.sup.shutdown(now);
         self.limiter.off();
         let mut ok = 0;
-        if let Ok(frames) = self.outputs.wheel_commands(false, [0.0; 2]) {
-            for f in frames.as_slice() {
-                if sink(*f) {
-                    ok += 1;
-                }
+        for f in self.outputs.wheel_commands(false, [0.0; 2]) {
+            if let Ok(f) = f
+                && sink(f)
+            {
+                ok += 1;
             }
         }
         if let Ok(f) = self

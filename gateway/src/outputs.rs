@@ -10,9 +10,7 @@ use std::f64::consts::TAU;
 use std::time::Duration;
 
 use wipcar_dbc::{CanFrame, Database};
-use wipcar_drivers::nodes::{
-    CommandFrames, GatewayState, GatewayStateTx, SignalMap, WheelCommands, WheelMode,
-};
+use wipcar_drivers::nodes::{GatewayState, GatewayStateTx, SignalMap, WheelCommands, WheelMode};
 
 use crate::inputs::MappingError;
 use crate::supervisor::{FaultCode, SupState};
@@ -63,11 +61,12 @@ impl Outputs {
 
     /// Both wheels' command frames (one per command message: 2, or 1 when the wheels share
     /// one), torques `[left, right]`; `enabled` false sends MODE = DISABLED with zero torque.
+    /// Each frame is built on its own: one that fails does not keep the other off the bus.
     pub fn wheel_commands(
         &mut self,
         enabled: bool,
         torques: [f64; 2],
-    ) -> Result<CommandFrames, EncodeFailed> {
+    ) -> impl Iterator<Item = Result<CanFrame, EncodeFailed>> {
         let (mode, tq) = if enabled {
             (WheelMode::Torque, torques)
         } else {
@@ -75,9 +74,12 @@ impl Outputs {
         };
         self.wheels
             .frames_saturating([mode; 2], tq)
-            .map_err(|(message, e)| EncodeFailed {
-                message,
-                reason: e.to_string(),
+            .into_results()
+            .map(|r| {
+                r.map_err(|(message, e)| EncodeFailed {
+                    message,
+                    reason: e.to_string(),
+                })
             })
     }
 

@@ -155,14 +155,13 @@ impl TorqueOffGate {
             outputs.follow(f);
         }
         let (state, fault) = why.state();
+        // The wheel commands (one frame per command message), then GW_STATE.
         let mut frames: [Option<Result<CanFrame, EncodeFailed>>; 3] = [None, None, None];
-        match outputs.wheel_commands(false, [0.0; 2]) {
-            Ok(cmds) => {
-                for (slot, f) in frames.iter_mut().zip(cmds.as_slice()) {
-                    *slot = Some(Ok(*f));
-                }
-            }
-            Err(e) => frames[0] = Some(Err(e)),
+        for (slot, f) in frames
+            .iter_mut()
+            .zip(outputs.wheel_commands(false, [0.0; 2]))
+        {
+            *slot = Some(f);
         }
         frames[2] = Some(outputs.state(state, fault, 0.0, 0.0));
         let mut sent = 0;

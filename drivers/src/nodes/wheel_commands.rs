@@ -20,16 +20,17 @@ struct Slot {
 }
 
 /// The frames of one command cycle: one per command message (1 or 2), left's message first.
-#[derive(Debug, Clone, Copy)]
+/// Each frame is built on its own: a message that fails to encode does not take the other
+/// wheel's frame with it (a torque-off still reaches the wheel whose frame built).
+#[derive(Debug)]
 pub struct CommandFrames {
-    frames: [CanFrame; 2],
-    len: usize,
+    frames: [Option<Result<CanFrame, (String, Error)>>; 2],
 }
 
 impl CommandFrames {
-    /// The frames, in sending order.
-    pub fn as_slice(&self) -> &[CanFrame] {
-        &self.frames[..self.len]
+    /// Each message's frame, or the message's name and why it did not build, in sending order.
+    pub fn into_results(self) -> impl Iterator<Item = Result<CanFrame, (String, Error)>> {
+        self.frames.into_iter().flatten()
     }
 }
 
@@ -105,27 +106,20 @@ impl WheelCommands {
     }
 
     /// The next cycle's frames, each torque clamped into its DBC range (a non-finite torque
-    /// becomes 0), COUNTER and CHECKSUM filled. Allocation-free. An error names the message.
-    pub fn frames_saturating(
-        &mut self,
-        modes: [WheelMode; 2],
-        torques: [f64; 2],
-    ) -> Result<CommandFrames, (String, Error)> {
+    /// becomes 0), COUNTER and CHECKSUM filled; a frame that does not build names its message.
+    /// Allocation-free.
+    pub fn frames_saturating(&mut self, modes: [WheelMode; 2], torques: [f64; 2]) -> CommandFrames {
         for ((slot, mode), torque) in self.slots.iter().zip(modes).zip(torques) {
             let ch = &mut self.channels[slot.channel];
             ch.values[slot.mode] = slot.mode_codes.encode(mode);
             ch.set_saturating(slot.torque, torque);
         }
-        let build = |ch: &mut TxChannel| ch.build().map_err(|e| (ch.codec.name().to_string(), e));
-        let first = build(&mut self.channels[0])?;
         let mut out = CommandFrames {
-            frames: [first; 2],
-            len: 1,
+            frames: [None, None],
         };
-        if let Some(ch) = self.channels.get_mut(1) {
-            out.frames[1] = build(ch)?;
-            out.len = 2;
+        for (slot, ch) in out.frames.iter_mut().zip(&mut self.channels) {
+            *slot = Some(ch.build().map_err(|e| (ch.codec.name().to_string(), e)));
         }
-        Ok(out)
+        out
     }
 }

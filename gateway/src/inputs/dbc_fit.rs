@@ -68,6 +68,18 @@ pub enum MappingError {
         /// Why.
         reason: String,
     },
+    /// Two parts of the mapping name one message in a way the drivers cannot share it: other
+    /// than the two wheels' status, the two wheels' commands, or the IMU's two parts, or
+    /// one signal for both wheels.
+    #[error("DBC {dbc}: message {message}: {detail}")]
+    Shared {
+        /// DBC origin.
+        dbc: String,
+        /// The message.
+        message: String,
+        /// The two keys and why they cannot share it.
+        detail: String,
+    },
     /// A node driver does not fit the DBC (e.g. a value-table label it needs is missing).
     #[error("DBC {dbc}: {source}")]
     Node {
@@ -129,6 +141,56 @@ pub fn check_mapping(db: &Database, names: &SignalMap) -> Result<(), MappingErro
             message: message.clone(),
             reason: e.to_string(),
         })?;
+    }
+    check_sharing(db, &mapping::messages(names))
+}
+
+/// The parts of a mapping that may name one message: the IMU's two messages, the two wheels'
+/// status, the two wheels' commands (each driver then reads, or the one sender writes, its own
+/// signals of the shared frame).
+const SHAREABLE: [(&str, &str); 3] = [
+    ("imu_tilt", "imu_yaw"),
+    ("wheel_left_status", "wheel_right_status"),
+    ("wheel_left_cmd", "wheel_right_cmd"),
+];
+
+/// Refuses a message named by two parts that cannot share it (a wheel status that is also the
+/// pedals' message: the pedals would never see it; a command that is also GW_STATE: two E2E
+/// senders on one id), and, in a shared wheel message, a signal named for both wheels (the
+/// right wheel would read, or overwrite, the left's). Both wheels may share the MODE signal.
+fn check_sharing(db: &Database, parts: &[mapping::MappedMessage]) -> Result<(), MappingError> {
+    for (i, a) in parts.iter().enumerate() {
+        for b in &parts[i + 1..] {
+            if a.message != b.message {
+                continue;
+            }
+            let err = |reason: String| MappingError::Shared {
+                dbc: db.origin().to_string(),
+                message: a.message.clone(),
+                detail: format!(
+                    "named by dbc.mapping.{} and dbc.mapping.{}: {reason}",
+                    a.key, b.key
+                ),
+            };
+            if !SHAREABLE.contains(&(a.key, b.key)) {
+                return Err(err(
+                    "only the IMU's two parts, the two wheels' status or the two wheels' \
+                     commands can share a message"
+                        .into(),
+                ));
+            }
+            if a.key == "imu_tilt" {
+                continue;
+            }
+            for ((skey, sa), (_, sb)) in a.signals.iter().zip(&b.signals) {
+                if sa == sb && *skey != "mode" {
+                    return Err(err(format!(
+                        "signal {sa} is named for both wheels (signals.{skey}): each wheel \
+                         needs its own"
+                    )));
+                }
+            }
+        }
     }
     Ok(())
 }

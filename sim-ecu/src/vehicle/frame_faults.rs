@@ -32,9 +32,12 @@ impl Vehicle {
         // motor silences a status frame shared by both wheels).
         let carries = |n: Node, m: &TxMessage| {
             n == m.node
-                || m.payloads.iter().any(|p| match *p {
-                    Payload::Wheel { side, .. } => n == SIDES[side],
-                    _ => false,
+                || m.payloads.iter().any(|p| {
+                    n == match *p {
+                        Payload::Wheel { side, .. } => SIDES[side],
+                        Payload::ImuTilt { .. } | Payload::ImuYaw { .. } => Node::Imu,
+                        Payload::Pedals { .. } => Node::Pedals,
+                    }
                 })
         };
         let scenario_slot = self.scenario_ns(slot);

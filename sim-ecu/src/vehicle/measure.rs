@@ -104,7 +104,7 @@ impl Vehicle {
             .floor()
             .rem_euclid(counts_per_rev);
         let m = &self.motors[side];
-        let state_value = self.motor_state_value[usize::from(m.state().raw())];
+        let state_value = self.motor_state_value[side][usize::from(m.state().raw())];
         let bits = m.faults();
         let (applied, temp) = (m.applied(), m.temperature());
         let v = &mut self.tx[i].values;

@@ -220,8 +220,8 @@ pub struct Vehicle {
     seq: u64,
     faults: Vec<ScheduledFault>,
     rng: ChaCha8Rng,
-    /// The DBC code of each [`MotorState`], in `MotorState::ALL` order.
-    motor_state_value: [f64; MotorState::ALL.len()],
+    /// The DBC code of each [`MotorState`], in `MotorState::ALL` order, per wheel.
+    motor_state_value: [[f64; MotorState::ALL.len()]; 2],
     stats: VehicleStats,
 }
 
@@ -261,11 +261,17 @@ impl Vehicle {
         let step_ns = scenario.sim.plant_step_ns();
         let tx = messages::senders(db, map, step_ns)?;
         let rx = messages::receivers(db, map, options.e2e.unwrap_or_default())?;
-        let status = db.message(&map.wheel_left.status_message)?;
-        let st = idx(status, &map.wheel_left.motor_state)?;
-        let mut motor_state_value = [0.0; MotorState::ALL.len()];
-        for (v, state) in motor_state_value.iter_mut().zip(MotorState::ALL) {
-            *v = value_of(status, st, state.label())?;
+        // Each wheel's state signal has its own value table.
+        let mut motor_state_value = [[0.0; MotorState::ALL.len()]; 2];
+        for (codes, names) in motor_state_value
+            .iter_mut()
+            .zip([&map.wheel_left, &map.wheel_right])
+        {
+            let status = db.message(&names.status_message)?;
+            let st = idx(status, &names.motor_state)?;
+            for (v, state) in codes.iter_mut().zip(MotorState::ALL) {
+                *v = value_of(status, st, state.label())?;
+            }
         }
         let p = scenario.vehicle;
         let s0 = scenario.initial;
