@@ -106,10 +106,19 @@ fn handle(req: &Value, dbs: &mut HashMap<String, Database>) -> Result<Value, Str
     let codec = db
         .message(field(req, "message")?)
         .map_err(|e| e.to_string())?;
+    // A frame of the message's kind: CAN FD for an FD message (as a bus would carry it).
+    let frame_of = |codec: &wipcar_dbc::MessageCodec, data: &[u8]| {
+        if codec.is_fd() {
+            CanFrame::new_fd(codec.id(), data, wipcar_dbc::FdFlags::default())
+        } else {
+            CanFrame::new(codec.id(), data)
+        }
+        .map_err(|e| e.to_string())
+    };
     match field(req, "op")? {
         "protect_raw" => {
             let data = unhex(field(req, "data")?)?;
-            let mut frame = CanFrame::new(codec.id(), &data).map_err(|e| e.to_string())?;
+            let mut frame = frame_of(codec, &data)?;
             let mut tx = E2eSender::with_layout(layout(req, codec)?);
             tx.set_next_counter(counter(req)?);
             tx.protect(&mut frame).map_err(|e| e.to_string())?;
@@ -117,12 +126,12 @@ fn handle(req: &Value, dbs: &mut HashMap<String, Database>) -> Result<Value, Str
         }
         "verify" => {
             let data = unhex(field(req, "data")?)?;
-            let frame = CanFrame::new(codec.id(), &data).map_err(|e| e.to_string())?;
+            let frame = frame_of(codec, &data)?;
             Ok(json!({"ok": true, "valid": layout(req, codec)?.verify(&frame)}))
         }
         "decode" => {
             let data = unhex(field(req, "data")?)?;
-            let frame = CanFrame::new(codec.id(), &data).map_err(|e| e.to_string())?;
+            let frame = frame_of(codec, &data)?;
             let mut out = vec![0.0; codec.signal_count()];
             codec.decode(&frame, &mut out).map_err(|e| e.to_string())?;
             let mut values = Map::new();

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Cross-check wipcar-dbc against cantools, for every message of dbc/wipcar.dbc and the fixtures.
+"""Cross-check wipcar-dbc against cantools, for every message of dbc/wipcar.dbc, dbc/duo.dbc (the second vehicle: CAN FD, floats, Motorola) and the fixtures.
 
 Drives the Rust JSON-lines codec service (dbc/examples/dbc_json.rs) and cantools side by side:
   A. the same physical values encode to the same bytes in Rust and in cantools;
@@ -27,7 +27,7 @@ import cantools
 
 from wipcar_e2e import crc8_sae_j1850, e2e_crc
 
-DBCS = ["dbc/wipcar.dbc", "dbc/fixtures/motorola.dbc", "dbc/fixtures/float_signed.dbc",
+DBCS = ["dbc/wipcar.dbc", "dbc/duo.dbc", "dbc/fixtures/motorola.dbc", "dbc/fixtures/float_signed.dbc",
         "dbc/fixtures/extended_mux.dbc"]
 
 
