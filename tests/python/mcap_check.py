@@ -262,7 +262,7 @@ def main():
     import cantools
     db = cantools.database.load_file(a.dbc, strict=True)
     m = db.get_message_by_name("IMU_TILT")
-    tilt_frames = [(t, data) for (t, ident, data) in can_lines if ident == m.frame_id]
+    tilt_frames = [(t, data) for (t, ident, data, _fd, _brs) in can_lines if ident == m.frame_id]
     if len(imu_tilt) != len(tilt_frames) or not imu_tilt:
         fail(f"/can/IMU_TILT has {len(imu_tilt)} messages, can.log {len(tilt_frames)} IMU_TILT frames")
     for (t_ns, obj), (_, data) in zip(imu_tilt, tilt_frames):
