@@ -111,11 +111,12 @@ pub fn apply_e2e(
 /// Checks a DBC against a mapping (every message and signal present, E2E layouts usable, or
 /// the message unprotected by `none`).
 pub fn check_mapping(db: &Database, names: &SignalMap) -> Result<(), MappingError> {
+    let parts = mapping::messages(names);
     for mapping::MappedMessage {
         key,
         message,
         signals,
-    } in mapping::messages(names)
+    } in parts.iter().cloned()
     {
         let codec = lookup(db, key, &message)?;
         if let Some(w) = codec.warnings().first() {
@@ -142,7 +143,7 @@ pub fn check_mapping(db: &Database, names: &SignalMap) -> Result<(), MappingErro
             reason: e.to_string(),
         })?;
     }
-    check_sharing(db, &mapping::messages(names))
+    check_sharing(db, &parts)
 }
 
 /// The parts of a mapping that may name one message: the IMU's two messages, the two wheels'

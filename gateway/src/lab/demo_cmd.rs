@@ -124,25 +124,7 @@ pub fn demo(a: &DemoArgs) -> Result<()> {
             }
         );
     }
-    if a.bus != "inproc" && cfg.dbc.mapping != wipcar_drivers::nodes::SignalMap::default() {
-        bail!(
-            "--config {}: [dbc.mapping] is followed by the in-process simulated vehicle only; the \
-             vehicle as a second process (--bus {}) sends wipcar.dbc's names (run with --bus inproc)",
-            a.config.as_deref().unwrap_or(Path::new("?")).display(),
-            a.bus
-        );
-    }
-    if a.bus != "inproc"
-        && let Some((m, _)) = cfg.dbc.e2e.iter().find(|(_, s)| s.fields().is_some())
-    {
-        bail!(
-            "--config {}: dbc.e2e.{m} names its E2E signals, which the vehicle as a second \
-             process (--bus {}) does not take (its --e2e has profile and Data ID only; run with \
-             --bus inproc)",
-            a.config.as_deref().unwrap_or(Path::new("?")).display(),
-            a.bus
-        );
-    }
+    second_process_takes_the_layout(a, &cfg)?;
     if let Some(p) = &a.preset {
         cfg.controller.preset = p
             .parse::<crate::controllers::Preset>()
@@ -269,4 +251,31 @@ pub fn fast(
     let mut files = r.files;
     files.insert(3.min(files.len()), tlog);
     Ok((r.summary, files))
+}
+
+/// The vehicle as a second process (`wipcar-sim-ecu`, any bus but `inproc`) sends wipcar.dbc's
+/// names and takes only profile and Data ID per message (`--e2e`): a configuration that
+/// changes more is refused, in one line, rather than run against a vehicle that ignores it.
+fn second_process_takes_the_layout(a: &DemoArgs, cfg: &crate::config::GatewayConfig) -> Result<()> {
+    if a.bus == "inproc" {
+        return Ok(());
+    }
+    if cfg.dbc.mapping != wipcar_drivers::nodes::SignalMap::default() {
+        bail!(
+            "--config {}: [dbc.mapping] is followed by the in-process simulated vehicle only; the \
+             vehicle as a second process (--bus {}) sends wipcar.dbc's names (run with --bus inproc)",
+            a.config.as_deref().unwrap_or(Path::new("?")).display(),
+            a.bus
+        );
+    }
+    if let Some((m, _)) = cfg.dbc.e2e.iter().find(|(_, s)| s.fields().is_some()) {
+        bail!(
+            "--config {}: dbc.e2e.{m} names its E2E signals, which the vehicle as a second \
+             process (--bus {}) does not take (its --e2e has profile and Data ID only; run with \
+             --bus inproc)",
+            a.config.as_deref().unwrap_or(Path::new("?")).display(),
+            a.bus
+        );
+    }
+    Ok(())
 }

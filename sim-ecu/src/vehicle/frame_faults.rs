@@ -3,8 +3,8 @@
 
 use std::time::Duration;
 
-use super::messages::{Payload, TxMessage};
-use super::{EmittedFrame, SIDES, Vehicle, VehicleError, secs_to_ns};
+use super::messages::TxMessage;
+use super::{EmittedFrame, Vehicle, VehicleError, secs_to_ns};
 use crate::scenario::{Fault, FaultKind, Node};
 
 /// A scenario fault with its window in scenario time.
@@ -30,16 +30,7 @@ impl Vehicle {
         let node = self.tx[i].node;
         // A fault of any node whose part the message carries hits the frame (a silent right
         // motor silences a status frame shared by both wheels).
-        let carries = |n: Node, m: &TxMessage| {
-            n == m.node
-                || m.payloads.iter().any(|p| {
-                    n == match *p {
-                        Payload::Wheel { side, .. } => SIDES[side],
-                        Payload::ImuTilt { .. } | Payload::ImuYaw { .. } => Node::Imu,
-                        Payload::Pedals { .. } => Node::Pedals,
-                    }
-                })
-        };
+        let carries = |n: Node, m: &TxMessage| m.payloads.iter().any(|p| p.node() == n);
         let scenario_slot = self.scenario_ns(slot);
         let holding = self.holding;
         let mut silence = false;

@@ -151,6 +151,15 @@ impl Payload {
         })
     }
 
+    /// The node whose part this is (its faults hit the frame that carries it).
+    pub(super) fn node(&self) -> Node {
+        match *self {
+            Payload::Wheel { side, .. } => super::SIDES[side],
+            Payload::ImuTilt { .. } | Payload::ImuYaw { .. } => Node::Imu,
+            Payload::Pedals { .. } => Node::Pedals,
+        }
+    }
+
     /// The status enum this payload starts at OK (`None`: a wheel, whose state is the motor's).
     fn ok_entry(&self) -> Option<(usize, &'static str)> {
         match *self {
