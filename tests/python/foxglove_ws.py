@@ -6,11 +6,18 @@ subscribes to `/can/IMU_TILT` and `/controller`, and receives their messages whi
 runs: each is a MessageData frame (opcode 1, subscription id, log time) whose payload is the
 channel's JSON (IMU_TILT's signals, a control cycle). Then the demo must end with status 0.
 
+Beside it, a second client that falls behind: a 4 KiB receive buffer, subscribed to every
+channel, reading nothing. The server must drop messages for it rather than wait (the first
+client still gets its messages, the demo still ends with status 0) and count them: the demo's
+line "wipcar-gateway: foxglove server ... closed: N messages dropped ..." must give N > 0.
+
 usage: foxglove_ws.py GATEWAY_BINARY OUT_DIR [SECONDS]
        foxglove_ws.py --cmd COMMAND...   (any command that serves --foxglove, e.g. `run`)
 """
 import asyncio
 import json
+import re
+import socket
 import struct
 import subprocess
 import sys
@@ -28,7 +35,10 @@ def fail(msg):
 
 
 async def client(url):
-    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+    # close_timeout: the foxglove crate's server answers the close frame but leaves the TCP
+    # connection to the client, whose wait for it would otherwise be websockets' 10 s.
+    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None,
+                                  close_timeout=1) as ws:
         if ws.subprotocol != "foxglove.sdk.v1":
             fail(f"subprotocol {ws.subprotocol!r}")
         channels = {}
@@ -70,6 +80,37 @@ async def client(url):
         return {t: len(v) for t, v in got.items()}
 
 
+async def slow_client(url, stop):
+    """Subscribes to every channel through a 4 KiB receive buffer and reads nothing until
+    `stop` is set (then closes)."""
+    host, port = re.match(r"ws://\[?([^\]]+)\]?:(\d+)", url).groups()
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.connect((host, int(port)))
+    async with websockets.connect(url, sock=sock, subprotocols=["foxglove.sdk.v1"],
+                                  max_size=None, max_queue=1, close_timeout=1) as ws:
+        ids = []
+        while not ids:
+            m = json.loads(await asyncio.wait_for(ws.recv(), 10))
+            if m["op"] == "advertise":
+                ids = [c["id"] for c in m["channels"]]
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": i + 1, "channelId": c} for i, c in enumerate(ids)]}))
+        # The socket is no longer read: websockets' own queue holds one message (max_queue).
+        sock_reader = ws.transport
+        sock_reader.pause_reading()
+        await stop.wait()
+        sock_reader.resume_reading()
+    return len(ids)
+
+
+async def both(url):
+    stop = asyncio.Event()
+    slow = asyncio.create_task(slow_client(url, stop))
+    counts = await client(url)
+    return counts, stop, slow
+
+
 def main():
     if sys.argv[1] == "--cmd":
         cmd = sys.argv[2:]
@@ -87,11 +128,28 @@ def main():
     if url is None:
         p.wait()
         fail(f"no server line ({cmd[1]} exit {p.returncode})")
-    counts = asyncio.run(client(url))
-    rest = p.communicate(timeout=120)[0]
+    async def run():
+        counts, stop, slow = await both(url)
+        # The slow client holds on, unread, until the run has ended.
+        loop = asyncio.get_running_loop()
+        rest = await loop.run_in_executor(None, lambda: p.communicate(timeout=120)[0])
+        stop.set()
+        try:
+            n_channels = await slow
+        except websockets.exceptions.ConnectionClosed:
+            n_channels = None  # the server closed it at the run's end: as expected
+        return counts, rest, n_channels
+    counts, rest, n_channels = asyncio.run(run())
     if p.returncode != 0:
         fail(f"{cmd[1]} exit {p.returncode}: {rest[-500:]}")
-    print(f"foxglove_ws: ok: {url}: " + ", ".join(f"{t} {n}" for t, n in counts.items()))
+    m = re.search(r"^wipcar-gateway: foxglove server \S+ closed: (\d+) messages dropped", rest, re.M)
+    if m is None:
+        fail(f"no closing line with the dropped count in {rest[-500:]!r}")
+    dropped = int(m.group(1))
+    if dropped == 0:
+        fail("the client that read nothing lost nothing: the server must have waited for it")
+    print(f"foxglove_ws: ok: {url}: " + ", ".join(f"{t} {n}" for t, n in counts.items())
+          + f"; the client that fell behind: {dropped} messages dropped, counted")
 
 
 if __name__ == "__main__":

@@ -104,8 +104,8 @@ pub fn run(path: &Path, foxglove: Option<&str>) -> Result<()> {
     )?;
     if let Some((c, dropped)) = outcome.mcap {
         eprintln!(
-            "run.mcap: {} frames, {} cycles, {} MAVLink packets, {} log events; {dropped} items dropped, {} MAVLink packets dropped",
-            c.can_raw, c.controller, c.mavlink, c.log, c.mavlink_dropped
+            "run.mcap: {} frames, {} cycles, {} MAVLink packets, {} log events; {dropped} items dropped, {} MAVLink packets dropped, {} messages dropped for Foxglove clients that fell behind",
+            c.can_raw, c.controller, c.mavlink, c.log, c.mavlink_dropped, c.foxglove_dropped
         );
     }
     eprintln!(

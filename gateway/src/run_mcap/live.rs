@@ -3,8 +3,9 @@
 //! sink of the channels' context: the recorder's thread hands each message to it with a
 //! `try_send` into each client's outbox, so a slow client never delays the recorder, let alone
 //! the control loop. A client that falls behind loses the oldest messages of its outbox (the
-//! server's backlog, [`BACKLOG`] messages); the foxglove crate logs that ("outbox for client
-//! ... full", throttled) but exposes no count of it.
+//! server's backlog, [`BACKLOG`] messages), counted: [`FoxgloveServer::dropped`]. The count
+//! comes from our patch of the foxglove crate (vendor/foxglove/PATCH.md): 0.30.3 drops those
+//! messages without counting them.
 
 use std::sync::Arc;
 
@@ -13,6 +14,10 @@ use foxglove::{Context, WebSocketServer, WebSocketServerHandle};
 /// Messages each client's outbox holds before the oldest are dropped: about 1 s of a run's
 /// channels at 500 Hz.
 pub const BACKLOG: usize = 8192;
+
+/// How long the clients get to take their close frames when the run ends (a client that
+/// reads nothing would otherwise hold the command's exit).
+pub const CLOSE_WAIT: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// `HOST:PORT` checked: a host (name, IPv4, or `[IPv6]`) and a port 0..65535 (0: any free
 /// port, reported by [`FoxgloveServer::port`]).
@@ -91,6 +96,14 @@ impl FoxgloveServer {
             .map_or(0, WebSocketServerHandle::client_count)
     }
 
+    /// Messages dropped so far because a client fell behind (its outbox of [`BACKLOG`] messages
+    /// was full, so the oldest went), all clients together.
+    pub fn dropped(&self) -> u64 {
+        self.handle
+            .as_ref()
+            .map_or(0, WebSocketServerHandle::dropped_messages)
+    }
+
     /// Closes the clients' connections and the listener.
     pub fn stop(mut self) {
         self.shutdown();
@@ -99,10 +112,12 @@ impl FoxgloveServer {
     fn shutdown(&mut self) {
         if let (Some(h), Some(rt)) = (self.handle.take(), self.rt.as_ref()) {
             let wait = h.stop();
-            rt.block_on(wait.wait());
+            // A client that reads nothing never takes its close frame: it gets CLOSE_WAIT,
+            // then its connection is dropped with the runtime.
+            let _ = rt.block_on(async { tokio::time::timeout(CLOSE_WAIT, wait.wait()).await });
         }
         if let Some(rt) = self.rt.take() {
-            rt.shutdown_timeout(std::time::Duration::from_secs(1));
+            rt.shutdown_background();
         }
     }
 }

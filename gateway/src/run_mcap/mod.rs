@@ -91,6 +91,8 @@ pub struct McapCounts {
     pub mavlink: u64,
     /// MAVLink packets the tap's queue dropped (live, full).
     pub mavlink_dropped: u64,
+    /// Messages the `--foxglove` server dropped for clients that fell behind (all clients).
+    pub foxglove_dropped: u64,
 }
 
 fn channel(ctx: &Arc<Context>, topic: &str, schema: &serde_json::Value) -> Arc<RawChannel> {
@@ -576,7 +578,17 @@ impl RunMcap {
             }
         }
         if let Some(s) = self.server.take() {
+            let dropped = s.dropped();
+            self.channels.counts.foxglove_dropped = dropped;
+            let url = s.url();
             s.stop();
+            // On stdout beside the line that gave the address: what the clients missed.
+            println!(
+                "wipcar-gateway: foxglove server {url} closed: {dropped} messages dropped for clients that fell behind"
+            );
+            if dropped > 0 {
+                tracing::warn!(dropped, server = %url, "foxglove: clients fell behind; messages dropped from their outboxes");
+            }
         }
         self.file_failed();
         if let Some(e) = self.failed.get() {
