@@ -77,6 +77,49 @@ pub fn allowed_cpus() -> io::Result<Vec<usize>> {
         .collect())
 }
 
+/// While it lives, the calling thread (and so every thread it spawns, which inherits its
+/// affinity mask) stays off one CPU: the control thread's, so that the recorders and other
+/// helper threads started for a run do not take that CPU from the loop. Dropped, it restores
+/// the calling thread's mask. See [`keep_off_cpu`].
+#[derive(Debug)]
+pub struct OffCpu {
+    previous: Option<nix::sched::CpuSet>,
+}
+
+impl OffCpu {
+    /// Whether the mask was changed (false: the CPU was not in it, or it was the only one).
+    pub fn active(&self) -> bool {
+        self.previous.is_some()
+    }
+}
+
+impl Drop for OffCpu {
+    fn drop(&mut self) {
+        if let Some(set) = self.previous.take() {
+            let _ = nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set);
+        }
+    }
+}
+
+/// Takes `cpu` out of the calling thread's affinity mask until the guard is dropped, so the
+/// threads it spawns meanwhile start on the other CPUs. Nothing changes when `cpu` is not in
+/// the mask, or is the only CPU in it (a thread needs one).
+pub fn keep_off_cpu(cpu: usize) -> io::Result<OffCpu> {
+    use nix::sched::{sched_getaffinity, sched_setaffinity};
+    use nix::unistd::Pid;
+    let previous = sched_getaffinity(Pid::from_raw(0)).map_err(io::Error::from)?;
+    let allowed = allowed_cpus()?;
+    if !allowed.contains(&cpu) || allowed.len() < 2 {
+        return Ok(OffCpu { previous: None });
+    }
+    let mut without = previous;
+    without.unset(cpu).map_err(io::Error::from)?;
+    sched_setaffinity(Pid::from_raw(0), &without).map_err(io::Error::from)?;
+    Ok(OffCpu {
+        previous: Some(previous),
+    })
+}
+
 /// Timer slack of the calling thread, in nanoseconds. Linux's default of 50 us lets a sleep
 /// end up to that much late, so timers can be grouped; a thread that must wake on time (a
 /// control loop's deadline, a simulated ECU's send slot) sets it to 1 us.
@@ -95,6 +138,36 @@ pub fn timer_slack() -> io::Result<u64> {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[test]
+    fn threads_spawned_while_off_a_cpu_start_without_it_and_the_mask_comes_back() {
+        std::thread::spawn(|| {
+            let before = allowed_cpus().unwrap();
+            let cpu = before[0];
+            let guard = keep_off_cpu(cpu).unwrap();
+            let child = std::thread::spawn(allowed_cpus).join().unwrap().unwrap();
+            if before.len() >= 2 {
+                assert!(guard.active());
+                let mut expect = before.clone();
+                expect.retain(|&c| c != cpu);
+                assert_eq!(
+                    child, expect,
+                    "a spawned thread inherits the mask without {cpu}"
+                );
+                assert_eq!(allowed_cpus().unwrap(), expect);
+            } else {
+                // One CPU: a thread needs it, so nothing changes.
+                assert!(!guard.active());
+                assert_eq!(child, before);
+            }
+            drop(guard);
+            assert_eq!(allowed_cpus().unwrap(), before, "the mask is restored");
+            // A CPU outside the mask changes nothing.
+            assert!(!keep_off_cpu(100_000).unwrap().active());
+        })
+        .join()
+        .unwrap();
+    }
 
     #[test]
     fn timer_slack_is_set_and_read_back() {

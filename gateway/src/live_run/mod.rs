@@ -303,6 +303,10 @@ pub fn run_live(
     let counters = Arc::new(ControlThreadCounters::default());
     let (etx, erx) = crate::inbox::inbox(64);
     let _guard = rt.enter();
+    // The helper threads started here (can.log, run.mcap, run.csv) start off the control
+    // thread's CPU when it is pinned (`[realtime] cpu`): their formatting and compression do not
+    // compete with the loop for it. The control thread pins itself once it runs.
+    let off_cpu = keep_helpers_off(&o.realtime);
     let (mcap, packets) = mcap_with_packets(&mut o)?;
     let mut side = SideRecorders {
         stop: stop.clone(),
@@ -327,6 +331,7 @@ pub fn run_live(
         .duration_ref_s
         .map_or(0, |d| ((d + 2.0) * o.control_rate_hz).ceil() as usize);
     let writer = row_writer::spawn(rows_rx, o.csv.clone(), o.keep_rows, rows_hint)?;
+    drop(off_cpu);
     let control = control_thread::spawn_control_thread(
         core,
         bus.clone(),
@@ -501,6 +506,24 @@ pub fn stop_on_signal(rt: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
                 });
             }
             Err(e) => tracing::error!(error = %e, signal = name, "cannot handle the signal"),
+        }
+    }
+}
+
+/// Keeps the calling thread, and the threads it spawns while the guard lives, off the control
+/// thread's CPU when `[realtime] cpu` pins it (a refusal is logged; the run goes on).
+fn keep_helpers_off(rt: &RealtimeConfig) -> Option<wipcar_drivers::rt::OffCpu> {
+    let cpu = rt.cpu?;
+    match wipcar_drivers::rt::keep_off_cpu(cpu) {
+        Ok(g) => {
+            if g.active() {
+                tracing::info!(cpu, "recorder threads start off the control thread's CPU");
+            }
+            Some(g)
+        }
+        Err(e) => {
+            tracing::warn!(cpu, error = %e, "recorder threads may share the control thread's CPU");
+            None
         }
     }
 }
