@@ -9,7 +9,10 @@ channel's JSON (IMU_TILT's signals, a control cycle). Then the demo must end wit
 Beside it, a second client that falls behind: a 4 KiB receive buffer, subscribed to every
 channel, reading nothing. The server must drop messages for it rather than wait (the first
 client still gets its messages, the demo still ends with status 0) and count them: the demo's
-line "wipcar-gateway: foxglove server ... closed: N messages dropped ..." must give N > 0.
+line "wipcar-gateway: foxglove closed: N messages dropped ..." must give N > 0 (what its full
+outbox shed, and what was still queued for it at the close). This relies on the host's TCP
+buffers (the server's send buffer, up to net.ipv4.tcp_wmem's maximum, 4 MiB by default) holding
+less than the run sends it: about 7 MB in 6 s.
 
 usage: foxglove_ws.py GATEWAY_BINARY OUT_DIR [SECONDS]
        foxglove_ws.py --cmd COMMAND...   (any command that serves --foxglove, e.g. `run`)
@@ -128,6 +131,7 @@ def main():
     if url is None:
         p.wait()
         fail(f"no server line ({cmd[1]} exit {p.returncode})")
+
     async def run():
         counts, stop, slow = await both(url)
         # The slow client holds on, unread, until the run has ended.
@@ -139,10 +143,11 @@ def main():
         except websockets.exceptions.ConnectionClosed:
             n_channels = None  # the server closed it at the run's end: as expected
         return counts, rest, n_channels
+
     counts, rest, n_channels = asyncio.run(run())
     if p.returncode != 0:
         fail(f"{cmd[1]} exit {p.returncode}: {rest[-500:]}")
-    m = re.search(r"^wipcar-gateway: foxglove server \S+ closed: (\d+) messages dropped", rest, re.M)
+    m = re.search(r"^wipcar-gateway: foxglove closed: (\d+) messages dropped", rest, re.M)
     if m is None:
         fail(f"no closing line with the dropped count in {rest[-500:]!r}")
     dropped = int(m.group(1))

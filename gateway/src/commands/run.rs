@@ -66,7 +66,11 @@ pub fn run(path: &Path, foxglove: Option<&str>) -> Result<()> {
         std::fs::create_dir_all(d)
             .map_err(|e| anyhow::anyhow!("log.dir {}: cannot create: {e}", d.display()))?;
     }
-    let mcap = service_mcap(cfg.log.dir.as_deref(), foxglove, &db)?;
+    // Its Foxglove server's thread starts off the control thread's CPU (`[realtime] cpu`).
+    let mcap = {
+        let _off = live_run::keep_helpers_off(&cfg.realtime);
+        service_mcap(cfg.log.dir.as_deref(), foxglove, &db)?
+    };
     if cfg.clock.source == ClockSource::Bus {
         return super::run_bus::run_on_bus_clock(&cfg, core, mavlink, mcap);
     }

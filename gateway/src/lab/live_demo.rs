@@ -80,7 +80,11 @@ pub fn run(
     let addr: BusAddr = a.bus.parse().map_err(|e| anyhow!("--bus: {e}"))?;
     // run.mcap and the MAVLink service's parts before the vehicle starts sending: the loop
     // starts soon after its bus opens (and a bad --foxglove address is refused first).
-    let mcap = live_mcap(a, db)?;
+    // Its Foxglove server's thread starts off the control thread's CPU (`[realtime] cpu`).
+    let mcap = {
+        let _off = live_run::keep_helpers_off(&cfg.realtime);
+        live_mcap(a, db)?
+    };
     let mavlink = mavlink_start::parts_for(&mut cfg.clone(), Some(a.out.join("telemetry.tlog")))?;
     let (bus, sim) = start_vehicle(a, &addr, scenario, db, cfg, duration, &live)?;
     crate::control_thread::set_filters(&*bus, &core).ok();

@@ -512,7 +512,7 @@ pub fn stop_on_signal(rt: &tokio::runtime::Runtime, stop: Arc<AtomicBool>) {
 
 /// Keeps the calling thread, and the threads it spawns while the guard lives, off the control
 /// thread's CPU when `[realtime] cpu` pins it (a refusal is logged; the run goes on).
-fn keep_helpers_off(rt: &RealtimeConfig) -> Option<wipcar_drivers::rt::OffCpu> {
+pub fn keep_helpers_off(rt: &RealtimeConfig) -> Option<wipcar_drivers::rt::OffCpu> {
     let cpu = rt.cpu?;
     match wipcar_drivers::rt::keep_off_cpu(cpu) {
         Ok(g) => {

@@ -3,11 +3,13 @@
 //! sink of the channels' context: the recorder's thread hands each message to it with a
 //! `try_send` into each client's outbox, so a slow client never delays the recorder, let alone
 //! the control loop. A client that falls behind loses the oldest messages of its outbox (the
-//! server's backlog, [`BACKLOG`] messages), counted: [`FoxgloveServer::dropped`]. The count
-//! comes from our patch of the foxglove crate (vendor/foxglove/PATCH.md): 0.30.3 drops those
-//! messages without counting them.
+//! server's backlog, [`BACKLOG`] messages), counted: [`FoxgloveServer::dropped`], with what is
+//! still queued for a client when the server stops. The count comes from our patch of the
+//! foxglove crate (vendor/foxglove/PATCH.md): 0.30.3 drops those messages without counting
+//! them.
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use foxglove::{Context, WebSocketServer, WebSocketServerHandle};
 
@@ -44,6 +46,7 @@ pub struct FoxgloveServer {
     rt: Option<tokio::runtime::Runtime>,
     host: String,
     port: u16,
+    dropped: Arc<AtomicU64>,
 }
 
 impl FoxgloveServer {
@@ -67,11 +70,13 @@ impl FoxgloveServer {
             .block_on(server.start())
             .map_err(|e| format!("--foxglove {addr}: {e}"))?;
         let port = handle.port();
+        let dropped = handle.dropped_messages_counter();
         Ok(FoxgloveServer {
             handle: Some(handle),
             rt: Some(rt),
             host,
             port,
+            dropped,
         })
     }
 
@@ -99,21 +104,24 @@ impl FoxgloveServer {
     /// Messages dropped so far because a client fell behind (its outbox of [`BACKLOG`] messages
     /// was full, so the oldest went), all clients together.
     pub fn dropped(&self) -> u64 {
-        self.handle
-            .as_ref()
-            .map_or(0, WebSocketServerHandle::dropped_messages)
+        self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Closes the clients' connections and the listener.
-    pub fn stop(mut self) {
+    /// Closes the clients' connections and the listener; returns the messages dropped in all,
+    /// those still queued for the clients at the close included. (At most one more per
+    /// client is not counted: the one being written to a client when the server stopped.)
+    pub fn stop(mut self) -> u64 {
         self.shutdown();
+        self.dropped()
     }
 
     fn shutdown(&mut self) {
         if let (Some(h), Some(rt)) = (self.handle.take(), self.rt.as_ref()) {
             let wait = h.stop();
             // A client that reads nothing never takes its close frame: it gets CLOSE_WAIT,
-            // then its connection is dropped with the runtime.
+            // then its connection is dropped with the runtime. (Its task is aborted, so it is
+            // never unregistered: it stays a sink of the context until the context goes with
+            // the run's channels. The server stops last, after every message is written.)
             let _ = rt.block_on(async { tokio::time::timeout(CLOSE_WAIT, wait.wait()).await });
         }
         if let Some(rt) = self.rt.take() {

@@ -578,13 +578,12 @@ impl RunMcap {
             }
         }
         if let Some(s) = self.server.take() {
-            let dropped = s.dropped();
-            self.channels.counts.foxglove_dropped = dropped;
             let url = s.url();
-            s.stop();
-            // On stdout beside the line that gave the address: what the clients missed.
+            let dropped = s.stop();
+            self.channels.counts.foxglove_dropped = dropped;
+            // On stdout, after the line that gave the address: what the clients missed.
             println!(
-                "wipcar-gateway: foxglove server {url} closed: {dropped} messages dropped for clients that fell behind"
+                "wipcar-gateway: foxglove closed: {dropped} messages dropped for clients that fell behind ({url})"
             );
             if dropped > 0 {
                 tracing::warn!(dropped, server = %url, "foxglove: clients fell behind; messages dropped from their outboxes");
