@@ -22,7 +22,7 @@ use std::collections::HashMap;
 use std::io::{BufRead, Write};
 
 use serde_json::{Map, Value, json};
-use wipcar_dbc::{CanFrame, Database, E2eLayout, E2eProfile, E2eSender, MessageCodec};
+use wipcar_dbc::{Database, E2eLayout, E2eProfile, E2eSender, MessageCodec};
 
 fn number(v: &Value) -> Result<f64, String> {
     match v {
@@ -107,18 +107,11 @@ fn handle(req: &Value, dbs: &mut HashMap<String, Database>) -> Result<Value, Str
         .message(field(req, "message")?)
         .map_err(|e| e.to_string())?;
     // A frame of the message's kind: CAN FD for an FD message (as a bus would carry it).
-    let frame_of = |codec: &wipcar_dbc::MessageCodec, data: &[u8]| {
-        if codec.is_fd() {
-            CanFrame::new_fd(codec.id(), data, wipcar_dbc::FdFlags::default())
-        } else {
-            CanFrame::new(codec.id(), data)
-        }
-        .map_err(|e| e.to_string())
-    };
+    let frame_of = |data: &[u8]| codec.frame(data).map_err(|e| e.to_string());
     match field(req, "op")? {
         "protect_raw" => {
             let data = unhex(field(req, "data")?)?;
-            let mut frame = frame_of(codec, &data)?;
+            let mut frame = frame_of(&data)?;
             let mut tx = E2eSender::with_layout(layout(req, codec)?);
             tx.set_next_counter(counter(req)?);
             tx.protect(&mut frame).map_err(|e| e.to_string())?;
@@ -126,12 +119,12 @@ fn handle(req: &Value, dbs: &mut HashMap<String, Database>) -> Result<Value, Str
         }
         "verify" => {
             let data = unhex(field(req, "data")?)?;
-            let frame = frame_of(codec, &data)?;
+            let frame = frame_of(&data)?;
             Ok(json!({"ok": true, "valid": layout(req, codec)?.verify(&frame)}))
         }
         "decode" => {
             let data = unhex(field(req, "data")?)?;
-            let frame = frame_of(codec, &data)?;
+            let frame = frame_of(&data)?;
             let mut out = vec![0.0; codec.signal_count()];
             codec.decode(&frame, &mut out).map_err(|e| e.to_string())?;
             let mut values = Map::new();

@@ -535,10 +535,18 @@ impl MessageCodec {
                 }
             }
         }
-        let payload = &data[..self.inner.len];
-        *frame = if self.inner.is_fd {
-            // Databases mark FD messages by their frame format; the bit rate switch is what
-            // FD buses run with (the data phase at the data bit rate).
+        *frame = self
+            .frame(&data[..self.inner.len])
+            .map_err(|_| self.mismatch(self.inner.id, self.inner.len))?;
+        Ok(())
+    }
+
+    /// A frame of this message carrying `payload`: its id, and CAN FD with the bit rate switch
+    /// when the DBC marks the message FD (databases mark FD messages by their frame format; the
+    /// bit rate switch is what FD buses run with, the data phase at the data bit rate). The
+    /// error names a payload no frame of that kind can carry.
+    pub fn frame(&self, payload: &[u8]) -> Result<CanFrame, crate::FrameError> {
+        if self.inner.is_fd {
             let flags = FdFlags {
                 brs: true,
                 esi: false,
@@ -547,8 +555,6 @@ impl MessageCodec {
         } else {
             CanFrame::new(self.inner.id, payload)
         }
-        .map_err(|_| self.mismatch(self.inner.id, self.inner.len))?;
-        Ok(())
     }
 
     /// Messages with load warnings that change the layout do not encode (as in cantools,

@@ -116,9 +116,9 @@ pub fn check_mapping(db: &Database, names: &SignalMap) -> Result<(), MappingErro
         key,
         message,
         signals,
-    } in parts.iter().cloned()
+    } in &parts
     {
-        let codec = lookup(db, key, &message)?;
+        let codec = lookup(db, key, message)?;
         if let Some(w) = codec.warnings().first() {
             return Err(MappingError::Warned {
                 dbc: db.origin().to_string(),
@@ -127,13 +127,13 @@ pub fn check_mapping(db: &Database, names: &SignalMap) -> Result<(), MappingErro
             });
         }
         for (skey, signal) in signals {
-            if codec.signal_index(&signal).is_err() {
+            if codec.signal_index(signal).is_err() {
                 return Err(MappingError::Signal {
                     dbc: db.origin().to_string(),
                     key: key.to_string(),
                     skey: skey.to_string(),
                     message: message.clone(),
-                    signal,
+                    signal: signal.clone(),
                 });
             }
         }
