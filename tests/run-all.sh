@@ -11,7 +11,7 @@ start=$(date +%s)
 stamp() { echo "== [$(( $(date +%s) - start ))s] $*"; }
 
 # --- set-up -----------------------------------------------------------------------------------
-APT_PACKAGES="python3-venv can-utils qemu-system-x86 busybox-static cpio iproute2"
+APT_PACKAGES="python3-venv can-utils qemu-system-x86 busybox-static cpio iproute2 patch"
 missing=""
 for p in $APT_PACKAGES; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
 if [ -n "$missing" ]; then

@@ -5,8 +5,12 @@
 #    (wipcar-sim-ecu) nor plotters: only the lab (feature `lab`) reaches them.
 #  - the simulator's normal dependency tree holds no wipcar-controller (it knows dbc and
 #    drivers only).
-#  - no source file (src/, outside test modules in files of their own) is over 700 lines;
-#    functions over 100 lines are refused by clippy's too_many_lines (clippy.toml).
+#  - no source file of ours (src/, outside test modules in files of their own) is over 700
+#    lines; functions over 100 lines are refused by clippy's too_many_lines (clippy.toml).
+#  - vendor/ is third-party code, not ours, and not held to those rules. Splitting its files
+#    would turn a small upstreamable patch into a fork. What is checked instead: each vendored
+#    crate is the published one plus exactly the patch its PATCH.md describes
+#    (tests/vendor-check.sh).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 . tests/ci-profile.sh
@@ -30,4 +34,5 @@ if [ -n "$long" ]; then
   echo "$long" >&2
   exit 1
 fi
-echo "15-layout: the service builds without the lab; no wipcar-sim-ecu or plotters in its tree, no wipcar-controller in the simulator's; no source file over 700 lines"
+bash tests/vendor-check.sh
+echo "15-layout: the service builds without the lab; no wipcar-sim-ecu or plotters in its tree, no wipcar-controller in the simulator's; no source file of ours over 700 lines; vendor/ as published plus its patches"
