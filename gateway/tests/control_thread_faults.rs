@@ -573,15 +573,33 @@ fn a_silent_imu_during_a_flood_faults_on_time() {
         cycles.abs_diff(periods) <= 2,
         "{cycles} deadline cycles in 0.5 s under the flood, {periods} periods"
     );
-    // Torque off in the detecting cycle: its wheel commands say DISABLED.
+    // Torque off in the detecting cycle: its wheel command says DISABLED, the cycle before's
+    // ENABLED. Each cycle sends one WHEEL_L_CMD (and the shutdown one more), so the k-th
+    // command frame on the bus is the k-th cycle's: exact, whatever the host's timing. (A frame's
+    // bus timestamp is not: the test moves the virtual clock once a frame is taken, which may be
+    // while the loop is still inside that cycle.)
     let frames: Vec<_> = std::iter::from_fn(|| rig.watch.try_recv().unwrap()).collect();
     let cmd = rig.msg("WHEEL_L_CMD").id();
-    let next_cmd = frames
+    let cmds: Vec<_> = frames.iter().filter(|rx| rx.frame.id() == cmd).collect();
+    assert_eq!(
+        cmds.len(),
+        seen.len() + 1,
+        "one command per cycle, and the shutdown's"
+    );
+    let k = seen
         .iter()
-        .find(|rx| rx.frame.id() == cmd && rx.timestamp >= fault.t)
-        .unwrap();
-    assert_eq!(rig.signal(&next_cmd.frame, "MODE"), 0.0);
-    assert!(next_cmd.timestamp - fault.t <= flood_step);
+        .position(|c| c.now == fault.t)
+        .expect("the detecting cycle");
+    assert_eq!(
+        rig.signal(&cmds[k].frame, "MODE"),
+        0.0,
+        "disabled when detected"
+    );
+    assert_eq!(
+        rig.signal(&cmds[k - 1].frame, "MODE"),
+        1.0,
+        "enabled the cycle before"
+    );
 }
 
 #[test]
